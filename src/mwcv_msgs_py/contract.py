@@ -91,10 +91,16 @@ HEADING_REF = Topic("/heading_ref", "mwcv_msgs/msg/HeadingReference", QosClass.L
                     "Heading reference for the wheel controllers (latched: a restarted controller gets it)")
 WHEEL_CMD = Topic("/wheel_cmd", "mwcv_msgs/msg/WheelCommands", QosClass.RELIABLE, FRAME_BASE,
                   "heading_ctrl", "Steering commands R1 R2 L1 L2 (plant input unit)")
+CMD_VEL = Topic("/cmd_vel", "geometry_msgs/msg/TwistStamped", QosClass.RELIABLE, FRAME_BASE, "planner",
+                "Forward speed command, linear.x [m/s] (0 = stop; the plant brakes when it goes stale)")
+VEHICLE_SPEED = Topic("/vehicle/speed", "geometry_msgs/msg/TwistWithCovarianceStamped", QosClass.SENSOR,
+                      FRAME_BASE, "plant / importer",
+                      "Wheel odometer: forward speed linear.x [m/s] (variance 0 = unknown; other axes -1 = not measured)")
 
 ALL_TOPICS: tuple[Topic, ...] = (
     CLOCK, IMU, COMPASS, GPS_FIX, GPS_VEL, GNSS_RAW, GROUND_TRUTH, REFERENCE_FIX,
     ODOM_FILTERED, GPS_FILTERED, LOC_STATUS, GOAL, OBSTACLES, PLAN, PLANNER_STATUS, HEADING_REF, WHEEL_CMD,
+    CMD_VEL, VEHICLE_SPEED,
 )
 
 BY_NAME = {t.name: t for t in ALL_TOPICS}

@@ -9,6 +9,11 @@ solve time, or ERROR with the planner's reason: never a partial path). While a p
 a pure-pursuit follower publishes ``heading_ref`` at ``follow_rate_hz``; at the goal it holds
 the goal heading and reports ``goal reached``.
 
+With ``speed_command_enabled`` it also publishes ``cmd_vel`` (geometry_msgs/TwistStamped,
+linear.x) at the same rate: the planning speed while following, tapered to reach zero at the
+goal with ``stop_decel_mps2``, and zero otherwise (no plan yet, planning, failed, goal reached,
+pose stale): the vehicle stands still until there is a plan to follow, and stops at the goal.
+
 Frames: the planner's x, y, psi (thesis eq. 3-12) are the map's east, north and yaw (ENU,
 counter-clockwise from east), so no conversion is needed.
 """
@@ -20,7 +25,7 @@ import threading
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from mwcv_msgs.msg import HeadingReference, ObstacleArray
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
@@ -32,7 +37,7 @@ from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
 
 from .core.errors import PlanningError, ScenarioError
-from .core.follower import PathFollower
+from .core.follower import PathFollower, stop_taper_speed
 from .core.planner import METHODS, plan
 from .core.scenario import check_feasible, load_scenario
 
@@ -47,6 +52,9 @@ PARAMS = [
     Param("goal_tolerance_m", 1.0, "m", "goal reached within this distance", 0.05, 50.0),
     Param("follow_rate_hz", 20.0, "Hz", "heading-reference rate while following", 0.5, 200.0, read_only=True),
     Param("odom_timeout_s", 1.0, "s", "pose older than this: no planning, no following", 0.01, 60.0),
+    Param("speed_command_enabled", True, "", "publish cmd_vel: the plan's speed while following, 0 otherwise",
+          read_only=True),
+    Param("stop_decel_mps2", 0.3, "m/s^2", "deceleration of the speed taper before the goal", 0.01, 20.0),
     Param("initial_goal", [0.0], "m, m, deg", "[x, y, yaw_deg]: plan to this goal as soon as a pose arrives; [0.0] = none",
           read_only=True),
 ]
@@ -85,6 +93,9 @@ class PlannerNode(Node):
         self.pub_plan = self.create_publisher(Path, C.PLAN.rel, profile(C.PLAN))
         self.pub_status = self.create_publisher(DiagnosticStatus, C.PLANNER_STATUS.rel, profile(C.PLANNER_STATUS))
         self.pub_ref = self.create_publisher(HeadingReference, C.HEADING_REF.rel, profile(C.HEADING_REF))
+        self.pub_vel = (self.create_publisher(TwistStamped, C.CMD_VEL.rel, profile(C.CMD_VEL))
+                        if p["speed_command_enabled"] else None)
+        self.plan_speed = 0.0
         self.create_subscription(Odometry, C.ODOM_FILTERED.rel, self._on_odom, qos_profile_sensor_data)
         self.create_subscription(PoseStamped, C.GOAL.rel, self._on_goal, profile(C.GOAL))
         self.create_subscription(ObstacleArray, C.OBSTACLES.rel, self._on_obstacles, profile(C.OBSTACLES))
@@ -168,7 +179,8 @@ class PlannerNode(Node):
     def _plan(self, seq: int, start, goal) -> None:
         with self._busy:
             try:
-                res = plan(self.problem(start, goal), self.p["method"])
+                prob = self.problem(start, goal)
+                res = plan(prob, self.p["method"])
             except (PlanningError, ScenarioError, ValueError) as exc:
                 reason = getattr(exc, "reason", type(exc).__name__)
                 self._status(DiagnosticStatus.ERROR, f"planning failed ({reason}): {exc}")
@@ -188,6 +200,7 @@ class PlannerNode(Node):
                 ps.pose.orientation = yaw_to_quaternion(float(X[2]))
                 path.poses.append(ps)
             self.pub_plan.publish(path)
+            self.plan_speed = float(prob.U)  # the forward speed of the plan (constant in ch.3)
             self.follower = PathFollower(res.X[:, 3:5], goal[2], self.p["lookahead_m"], self.p["goal_tolerance_m"])
             self._reached_reported = False
             extra = {}
@@ -201,17 +214,29 @@ class PlannerNode(Node):
     # ------------------------------------------------------------------ following
     def _follow(self) -> None:
         f = self.follower
+        stamp = self.get_clock().now().to_msg()
         if f is None or not self._pose_fresh():
+            self._speed(stamp, 0.0)
             return
         out = f.step(self.pose[0], self.pose[1])
         m = HeadingReference()
-        m.header.stamp = self.get_clock().now().to_msg()
+        m.header.stamp = stamp
         m.header.frame_id = C.FRAME_MAP
         m.heading_rad = float(out.heading_rad)
         self.pub_ref.publish(m)
+        self._speed(stamp, 0.0 if out.done else stop_taper_speed(
+            self.plan_speed, out.distance_to_goal_m, self.p["goal_tolerance_m"], self.p["stop_decel_mps2"]))
         if out.done and not self._reached_reported:
             self._reached_reported = True
             self._status(DiagnosticStatus.OK, "goal reached", distance_to_goal_m=f"{out.distance_to_goal_m:.3f}")
+
+    def _speed(self, stamp, v: float) -> None:
+        if self.pub_vel is not None:
+            m = TwistStamped()
+            m.header.stamp = stamp
+            m.header.frame_id = C.FRAME_BASE
+            m.twist.linear.x = float(v)
+            self.pub_vel.publish(m)
 
     def _status(self, level, message: str, **values) -> None:
         s = DiagnosticStatus(level=level, name="planner", message=message, hardware_id="")

@@ -1,13 +1,16 @@
 """ROS node: the simulated ROMWCV heading plant (thin wrapper over mwcv_sim.core.plant).
 
-Subscribes ``wheel_cmd`` (mwcv_msgs/WheelCommands), steps the identified model at ``rate_hz``
+Subscribes ``wheel_cmd`` (mwcv_msgs/WheelCommands) and, with ``speed_command_enabled``,
+``cmd_vel`` (geometry_msgs/TwistStamped: linear.x is the forward-speed setpoint, reached at
+``max_accel_mps2``; a command older than ``speed_command_timeout_s`` brakes to a stop, like a
+vehicle whose autonomy went silent; without it the speed stays ``speed_mps``), steps the identified model at ``rate_hz``
 and publishes ``ground_truth/odom`` (nav_msgs/Odometry: pose in ``map``, twist in
 ``base_link``). With ``publish_clock`` it is the graph's clock: it advances simulated time by
 one step per tick, ``realtime_factor`` times faster than the wall clock, and publishes ``/clock``.
 
 The vehicle's sensors are emulated in the same process, from the exact plant state after
 every integration step (:class:`mwcv_sim.core.sensors.SensorSuite`): ``imu/data``,
-``compass/heading``, ``gnss/raw``, ``gps/fix`` and ``gps/vel`` (each switched by
+``compass/heading``, ``gnss/raw``, ``gps/fix``, ``gps/vel`` and ``vehicle/speed`` (each switched by
 ``<sensor>_enabled``; rates must divide ``rate_hz``). Their messages of one tick are published
 after that tick's ``/clock``, so no message is stamped ahead of the clock. All noise comes from
 ``seed``: the same seed and commands give the same sensor data (docs/sim.md).
@@ -17,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from geometry_msgs.msg import TwistStamped
 from mwcv_msgs.msg import WheelCommands
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -28,7 +32,7 @@ from mwcv_msgs_py.conv import ns_to_stamp, stamp_to_ns, wheel_array, yaw_to_quat
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
 from mwcv_sim.core.plant import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
-from mwcv_sim.core.sensors import SENSOR_PARAMS, SensorSuite, truth_from_plant
+from mwcv_sim.core.sensors import SENSOR_PARAMS, SensorSuite, speed_msg, truth_from_plant
 from mwcv_sim.msgs import rclpy_types, sensor_messages
 
 PARAMS = [
@@ -37,7 +41,11 @@ PARAMS = [
     Param("rate_hz", 200.0, "Hz", "plant integration rate (exact ZOH steps)", 1.0, 10000.0, read_only=True),
     Param("publish_rate_hz", 100.0, "Hz", "ground-truth (and /clock) publish rate; a divisor of rate_hz", 1.0, 2000.0, read_only=True),
     Param("actuator_limit", 3.0, "plant input unit", "per-wheel command limit (assumption: the thesis gives none)", 1e-6, 1e6),
-    Param("speed_mps", 1.5, "m/s", "constant forward speed of the kinematics", 0.0, 50.0),
+    Param("speed_mps", 1.5, "m/s", "initial forward speed (constant without speed commands)", 0.0, 50.0),
+    Param("speed_command_enabled", False, "", "follow the forward speed commanded on cmd_vel", read_only=True),
+    Param("max_accel_mps2", 0.5, "m/s^2", "acceleration/braking limit towards the commanded speed", 1e-3, 100.0),
+    Param("max_speed_mps", 10.0, "m/s", "commanded speeds are clipped to [0, this]", 0.0, 50.0),
+    Param("speed_command_timeout_s", 0.5, "s", "a speed command older than this (sim time) brakes to 0", 0.01, 60.0),
     Param("initial_x_m", 0.0, "m", "initial x in map (east)"),
     Param("initial_y_m", 0.0, "m", "initial y in map (north)"),
     Param("initial_yaw_rad", 0.0, "rad", "initial yaw in map, CCW from east", -math.pi, math.pi),
@@ -60,7 +68,12 @@ class PlantNode(Node):
         if self.substeps < 1 or abs(self.substeps * p["publish_rate_hz"] - p["rate_hz"]) > 1e-6 * p["rate_hz"]:
             raise ValueError(f"publish_rate_hz ({p['publish_rate_hz']:g}) must divide rate_hz ({p['rate_hz']:g})")
         self.plant = HeadingPlant(model, self.dt_s, p["actuator_limit"], p["speed_mps"],
-                                  p["initial_x_m"], p["initial_y_m"], p["initial_yaw_rad"])
+                                  p["initial_x_m"], p["initial_y_m"], p["initial_yaw_rad"], p["max_accel_mps2"])
+        self.max_speed = p["max_speed_mps"]
+        self.speed_cmd_timeout_ns = int(p["speed_command_timeout_s"] * 1e9)
+        self._v_cmd: float | None = None
+        self._v_stamp_ns: int | None = None
+        self.speed_command = p["speed_command_enabled"]
         self.cmd_timeout_ns = int(p["command_timeout_s"] * 1e9)
         self._u = np.zeros(4)
         self._u_stamp_ns: int | None = None
@@ -75,10 +88,13 @@ class PlantNode(Node):
             f"(sum |G_i(0)| = {np.sum(np.abs(model.dc_gains())):.2f} deg per unit)")
         self.pub_odom = self.create_publisher(Odometry, C.GROUND_TRUTH.rel, profile(C.GROUND_TRUTH))
         self.create_subscription(WheelCommands, C.WHEEL_CMD.rel, self._on_cmd, profile(C.WHEEL_CMD))
+        if self.speed_command:
+            self.plant.speed_setpoint_mps = self.plant.speed_mps  # until the first command
+            self.create_subscription(TwistStamped, C.CMD_VEL.rel, self._on_cmd_vel, profile(C.CMD_VEL))
         self.sensor_pubs = {}
         for topic, on in ((C.IMU, self.sensors.imu), (C.COMPASS, self.sensors.compass),
                           (C.GNSS_RAW, self.sensors.gnss), (C.GPS_FIX, self.sensors.gnss),
-                          (C.GPS_VEL, self.sensors.gnss)):
+                          (C.GPS_VEL, self.sensors.gnss), (C.VEHICLE_SPEED, self.sensors.odometer)):
             if on is not None:
                 self.sensor_pubs[topic.name] = self.create_publisher(rclpy_types(topic.type), topic.rel,
                                                                      profile(topic))
@@ -105,6 +121,12 @@ class PlantNode(Node):
                 self.plant.speed_mps = float(prm.value)
             elif prm.name == "command_timeout_s":
                 self.cmd_timeout_ns = int(prm.value * 1e9)
+            elif prm.name == "max_accel_mps2":
+                self.plant.max_accel_mps2 = float(prm.value)
+            elif prm.name == "max_speed_mps":
+                self.max_speed = float(prm.value)
+            elif prm.name == "speed_command_timeout_s":
+                self.speed_cmd_timeout_ns = int(prm.value * 1e9)
         return SetParametersResult(successful=True)
 
     def _on_cmd(self, msg: WheelCommands) -> None:
@@ -115,6 +137,14 @@ class PlantNode(Node):
         self._u = u
         self._u_stamp_ns = stamp_to_ns(msg.header.stamp)
 
+    def _on_cmd_vel(self, msg: TwistStamped) -> None:
+        v = msg.twist.linear.x
+        if not math.isfinite(v):
+            self.get_logger().warn("non-finite speed command ignored", throttle_duration_sec=5.0)
+            return
+        self._v_cmd = min(max(v, 0.0), self.max_speed)  # forward only: the heading model has no reverse
+        self._v_stamp_ns = stamp_to_ns(msg.header.stamp)
+
     def _now_ns(self) -> int:
         return self.sim_ns if self.publish_clock else self.get_clock().now().nanoseconds
 
@@ -124,6 +154,9 @@ class PlantNode(Node):
         t0 = self.sim_ns if self.publish_clock else self._now_ns() - self.substeps * step_ns
         fresh = self._u_stamp_ns is not None and t0 - self._u_stamp_ns <= self.cmd_timeout_ns
         u = self._u if fresh else np.zeros(4)
+        if self.speed_command and self._v_stamp_ns is not None:  # before any command: keep speed_mps
+            v_fresh = t0 - self._v_stamp_ns <= self.speed_cmd_timeout_ns
+            self.plant.speed_setpoint_mps = self._v_cmd if v_fresh else 0.0
         outputs = []
         for i in range(self.substeps):
             self.plant.step(u)
@@ -132,12 +165,17 @@ class PlantNode(Node):
                 truth = truth_from_plant(self.plant, self._k * self.dt_s, self._prev_speed)
                 for kind, data in self.sensors.step(self._k, truth):
                     outputs.append((t0 + (i + 1) * step_ns, kind, data))
+                for data in self.sensors.step_odometer(self._k, truth):  # wheel speed, vehicle/speed
+                    outputs.append((t0 + (i + 1) * step_ns, "odom", data))
             self._prev_speed = self.plant.speed_mps
         if self.publish_clock:
             self.sim_ns += self.substeps * step_ns
             self.pub_clock.publish(ClockMsg(clock=ns_to_stamp(self.sim_ns)))
         self._publish(self._now_ns())
         for stamp_ns, kind, data in outputs:
+            if kind == "odom":
+                self.sensor_pubs[C.VEHICLE_SPEED.name].publish(speed_msg(rclpy_types, stamp_ns, data))
+                continue
             for topic, msg in sensor_messages(rclpy_types, stamp_ns, kind, data):
                 self.sensor_pubs[topic].publish(msg)
 

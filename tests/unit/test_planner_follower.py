@@ -59,3 +59,18 @@ def test_bad_paths_rejected():
         PathFollower(np.zeros((1, 2)), 0.0)
     with pytest.raises(ValueError, match="lookahead"):
         PathFollower(np.zeros((3, 2)), 0.0, lookahead_m=0.0)
+
+
+def test_stop_taper_brakes_to_zero_on_the_tolerance_circle():
+    from mwcv_planner.core.follower import stop_taper_speed
+    U, tol, a = 1.5, 1.0, 0.3
+    assert stop_taper_speed(U, 50.0, tol, a) == U
+    assert stop_taper_speed(U, tol, tol, a) == 0.0 and stop_taper_speed(U, 0.2, tol, a) == 0.0
+    # integrate dv/dt = -a from the distance where the taper starts: it stops on the circle
+    d0 = tol + U ** 2 / (2 * a)
+    assert stop_taper_speed(U, d0, tol, a) == pytest.approx(U)
+    d, v, dt = d0, U, 1e-4
+    while v > 1e-3:
+        v = stop_taper_speed(U, d, tol, a)
+        d -= v * dt
+    assert d == pytest.approx(tol, abs=0.01)

@@ -106,3 +106,26 @@ def test_bad_plant_arguments_rejected():
         HeadingPlant(actuator_limit=0.0)
     with pytest.raises(ValueError, match="dt_s"):
         HeadingPlant(dt_s=-1.0)
+
+
+def test_speed_setpoint_ramps_at_the_acceleration_limit_and_distance_follows():
+    """Accelerating from rest at a to U takes U/a s and U^2/(2a) m; then the speed holds; braking
+    mirrors it (straight line, zero commands)."""
+    a, U, dt = 0.5, 1.5, 0.005
+    p = HeadingPlant(dt_s=dt, speed_mps=0.0, max_accel_mps2=a)
+    p.speed_setpoint_mps = U
+    n_ramp = int(round(U / a / dt))
+    speeds = []
+    for _ in range(n_ramp + 200):
+        p.step(np.zeros(4))
+        speeds.append(p.speed_mps)
+    assert speeds[n_ramp - 1] == pytest.approx(U) and speeds[n_ramp // 2 - 1] == pytest.approx(U / 2, rel=1e-6)
+    assert np.max(np.diff(speeds)) <= a * dt + 1e-12
+    assert p.pos[0] == pytest.approx(U ** 2 / (2 * a) + U * 200 * dt, rel=1e-9)
+    x0 = p.pos[0]
+    p.speed_setpoint_mps = 0.0
+    for _ in range(n_ramp + 50):
+        p.step(np.zeros(4))
+    assert p.speed_mps == 0.0 and p.pos[0] - x0 == pytest.approx(U ** 2 / (2 * a), rel=1e-9)
+    with pytest.raises(ValueError, match="max_accel"):
+        HeadingPlant(max_accel_mps2=0.0)

@@ -5,7 +5,8 @@ At each step the follower finds the closest path point ahead of its last progres
 never runs backwards, so a path that loops near itself is followed in order), takes the first
 point at least ``lookahead_m`` further along the path, and commands the heading from the
 vehicle to that point. Within ``goal_tolerance_m`` of the end it reports the goal reached and
-commands the goal heading.
+commands the goal heading. :func:`stop_taper_speed` is the forward speed that goes with it: the
+plan's speed, tapered so that braking at a constant deceleration ends at the goal tolerance.
 """
 from __future__ import annotations
 
@@ -22,6 +23,14 @@ class FollowerOutput:
     cross_track_m: float
     progress: float  # fraction of the path length covered, 0..1
     distance_to_goal_m: float
+
+
+def stop_taper_speed(plan_speed_mps: float, distance_to_goal_m: float, goal_tolerance_m: float,
+                     decel_mps2: float) -> float:
+    """``min(U, sqrt(2 a d))`` with ``d`` the distance left to the goal tolerance circle [m/s]:
+    a vehicle braking at ``decel_mps2`` from this speed stops on that circle (v^2 = 2 a d)."""
+    d = max(distance_to_goal_m - goal_tolerance_m, 0.0)
+    return min(float(plan_speed_mps), math.sqrt(2.0 * decel_mps2 * d))
 
 
 class PathFollower:

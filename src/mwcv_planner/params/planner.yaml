@@ -11,4 +11,6 @@
     goal_tolerance_m: 1.0         # goal reached within this distance [m]
     follow_rate_hz: 20.0          # heading-reference rate while following [Hz]
     odom_timeout_s: 1.0           # pose older than this: no planning, no following [s]
+    speed_command_enabled: true   # publish cmd_vel: the plan's speed while following, 0 otherwise
+    stop_decel_mps2: 0.3          # deceleration of the speed taper before the goal [m/s^2]
     initial_goal: [0.0]           # [x, y, yaw_deg] planned as soon as a pose arrives; [0.0] = none

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import math
+
 import numpy as np
 from scipy import signal
 
@@ -113,9 +115,18 @@ class HeadingPlant:
     actuator_limit : float
         Each command is clipped to [-limit, limit] [plant input unit]; ``inf`` for none.
     speed_mps : float
-        Constant forward speed of the kinematics [m/s].
+        Initial forward speed of the kinematics [m/s]; constant unless a speed setpoint is given.
     x0_m, y0_m, yaw0_rad : float
         Initial pose in the ENU map frame.
+    max_accel_mps2 : float
+        Acceleration and braking limit towards ``speed_setpoint_mps`` [m/s^2] (``inf``: a step).
+
+    Attributes
+    ----------
+    speed_setpoint_mps : float or None
+        Forward speed the vehicle drives towards, at most ``max_accel_mps2`` per second
+        (``None``: the speed stays as it is). The heading model (ch.7) is identified at one
+        speed and is used unchanged at every speed: the thesis has no speed dependence.
 
     Notes
     -----
@@ -126,7 +137,10 @@ class HeadingPlant:
 
     def __init__(self, model: PlantModel | None = None, dt_s: float = 0.005,
                  actuator_limit: float = 3.0, speed_mps: float = 1.5,
-                 x0_m: float = 0.0, y0_m: float = 0.0, yaw0_rad: float = 0.0) -> None:
+                 x0_m: float = 0.0, y0_m: float = 0.0, yaw0_rad: float = 0.0,
+                 max_accel_mps2: float = math.inf) -> None:
+        if not max_accel_mps2 > 0.0:
+            raise ValueError(f"max_accel_mps2 must be > 0 (inf for none), got {max_accel_mps2}")
         if not actuator_limit > 0.0:
             raise ValueError(f"actuator_limit must be > 0 (inf for none), got {actuator_limit}")
         if not (np.isfinite(speed_mps) and speed_mps >= 0.0):
@@ -135,6 +149,8 @@ class HeadingPlant:
         self.dt_s = float(dt_s)
         self.actuator_limit = float(actuator_limit)
         self.speed_mps = float(speed_mps)
+        self.max_accel_mps2 = float(max_accel_mps2)
+        self.speed_setpoint_mps: float | None = None
         self._A, self._B, self._C = self.model.state_space()
         self.Ad, self.Bd, self.C = self.model.discretize(self.dt_s)
         self._CA = self._C @ self._A
@@ -150,24 +166,33 @@ class HeadingPlant:
 
     def clip(self, u) -> tuple[np.ndarray, bool]:
         """Clip a 4-vector of commands to the actuator limit; non-finite entries become 0."""
-        u = np.asarray(u, dtype=float).reshape(4)
-        u = np.where(np.isfinite(u), u, 0.0)
-        uc = np.clip(u, -self.actuator_limit, self.actuator_limit)
-        return uc, bool(np.any(uc != u))
+        # control-rate hot path (issue 9): four Python floats instead of five numpy calls
+        lim = self.actuator_limit
+        vals = np.asarray(u, dtype=float).reshape(4).tolist()
+        out, sat = [], False
+        for v in vals:
+            if not math.isfinite(v):
+                v = 0.0
+            if v > lim:
+                v, sat = lim, True
+            elif v < -lim:
+                v, sat = -lim, True
+            out.append(v)
+        return np.array(out), sat
 
     @property
     def heading_deg(self) -> float:
         """Heading change from the initial yaw, the TF output [deg]."""
-        return float(self.C[0] @ self.x)
+        return float(self.C[0].dot(self.x))
 
     @property
     def yaw_rad(self) -> float:
-        return self.yaw0_rad + np.deg2rad(self.heading_deg)
+        return self.yaw0_rad + math.radians(self.heading_deg)
 
     @property
     def yaw_rate_radps(self) -> float:
         """d(yaw)/dt at the current state and held command [rad/s] (C A x + C B u)."""
-        return float(np.deg2rad(self._CA[0] @ self.x + self._CB[0] @ self.u))
+        return math.radians(float(self._CA[0].dot(self.x)) + float(self._CB[0].dot(self.u)))
 
     def step(self, u) -> float:
         """Advance one step with commands ``u`` (R1 R2 L1 L2) held; returns the new yaw [rad]."""
@@ -177,13 +202,18 @@ class HeadingPlant:
         yaw_b = self.yaw_rad
         # Exact arc for a constant yaw rate over the step (chord of the circle).
         dyaw = yaw_b - yaw_a
-        U, h = self.speed_mps, self.dt_s
+        h = self.dt_s
+        U = self.speed_mps
+        if self.speed_setpoint_mps is not None and self.speed_setpoint_mps != U:
+            dv = self.max_accel_mps2 * h
+            self.speed_mps = min(max(self.speed_setpoint_mps, U - dv), U + dv)
+            U = 0.5 * (U + self.speed_mps)  # constant acceleration over the step: mean speed
         if abs(dyaw) < 1e-9:
             ym = 0.5 * (yaw_a + yaw_b)
-            self.pos += U * h * np.array([np.cos(ym), np.sin(ym)])
+            self.pos += (U * h * math.cos(ym), U * h * math.sin(ym))
         else:
             R = U * h / dyaw
-            self.pos += R * np.array([np.sin(yaw_b) - np.sin(yaw_a), np.cos(yaw_a) - np.cos(yaw_b)])
+            self.pos += (R * (math.sin(yaw_b) - math.sin(yaw_a)), R * (math.cos(yaw_a) - math.cos(yaw_b)))
         self.t_s += h
         return yaw_b
 

@@ -1,4 +1,4 @@
-"""The plant's sensor suite: IMU, compass and GNSS emulators stepped with the plant.
+"""The plant's sensor suite: IMU, compass, GNSS and wheel-odometer emulators stepped with the plant.
 
 The emulators run inside the plant's step loop (``plant_node`` and the offline tools of
 ``mwcv_sim.cli`` call :meth:`SensorSuite.step` after every plant step), so the IMU can sample
@@ -10,6 +10,11 @@ never on the wall clock or on DDS timing.
 the plant node turns it into its ROS parameter table (``plant.yaml`` mirrors it, tested).
 Sensor ``k`` samples at plant steps ``j`` with ``j % n_k == 0`` (``j >= 1``), ``n_k = rate_hz /
 sensor_rate_hz``, so sample times are exact multiples of the sensor period in sim time.
+
+The wheel odometer (``vehicle/speed``: forward speed with a scale error and white noise,
+:class:`OdometerEmulator`) is stepped by :meth:`SensorSuite.step_odometer`, beside
+:meth:`SensorSuite.step`, whose outputs (imu, compass, gnss) the offline tools map to their
+topics one to one; :func:`speed_msg` builds its message for the plant node.
 """
 from __future__ import annotations
 
@@ -66,12 +71,16 @@ SENSOR_PARAMS: list[tuple[str, Any, str, str, float | None, float | None]] = [
     ("gnss_cn0_zenith_dbhz", 48.0, "dB-Hz", "C/N0 at zenith (linear in sin(elevation))", 1.0, 70.0),
     ("gnss_cn0_horizon_dbhz", 32.0, "dB-Hz", "C/N0 at the horizon", 1.0, 70.0),
     ("gnss_max_pdop", 50.0, "", "no fix above this PDOP (the 4 highest satellites can give PDOP ~20)", 1.0, 1e6),
+    ("odom_enabled", True, "", "publish vehicle/speed (wheel odometer: forward speed) from the plant speed", None, None),
+    ("odom_rate_hz", 20.0, "Hz", "wheel-speed output rate; a divisor of rate_hz (20 Hz also divides the 20 Hz sysid plant)", 0.1, 10000.0),
+    ("odom_noise_sigma_mps", 0.02, "m/s", "white noise of each speed sample (encoder quantisation, vibration)", 0.0, 10.0),
+    ("odom_scale_error", 0.01, "", "scale error e of the speed: measured = (1 + e) x true (tyre radius; unknown to the fusion)", -0.5, 0.5),
 ]
 
 SENSOR_DEFAULTS: dict[str, Any] = {p[0]: p[1] for p in SENSOR_PARAMS}
 
 # Independent random streams per emulator: default_rng([seed, STREAM]).
-STREAM_IMU, STREAM_COMPASS, STREAM_GNSS = 1, 2, 3
+STREAM_IMU, STREAM_COMPASS, STREAM_GNSS, STREAM_ODOM = 1, 2, 3, 4
 
 
 def sensor_period_steps(name: str, rate_hz: float, plant_rate_hz: float) -> int:
@@ -105,6 +114,56 @@ class CompassSample:
     yaw_rad: float
 
 
+@dataclass
+class SpeedSample:
+    """One wheel-odometer output: forward speed of base_link [m/s] and its noise sigma."""
+
+    t_s: float
+    speed_mps: float
+    sigma_mps: float
+
+
+class OdometerEmulator:
+    """Wheel odometer: ``v_meas = (1 + e) v_x + w`` with ``v_x`` the forward (body x) speed of
+    ``base_link``, a constant scale error ``e`` (effective tyre radius vs the nominal one) and
+    white ``w ~ N(0, sigma^2)``. Signed (negative when reversing; the plant only drives
+    forward). The sigma is published as the message variance."""
+
+    def __init__(self, noise_sigma_mps: float, scale_error: float, rng: np.random.Generator) -> None:
+        if not (math.isfinite(noise_sigma_mps) and noise_sigma_mps >= 0.0):
+            raise ValueError(f"odom_noise_sigma_mps must be >= 0, got {noise_sigma_mps}")
+        if not (math.isfinite(scale_error) and abs(scale_error) <= 0.5):
+            raise ValueError(f"odom_scale_error must be in [-0.5, 0.5], got {scale_error}")
+        self.sigma = float(noise_sigma_mps)
+        self.scale_error = float(scale_error)
+        self.rng = rng
+
+    def sample(self, truth: TruthState) -> SpeedSample:
+        c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
+        v_x = float(truth.vel_map_mps[0] * c + truth.vel_map_mps[1] * s)
+        v = (1.0 + self.scale_error) * v_x + self.sigma * float(self.rng.normal())
+        return SpeedSample(truth.t_s, v, self.sigma)
+
+
+def speed_msg(T, stamp_ns: int, s: SpeedSample):
+    """``vehicle/speed`` (geometry_msgs/TwistWithCovarianceStamped, base_link): linear.x with
+    variance sigma^2 (0 would mean unknown), every other axis not measured (-1), as the
+    importers write it. ``T``: a type resolver (``mwcv_sim.msgs.rclpy_types`` / ``bag_types``)."""
+    from mwcv_msgs_py import contract as C
+
+    t = int(stamp_ns)
+    cov = np.zeros((6, 6))
+    cov[range(6), range(6)] = -1.0
+    cov[0, 0] = max(s.sigma_mps**2, 1e-12)
+    V = T("geometry_msgs/msg/Vector3")
+    tw = T("geometry_msgs/msg/Twist")(linear=V(x=float(s.speed_mps), y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=0.0))
+    hdr = T("std_msgs/msg/Header")(stamp=T("builtin_interfaces/msg/Time")(sec=t // 1_000_000_000,
+                                                                            nanosec=t % 1_000_000_000),
+                                   frame_id=C.VEHICLE_SPEED.frame_id)
+    return T("geometry_msgs/msg/TwistWithCovarianceStamped")(
+        header=hdr, twist=T("geometry_msgs/msg/TwistWithCovariance")(twist=tw, covariance=cov.reshape(36)))
+
+
 class SensorSuite:
     """All enabled emulators, stepped once per plant step.
 
@@ -128,7 +187,7 @@ class SensorSuite:
         seed = int(p["seed"])
         if not 0 <= seed < 2**63:
             raise ValueError(f"seed must be >= 0, got {seed}")
-        self.imu = self.compass = self.gnss = None
+        self.imu = self.compass = self.gnss = self.odometer = None
         if p["imu_enabled"]:
             self.n_imu = sensor_period_steps("imu_rate_hz", p["imu_rate_hz"], self.plant_rate_hz)
             model = ImuErrorModel(p["imu_gyro_noise_density_radps_rthz"], p["imu_gyro_bias_sigma_radps"],
@@ -146,6 +205,10 @@ class SensorSuite:
             alm = Almanac.load(p["gnss_almanac"] or None)
             self.gnss = GnssReceiver(alm, self.start, gnss_config(p),
                                      np.random.default_rng([seed, STREAM_GNSS]))
+        if p["odom_enabled"]:
+            self.n_odom = sensor_period_steps("odom_rate_hz", p["odom_rate_hz"], self.plant_rate_hz)
+            self.odometer = OdometerEmulator(p["odom_noise_sigma_mps"], p["odom_scale_error"],
+                                             np.random.default_rng([seed, STREAM_ODOM]))
 
     def step(self, k: int, truth: TruthState) -> list[tuple[str, Any]]:
         """Outputs due after plant step ``k`` (1-based), in the order imu, compass, gnss."""
@@ -163,6 +226,13 @@ class SensorSuite:
         return out
 
 
+    def step_odometer(self, k: int, truth: TruthState) -> list[SpeedSample]:
+        """Wheel-speed samples due after plant step ``k`` (1-based; empty when disabled)."""
+        if self.odometer is None or k < 1 or k % self.n_odom:
+            return []
+        return [self.odometer.sample(truth)]
+
+
 def truth_from_plant(plant, t_s: float, prev_speed_mps: float | None = None) -> TruthState:
     """TruthState of a :class:`~mwcv_sim.core.plant.HeadingPlant` after a step.
 
@@ -176,4 +246,5 @@ def truth_from_plant(plant, t_s: float, prev_speed_mps: float | None = None) -> 
 
 
 __all__ = ["SENSOR_PARAMS", "SENSOR_DEFAULTS", "SensorSuite", "CompassSample", "ImuSample",
-           "GnssEpochOutput", "truth_from_plant", "sensor_period_steps", "gnss_config"]
+           "GnssEpochOutput", "truth_from_plant", "sensor_period_steps", "gnss_config",
+           "OdometerEmulator", "SpeedSample", "speed_msg"]

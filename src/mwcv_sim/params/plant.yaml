@@ -14,7 +14,11 @@
     rate_hz: 200.0            # plant integration rate (exact ZOH steps) [Hz]
     publish_rate_hz: 100.0    # ground-truth and /clock publish rate, a divisor of rate_hz [Hz]
     actuator_limit: 3.0       # |command| limit per wheel [plant input unit]; assumption, see README
-    speed_mps: 1.5            # constant forward speed used by the kinematics [m/s]
+    speed_mps: 1.5            # initial forward speed; constant unless speed commands are on [m/s]
+    speed_command_enabled: false   # follow the forward speed on cmd_vel (geometry_msgs/TwistStamped linear.x)
+    max_accel_mps2: 0.5       # acceleration / braking limit towards the commanded speed [m/s^2]
+    max_speed_mps: 10.0       # commanded speeds are clipped to [0, this] [m/s]
+    speed_command_timeout_s: 0.5   # a speed command older than this (sim time) brakes to a stop [s]
     initial_x_m: 0.0          # initial position in map (ENU) [m]
     initial_y_m: 0.0
     initial_yaw_rad: 0.0      # initial yaw in map, CCW from east [rad]
@@ -61,3 +65,7 @@
     gnss_cn0_zenith_dbhz: 48.0                      # C/N0 at zenith (linear in sin(elevation)) [dB-Hz]
     gnss_cn0_horizon_dbhz: 32.0                     # C/N0 at the horizon [dB-Hz]
     gnss_max_pdop: 50.0                             # no fix above this PDOP (the 4 highest satellites can give PDOP ~20)
+    odom_enabled: true                              # publish vehicle/speed (wheel odometer: forward speed) from the plant speed
+    odom_rate_hz: 20.0                              # wheel-speed output rate; a divisor of rate_hz (20 Hz also divides the 20 Hz sysid plant) [Hz]
+    odom_noise_sigma_mps: 0.02                      # white noise of each speed sample (encoder quantisation, vibration) [m/s]
+    odom_scale_error: 0.01                          # scale error e of the speed: measured = (1 + e) x true (tyre radius; unknown to the fusion)
