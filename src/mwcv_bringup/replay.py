@@ -18,7 +18,8 @@ from pathlib import Path
 from .graph import Graph, NodeSpec
 from .orchestrator import Orchestrator, pick_domain_id
 
-FUSION_INPUTS = ("/imu/data", "/gps/fix", "/gps/vel", "/compass/heading", "/gnss/raw")
+# every topic the fusion node subscribes (a bag plays those it has)
+FUSION_INPUTS = ("/imu/data", "/gps/fix", "/gps/vel", "/compass/heading", "/gnss/raw", "/vehicle/speed")
 OUTPUT_TOPICS = ["/odometry/filtered", "/gps/filtered", "/localization/status"]
 
 

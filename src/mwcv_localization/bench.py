@@ -7,7 +7,8 @@
 * ``fusion.offline_comma``: ``mwcv fuse`` of the shipped comma2k19 bag with fixes at 1 Hz
   (bag I/O included): real-time factor (wall and CPU) and the horizontal RMS error.
 * ``fusion.outage_constraints``: 10 s and 30 s GNSS outages on that bag with and without the
-  ground-vehicle constraints (NHC, ZUPT): the outage table of the package README.
+  ground-vehicle constraints (NHC, ZUPT) and the wheel odometer: the outage table of the
+  package README.
 """
 from __future__ import annotations
 
@@ -82,14 +83,15 @@ def _outage_constraints(ctx) -> dict:
     """``fusion.outage_constraints``: 10 s and 30 s GNSS outages on the comma2k19 drive (fixes
     at 1 Hz otherwise) with and without the ground-vehicle constraints: RMS over the start
     times of the per-outage maximum horizontal error (the table of the package README,
-    :func:`~mwcv_localization.evaluate.outage_study`). ``--quick``: 3 + 2 outages, two filters.
+    :func:`~mwcv_localization.evaluate.outage_study`). ``--quick``: 3 + 2 outages, three
+    filters (none, NHC + ZUPT, NHC + ZUPT + odometer).
     """
-    from .evaluate import COMMA_OUTAGES_S, outage_configs, outage_study
+    from .evaluate import COMMA_OUTAGES_S, NO_ODOMETER, SHIPPED, outage_configs, outage_study
 
     cfgs = outage_configs()
     outages = COMMA_OUTAGES_S
     if ctx.quick:
-        keep = ("loose, no constraints", "loose + NHC + ZUPT (shipped)")
+        keep = ("loose, no constraints", NO_ODOMETER, SHIPPED)
         cfgs = {k: cfgs[k] for k in keep}
         outages = {10.0: (15.0, 30.0, 45.0), 30.0: (10.0, 25.0)}
     t0 = time.perf_counter()
@@ -99,7 +101,10 @@ def _outage_constraints(ctx) -> dict:
         out[name] = {"with_fixes_horizontal_rms_m": c["with_fixes"]["horizontal_rms_m"],
                      **{f"rms_of_max_{float(k):g}s_m": v for k, v in c["rms_of_max_m"].items()},
                      **{f"ratio_{float(k):g}s": v for k, v in c["ratio_to_first"].items()},
-                     "nhc_updates": c["counters"]["nhc"], "zupt_updates": c["counters"]["zupt"]}
+                     "nhc_updates": c["counters"]["nhc"], "zupt_updates": c["counters"]["zupt"],
+                     "odometer_updates": c["counters"]["odom"],
+                     "odometer_rejected": c["counters"]["odom_rejected"],
+                     "odometer_scale": c.get("odom_scale")}
     return out
 
 

@@ -268,12 +268,26 @@ def score_outputs(outputs, reference, max_gap_s: float = 1.0):
     return t[ok], np.hypot(e[:, 0], e[:, 1]), e[:, 2], along, cross
 
 
+SHIPPED = "loose + NHC + ZUPT + odometer (shipped)"
+NO_ODOMETER = "loose + NHC + ZUPT, no odometer"
+
+
 def outage_configs(params_file: str | Path | None = None) -> dict:
     """The filters compared by :func:`outage_study`, all from the shipped comma2k19 parameters:
-    the loosely coupled filter alone (constraints off), as shipped (NHC + ZUPT), each NHC row
-    with the optimal gain instead of the along-track consider update, the NHC with the IMU
-    mounting and lever arm ignored, and the shipped filter and the optimal lateral update with
-    the IMU yawed by +-0.8 deg (what an uncalibrated mounting yaw costs)."""
+    the loosely coupled filter alone (constraints and odometer off), with NHC + ZUPT but
+    without the odometer (the issue-10 filter), as shipped (NHC + ZUPT + the CAN wheel speed
+    with its scale-factor state), the odometer without NHC/ZUPT, the odometer without the
+    scale state (its sigma as noise, as in the raw modes), the odometer row as a consider
+    update of the vertical channel (``odom_consider_vertical``), the odometer point at the IMU
+    (lever arm ignored), the shipped filter on a wheel speed
+    scaled by 1.03 (an odometer 3 % off, beyond the 2 % prior: the scale state must find it)
+    and yawed by 0.8 deg; then the NHC studies without odometer: each NHC row with the optimal
+    gain instead of the along-track consider update, the NHC with the IMU mounting and lever
+    arm ignored, and the NHC filter and the optimal lateral update with the IMU yawed by
+    +-0.8 deg (what an uncalibrated mounting yaw costs).
+
+    A value is a :class:`FusionParams`, or ``(params, speed_scale)``: every ``/vehicle/speed``
+    sample multiplied by ``speed_scale`` before the fusion sees it."""
     from .core.params import PARAMS_DIR, load_params
 
     f = params_file or PARAMS_DIR / "comma.yaml"
@@ -283,20 +297,45 @@ def outage_configs(params_file: str | Path | None = None) -> dict:
     def yawed(d: float) -> list[float]:
         return [m[0], m[1], m[2] + d]
 
-    return {"loose, no constraints": load_params(f, zupt_enabled=False, nhc_enabled=False),
-            "loose + NHC + ZUPT (shipped)": base,
-            "NHC lateral row with the optimal gain": load_params(
-                f, nhc_lateral_consider_along_track=False),
-            "NHC vertical row with the optimal gain": load_params(
-                f, nhc_vertical_consider_along_track=False),
-            "NHC, mounting and lever arm ignored": load_params(
-                f, imu_mounting_rpy_deg=[0.0, 0.0, 0.0], nhc_point_m=[0.0, 0.0, 0.0]),
+    def nodo(**kw):
+        return load_params(f, odom_enabled=False, **kw)
+
+    return {"loose, no constraints": nodo(zupt_enabled=False, nhc_enabled=False),
+            NO_ODOMETER: nodo(),
+            SHIPPED: base,
+            "loose + odometer, no NHC/ZUPT": load_params(f, zupt_enabled=False,
+                                                         nhc_enabled=False),
+            "odometer without the scale state": load_params(f, odom_scale_state=False),
+            "odometer, vertical channel as consider states": load_params(
+                f, odom_consider_vertical=True),
+            "odometer lever arm ignored": load_params(f, odom_point_m=[0.0, 0.0, 0.0]),
+            "shipped, wheel speed x1.03": (base, 1.03),
             "shipped, mounting yaw +0.8 deg": load_params(f, imu_mounting_rpy_deg=yawed(0.8)),
-            "shipped, mounting yaw -0.8 deg": load_params(f, imu_mounting_rpy_deg=yawed(-0.8)),
-            "optimal lateral gain, yaw +0.8 deg": load_params(
-                f, nhc_lateral_consider_along_track=False, imu_mounting_rpy_deg=yawed(0.8)),
-            "optimal lateral gain, yaw -0.8 deg": load_params(
-                f, nhc_lateral_consider_along_track=False, imu_mounting_rpy_deg=yawed(-0.8))}
+            "no odometer: NHC lateral row with the optimal gain": nodo(
+                nhc_lateral_consider_along_track=False),
+            "no odometer: NHC vertical row with the optimal gain": nodo(
+                nhc_vertical_consider_along_track=False),
+            "no odometer: NHC, mounting and lever arm ignored": nodo(
+                imu_mounting_rpy_deg=[0.0, 0.0, 0.0], nhc_point_m=[0.0, 0.0, 0.0]),
+            "no odometer: mounting yaw +0.8 deg": nodo(imu_mounting_rpy_deg=yawed(0.8)),
+            "no odometer: mounting yaw -0.8 deg": nodo(imu_mounting_rpy_deg=yawed(-0.8)),
+            "no odometer: optimal lateral gain, yaw +0.8 deg": nodo(
+                nhc_lateral_consider_along_track=False, imu_mounting_rpy_deg=yawed(0.8)),
+            "no odometer: optimal lateral gain, yaw -0.8 deg": nodo(
+                nhc_lateral_consider_along_track=False, imu_mounting_rpy_deg=yawed(-0.8))}
+
+
+def _scaled_speed(msgs, scale: float):
+    """The inputs with every ``/vehicle/speed`` linear.x multiplied by ``scale`` (copies)."""
+    import copy
+
+    out = []
+    for topic, t, m in msgs:
+        if topic == C.VEHICLE_SPEED.name:
+            m = copy.deepcopy(m)
+            m.twist.twist.linear.x = m.twist.twist.linear.x * scale
+        out.append((topic, t, m))
+    return out
 
 
 def _rms(x) -> float:
@@ -336,10 +375,14 @@ def outage_study(bag: str | Path, configs: dict, outages_s: dict | None = None,
     jobs = [(None, None)] + [(ln, s0) for ln, starts in outages_s.items() for s0 in starts]
     for name, params in configs.items():
         c: dict = {"outages": {}, "trace": {}}
+        inputs = msgs
+        if isinstance(params, tuple):
+            params, scale = params
+            inputs = _scaled_speed(msgs, scale)
         for ln, s0 in jobs:
             thin = GnssThinning(t0, [] if ln is None else [(s0, ln)], gps_rate_hz)
             fu = LooseFusion(params)
-            outs = [o for o in run_fusion(msgs, fu, thin) if isinstance(o, FusionOutput)]
+            outs = [o for o in run_fusion(inputs, fu, thin) if isinstance(o, FusionOutput)]
             t, eh, ev, e_al, e_cr = score_outputs(outs, ref)
             key = "fixes" if ln is None else f"{ln:g}@{s0:g}"
             c["trace"][key] = ((t - t0) / 1e9, eh)
@@ -356,7 +399,9 @@ def outage_study(bag: str | Path, configs: dict, outages_s: dict | None = None,
                 cn = fu.counters
                 c["counters"] = {k: getattr(cn, k) for k in (
                     "nhc", "nhc_rejected", "zupt", "zupt_rejected", "zaru", "heading_hold",
-                    "standstill_vetoed", "fix_accepted", "fix_rejected")}
+                    "standstill_vetoed", "fix_accepted", "fix_rejected", "odom",
+                    "odom_rejected")}
+                c["odom_scale"] = fu.odom_scale if fu._sf is not None else None
             if progress is not None:
                 progress(name, key)
         c["rms_of_max_m"], c["mean_growth_m"], c["rms_of_max_parts_m"] = {}, {}, {}
@@ -386,7 +431,7 @@ def outage_table(res: dict) -> str:
         head.append(f"{float(ln):g} s outages (x{n[ln]}): RMS of max horizontal [m] (vs first)")
     ln_last = lens[-1]
     head += [f"{float(ln_last):g} s: along / cross-track / vertical [m]", "NHC updates",
-             "ZUPT updates"]
+             "ZUPT updates", "odometer updates (rejected)"]
     rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, c in res["configs"].items():
         cells = [name, f"{c['with_fixes']['horizontal_rms_m']:.2f}"]
@@ -394,7 +439,8 @@ def outage_table(res: dict) -> str:
             cells.append(f"{c['rms_of_max_m'][ln]:.2f} (x{c['ratio_to_first'][ln]:.2f})")
         pt = c["rms_of_max_parts_m"][ln_last]
         cells += [f"{pt['along_track']:.1f} / {pt['cross_track']:.1f} / {pt['vertical']:.1f}",
-                  str(c["counters"]["nhc"]), str(c["counters"]["zupt"])]
+                  str(c["counters"]["nhc"]), str(c["counters"]["zupt"]),
+                  f"{c['counters']['odom']} ({c['counters']['odom_rejected']})"]
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows) + "\n"
 

@@ -4,8 +4,9 @@
 (:mod:`mwcv_msgs_py.contract`): ``/imu/data`` (sensor_msgs/Imu, rad/s and specific force in
 m/s^2 including gravity, covariance[0] = -1 "not provided"), ``/gps/fix`` (NavSatFix,
 ellipsoidal altitude, ENU covariance from the receiver's sigmas when given),
-``/gps/vel`` (TwistWithCovarianceStamped, ENU linear velocity) and the reference trajectory on
-``/reference/fix`` (NavSatFix; never read by the fusion).
+``/gps/vel`` (TwistWithCovarianceStamped, ENU linear velocity), for comma2k19 the wheel speed
+on ``/vehicle/speed`` (TwistWithCovarianceStamped, base_link forward speed) and the reference
+trajectory on ``/reference/fix`` (NavSatFix; never read by the fusion).
 
 Decisions (each also in the bag's ``custom_data``):
 
@@ -37,6 +38,14 @@ Decisions (each also in the bag's ``custom_data``):
   offset (with the bare label the fix lags the reference by ~2 m along track). Speed and
   bearing -> ``/gps/vel`` with horizontal variance 0 (unknown) and vertical -1 (not measured).
 * **comma2k19 reference.** ``global_pose/frame_positions`` (ECEF, 20 Hz) -> geodetic.
+* **comma2k19 wheel speed.** ``processed_log/CAN/speed`` (the mean of the four
+  ``wheel_speed`` values, exactly: the forward speed of the wheels' centre) -> ``/vehicle/speed``
+  (TwistWithCovarianceStamped in base_link, linear.x, variance 0 = unknown, other axes -1),
+  stamped with the same boot -> GPS offset as the IMU (CAN receive time on the device clock;
+  against the GNSS speed the best alignment is within 0.05 s of it, not corrected). Every
+  ``COMMA_SPEED_EVERY``-th sample (83 Hz -> 21 Hz: the fusion uses 10 Hz by default, and the
+  shipped bag stays small). Not calibrated: its scale (0.9 % below the GNSS speed on this
+  drive) is the fusion's to estimate.
 """
 from __future__ import annotations
 
@@ -62,6 +71,7 @@ LEAP_SECONDS_GPS_UTC = 18  # GPS - UTC since 2017-01-01 (both recordings are lat
 REPO_ROOT = Path(__file__).resolve().parents[2]
 WALK_DIR = "rtklibexplorer_walk_0827"
 COMMA_DIR = "comma2k19_example_segment"
+COMMA_SPEED_EVERY = 4  # keep every 4th CAN speed sample (83 -> 21 Hz)
 NAVSAT_SERVICE_GPS, NAVSAT_SERVICE_GLONASS, NAVSAT_SERVICE_GALILEO = 1, 2, 8
 STATUS_FIX, STATUS_SBAS, STATUS_GBAS = 0, 1, 2
 
@@ -322,6 +332,8 @@ def import_comma(data_dir: Path, out: Path, progress=None) -> ImportReport:
     fg = L("global_pose", "frame_gps_times")
     t_ref = GPS_EPOCH_UNIX_S + fg[:, 0] * 604800.0 + fg[:, 1]
     rlat, rlon, rh = earth.ecef_to_geodetic(fp)
+    t_spd = L("processed_log", "CAN", "speed", "t")[::COMMA_SPEED_EVERY] + off
+    spd = L("processed_log", "CAN", "speed", "value").reshape(-1)[::COMMA_SPEED_EVERY]
     notes = {
         "source": f"{seg} (commaai/comma2k19, MIT)",
         "time_scale": "GPS time, ns since 1970-01-01 without leap seconds (UTC + 18 s)",
@@ -333,13 +345,17 @@ def import_comma(data_dir: Path, out: Path, progress=None) -> ImportReport:
                    f"{epoch_off:.4f} s",
         "gps_vel": "speed + bearing, horizontal variance 0 = unknown, vertical -1 = not measured",
         "reference": "global_pose/frame_positions (ECEF) at frame_gps_times",
+        "vehicle_speed": f"CAN/speed (mean of the four wheel speeds), every {COMMA_SPEED_EVERY}th "
+                         "sample, boot time + the IMU's offset, variance 0 = unknown, scale not "
+                         "calibrated",
     }
     with BagWriter(out, custom_data={"mwcv_import": json.dumps(notes)}) as bw:
-        for topic in (C.IMU, C.GPS_FIX, C.GPS_VEL, C.REFERENCE_FIX):
+        for topic in (C.IMU, C.GPS_FIX, C.GPS_VEL, C.REFERENCE_FIX, C.VEHICLE_SPEED):
             bw.add_topic(topic.name, topic.type, topic.qos)
         items = [(int(round(t * _NS)), 0, k) for k, t in enumerate(t_imu)]
         items += [(int(round(t * _NS)), 1, k) for k, t in enumerate(t_fix)]
         items += [(int(round(t * _NS)), 2, k) for k, t in enumerate(t_ref)]
+        items += [(int(round(t * _NS)), 3, k) for k, t in enumerate(t_spd)]
         items.sort()
         svc = NAVSAT_SERVICE_GPS | NAVSAT_SERVICE_GLONASS
         for n, (t_ns, kind, k) in enumerate(items):
@@ -355,6 +371,9 @@ def import_comma(data_dir: Path, out: Path, progress=None) -> ImportReport:
                 v = (speed * math.sin(b), speed * math.cos(b), 0.0)
                 bw.write(C.GPS_VEL.name, t_ns, M.twist_enu_msg(t_ns, C.GPS_VEL.frame_id, v,
                                                                (0.0, 0.0, -1.0)))
+            elif kind == 3:
+                bw.write(C.VEHICLE_SPEED.name, t_ns, M.speed_msg(t_ns, C.VEHICLE_SPEED.frame_id,
+                                                                 spd[k], 0.0))
             else:
                 bw.write(C.REFERENCE_FIX.name, t_ns, M.navsatfix_msg(
                     t_ns, C.REFERENCE_FIX.frame_id, math.degrees(rlat[k]),

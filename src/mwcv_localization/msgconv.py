@@ -48,6 +48,13 @@ def vel_from_msg(msg) -> tuple[int, np.ndarray, np.ndarray]:
     return stamp_ns(msg.header), np.array([lin.x, lin.y, lin.z]), cov
 
 
+def speed_from_msg(msg) -> tuple[int, float, float]:
+    """geometry_msgs/TwistWithCovarianceStamped in base_link (``vehicle/speed``) -> (stamp_ns,
+    forward speed linear.x [m/s], its variance; 0 = unknown). The other axes are not read."""
+    return (stamp_ns(msg.header), float(msg.twist.twist.linear.x),
+            float(msg.twist.covariance[0]))
+
+
 def feed(fusion: LooseFusion, topic: str, msg) -> bool:
     """Push a contract-topic message into the fusion core; False if the topic is not an input."""
     if topic == C.IMU.name:
@@ -60,6 +67,8 @@ def feed(fusion: LooseFusion, topic: str, msg) -> bool:
         fusion.push_velocity(t, v, cov)
     elif topic == C.COMPASS.name:
         fusion.push_heading(stamp_ns(msg.header), float(msg.heading_rad))
+    elif topic == C.VEHICLE_SPEED.name:
+        fusion.push_speed(*speed_from_msg(msg))
     elif topic == C.GNSS_RAW.name and hasattr(fusion, "push_raw_epoch"):  # TightFusion
         from .rawconv import raw_epoch_from_msg
 
@@ -135,6 +144,21 @@ def twist_enu_msg(t_ns: int, frame_id: str, v_enu_mps, var_enu):
     cov[[0, 1, 2], [0, 1, 2]] = var_enu
     cov[[3, 4, 5], [3, 4, 5]] = -1.0
     tw = T["geometry_msgs/msg/Twist"](linear=_vec(v_enu_mps), angular=_vec((0.0, 0.0, 0.0)))
+    return T["geometry_msgs/msg/TwistWithCovarianceStamped"](
+        header=header(t_ns, frame_id),
+        twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=tw, covariance=cov.reshape(36)))
+
+
+def speed_msg(t_ns: int, frame_id: str, speed_mps: float, var: float = 0.0):
+    """geometry_msgs/TwistWithCovarianceStamped of a forward speed (``vehicle/speed``):
+    linear.x [m/s] with variance ``var`` (0 = unknown); every other axis is marked not
+    measured (-1 on its diagonal), as on ``gps/vel``."""
+    T = _t()
+    cov = np.zeros((6, 6))
+    cov[range(6), range(6)] = -1.0
+    cov[0, 0] = var
+    tw = T["geometry_msgs/msg/Twist"](linear=_vec((speed_mps, 0.0, 0.0)),
+                                      angular=_vec((0.0, 0.0, 0.0)))
     return T["geometry_msgs/msg/TwistWithCovarianceStamped"](
         header=header(t_ns, frame_id),
         twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=tw, covariance=cov.reshape(36)))

@@ -1,6 +1,6 @@
 """ROS node: the GPS/INS fusion (thin wrapper over :class:`mwcv_localization.core.fusion.LooseFusion`).
 
-Subscribes ``imu/data``, ``gps/fix``, ``gps/vel`` and ``compass/heading`` (sensor-data QoS) and
+Subscribes ``imu/data``, ``gps/fix``, ``gps/vel``, ``compass/heading`` and ``vehicle/speed`` (sensor-data QoS) and
 pushes every message into the core's time-ordered queue by its *header stamp*; a timer drains
 the queue up to the newest *IMU* stamp seen (minus the core's ``latency_window_s``), so the node
 gives the same result whatever the arrival timing, with wall time, sim time or a replayed bag.
@@ -43,7 +43,9 @@ PARAMS = [Param(**spec.as_dict()) for spec in CORE_PARAMS] + [
     Param("process_period_s", 0.01, "s", "how often the queue is drained and outputs published (node clock)",
           0.001, 1.0, read_only=True),
     Param("imu_stall_s", 1.0, "s", "IMU silent this long (in other inputs' stamp time): process by them", 0.01, 60.0),
-    Param("flush_after_s", 0.5, "s", "no input for this long (wall): process what is queued (end of a bag)", 0.01, 60.0),
+    # 2 s: a loaded 2-core machine stalls every input for 0.5 s now and then (measured in the
+    # mission), and what arrives after a flush with older stamps is dropped; a bag's end waits 2 s
+    Param("flush_after_s", 2.0, "s", "no input for this long (wall): process what is queued (end of a bag)", 0.01, 60.0),
     Param("predict_to_newest_imu", False, "",
           "publish odometry/filtered carried forward to the newest IMU sample (low latency for control loops; "
           "the offline fuse writes the un-predicted output)", read_only=True),
@@ -88,6 +90,9 @@ class FusionNode(Node):
         self.create_subscription(WheelCommands, C.WHEEL_CMD.rel,
                                  lambda m: self.fusion.push_wheel_cmd(M.stamp_ns(m.header), (m.r1, m.r2, m.l1, m.l2)),
                                  profile(C.WHEEL_CMD))
+        # forward speed (wheel odometer), optional: used whenever a source publishes (odom_* params)
+        self.create_subscription(TwistWithCovarianceStamped, C.VEHICLE_SPEED.rel,
+                                 lambda m: self._on(C.VEHICLE_SPEED.name, m), qos_profile_sensor_data)
         self.pub_odom = self.create_publisher(Odometry, C.ODOM_FILTERED.rel, profile(C.ODOM_FILTERED))
         self.pub_fix = self.create_publisher(NavSatFix, C.GPS_FILTERED.rel, profile(C.GPS_FILTERED))
         self.pub_status = self.create_publisher(LocalizationStatus, C.LOC_STATUS.rel, profile(C.LOC_STATUS))
@@ -96,8 +101,8 @@ class FusionNode(Node):
     def _on_imu(self, msg: Imu) -> None:
         self._on(C.IMU.name, msg)
         t = M.stamp_ns(msg.header)
-        if self.predict:
-            w = msg.angular_velocity
+        w = msg.angular_velocity
+        if self.predict and np.all(np.isfinite((w.x, w.y, w.z))):  # the core drops non-finite samples too
             self._gyro.append((t, self.fusion.R_mount @ np.array((w.x, w.y, w.z))))
         if self.newest_imu_ns is None or t > self.newest_imu_ns:
             self.newest_imu_ns = t

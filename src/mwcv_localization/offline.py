@@ -6,7 +6,8 @@ as a node timer would see them. Deterministic: no wall clock enters the results.
 
 Writes ``/odometry/filtered`` (nav_msgs/Odometry, map = ENU at the datum, child base_link),
 ``/gps/filtered`` (NavSatFix of base_link) at ``output_rate_hz`` and ``/localization/status``
-at ``status_rate_hz``. GNSS outages (``--outage START:LEN``, seconds from the bag start) drop
+at ``status_rate_hz``. Inputs: ``/imu/data``, ``/gps/fix``, ``/gps/vel``, ``/compass/heading``
+and the wheel odometer ``/vehicle/speed`` (raw modes: ``/gnss/raw`` instead of the fixes). GNSS outages (``--outage START:LEN``, seconds from the bag start) drop
 ``/gps/fix`` and ``/gps/vel`` inside the windows; ``--gps-rate HZ`` keeps the first fix (and
 velocity) of every 1/HZ interval. The windows, the decimation, the parameters, the counters
 and the timing go into the output bag's ``custom_data`` key ``mwcv_fuse`` (JSON), which
@@ -28,8 +29,9 @@ from .core.fusion import FusionOutput, FusionStatus, LooseFusion
 from .core.params import FusionParams
 from .progress import Progress
 
-INPUT_TOPICS = (C.IMU.name, C.GPS_FIX.name, C.GPS_VEL.name, C.COMPASS.name)
-RAW_INPUT_TOPICS = (C.IMU.name, C.COMPASS.name, C.GNSS_RAW.name)  # modes on /gnss/raw
+INPUT_TOPICS = (C.IMU.name, C.GPS_FIX.name, C.GPS_VEL.name, C.COMPASS.name, C.VEHICLE_SPEED.name)
+RAW_INPUT_TOPICS = (C.IMU.name, C.COMPASS.name, C.GNSS_RAW.name,
+                    C.VEHICLE_SPEED.name)  # modes on /gnss/raw
 
 
 def make_fusion(params: FusionParams) -> LooseFusion:
@@ -211,6 +213,7 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
             "cpu_s": cpu, "realtime_factor_cpu": span / cpu if cpu > 0 else float("inf"),
             "counters": asdict(fusion.counters), "final_mode": fusion.mode.name, "mode": params.mode,
             "raw": fusion.raw_summary() if hasattr(fusion, "raw_summary") else None,
+            "odom_scale": fusion.odom_scale if fusion._sf is not None else None,
             "params": params.as_dict(),
         }
         bw.set_custom_data("mwcv_fuse", json.dumps(summary))
@@ -250,6 +253,11 @@ def fuse_cmd(args) -> int:
         print(f"  fixes accepted {c['fix_accepted']} rejected {c['fix_rejected']}, velocities "
               f"accepted {c['vel_accepted']} rejected {c['vel_rejected']}, final mode "
               f"{s['final_mode']}")
+        if c["odom_speeds"]:
+            sc = s["odom_scale"]
+            print(f"  odometer: {c['odom_speeds']} speeds, {c['odom']} updates, "
+                  f"{c['odom_rejected']} rejected" + (f", scale {100 * sc:+.2f} %" if sc is not None
+                                                     else ""))
         r = s.get("raw")
         if r:
             print(f"  mode {s['mode']}: raw epochs {r['epochs']} (loose {r['loose_epochs']}, tight "

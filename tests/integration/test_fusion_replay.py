@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mwcv_bringup.replay import FUSION_INPUTS
 from mwcv_msgs_py.bag import copy_bag, read_messages
 
 pytestmark = pytest.mark.integration
@@ -47,7 +48,7 @@ def test_replay_through_the_fusion_node_agrees_with_offline_fuse(mwcv_graph, sho
          "parameters": {"latency_window_s": window}, "required": True}]}
     g = mwcv_graph(graph, replay=short_bag, replay_rate=rate,
                    parameters={"player": {"wait_for_subscribers": ["/imu/data"], "topics":
-                                          ["/imu/data", "/gps/fix", "/gps/vel"]}},
+                                          list(FUSION_INPUTS)}},
                    record=["/odometry/filtered", "/localization/status"])
     deadline_s = 20.0 / rate + 30.0
     import time
@@ -56,7 +57,7 @@ def test_replay_through_the_fusion_node_agrees_with_offline_fuse(mwcv_graph, sho
         g.check_required()
         time.sleep(0.2)
     assert not g.alive("player"), "player did not finish the bag"
-    g.sleep(1.0, clock="wall")
+    g.sleep(3.0, clock="wall")  # the node's end-of-input flush after flush_after_s (2 s) idle
     g.stop()
     statuses = [m for *_x, m in read_messages(g.run_dir / "bag", ["/localization/status"])]
     status = statuses[-1] if statuses else None

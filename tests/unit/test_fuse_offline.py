@@ -95,7 +95,9 @@ def test_fuse_is_deterministic_and_cli_reports_json(comma_1hz_outage, tmp_path, 
                  str(PARAMS_DIR / "comma.yaml"), "--gps-rate", "1", "--outage", "20:10",
                  "--json", "--quiet"]) == 0
     s = json.loads(capsys.readouterr().out)
-    assert s["messages_in"] == 6256 + 579 * 2 and s["counters"]["imu"] == 6256
+    assert s["messages_in"] == 6256 + 579 * 2 + 1244 and s["counters"]["imu"] == 6256
+    # the CAN wheel speed (21 Hz) drives the odometer updates at odom_rate_hz (10 Hz)
+    assert s["counters"]["odom_speeds"] == 1244 and 500 < s["counters"]["odom"] < 600
     t0 = bag_info(COMMA, verify=False)["start_ns"]
     in_window = sum(1 for _, _, _, m in read_messages(COMMA, [C.GPS_FIX.name, C.GPS_VEL.name])
                     if 20e9 <= m.header.stamp.sec * 1e9 + m.header.stamp.nanosec - t0 < 30e9)

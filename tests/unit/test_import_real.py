@@ -120,6 +120,16 @@ def test_import_comma_counts_frames_and_time_scale(comma_bag):
     v = _topic(comma_bag, C.GPS_VEL.name)[0][1]
     cov = np.asarray(v.twist.covariance).reshape(6, 6)
     assert cov[0, 0] == 0.0 and cov[2, 2] == -1.0  # horizontal unknown, vertical not measured
+    # CAN wheel speed: every 4th of the ~83 Hz samples, forward speed in base_link
+    assert t[C.VEHICLE_SPEED.name]["count"] == 1244
+    assert t[C.VEHICLE_SPEED.name]["rate_hz"] == pytest.approx(83.2 / I.COMMA_SPEED_EVERY, rel=0.02)
+    spd = _topic(comma_bag, C.VEHICLE_SPEED.name)
+    s0 = spd[0][1]
+    assert s0.header.frame_id == C.FRAME_BASE
+    cov = np.asarray(s0.twist.covariance).reshape(6, 6)
+    assert cov[0, 0] == 0.0 and np.all(np.diag(cov)[1:] == -1.0)  # speed only, sigma unknown
+    v = np.array([m.twist.twist.linear.x for _, m in spd])
+    assert 7.5 < v.min() and v.max() < 20.5  # 8 -> 20 m/s, like the IMU says
 
 
 def test_import_comma_fix_vs_reference_and_the_epoch_offset(comma_bag):

@@ -7,6 +7,7 @@ Usage, robot_localization style (style guide, Applied 2)::
     fusion.push_imu(stamp_ns, omega_imu_radps, accel_imu_mps2)
     fusion.push_fix(stamp_ns, lat_deg, lon_deg, alt_m, cov_enu_m2, status)
     fusion.push_velocity(stamp_ns, v_enu_mps, cov_enu_m2)
+    fusion.push_speed(stamp_ns, forward_speed_mps, variance)  # wheel odometer, optional
     # a timer drains the time-ordered queue and publishes what comes out:
     for item in fusion.process_until(now_ns):
         ...  # FusionOutput at output_rate_hz, FusionStatus at status_rate_hz
@@ -60,6 +61,22 @@ Design decisions (documented here, where they are made):
   through the same error-state update; ``zupt_active`` / ``nhc_active`` in the status say
   which applied last. ``base_link`` is the vehicle frame (``imu_mounting_rpy_deg``); its
   origin is the IMU.
+* **Odometer (forward speed; not in the thesis).** :meth:`LooseFusion.push_speed` queues the
+  forward speed of ``odom_point_m`` (``vehicle/speed``); at most ``odom_rate_hz`` samples per
+  second update the filter (:meth:`LooseFusion._on_odom`, model in
+  :meth:`LooseFusion.odom_measurement`: ``z = (1 + s) [C^T v + omega_eb x l]_x``), gated like
+  the GNSS updates. The scale error ``s`` is a **state** (decision): a tyre's effective radius
+  is known to ~2 % (``odom_scale_std``) and a constant scale error integrates into
+  ``s x distance`` along track, so it must be estimated while GNSS is available, not just added
+  to the noise. In mode ``loose`` it is appended as state 15 on the first odometer update
+  (no speed source: the filter stays the 15-state one); in the raw modes (states 15-16 are the
+  receiver clock, :mod:`.tight`) ``(odom_scale_std v)^2`` is added to the noise instead.
+  Only the forward row depends on the mounting to second order (a mounting error ``e`` scales
+  the speed by ``cos e``). A stale source is harmless: samples are used at their own stamp
+  (older than the filter time: dropped as late), and the standstill detector only trusts a
+  speed younger than ``odom_timeout_s``: at or below ``odom_still_mps`` it replaces the
+  filter-speed guard (after an outage the INS speed may have drifted), above it vetoes a
+  standstill.
 """
 from __future__ import annotations
 
@@ -84,6 +101,7 @@ LOG = logging.getLogger("mwcv_localization.fusion")
 
 _NS = 1_000_000_000
 _KIND_IMU, _KIND_HEADING, _KIND_VEL, _KIND_FIX = 0, 1, 2, 3
+_KIND_ODOM = 5  # forward speed; after tight.py's _KIND_RAW = 4 (IMU first at equal stamps)
 
 
 def _mahalanobis(r: np.ndarray, S: np.ndarray) -> float:
@@ -120,6 +138,13 @@ class GnssVelocity:
     v_enu_mps: np.ndarray  # (3,)
     axes: np.ndarray  # indices of measured axes
     var: np.ndarray  # variances of the measured axes
+
+
+@dataclass
+class OdometerSpeed:
+    stamp_ns: int
+    speed_mps: float  # forward speed of odom_point_m (signed: negative when reversing)
+    var: float  # variance [m^2/s^2], already defaulted/floored
 
 
 @dataclass
@@ -160,6 +185,7 @@ class FusionStatus:
     zupt_active: bool
     nhc_active: bool
     message: str
+    odom_active: bool = False  # an odometer update was accepted within odom_timeout_s
 
 
 @dataclass
@@ -207,12 +233,17 @@ class Counters:
     standstill_vetoed: int = 0  # IMU looked still but speed or wheel commands said moving
     nhc: int = 0
     nhc_rejected: int = 0
+    odom_speeds: int = 0  # forward-speed samples received
+    odom_invalid: int = 0
+    odom: int = 0  # accepted forward-speed updates
+    odom_rejected: int = 0
     nis_fix_sum: float = 0.0
     nis_fix_dof_sum: int = 0
 
     def summary(self) -> str:
         keys = ("imu_duplicate", "imu_invalid", "imu_gap", "late", "fix_no_fix", "fix_invalid",
-                "fix_rejected", "vel_invalid", "vel_rejected", "reanchor", "cov_repair")
+                "fix_rejected", "vel_invalid", "vel_rejected", "reanchor", "cov_repair",
+                "odom_invalid", "odom_rejected")
         parts = [f"{k}={getattr(self, k)}" for k in keys if getattr(self, k)]
         return ", ".join(parts) if parts else "ok"
 
@@ -290,6 +321,14 @@ class LooseFusion:
         self._nhc_active = False
         self._static_buf: list = []  # unused; kept for subclasses written against it
         self.nhc_point_b = np.asarray(p.nhc_point_m, dtype=float)
+        self.odom_point_b = np.asarray(p.odom_point_m, dtype=float)
+        self.odom_scale = 0.0  # estimate of the odometer scale error s (measured = (1+s) true)
+        self._sf: int | None = None  # index of the scale-factor state (None: not in the filter)
+        self._next_odom_ns: int | None = None
+        self._odom_w_sum = np.zeros(3)  # raw gyro sum / count since the last odometer update
+        self._odom_n = 0
+        self._odom_last: tuple[int, float] | None = None  # (stamp, speed) last processed
+        self._odom_ok_ns: int | None = None  # stamp of the last accepted odometer update
         self._nhc_w_sum = np.zeros(3)  # raw gyro sum / count since the last NHC update
         self._nhc_n = 0
         self._still_win: deque = deque()  # (t_ns, w_b, f_b) of the last zupt_window_s
@@ -407,6 +446,33 @@ class LooseFusion:
         if len(self._cmds) > 256:
             del self._cmds[:128]
 
+    def push_speed(self, stamp_ns: int, speed_mps: float, var_mps2: float = 0.0) -> None:
+        """Queue a forward speed [m/s] of ``odom_point_m`` along the ``base_link`` x axis
+        (``vehicle/speed``, a wheel odometer: signed, negative when reversing).
+
+        ``var_mps2``: its variance; 0 = unknown -> ``odom_std_mps``, and floored at it.
+        Invalid samples (NaN, negative variance) are dropped and counted. Samples are
+        processed in stamp order with the IMU and GNSS, at most ``odom_rate_hz`` of them per
+        second (:meth:`_on_odom`); without any the filter is the 15-state one.
+        """
+        self.counters.odom_speeds += 1
+        if not self.p.odom_enabled:
+            return
+        v, var = float(speed_mps), float(var_mps2)
+        if not (math.isfinite(v) and math.isfinite(var) and var >= 0.0):
+            self._warn("odom_invalid", f"forward speed {v} (variance {var}) dropped")
+            return
+        self._push(int(stamp_ns), _KIND_ODOM,
+                   OdometerSpeed(int(stamp_ns), v, max(var, self.p.odom_std_mps**2)))
+
+    def _odom_motion(self, stamp: int) -> bool | None:
+        """The odometer at ``stamp`` says moving (True, above ``odom_still_mps``) / stopped
+        (False); None without a sample younger than ``odom_timeout_s`` (stale or absent)."""
+        o = self._odom_last
+        if o is None or stamp - o[0] > self.p.odom_timeout_s * _NS or o[0] > stamp:
+            return None
+        return abs(o[1]) > self.p.odom_still_mps
+
     def _commanded_motion(self, stamp: int) -> bool | None:
         """The latest wheel command at ``stamp`` says moving (True) / zero (False); None when
         there is none younger than ``zupt_cmd_timeout_s``."""
@@ -471,6 +537,8 @@ class LooseFusion:
                 self._on_vel(payload)
             elif kind == _KIND_HEADING:
                 self._on_heading(stamp, *payload)
+            elif kind == _KIND_ODOM:
+                self._on_odom(payload)
             else:  # kinds > _KIND_FIX belong to subclasses (tight.py: raw GNSS epochs)
                 self._on_extra(kind, stamp, payload)
         if self._horizon_ns is None or limit > self._horizon_ns:
@@ -503,6 +571,7 @@ class LooseFusion:
         """
         self.nav = nav.copy()
         self.kf = ErrorStateKF(P0)
+        self._sf = None  # a new 15-state filter: the scale state is appended again when used
         self._t_ns = int(stamp_ns)
         if self.datum is None:
             self._set_datum(nav.lat_rad, nav.lon_rad, nav.h_m)
@@ -559,6 +628,12 @@ class LooseFusion:
         F = error_dynamics(self.nav, self._fn_acc / T, self._C_acc / T, self.p.accel_bias_tau_s,
                            self.p.gyro_bias_tau_s)
         Phi, Qd = discretize(F, self.Qc, T)
+        if self._sf is not None:  # the odometer scale factor: a random walk
+            n, m = self.kf.n, Phi.shape[0]
+            Phi_n, Qd_n = np.eye(n), np.zeros((n, n))
+            Phi_n[:m, :m], Qd_n[:m, :m] = Phi, Qd
+            Qd_n[self._sf, self._sf] = self.p.odom_scale_rw**2 * T
+            Phi, Qd = Phi_n, Qd_n
         self.kf.predict(Phi, Qd)
         # Gauss-Markov mean decay of the bias estimates over T (consistent with F_baba, F_bgbg)
         nav = self.nav
@@ -705,6 +780,8 @@ class LooseFusion:
 
     def _inject(self, dx: np.ndarray) -> None:
         self.nav.inject(dx)
+        if self._sf is not None:
+            self.odom_scale += float(dx[self._sf])
         G = np.eye(self.kf.n)
         G[ATT, ATT] += 0.5 * skew(dx[ATT])
         self.kf.reset_jacobian(G)
@@ -745,6 +822,8 @@ class LooseFusion:
         if p.nhc_enabled:
             self._nhc_w_sum += w_b
             self._nhc_n += 1
+        self._odom_w_sum += w_b  # mean rate for the odometer's omega x l (like the NHC's)
+        self._odom_n += 1
         if not p.nhc_enabled or self._zupt_active:  # at a standstill the ZUPT says more
             self._nhc_active = False
         elif self._next_nhc_ns is None or stamp >= self._next_nhc_ns:
@@ -766,6 +845,89 @@ class LooseFusion:
                         self.consider_update(y[1:], H[1:], R, self._gate(1))
                     else:
                         self.update(y[1:], H[1:], R, self._gate(1))
+
+    # ------------------------------------------------------------------ odometer
+    def _on_odom(self, m: OdometerSpeed) -> None:
+        """Forward-speed update (module docstring, 'Odometer').
+
+        Decimated to ``odom_rate_hz`` on a fixed time grid (the first sample of each period;
+        the white-noise sigma of one sample stays honest, averaging would shift its time).
+        Applied at the sample's stamp, gated at ``gate_probability`` (1 dof); a rejected sample
+        changes nothing. In mode loose the scale-factor state is appended on the first update.
+        """
+        p = self.p
+        if self.nav is not None and m.stamp_ns < self._t_ns:
+            self._warn("late", "forward speed older than the filter time dropped")
+            return
+        self._odom_last = (m.stamp_ns, m.speed_mps)
+        if self.nav is None:
+            return
+        period = int(round(_NS / p.odom_rate_hz))
+        if self._next_odom_ns is not None and m.stamp_ns < self._next_odom_ns:
+            return
+        self._next_odom_ns = (m.stamp_ns // period + 1) * period
+        self._advance_to(m.stamp_ns)
+        if self._sf is None and p.odom_scale_state and p.mode == "loose":
+            self._add_scale_state()
+        w_mean = self._odom_w_sum / self._odom_n if self._odom_n else None
+        self._odom_w_sum, self._odom_n = np.zeros(3), 0
+        y, H, v_fwd = self.odom_measurement(m.speed_mps, w_mean)
+        R = m.var
+        if self._sf is None:  # the scale error as noise (raw modes, or odom_scale_state off)
+            R += (p.odom_scale_std * v_fwd) ** 2
+        if p.odom_consider_vertical:
+            res = self.consider_update(y, H, np.array([[R]]), self._gate(1), channel="vertical")
+        else:
+            res = self.update(y, H, np.array([[R]]), self._gate(1))
+        c = self.counters
+        if res.accepted:
+            c.odom += 1
+            self._odom_ok_ns = m.stamp_ns
+        else:
+            c.odom_rejected += 1
+            self._warn("odom_rejected", f"forward speed {m.speed_mps:.2f} m/s rejected by the gate "
+                       f"(NIS {res.nis:.1f})", count=False)
+
+    def _add_scale_state(self) -> None:
+        """Append the odometer scale factor (prior ``odom_scale_std``, uncorrelated)."""
+        n = self.kf.n
+        P = np.zeros((n + 1, n + 1))
+        P[:n, :n] = self.kf.P
+        P[n, n] = max(self.p.odom_scale_std, 1e-6) ** 2
+        self.kf = ErrorStateKF(P)
+        self._sf = n
+        self.odom_scale = 0.0
+
+    def odom_measurement(self, speed_mps: float, omega_b_radps=None
+                         ) -> tuple[np.ndarray, np.ndarray, float]:
+        """Innovation, design matrix and predicted true forward speed of the odometer.
+
+        The odometer measures the forward speed of ``l = odom_point_m`` (like the NHC rows,
+        :meth:`nhc_measurement`), with a scale error ``s``:
+
+            z = (1 + s) [C_b^n^T v^n + omega_eb^b x l]_x + noise
+
+        ``omega_eb^b = omega_meas - b_g - C^T omega_ie^n`` (``omega_b_radps``: the raw mean rate
+        since the last odometer update, as the NHC's; default the last IMU sample).
+        With ``C_true = exp([phi x]) C``, ``v_true = v + dv``, ``b_g,true = b_g + dbg`` and
+        ``s_true = s + ds`` the prediction changes by ``(1 + s) [C^T dv + C^T [v x] phi +
+        [l x] dbg]_x + v_x ds``: the rows of ``H`` (the last on the scale-factor state when
+        it is in the filter); ``y = z - (1 + s) v_x``. Returns ``v_x`` as the third item.
+        """
+        nav = self.nav
+        CT = nav.C_bn.T
+        w = self._w_last if omega_b_radps is None else np.asarray(omega_b_radps, dtype=float)
+        w_eb = w - nav.b_g_radps - CT @ earth.earth_rate_enu(nav.lat_rad)
+        l = self.odom_point_b
+        v_x = float((CT @ nav.v_enu_mps)[0] + np.cross(w_eb, l)[0])
+        k = 1.0 + self.odom_scale
+        H = np.zeros((1, self.kf.n))
+        H[0, VEL] = k * CT[0]
+        H[0, ATT] = k * (CT @ skew(nav.v_enu_mps))[0]
+        H[0, BG] = k * skew(l)[0]
+        if self._sf is not None:
+            H[0, self._sf] = v_x
+        return np.array([float(speed_mps) - k * v_x]), H, v_x
 
     def nhc_measurement(self, omega_b_radps=None) -> tuple[np.ndarray, np.ndarray]:
         """Innovation and design matrix of the non-holonomic constraint: rows lateral (y) and,
@@ -795,7 +957,7 @@ class LooseFusion:
         H[:, BG] = skew(l)[rows]
         return -v_l[rows], H
 
-    def consider_update(self, y, H, R, gate: float = math.inf):
+    def consider_update(self, y, H, R, gate: float = math.inf, channel: str = "along_track"):
         """Update that leaves the along-track channel alone (Schmidt "consider" states); used
         for the vertical NHC row (``nhc_vertical_consider_along_track``).
 
@@ -811,6 +973,10 @@ class LooseFusion:
         rows) and keeps the covariance exact for that gain with the Joseph form
         ``P = (I - K H) P (I - K H)^T + K R K^T``; the vertical row then corrects the vertical
         velocity (and altitude), not the pitch.
+
+        ``channel="vertical"`` (the odometer row with ``odom_consider_vertical``) leaves the
+        vertical channel alone instead: up position and velocity, pitch, the y gyro bias and
+        the z accelerometer bias.
         """
         kf = self.kf
         self._propagate_cov()
@@ -821,13 +987,19 @@ class LooseFusion:
         P = kf.P
         K = P @ H.T @ np.linalg.inv(S)
         C = self.nav.C_bn
-        Px = np.eye(3) - np.outer(C[:, 0], C[:, 0])
         Py = np.eye(3) - np.outer(C[:, 1], C[:, 1])
-        K[POS] = Px @ K[POS]
-        K[VEL] = Px @ K[VEL]
         K[ATT] = Py @ K[ATT]
-        K[BA.start] = 0.0
         K[BG.start + 1] = 0.0
+        if channel == "vertical":
+            K[POS.start + 2] = K[VEL.start + 2] = 0.0  # ENU up
+            K[BA.start + 2] = 0.0
+        else:
+            Px = np.eye(3) - np.outer(C[:, 0], C[:, 0])
+            K[POS] = Px @ K[POS]
+            K[VEL] = Px @ K[VEL]
+            K[BA.start] = 0.0
+            if self._sf is not None:  # the odometer scale is along-track too
+                K[self._sf] = 0.0
         A = np.eye(kf.n) - K @ H
         kf.P = A @ P @ A.T + K @ R @ K.T
         dx = K @ y
@@ -896,8 +1068,9 @@ class LooseFusion:
                                       np.array([x[2] for x in win]))
             self.last_standstill = st
             still = st.imu_still
-            if still and (math.hypot(nav.v_enu_mps[0], nav.v_enu_mps[1]) > p.zupt_max_speed_mps
-                          or self._commanded_motion(stamp)):
+            odo = self._odom_motion(stamp)  # a fresh odometer speed replaces the speed guard
+            fast = math.hypot(nav.v_enu_mps[0], nav.v_enu_mps[1]) > p.zupt_max_speed_mps
+            if still and ((fast if odo is None else odo) or self._commanded_motion(stamp)):
                 self.counters.standstill_vetoed += 1
                 still = False
         if still:  # zero velocity (at rest every point of the body has v = 0: no lever arm)
@@ -1156,6 +1329,7 @@ class LooseFusion:
             self._set_datum(math.radians(fix.lat_deg), math.radians(fix.lon_deg), fix.alt_m)
         self.nav = nav
         self.kf = ErrorStateKF(P0)
+        self._sf = None
         self._t_ns = max(stamp, self._last_imu_ns or stamp)
         self.mode = Mode.LOOSE
         self._last_gnss_ns = stamp
@@ -1241,6 +1415,12 @@ class LooseFusion:
         if self._last_gnss_ns is not None and self._t_ns is not None:
             since = max(0.0, (self._t_ns - self._last_gnss_ns) / _NS)
         msg = c.summary()
+        odom_active = self._odom_ok_ns is not None and self._t_ns is not None and \
+            self._t_ns - self._odom_ok_ns <= self.p.odom_timeout_s * _NS
+        if c.odom or c.odom_rejected:
+            msg += (f"; odometer {c.odom} updates ({c.odom_rejected} rejected), scale "
+                    f"{100.0 * self.odom_scale:+.2f} %" if self._sf is not None else
+                    f"; odometer {c.odom} updates ({c.odom_rejected} rejected)")
         if self.mode == Mode.INITIALIZING:
             st = self._init
             msg = ("waiting for IMU levelling" if not st.levelled else
@@ -1253,7 +1433,7 @@ class LooseFusion:
             updates_accepted=c.fix_accepted + c.vel_accepted,
             updates_rejected=c.fix_rejected + c.vel_rejected, horizontal_std_m=hstd,
             yaw_std_rad=ystd, covariance_ok=cov_ok, zupt_active=self._zupt_active,
-            nhc_active=self._nhc_active, message=msg)
+            nhc_active=self._nhc_active, message=msg, odom_active=odom_active)
 
     # ------------------------------------------------------------------ warnings
     def _warn(self, key: str, msg: str, count: bool = True) -> None:

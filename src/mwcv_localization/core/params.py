@@ -153,6 +153,37 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("nhc_point_m", [0.0, 0.0, 0.0], "m",
               "point without lateral/vertical velocity (rear-axle centre on the ground) in "
               "base_link, from the IMU (the filter's origin)", read_only=True),
+    # --- forward speed (wheel odometer, /vehicle/speed); used whenever a source publishes
+    ParamSpec("odom_enabled", True, "",
+              "forward-speed updates from vehicle/speed (nothing happens without a publisher)"),
+    ParamSpec("odom_std_mps", 0.05, "m/s",
+              "sigma of one speed sample: used when its variance is 0 (unknown), and a floor on "
+              "a given variance", 1e-4, 100.0),
+    ParamSpec("odom_rate_hz", 10.0, "Hz",
+              "at most this many speed updates per second (the first sample of each period)",
+              0.1, 1000.0),
+    ParamSpec("odom_point_m", [0.0, 0.0, 0.0], "m",
+              "point whose forward speed the odometer measures (e.g. the centre of the wheels "
+              "it averages) in base_link, from the IMU", read_only=True),
+    ParamSpec("odom_scale_state", True, "",
+              "estimate the odometer scale factor as a 16th state (mode loose; the raw modes, "
+              "whose states 15-16 are the clock, add odom_scale_std x speed to the noise)"),
+    ParamSpec("odom_scale_std", 0.02, "",
+              "odometer scale-factor error sigma (measured = (1 + s) x true): the state's "
+              "prior, or the noise term without the state (tyre radius: wear, pressure, load)",
+              0.0, 0.5),
+    ParamSpec("odom_scale_rw", 2.0e-5, "1/sqrt(s)",
+              "random walk of the scale-factor state (tyre warm-up, pressure)", 0.0, 0.1),
+    ParamSpec("odom_consider_vertical", False, "",
+              "the odometer row leaves up position/velocity, pitch, y gyro and z accelerometer "
+              "bias uncorrected (consider states: a suspension-pitched body's speed says little "
+              "about its climb)"),
+    ParamSpec("odom_timeout_s", 0.5, "s",
+              "a speed older than this is stale: no standstill evidence, odom_active false",
+              0.01, 60.0),
+    ParamSpec("odom_still_mps", 0.05, "m/s",
+              "standstill detector: a fresh speed at or below this lifts the filter-speed veto, "
+              "above it vetoes a standstill", 0.0, 10.0),
     # --- raw GNSS (issue 6): GPS KF (Sec. 6.3.1), tightly coupled mode, switching (Sec. 6.2)
     ParamSpec("mode", "loose", "",
               "GNSS coupling: loose (gps/fix + gps/vel), loose_raw (the 8-state GPS KF on "

@@ -34,24 +34,68 @@ def extrapolate(out: FusionOutput, imu: Sequence[tuple[int, np.ndarray]], w_offs
     (bias + Earth and transport rate). Samples at or before ``out.stamp_ns`` are ignored; at
     most ``max_horizon_s`` is extrapolated. Returns a new output stamped at the last sample used.
     """
-    C_bm = quat_to_dcm(out.orientation_map_xyzw)
-    v_b = np.asarray(out.velocity_body_mps, dtype=float)
-    pos = np.asarray(out.position_map_m, dtype=float).copy()
-    t_prev = out.stamp_ns
-    w_last = np.asarray(out.angular_velocity_body_radps, dtype=float)
-    limit = out.stamp_ns + int(max_horizon_s * 1e9)
-    for t_ns, w_raw in imu:
-        if t_ns <= t_prev:
+    t0 = out.stamp_ns
+    limit = t0 + int(max_horizon_s * 1e9)
+    ts, ws = [], []
+    for t_ns, w_raw in imu:  # the samples used: after the output, within the horizon, in order
+        if t_ns <= (ts[-1] if ts else t0):
             continue
         if t_ns > limit:
             break
-        dt = (t_ns - t_prev) * 1e-9
-        w = np.asarray(w_raw, dtype=float) - w_offset_body
-        v_m0 = C_bm @ v_b
-        C_bm = C_bm @ exp_so3(w * dt)
-        pos += 0.5 * (v_m0 + C_bm @ v_b) * dt
-        t_prev, w_last = t_ns, w
-    if t_prev == out.stamp_ns:
+        ts.append(t_ns)
+        ws.append(w_raw)
+    if not ts:
         return out
-    return dataclasses.replace(out, stamp_ns=t_prev, position_map_m=pos, orientation_map_xyzw=dcm_to_quat(C_bm),
-                               velocity_map_mps=C_bm @ v_b, angular_velocity_body_radps=w_last)
+    if len(ts) <= 2:  # too few for the batch to pay for its fixed cost: the plain recursion
+        C_bm = quat_to_dcm(out.orientation_map_xyzw)
+        v_b = np.asarray(out.velocity_body_mps, dtype=float)
+        pos = np.asarray(out.position_map_m, dtype=float).copy()
+        t_prev, off = t0, np.asarray(w_offset_body, dtype=float)
+        for t_ns, w_raw in zip(ts, ws):
+            dt = (t_ns - t_prev) * 1e-9
+            w = np.asarray(w_raw, dtype=float) - off
+            v_m0 = C_bm @ v_b
+            C_bm = C_bm @ exp_so3(w * dt)
+            pos += 0.5 * (v_m0 + C_bm @ v_b) * dt
+            t_prev = t_ns
+        return dataclasses.replace(out, stamp_ns=t_prev, position_map_m=pos, orientation_map_xyzw=dcm_to_quat(C_bm),
+                                   velocity_map_mps=C_bm @ v_b, angular_velocity_body_radps=w)
+    # issue 9: vectorised over the samples (was a Python loop of 5 numpy calls a sample): the
+    # increments' Rodrigues closed form for all samples at once, then only the 3x3 chain of
+    # products is sequential; positions by the trapezoid over the stacked map velocities.
+    dt = np.diff(np.array([t0, *ts], dtype=np.int64)) * 1e-9
+    W = np.asarray(ws, dtype=float).reshape(len(ts), 3) - np.asarray(w_offset_body, dtype=float)
+    E = _exp_so3_batch(W * dt[:, None])
+    C = np.empty((len(ts) + 1, 3, 3))
+    C[0] = quat_to_dcm(out.orientation_map_xyzw)
+    for k in range(len(ts)):
+        C[k + 1] = C[k] @ E[k]
+    v_b = np.asarray(out.velocity_body_mps, dtype=float)
+    V = C @ v_b  # (n+1, 3) map velocities
+    pos = np.asarray(out.position_map_m, dtype=float) + (0.5 * (V[:-1] + V[1:]) * dt[:, None]).sum(axis=0)
+    C_bm = C[-1]
+    return dataclasses.replace(out, stamp_ns=ts[-1], position_map_m=pos, orientation_map_xyzw=dcm_to_quat(C_bm),
+                               velocity_map_mps=V[-1], angular_velocity_body_radps=W[-1])
+
+
+_K_OF_THETA = np.zeros((3, 9))  # vec(skew(theta)) = theta @ _K_OF_THETA (row-major 3x3)
+_K_OF_THETA[0, 5], _K_OF_THETA[0, 7] = -1.0, 1.0
+_K_OF_THETA[1, 2], _K_OF_THETA[1, 6] = 1.0, -1.0
+_K_OF_THETA[2, 1], _K_OF_THETA[2, 3] = -1.0, 1.0
+
+
+def _exp_so3_batch(theta: np.ndarray) -> np.ndarray:
+    """:func:`~.rotation.exp_so3` of every row of ``theta`` (n, 3) at once: (n, 3, 3),
+    ``I + s K + c K^2`` with the same coefficients (series below 1e-8 rad)."""
+    a2 = np.einsum("ij,ij->i", theta, theta)
+    if np.all(a2 >= 1e-16):
+        a = np.sqrt(a2)
+        s = np.sin(a) / a
+        c = (1.0 - np.cos(a)) / a2
+    else:
+        small = a2 < 1e-16
+        a = np.sqrt(np.where(small, 1.0, a2))
+        s = np.where(small, 1.0, np.sin(a) / a)
+        c = np.where(small, 0.5, (1.0 - np.cos(a)) / np.where(small, 1.0, a2))
+    K = (theta @ _K_OF_THETA).reshape(-1, 3, 3)
+    return np.eye(3) + s[:, None, None] * K + c[:, None, None] * (K @ K)

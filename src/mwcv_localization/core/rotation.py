@@ -25,21 +25,24 @@ def exp_so3(theta) -> np.ndarray:
     >>> np.allclose(R @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
     True
     """
-    t0, t1, t2 = float(theta[0]), float(theta[1]), float(theta[2])
+    # IMU-rate hot path: floats via tolist() (indexing an ndarray makes numpy scalars), one
+    # flat tuple into one array (issue 9: 4.0 -> 3.3 us a call on the 2-core machine)
+    t0, t1, t2 = theta.ravel().tolist() if isinstance(theta, np.ndarray) else (float(theta[0]), float(theta[1]),
+                                                                        float(theta[2]))
     a2 = t0 * t0 + t1 * t1 + t2 * t2
     if a2 < 1e-16:
-        # second-order series; exact to double precision for |theta| < 1e-8 rad
-        K = np.array([[0.0, -t2, t1], [t2, 0.0, -t0], [-t1, t0, 0.0]])
-        return np.eye(3) + K + 0.5 * (K @ K)
-    a = math.sqrt(a2)
-    s = math.sin(a) / a
-    c = (1.0 - math.cos(a)) / a2
+        # second-order series I + K + K^2 / 2; exact to double precision for |theta| < 1e-8 rad
+        s, c = 1.0, 0.5
+    else:
+        a = math.sqrt(a2)
+        s = math.sin(a) / a
+        c = (1.0 - math.cos(a)) / a2
     # I + s K + c K^2 written out (K^2 = theta theta^T - a^2 I)
-    return np.array([
-        [1.0 - c * (t1 * t1 + t2 * t2), c * t0 * t1 - s * t2, c * t0 * t2 + s * t1],
-        [c * t0 * t1 + s * t2, 1.0 - c * (t0 * t0 + t2 * t2), c * t1 * t2 - s * t0],
-        [c * t0 * t2 - s * t1, c * t1 * t2 + s * t0, 1.0 - c * (t0 * t0 + t1 * t1)],
-    ])
+    c01, c02, c12 = c * t0 * t1, c * t0 * t2, c * t1 * t2
+    s0, s1, s2 = s * t0, s * t1, s * t2
+    return np.array((1.0 - c * (t1 * t1 + t2 * t2), c01 - s2, c02 + s1,
+                     c01 + s2, 1.0 - c * (t0 * t0 + t2 * t2), c12 - s0,
+                     c02 - s1, c12 + s0, 1.0 - c * (t0 * t0 + t1 * t1))).reshape(3, 3)
 
 
 def log_so3(R) -> np.ndarray:

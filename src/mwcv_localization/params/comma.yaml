@@ -38,3 +38,13 @@ fusion:
     # consider update it stays at 20-22 m. Simulated turning drives with a known mounting are
     # the opposite case (the optimal update is far better): default false.
     nhc_lateral_consider_along_track: true
+    # --- wheel odometer (/vehicle/speed: CAN `speed`, the mean of the four wheel speeds)
+    # The mean of the four wheel speeds is the forward speed of the wheels' centre: on the centre
+    # line between the axles (1.33 m ahead of the rear axle) at hub height (~0.35 m above the
+    # road for 17-18" wheels, i.e. 1.0 m below the device). Only y and z enter the forward speed
+    # (through yaw and pitch rate); z is uncertain (+-0.35 m: the body pitches on its suspension
+    # about a point between hub and road). With z = 0 instead the 1 Hz horizontal RMS is
+    # 0.55 m instead of 0.59 m (not chosen for that: `evaluate` row "odometer lever arm ignored").
+    odom_point_m: [0.13, 0.0, -1.0]          # [m]
+    # The CAN speed's sigma is not given (variance 0): the default odom_std_mps (0.05 m/s) is
+    # kept; its scale is estimated (odom_scale_state, prior 2 %): the tyre radius is not known.

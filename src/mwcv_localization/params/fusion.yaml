@@ -62,6 +62,17 @@ fusion:
     nhc_rate_hz: 10.0                       # rate of the non-holonomic updates [Hz] (range [0.1, 1000.0]), default 10.0
     nhc_min_speed_mps: 1.0                  # apply the constraint only above this speed [m/s] (range [0.0, 100.0]), default 1.0
     nhc_point_m: [0.0, 0.0, 0.0]            # point without lateral/vertical velocity (rear-axle centre on the ground) in base_link, from the IMU (the filter's origin) [m], default [0.0, 0.0, 0.0]
+    # --- forward speed (wheel odometer on vehicle/speed; only when a source publishes)
+    odom_enabled: true                      # forward-speed updates from vehicle/speed (nothing happens without a publisher), default true
+    odom_std_mps: 0.05                      # sigma of one speed sample: used when its variance is 0 (unknown), and a floor on a given variance [m/s] (range [0.0001, 100.0]), default 0.05
+    odom_rate_hz: 10.0                      # at most this many speed updates per second (the first sample of each period) [Hz] (range [0.1, 1000.0]), default 10.0
+    odom_point_m: [0.0, 0.0, 0.0]           # point whose forward speed the odometer measures (e.g. the centre of the wheels it averages) in base_link, from the IMU [m], default [0.0, 0.0, 0.0]
+    odom_scale_state: true                  # estimate the odometer scale factor as a 16th state (mode loose; the raw modes, whose states 15-16 are the clock, add odom_scale_std x speed to the noise), default true
+    odom_scale_std: 0.02                    # odometer scale-factor error sigma (measured = (1 + s) x true): the state's prior, or the noise term without the state (tyre radius: wear, pressure, load) (range [0.0, 0.5]), default 0.02
+    odom_scale_rw: 2.0e-05                  # random walk of the scale-factor state (tyre warm-up, pressure) [1/sqrt(s)] (range [0.0, 0.1]), default 2.0e-05
+    odom_consider_vertical: false           # the odometer row leaves up position/velocity, pitch, y gyro and z accelerometer bias uncorrected (consider states: a suspension-pitched body's speed says little about its climb), default false
+    odom_timeout_s: 0.5                     # a speed older than this is stale: no standstill evidence, odom_active false [s] (range [0.01, 60.0]), default 0.5
+    odom_still_mps: 0.05                    # standstill detector: a fresh speed at or below this lifts the filter-speed veto, above it vetoes a standstill [m/s] (range [0.0, 10.0]), default 0.05
     # --- raw GNSS (issue 6): GPS KF (Sec. 6.3.1), tightly coupled mode, switching (Sec. 6.2)
     mode: loose                             # GNSS coupling: loose (gps/fix + gps/vel), loose_raw (the 8-state GPS KF on gnss/raw, fused loosely), tight (per-satellite pseudorange/rate updates), switching (loose_raw with enough credible satellites, else tight), default loose
     raw_elevation_mask_deg: 10.0            # satellites below this elevation (from the current estimate) are not used [deg] (range [-5.0, 60.0]), default 10.0
