@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-PLUGIN_MODULES = ("mwcv_bringup.replay", "mwcv_heading_ctrl.cli", "mwcv_sim.cli", "mwcv_localization.cli", "mwcv_planner.cli")
+PLUGIN_MODULES = ("mwcv_bringup.replay", "mwcv_bringup.hosts", "mwcv_heading_ctrl.cli", "mwcv_sim.cli", "mwcv_localization.cli", "mwcv_planner.cli")
 
 
 def _up(ns: argparse.Namespace) -> int:
@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
 
     p = sub.add_parser("up", help="start a node graph against the simulated plant")
-    p.add_argument("config", nargs="?", default="default",
+    p.add_argument("config", nargs="?", default="mission",
                    help="graph YAML file, or the name of a shipped graph (default: %(default)s)")
     p.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or 0)")
     p.add_argument("--isolated", action="store_true", help="pick a private ROS domain for this run")
@@ -74,6 +74,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run-dir", default=None, help="exact run folder (must not exist)")
     p.add_argument("--no-record", action="store_true", help="do not record a bag")
     p.add_argument("--quiet", action="store_true", help="do not echo node output on the console")
+    p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override one node parameter of the graph (VALUE in YAML: 1.5, true, [1, 2]); repeatable, "
+                        "e.g. --set plant.gnss_pr_correlated_sigma_m=1.5")
+    p.add_argument("--hosts", default=None, metavar="LAYOUT",
+                   help="run split over network namespaces joined by a veth, DDS over UDP (root only): a hosts "
+                        "layout file or a shipped one, e.g. two_hosts (docs/two_hosts.md)")
+    p.add_argument("--faults", default=None, metavar="FILE.yaml",
+                   help="inject faults (GNSS outages, satellite schedule, IMU spikes/NaN, frozen, dropped or "
+                        "delayed topics, node kills at a sim time): a fault file, or the name of one shipped in "
+                        "mwcv_bringup/config/faults (checked before any node starts)")
     p.set_defaults(func=_up)
 
     p = sub.add_parser("node", help="run one node in this process: mwcv node NAME [--ros-args ...]")

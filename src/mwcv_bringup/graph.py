@@ -19,6 +19,17 @@ A graph is a YAML file::
         required: true          # its exit ends the run
         respawn: false          # restart it when it exits (respawn_delay_s, max_respawns)
         ready_topic: /ground_truth/odom   # up = a message seen on this topic
+        host: sim               # run on this host of the graph's hosts layout (docs/two_hosts.md)
+
+A graph may also name a hosts layout (``hosts: two_hosts``, a file relative to the graph, or
+the layout inline): its nodes then run split over network namespaces (mwcv_bringup.hosts).
+
+A graph can build on another (like a launch file including one with arguments)::
+
+    extends: mission            # a shipped graph or a path relative to this file
+    name: mission_two_obstacles # every top-level key given here replaces the base's ...
+    node_parameters:            # ... and these are merged into the base nodes' parameters
+      plant: {actuator_limit: 8.0}
 
 Unknown keys are errors (a typo must not be silently ignored).
 """
@@ -34,9 +45,9 @@ import yaml
 from .registry import NODES
 
 NODE_KEYS = {"name", "node", "namespace", "params_files", "parameters", "remap", "clock_source",
-             "required", "respawn", "respawn_delay_s", "max_respawns", "ready_topic", "args"}
+             "required", "respawn", "respawn_delay_s", "max_respawns", "ready_topic", "args", "host"}
 GRAPH_KEYS = {"name", "description", "use_sim_time", "duration_s", "ready_timeout_s", "record",
-              "progress", "nodes", "summary"}
+              "progress", "nodes", "summary", "hosts"}  # + extends / node_parameters (_extend)
 
 
 class GraphError(ValueError):
@@ -58,6 +69,7 @@ class NodeSpec:
     max_respawns: int = 3
     ready_topic: str | None = None
     args: list[str] = field(default_factory=list)
+    host: str | None = None  # a host of the graph's hosts layout (None: the layout's default)
 
     @property
     def fqn(self) -> str:
@@ -77,6 +89,7 @@ class Graph:
     record: list[str] = field(default_factory=list)
     progress: dict[str, str] = field(default_factory=dict)
     summary: dict[str, Any] = field(default_factory=dict)
+    hosts: str | dict | None = None  # hosts layout (mwcv_bringup.hosts): split over network namespaces
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
@@ -108,6 +121,34 @@ def builtin_graph(name: str) -> Path:
     return Path(str(importlib.resources.files("mwcv_bringup").joinpath("config", f"{name}.yaml")))
 
 
+def _extend(path: Path, data: dict[str, Any], depth: int = 0) -> dict[str, Any]:
+    """``data`` on top of the graph it ``extends`` (base node parameters updated by ``node_parameters``)."""
+    ref = str(data.pop("extends"))
+    base_path = Path(ref) if Path(ref).is_absolute() else path.parent / ref
+    if not base_path.is_file():
+        base_path = builtin_graph(ref)
+    if not base_path.is_file() or base_path.resolve() == path.resolve() or depth > 8:
+        raise GraphError(f"{path}: 'extends: {ref}': no such graph (a shipped name or a path) or a cycle")
+    base = yaml.safe_load(base_path.read_text())
+    if "extends" in base:
+        base = _extend(base_path, base, depth + 1)
+    # the base's relative parameter files stay relative to the base's own folder
+    for nd in base.get("nodes", []):
+        nd["params_files"] = [f if str(f).startswith("pkg://") or Path(f).is_absolute() else str((base_path.parent / f).resolve())
+                              for f in nd.get("params_files", []) or []]
+    extra = data.pop("node_parameters", {}) or {}
+    merged = {**base, **data}
+    names = {nd.get("name") for nd in merged.get("nodes", [])}
+    for name, params in extra.items():
+        if name not in names or not isinstance(params, dict):
+            raise GraphError(f"{path}: node_parameters: '{name}' must be a node of the graph with a mapping "
+                             f"(nodes: {', '.join(sorted(map(str, names)))})")
+        for nd in merged["nodes"]:
+            if nd.get("name") == name:
+                nd["parameters"] = {**(nd.get("parameters") or {}), **params}
+    return merged
+
+
 def load_graph(path: str | Path, overrides: dict[str, Any] | None = None) -> Graph:
     path = Path(path)
     if not path.exists() and not path.suffix:
@@ -121,6 +162,8 @@ def load_graph(path: str | Path, overrides: dict[str, Any] | None = None) -> Gra
     if not isinstance(data, dict):
         raise GraphError(f"{path}: a graph must be a mapping with 'name' and 'nodes'")
     data.update(overrides or {})
+    if "extends" in data:
+        data = _extend(path, data)
     bad = set(data) - GRAPH_KEYS
     if bad:
         raise GraphError(f"{path}: unknown graph keys {sorted(bad)} (allowed: {sorted(GRAPH_KEYS)})")
@@ -148,7 +191,9 @@ def load_graph(path: str | Path, overrides: dict[str, Any] | None = None) -> Gra
             clock_source=bool(nd.get("clock_source", False)), required=bool(nd.get("required", False)),
             respawn=bool(nd.get("respawn", False)), respawn_delay_s=float(nd.get("respawn_delay_s", 1.0)),
             max_respawns=int(nd.get("max_respawns", 3)), ready_topic=nd.get("ready_topic"),
-            args=[str(a) for a in nd.get("args", []) or []])
+            args=[str(a) for a in nd.get("args", []) or []], host=nd.get("host"))
+        if spec.host is not None and (not isinstance(spec.host, str) or not spec.host):
+            raise GraphError(f"{path}: node '{spec.name}': 'host' must be a host name of the hosts layout")
         if spec.fqn in seen:
             raise GraphError(f"{path}: duplicate node {spec.fqn} (node names must be unique: "
                              "duplicates break parameter services)")
@@ -162,7 +207,9 @@ def load_graph(path: str | Path, overrides: dict[str, Any] | None = None) -> Gra
               description=str(data.get("description", "")), use_sim_time=bool(data.get("use_sim_time", False)),
               duration_s=float(data.get("duration_s", 0.0)), ready_timeout_s=float(data.get("ready_timeout_s", 30.0)),
               record=list(rec or []), progress=dict(data.get("progress", {}) or {}),
-              summary=dict(data.get("summary", {}) or {}))
+              summary=dict(data.get("summary", {}) or {}), hosts=data.get("hosts"))
+    if g.hosts is not None and not isinstance(g.hosts, (str, dict)):
+        raise GraphError(f"{path}: 'hosts' must name a hosts layout (e.g. two_hosts) or be one (a mapping)")
     if g.duration_s < 0:
         raise GraphError(f"{path}: duration_s must be >= 0, got {g.duration_s}")
     if g.use_sim_time and not any(n.clock_source for n in nodes):

@@ -8,10 +8,16 @@
 * readiness = a message actually seen on the node's ``ready_topic`` (not a sleep);
 * policy per node: ``required`` (its exit ends the run) and ``respawn`` (restarted after
   ``respawn_delay_s``, at most ``max_respawns`` times);
+* fault injection: ``kill_schedule`` sends a signal to a node once the graph's time (sim time
+  under use_sim_time) passes a given time (``mwcv up --faults``, :mod:`mwcv_bringup.faults`);
 * ordered shutdown like ros2 launch: SIGINT, then SIGTERM after ``sigint_timeout_s``, then
   SIGKILL after ``sigterm_timeout_s``; the recorder is stopped last so the bag holds the end;
 * isolation: ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` for every child,
   and a discovery profile (config/fastdds.xml) that makes late joiners match fast;
+* hosts: a graph with a hosts layout (``hosts: two_hosts``, ``mwcv up --hosts``) runs split over
+  network namespaces joined by a veth, DDS over UDP only (:mod:`mwcv_bringup.hosts`): each node
+  is started with ``ip netns exec``, the monitor is created on the layout's orchestrator host,
+  the namespaces are removed at shutdown;
 * no shared-memory file left behind: a process that exits cleanly removes its Fast DDS
   segments itself; after the shutdown the orchestrator runs Fast DDS's own ``shm clean``, which
   removes only the segments no live process holds (those of SIGKILLed nodes).
@@ -115,6 +121,11 @@ class Proc:
         return self.popen is not None and self.popen.poll() is None
 
 
+# graph ``progress`` keys: topic of the heading reference, the truth (odometry), the estimate
+# (odometry), the fusion status and the planner status, shown on the 1 Hz progress line
+PROGRESS_KEYS = ("reference", "heading", "estimate", "status", "planner")
+
+
 class Orchestrator:
     """Run a :class:`~mwcv_bringup.graph.Graph` in ``run_dir``.
 
@@ -135,12 +146,18 @@ class Orchestrator:
         self.log_dir = self.run_dir / "logs"
         self.param_dir = self.run_dir / "params"
         self.env = ros_env(self.domain_id, self.log_dir / "ros")
+        from .hosts import hosts_for  # split over network namespaces (None: one host)
+        self.netns = hosts_for(graph)
+        if self.netns is not None:
+            self.env.update(self.netns.env())
         self.env.update(extra_env or {})
         self.monitor: Probe | None = None
         self.stop_reason: str | None = None
         self.failed: bool = False
         self._stop_flag = threading.Event()
         self._t0 = time.monotonic()
+        # fault injection (mwcv_bringup.faults): (at_s of elapsed_s(), node, signal), sent once when due
+        self.kill_schedule: list[tuple[float, str, int]] = []
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> "Orchestrator":
@@ -161,14 +178,20 @@ class Orchestrator:
     def start(self) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.param_dir.mkdir(parents=True, exist_ok=True)
-        # the monitor runs in this process: give it the same isolation as the children
-        for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE"):
-            os.environ[k] = self.env[k]
-        os.environ.pop("ROS_LOCALHOST_ONLY", None)
-        self.monitor = Probe(self.domain_id, self.graph.use_sim_time, name="mwcv_orchestrator")
-        for key in ("reference", "heading"):
+        if self.netns is not None:
+            self.netns.up()
+            self.say(f"hosts ({self.netns.layout.name}): {self.netns.describe()}; DDS over UDP only")
+            with self.netns.monitor(self.env):  # on its host, with the graph's DDS settings
+                self.monitor = Probe(self.domain_id, self.graph.use_sim_time, name="mwcv_orchestrator")
+        else:
+            # the monitor runs in this process: give it the same isolation as the children
+            for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE"):
+                os.environ[k] = self.env[k]
+            os.environ.pop("ROS_LOCALHOST_ONLY", None)
+            self.monitor = Probe(self.domain_id, self.graph.use_sim_time, name="mwcv_orchestrator")
+        for key in PROGRESS_KEYS:
             if key in self.graph.progress:
-                self.monitor.watch(self.graph.progress[key], keep=1)
+                self.monitor.watch(self.graph.progress[key], keep=1, lazy=True)
         self.say(f"graph '{self.graph.name}': {len(self.procs)} nodes, ROS_DOMAIN_ID={self.domain_id}, "
                  f"run folder {self.run_dir}")
         for p in self.procs.values():
@@ -198,6 +221,10 @@ class Orchestrator:
             time.sleep(0.02)
         for p in self.procs.values():
             p.ready = True
+        # readiness is known: stop counting the (often 100 Hz) ready topics in this process
+        for topic in {p.spec.ready_topic for p in self.procs.values() if p.spec.ready_topic}:
+            if topic not in self.graph.progress.values():
+                self.monitor.unwatch(topic)
         self.say(f"all {len(self.procs)} nodes up after {time.monotonic() - self._t0:.2f} s")
 
     def wait(self, duration_s: float | None = None, progress_period_s: float = 1.0,
@@ -247,6 +274,17 @@ class Orchestrator:
             parts.append(f"heading ref {math.degrees(ref.heading_rad):7.2f} deg")
         if hdg is not None:
             parts.append(f"measured {math.degrees(quaternion_to_yaw(hdg.pose.pose.orientation)):7.2f} deg")
+        st = logs[self.graph.progress["status"]].latest() if "status" in self.graph.progress else None
+        est = logs[self.graph.progress["estimate"]].latest() if "estimate" in self.graph.progress else None
+        if st is not None:
+            parts.append(f"fusion {st.mode_name} ({st.satellites_visible} sats)")
+        if est is not None and hdg is not None:  # latest of each: stamps within a few ms
+            e = math.hypot(est.pose.pose.position.x - hdg.pose.pose.position.x,
+                           est.pose.pose.position.y - hdg.pose.pose.position.y)
+            parts.append(f"est. error {e:5.2f} m")
+        pl = logs[self.graph.progress["planner"]].latest() if "planner" in self.graph.progress else None
+        if pl is not None:
+            parts.append(f"planner: {pl.message}")
         return " | ".join(parts)
 
     # ------------------------------------------------------------------ processes
@@ -268,6 +306,9 @@ class Orchestrator:
         cmd += ["--params-file", str(self._param_file(spec))]
         for a, b in spec.remap.items():
             cmd += ["-r", f"{a}:={b}"]
+        if self.netns is not None:  # on its host: ip netns exec NAME (execs the node: same pid)
+            from .hosts import node_host
+            cmd = self.netns.prefix(node_host(self.netns, spec)) + cmd
         return cmd
 
     def _spawn(self, p: Proc) -> None:
@@ -292,7 +333,22 @@ class Orchestrator:
         popen.stdout.close()
         log.close()
 
+    def _run_kill_schedule(self) -> None:
+        """Fault injection: send each scheduled signal once the graph's time passes its at_s."""
+        t = self.elapsed_s() if self.monitor is not None else None
+        while self.kill_schedule and t is not None and not self._stop_flag.is_set():
+            self.kill_schedule.sort()
+            at, name, sig = self.kill_schedule[0]
+            if t < at:
+                break
+            self.kill_schedule.pop(0)
+            alive = self.procs[name].alive
+            self.say(f"fault: {signal.Signals(sig).name} to {name} at t={t:.2f} s (scheduled {at:g} s)"
+                     + ("" if alive else ": not running, nothing sent"))
+            self.kill_node(name, sig)
+
     def _poll_processes(self) -> None:
+        self._run_kill_schedule()
         now = time.monotonic()
         for p in self.procs.values():
             if p.popen is not None and not p.stopping and p.next_start_at is None:
@@ -369,6 +425,8 @@ class Orchestrator:
         if self.monitor is not None:
             self.monitor.close()
             self.monitor = None
+        if self.netns is not None:
+            self.netns.down()
         if any(rc == -signal.SIGKILL for p in self.procs.values() for rc in p.exit_codes):
             self.say(f"shared memory: {clean_shm()}")
         return {n: p.exit_codes for n, p in self.procs.items()}

@@ -32,6 +32,7 @@ class TopicLog:
     type: str
     keep: int
     decoded: bool = True
+    lazy_type: Any = None  # lazy log: items hold raw CDR, latest() deserializes into this class
     count: int = 0
     items: collections.deque = field(default_factory=collections.deque)
     cond: threading.Condition = field(default_factory=threading.Condition)
@@ -54,7 +55,11 @@ class TopicLog:
 
     def latest(self) -> Any | None:
         with self.cond:
-            return self.items[-1][1] if self.items else None
+            m = self.items[-1][1] if self.items else None
+        if m is not None and self.lazy_type is not None:
+            from rclpy.serialization import deserialize_message
+            return deserialize_message(m, self.lazy_type)
+        return m
 
 
 class Probe:
@@ -134,28 +139,46 @@ class Probe:
         return QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE if latched else ReliabilityPolicy.BEST_EFFORT,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
-    def watch(self, topic: str, type_name: str | None = None, decode: bool = True, keep: int = 100_000) -> TopicLog:
-        """Start collecting ``topic`` (idempotent). ``decode=False`` counts raw messages only."""
+    def watch(self, topic: str, type_name: str | None = None, decode: bool = True, keep: int = 100_000,
+              lazy: bool = False) -> TopicLog:
+        """Start collecting ``topic`` (idempotent). ``decode=False`` counts raw messages only;
+        ``lazy=True`` keeps the raw CDR of the last ``keep`` and decodes only what ``latest()``
+        returns (a 100 Hz topic watched for a 1 Hz progress line costs no deserialisation)."""
         with self._lock:
             old = self.logs.get(topic)
             if old is not None:
-                if decode and not old.decoded:  # upgrade a counting subscription to a decoding one
+                if (decode and not lazy) and (not old.decoded or old.lazy_type is not None):
+                    # upgrade a counting or lazy subscription to a decoding one
                     self.node.destroy_subscription(self._subs.pop(topic))
                 else:
                     old.keep = max(old.keep, keep if decode else 1)
                     return old
             tname = self._type_of(topic, type_name)
-            log = TopicLog(topic, tname, keep if decode else 1, decoded=decode)
+            lazy = lazy and decode
+            log = TopicLog(topic, tname, keep if decode else 1, decoded=decode,
+                           lazy_type=msg_class(tname) if lazy else None)
             if old is not None:
                 log.count = old.count
+                if old.lazy_type is not None and log.decoded and log.lazy_type is None:
+                    # a lazy log upgraded: what it kept (raw) is decoded, so latest() stays valid
+                    from rclpy.serialization import deserialize_message
+                    log.items.extend((t, deserialize_message(m, old.lazy_type)) for t, m in old.stamped())
             self.logs[topic] = log
 
             def cb(msg, _log=log) -> None:
                 _log.add(self._recv_time(), msg if decode else None)
 
             self._subs[topic] = self.node.create_subscription(msg_class(tname), topic, cb, self._sub_qos(topic),
-                                                              raw=not decode)
+                                                              raw=lazy or not decode)
             return log
+
+    def unwatch(self, topic: str) -> None:
+        """Stop collecting ``topic`` (its log is dropped)."""
+        with self._lock:
+            sub = self._subs.pop(topic, None)
+            if sub is not None:
+                self.node.destroy_subscription(sub)
+            self.logs.pop(topic, None)
 
     def _recv_time(self) -> float:
         t = self.now_s()

@@ -12,6 +12,7 @@ NODES: dict[str, str] = {
     "player": "mwcv_bringup.player:main",
     "fusion": "mwcv_localization.node:main",
     "planner": "mwcv_planner.node:main",
+    "fault_injector": "mwcv_bringup.fault_node:main",
 }
 
 

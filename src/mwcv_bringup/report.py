@@ -1,4 +1,5 @@
-"""Post-run report of a graph run: a one-screen summary and a PNG plot, from the bag alone."""
+"""Post-run report of a graph run: a one-screen summary (``summary.txt``, and the same figures
+as ``summary.json``) and a PNG plot, from the bag alone."""
 from __future__ import annotations
 
 import math
@@ -54,6 +55,10 @@ def heading_metrics(s: dict[str, np.ndarray], limit: float | None) -> dict[str, 
         res.update(max_abs_command=float(np.max(np.abs(u))),
                    saturated_fraction=float(np.mean(cmd[:, 5] == 1)),
                    stale_fraction=float(np.mean(cmd[:, 5] == 2)))
+        if len(ref):  # once there is a reference to track: stale = the heading input lapsed
+            tracking = cmd[:, 0] > ref[0, 0] + 0.5
+            if tracking.any():
+                res["stale_fraction_while_tracking"] = float(np.mean(cmd[tracking, 5] == 2))
         if limit is not None:
             res["commands_within_limit"] = bool(np.max(np.abs(u)) <= limit + 1e-9)
     if len(tr):
@@ -77,16 +82,25 @@ def load_mission_series(bag: Path) -> dict[str, Any]:
     return {"est": np.array(est).reshape(-1, 4), "modes": modes, "plan": plan, "planner": pstat}
 
 
-def mission_metrics(s: dict[str, np.ndarray], ms: dict[str, Any], goal_xy=None) -> dict[str, Any]:
-    """Estimation error of the fused pose against the truth, time per mode, goal reached."""
+def estimation_errors(s: dict[str, np.ndarray], ms: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal position error [m] and yaw error [deg] of each fused output against the truth."""
+    tr, est = s["truth"], ms["est"]
+    xt = np.interp(est[:, 0], tr[:, 0], tr[:, 2])
+    yt = np.interp(est[:, 0], tr[:, 0], tr[:, 3])
+    yaw_t = np.interp(est[:, 0], tr[:, 0], np.unwrap(tr[:, 1]))
+    return (np.hypot(est[:, 1] - xt, est[:, 2] - yt),
+            np.rad2deg((est[:, 3] - yaw_t + np.pi) % (2 * np.pi) - np.pi))
+
+
+def mission_metrics(s: dict[str, np.ndarray], ms: dict[str, Any], goal_xy=None, obstacles=()) -> dict[str, Any]:
+    """Estimation error of the fused pose against the truth, time per mode, goal reached,
+    clearance from the obstacles (truth), final speed."""
     res: dict[str, Any] = {}
     tr, est = s["truth"], ms["est"]
     if len(tr) and len(est):
-        xt = np.interp(est[:, 0], tr[:, 0], tr[:, 2])
-        yt = np.interp(est[:, 0], tr[:, 0], tr[:, 3])
-        e = np.hypot(est[:, 1] - xt, est[:, 2] - yt)
+        e, eyaw = estimation_errors(s, ms)
         res.update(estimation_rms_m=float(np.sqrt(np.mean(e ** 2))), estimation_max_m=float(e.max()),
-                   estimation_final_m=float(e[-1]))
+                   estimation_final_m=float(e[-1]), heading_estimation_rms_deg=float(np.sqrt(np.mean(eyaw ** 2))))
     if ms["modes"]:
         t = np.array([m[0] for m in ms["modes"]])
         dt = np.diff(np.append(t, t[-1] + (t[-1] - t[-2] if len(t) > 1 else 0.0)))
@@ -98,7 +112,25 @@ def mission_metrics(s: dict[str, np.ndarray], ms: dict[str, Any], goal_xy=None) 
     if goal_xy is not None and len(tr):
         d = np.hypot(tr[:, 2] - goal_xy[0], tr[:, 3] - goal_xy[1])
         res["closest_approach_to_goal_m"] = float(d.min())
+        res["final_distance_to_goal_m"] = float(d[-1])
+    if len(tr) > 1:
+        dt = np.diff(tr[-20:, 0])
+        v = np.hypot(np.diff(tr[-20:, 2]), np.diff(tr[-20:, 3]))
+        res["final_speed_mps"] = float(np.sum(v) / max(np.sum(dt), 1e-9))
+    for k, (ox, oy, sigma, _c) in enumerate(obstacles):
+        d = float(np.min(np.hypot(tr[:, 2] - ox, tr[:, 3] - oy))) if len(tr) else math.nan
+        res[f"obstacle{k}_clearance_m"] = d  # closest approach of the truth to the centre
+        res[f"obstacle{k}_clearance_sigmas"] = d / sigma
     return res
+
+
+def planner_obstacles(graph) -> list[tuple[float, float, float, float]]:
+    """The obstacles given to the graph's planner as parameters: [(x, y, sigma, c), ...]."""
+    for n in graph.nodes:
+        if n.node == "planner":
+            obs = [float(v) for v in n.parameters.get("obstacles", [])]
+            return [tuple(obs[k:k + 4]) for k in range(0, len(obs) - 3, 4)]
+    return []
 
 
 def write_report(bag: Path, run_dir: Path, graph, info: dict[str, Any]) -> str:
@@ -119,14 +151,18 @@ def write_report(bag: Path, run_dir: Path, graph, info: dict[str, Any]) -> str:
         if n.node == "planner" and len(n.parameters.get("initial_goal", [])) == 3:
             goal = n.parameters["initial_goal"][:2]
     mission = len(ms["est"]) > 0
+    obstacles = planner_obstacles(graph)
     if mission:
-        m.update(mission_metrics(s, ms, goal))
+        m.update(mission_metrics(s, ms, goal, obstacles))
     fig, ax = plt.subplots(4 if mission else (3 if len(s["truth"]) else 2), 1, figsize=(9, 12 if mission else 9),
                            constrained_layout=True)
     if len(s["ref"]):
         ax[0].step(s["ref"][:, 0], np.rad2deg(s["ref"][:, 1]), where="post", label="reference", color="k", lw=1)
     if len(s["truth"]):
-        ax[0].plot(s["truth"][:, 0], np.rad2deg(s["truth"][:, 1]), label="measured (ground truth)", color="C0")
+        ax[0].plot(s["truth"][:, 0], np.rad2deg(s["truth"][:, 1]), label="driven (ground truth)", color="C0")
+    if mission:
+        ax[0].plot(ms["est"][:, 0], np.rad2deg(ms["est"][:, 3]), label="estimated (fusion: the controllers' input)",
+                   color="C1", lw=0.8, ls="--")
     ax[0].set(ylabel="heading [deg]", title=f"{graph.name}: heading tracking")
     ax[0].legend(loc="best")
     if len(s["cmd"]):
@@ -143,18 +179,15 @@ def write_report(bag: Path, run_dir: Path, graph, info: dict[str, Any]) -> str:
             ax[2].plot(ms["est"][:, 1], ms["est"][:, 2], color="C1", ls="--", label="estimated (fusion)")
         if ms["plan"] is not None and len(ms["plan"]):
             ax[2].plot(ms["plan"][:, 0], ms["plan"][:, 1], color="k", lw=1, label="planned")
-        for n in graph.nodes:
-            obs = n.parameters.get("obstacles", []) if n.node == "planner" else []
-            for k in range(0, len(obs) - 3, 4):
-                ax[2].add_patch(plt.Circle((obs[k], obs[k + 1]), obs[k + 2], color="0.6"))
+        for ox, oy, sigma, _c in obstacles:  # the 1-sigma disc of each Gaussian field
+            ax[2].add_patch(plt.Circle((ox, oy), sigma, color="0.6"))
         if goal is not None:
             ax[2].plot(*goal, "r*", ms=12, label="goal")
         ax[2].set(xlabel="east [m]", ylabel="north [m]", title="path", aspect="equal")
         ax[2].legend(loc="best", fontsize=8)
     if mission and len(s["truth"]):
         tr, est = s["truth"], ms["est"]
-        e = np.hypot(est[:, 1] - np.interp(est[:, 0], tr[:, 0], tr[:, 2]),
-                     est[:, 2] - np.interp(est[:, 0], tr[:, 0], tr[:, 3]))
+        e, _ = estimation_errors(s, ms)
         ax[3].plot(est[:, 0], e, color="C1", label="horizontal estimation error")
         ax[3].set(xlabel="time [s]", ylabel="error [m]", title="fusion error and mode")
         if ms["modes"]:
@@ -176,4 +209,7 @@ def write_report(bag: Path, run_dir: Path, graph, info: dict[str, Any]) -> str:
     lines.append(f"plot        : {run_dir / 'plot.png'}")
     text = "\n".join(lines)
     (run_dir / "summary.txt").write_text(text + "\n")
+    import json
+    (run_dir / "summary.json").write_text(json.dumps({"graph": graph.name, "stop_reason": info.get("stop_reason"),
+                                                      "exit_codes": info.get("exit_codes", {}), **m}, indent=2) + "\n")
     return text

@@ -12,7 +12,7 @@ Registered by the package (entry point ``pytest11: mwcv``), so any project that 
 Example::
 
     def test_heading_settles(mwcv_graph):
-        g = mwcv_graph("default", rate=2.0, record=False)
+        g = mwcv_graph("heading_loop", rate=2.0, record=False)
         g.publish_heading_ref(deg=10.0)
         g.wait_for("/ground_truth/odom", lambda m: abs(yaw_deg(m) - 10.0) < 0.5, timeout=20.0)
 
@@ -272,7 +272,9 @@ def mwcv_graph(request, tmp_path_factory):
     a list of node dicts. ``parameters``/``remap``: ``{node_name: {...}}`` merged into the nodes.
     ``record``: topics to record into ``<run>/bag`` (default: none). ``replay``: a bag played into
     the graph by the ``player`` node (its clock drives the graph when the graph uses sim time).
-    ``rate``: sim speed of the clock source.
+    ``rate``: sim speed of the clock source. ``faults``: a fault file (path, shipped name or dict
+    with its content, :mod:`mwcv_bringup.faults`): relayed topics, the plant's satellite schedule
+    and the orchestrator's kill schedule, as ``mwcv up --faults``.
     """
     from .graph import NodeSpec
     from .orchestrator import Orchestrator
@@ -282,7 +284,8 @@ def mwcv_graph(request, tmp_path_factory):
 
     def start(graph, *, parameters: dict | None = None, remap: dict | None = None, record: list | None = None,
               replay: str | Path | None = None, replay_rate: float = 1.0, rate: float | None = None,
-              use_sim_time: bool | None = None, ready_timeout: float = 60.0, echo: bool = False) -> GraphHandle:
+              use_sim_time: bool | None = None, ready_timeout: float = 60.0, echo: bool = False,
+              faults: str | Path | dict | None = None) -> GraphHandle:
         tmp = tmp_path_factory.mktemp("mwcv_graph")
         g = _build_graph(graph, tmp, use_sim_time=use_sim_time)
         g.ready_timeout_s = ready_timeout
@@ -298,11 +301,16 @@ def mwcv_graph(request, tmp_path_factory):
             g.node(name).parameters.update(params)
         for name, rm in (remap or {}).items():
             g.node(name).remap.update(rm)
+        kills = []
+        if faults is not None:
+            from .faults import apply_to_graph, load as load_faults
+            kills = apply_to_graph(g, load_faults(faults, [n.name for n in g.nodes]))
         if record:
             g.record = list(record)
             g.nodes.append(NodeSpec(name="recorder", node="recorder", required=True,
                                     parameters={"topics": list(record), "output": str(tmp / "run" / "bag")}))
         orch = Orchestrator(g, tmp / "run", next_domain_id(), echo=echo, print_fn=lambda _s: None)
+        orch.kill_schedule = list(kills)
         handle = GraphHandle(orch)
         handles.append(handle)
         try:

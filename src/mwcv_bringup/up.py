@@ -3,6 +3,12 @@
 The run folder (``runs/<time>_<graph>/``) gets: ``bag/`` (rosbag2, MCAP), ``logs/<node>.log``,
 ``params/<node>.yaml`` (the overrides each node was started with), ``plot.png``,
 ``summary.txt`` and ``run.json`` (exit codes, stop reason).
+
+``--hosts two_hosts`` runs the graph split over two network namespaces joined by a veth (DDS over
+UDP; :mod:`mwcv_bringup.hosts`, docs/two_hosts.md); needs root.
+
+``--faults FILE.yaml`` injects faults (:mod:`mwcv_bringup.faults`; examples in
+``config/faults/``): the file is checked before any node starts and copied to ``faults.yaml``.
 """
 from __future__ import annotations
 
@@ -16,6 +22,36 @@ from pathlib import Path
 
 from .graph import GraphError, NodeSpec, load_graph
 from .orchestrator import Orchestrator, pick_domain_id
+
+
+def apply_override(graph, item: str) -> None:
+    """``NODE.PARAM=VALUE`` (VALUE parsed as YAML) into that node's parameters."""
+    import yaml
+    key, sep, value = item.partition("=")
+    node, dot, param = key.strip().partition(".")
+    if not sep or not dot or not node or not param:
+        raise GraphError("expected NODE.PARAM=VALUE")
+    try:
+        spec = graph.node(node)
+    except KeyError:
+        raise GraphError(f"no node '{node}' in graph '{graph.name}' "
+                         f"(nodes: {', '.join(n.name for n in graph.nodes)})") from None
+    try:
+        v = yaml.safe_load(value)
+    except yaml.YAMLError as exc:
+        raise GraphError(f"value is not YAML: {exc}") from None
+    # ROS parameters are typed: 1 for a double parameter would make the node refuse to start
+    import importlib
+    from .registry import NODES
+    table = {q.name: q for q in getattr(importlib.import_module(NODES[spec.node].split(":")[0]), "PARAMS", [])}
+    if table and param not in table:
+        raise GraphError(f"node '{node}' ({spec.node}) has no parameter '{param}'")
+    default = table[param].default if param in table else spec.parameters.get(param)
+    if isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
+        v = float(v)
+    elif isinstance(default, list) and default and isinstance(default[0], float) and isinstance(v, list):
+        v = [float(x) if isinstance(x, int) and not isinstance(x, bool) else x for x in v]
+    spec.parameters[param] = v
 
 
 def up(ns: argparse.Namespace) -> int:
@@ -33,6 +69,21 @@ def up(ns: argparse.Namespace) -> int:
         for n in graph.nodes:
             if n.clock_source:
                 n.parameters["realtime_factor"] = float(ns.rate)
+    for item in getattr(ns, "set", None) or []:
+        try:
+            apply_override(graph, item)
+        except (GraphError, KeyError) as exc:
+            print(f"error: --set {item}: {exc}", file=sys.stderr)
+            return 2
+    kills = []
+    if getattr(ns, "faults", None):
+        from .faults import FaultError, apply_to_graph, load as load_faults
+        try:
+            plan = load_faults(ns.faults, [n.name for n in graph.nodes])
+            kills = apply_to_graph(graph, plan)
+        except FaultError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     run_dir = Path(ns.run_dir) if ns.run_dir else Path(ns.runs_dir) / f"{time.strftime('%Y%m%d-%H%M%S')}_{graph.name}"
     if run_dir.exists() and any(run_dir.iterdir()):
         print(f"error: run folder {run_dir} exists and is not empty", file=sys.stderr)
@@ -48,7 +99,19 @@ def up(ns: argparse.Namespace) -> int:
     else:
         domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
 
-    orch = Orchestrator(graph, run_dir, domain, echo=not ns.quiet)
+    if getattr(ns, "hosts", None):
+        graph.hosts = str(Path(ns.hosts).resolve()) if Path(ns.hosts).is_file() else ns.hosts
+    from .hosts import HostsError
+    try:
+        orch = Orchestrator(graph, run_dir, domain, echo=not ns.quiet)
+    except HostsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if getattr(ns, "faults", None):
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "faults.yaml").write_text(Path(plan.source).read_text())
+        orch.kill_schedule = list(kills)
+        orch.say(f"faults from {plan.source}: {plan.summary()}")
     prev = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def on_signal(signum, _frame):

@@ -12,8 +12,12 @@ Subscribes the state estimate ``odometry/filtered`` (nav_msgs/Odometry; remap it
 Safe behaviour: before the first reference, or when the heading is older than
 ``stale_timeout_s``, the commands are zero (neutral steering) with status HOLD_STALE and the
 controller state frozen; a non-finite heading or reference gives zero commands with status
-INVALID_INPUT. When fresh input returns, the controller restarts bumplessly from the command it
-last applied (zero).
+INVALID_INPUT. With ``stale_hold_last_s`` > 0 a stale heading first holds the last command for
+that long (status HOLD_STALE too) and only then goes to zero: on the ch.7 model zero steering
+pulls the heading back to where the identification started (a type-0 model), so bridging a
+short dropout of the fused heading with a zero-order hold is the smaller disturbance; the
+follower stops the vehicle when the pose stays stale. When fresh input returns, the controller
+restarts bumplessly from the command it last applied.
 
 At start-up the node checks the sampled loop of all four wheels together (the controller at
 ``rate_hz`` on the ch.7 plant, with ``assumed_delay_steps`` of transport delay; for the fuzzy
@@ -70,6 +74,8 @@ PARAMS = [
     Param("quantize_command", 0.0, "plant input unit", "round the commands to this step, 0 = off", 0.0, 10.0,
           read_only=True),
     Param("stale_timeout_s", 0.2, "s", "heading older than this holds a safe command", 0.001, 60.0),
+    Param("stale_hold_last_s", 0.0, "s", "stale heading: hold the last command this long before zero (0: zero at once)",
+          0.0, 60.0),
     Param("assumed_delay_steps", 1, "samples", "transport delay assumed by the stability check", 0, 10, read_only=True),
 ]
 
@@ -111,6 +117,8 @@ class HeadingCtrlNode(Node):
         self.q_heading = p["quantize_heading_deg"]
         self.q_cmd = p["quantize_command"]
         self.stale_ns = int(p["stale_timeout_s"] * 1e9)
+        self.hold_ns = int(p["stale_hold_last_s"] * 1e9)
+        self._u_last = np.zeros(4)
         self._yaw: float | None = None
         self._yaw_unwrapped = 0.0
         self._yaw_ns = 0
@@ -128,6 +136,8 @@ class HeadingCtrlNode(Node):
         for prm in params:
             if prm.name == "stale_timeout_s":
                 self.stale_ns = int(prm.value * 1e9)
+            elif prm.name == "stale_hold_last_s":
+                self.hold_ns = int(prm.value * 1e9)
         return SetParametersResult(successful=True)
 
     def _on_odom(self, msg: Odometry) -> None:
@@ -155,8 +165,11 @@ class HeadingCtrlNode(Node):
             self.get_logger().warn("non-finite heading or reference: zero command", throttle_duration_sec=2.0)
         elif self._yaw is None or self._ref is None or now - self._yaw_ns > self.stale_ns:
             out.status = WheelCommands.STATUS_HOLD_STALE
+            if self.hold_ns and self._yaw is not None and now - self._yaw_ns <= self.stale_ns + self.hold_ns:
+                u = self._u_last  # within the hold: the last command, controller frozen
             if self._active:
-                self.get_logger().warn("heading input stale: holding zero command", throttle_duration_sec=2.0)
+                self.get_logger().warn(f"heading input stale: holding {'the last' if self.hold_ns else 'zero'} command",
+                                       throttle_duration_sec=2.0)
             self._active = False
         else:
             # thesis units (deg); the reference is taken on the circle nearest the measurement
@@ -164,13 +177,14 @@ class HeadingCtrlNode(Node):
             ref_deg = meas_deg + math.degrees(wrap_pi(self._ref - self._yaw))
             if self.q_heading:
                 meas_deg = round(meas_deg / self.q_heading) * self.q_heading
-            if not self._active:  # (re)start bumplessly from the zero command held so far
-                self.bank.reset_bumpless(np.zeros(4), ref_deg, meas_deg)
+            if not self._active:  # (re)start bumplessly from the command held so far
+                self.bank.reset_bumpless(self._u_last, ref_deg, meas_deg)
                 self._active = True
             u = self.bank.step(ref_deg, meas_deg)
             if self.q_cmd:  # rounding must not carry a command past the limit
                 u = np.clip(np.round(u / self.q_cmd) * self.q_cmd, -self.bank.limit, self.bank.limit)
             out.status = WheelCommands.STATUS_SATURATED if self.bank.saturated else WheelCommands.STATUS_OK
+        self._u_last = u
         out.r1, out.r2, out.l1, out.l2 = (float(v) for v in u)
         self.pub.publish(out)
 

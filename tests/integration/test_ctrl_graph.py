@@ -83,3 +83,28 @@ def test_nan_or_stale_heading_gives_zero_commands_then_the_loop_recovers(fault, 
     s = series_from_npz(tmp_path / "scenario.npz")
     assert abs(s["y"][-1] - 10.0) < 0.5  # tracking again, bumplessly restarted
     assert res.metrics["max_abs_u"] <= 3.0 + 1e-9
+
+
+def test_stale_heading_with_hold_last_bridges_then_zeroes(mwcv_domain, tmp_path):
+    """stale_hold_last_s: a stale heading holds the command applied before the dropout for that
+    long (frozen controller), then neutral steering; fresh input restarts bumplessly from it."""
+    t0, t1, hold = 1.5, 2.5, 0.4
+    run_dds("alloc", "step10", 100.0, 3.0, realtime_factor=0.5, domain_id=mwcv_domain, run_dir=tmp_path,
+            timeout_s=90.0, ctrl_params={"stale_hold_last_s": hold},
+            scenario_params={"fault": "stale_heading", "fault_start_s": t0, "fault_end_s": t1})
+    with np.load(tmp_path / "scenario.npz") as z:
+        cmd = z["cmd"]
+    t, u, st = cmd[:, 0], cmd[:, 1:5], cmd[:, 5]
+    stale = st == WheelCommands.STATUS_HOLD_STALE
+    first = int(np.argmax(stale & (t > t0)))
+    held, before = u[first], u[first - 1]
+    assert np.any(held != 0.0) and np.array_equal(held, before)  # the last command, exactly
+    # held while the heading is younger than stale_timeout + hold (0.2 + 0.4 s after its last sample)
+    holding = stale & (t > t[first]) & (t < t0 + 0.2 + hold - 0.05)
+    assert holding.sum() > 10 and np.all(u[holding] == held)
+    zeroed = stale & (t > t0 + 0.2 + hold + 0.1) & (t < t1)
+    assert zeroed.sum() > 10 and np.all(u[zeroed] == 0.0)
+    after = t > t1 + 0.1
+    assert np.all(np.isin(st[after], [WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED]))
+    s = series_from_npz(tmp_path / "scenario.npz")
+    assert abs(s["y"][-1] - 10.0) < 0.5

@@ -98,7 +98,7 @@ def _mwcv(*args) -> list[str]:
 
 def test_mwcv_up_leaves_bag_plot_and_summary(tmp_path, mwcv_domain):
     run = tmp_path / "run"
-    r = subprocess.run(_mwcv("up", "--duration", "6", "--rate", "2", "--domain", str(mwcv_domain),
+    r = subprocess.run(_mwcv("up", "heading_loop", "--duration", "6", "--rate", "2", "--domain", str(mwcv_domain),
                              "--run-dir", str(run), "--quiet"), capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     for f in ("summary.txt", "plot.png", "run.json", "bag/metadata.yaml", "logs/plant.log"):
@@ -112,7 +112,7 @@ def test_mwcv_up_leaves_bag_plot_and_summary(tmp_path, mwcv_domain):
 
 def test_mwcv_up_stops_cleanly_on_sigint(tmp_path, mwcv_domain):
     run = tmp_path / "run"
-    proc = subprocess.Popen(_mwcv("up", "--duration", "0", "--domain", str(mwcv_domain), "--run-dir", str(run)),
+    proc = subprocess.Popen(_mwcv("up", "heading_loop", "--duration", "0", "--domain", str(mwcv_domain), "--run-dir", str(run)),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = []
     try:

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from mwcv_bringup.cli import build_parser, main
 from mwcv_msgs_py.bag import BagWriter, typestore
 
@@ -56,3 +58,19 @@ def test_bench_harness_reports_ratios(tmp_path):
     # the ratio is the figure over the calibration unit measured in the same run
     assert abs(res["ratio_pid_step_us"] - res["pid_step_us"] * 1e-6 / rep["calibration"]["seconds"]) < 1e-9
     assert "| control.cores | pid_step_us |" in markdown(rep)
+
+
+def test_up_set_overrides_a_node_parameter_with_its_ros_type():
+    from mwcv_bringup.graph import GraphError, load_graph
+    from mwcv_bringup.up import apply_override
+    g = load_graph("mission")
+    apply_override(g, "plant.gnss_pr_correlated_sigma_m=2")
+    assert g.node("plant").parameters["gnss_pr_correlated_sigma_m"] == 2.0
+    assert isinstance(g.node("plant").parameters["gnss_pr_correlated_sigma_m"], float)
+    apply_override(g, "planner.initial_goal=[60, 5, 0]")
+    assert g.node("planner").parameters["initial_goal"] == [60.0, 5.0, 0.0]
+    apply_override(g, "heading_ctrl.controller=pid")
+    assert g.node("heading_ctrl").parameters["controller"] == "pid"
+    for bad, match in (("plant.no_such=1", "no parameter"), ("nobody.x=1", "no node"), ("plant=1", "NODE.PARAM")):
+        with pytest.raises(GraphError, match=match):
+            apply_override(g, bad)

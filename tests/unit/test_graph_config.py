@@ -17,7 +17,7 @@ def _write(tmp_path, data) -> Path:
 
 
 def test_default_graph_loads_and_names_known_nodes():
-    g = load_graph("default")
+    g = load_graph("heading_loop")
     assert g.use_sim_time and any(n.clock_source for n in g.nodes)
     assert {n.node for n in g.nodes} <= set(NODES)
     assert all(p.is_file() for n in g.nodes for p in n.params_files)
@@ -88,3 +88,36 @@ def test_readme_documents_the_whole_contract():
     readme = (Path(__file__).parents[2] / "README.md").read_text()
     assert markdown_table() in readme, "README contract table is out of date: paste markdown_table()"
     assert all(f"`{t.name}`" in readme for t in ALL_TOPICS)
+
+
+def test_default_graph_is_the_mission_and_shipped_missions_extend_it():
+    from mwcv_bringup.cli import build_parser
+    assert build_parser().parse_args(["up"]).config == "mission"
+    base = load_graph("mission")
+    assert {n.node for n in base.nodes} >= {"plant", "fusion", "heading_ctrl", "planner"}
+    assert base.node("fusion").parameters["mode"] == "switching"
+    two = load_graph("mission_two_obstacles_9kmh")
+    assert [n.name for n in two.nodes] == [n.name for n in base.nodes]
+    assert two.node("plant").parameters["actuator_limit"] == 8.0
+    assert two.node("plant").parameters["speed_command_enabled"] is True  # kept from the base
+    one = load_graph("mission_one_obstacle_9kmh")  # extends the two-obstacle one: two levels
+    assert one.node("planner").parameters["obstacles"] == [20.0, 1.6, 2.0, 1.0]
+    assert one.node("heading_ctrl").parameters["actuator_limit"] == 8.0
+
+
+def test_extends_merges_node_parameters_and_rejects_unknown_nodes(tmp_path):
+    (tmp_path / "base.yaml").write_text(
+        "name: base\nnodes:\n  - {name: a, node: plant, params_files: [p.yaml], parameters: {x: 1, y: 2}}\n")
+    (tmp_path / "p.yaml").write_text("/**:\n  ros__parameters: {}\n")
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    (sub / "child.yaml").write_text("extends: ../base.yaml\nname: child\nnode_parameters: {a: {y: 3}}\n")
+    g = load_graph(sub / "child.yaml")
+    assert g.name == "child" and g.node("a").parameters == {"x": 1, "y": 3}
+    assert g.node("a").params_files == [tmp_path / "p.yaml"]  # relative to the base's folder
+    (sub / "bad.yaml").write_text("extends: ../base.yaml\nnode_parameters: {zz: {y: 3}}\n")
+    with pytest.raises(GraphError, match="zz"):
+        load_graph(sub / "bad.yaml")
+    (sub / "nobase.yaml").write_text("extends: nowhere_graph\n")
+    with pytest.raises(GraphError, match="no such graph"):
+        load_graph(sub / "nobase.yaml")

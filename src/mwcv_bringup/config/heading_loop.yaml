@@ -1,4 +1,4 @@
-# The default graph (`make run`, `mwcv up`): the heading loop on the simulated ROMWCV plant.
+# The heading loop on the simulated ROMWCV plant (`mwcv up heading_loop`; the default graph is `mission`).
 # The plant drives /clock; every other node runs on sim time.
 name: heading_loop
 description: Four PID wheel controllers track a heading step profile on the identified ch.7 plant

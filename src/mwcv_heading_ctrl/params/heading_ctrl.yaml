@@ -25,4 +25,5 @@
     quantize_heading_deg: 0.0     # [deg]
     quantize_command: 0.0         # [plant input unit]
     stale_timeout_s: 0.2          # heading older than this -> hold safe (zero) command [s]
+    stale_hold_last_s: 0.0        # stale heading: hold the last command this long before zero [s]
     assumed_delay_steps: 1        # transport delay assumed by the stability check [samples]

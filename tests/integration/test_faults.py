@@ -1,0 +1,313 @@
+"""Fault injection over DDS (issue 8): plant with sensors + GPS/INS fusion + heading controllers
+(+ the fault_injector relay) as real processes through the orchestrator, at twice real time.
+
+Each test asserts the behaviour the issue asks for, with bounds from the sensor models and the
+nodes' parameters (mwcv_sim/params/plant.yaml, mwcv_localization/params/fusion.yaml,
+mwcv_heading_ctrl/params/heading_ctrl.yaml), not from recorded outputs."""
+from __future__ import annotations
+
+import json
+import math
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+from mwcv_msgs.msg import LocalizationStatus, WheelCommands
+
+from mwcv_msgs_py import contract as C
+from mwcv_msgs_py.bag import bag_info, read_messages
+
+pytestmark = pytest.mark.integration
+
+NS = 1_000_000_000
+# real time: with the other xdist worker on the second core, plant + fusion + controllers at 2x
+# starve (the fusion falls behind, the controllers go stale before any fault: measured), and a
+# fault test must see the fault's effect, not the machine's
+RATE = 1.0
+STALE_S = 0.2  # heading_ctrl stale_timeout_s (its default, params/heading_ctrl.yaml)
+SPEED = 1.5  # plant speed_mps [m/s]
+# plant sensor model (mwcv_sim/params/plant.yaml)
+ACCEL_BIAS_SIGMA = 0.05  # imu_accel_bias_sigma_mps2 [m/s^2]
+GYRO_BIAS_SIGMA = 8.7e-4  # imu_gyro_bias_sigma_radps [rad/s]
+COMPASS_SIGMA_DEG, COMPASS_BIAS_DEG = 0.5, 1.0  # compass_noise_sigma_deg, compass_bias_deg
+GATE_MAX_CONSECUTIVE, GNSS_RATE_HZ = 10, 1.0  # fusion gate_max_consecutive, plant gnss_rate_hz
+OUTPUTS = (C.ODOM_FILTERED.name, C.GPS_FILTERED.name, C.WHEEL_CMD.name, C.HEADING_REF.name)
+
+
+def small_graph(duration_s: float = 0.0, ctrl: bool = True, seed: int = 3) -> dict:
+    """Plant (clock, sensors) + fusion + heading_ctrl on the fused pose. With the controllers the
+    fusion has the mission's settings (100 Hz output carried to the newest IMU sample); without,
+    its defaults (20 Hz, un-predicted: less load on a shared machine)."""
+    nodes = [
+        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
+         "parameters": {"publish_clock": True, "realtime_factor": RATE, "speed_mps": SPEED, "seed": seed},
+         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"},
+        {"name": "fusion", "node": "fusion", "params_files": ["pkg://mwcv_localization/params/fusion.yaml"],
+         "parameters": {"datum": "43.9455, -78.8964, 84.0", **({"output_rate_hz": 100.0, "predict_to_newest_imu": True}
+                                                               if ctrl else {})},
+         "required": True, "ready_topic": "/localization/status"},
+    ]
+    if ctrl:
+        nodes.append({"name": "heading_ctrl", "node": "heading_ctrl",
+                      "params_files": ["pkg://mwcv_heading_ctrl/params/heading_ctrl.yaml"],
+                      # zero at once on stale input (stale_hold_last_s 0, the params file's default)
+                      "parameters": {"controller": "alloc", "stale_hold_last_s": 0.0}, "required": False, "respawn": True,
+                      "respawn_delay_s": 0.5, "ready_topic": "/wheel_cmd"})
+    return {"name": "fault_small", "use_sim_time": True, "duration_s": duration_s, "ready_timeout_s": 60.0,
+            "progress": {"heading": "/ground_truth/odom"}, "nodes": nodes}
+
+
+def _t(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _ns(msg) -> int:
+    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+
+
+def _floats(msg):
+    """Every float of a message (recursively), for the no-NaN/Inf check."""
+    if isinstance(msg, float):
+        yield msg
+    elif isinstance(msg, (list, tuple, np.ndarray)) or type(msg).__name__ == "array":
+        for v in msg:
+            yield from _floats(v)
+    elif hasattr(msg, "get_fields_and_field_types"):
+        for name in msg.get_fields_and_field_types():
+            yield from _floats(getattr(msg, name))
+
+
+def _assert_stopped(g, killed: str | None = None) -> dict:
+    """Stop the graph; every process gone, the relay exited 0, a killed node's first code -9.
+
+    (Other nodes may exit 1 at SIGINT: rclpy 7.1 sometimes raises "Unable to convert call argument"
+    from take_message when the signal lands mid-take; seen in graphs without faults too.)
+    """
+    codes = g.stop()
+    for name, p in g.orch.procs.items():
+        assert not p.alive, name
+    assert codes["fault_injector"] == [0], codes
+    for name, c in codes.items():
+        if name == killed:
+            assert c[0] == -signal.SIGKILL and len(c) == 2 and c[-1] in (0, 1), codes
+        else:
+            assert len(c) == 1 and c[0] in (0, 1), codes
+    return codes
+
+
+def _watch(g, *topics):
+    for t in topics:
+        g.topic(t)
+
+
+def _horizontal_errors(g):
+    """(stamp s, |fused - truth| horizontal [m]): the truth (100 Hz) interpolated at each fused
+    stamp, where a truth sample lies within 20 ms (the probe is best effort: it may miss some)."""
+    tr = np.array([(_t(m), m.pose.pose.position.x, m.pose.pose.position.y) for m in g.messages(C.GROUND_TRUTH.name)])
+    od = np.array([(_t(m), m.pose.pose.position.x, m.pose.pose.position.y) for m in g.messages(C.ODOM_FILTERED.name)])
+    i = np.clip(np.searchsorted(tr[:, 0], od[:, 0]), 1, len(tr) - 1)
+    near = np.minimum(np.abs(tr[i, 0] - od[:, 0]), np.abs(tr[i - 1, 0] - od[:, 0])) <= 0.02
+    x = np.interp(od[:, 0], tr[:, 0], tr[:, 1])
+    y = np.interp(od[:, 0], tr[:, 0], tr[:, 2])
+    return np.column_stack([od[:, 0], np.hypot(od[:, 1] - x, od[:, 2] - y)])[near]
+
+
+# ----------------------------------------------------------------------------- IMU NaN / spikes
+def test_imu_nan_and_spikes_never_reach_an_output(mwcv_graph):
+    t0, t1, p_nan, p_spike, mag, delay = 4.0, 8.0, 0.2, 0.05, 5.0, 0.3
+    faults = {"seed": 1, "faults": [
+        {"kind": "delay", "topic": "/gps/fix", "start_s": t0, "end_s": t1, "delay_s": delay},
+        {"kind": "nan", "topic": "/imu/data", "start_s": t0, "end_s": t1, "probability": p_nan},
+        {"kind": "spike", "topic": "/imu/data", "start_s": t0, "end_s": t1, "probability": p_spike,
+         "magnitude": mag}]}
+    g = mwcv_graph(small_graph(), faults=faults)
+    _watch(g, C.IMU.name, C.LOC_STATUS.name, C.GPS_FIX.name, *OUTPUTS)
+    raw_fix = g.topic("/faults/in/gps/fix", C.GPS_FIX.type)  # the plant's output before the relay
+    g.publish_heading_ref(deg=10.0)
+    g.sleep(t1 + 2.0 - g.now())
+    # the relay did corrupt what the fusion node received, at the configured rates (binomial, 5 sigma)
+    imu = [m for m in g.messages(C.IMU.name) if t0 <= _t(m) <= t1]  # what the probe caught (best effort)
+    n, n_sent = len(imu), round(100 * (t1 - t0)) + 1  # plant imu_rate_hz 100, stamps on the 10 ms grid
+    assert n > 0.5 * n_sent
+    nan = sum(not all(math.isfinite(v) for v in _floats(m.angular_velocity)) for m in imu)
+    assert abs(nan - p_nan * n) < 5 * math.sqrt(n * p_nan * (1 - p_nan)), (nan, n)
+    # a spike: |gyro x| >= mag - (true roll rate + noise, far below 1 rad/s)
+    spikes = sum(math.isfinite(m.angular_velocity.x) and abs(m.angular_velocity.x) > mag - 1.0 for m in imu)
+    p = p_spike * (1 - p_nan)
+    assert abs(spikes - p * n) < 5 * math.sqrt(n * p * (1 - p)), (spikes, n)
+    assert all(all(math.isfinite(v) for v in _floats(m.angular_velocity)) for m in g.messages(C.IMU.name)
+               if not t0 <= _t(m) <= t1)
+    # the fusion core counted the NaN samples it dropped (all it was sent: binomial, 5 sigma) ...
+    st = g.latest(C.LOC_STATUS.name)
+    dropped = int(re.search(r"imu_invalid=(\d+)", st.message).group(1))
+    assert abs(dropped - p_nan * n_sent) < 5 * math.sqrt(n_sent * p_nan * (1 - p_nan)), st.message
+    # ... and not a single NaN or Inf on any output topic, during or after the faults
+    for topic in OUTPUTS:
+        msgs = g.messages(topic)
+        assert msgs, topic
+        bad = [m for m in msgs if not all(math.isfinite(v) for v in _floats(m))]
+        assert not bad, f"{topic}: {len(bad)} of {len(msgs)} messages carry NaN/Inf, first {bad[0]}"
+    assert any(_t(m) > t1 for m in g.messages(C.ODOM_FILTERED.name))
+    # the relay held the fixes of the window for delay_s (sim time; /clock resolution 10 ms + the hop):
+    # measured from each fix's stamp (when the plant made it: the relay cannot have it earlier), not
+    # from the probe's own receipt of the raw fix, which is late by however busy the probe is
+    sent = {_ns(m) for m in raw_fix.messages()}
+    lag = {_t(m): t - _t(m) for t, m in g.topic(C.GPS_FIX.name).stamped() if _ns(m) in sent}
+    inside = [v for k, v in lag.items() if t0 <= k <= t1]
+    outside = [v for k, v in lag.items() if not t0 <= k <= t1]
+    # (the probe's own receipt lags by up to ~0.1 s sim at 2x on a loaded machine: bounds of delay/2)
+    assert len(inside) >= 3 and all(delay - 0.011 <= v <= delay + delay / 2 for v in inside), inside
+    assert outside and all(v < delay / 2 for v in outside), outside
+    _assert_stopped(g)
+
+
+# ----------------------------------------------------------------------------- GNSS outage
+def test_estimation_error_bounded_through_a_gnss_outage_and_recovering(mwcv_graph):
+    t0, t1 = 12.0, 20.0
+    g = mwcv_graph(small_graph(ctrl=False), faults={"faults": [{"kind": "gnss_outage", "start_s": t0, "end_s": t1}]})
+    _watch(g, C.ODOM_FILTERED.name, C.GROUND_TRUTH.name, C.GPS_FIX.name, C.GPS_VEL.name, C.GNSS_RAW.name,
+           C.LOC_STATUS.name)
+    g.sleep(t1 - g.now())
+    g.wait_for(C.ODOM_FILTERED.name, lambda m: _t(m) > t1, timeout=20.0, since_now=False,
+               description=f"a fused output stamped after {t1:g} s")
+    # what the consumers saw: nothing from the receiver inside the window
+    for topic in (C.GPS_FIX.name, C.GPS_VEL.name, C.GNSS_RAW.name):
+        stamps = [_t(m) for m in g.messages(topic)]
+        assert any(s < t0 for s in stamps), topic
+        assert not [s for s in stamps if t0 <= s <= t1], topic
+    # before the outage the fused error is within the receiver's own error model: 3 sigma of the
+    # horizontal fix covariance (pseudorange white + correlated noise x DOP, mwcv_sim.core.gnss)
+    fixes = [m for m in g.messages(C.GPS_FIX.name) if _t(m) < t0 and m.status.status >= 0]
+    sig_h = max(math.sqrt(m.position_covariance[0] + m.position_covariance[4]) for m in fixes)
+    vels = [m for m in g.messages(C.GPS_VEL.name) if _t(m) < t0]
+    sig_v = math.sqrt(vels[-1].twist.covariance[0] + vels[-1].twist.covariance[7])
+    bound_gnss = 3.0 * sig_h
+    e = _horizontal_errors(g)
+    pre = e[(e[:, 0] > t0 - 5.0) & (e[:, 0] < t0)]
+    # (how many outputs the probe sees depends on the machine's load: it is best effort)
+    assert len(pre) > 20, f"{len(pre)} fused outputs seen in the 5 s before the outage"
+    assert pre[:, 1].max() < bound_gnss, (pre[:, 1].max(), bound_gnss)
+    e_start = pre[-1, 1]
+    # through the outage: dead reckoning from there, error growth bounded by 3 sigma of the
+    # velocity at the start (GNSS velocity), the IMU's accelerometer bias (0.5 b tau^2), the
+    # heading error (compass bias + noise) and the gyro bias (0.5 v b_g tau^2)
+    inside = e[(e[:, 0] >= t0) & (e[:, 0] <= t1)]
+    tau = inside[:, 0] - t0
+    psi = math.radians(COMPASS_BIAS_DEG + 3 * COMPASS_SIGMA_DEG)
+    growth = (3 * sig_v * tau + 0.5 * 3 * ACCEL_BIAS_SIGMA * tau ** 2 + SPEED * psi * tau
+              + 0.5 * SPEED * 3 * GYRO_BIAS_SIGMA * tau ** 2)
+    # outputs all through the window (their number depends on the load: the low-latency output
+    # carries each filter output to the newest IMU sample, several may share a stamp)
+    assert len(inside) > 20 and inside[0, 0] < t0 + 1.0 and inside[-1, 0] > t1 - 1.0, inside[[0, -1], 0]
+    assert np.diff(inside[:, 0]).max() < 2.0
+    worst = np.argmax(inside[:, 1] - growth)
+    assert np.all(inside[:, 1] <= e_start + growth + 0.1), \
+        f"error {inside[worst, 1]:.2f} m at {inside[worst, 0]:.2f} s > bound {e_start + growth[worst] + 0.1:.2f} m"
+    # (a frozen estimate would be SPEED * (t1 - t0) = 12 m off by the end: the bound is tighter)
+    assert e_start + growth[-1] + 0.1 < SPEED * (t1 - t0)
+    modes = {m.mode for m in g.messages(C.LOC_STATUS.name) if t0 + 3.0 <= _t(m) <= t1}
+    assert modes == {LocalizationStatus.MODE_DEAD_RECKONING}, modes
+    # recovering: back within the receiver's error model once GNSS returns, at the latest after the
+    # fusion's re-anchoring (gate_max_consecutive rejected fixes at the GNSS rate) plus two epochs
+    recover_s = GATE_MAX_CONSECUTIVE / GNSS_RATE_HZ + 2.0
+
+    def recovered(m):
+        tr = [x for x in g.messages(C.GROUND_TRUTH.name)[-100:] if abs(_t(x) - _t(m)) < 0.006]
+        return bool(tr) and _t(m) > t1 + 1.0 and math.hypot(m.pose.pose.position.x - tr[0].pose.pose.position.x,
+                                                            m.pose.pose.position.y - tr[0].pose.pose.position.y) < bound_gnss
+    m = g.wait_for(C.ODOM_FILTERED.name, recovered, timeout=recover_s, clock="sim",
+                   description=f"horizontal error back below {bound_gnss:.2f} m")
+    g.sleep(2.0)
+    e = _horizontal_errors(g)
+    after = e[e[:, 0] > _t(m)]
+    assert len(after) > 20 and after[:, 1].max() < bound_gnss
+    print(f"\noutage {t0:g}-{t1:g} s: error before <= {pre[:, 1].max():.2f} m (bound {bound_gnss:.2f}), at start "
+          f"{e_start:.2f} m, max inside {inside[:, 1].max():.2f} m (bound at end {e_start + growth[-1] + 0.1:.2f}), "
+          f"recovered at {_t(m):.2f} s, max after {after[:, 1].max():.2f} m")
+    # and GNSS is fused again: loosely coupled, fresh accepted updates
+    st_end = g.latest(C.LOC_STATUS.name)
+    st_t1 = [x for x in g.messages(C.LOC_STATUS.name) if _t(x) <= t1][-1]
+    assert st_end.mode == LocalizationStatus.MODE_LOOSE and st_end.time_since_gnss_s < 2.0 / GNSS_RATE_HZ
+    assert st_end.updates_accepted > st_t1.updates_accepted, (st_t1.updates_accepted, st_end.updates_accepted)
+    _assert_stopped(g)
+
+
+# ----------------------------------------------------------------------------- stale input, respawn
+def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_kill(mwcv_graph):
+    fz, dr, kill_at = (7.0, 9.0), (11.0, 13.0), 15.0
+    faults = {"faults": [
+        {"kind": "freeze", "topic": "/odometry/filtered", "start_s": fz[0], "end_s": fz[1]},
+        {"kind": "drop", "topic": "/odometry/filtered", "start_s": dr[0], "end_s": dr[1]},
+        {"kind": "kill", "node": "heading_ctrl", "at_s": kill_at}]}
+    g = mwcv_graph(small_graph(), faults=faults)
+    _watch(g, C.WHEEL_CMD.name, C.ODOM_FILTERED.name)
+    g.publish_heading_ref(deg=10.0)
+    first_pid = g.pid("heading_ctrl")
+    g.sleep(kill_at - g.now())
+    deadline = time.monotonic() + 30.0
+    while g.orch.procs["heading_ctrl"].starts < 2 and time.monotonic() < deadline:
+        g.check_required()
+        time.sleep(0.05)
+    assert g.orch.procs["heading_ctrl"].starts == 2 and g.pid("heading_ctrl") != first_pid
+    assert g.orch.procs["heading_ctrl"].exit_codes[0] == -signal.SIGKILL
+    cmds_before_kill = [m for m in g.messages(C.WHEEL_CMD.name)]
+    # the respawned controller gets the latched reference and the fused heading: commands flow again
+    g.wait_for(C.WHEEL_CMD.name, lambda m: m.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED),
+               timeout=30.0, description="a tracking command from the respawned controller")
+    g.sleep(1.0)
+    assert g.rate(C.WHEEL_CMD.name, window=0.8) > 0.5 * 100.0  # heading_ctrl rate_hz, sim time
+    _assert_stopped(g, killed="heading_ctrl")
+
+    # what the controllers received: nothing stamped inside either window; in the frozen one, copies
+    # of the last message before it instead (the fusion output is 100 Hz; the count of copies
+    # depends on how many outputs the fusion managed under the machine's load: at least half)
+    odom = g.messages(C.ODOM_FILTERED.name)
+    for a, b in (fz, dr):
+        assert not [m for m in odom if a * NS <= _ns(m) <= b * NS], (a, b)
+    s_frozen = max(_ns(m) for m in odom if _ns(m) < fz[0] * NS)
+    copies = [m for m in odom if _ns(m) == s_frozen]
+    assert len(copies) > 0.5 * 100 * (fz[1] - fz[0]), len(copies)
+    assert len({(m.pose.pose.position.x, m.pose.pose.orientation.z) for m in copies}) <= 2  # one message (+ a twin)
+    # frozen (same message, same stamp) and dropped input: stale after stale_timeout_s -> exactly
+    # zero commands with status HOLD_STALE for the rest of the window (whatever the transport lag:
+    # nothing newer than the window's start exists before its end); tracking before and after
+    for (a, b) in (fz, dr):
+        inside = [m for m in cmds_before_kill if a + STALE_S + 0.05 < _t(m) <= b]
+        assert len(inside) > 0.5 * 100 * (b - a - STALE_S - 0.05), (a, len(inside))  # 100 Hz, probe best effort
+        assert all(m.status == WheelCommands.STATUS_HOLD_STALE for m in inside), {m.status for m in inside}
+        assert all((m.r1, m.r2, m.l1, m.l2) == (0.0, 0.0, 0.0, 0.0) for m in inside)
+        # tracking before the window and again after it (bumpless restart from the zero command)
+        for lo, hi in ((a - 1.9, a), (b, b + 1.9)):
+            statuses = {m.status for m in cmds_before_kill if lo < _t(m) < hi}
+            assert statuses & {WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED}, (lo, hi, statuses)
+
+
+# ----------------------------------------------------------------------------- required node death
+def test_killing_a_required_node_ends_mwcv_up_cleanly_with_a_finalised_bag(tmp_path, mwcv_domain):
+    graph = small_graph(duration_s=30.0)
+    graph["record"] = [C.GROUND_TRUTH.name, C.ODOM_FILTERED.name, C.WHEEL_CMD.name]
+    (tmp_path / "graph.yaml").write_text(yaml.safe_dump(graph, sort_keys=False))
+    (tmp_path / "kill.yaml").write_text("faults:\n  - {kind: kill, node: fusion, at_s: 5.0}\n")
+    run = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "mwcv_bringup.cli", "up", str(tmp_path / "graph.yaml"),
+                        "--faults", str(tmp_path / "kill.yaml"), "--domain", str(mwcv_domain), "--run-dir", str(run),
+                        "--quiet"], capture_output=True, text=True, timeout=150)
+    out = r.stdout + r.stderr
+    assert r.returncode == 1, out[-3000:]
+    assert re.search(r"fault: SIGKILL to fusion at t=5\.\d\d s \(scheduled 5 s\)", out), out[-3000:]
+    assert "stopping: required node 'fusion' exited with code -9" in out
+    info = json.loads((run / "run.json").read_text())
+    assert info["failed"] and info["stop_reason"].startswith("required node 'fusion' exited with code -9")
+    assert info["exit_codes"]["fusion"] == [-9]
+    assert info["exit_codes"]["recorder"] == [0] and info["exit_codes"]["plant"] == [0], info["exit_codes"]
+    assert all(c in ([0], [1]) for c in info["exit_codes"].values() if c != [-9]), info["exit_codes"]  # see _assert_stopped
+    b = bag_info(run / "bag")  # finalised: metadata written, every message readable
+    assert b["topics"][C.GROUND_TRUTH.name]["count"] > 0 and b["topics"][C.ODOM_FILTERED.name]["count"] > 0
+    last_odom = max(_t(m) for topic, _ty, _t_ns, m in read_messages(run / "bag", [C.ODOM_FILTERED.name]))
+    assert 3.0 < last_odom < 5.5  # fused output until the kill, none after
+    assert (run / "faults.yaml").read_text().startswith("faults:")

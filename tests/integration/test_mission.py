@@ -1,0 +1,111 @@
+"""The default mission (`make run`, `mwcv up`) as one graph of real processes, asserted from its
+topics: goal reached around the obstacle, heading tracked, fused pose close to the truth,
+tightly coupled mode while only three satellites are visible, nothing non-finite.
+
+The bounds come from the mission's set-up (src/mwcv_bringup/config/mission.yaml), not from
+earlier runs:
+
+* goal: the follower stops within ``goal_tolerance_m`` (1 m) of the goal *in the estimated
+  frame*; the truth is off by the estimation error, bounded below by ESTIMATION_MAX_M.
+* estimation: differential-grade pseudoranges (0.3 m correlated + 0.5 m white at zenith, ~8
+  satellites, HDOP ~1) give a sub-metre fix; 3 m is about 3 sigma of the worst epoch and a
+  dead-reckoning filter (no tight mode) drifts past it in the 15 s without a fix at 1.5 m/s
+  (see docs/tight.md: several metres after 15 s on this IMU model).
+* tracking: the pure-pursuit reference changes by at most ~20 deg over several seconds; the
+  controllers (alloc, 0.7 s rise time) follow within a few degrees. 5 deg RMS fails an open
+  loop (reference reaches +-20 deg), a wrong sign (diverges) or a controller on stale input.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from mwcv_msgs.msg import LocalizationStatus
+
+from mwcv_msgs_py.conv import quaternion_to_yaw
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+GOAL = (70.0, 8.0)
+OBSTACLE = (30.0, 1.0, 2.0)  # x, y, sigma: mission.yaml's planner obstacle
+GOAL_TOLERANCE_M = 1.0
+ESTIMATION_MAX_M = 3.0
+ESTIMATION_RMS_M = 1.5
+TRACKING_RMS_DEG = 5.0
+SATS_DROP_S, SATS_BACK_S = 25.0, 40.0  # plant gnss_schedule_times_s
+
+
+def _t(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _finite(*values) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def test_default_mission_reaches_the_goal_on_the_fused_pose(mwcv_graph):
+    g = mwcv_graph("mission", rate=1.0, ready_timeout=90.0)
+    for topic in ("/ground_truth/odom", "/odometry/filtered", "/localization/status", "/heading_ref",
+                  "/wheel_cmd", "/cmd_vel"):
+        g.topic(topic)
+    g.wait_for("/planner/status", lambda s: s.message == "goal reached", timeout=240.0,
+                        since_now=False, description="the planner reporting the goal reached")
+    g.sleep(3.0)  # the vehicle brakes to a stop
+    g.check_required()
+
+    truth = np.array([(_t(m), m.pose.pose.position.x, m.pose.pose.position.y,
+                       quaternion_to_yaw(m.pose.pose.orientation), m.twist.twist.linear.x)
+                      for m in g.messages("/ground_truth/odom")])
+    est_msgs = g.messages("/odometry/filtered")
+    est = np.array([(_t(m), m.pose.pose.position.x, m.pose.pose.position.y,
+                     quaternion_to_yaw(m.pose.pose.orientation)) for m in est_msgs])
+
+    # nothing non-finite on any output
+    assert all(_finite(m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.orientation.z,
+                       m.twist.twist.linear.x) for m in est_msgs)
+    cmds = g.messages("/wheel_cmd")
+    assert cmds and all(_finite(c.r1, c.r2, c.l1, c.l2) for c in cmds)
+    assert max(max(abs(c.r1), abs(c.r2), abs(c.l1), abs(c.l2)) for c in cmds) <= 3.0 + 1e-9
+    refs = g.messages("/heading_ref")
+    assert refs and all(_finite(r.heading_rad) for r in refs)
+    assert all(_finite(v.twist.linear.x) and v.twist.linear.x >= 0.0 for v in g.messages("/cmd_vel"))
+
+    # the vehicle stood still until there was a plan, then drove to the goal and stopped there
+    t_ref0 = _t(refs[0])
+    assert np.all(np.abs(truth[truth[:, 0] < t_ref0 - 0.5, 4]) < 1e-9)
+    dist_goal = math.hypot(truth[-1, 1] - GOAL[0], truth[-1, 2] - GOAL[1])
+    assert dist_goal <= GOAL_TOLERANCE_M + ESTIMATION_MAX_M, (dist_goal, truth[-1])
+    assert abs(truth[-1, 4]) < 0.05, f"still moving at {truth[-1, 4]:.2f} m/s after the goal"
+    # around the obstacle, outside its 1-sigma disc (the truth, not the estimate)
+    clearance = np.min(np.hypot(truth[:, 1] - OBSTACLE[0], truth[:, 2] - OBSTACLE[1]))
+    assert clearance > OBSTACLE[2], f"passed {clearance:.2f} m from the obstacle centre"
+    assert truth[:, 1].max() > GOAL[0] - GOAL_TOLERANCE_M - ESTIMATION_MAX_M
+
+    # fused position against the truth, over the whole run after initialisation
+    xt = np.interp(est[:, 0], truth[:, 0], truth[:, 1])
+    yt = np.interp(est[:, 0], truth[:, 0], truth[:, 2])
+    err = np.hypot(est[:, 1] - xt, est[:, 2] - yt)
+    assert err.max() < ESTIMATION_MAX_M, f"max horizontal error {err.max():.2f} m"
+    assert math.sqrt(np.mean(err ** 2)) < ESTIMATION_RMS_M
+    window = (est[:, 0] > SATS_DROP_S) & (est[:, 0] < SATS_BACK_S)
+    assert window.any() and err[window].max() < ESTIMATION_MAX_M
+
+    # heading tracking while following: truth heading against the zero-order-held reference
+    rt = np.array([_t(r) for r in refs])
+    rv = np.unwrap([r.heading_rad for r in refs])
+    t_done = max(_t(v) for v in g.messages("/cmd_vel") if v.twist.linear.x > 0.0)  # the follower's last speed
+    follow = (truth[:, 0] > rt[0] + 2.0) & (truth[:, 0] < t_done)
+    idx = np.searchsorted(rt, truth[follow, 0], side="right") - 1
+    e = np.rad2deg((rv[idx] - truth[follow, 3] + np.pi) % (2 * np.pi) - np.pi)
+    assert follow.sum() > 100 and math.sqrt(np.mean(e ** 2)) < TRACKING_RMS_DEG, math.sqrt(np.mean(e ** 2))
+
+    # modes: loosely coupled with 8 satellites, tightly coupled with 3, loosely coupled again
+    st = [(_t(s), s.mode, s.satellites_visible) for s in g.messages("/localization/status")]
+    during = [m for t, m, _ in st if SATS_DROP_S + 3.0 < t < SATS_BACK_S]
+    before = [m for t, m, _ in st if 5.0 < t < SATS_DROP_S]
+    after = [m for t, m, _ in st if t > SATS_BACK_S + 10.0]
+    assert before and set(before) == {LocalizationStatus.MODE_LOOSE}, before
+    assert during and set(during) == {LocalizationStatus.MODE_TIGHT}, during
+    assert after and after[-1] == LocalizationStatus.MODE_LOOSE, after
+    assert all(n == 3 for t, _, n in st if SATS_DROP_S + 1.5 < t < SATS_BACK_S - 0.5)

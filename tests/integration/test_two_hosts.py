@@ -1,0 +1,141 @@
+"""The graph split over two "hosts" (issue 8): two network namespaces joined by a veth pair, the
+plant with its sensor emulators on "sim", fusion + heading controllers + a step reference (and
+the orchestrator's monitor, i.e. this test's probe) on "autonomy", real DDS over UDP across the
+link (layout ``two_hosts``, :mod:`mwcv_bringup.hosts`, docs/two_hosts.md).
+
+Asserted from the topics: the loop closes across the link (the plant's heading reaches the step
+reference, commanded from the other host on the fused pose), the fused position is within the
+GNSS error model of the truth; and that the traffic really crossed the veth: every node runs in
+its namespace, no node maps a Fast DDS shared-memory segment, the veth counters carry the
+streams, and the plant's topics stop while the link is down and resume when it is back.
+Skipped (with the reason) only where network namespaces cannot be created."""
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mwcv_bringup.hosts import netns_unavailable_reason
+from mwcv_msgs_py import contract as C
+
+from ._graphs import yaw_deg
+
+REASON = netns_unavailable_reason(try_create=True)
+pytestmark = [pytest.mark.integration,
+              pytest.mark.skipif(REASON is not None, reason=f"network namespaces unavailable: {REASON}")]
+
+RATE = 1.0  # sim speed: this graph's processes pay for UDP on a shared 2-core machine
+STEP_S, STEP_DEG = 2.0, 10.0
+
+
+def split_graph() -> dict:
+    nodes = [
+        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
+         "parameters": {"publish_clock": True, "realtime_factor": RATE, "speed_mps": 1.5, "seed": 5},
+         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom", "host": "sim"},
+        {"name": "fusion", "node": "fusion", "params_files": ["pkg://mwcv_localization/params/fusion.yaml"],
+         "parameters": {"datum": "43.9455, -78.8964, 84.0", "output_rate_hz": 100.0, "predict_to_newest_imu": True},
+         "required": True, "ready_topic": "/localization/status", "host": "autonomy"},
+        {"name": "heading_ctrl", "node": "heading_ctrl",
+         "params_files": ["pkg://mwcv_heading_ctrl/params/heading_ctrl.yaml"],
+         "parameters": {"controller": "alloc"}, "required": True, "ready_topic": "/wheel_cmd"},  # default host
+        {"name": "heading_reference", "node": "heading_reference",
+         "parameters": {"step_times_s": [0.0, STEP_S], "step_values_deg": [0.0, STEP_DEG]},
+         "required": True, "ready_topic": "/heading_ref"},
+    ]
+    return {"name": "two_hosts_loop", "use_sim_time": True, "hosts": "two_hosts",
+            "progress": {"reference": "/heading_ref", "heading": "/ground_truth/odom"}, "nodes": nodes}
+
+
+def _t(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _netns_ids() -> set[str]:
+    r = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True)
+    return {line.split()[0] for line in r.stdout.splitlines() if line.strip()}
+
+
+def _shm_mappings(pid: int) -> list[str]:
+    maps = Path(f"/proc/{pid}/maps").read_text()
+    return sorted({line.split()[-1] for line in maps.splitlines() if "/dev/shm/fast" in line})
+
+
+def _count_after(log, settle_s: float, window_s: float) -> int:
+    """Messages that arrive in ``window_s`` wall seconds, after ``settle_s`` (in-flight ones)."""
+    time.sleep(settle_s)
+    n0 = log.count
+    time.sleep(window_s)
+    return log.count - n0
+
+
+def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
+    g = mwcv_graph(split_graph(), ready_timeout=60.0)
+    net = g.orch.netns
+    assert net is not None and set(net.ns.values()) <= _netns_ids()
+    names = set(net.ns.values())
+    for t in (C.GROUND_TRUTH.name, C.ODOM_FILTERED.name, C.GPS_FIX.name, C.WHEEL_CMD.name):
+        g.topic(t)
+
+    # every node runs in the namespace of its host; none maps a Fast DDS shared-memory segment
+    expected = {"plant": "sim", "fusion": "autonomy", "heading_ctrl": "autonomy", "heading_reference": "autonomy"}
+    for node, host in expected.items():
+        pid = g.pid(node)
+        assert os.stat(f"/proc/{pid}/ns/net").st_ino == os.stat(f"/run/netns/{net.ns[host]}").st_ino, node
+        assert _shm_mappings(pid) == [], f"{node} uses shared memory: {_shm_mappings(pid)}"
+        assert f"ip netns exec {net.ns[host]} " in g.log(node).splitlines()[0]
+    c0 = {h: net.counters(h) for h in net.hosts}
+
+    # the loop closes across the link: truth (sim -> autonomy) reaches the step the controller,
+    # on the fused heading, commands from the other host (autonomy -> sim)
+    g.wait_for(C.GROUND_TRUTH.name, lambda m: _t(m) > STEP_S and abs(yaw_deg(m) - STEP_DEG) < 1.0, timeout=25.0,
+               clock="sim", description=f"plant heading within 1 deg of the {STEP_DEG:g} deg step")
+    g.sleep(2.0)
+    tail = [yaw_deg(m) for m in g.messages(C.GROUND_TRUTH.name)[-100:]]
+    assert np.abs(np.array(tail) - STEP_DEG).max() < 1.5, "heading did not hold the reference"
+    statuses = [m.status for m in g.messages(C.WHEEL_CMD.name)[-100:]]
+    assert statuses.count(1) + statuses.count(0) > 50, f"controller mostly not active: {statuses[-20:]}"
+
+    # fused position within the receiver's error model of the truth (3 sigma of the fix covariance)
+    tr = np.array([(_t(m), m.pose.pose.position.x, m.pose.pose.position.y) for m in g.messages(C.GROUND_TRUTH.name)])
+    od = np.array([(_t(m), m.pose.pose.position.x, m.pose.pose.position.y) for m in g.messages(C.ODOM_FILTERED.name)
+                   if _t(m) > 1.0])
+    assert len(od) > 50, f"only {len(od)} fused outputs reached the monitor"
+    err = np.hypot(od[:, 1] - np.interp(od[:, 0], tr[:, 0], tr[:, 1]), od[:, 2] - np.interp(od[:, 0], tr[:, 0], tr[:, 2]))
+    fixes = [m for m in g.messages(C.GPS_FIX.name) if m.status.status >= 0]
+    bound = 3.0 * max(math.sqrt(m.position_covariance[0] + m.position_covariance[4]) for m in fixes)
+    assert err.max() < bound, f"fused position {err.max():.2f} m from the truth > {bound:.2f} m"
+
+    # the traffic crossed the veth: the autonomy end received the plant's streams (at least the
+    # 100 Hz truth and IMU the monitor and fusion take) and sent the 100 Hz commands back
+    c1 = {h: net.counters(h) for h in net.hosts}
+    rx = c1["autonomy"]["rx_bytes"] - c0["autonomy"]["rx_bytes"]
+    tx = c1["autonomy"]["tx_bytes"] - c0["autonomy"]["tx_bytes"]
+    n_truth = len(tr)
+    assert rx > n_truth * 300, f"autonomy veth received {rx} B for {n_truth} truth messages"
+    assert tx > n_truth * 50, f"autonomy veth sent {tx} B"
+    sim_tx = c1["sim"]["tx_bytes"] - c0["sim"]["tx_bytes"]  # the same bytes from the other end (read a bit apart)
+    assert abs(sim_tx - rx) < 0.1 * rx, (sim_tx, rx)
+
+    # link down: nothing from the plant arrives while the plant runs on (its sim time, on the wall
+    # clock, goes on); link up: its messages arrive again, stamped past the outage
+    truth = g.topic(C.GROUND_TRUTH.name)
+    net.set_link(False)
+    try:
+        t_down = time.monotonic()
+        assert _count_after(truth, 0.3, 1.5) == 0, "plant messages arrived with the link down"
+        last_before = _t(truth.latest())
+        assert g.alive("plant")
+    finally:
+        net.set_link(True)
+    back = g.wait_for(C.GROUND_TRUTH.name, timeout=15.0, description="plant messages again after the link is back")
+    gap = _t(back) - last_before  # >= the 1.5 s without any message, less the probe's jitter
+    assert gap >= 1.0 * RATE, f"the plant's time advanced only {gap:.2f} s during the {time.monotonic() - t_down:.1f} s outage"
+
+    g.assert_exit_codes((0,))
+    assert not names & _netns_ids(), "namespaces left after the shutdown"
