@@ -204,7 +204,7 @@ def _bench_graph_realtime_factor(ctx: BenchContext) -> dict:
     """The default heading-loop graph under /clock as fast as it keeps up: asked 20x, measured."""
     from .graph import load_graph
     from .orchestrator import Orchestrator, pick_domain_id
-    g = load_graph("default")
+    g = load_graph("heading_loop")
     asked = 20.0
     for n in g.nodes:
         if n.clock_source:
@@ -225,16 +225,28 @@ def _bench_graph_realtime_factor(ctx: BenchContext) -> dict:
 
 
 def _bench_cores(ctx: BenchContext) -> dict:
-    """Per-step cost of the plant and PID cores (the control-rate hot path)."""
-    from mwcv_heading_ctrl.core.pid import PidBank, PidGains
+    """Per-step cost of the plant core and of every heading controller design (the
+    control-rate hot path): ``<controller>_step_us`` with its ratio to the calibration unit, and
+    ``<controller>_share_of_period`` = step cost / the 10 ms control period."""
+    from mwcv_heading_ctrl.core import designs
     from mwcv_sim.core.plant import HeadingPlant
     plant = HeadingPlant(dt_s=0.005)
-    bank = PidBank(PidGains.thesis(), 0.01, limit=3.0)
     u = [0.0, 0.0, 0.0, 0.0]
     t_plant = ctx.per_call_s(lambda: plant.step(u), 5000)
-    t_pid = ctx.per_call_s(lambda: bank.step(10.0, plant.heading_deg), 5000)
-    return {"plant_step_us": t_plant * 1e6, "ratio_plant_step_us": ctx.ratio(t_plant),
-            "pid_step_us": t_pid * 1e6, "ratio_pid_step_us": ctx.ratio(t_pid)}
+    out = {"plant_step_us": t_plant * 1e6, "ratio_plant_step_us": ctx.ratio(t_plant)}
+    for name in designs.CONTROLLERS:
+        bank = designs.build(name).make(0.01, 3.0)
+        k = [0]
+
+        def step(bank=bank, k=k):  # a moving measurement, so no branch is always the same
+            k[0] += 1
+            bank.step(10.0, 0.01 * (k[0] % 1000))
+
+        t = ctx.per_call_s(step, 3000)
+        out[f"{name}_step_us"] = t * 1e6
+        out[f"ratio_{name}_step_us"] = ctx.ratio(t)
+        out[f"{name}_share_of_period"] = t / 0.01
+    return out
 
 
 BENCHES = {
@@ -255,7 +267,7 @@ def replay_agreement(bag: Path, params: Path, rate: float, work: Path) -> dict:
     from mwcv_localization.core.params import load_params
     from mwcv_localization.offline import fuse_bag
     from mwcv_msgs_py.bag import read_messages
-    from .replay import build_replay_graph, run_until_player_done
+    from .replay import FUSION_INPUTS, build_replay_graph, run_until_player_done
     from .orchestrator import Orchestrator, pick_domain_id
 
     def positions(b):
@@ -265,7 +277,7 @@ def replay_agreement(bag: Path, params: Path, rate: float, work: Path) -> dict:
     offline = work / f"offline_{time.time_ns()}"
     fuse_bag(bag, offline, load_params(params), progress=False)
     live_bag = work / f"live_{rate:g}_{time.time_ns()}"
-    g = build_replay_graph(bag, rate=rate, topics=["/imu/data", "/gps/fix", "/gps/vel"], fusion_params=[params],
+    g = build_replay_graph(bag, rate=rate, topics=list(FUSION_INPUTS), fusion_params=[params],
                            record=live_bag, record_topics=["/odometry/filtered", "/localization/status"])
     orch = Orchestrator(g, work / f"run_{time.time_ns()}", pick_domain_id(time.time_ns() % 100000), echo=False,
                         print_fn=lambda _s: None)
@@ -310,3 +322,12 @@ def _bench_replay_dds(ctx: BenchContext) -> dict:
 
 
 BENCHES["fusion.replay_dds"] = _bench_replay_dds
+
+
+def _more_benches() -> None:  # issue 9: executors (bench_executor.py) and the graph at scale (scale.py)
+    from . import bench_executor, scale
+    BENCHES.update(bench_executor.BENCHES)
+    BENCHES.update(scale.BENCHES)
+
+
+_more_benches()

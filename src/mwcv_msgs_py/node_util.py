@@ -8,13 +8,14 @@ the node's ``params/*.yaml`` is checked against the table by a test.
 from __future__ import annotations
 
 import math
+import os
 import sys
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 
 
@@ -59,16 +60,91 @@ def declare_all(node: Node, table: Sequence[Param]) -> dict[str, Any]:
     return values
 
 
-def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
-    """init, spin until SIGINT/SIGTERM, clean shutdown; returns the process exit code."""
+#: Executors :func:`run` can spin a node with; ``MWCV_EXECUTOR`` (environment) picks one.
+#:
+#: Decision (issue 9): ``events`` (rclpy.experimental.EventsExecutor) is the default.
+#: ``python -m mwcv_bringup.bench_executor`` (``mwcv bench --only graph.executors``) runs a node
+#: of our pattern (use_sim_time, 100 Hz timer on /clock, 200 Hz IMU + 100 Hz odometry
+#: subscriptions) under each executor in turn; 2-core machine, 8 s windows x 3, medians:
+#: EventsExecutor 213 us of CPU per callback against 470 us (ratio 0.45), IMU->echo latency p50
+#: 1.0 ms against 3.3 ms and p99 5.3 against 30 ms, no loss (single lost 3 %), timer ticks 99.9 %
+#: of the /clock rate (single 93 %); parameter services and SIGINT (exit 0 in 0.2-0.3 s, driven
+#: by spin_once, see :func:`spin`) correct with both. MultiThreadedExecutor: 3.9x the CPU and
+#: 68 % loss: never the default. The mission graph (``python -m mwcv_bringup.scale executors``,
+#: ``graph.mission_cpu``; 5 nodes with the recorder, 12 sim s windows, A B A B at load 6-8):
+#: 0.67 CPU s per sim s against 1.37 (ratio 0.49 pair by pair; recorder 0.23, heading_ctrl 0.51,
+#: plant 0.56, planner 0.58, fusion 0.70), and 0.985x real time reached against 0.92x.
+#: ``MWCV_EXECUTOR=single`` goes back to SingleThreadedExecutor for every node of a graph.
+EXECUTORS = ("events", "single", "multi")
+DEFAULT_EXECUTOR = "events"
+EXECUTOR_ENV = "MWCV_EXECUTOR"
+
+
+def executor_kind(kind: str | None = None) -> str:
+    """The executor to use: ``kind``, else ``$MWCV_EXECUTOR``, else :data:`DEFAULT_EXECUTOR`."""
+    k = (kind or os.environ.get(EXECUTOR_ENV) or DEFAULT_EXECUTOR).strip().lower()
+    if k not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_ENV}={k!r}: unknown executor (known: {', '.join(EXECUTORS)})")
+    return k
+
+
+def make_executor(kind: str | None = None, context=None):
+    k = executor_kind(kind)
+    if k == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if k == "multi":
+        return MultiThreadedExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def spin(executor, kind: str, context=None) -> None:
+    """Spin until SIGINT/SIGTERM or the context shuts down.
+
+    EventsExecutor (rclpy 7.1) needs two things here: its ``spin()`` does not return on a
+    signal, and a KeyboardInterrupt raised inside a callback (where a busy node nearly always
+    is when the signal comes) is caught and logged by the executor, which then goes on. So for
+    it SIGINT/SIGTERM only set a flag, and ``spin_once`` with a short timeout is looped until the
+    flag is set; the node then shuts down like after the KeyboardInterrupt of the others.
+    """
+    if kind != "events":
+        executor.spin()
+        return
+    import signal
+    import threading
+    stop = threading.Event()
+    prev = {}
+
+    def on_signal(_signum, _frame) -> None:
+        stop.set()
+
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            prev[sig] = signal.signal(sig, on_signal)
+    ok = (lambda: context.ok()) if context is not None else rclpy.ok
+    try:
+        while not stop.is_set() and ok():
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        for sig, h in prev.items():
+            signal.signal(sig, h)
+
+
+def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: str | None = None) -> int:
+    """init, spin until SIGINT/SIGTERM, clean shutdown; returns the process exit code.
+
+    ``executor`` (else ``$MWCV_EXECUTOR``, else :data:`DEFAULT_EXECUTOR`): ``events``,
+    ``single`` or ``multi``.
+    """
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     code = 0
     try:
+        kind = executor_kind(executor)
         node = make_node()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        ex = make_executor(kind)
+        ex.add_node(node)
+        spin(ex, kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParamError as exc:

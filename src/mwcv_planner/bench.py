@@ -236,7 +236,25 @@ if __name__ == "__main__":
 def _bench_entry(ctx) -> dict:
     """`mwcv bench` entry: the thesis scenarios per method (figures into bench/planner/)."""
     res = run_bench(Path("bench") / "planner", quick=ctx.quick, log=lambda *_a: None)
-    return {"tables_markdown": markdown_tables(res), "results": res}
+    out: dict = {}
+    # flat figures for the report table: median over the scenarios (the full rows are in results)
+    for method in ("pmp", "direct", "dp"):
+        ts = [rows[method]["solve_time_s"] for rows in res["scenarios"].values()
+              if "solve_time_s" in rows.get(method, {})]
+        if ts:
+            out[f"{method}_solve_time_median_s"] = float(np.median(ts))
+    dvp = list(res["dp_vs_pmp"].values())
+    if dvp:
+        out["J_dp_over_J_pmp_median"] = float(np.median([r["J_dp_over_J_pmp"] for r in dvp]))
+        out["time_pmp_over_time_dp_median"] = float(np.median([r["time_pmp_over_time_dp"] for r in dvp]))
+    ann = [r for r in res["ann_vs_optimal"] if "inference_time_per_step_us" in r]
+    if ann:
+        us = float(np.median([r["inference_time_per_step_us"] for r in ann]))
+        out["ann_step_us"] = us
+        out["ratio_ann_step_us"] = ctx.ratio(us * 1e-6)
+        out["J_ann_over_J_opt_median"] = float(np.median([r["J_ratio"] for r in ann]))
+    out.update({"tables_markdown": markdown_tables(res), "results": res})
+    return out
 
 
 BENCHES = {"planner.thesis": _bench_entry}
