@@ -56,7 +56,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-import yaml
 
 from mwcv_msgs_py import contract as C
 
@@ -352,15 +351,8 @@ def load(path_or_data: str | Path | dict, node_names: Sequence[str] | None = Non
     """A fault file (path) or its content (dict) -> :class:`FaultPlan`."""
     if isinstance(path_or_data, dict):
         return parse(path_or_data, "<faults>", node_names)
-    path = Path(path_or_data)
-    if not path.exists() and not path.suffix:
-        path = builtin_faults(str(path))
-    if not path.is_file():
-        raise FaultError(f"fault file not found: {path_or_data}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise FaultError(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from None
+    from .graph import read_yaml_file
+    path, data = read_yaml_file(path_or_data, builtin_faults, FaultError, "fault file")
     return parse(data, str(path), node_names)
 
 

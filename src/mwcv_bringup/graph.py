@@ -38,7 +38,7 @@ from __future__ import annotations
 import importlib.resources
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import yaml
 
@@ -121,6 +121,21 @@ def builtin_graph(name: str) -> Path:
     return Path(str(importlib.resources.files("mwcv_bringup").joinpath("config", f"{name}.yaml")))
 
 
+def read_yaml_file(ref: str | Path, shipped: Callable[[str], Path], error: type[Exception], what: str
+                   ) -> tuple[Path, Any]:
+    """``ref``, a path or the name of a shipped file (no ``.yaml``), -> (path, parsed YAML); else
+    ``error`` with one line (graphs, fault files and hosts layouts are all found and read so)."""
+    path = Path(ref)
+    if not path.exists() and not path.suffix:
+        path = shipped(str(ref))
+    if not path.is_file():
+        raise error(f"{what} not found: {ref}")
+    try:
+        return path, yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from None
+
+
 def _extend(path: Path, data: dict[str, Any], depth: int = 0) -> dict[str, Any]:
     """``data`` on top of the graph it ``extends`` (base node parameters updated by ``node_parameters``)."""
     ref = str(data.pop("extends"))
@@ -150,15 +165,7 @@ def _extend(path: Path, data: dict[str, Any], depth: int = 0) -> dict[str, Any]:
 
 
 def load_graph(path: str | Path, overrides: dict[str, Any] | None = None) -> Graph:
-    path = Path(path)
-    if not path.exists() and not path.suffix:
-        path = builtin_graph(str(path))
-    if not path.is_file():
-        raise GraphError(f"graph file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise GraphError(f"{path}: not valid YAML: {exc}") from None
+    path, data = read_yaml_file(path, builtin_graph, GraphError, "graph file")
     if not isinstance(data, dict):
         raise GraphError(f"{path}: a graph must be a mapping with 'name' and 'nodes'")
     data.update(overrides or {})

@@ -45,7 +45,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
-import yaml
 
 CLONE_NEWNET = 0x40000000
 LAYOUT_KEYS = {"name", "description", "hosts", "default", "orchestrator", "nodes", "subnet", "discovery",
@@ -97,15 +96,8 @@ def load_layout(ref: str | Path | dict) -> HostsLayout:
     if isinstance(ref, dict):
         data = dict(ref)
     else:
-        path = Path(ref)
-        if not path.exists() and not path.suffix:
-            path = builtin_layout(str(ref))
-        if not path.is_file():
-            raise HostsError(f"hosts layout not found: {ref}")
-        try:
-            data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            raise HostsError(f"{path}: not valid YAML: {exc}") from None
+        from .graph import read_yaml_file
+        path, data = read_yaml_file(ref, builtin_layout, HostsError, "hosts layout")
         source = path
         if not isinstance(data, dict):
             raise HostsError(f"{path}: a hosts layout must be a mapping with 'hosts'")
