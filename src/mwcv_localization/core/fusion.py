@@ -660,6 +660,16 @@ class LooseFusion:
     def _gate(self, dof: int) -> float:
         return chi2_gate(self.p.gate_probability, dof)
 
+    def _fix_model(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Innovation and H of a position fix of the antenna (lever arm ``lever_b`` in base_link)."""
+        nav = self.nav
+        la = nav.C_bn @ self.lever_b
+        y = nav.position_error_to(math.radians(lat_deg), math.radians(lon_deg), alt_m) - la
+        H = np.zeros((3, self.kf.n))
+        H[:, POS] = np.eye(3)
+        H[:, ATT] = -skew(la)
+        return y, H
+
     def _on_fix(self, fix: GnssFix) -> None:
         if self.nav is None:
             self._init_fix(fix)
@@ -668,13 +678,7 @@ class LooseFusion:
             self._warn("late", "fix older than the filter time dropped")
             return
         self._advance_to(fix.stamp_ns)
-        nav = self.nav
-        la = nav.C_bn @ self.lever_b
-        y = nav.position_error_to(math.radians(fix.lat_deg), math.radians(fix.lon_deg),
-                                  fix.alt_m) - la
-        H = np.zeros((3, self.kf.n))
-        H[:, POS] = np.eye(3)
-        H[:, ATT] = -skew(la)
+        y, H = self._fix_model(fix.lat_deg, fix.lon_deg, fix.alt_m)
         res = self.kf.update(y, H, fix.cov_enu_m2, self._gate(3))
         self._last_nis, self._last_nis_dof = res.nis, 3
         c = self.counters

@@ -402,13 +402,7 @@ class TightFusion(LooseFusion):
 
     def _consistent(self, g: GpsSolution) -> bool:
         """GPS KF fix against the INS-predicted antenna position: NIS below the fix gate."""
-        nav = self.nav
-        la = nav.C_bn @ self.lever_b
-        y = nav.position_error_to(math.radians(g.lat_deg), math.radians(g.lon_deg),
-                                  g.alt_m) - la
-        H = np.zeros((3, self.kf.n))
-        H[:, POS] = np.eye(3)
-        H[:, ATT] = -skew(la)
+        y, H = self._fix_model(g.lat_deg, g.lon_deg, g.alt_m)
         _, nis = self.kf.innovation(y, H, self._fix_covariance(g.cov_enu_m2, 3))
         return nis <= self._gate(3)
 
