@@ -39,7 +39,7 @@ from .offline import make_fusion
 from .core.predict import extrapolate
 from .core.params import PARAMS as CORE_PARAMS, FusionParams
 
-PARAMS = [Param(**spec.as_dict()) for spec in CORE_PARAMS] + [
+PARAMS = [*CORE_PARAMS] + [
     Param("process_period_s", 0.01, "s", "how often the queue is drained and outputs published (node clock)",
           0.001, 1.0, read_only=True),
     Param("imu_stall_s", 1.0, "s", "IMU silent this long (in other inputs' stamp time): process by them", 0.01, 60.0),

@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import os
 import sys
-from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import rclpy
@@ -18,30 +17,23 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 
+from .param_table import Param  # noqa: F401  (re-exported: nodes import Param from here)
 
-@dataclass(frozen=True)
-class Param:
-    name: str
-    default: Any
-    unit: str
-    description: str
-    lo: float | None = None
-    hi: float | None = None
-    read_only: bool = False
 
-    def descriptor(self) -> ParameterDescriptor:
-        d = ParameterDescriptor(description=f"{self.description} [{self.unit}]" if self.unit else self.description,
-                                read_only=self.read_only)
-        if self.lo is not None or self.hi is not None:
-            lo = -math.inf if self.lo is None else self.lo
-            hi = math.inf if self.hi is None else self.hi
-            if isinstance(self.default, bool):
-                pass
-            elif isinstance(self.default, int):
-                d.integer_range = [IntegerRange(from_value=int(max(lo, -2**62)), to_value=int(min(hi, 2**62)), step=0)]
-            elif isinstance(self.default, float):
-                d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-        return d
+def descriptor(p: Param) -> ParameterDescriptor:
+    """The ROS descriptor of a table row: description with its unit, read-only flag, range."""
+    d = ParameterDescriptor(description=f"{p.description} [{p.unit}]" if p.unit else p.description,
+                            read_only=p.read_only)
+    if p.lo is not None or p.hi is not None:
+        lo = -math.inf if p.lo is None else p.lo
+        hi = math.inf if p.hi is None else p.hi
+        if isinstance(p.default, bool):
+            pass
+        elif isinstance(p.default, int):
+            d.integer_range = [IntegerRange(from_value=int(max(lo, -2**62)), to_value=int(min(hi, 2**62)), step=0)]
+        elif isinstance(p.default, float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    return d
 
 
 class ParamError(RuntimeError):
@@ -53,7 +45,7 @@ def declare_all(node: Node, table: Sequence[Param]) -> dict[str, Any]:
     values: dict[str, Any] = {}
     for p in table:
         try:
-            values[p.name] = node.declare_parameter(p.name, p.default, p.descriptor()).value
+            values[p.name] = node.declare_parameter(p.name, p.default, descriptor(p)).value
         except Exception as exc:  # rclpy raises InvalidParameterValueException & co.
             rng = f" (allowed range [{p.lo}, {p.hi}])" if (p.lo is not None or p.hi is not None) else ""
             raise ParamError(f"parameter '{p.name}' of node '{node.get_name()}' rejected{rng}: {exc}") from exc

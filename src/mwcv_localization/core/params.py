@@ -3,7 +3,7 @@
 ``PARAMS`` is the single source of the defaults. ``params/fusion.yaml`` mirrors it (checked by a
 test); ``params/walk.yaml`` and ``params/comma.yaml`` override a few values for the two real
 recordings. The ROS node turns the table into ``declare_parameter`` calls
-(``mwcv_msgs_py.node_util.Param(**spec.as_dict())``); the offline tools use
+(the rows are :class:`mwcv_msgs_py.param_table.Param`, as every node's); the offline tools use
 :func:`load_params`. No rclpy here.
 
 Noise defaults are those of a consumer MEMS IMU (InvenSense/TDK ICM-4xxxx, Bosch BMI-class data
@@ -13,27 +13,14 @@ up to 20-60 mg and 0.5-1 deg/s). The thesis gives none (thesis-gaps.md, ch.6).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 import yaml
 
+from mwcv_msgs_py.param_table import Param as ParamSpec  # the table's row type, as every node's
+
 NODE_NAME = "fusion"
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    name: str
-    default: Any
-    unit: str
-    description: str
-    lo: float | None = None
-    hi: float | None = None
-    read_only: bool = False
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 PARAMS: tuple[ParamSpec, ...] = (
