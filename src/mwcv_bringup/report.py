@@ -2,6 +2,7 @@
 as ``summary.json``) and a PNG plot, from the bag alone."""
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -209,7 +210,6 @@ def write_report(bag: Path, run_dir: Path, graph, info: dict[str, Any]) -> str:
     lines.append(f"plot        : {run_dir / 'plot.png'}")
     text = "\n".join(lines)
     (run_dir / "summary.txt").write_text(text + "\n")
-    import json
     (run_dir / "summary.json").write_text(json.dumps({"graph": graph.name, "stop_reason": info.get("stop_reason"),
                                                       "exit_codes": info.get("exit_codes", {}), **m}, indent=2) + "\n")
     return text

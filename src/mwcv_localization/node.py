@@ -17,6 +17,7 @@ drift apart.
 from __future__ import annotations
 
 import collections
+import math
 import time
 
 import numpy as np
@@ -101,9 +102,10 @@ class FusionNode(Node):
     def _on_imu(self, msg: Imu) -> None:
         self._on(C.IMU.name, msg)
         t = M.stamp_ns(msg.header)
-        w = msg.angular_velocity
-        if self.predict and np.all(np.isfinite((w.x, w.y, w.z))):  # the core drops non-finite samples too
-            self._gyro.append((t, self.fusion.R_mount @ np.array((w.x, w.y, w.z))))
+        if self.predict:
+            w = msg.angular_velocity
+            if math.isfinite(w.x) and math.isfinite(w.y) and math.isfinite(w.z):  # the core drops the others too
+                self._gyro.append((t, self.fusion.R_mount @ np.array((w.x, w.y, w.z))))
         if self.newest_imu_ns is None or t > self.newest_imu_ns:
             self.newest_imu_ns = t
 
