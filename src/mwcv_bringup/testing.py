@@ -238,8 +238,12 @@ def _worker_index() -> int:
 
 
 def next_domain_id() -> int:
-    """1..101 (never 0, the default domain): 8 xdist workers x 12 ids, shifted by the pid."""
-    base = 2 + (_worker_index() % 8) * 12
+    """A domain id no concurrent test uses: 8 xdist workers x 12 ids from ``MWCV_TEST_DOMAIN_BASE``
+    (default 2: ids 2..97, never 0, the default domain), shifted by the pid. Two suites running
+    side by side on one machine (two checkouts) set different bases, e.g. 2 and 122 with ``-n 2``
+    (each worker range is 12 wide; Fast DDS ports limit ids to 232)."""
+    first = int(os.environ.get("MWCV_TEST_DOMAIN_BASE", "2"))
+    base = first + (_worker_index() % 8) * 12
     return base + (next(_counter) + os.getpid()) % 12
 
 
