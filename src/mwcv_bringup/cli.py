@@ -58,6 +58,14 @@ def _bench(ns: argparse.Namespace) -> int:
     return bench_cmd(ns)
 
 
+def add_foxglove_args(p: argparse.ArgumentParser) -> None:
+    """``--foxglove [--foxglove-port N]`` (mwcv up, mwcv replay)."""
+    p.add_argument("--foxglove", action="store_true",
+                   help="start the Foxglove bridge (live view: ws://localhost:PORT, bound to 127.0.0.1)")
+    p.add_argument("--foxglove-port", type=int, default=8765, metavar="PORT",
+                   help="port of the Foxglove bridge (default %(default)s; 0: any free port, printed)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mwcv", description="MWCV node graph: run, record, replay, evaluate.")
     sub = ap.add_subparsers(dest="verb", metavar="VERB")
@@ -84,6 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="inject faults (GNSS outages, satellite schedule, IMU spikes/NaN, frozen, dropped or "
                         "delayed topics, node kills at a sim time): a fault file, or the name of one shipped in "
                         "mwcv_bringup/config/faults (checked before any node starts)")
+    add_foxglove_args(p)
     p.set_defaults(func=_up)
 
     p = sub.add_parser("node", help="run one node in this process: mwcv node NAME [--ros-args ...]")

@@ -13,6 +13,7 @@ NODES: dict[str, str] = {
     "fusion": "mwcv_localization.node:main",
     "planner": "mwcv_planner.node:main",
     "fault_injector": "mwcv_bringup.fault_node:main",
+    "foxglove": "mwcv_bringup.foxglove_node:main",
 }
 
 

@@ -4,7 +4,7 @@
 The graph is: ``player`` + ``fusion`` (unless ``--no-fusion``) + ``recorder`` (with ``--record``).
 When the player has played the bag, the run waits ``grace_s`` (the fusion node processes its
 queue once its inputs stop) and then shuts down in order. With ``--clock`` the player publishes ``/clock`` from the
-bag time and the other nodes run on sim time.
+bag time and the other nodes run on sim time. ``--foxglove`` adds the Foxglove bridge (live view).
 """
 from __future__ import annotations
 
@@ -84,6 +84,9 @@ def replay_cmd(ns: argparse.Namespace) -> int:
     g = build_replay_graph(Path(ns.bag), ns.rate, ns.clock, ns.loop, ns.start_offset, ns.topics, ns.remap,
                            not ns.no_fusion, ns.params, Path(ns.record) if ns.record else None)
     run_dir = Path(ns.run_dir) if ns.run_dir else Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}_replay"
+    if getattr(ns, "foxglove", False):
+        from .foxglove_core import bridge_node
+        g.nodes.append(bridge_node(ns.foxglove_port, port_file=run_dir.resolve() / "foxglove.port"))
     domain = ns.domain if ns.domain is not None else (pick_domain_id() if ns.isolated
                                                        else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
     orch = Orchestrator(g, run_dir, domain, echo=not ns.quiet)
@@ -96,6 +99,9 @@ def replay_cmd(ns: argparse.Namespace) -> int:
     try:
         try:
             orch.start()
+            if "foxglove" in orch.procs:
+                from .foxglove_core import announce
+                announce(orch)
             reason = run_until_player_done(orch)
         except (TimeoutError, RuntimeError) as exc:
             reason = str(exc)
@@ -125,4 +131,6 @@ def register(sub) -> None:
     p.add_argument("--isolated", action="store_true")
     p.add_argument("--run-dir", default=None)
     p.add_argument("--quiet", action="store_true")
+    from .cli import add_foxglove_args
+    add_foxglove_args(p)
     p.set_defaults(func=replay_cmd)

@@ -7,6 +7,9 @@ The run folder (``runs/<time>_<graph>/``) gets: ``bag/`` (rosbag2, MCAP), ``logs
 ``--hosts two_hosts`` runs the graph split over two network namespaces joined by a veth (DDS over
 UDP; :mod:`mwcv_bringup.hosts`, docs/two_hosts.md); needs root.
 
+``--foxglove [--foxglove-port 8765]`` adds the ``foxglove`` bridge node (live view in Foxglove,
+:mod:`mwcv_bringup.foxglove_node`) and prints its URL once it listens.
+
 ``--faults FILE.yaml`` injects faults (:mod:`mwcv_bringup.faults`; examples in
 ``config/faults/``): the file is checked before any node starts and copied to ``faults.yaml``.
 """
@@ -92,6 +95,9 @@ def up(ns: argparse.Namespace) -> int:
     if graph.record and not ns.no_record:
         graph.nodes.append(NodeSpec(name="recorder", node="recorder", required=True,
                                     parameters={"topics": list(graph.record), "output": str(bag_dir.resolve())}))
+    if getattr(ns, "foxglove", False):
+        from .foxglove_core import bridge_node
+        graph.nodes.append(bridge_node(ns.foxglove_port, port_file=run_dir.resolve() / "foxglove.port"))
     if ns.domain is not None:
         domain = ns.domain
     elif ns.isolated:
@@ -124,6 +130,9 @@ def up(ns: argparse.Namespace) -> int:
     try:
         try:
             orch.start()
+            if "foxglove" in orch.procs:
+                from .foxglove_core import announce
+                announce(orch)
             reason = orch.wait()
         except (TimeoutError, RuntimeError) as exc:
             reason = str(exc)
