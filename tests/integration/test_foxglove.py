@@ -1,0 +1,193 @@
+"""The Foxglove bridge as a real process, seen by a real WebSocket client of the protocol
+(``websockets``; tests/integration/_foxglove_client.py): advertisements with schemas, CDR frames
+decoded with rosbags into what a DDS subscriber sees, a goal published through the client and
+answered by the planner, DDS subscriptions only while a client subscribes; and ``mwcv replay
+--foxglove`` streaming a bag's IMU at the bag rate."""
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from rosbags.typesys import get_types_from_msg
+
+from mwcv_bringup.foxglove_core import wait_port_file
+from mwcv_bringup.testing import next_domain_id
+from mwcv_msgs_py.bag import read_messages, typestore
+
+from ._foxglove_client import FoxgloveClient
+from ._graphs import heading_loop
+
+pytestmark = pytest.mark.integration
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _graph(tmp_path: Path) -> dict:
+    """The heading loop (closed on the truth) with the planner giving its reference, plus the bridge."""
+    g = heading_loop(reference=False, duration_s=0.0)
+    g["nodes"] += [
+        {"name": "planner", "node": "planner", "params_files": ["pkg://mwcv_planner/params/planner.yaml"],
+         "parameters": {"speed_mps": 1.5, "speed_command_enabled": False},
+         "remap": {"odometry/filtered": "ground_truth/odom"}, "ready_topic": "/planner/status", "required": True},
+        {"name": "foxglove", "node": "foxglove", "required": True,
+         "parameters": {"port": 0, "port_file": str(tmp_path / "port"), "discovery_period_s": 0.5}},
+    ]
+    return g
+
+
+def _bridge_subs(g, topic: str) -> int:
+    """How many DDS subscriptions the bridge node holds on ``topic`` (seen from the graph)."""
+    with g.probe._lock:
+        return sum(i.node_name == "foxglove" for i in g.probe.node.get_subscriptions_info_by_topic(topic))
+
+
+def _wait(pred, timeout: float, what: str) -> None:
+    end = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() > end:
+            raise AssertionError(f"not within {timeout:g} s: {what}")
+        time.sleep(0.05)
+
+
+def _stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def test_bridge_live_view_of_the_heading_loop(mwcv_graph, tmp_path):
+    g = mwcv_graph(_graph(tmp_path), rate=2.0)
+    port = wait_port_file(tmp_path / "port", 30.0)
+    assert port, "the bridge did not write its port"
+    truth = g.topic("/ground_truth/odom")
+    g.topic("/cmd_vel")
+    ts = typestore()
+    c = FoxgloveClient(port)
+    try:
+        needed = {"/ground_truth/odom", "/wheel_cmd", "/goal_pose", "/heading_ref", "/clock", "/planner/status"}
+        assert c.pump(30.0, until=lambda: c.server_info is not None and needed <= set(c.channels)), \
+            f"advertised: {sorted(c.channels)}"
+        assert {"clientPublish", "time"} <= set(c.server_info["capabilities"])
+        assert "cdr" in c.server_info["supportedEncodings"]
+        # discovered, not a list: a ROS topic no contract names is advertised too
+        assert "/parameter_events" in c.channels
+        odom_ch = c.channels["/ground_truth/odom"]
+        assert (odom_ch["encoding"], odom_ch["schemaEncoding"], odom_ch["schemaName"]) == \
+            ("cdr", "ros2msg", "nav_msgs/msg/Odometry")
+        # the schema is the full definition: it parses, with every nested type, without the typestore
+        parsed = get_types_from_msg(odom_ch["schema"], "nav_msgs/msg/Odometry")
+        assert {"nav_msgs/msg/Odometry", "std_msgs/msg/Header", "geometry_msgs/msg/PoseWithCovariance",
+                "geometry_msgs/msg/Quaternion", "builtin_interfaces/msg/Time"} <= set(parsed)
+        # the project's own type, as its .msg file defines it
+        wheel = get_types_from_msg(c.channels["/wheel_cmd"]["schema"], "mwcv_msgs/msg/WheelCommands")
+        msg_file = (ROOT / "src/mwcv_msgs_py/interfaces/mwcv_msgs/msg/WheelCommands.msg").read_text()
+        assert wheel["mwcv_msgs/msg/WheelCommands"] == get_types_from_msg(
+            msg_file, "mwcv_msgs/msg/WheelCommands")["mwcv_msgs/msg/WheelCommands"]
+
+        # idle: no DDS subscription on a topic nobody looks at
+        assert _bridge_subs(g, "/ground_truth/odom") == 0
+        sid = c.subscribe("/ground_truth/odom")
+        assert c.pump(20.0, until=lambda: len(c.messages.get(sid, [])) >= 50), "no odometry frames"
+        assert _bridge_subs(g, "/ground_truth/odom") == 1
+        # the frames decode into what a DDS subscriber of the same topic received (same stamp)
+        dds = {_stamp_ns(m.header.stamp): m for m in truth.messages()}
+        matched = 0
+        for log_ns, payload in c.messages[sid]:
+            m = ts.deserialize_cdr(payload, "nav_msgs/msg/Odometry")
+            stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            # logged at the graph's sim time (from /clock), not the wall clock
+            assert 0 <= log_ns - stamp < 2_000_000_000, (log_ns, stamp)
+            ref = dds.get(stamp)
+            if ref is None:
+                continue
+            matched += 1
+            p, q = m.pose.pose, ref.pose.pose
+            assert (p.position.x, p.position.y, p.orientation.z, p.orientation.w, m.twist.twist.angular.z) == \
+                (q.position.x, q.position.y, q.orientation.z, q.orientation.w, ref.twist.twist.angular.z)
+            assert m.header.frame_id == ref.header.frame_id == "map"
+        assert matched >= 20, f"only {matched} frames matched a DDS message by stamp"
+        assert c.times and abs(c.times[-1] * 1e-9 - g.now()) < 5.0, "server time is not the sim time"
+
+        # a goal through the client: the planner plans to it
+        c.advertise(1, "/goal_pose", "geometry_msgs/msg/PoseStamped")
+        PoseStamped = ts.types["geometry_msgs/msg/PoseStamped"]
+        Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+        Pose, Point, Quat = (ts.types[f"geometry_msgs/msg/{n}"] for n in ("Pose", "Point", "Quaternion"))
+        yaw = math.radians(20.0)
+        goal = PoseStamped(Header(Time(0, 0), "map"),
+                           Pose(Point(20.0, 8.0, 0.0), Quat(0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))))
+        c.pump(0.5)
+        c.publish(1, bytes(ts.serialize_cdr(goal, "geometry_msgs/msg/PoseStamped")))
+        path = g.wait_for("/plan", lambda m: len(m.poses) > 10, timeout=60.0, description="a plan", since_now=False)
+        last = path.poses[-1].pose.position
+        assert math.hypot(last.x - 20.0, last.y - 8.0) < 0.1
+
+        # nothing else is writable: a refused channel gets a status, its data reaches nobody
+        c.advertise(2, "/cmd_vel", "geometry_msgs/msg/TwistStamped")
+        assert c.pump(5.0, until=lambda: any("/cmd_vel" in s["message"] for s in c.statuses)), c.statuses
+        Twist, TwistStamped = ts.types["geometry_msgs/msg/Twist"], ts.types["geometry_msgs/msg/TwistStamped"]
+        V3 = ts.types["geometry_msgs/msg/Vector3"]
+        tw = TwistStamped(Header(Time(0, 0), "base_link"), Twist(V3(5.0, 0.0, 0.0), V3(0.0, 0.0, 0.0)))
+        c.publish(2, bytes(ts.serialize_cdr(tw, "geometry_msgs/msg/TwistStamped")))
+        c.pump(1.0)
+    finally:
+        c.close()
+    g.sleep(1.0, clock="wall")
+    assert g.messages("/cmd_vel") == []
+    # the client went away: the bridge drops its DDS subscription
+    _wait(lambda: _bridge_subs(g, "/ground_truth/odom") == 0, 10.0, "the bridge unsubscribes /ground_truth/odom")
+    g.assert_alive("foxglove")
+
+
+@pytest.mark.timeout(180)
+def test_replay_streams_imu_at_the_bag_rate(tmp_path):
+    """``mwcv replay BAG --foxglove``: a client subscribed to /imu/data gets the bag's IMU
+    messages in order, none skipped, and their log times advance as their stamps (rate 1)."""
+    bag = ROOT / "bags" / "comma2k19_seg40"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-m", "mwcv_bringup.cli", "replay", str(bag), "--no-fusion", "--foxglove",
+           "--foxglove-port", "0", "--domain", str(next_domain_id()),
+           "--run-dir", str(tmp_path / "run"), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                            start_new_session=True)
+    lines = []
+    try:
+        port = None
+        for line in proc.stdout:
+            lines.append(line)
+            m = re.search(r"foxglove: ws://localhost:(\d+)", line)
+            if m:
+                port = int(m.group(1))
+                break
+        assert port, "".join(lines)
+        c = FoxgloveClient(port)
+        try:
+            assert c.pump(20.0, until=lambda: "/imu/data" in c.channels), sorted(c.channels)
+            sid = c.subscribe("/imu/data")
+            assert c.pump(60.0, until=lambda: len(c.messages.get(sid, [])) >= 500), \
+                f"{len(c.messages.get(sid, []))} IMU frames"
+            got = list(c.messages[sid])
+        finally:
+            c.close()
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    ts = typestore()
+    stamps = [_stamp_ns(ts.deserialize_cdr(p, "sensor_msgs/msg/Imu").header.stamp) for _, p in got]
+    bag_stamps = [_stamp_ns(m.header.stamp) for _, _, _, m in read_messages(bag, ["/imu/data"])]
+    # a contiguous run of the bag's IMU messages: in order, none lost or duplicated
+    i0 = bag_stamps.index(stamps[0])
+    assert stamps == bag_stamps[i0:i0 + len(stamps)]
+    # played at the bag rate: log times (wall clock, no --clock) advance as the stamps do
+    span_log = (got[-1][0] - got[0][0]) * 1e-9
+    span_bag = (stamps[-1] - stamps[0]) * 1e-9
+    assert span_bag > 4.0
+    assert 0.8 < span_log / span_bag < 1.25, (span_log, span_bag)
