@@ -56,13 +56,12 @@ def schema_text(type_name: str) -> str:
 def check_client_channel(topic: str, encoding: str, schema_name: str | None) -> str | None:
     """Why a client may not publish on this channel (one line), or None if it may."""
     t = WRITABLE.get(topic)
-    if t is None:
-        return (f"clients may publish only {', '.join(sorted(WRITABLE))}; "
-                f"'{topic}' refused")
+    if t is None:  # repr: a client's string never breaks the line
+        return f"clients may publish only {', '.join(sorted(WRITABLE))}: {topic!r} refused"
     if encoding != MESSAGE_ENCODING:
-        return f"{topic}: encoding '{encoding}' refused (only '{MESSAGE_ENCODING}')"
+        return f"{topic}: encoding {encoding!r} refused (only '{MESSAGE_ENCODING}')"
     if schema_name and full_type(schema_name) != t.type:
-        return f"{topic}: type '{schema_name}' refused (the contract's type is {t.type})"
+        return f"{topic}: type {schema_name!r} refused (the contract's type is {t.type})"
     return None
 
 
