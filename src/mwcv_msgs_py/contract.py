@@ -86,6 +86,8 @@ PLAN = Topic("/plan", "nav_msgs/msg/Path", QosClass.LATCHED, FRAME_MAP, "planner
              "Planned path with stamps")
 PLANNER_STATUS = Topic("/planner/status", "diagnostic_msgs/msg/DiagnosticStatus", QosClass.LATCHED, "",
                        "planner", "Planning result: level OK/ERROR, reason, method, J, solve time, goal reached")
+PLANNER_MARKERS = Topic("/planner/markers", "visualization_msgs/msg/MarkerArray", QosClass.LATCHED, FRAME_MAP,
+                        "planner", "The planner's obstacles (1-sigma cylinders), plan and goal, for the 3D view")
 HEADING_REF = Topic("/heading_ref", "mwcv_msgs/msg/HeadingReference", QosClass.LATCHED,
                     FRAME_MAP, "planner / user",
                     "Heading reference for the wheel controllers (latched: a restarted controller gets it)")
@@ -99,7 +101,8 @@ VEHICLE_SPEED = Topic("/vehicle/speed", "geometry_msgs/msg/TwistWithCovarianceSt
 
 ALL_TOPICS: tuple[Topic, ...] = (
     CLOCK, IMU, COMPASS, GPS_FIX, GPS_VEL, GNSS_RAW, GROUND_TRUTH, REFERENCE_FIX,
-    ODOM_FILTERED, GPS_FILTERED, LOC_STATUS, GOAL, OBSTACLES, PLAN, PLANNER_STATUS, HEADING_REF, WHEEL_CMD,
+    ODOM_FILTERED, GPS_FILTERED, LOC_STATUS, GOAL, OBSTACLES, PLAN, PLANNER_STATUS, PLANNER_MARKERS, HEADING_REF,
+    WHEEL_CMD,
     CMD_VEL, VEHICLE_SPEED,
 )
 

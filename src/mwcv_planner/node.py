@@ -14,6 +14,9 @@ linear.x) at the same rate: the planning speed while following, tapered to reach
 goal with ``stop_decel_mps2``, and zero otherwise (no plan yet, planning, failed, goal reached,
 pose stale): the vehicle stands still until there is a plan to follow, and stops at the goal.
 
+It also publishes ``planner/markers`` (visualization_msgs/MarkerArray, latched: the obstacles,
+the last plan and its goal, :mod:`mwcv_planner.markers`) for a 3D view.
+
 Frames: the planner's x, y, psi (thesis eq. 3-12) are the map's east, north and yaw (ENU,
 counter-clockwise from east), so no conversion is needed.
 """
@@ -30,6 +33,7 @@ from mwcv_msgs.msg import HeadingReference, ObstacleArray
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
+from visualization_msgs.msg import MarkerArray
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.conv import ns_to_stamp, quaternion_to_yaw, stamp_to_ns, yaw_to_quaternion
@@ -40,6 +44,7 @@ from .core.errors import PlanningError, ScenarioError
 from .core.follower import PathFollower, stop_taper_speed
 from .core.planner import METHODS, plan
 from .core.scenario import check_feasible, load_scenario
+from .markers import planner_markers
 
 PARAMS = [
     Param("scenario", "two_points_9kmh", "", "base scenario (vehicle, weights, fields): shipped name or path", read_only=True),
@@ -96,6 +101,9 @@ class PlannerNode(Node):
         self.pub_vel = (self.create_publisher(TwistStamped, C.CMD_VEL.rel, profile(C.CMD_VEL))
                         if p["speed_command_enabled"] else None)
         self.plan_speed = 0.0
+        self.pub_markers = self.create_publisher(MarkerArray, C.PLANNER_MARKERS.rel, profile(C.PLANNER_MARKERS))
+        self._last_path = None
+        self._markers()
         self.create_subscription(Odometry, C.ODOM_FILTERED.rel, self._on_odom, qos_profile_sensor_data)
         self.create_subscription(PoseStamped, C.GOAL.rel, self._on_goal, profile(C.GOAL))
         self.create_subscription(ObstacleArray, C.OBSTACLES.rel, self._on_obstacles, profile(C.OBSTACLES))
@@ -117,6 +125,7 @@ class PlannerNode(Node):
                     self.param_obstacles = _flat_obstacles(prm.value)
                 except ValueError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
+                self._markers()
         for prm in params:
             self.p[prm.name] = prm.value
         return SetParametersResult(successful=True)
@@ -133,6 +142,7 @@ class PlannerNode(Node):
 
     def _on_obstacles(self, msg: ObstacleArray) -> None:
         self.topic_obstacles = np.array([[o.x_m, o.y_m, o.sigma_m, o.c] for o in msg.obstacles]).reshape(-1, 4)
+        self._markers()
 
     def _pose_fresh(self) -> bool:
         now = self.get_clock().now().nanoseconds
@@ -200,6 +210,7 @@ class PlannerNode(Node):
                 ps.pose.orientation = yaw_to_quaternion(float(X[2]))
                 path.poses.append(ps)
             self.pub_plan.publish(path)
+            self._markers(path)
             self.plan_speed = float(prob.U)  # the forward speed of the plan (constant in ch.3)
             self.follower = PathFollower(res.X[:, 3:5], goal[2], self.p["lookahead_m"], self.p["goal_tolerance_m"])
             self._reached_reported = False
@@ -237,6 +248,12 @@ class PlannerNode(Node):
             m.header.frame_id = C.FRAME_BASE
             m.twist.linear.x = float(v)
             self.pub_vel.publish(m)
+
+    def _markers(self, path=None) -> None:
+        """planner/markers: the obstacles (parameter + topic) and the last plan (mwcv_planner.markers)."""
+        self._last_path = path if path is not None else self._last_path
+        obstacles = np.vstack([self.param_obstacles, self.topic_obstacles])
+        self.pub_markers.publish(planner_markers(obstacles, self._last_path, self.get_clock().now().to_msg()))
 
     def _status(self, level, message: str, **values) -> None:
         s = DiagnosticStatus(level=level, name="planner", message=message, hardware_id="")

@@ -33,7 +33,7 @@ def _graph(tmp_path: Path) -> dict:
     g = heading_loop(reference=False, duration_s=0.0)
     g["nodes"] += [
         {"name": "planner", "node": "planner", "params_files": ["pkg://mwcv_planner/params/planner.yaml"],
-         "parameters": {"speed_mps": 1.5, "speed_command_enabled": False},
+         "parameters": {"speed_mps": 1.5, "speed_command_enabled": False, "obstacles": [10.0, -6.0, 1.0, 1.0]},
          "remap": {"odometry/filtered": "ground_truth/odom"}, "ready_topic": "/planner/status", "required": True},
         {"name": "foxglove", "node": "foxglove", "required": True,
          "parameters": {"port": 0, "port_file": str(tmp_path / "port"), "discovery_period_s": 0.5}},
@@ -125,6 +125,23 @@ def test_bridge_live_view_of_the_heading_loop(mwcv_graph, tmp_path):
         path = g.wait_for("/plan", lambda m: len(m.poses) > 10, timeout=60.0, description="a plan", since_now=False)
         last = path.poses[-1].pose.position
         assert math.hypot(last.x - 20.0, last.y - 8.0) < 0.1
+        # the planner's scene, through the bridge: the obstacle's cylinder and the plan's line
+        mid = c.subscribe("/planner/markers")  # latched: the last one arrives on subscription
+
+        def scene():
+            for _, raw in c.messages.get(mid, []):
+                ms = ts.deserialize_cdr(raw, "visualization_msgs/msg/MarkerArray").markers
+                if any(m.ns == "plan" for m in ms):
+                    return ms
+            return None
+
+        assert c.pump(10.0, until=lambda: scene() is not None), "no MarkerArray with the plan"
+        ms = scene()
+        cyl = [m for m in ms if m.ns == "obstacles"]
+        assert len(cyl) == 1 and (cyl[0].pose.position.x, cyl[0].pose.position.y, cyl[0].scale.x) == (10.0, -6.0, 2.0)
+        line = next(m for m in ms if m.ns == "plan")
+        assert len(line.points) == len(path.poses)
+        assert math.hypot(line.points[-1].x - 20.0, line.points[-1].y - 8.0) < 0.1
 
         # nothing else is writable: a refused channel gets a status, its data reaches nobody
         c.advertise(2, "/cmd_vel", "geometry_msgs/msg/TwistStamped")
