@@ -325,9 +325,10 @@ BENCHES["fusion.replay_dds"] = _bench_replay_dds
 
 
 def _more_benches() -> None:  # issue 9: executors (bench_executor.py) and the graph at scale (scale.py)
-    from . import bench_executor, scale
+    from . import bench_executor, foxglove_bench, scale
     BENCHES.update(bench_executor.BENCHES)
     BENCHES.update(scale.BENCHES)
+    BENCHES.update(foxglove_bench.BENCHES)  # issue 17: the Foxglove bridge
 
 
 _more_benches()

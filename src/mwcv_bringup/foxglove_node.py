@@ -9,8 +9,9 @@ default: this machine only). The decisions are in :mod:`mwcv_bringup.foxglove_co
   a topic that left the graph is unadvertised;
 * subscribes to a DDS topic (``raw=True``: the CDR bytes, never decoded) only while at least
   one client subscribes to its channel, with the publishers' QoS, and forwards every message
-  unchanged, logged at the node clock (sim time from ``/clock`` under ``use_sim_time``; the
-  server also broadcasts that time every ``time_period_s``, Foxglove's "Time" capability);
+  unchanged, logged at the graph's time: under ``use_sim_time`` the sim time of the last
+  ``/clock`` message (the server also broadcasts it every ``time_period_s``, Foxglove's "Time"
+  capability), else the wall clock;
 * lets clients publish ``/goal_pose`` and ``/heading_ref`` (CDR, the contract's type and latched
   QoS) and nothing else; a refused channel is answered with a status message to the clients;
 * writes the bound port into ``port_file`` once the server listens (the orchestrator's readiness
@@ -22,6 +23,13 @@ executor waits on are only created and destroyed there. (A guard condition would
 but the project's default EventsExecutor does not support guard conditions: "Guard conditions
 not supported"; a 20 Hz timer that finds the queue empty costs a few us per tick.) Publishing from
 the SDK's thread is safe in rclpy.
+
+Decision (idle cost): under ``use_sim_time`` the bridge does not let rclpy's TimeSource follow
+``/clock`` (100 Hz of sim time: a Python callback per message, the idle bridge's main cost); it
+reads the graph's ``use_sim_time``, turns its own off, and subscribes ``/clock`` (raw, the stamp
+read from the CDR bytes) only while it forwards at least one topic. The first subscription waits
+for the first ``/clock`` message, so no frame is logged at time 0. Measured: see the README
+("A live view in Foxglove", ``mwcv bench --only graph.foxglove``).
 """
 from __future__ import annotations
 
@@ -29,18 +37,22 @@ import os
 import queue
 import sys
 import threading
+import time
 from pathlib import Path
 
 import foxglove
 from foxglove.websocket import Capability, ChannelView, Client, ClientChannel
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
 
 from . import foxglove_core as core
+from .faults import header_stamp_ns
 from .probe import msg_class
 
 PARAMS = [
@@ -91,6 +103,11 @@ class FoxgloveBridge(Node):
         p = declare_all(self, PARAMS)
         self.p = p
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
+        if self.sim_time:  # the time comes from our own /clock subscription (decision above)
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
+        self._sim_ns: int | None = None
+        self._clock_sub = None
+        self._time_timer = None
         self.ctx = foxglove.Context()
         self.channels: dict[str, foxglove.Channel] = {}  # topic -> channel
         self.types: dict[str, str] = {}  # topic -> type advertised
@@ -110,12 +127,10 @@ class FoxgloveBridge(Node):
                 context=self.ctx, message_backlog_size=int(p["message_backlog"]))
         except Exception as exc:  # the SDK raises RuntimeError for a port in use, a bad address
             raise ValueError(f"foxglove: cannot listen on {p['address']}:{p['port']}: {exc}") from None
-        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._wall = wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._discover()
         self.create_timer(p["discovery_period_s"], self._discover, clock=wall)
         self.create_timer(p["request_period_s"], self._apply_requests, clock=wall)
-        if self.sim_time:
-            self.create_timer(p["time_period_s"], self._broadcast_time, clock=wall)
         port = self.server.port
         if p["port_file"]:
             path = Path(p["port_file"])
@@ -161,6 +176,9 @@ class FoxgloveBridge(Node):
         self._requests.put(req)
 
     def _apply_requests(self) -> None:
+        if self.sim_time and self._sim_ns is None and not self._requests.empty():
+            self._follow_clock(True)  # the first subscription waits for the graph's time
+            return
         while True:
             try:
                 op, client, chan, topic = self._requests.get_nowait()
@@ -185,12 +203,12 @@ class FoxgloveBridge(Node):
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if q.transient_local
                          else DurabilityPolicy.VOLATILE)
         ch = self.channels[topic]
-        clock = self.get_clock()
 
-        def forward(raw: bytes, _ch=ch, _clock=clock) -> None:
-            _ch.log(raw, log_time=_clock.now().nanoseconds)
+        def forward(raw: bytes, _ch=ch) -> None:
+            _ch.log(raw, log_time=self._sim_ns if self.sim_time else time.time_ns())
 
         self.dds[topic] = self.create_subscription(msg_class(self.types[topic]), topic, forward, qos, raw=True)
+        self._follow_clock(True)
         self.get_logger().debug(f"subscribed {topic}")
 
     def _drop_dds(self, topic: str) -> None:
@@ -198,6 +216,8 @@ class FoxgloveBridge(Node):
         if sub is not None:
             self.destroy_subscription(sub)
             self.get_logger().debug(f"unsubscribed {topic}")
+        if not self.dds:
+            self._follow_clock(False)
 
     # ------------------------------------------------------------------ client publishing
     def client_advertise(self, client: int, channel: ClientChannel) -> None:
@@ -216,10 +236,26 @@ class FoxgloveBridge(Node):
         self.get_logger().info(f"client {client} publishes {t.name}")
 
     # ------------------------------------------------------------------ time
+    def _follow_clock(self, on: bool) -> None:
+        """Under use_sim_time: /clock subscribed and the time broadcast, or neither (idle)."""
+        if not self.sim_time or on == (self._clock_sub is not None):
+            return
+        if on:
+            def on_clock(raw: bytes) -> None:
+                # rosgraph_msgs/Clock starts with its Time, like a Header: the same CDR offset
+                self._sim_ns = header_stamp_ns(raw)
+
+            self._clock_sub = self.create_subscription(msg_class(C.CLOCK.type), C.CLOCK.name, on_clock,
+                                                       profile(C.CLOCK), raw=True)
+            self._time_timer = self.create_timer(self.p["time_period_s"], self._broadcast_time, clock=self._wall)
+        else:
+            self.destroy_subscription(self._clock_sub)
+            self.destroy_timer(self._time_timer)
+            self._clock_sub = self._time_timer = None
+
     def _broadcast_time(self) -> None:
-        ns = self.get_clock().now().nanoseconds
-        if ns > 0:
-            self.server.broadcast_time(ns)
+        if self._sim_ns:
+            self.server.broadcast_time(self._sim_ns)
 
     def close(self) -> None:
         try:

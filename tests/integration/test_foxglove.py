@@ -1,5 +1,5 @@
 """The Foxglove bridge as a real process, seen by a real WebSocket client of the protocol
-(``websockets``; tests/integration/_foxglove_client.py): advertisements with schemas, CDR frames
+(``websockets``; mwcv_bringup.foxglove_client): advertisements with schemas, CDR frames
 decoded with rosbags into what a DDS subscriber sees, a goal published through the client and
 answered by the planner, DDS subscriptions only while a client subscribes; and ``mwcv replay
 --foxglove`` streaming a bag's IMU at the bag rate."""
@@ -17,11 +17,11 @@ from pathlib import Path
 import pytest
 from rosbags.typesys import get_types_from_msg
 
+from mwcv_bringup.foxglove_client import FoxgloveClient
 from mwcv_bringup.foxglove_core import wait_port_file
 from mwcv_bringup.testing import next_domain_id
 from mwcv_msgs_py.bag import read_messages, typestore
 
-from ._foxglove_client import FoxgloveClient
 from ._graphs import heading_loop
 
 pytestmark = pytest.mark.integration
@@ -96,7 +96,7 @@ def test_bridge_live_view_of_the_heading_loop(mwcv_graph, tmp_path):
         # the frames decode into what a DDS subscriber of the same topic received (same stamp)
         dds = {_stamp_ns(m.header.stamp): m for m in truth.messages()}
         matched = 0
-        for log_ns, payload in c.messages[sid]:
+        for log_ns, payload, _t in c.messages[sid]:
             m = ts.deserialize_cdr(payload, "nav_msgs/msg/Odometry")
             stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
             # logged at the graph's sim time (from /clock), not the wall clock
@@ -129,7 +129,7 @@ def test_bridge_live_view_of_the_heading_loop(mwcv_graph, tmp_path):
         mid = c.subscribe("/planner/markers")  # latched: the last one arrives on subscription
 
         def scene():
-            for _, raw in c.messages.get(mid, []):
+            for _, raw, _t in c.messages.get(mid, []):
                 ms = ts.deserialize_cdr(raw, "visualization_msgs/msg/MarkerArray").markers
                 if any(m.ns == "plan" for m in ms):
                     return ms
@@ -198,7 +198,7 @@ def test_replay_streams_imu_at_the_bag_rate(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     ts = typestore()
-    stamps = [_stamp_ns(ts.deserialize_cdr(p, "sensor_msgs/msg/Imu").header.stamp) for _, p in got]
+    stamps = [_stamp_ns(ts.deserialize_cdr(p, "sensor_msgs/msg/Imu").header.stamp) for _, p, _t in got]
     bag_stamps = [_stamp_ns(m.header.stamp) for _, _, _, m in read_messages(bag, ["/imu/data"])]
     # a contiguous run of the bag's IMU messages: in order, none lost or duplicated
     i0 = bag_stamps.index(stamps[0])

@@ -1,5 +1,6 @@
-"""A minimal client of the Foxglove WebSocket protocol for the tests (``websockets``, sync API):
-written from the protocol's spec, independent of the SDK the bridge uses.
+"""A minimal client of the Foxglove WebSocket protocol (``websockets``, sync API; a test
+dependency), for the bridge's tests and benchmark: written from the protocol's spec, independent
+of the SDK the bridge uses, so a test through it checks the bridge, not the SDK against itself.
 
 Text frames are JSON (``serverInfo``, ``advertise``, ``unadvertise``, ``status``); binary frames
 from the server: opcode 1 = message data (u32 subscription id, u64 log time ns, payload), 2 = time
@@ -25,7 +26,8 @@ class FoxgloveClient:
         self.channels: dict[str, dict] = {}  # topic -> advertised channel
         self.statuses: list[dict] = []
         self.times: list[int] = []
-        self.messages: dict[int, list[tuple[int, bytes]]] = {}  # subscription id -> (log time, payload)
+        # subscription id -> (log time [ns], payload, receive wall time [s, time.time()])
+        self.messages: dict[int, list[tuple[int, bytes, float]]] = {}
         self._next_sub = 1
 
     def close(self) -> None:
@@ -63,7 +65,7 @@ class FoxgloveClient:
             return
         if frame[0] == 1:
             sub, log_time = struct.unpack_from("<IQ", frame, 1)
-            self.messages.setdefault(sub, []).append((log_time, bytes(frame[13:])))
+            self.messages.setdefault(sub, []).append((log_time, bytes(frame[13:]), time.time()))
         elif frame[0] == 2:
             self.times.append(struct.unpack_from("<Q", frame, 1)[0])
 
