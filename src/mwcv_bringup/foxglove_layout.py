@@ -77,6 +77,8 @@ def _yaw_deg(topic: str) -> str:
 def build_layout() -> fl.Layout:
     three_d = fl.ThreeDeePanel(title="3D (map)", config=fl.ThreeDeeConfig(
         follow_tf=C.FRAME_MAP,
+        # the panel's "Publish pose" tool sets a goal (the bridge lets clients write only this and heading_ref)
+        publish=fl.ThreeDeePublishSettings(type="pose", pose_topic=C.GOAL.name),
         topics={
             C.PLANNER_MARKERS.name: fl.BaseRendererRosMarkerTopicSettings(visible=True),
             C.PLAN.name: fl.BaseRendererPosesTopicSettings(visible=True, type="line", line_width=0.1),

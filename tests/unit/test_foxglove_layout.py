@@ -13,7 +13,7 @@ from mwcv_msgs_py.bag import typestore
 ROOT = Path(__file__).resolve().parents[2]
 # not (yet) contract topics: the diagnostics aggregate (issue "frames") and the scripts' outputs
 EXTRA = {"/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", L.ERROR_TOPIC: None, L.LIMIT_TOPIC: None}
-TOPIC_KEYS = {"value", "topicPath", "followTopic", "topicToRender"}
+TOPIC_KEYS = {"value", "topicPath", "followTopic", "topicToRender", "poseTopic"}
 
 
 def _strings(node, key=None):
