@@ -95,3 +95,16 @@ def test_url_and_port_file(tmp_path):
     (tmp_path / "p").write_text("41234\n")
     assert core.wait_port_file(tmp_path / "p", 1.0) == 41234
     assert core.wait_port_file(tmp_path / "none", 5.0, alive=lambda: False) is None
+
+
+def test_cli_flags_and_the_bridge_node_of_a_graph(tmp_path):
+    from mwcv_bringup.cli import build_parser
+    from mwcv_bringup.registry import NODES
+    ns = build_parser().parse_args(["up", "heading_loop", "--foxglove", "--foxglove-port", "9001"])
+    assert ns.foxglove and ns.foxglove_port == 9001
+    ns = build_parser().parse_args(["replay", "bags/x", "--foxglove"])
+    assert ns.foxglove and ns.foxglove_port == core.DEFAULT_PORT == 8765
+    assert not build_parser().parse_args(["up"]).foxglove
+    spec = core.bridge_node(9001, port_file=tmp_path / "p")
+    assert spec.node == "foxglove" and "foxglove" in NODES and not spec.required
+    assert spec.parameters == {"port": 9001, "address": "127.0.0.1", "port_file": str(tmp_path / "p")}
