@@ -67,7 +67,8 @@ PARAMS = [
           0.01, 10.0, read_only=True),
     Param("request_period_s", 0.05, "s", "how often client (un)subscriptions are applied (wall)", 0.001, 1.0,
           read_only=True),
-    Param("queue_depth", 10, "", "history depth of the DDS subscriptions", 1, 1000, read_only=True),
+    # 100 like the recorder: a 100 Hz topic survives a 1 s stall of this process on a loaded machine
+    Param("queue_depth", 100, "", "history depth of the DDS subscriptions", 1, 10000, read_only=True),
     Param("message_backlog", 1024, "", "messages queued per client before the oldest is dropped", 16, 100000,
           read_only=True),
 ]
