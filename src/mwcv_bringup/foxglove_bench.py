@@ -32,7 +32,6 @@ def _cpu_s(pid: int) -> float:
 def _bench_foxglove(ctx) -> dict:
     from rclpy.qos import qos_profile_sensor_data
 
-    from mwcv_msgs_py.bag import typestore  # noqa: F401  (schemas: warm the cache outside the windows)
     from .faults import header_stamp_ns
     from .foxglove_client import FoxgloveClient
     from .foxglove_core import bridge_node, wait_port_file
@@ -113,7 +112,8 @@ def _bench_foxglove(ctx) -> dict:
             "realtime_factor_client": float(rtf_client), "ratio_realtime_factor_client": float(rtf_client / asked),
             "latency_samples": int(len(lat_ms)), "latency_p50_ms": float(np.percentile(lat_ms, 50)),
             "latency_p99_ms": float(np.percentile(lat_ms, 99)),
-            "dds_latency_p50_ms": float(np.percentile(dds_ms, 50)), "dds_latency_p99_ms": float(np.percentile(dds_ms, 99)),
+            "dds_latency_p50_ms": float(np.percentile(dds_ms, 50)),
+            "dds_latency_p99_ms": float(np.percentile(dds_ms, 99)),
             "ratio_latency_p50_ms": float(np.percentile(lat_ms, 50) / np.percentile(dds_ms, 50)),
             "ratio_latency_p99_ms": float(np.percentile(lat_ms, 99) / np.percentile(dds_ms, 99))}
 

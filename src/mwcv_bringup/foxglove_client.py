@@ -72,7 +72,8 @@ class FoxgloveClient:
     def subscribe(self, topic: str) -> int:
         sid = self._next_sub
         self._next_sub += 1
-        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sid, "channelId": self.channels[topic]["id"]}]}))
+        sub = {"id": sid, "channelId": self.channels[topic]["id"]}
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [sub]}))
         return sid
 
     def unsubscribe(self, sid: int) -> None:
