@@ -166,6 +166,8 @@ def test_replay_streams_imu_at_the_bag_rate(tmp_path):
     messages in order, none skipped, and their log times advance as their stamps (rate 1)."""
     bag = ROOT / "bags" / "comma2k19_seg40"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+    # --no-fusion: the fusion node is not what is tested here; with it this test took 37 s instead
+    # of 23 (load average 12: its start and shutdown); the player and the bridge are the same
     cmd = [sys.executable, "-m", "mwcv_bringup.cli", "replay", str(bag), "--no-fusion", "--foxglove",
            "--foxglove-port", "0", "--domain", str(next_domain_id()),
            "--run-dir", str(tmp_path / "run"), "--quiet"]
