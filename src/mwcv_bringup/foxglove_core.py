@@ -176,11 +176,13 @@ def wait_port_file(path, timeout_s: float, alive=lambda: True) -> int | None:
 def bridge_node(port: int = DEFAULT_PORT, address: str = DEFAULT_ADDRESS, port_file=None):
     """The ``foxglove`` node of a graph (``mwcv up/replay --foxglove``): not required (the run
     goes on without the view), respawned after a crash; stopped first (added last)."""
-    from .graph import NodeSpec
+    from .graph import NodeSpec, resolve_path
     params = {"port": int(port), "address": str(address)}
     if port_file is not None:
         params["port_file"] = str(port_file)
-    return NodeSpec(name="foxglove", node="foxglove", parameters=params, required=False, respawn=True)
+    return NodeSpec(name="foxglove", node="foxglove",
+                    params_files=[resolve_path("pkg://mwcv_bringup/params/foxglove.yaml", None)],
+                    parameters=params, required=False, respawn=True)
 
 
 def announce(orch, timeout_s: float = 20.0) -> int | None:
