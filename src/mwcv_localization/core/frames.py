@@ -1,0 +1,148 @@
+"""REP-105 frame bookkeeping of the fusion: a continuous ``odom`` track and the ``map -> odom``
+transform that absorbs the GNSS corrections (pure: numpy only, no rclpy).
+
+REP-105 splits a vehicle's pose in two:
+
+* ``odom -> base_link`` is *continuous*: it never jumps, so a controller can close its loop on
+  it, but it drifts without bound (dead reckoning);
+* ``map -> odom`` takes the corrections from absolute sensors (here GNSS): it moves in steps at
+  every fix, re-anchoring, ``set_pose`` or re-initialisation, and ``map -> odom -> base_link``
+  is the fused, drift-free but discontinuous pose of ``/odometry/filtered``.
+
+One filter gives both here (as robot_localization's single-EKF "map" instance does not: it needs
+a second EKF for odom). Decision: the odom track integrates the *filter's own* body-frame
+velocity and angular rate between successive outputs (trapezoidal, on SE(3)): that motion comes
+from the IMU mechanisation and the constraints and odometer that correct the velocity, and a
+GNSS update changes it only by its small velocity correction, never by a position step. The
+position and attitude corrections of the filter then show up only in ``map -> odom``, defined
+at every output so that the composition equals the fused pose exactly:
+
+    T_map_odom(k) = T_map_base(k) * T_odom_base(k)^-1
+
+so ``map -> odom -> base_link`` == ``/odometry/filtered`` to rounding, and one odom step is at
+most ``max |v| * dt`` (the motion between two outputs). This needs nothing from the filter core
+but :class:`~.fusion.FusionOutput` (no new hook).
+
+Start: ``odom`` coincides with ``map`` at the first output (``map -> odom`` = identity) unless
+the caller gives another start. A gap longer than ``max_gap_s`` between outputs (filter
+restarted, bag paused) is not integrated over: the odom pose holds and ``map -> odom`` takes up
+the difference. A stamp that goes backwards (a bag looped, a simulator restarted) starts the
+track again, like tf2 clears its buffer on a time jump.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .rotation import dcm_to_quat, exp_so3, orthonormalize, quat_to_dcm
+
+_NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A rigid transform parent <- child: ``x_parent = R @ x_child + p`` (a TF transform)."""
+
+    R: np.ndarray  # 3x3 rotation child -> parent
+    p: np.ndarray  # child origin in the parent frame [m]
+
+    @staticmethod
+    def identity() -> "Pose":
+        return Pose(np.eye(3), np.zeros(3))
+
+    @staticmethod
+    def from_quat(p, q_xyzw) -> "Pose":
+        return Pose(quat_to_dcm(*(float(v) for v in q_xyzw)), np.asarray(p, dtype=float).copy())
+
+    def __mul__(self, other: "Pose") -> "Pose":
+        return Pose(self.R @ other.R, self.R @ other.p + self.p)
+
+    def inverse(self) -> "Pose":
+        Rt = self.R.T
+        return Pose(Rt, -Rt @ self.p)
+
+    @property
+    def quat_xyzw(self) -> tuple[float, float, float, float]:
+        return dcm_to_quat(self.R)
+
+    @property
+    def yaw(self) -> float:
+        return float(np.arctan2(self.R[1, 0], self.R[0, 0]))
+
+
+def yaw_pose(x: float, y: float, yaw_rad: float) -> Pose:
+    """Planar pose (z = 0, roll = pitch = 0)."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return Pose(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.array([x, y, 0.0]))
+
+
+def body_increment(v0_b, w0_b, v1_b, w1_b, dt_s: float) -> Pose:
+    """Motion of ``base_link`` over ``dt_s`` from the body-frame velocity and angular rate at its
+    start (``v0_b``, ``w0_b``) and end (``v1_b``, ``w1_b``), trapezoidal: rotation by the mean
+    rate, translation by the mean of the start velocity and the end velocity rotated into the
+    start body axes (trapezoid). Exact for constant body rates to O(dt^3); never longer than
+    ``max(|v0|, |v1|) dt``."""
+    w = 0.5 * (np.asarray(w0_b, dtype=float) + np.asarray(w1_b, dtype=float))
+    dR = exp_so3(w * dt_s)
+    v = 0.5 * (np.asarray(v0_b, dtype=float) + dR @ np.asarray(v1_b, dtype=float))
+    return Pose(dR, v * dt_s)
+
+
+class OdomTracker:
+    """Continuous ``odom -> base_link`` and ``map -> odom`` from successive filter outputs.
+
+    :meth:`update` takes each output in stamp order (the filter's own, not a prediction) and
+    returns ``(T_map_odom, T_odom_base)``; :meth:`odom_pose` expresses another ``map`` pose of
+    ``base_link`` (e.g. the low-latency prediction of the same filter) in ``odom`` with the
+    current ``map -> odom``.
+    """
+
+    def __init__(self, max_gap_s: float = 1.0) -> None:
+        if not max_gap_s > 0.0:
+            raise ValueError(f"max_gap_s must be > 0, got {max_gap_s}")
+        self.max_gap_ns = int(max_gap_s * _NS)
+        self.reset()
+
+    def reset(self, T_odom_base: Pose | None = None) -> None:
+        """Start the track again at the next output (at ``T_odom_base``, default: odom = map)."""
+        self._start = T_odom_base
+        self.T_odom_base: Pose | None = None
+        self.T_map_odom: Pose | None = None
+        self._last: tuple[int, np.ndarray, np.ndarray] | None = None  # stamp, v_b, w_b
+        self._n = 0
+        self.restarts = 0
+
+    @property
+    def started(self) -> bool:
+        return self.T_odom_base is not None
+
+    def update(self, stamp_ns: int, T_map_base: Pose, v_body_mps, w_body_radps) -> tuple[Pose, Pose]:
+        v = np.asarray(v_body_mps, dtype=float)
+        w = np.asarray(w_body_radps, dtype=float)
+        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(w)) and np.all(np.isfinite(T_map_base.p))
+                and np.all(np.isfinite(T_map_base.R))):
+            raise ValueError("OdomTracker.update: non-finite pose or twist")
+        stamp_ns = int(stamp_ns)
+        if self._last is not None and stamp_ns < self._last[0]:
+            self.reset(self.T_odom_base)  # time went backwards: keep the pose, drop the history
+            self.restarts += 1
+        if self.T_odom_base is None:
+            self.T_odom_base = self._start if self._start is not None else T_map_base
+        elif self._last is not None:
+            dt_ns = stamp_ns - self._last[0]
+            if 0 < dt_ns <= self.max_gap_ns:
+                inc = body_increment(self._last[1], self._last[2], v, w, dt_ns / _NS)
+                T = self.T_odom_base * inc
+                self._n += 1
+                R = orthonormalize(T.R) if self._n % 256 == 0 else T.R
+                self.T_odom_base = Pose(R, T.p)
+        self._last = (stamp_ns, v, w)
+        self.T_map_odom = T_map_base * self.T_odom_base.inverse()
+        return self.T_map_odom, self.T_odom_base
+
+    def odom_pose(self, T_map_base: Pose) -> Pose:
+        """``T_map_base`` in ``odom`` with the current ``map -> odom`` (after an update)."""
+        if self.T_map_odom is None:
+            raise RuntimeError("OdomTracker.odom_pose before the first update")
+        return self.T_map_odom.inverse() * T_map_base

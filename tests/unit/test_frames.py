@@ -1,0 +1,111 @@
+"""REP-105 bookkeeping of the fusion (mwcv_localization.core.frames): the odom track is
+continuous while the map pose jumps, and map -> odom -> base_link is the fused pose."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from mwcv_localization.core.frames import OdomTracker, Pose, body_increment, yaw_pose
+from mwcv_localization.core.rotation import exp_so3, rpy_to_dcm
+
+NS = 1_000_000_000
+
+
+def _arc(t, v, w):
+    """Planar constant-rate arc from the origin heading +x (closed form)."""
+    return yaw_pose(v / w * math.sin(w * t), v / w * (1.0 - math.cos(w * t)), w * t)
+
+
+def _run(rng, n=1000, dt=0.01, v=1.5, w=0.2, jump_every=10, jump_m=0.3, jump_rad=0.02):
+    """Truth on an arc; the "filter" pose = truth + corrections that step every ``jump_every``
+    outputs (GNSS updates), body velocity = truth (the filter's motion, not its position)."""
+    tr = OdomTracker()
+    offset = Pose.identity()
+    rows = []
+    for k in range(n):
+        t = k * dt
+        if k and k % jump_every == 0:
+            offset = Pose(exp_so3([0.0, 0.0, rng.normal(0, jump_rad)]), np.r_[rng.normal(0, jump_m, 2), 0.0]) * offset
+        truth = _arc(t, v, w)
+        fused = offset * truth
+        T_mo, T_ob = tr.update(int(round(t * NS)), fused, [v, 0.0, 0.0], [0.0, 0.0, w])
+        rows.append((truth, fused, T_mo, T_ob))
+    return tr, rows
+
+
+def test_composition_is_the_fused_pose_and_odom_never_jumps():
+    _, rows = _run(np.random.default_rng(1))
+    v, dt = 1.5, 0.01
+    map_steps, odom_steps = [], []
+    for (_, f0, _, o0), (_, f1, mo1, o1) in zip(rows, rows[1:]):
+        comp = mo1 * o1
+        assert np.allclose(comp.p, f1.p, atol=1e-9) and np.allclose(comp.R, f1.R, atol=1e-9)
+        map_steps.append(np.linalg.norm(f1.p - f0.p))
+        odom_steps.append(np.linalg.norm(o1.p - o0.p))
+    # the fused pose jumps (the test would pass trivially otherwise) ...
+    assert max(map_steps) > 5 * v * dt
+    # ... the odom track moves at most the motion between two outputs
+    assert max(odom_steps) <= v * dt * (1 + 1e-9)
+
+
+def test_odom_follows_the_true_motion():
+    """Dead reckoning of the filter's body rates: odom relative to its start == the true arc
+    (closed form), to the integration error only, although the map pose jumps metres."""
+    _, rows = _run(np.random.default_rng(2), n=1001)
+    o_start = rows[0][3]
+    t_start = rows[0][0]
+    for truth, _, _, odom in rows[::50]:
+        rel_odom = o_start.inverse() * odom
+        rel_true = t_start.inverse() * truth
+        assert np.linalg.norm(rel_odom.p - rel_true.p) < 1e-4
+        assert abs(math.remainder(rel_odom.yaw - rel_true.yaw, 2 * math.pi)) < 1e-9
+    # and the map pose is off by the accumulated corrections
+    assert np.linalg.norm(rows[-1][1].p - rows[-1][0].p) > 0.1
+
+
+def test_starts_with_odom_on_map_and_prediction_lands_in_odom():
+    tr = OdomTracker()
+    first = yaw_pose(3.0, -2.0, 0.7)
+    T_mo, T_ob = tr.update(5 * NS, first, [1.0, 0, 0], [0, 0, 0.1])
+    assert np.allclose(T_mo.R, np.eye(3)) and np.allclose(T_mo.p, 0.0)
+    pred = yaw_pose(3.1, -1.9, 0.71)
+    assert np.allclose((T_mo * tr.odom_pose(pred)).p, pred.p)
+
+
+def test_time_backwards_restarts_without_a_jump_and_gaps_hold():
+    tr = OdomTracker(max_gap_s=0.5)
+    tr.update(10 * NS, yaw_pose(0, 0, 0), [1.0, 0, 0], [0, 0, 0])
+    _, o1 = tr.update(10 * NS + NS // 10, yaw_pose(0.1, 0, 0), [1.0, 0, 0], [0, 0, 0])
+    assert o1.p[0] == pytest.approx(0.1)
+    # a gap of 2 s (filter restarted): not integrated, odom holds, map -> odom takes it up
+    mo, o2 = tr.update(12 * NS, yaw_pose(5.0, 1.0, 0.3), [1.0, 0, 0], [0, 0, 0])
+    assert np.allclose(o2.p, o1.p)
+    assert np.allclose((mo * o2).p, [5.0, 1.0, 0.0])
+    # the clock jumps back (bag looped): the track goes on from where it was
+    mo, o3 = tr.update(1 * NS, yaw_pose(-7.0, 0.0, 0.0), [1.0, 0, 0], [0, 0, 0])
+    assert tr.restarts == 1 and np.allclose(o3.p, o2.p)
+    with pytest.raises(ValueError, match="non-finite"):
+        tr.update(2 * NS, yaw_pose(0, 0, 0), [math.nan, 0, 0], [0, 0, 0])
+
+
+@settings(max_examples=60, deadline=None)
+@given(rpy=st.tuples(*[st.floats(-3.1, 3.1)] * 3), p=st.tuples(*[st.floats(-1e4, 1e4)] * 3),
+       v=st.tuples(*[st.floats(-20, 20)] * 3), w=st.tuples(*[st.floats(-3, 3)] * 3),
+       dt=st.floats(1e-3, 0.2))
+def test_increment_and_composition_on_generated_poses(rpy, p, v, w, dt):
+    """Any 3D pose and twist: the increment is a rigid motion no longer than |v| dt, with the
+    rotation of the mean rate, and the composition reproduces the pose."""
+    inc = body_increment(v, w, v, w, dt)
+    assert np.allclose(inc.R @ inc.R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.norm(inc.p) <= np.linalg.norm(v) * dt * (1 + 1e-12) + 1e-12
+    assert np.allclose(inc.R, exp_so3(np.array(w) * dt))
+    tr = OdomTracker()
+    T0 = Pose(rpy_to_dcm(*rpy), np.array(p))
+    tr.update(0, T0, v, w)
+    T1 = T0 * inc * yaw_pose(0.5, -0.2, 0.05)  # motion plus a correction
+    mo, ob = tr.update(int(dt * NS), T1, v, w)
+    comp = mo * ob
+    assert np.allclose(comp.p, T1.p, atol=1e-6 * (1 + np.abs(p).max())) and np.allclose(comp.R, T1.R, atol=1e-9)
