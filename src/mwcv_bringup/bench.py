@@ -172,8 +172,8 @@ def _bench_dds_control_latency(ctx: BenchContext) -> dict:
         ref = HeadingReference()
         ref.heading_rad = 0.1
         probe.publish("/heading_ref", ref)
-        pub = probe.publisher("/odometry/filtered", "nav_msgs/msg/Odometry")
-        probe.wait_subscribers("/odometry/filtered")
+        pub = probe.publisher("/odometry/local", "nav_msgs/msg/Odometry")
+        probe.wait_subscribers("/odometry/local")
         n = 200 if ctx.quick else 2000
         sends = []
         for k in range(n):

@@ -173,6 +173,50 @@ class GraphHandle:
         m.pose.orientation = yaw_to_quaternion(yaw)
         self.publish(GOAL.name, m)
 
+    # ------------------------------------------------------------------ /diagnostics
+    def diagnostics(self, node: str | None = None) -> dict[str, Any]:
+        """The latest ``DiagnosticStatus`` of every entry seen on /diagnostics so far, by name
+        (``"<node>: <check>"``; levels ``mwcv_msgs_py.health`` OK 0 / WARN 1 / ERROR 2, as
+        ``ord(status.level)``); ``node`` keeps that node's entries only. The first call starts
+        collecting (call it early, e.g. right after the graph is up)."""
+        out: dict[str, Any] = {}
+        for arr in self.messages("/diagnostics"):
+            for st in arr.status:
+                if node is None or st.name.split(":", 1)[0] == node.lstrip("/"):
+                    out[st.name] = st
+        return out
+
+    def wait_for_diagnostic(self, name: str, level: int | Callable[[int], bool], timeout: float = 10.0,
+                            message: str | None = None) -> Any:
+        """Wait (wall ``timeout``) until entry ``name`` reports ``level`` (or ``level(l)`` is true)
+        [and its message contains ``message``]; returns that status."""
+        from mwcv_msgs_py.health import LEVEL_NAMES
+        ok = level if callable(level) else (lambda lv, _want=level: lv == _want)
+        want = getattr(level, "__name__", None) if callable(level) else LEVEL_NAMES.get(level, level)
+
+        def pred(arr) -> bool:
+            return any(st.name == name and ok(_level(st)) and (message is None or message in st.message)
+                       for st in arr.status)
+
+        arr = self.wait_for("/diagnostics", pred, timeout=timeout,
+                            description=f"entry '{name}' at {want}" + (f" with '{message}'" if message else ""))
+        return next(st for st in arr.status if st.name == name)
+
+    def assert_diagnostics_ok(self, ignore: Iterable[str] = (), node: str | None = None, worst: int = 0) -> None:
+        """Every entry's latest level is at most ``worst`` (default OK), except the entries whose
+        name matches one of ``ignore`` (fnmatch patterns, e.g. ``"fusion: compass/*"``,
+        ``"heading_ctrl: *"``). Raises GraphTestError listing each offending entry and message."""
+        import fnmatch
+        from mwcv_msgs_py.health import LEVEL_NAMES
+        diags = self.diagnostics(node)
+        if not diags:
+            raise GraphTestError("no /diagnostics received (call g.diagnostics() early to start collecting)")
+        bad = [(n, st) for n, st in sorted(diags.items())
+               if _level(st) > worst and not any(fnmatch.fnmatchcase(n, pat) for pat in ignore)]
+        if bad:
+            raise GraphTestError("diagnostics not OK:\n" + "\n".join(
+                f"  {n}: {LEVEL_NAMES.get(_level(st), _level(st))}: {st.message}" for n, st in bad))
+
     # ------------------------------------------------------------------ parameters
     def _fqn(self, node: str) -> str:
         try:
@@ -230,6 +274,12 @@ class GraphHandle:
         if bad:
             raise GraphTestError(f"unexpected exit codes {bad} (allowed {sorted(allowed)})"
                                  + self.orch._log_tails(list(bad)))
+
+
+def _level(status) -> int:
+    """DiagnosticStatus.level (a one-byte ``bytes`` in rclpy) as an int."""
+    lv = status.level
+    return lv[0] if isinstance(lv, (bytes, bytearray)) else int(lv)
 
 
 def _worker_index() -> int:

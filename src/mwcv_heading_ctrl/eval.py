@@ -113,7 +113,7 @@ def dds_graph(controller: str, scenario: str, rate_hz: float, limit: float | Non
              "parameters": {"controller": controller, "rate_hz": float(rate_hz), "actuator_limit": lim,
                             "quantize_heading_deg": float(quantum_deg), "quantize_command": float(quantum_cmd),
                             **(ctrl_params or {})},
-             "remap": {} if through_driver else {"odometry/filtered": "ground_truth/odom"},
+             "remap": {} if through_driver else {"odometry/local": "ground_truth/odom"},
              "required": True, "ready_topic": "/wheel_cmd"},
             {"name": "ctrl_scenario", "node": "ctrl_scenario", "parameters": sc_params,
              "required": True, "ready_topic": "/heading_ref"},

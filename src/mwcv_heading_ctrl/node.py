@@ -5,9 +5,19 @@ One node, ``heading_ctrl``; the parameter ``controller`` selects the design
 ``hinf_published`` (eq. 9-7..9-13), ``hinf_synth`` (re-synthesis from eq. 9-6..9-12),
 ``alloc`` (beyond the thesis: allocation across the wheels, respects the actuator limit).
 
-Subscribes the state estimate ``odometry/filtered`` (nav_msgs/Odometry; remap it to
+Subscribes the continuous state estimate ``odometry/local`` (nav_msgs/Odometry in ``odom``,
+REP-105: it never jumps at a GNSS update, so neither do the P and D terms; remap it to
 ``ground_truth/odom`` to close the loop on the simulator's truth) and ``heading_ref``
-(mwcv_msgs/HeadingReference); publishes ``wheel_cmd`` (mwcv_msgs/WheelCommands) at ``rate_hz``.
+(mwcv_msgs/HeadingReference, latched or volatile publishers); publishes ``wheel_cmd``
+(mwcv_msgs/WheelCommands) at ``rate_hz`` and ``/diagnostics`` (input rates, saturation and
+HOLD_STALE shares).
+
+Frames: the reference's yaw is in its header frame. The follower publishes it in the
+measurement's frame (``odom``); a reference in ``map_frame`` (a user, the step-profile
+reference node) while the measurement is in another frame is turned into that frame with the
+latest ``map -> <frame>`` yaw from ``/tf`` (subscribed only once such a reference arrives; until a
+transform is known the command holds, HOLD_STALE). A reference with an empty frame is taken in
+the measurement's frame.
 
 Safe behaviour: before the first reference, or when the heading is older than
 ``stale_timeout_s``, the commands are zero (neutral steering) with status HOLD_STALE and the
@@ -42,7 +52,9 @@ from mwcv_heading_ctrl.core.allocation import ALLOCATIONS
 from mwcv_heading_ctrl.core.designs import CONTROLLERS, DEFAULTS
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.conv import quaternion_to_yaw, stamp_to_ns, wrap_pi
-from mwcv_msgs_py.node_util import Param, declare_all, run
+from mwcv_msgs_py import health as H
+from mwcv_msgs_py.diagnostics import Updater
+from mwcv_msgs_py.node_util import Param, declare_all, run, subscribe_latched
 from mwcv_msgs_py.qos import profile
 
 PARAMS = [
@@ -77,6 +89,16 @@ PARAMS = [
     Param("stale_hold_last_s", 0.0, "s", "stale heading: hold the last command this long before zero (0: zero at once)",
           0.0, 60.0),
     Param("assumed_delay_steps", 1, "samples", "transport delay assumed by the stability check", 0, 10, read_only=True),
+    Param("map_frame", C.FRAME_MAP, "", "frame of references converted with /tf when the measurement is in another",
+          read_only=True),
+    Param("diag_odom_hz", 0.0, "Hz", "expected odometry/local rate (0: only staleness is checked)", 0.0, 10000.0,
+          read_only=True),
+    Param("diag_rate_tolerance", 0.3, "", "relative band around the expected rate before WARN", 0.0, 0.99,
+          read_only=True),
+    Param("diag_saturated_warn", 0.2, "", "share of the last second's steps saturated above which WARN", 0.0, 1.0,
+          read_only=True),
+    Param("diag_stale_warn", 0.2, "", "share of the last second's steps in HOLD_STALE above which WARN", 0.0, 1.0,
+          read_only=True),
 ]
 
 _DESIGN_KEYS = [k for k in DEFAULTS]
@@ -123,13 +145,27 @@ class HeadingCtrlNode(Node):
         self._yaw_unwrapped = 0.0
         self._yaw_ns = 0
         self._ref: float | None = None
+        self._ref_frame = ""
+        self._meas_frame = ""
+        self.map_frame = p["map_frame"]
+        self._map_yaw: dict[str, float] = {}  # child frame -> yaw of map -> child (from /tf)
+        self._tf_sub = None
         self._active = False
         self.add_on_set_parameters_callback(self._on_set)
         self.pub = self.create_publisher(WheelCommands, C.WHEEL_CMD.rel, profile(C.WHEEL_CMD))
         # best effort matches reliable and best-effort publishers (fusion output or simulator truth)
-        self.create_subscription(Odometry, C.ODOM_FILTERED.rel, self._on_odom, qos_profile_sensor_data)
-        self.create_subscription(HeadingReference, C.HEADING_REF.rel, self._on_ref, profile(C.HEADING_REF))
+        self.create_subscription(Odometry, C.ODOM_LOCAL.rel, self._on_odom, qos_profile_sensor_data)
+        subscribe_latched(self, HeadingReference, C.HEADING_REF, self._on_ref)
         self.create_timer(self.dt_s, self._tick)
+        # /diagnostics: inputs, and the shares of the last second's control steps
+        self.diag = Updater(self)
+        self.rate_odom = self.diag.rate(C.ODOM_LOCAL.name, p["diag_odom_hz"], tolerance=p["diag_rate_tolerance"],
+                                        stale_s=max(1.0, p["stale_timeout_s"]))
+        self.rate_ref = self.diag.rate(C.HEADING_REF.name, 0.0, stale_s=1e9)  # latched: presence only
+        n = max(1, int(round(p["rate_hz"])))
+        self.share_sat, self.share_stale, self.share_invalid = H.ShareMonitor(n), H.ShareMonitor(n), H.ShareMonitor(n)
+        self.diag_sat, self.diag_stale = p["diag_saturated_warn"], p["diag_stale_warn"]
+        self.diag.add("control", self._diag_control)
 
     def _on_set(self, params):
         from rcl_interfaces.msg import SetParametersResult
@@ -141,6 +177,8 @@ class HeadingCtrlNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_odom(self, msg: Odometry) -> None:
+        self.rate_odom.tick(self.diag.now_ns())
+        self._meas_frame = msg.header.frame_id
         yaw = quaternion_to_yaw(msg.pose.pose.orientation)
         if math.isfinite(yaw) and self._yaw is not None and math.isfinite(self._yaw):
             self._yaw_unwrapped += wrap_pi(yaw - self._yaw)  # continuous heading for the D term
@@ -150,7 +188,25 @@ class HeadingCtrlNode(Node):
         self._yaw_ns = stamp_to_ns(msg.header.stamp)
 
     def _on_ref(self, msg: HeadingReference) -> None:
+        self.rate_ref.tick(self.diag.now_ns())
         self._ref = msg.heading_rad
+        self._ref_frame = msg.header.frame_id
+        if self._ref_frame == self.map_frame and self._tf_sub is None:
+            from tf2_msgs.msg import TFMessage
+            self._tf_sub = self.create_subscription(TFMessage, C.TF.name, self._on_tf, profile(C.TF))
+
+    def _on_tf(self, msg) -> None:
+        for t in msg.transforms:
+            if t.header.frame_id == self.map_frame:
+                self._map_yaw[t.child_frame_id] = quaternion_to_yaw(t.transform.rotation)
+
+    def _ref_in_meas_frame(self) -> float | None:
+        """The reference as a yaw in the measurement's frame; None while the transform is unknown."""
+        rf, mf = self._ref_frame, self._meas_frame
+        if not rf or rf == mf or rf != self.map_frame:
+            return self._ref
+        yaw = self._map_yaw.get(mf)
+        return None if yaw is None else self._ref - yaw
 
     def _tick(self) -> None:
         now = self.get_clock().now().nanoseconds
@@ -159,11 +215,16 @@ class HeadingCtrlNode(Node):
         out.header.frame_id = C.FRAME_BASE
         out.controller = self.controller
         u = np.zeros(4)
+        ref = self._ref_in_meas_frame() if self._ref is not None else None
+        no_tf = self._ref is not None and ref is None
         if self._yaw is not None and not (math.isfinite(self._yaw) and (self._ref is None or math.isfinite(self._ref))):
             out.status = WheelCommands.STATUS_INVALID_INPUT
             self._active = False
             self.get_logger().warn("non-finite heading or reference: zero command", throttle_duration_sec=2.0)
-        elif self._yaw is None or self._ref is None or now - self._yaw_ns > self.stale_ns:
+        elif self._yaw is None or ref is None or now - self._yaw_ns > self.stale_ns:
+            if no_tf:
+                self.get_logger().warn(f"reference in '{self._ref_frame}', measurement in '{self._meas_frame}': "
+                                       "waiting for that transform on /tf", throttle_duration_sec=2.0)
             out.status = WheelCommands.STATUS_HOLD_STALE
             if self.hold_ns and self._yaw is not None and now - self._yaw_ns <= self.stale_ns + self.hold_ns:
                 u = self._u_last  # within the hold: the last command, controller frozen
@@ -174,7 +235,7 @@ class HeadingCtrlNode(Node):
         else:
             # thesis units (deg); the reference is taken on the circle nearest the measurement
             meas_deg = math.degrees(self._yaw_unwrapped)
-            ref_deg = meas_deg + math.degrees(wrap_pi(self._ref - self._yaw))
+            ref_deg = meas_deg + math.degrees(wrap_pi(ref - self._yaw))
             if self.q_heading:
                 meas_deg = round(meas_deg / self.q_heading) * self.q_heading
             if not self._active:  # (re)start bumplessly from the command held so far
@@ -186,7 +247,28 @@ class HeadingCtrlNode(Node):
             out.status = WheelCommands.STATUS_SATURATED if self.bank.saturated else WheelCommands.STATUS_OK
         self._u_last = u
         out.r1, out.r2, out.l1, out.l2 = (float(v) for v in u)
+        self.share_sat.add(out.status == WheelCommands.STATUS_SATURATED)
+        self.share_stale.add(out.status == WheelCommands.STATUS_HOLD_STALE)
+        self.share_invalid.add(out.status == WheelCommands.STATUS_INVALID_INPUT)
         self.pub.publish(out)
+
+    def _diag_control(self, st: H.Status, _now_ns: int) -> None:
+        sat, stale, bad = self.share_sat.share, self.share_stale.share, self.share_invalid.share
+        st.add("controller", self.controller)
+        st.add("saturated_share", sat)
+        st.add("hold_stale_share", stale)
+        st.add("invalid_input_share", bad)
+        if bad > 0.0:
+            st.merge(H.ERROR, f"non-finite heading or reference in {100 * bad:.0f} % of the last second's steps")
+        if stale > self.diag_stale:
+            why = ("no reference yet" if self._ref is None else "no heading yet" if self._yaw is None else
+                   "no transform for the reference's frame" if self._ref_in_meas_frame() is None else "heading stale")
+            st.merge(H.WARN, f"holding a safe command in {100 * stale:.0f} % of the last second ({why})")
+        if sat > self.diag_sat:
+            st.merge(H.WARN, f"saturated in {100 * sat:.0f} % of the last second's steps "
+                             f"(limit {self.bank.limit:g}): the reference asks more than the wheels give")
+        if st.level == H.OK:
+            st.message = f"tracking ({self.controller})"
 
 
 def main(args=None) -> int:

@@ -1,7 +1,7 @@
 """ROS node: the evaluation scenario's driver for the heading loop over DDS (``mwcv ctrl-eval --dds``).
 
 Stands between the simulated plant and the controller, where a sensor would be: subscribes
-``ground_truth/odom`` and republishes it on ``odometry/filtered`` with the scenario's output
+``ground_truth/odom`` and republishes it on ``odometry/local`` (the controllers' input) with the scenario's output
 disturbance d(t) and measurement noise added to the yaw; publishes the scenario's reference on
 ``heading_ref`` (relative to the initial yaw) at ``rate_hz``; records truth, disturbance, noise
 and the ``wheel_cmd`` it sees, and writes them to ``output`` (npz) when the scenario is over (and
@@ -40,7 +40,7 @@ PARAMS = [
     Param("noise_sample_time_s", 0.01, "s", "sample time the noise PSD is converted at (the heading period)",
           1e-5, 1.0, read_only=True),
     Param("output", "", "", "npz file written when the scenario is over ('' = none)", read_only=True),
-    Param("republish", True, "", "republish the heading (with d, noise, faults) on odometry/filtered", read_only=True),
+    Param("republish", True, "", "republish the heading (with d, noise, faults) on odometry/local", read_only=True),
     Param("fault", "none", "", "none | nan_heading | stale_heading (heading faults, for tests)", read_only=True),
     Param("fault_start_s", 0.0, "s", "fault window start (scenario time)", 0.0, 1e6, read_only=True),
     Param("fault_end_s", 0.0, "s", "fault window end (scenario time)", 0.0, 1e6, read_only=True),
@@ -68,7 +68,7 @@ class ScenarioNode(Node):
         self._written = False
         self.rows: list[tuple[float, ...]] = []  # t, heading_deg (rel. initial), d, n, r
         self.cmds: list[tuple[float, ...]] = []  # t, r1, r2, l1, l2, status
-        self.pub_odom = self.create_publisher(Odometry, C.ODOM_FILTERED.rel, profile(C.ODOM_FILTERED))
+        self.pub_odom = self.create_publisher(Odometry, C.ODOM_LOCAL.rel, profile(C.ODOM_LOCAL))
         self.pub_ref = self.create_publisher(HeadingReference, C.HEADING_REF.rel, profile(C.HEADING_REF))
         self.create_subscription(Odometry, C.GROUND_TRUTH.rel, self._on_truth, qos_profile_sensor_data)
         self.create_subscription(WheelCommands, C.WHEEL_CMD.rel, self._on_cmd, profile(C.WHEEL_CMD))

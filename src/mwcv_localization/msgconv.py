@@ -164,7 +164,7 @@ def speed_msg(t_ns: int, frame_id: str, speed_mps: float, var: float = 0.0):
         twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=tw, covariance=cov.reshape(36)))
 
 
-def odometry_msg(out: FusionOutput):
+def odometry_msg(out: FusionOutput, frame_id: str = C.FRAME_MAP, child_frame_id: str = C.FRAME_BASE):
     """nav_msgs/Odometry: pose of base_link in map (ENU at the datum), twist in base_link."""
     T = _t()
     q = out.orientation_map_xyzw
@@ -176,17 +176,18 @@ def odometry_msg(out: FusionOutput):
     twist = T["geometry_msgs/msg/Twist"](linear=_vec(out.velocity_body_mps),
                                          angular=_vec(out.angular_velocity_body_radps))
     return T["nav_msgs/msg/Odometry"](
-        header=header(out.stamp_ns, C.FRAME_MAP), child_frame_id=C.FRAME_BASE,
+        header=header(out.stamp_ns, frame_id), child_frame_id=child_frame_id,
         pose=T["geometry_msgs/msg/PoseWithCovariance"](
             pose=pose, covariance=np.asarray(out.pose_covariance, dtype=float).reshape(36)),
         twist=T["geometry_msgs/msg/TwistWithCovariance"](
             twist=twist, covariance=np.asarray(out.twist_covariance, dtype=float).reshape(36)))
 
 
-def filtered_fix_msg(out: FusionOutput):
-    """sensor_msgs/NavSatFix of the fused base_link position (covariance type 3, known)."""
+def filtered_fix_msg(out: FusionOutput, frame_id: str = C.GPS_FILTERED.frame_id):
+    """sensor_msgs/NavSatFix of the fused base_link position (covariance type 3, known); its frame
+    is base_link (the point it locates), as navsat_transform's /gps/filtered."""
     status = -1 if out.mode == Mode.INITIALIZING else 0
-    return navsatfix_msg(out.stamp_ns, C.GPS_FILTERED.frame_id, out.lat_deg, out.lon_deg,
+    return navsatfix_msg(out.stamp_ns, frame_id, out.lat_deg, out.lon_deg,
                          out.alt_m, out.position_covariance_enu_m2, 3, status)
 
 

@@ -10,6 +10,16 @@ GNSS stamps would declare the lagging IMU samples late. When the IMU stops for l
 ``imu_stall_s`` (of GNSS stamp time), the newest stamp of any input drives the horizon.
 Publishes ``odometry/filtered``, ``gps/filtered`` and ``localization/status``.
 
+Frames (REP-105, issue 16; the bookkeeping is :mod:`mwcv_localization.core.frames`): with
+``publish_tf`` it publishes ``map -> odom`` and ``odom -> base_link`` on ``/tf`` at every output
+and ``base_link -> imu_link`` (``imu_mounting_rpy_deg``), ``base_link -> gps_link``
+(``lever_arm_m``) once on ``/tf_static``; ``odometry/local`` is the continuous pose in ``odom``
+that control loops close on. Frame names are robot_localization's parameters (``map_frame``,
+``odom_frame``, ``base_link_frame``, ``world_frame``), so a vehicle's frames can be prefixed.
+``set_pose`` (geometry_msgs/PoseWithCovarianceStamped in map) re-initialises the filter at that
+pose, ``~/reset`` (std_srvs/Trigger) restarts its alignment; ``/diagnostics`` reports input
+rates, the filter's mode, NIS against its gate, covariance health and rejected/late counts.
+
 Outputs are built by the same functions as ``mwcv fuse`` (:mod:`mwcv_localization.msgconv`,
 rosbags objects) and published as their CDR bytes, so the offline and the live paths cannot
 drift apart.
@@ -22,20 +32,28 @@ import time
 
 import numpy as np
 
-from geometry_msgs.msg import TwistWithCovarianceStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped, TwistWithCovarianceStamped
 from mwcv_msgs.msg import HeadingReference, LocalizationStatus, WheelCommands
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import Imu, NavSatFix
+from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
 from mwcv_msgs_py import contract as C
+from mwcv_msgs_py import health as H
 from mwcv_msgs_py.bag import typestore
+from mwcv_msgs_py.conv import ns_to_stamp
+from mwcv_msgs_py.diagnostics import Updater
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
 
 from . import msgconv as M
-from .core.fusion import FusionOutput, FusionStatus, LooseFusion
+from .core.eskf import chi2_gate
+from .core.frames import OdomTracker, Pose, nav_at_map_pose
+from .core.fusion import FusionOutput, FusionStatus, LooseFusion, Mode
+from .core.rotation import dcm_to_quat, quat_to_dcm, rpy_to_dcm
 from .offline import make_fusion
 from .core.predict import extrapolate
 from .core.params import PARAMS as CORE_PARAMS, FusionParams
@@ -50,6 +68,29 @@ PARAMS = [*CORE_PARAMS] + [
     Param("predict_to_newest_imu", False, "",
           "publish odometry/filtered carried forward to the newest IMU sample (low latency for control loops; "
           "the offline fuse writes the un-predicted output)", read_only=True),
+    # REP-105 frames, named as robot_localization names them (a vehicle prefix goes here)
+    Param("publish_tf", True, "", "publish map -> odom -> base_link on /tf and the sensor mounts on /tf_static",
+          read_only=True),
+    Param("map_frame", C.FRAME_MAP, "", "world-fixed frame of odometry/filtered (ENU at the datum)", read_only=True),
+    Param("odom_frame", C.FRAME_ODOM, "", "continuous frame of odometry/local", read_only=True),
+    Param("base_link_frame", C.FRAME_BASE, "", "vehicle body frame (FLU)", read_only=True),
+    Param("world_frame", C.FRAME_MAP, "",
+          "map_frame: /tf gets map -> odom and odom -> base_link; odom_frame: only odom -> base_link "
+          "(another node owns map -> odom)", read_only=True),
+    Param("imu_frame", C.FRAME_IMU, "", "IMU frame on /tf_static (rotation imu_mounting_rpy_deg)", read_only=True),
+    Param("gps_frame", C.FRAME_GPS, "", "GNSS antenna frame on /tf_static (offset lever_arm_m)", read_only=True),
+    Param("odom_max_gap_s", 1.0, "s", "outputs further apart than this are not dead-reckoned over (odom holds)",
+          0.01, 60.0, read_only=True),
+    # /diagnostics (mwcv_msgs_py.health): expected input rates, tolerance, staleness
+    Param("diag_imu_hz", 100.0, "Hz", "expected imu/data rate", 0.0, 10000.0, read_only=True),
+    Param("diag_gnss_hz", 1.0, "Hz", "expected gps/fix (loose) or gnss/raw (raw modes) rate", 0.0, 100.0,
+          read_only=True),
+    Param("diag_rate_tolerance", 0.3, "", "relative band around an expected rate before WARN", 0.0, 0.99,
+          read_only=True),
+    Param("diag_imu_stale_s", 1.0, "s", "no IMU this long: ERROR", 0.01, 60.0, read_only=True),
+    Param("diag_gnss_stale_s", 3.0, "s", "no GNSS this long: WARN (dead reckoning) / ERROR in loose mode", 0.01, 600.0,
+          read_only=True),
+    Param("diag_max_horizontal_std_m", 5.0, "m", "horizontal sigma above this: WARN", 0.001, 1e6, read_only=True),
 ]
 
 
@@ -57,8 +98,8 @@ class FusionNode(Node):
     def __init__(self) -> None:
         super().__init__("fusion")
         p = declare_all(self, PARAMS)
-        node_only = ("process_period_s", "imu_stall_s", "flush_after_s", "predict_to_newest_imu")
-        core = {k: v for k, v in p.items() if k not in node_only}
+        core_names = {q.name for q in CORE_PARAMS}  # the rest of PARAMS is the node's own
+        core = {k: v for k, v in p.items() if k in core_names}
         self.predict = p["predict_to_newest_imu"]
         self._gyro: collections.deque = collections.deque(maxlen=2000)  # (stamp_ns, omega base_link)
         self.flush_after_s = p["flush_after_s"]
@@ -98,8 +139,46 @@ class FusionNode(Node):
         self.pub_fix = self.create_publisher(NavSatFix, C.GPS_FILTERED.rel, profile(C.GPS_FILTERED))
         self.pub_status = self.create_publisher(LocalizationStatus, C.LOC_STATUS.rel, profile(C.LOC_STATUS))
         self.create_timer(p["process_period_s"], self._drain)
+        self.core_params = core
+        # REP-105 frames: the odom track and map -> odom (pure core: core/frames.py)
+        self.frames = {k: p[k] for k in ("map_frame", "odom_frame", "base_link_frame", "imu_frame", "gps_frame")}
+        if p["world_frame"] not in (p["map_frame"], p["odom_frame"]):
+            raise ValueError(f"parameter 'world_frame' = {p['world_frame']!r} must be map_frame "
+                             f"({p['map_frame']!r}) or odom_frame ({p['odom_frame']!r})")
+        self.tf_map_odom = p["world_frame"] == p["map_frame"]
+        self.publish_tf = p["publish_tf"]
+        self.odom = OdomTracker(p["odom_max_gap_s"])
+        self._tf_last_ns: int | None = None
+        self.pub_local = self.create_publisher(Odometry, C.ODOM_LOCAL.rel, profile(C.ODOM_LOCAL))
+        if self.publish_tf:
+            self.pub_tf = self.create_publisher(TFMessage, C.TF.name, profile(C.TF))
+            self.pub_tf_static = self.create_publisher(TFMessage, C.TF_STATIC.name, profile(C.TF_STATIC))
+            self.pub_tf_static.publish(self._static_tf())
+        self.create_subscription(PoseWithCovarianceStamped, C.SET_POSE.rel, self._on_set_pose, profile(C.SET_POSE))
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        # /diagnostics: one entry per input, one for the filter
+        self.diag = Updater(self)
+        tol = p["diag_rate_tolerance"]
+        loose = p["mode"] == "loose"
+        self._rates = {
+            C.IMU.name: self.diag.rate(C.IMU.name, p["diag_imu_hz"], tolerance=tol, stale_s=p["diag_imu_stale_s"]),
+            C.GPS_FIX.name: self.diag.rate(C.GPS_FIX.name, p["diag_gnss_hz"] if loose else 0.0, tolerance=tol,
+                                           stale_s=p["diag_gnss_stale_s"], required=loose),
+            C.GPS_VEL.name: self.diag.rate(C.GPS_VEL.name, 0.0, stale_s=p["diag_gnss_stale_s"], required=False),
+            C.COMPASS.name: self.diag.rate(C.COMPASS.name, 0.0, required=False),
+            C.VEHICLE_SPEED.name: self.diag.rate(C.VEHICLE_SPEED.name, 0.0, required=False),
+        }
+        if not loose:
+            self._rates[C.GNSS_RAW.name] = self.diag.rate(C.GNSS_RAW.name, p["diag_gnss_hz"], tolerance=tol,
+                                                          stale_s=p["diag_gnss_stale_s"])
+        self.diag_max_hstd = p["diag_max_horizontal_std_m"]
+        self._last_status: FusionStatus | None = None
+        self._last_status_rx: int | None = None  # node time of the last FusionStatus
+        self._status_period_s = 1.0 / core["status_rate_hz"]
+        self.diag.add("filter", self._diag_filter)
 
     def _on_imu(self, msg: Imu) -> None:
+        self._rates[C.IMU.name].tick(self.diag.now_ns())
         self._on(C.IMU.name, msg)
         t = M.stamp_ns(msg.header)
         if self.predict:
@@ -110,6 +189,9 @@ class FusionNode(Node):
             self.newest_imu_ns = t
 
     def _on(self, topic: str, msg) -> None:
+        mon = self._rates.get(topic)
+        if mon is not None and topic != C.IMU.name:
+            mon.tick(self.diag.now_ns())
         self._last_rx = time.monotonic()
         self._flushed = False
         M.feed(self.fusion, topic, msg)
@@ -140,17 +222,170 @@ class FusionNode(Node):
             self._flushed = True
         else:
             items = self.fusion.process_until(self.horizon_ns())
+        f = self.frames
+        outs = [(it, self._predicted(it) if self.predict else it) for it in items if isinstance(it, FusionOutput)]
+        # several outputs of one drain carried to the same newest IMU sample: only the last (newest
+        # filter state) is published as odometry and TF (one pose per stamp); all enter the odom track
+        last_of_stamp = {id(it): k + 1 == len(outs) or outs[k + 1][1].stamp_ns != od.stamp_ns
+                         for k, (it, od) in enumerate(outs)}
+        predicted = {id(it): od for it, od in outs}
         for item in items:
             if isinstance(item, FusionOutput):
-                odom = self._predicted(item) if self.predict else item
-                self.pub_odom.publish(bytes(self.ts.serialize_cdr(M.odometry_msg(odom), C.ODOM_FILTERED.type)))
-                self.pub_fix.publish(bytes(self.ts.serialize_cdr(M.filtered_fix_msg(item), C.GPS_FILTERED.type)))
+                odom = predicted[id(item)]
+                self._publish_frames(item, odom, last_of_stamp[id(item)])
+                if last_of_stamp[id(item)]:
+                    msg = M.odometry_msg(odom, f["map_frame"], f["base_link_frame"])
+                    self.pub_odom.publish(bytes(self.ts.serialize_cdr(msg, C.ODOM_FILTERED.type)))
+                fix = M.filtered_fix_msg(item, f["base_link_frame"])
+                self.pub_fix.publish(bytes(self.ts.serialize_cdr(fix, C.GPS_FILTERED.type)))
             elif isinstance(item, FusionStatus):
+                self._last_status = item
+                self._last_status_rx = self.diag.now_ns()
                 self.pub_status.publish(bytes(self.ts.serialize_cdr(M.status_msg(item), C.LOC_STATUS.type)))
         w = self.fusion.last_warning
         if w and w != self._last_warning:
             self.get_logger().warn(w, throttle_duration_sec=2.0)
             self._last_warning = w
+
+
+    # ------------------------------------------------------------------ frames (REP-105)
+    def _publish_frames(self, item: FusionOutput, odom: FusionOutput, publish: bool) -> None:
+        """odom track from the filter's own output ``item``; the published (maybe predicted)
+        pose ``odom`` goes out in odom with the same map -> odom, so the TF composition is
+        exactly odometry/filtered at its stamp."""
+        T_map_base = Pose.from_quat(item.position_map_m, item.orientation_map_xyzw)
+        T_map_odom, _ = self.odom.update(item.stamp_ns, T_map_base, item.velocity_body_mps,
+                                         item.angular_velocity_body_radps)
+        if not publish:
+            return
+        T_odom_base = self.odom.odom_pose(Pose.from_quat(odom.position_map_m, odom.orientation_map_xyzw))
+        f = self.frames
+        local = M.odometry_msg(odom, f["odom_frame"], f["base_link_frame"])
+        q = T_odom_base.quat_xyzw
+        pose = local.pose.pose
+        pose.position.x, pose.position.y, pose.position.z = (float(v) for v in T_odom_base.p)
+        pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = q
+        self.pub_local.publish(bytes(self.ts.serialize_cdr(local, C.ODOM_LOCAL.type)))
+        if not self.publish_tf or (self._tf_last_ns is not None and odom.stamp_ns == self._tf_last_ns):
+            return  # one transform per stamp (tf2 warns about repeated data)
+        self._tf_last_ns = odom.stamp_ns
+        out = TFMessage()
+        if self.tf_map_odom:
+            out.transforms.append(_transform(odom.stamp_ns, f["map_frame"], f["odom_frame"], T_map_odom))
+        out.transforms.append(_transform(odom.stamp_ns, f["odom_frame"], f["base_link_frame"], T_odom_base))
+        self.pub_tf.publish(out)
+
+    def _static_tf(self) -> TFMessage:
+        f = self.frames
+        R_mount = rpy_to_dcm(*(math.radians(a) for a in self.core_params.get("imu_mounting_rpy_deg", [0.0] * 3)))
+        lever = np.asarray(self.core_params.get("lever_arm_m", [0.0] * 3), dtype=float)
+        now = self.get_clock().now().nanoseconds
+        return TFMessage(transforms=[
+            _transform(now, f["base_link_frame"], f["imu_frame"], Pose(R_mount, np.zeros(3))),
+            _transform(now, f["base_link_frame"], f["gps_frame"], Pose(np.eye(3), lever))])
+
+    # ------------------------------------------------------------------ set_pose, reset
+    def _on_set_pose(self, msg: PoseWithCovarianceStamped) -> None:
+        """Re-initialise the filter at this map pose, at the filter's current time (velocity and
+        biases kept when it runs; the odom track goes on, map -> odom takes the jump)."""
+        fus = self.fusion
+        pp, qq = msg.pose.pose.position, msg.pose.pose.orientation
+        if msg.header.frame_id not in ("", self.frames["map_frame"]):
+            self.get_logger().error(f"set_pose in frame '{msg.header.frame_id}' ignored: give it in "
+                                    f"'{self.frames['map_frame']}'")
+            return
+        datum = getattr(fus, "datum", None)
+        if datum is None:
+            self.get_logger().error("set_pose ignored: no datum yet (set the 'datum' parameter or wait for "
+                                    "the first fix)")
+            return
+        try:
+            C_bm = quat_to_dcm(qq.x, qq.y, qq.z, qq.w)
+            running = fus.nav is not None
+            nav = nav_at_map_pose(datum, (pp.x, pp.y, pp.z), C_bm, fus.nav if running else None)
+        except ValueError as exc:
+            self.get_logger().error(f"set_pose ignored: {exc}")
+            return
+        cov = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)
+        if not np.all(np.isfinite(cov)) or np.any(np.diag(cov) < 0):
+            self.get_logger().error("set_pose ignored: covariance must be finite with a non-negative diagonal")
+            return
+        n = 15
+        if running:
+            P0 = np.array(fus.P[:n, :n], dtype=float)
+        else:
+            cp = self.core_params
+            P0 = np.diag(np.r_[np.zeros(3), np.full(3, 1.0), np.zeros(3),
+                               np.full(3, cp.get("accel_bias_init_std", 0.15) ** 2),
+                               np.full(3, cp.get("gyro_bias_init_std", 0.01) ** 2)])
+        sel = np.r_[0:3, 6:9]  # pose rows of the error state: position, attitude
+        floor = np.array([0.01, 0.01, 0.01, 1e-6, 1e-6, 1e-6])  # a zero covariance = "exact": 0.1 m, 1 mrad
+        P0[sel, :] = 0.0
+        P0[:, sel] = 0.0
+        P0[np.ix_(sel, sel)] = 0.5 * (cov + cov.T) + np.diag(np.maximum(floor - np.diag(cov), 0.0))
+        stamp = fus.time_ns if fus.time_ns is not None else M.stamp_ns(msg.header)
+        fus.initialize(stamp, nav, P0)
+        self.get_logger().info(f"set_pose: filter re-initialised at ({pp.x:.2f}, {pp.y:.2f}, {pp.z:.2f}) in "
+                               f"{self.frames['map_frame']}")
+
+    def _on_reset(self, _req, resp):
+        """A new core: alignment from scratch on the inputs from now on (queued ones are dropped); the
+        datum is kept so the map frame does not move; the odom track goes on."""
+        core = dict(self.core_params)
+        d = getattr(self.fusion, "datum", None)
+        if d is not None and not core.get("datum"):
+            core["datum"] = f"{math.degrees(d[0]):.10f}, {math.degrees(d[1]):.10f}, {d[2]:.4f}"
+        self.fusion = make_fusion(FusionParams(**core))
+        self.newest_ns = self.newest_imu_ns = None
+        self._gyro.clear()
+        resp.success = True
+        resp.message = "fusion reset: aligning again on the next inputs"
+        self.get_logger().info(resp.message)
+        return resp
+
+    # ------------------------------------------------------------------ /diagnostics
+    def _diag_filter(self, st: H.Status, now_ns: int) -> None:
+        s = self._last_status
+        if s is None or self._last_status_rx is None:
+            st.merge(H.WARN, "no filter output yet (waiting for the IMU)")
+            return
+        age = (now_ns - self._last_status_rx) / 1e9
+        st.add("mode", s.mode.name)
+        st.add("status age [s]", age)
+        if age > max(1.0, 3 * self._status_period_s):
+            st.merge(H.ERROR, f"filter stalled: no output for {age:.1f} s (inputs stopped?)")
+        if s.mode == Mode.INITIALIZING:
+            st.merge(H.WARN, f"initialising: {s.message}")
+        elif s.mode == Mode.DEAD_RECKONING:
+            st.merge(H.WARN, f"dead reckoning: no GNSS update for {s.time_since_gnss_s:.1f} s")
+        H.nis_check(st, s.nis, s.nis_dof, chi2_gate(self.core_params.get("gate_probability", 0.9999), s.nis_dof)
+                    if s.nis_dof > 0 else math.inf)
+        st.add("horizontal_std_m", s.horizontal_std_m)
+        st.add("yaw_std_deg", math.degrees(s.yaw_std_rad))
+        if not s.covariance_ok:
+            st.merge(H.WARN, "covariance repaired (lost symmetry / positive definiteness)")
+        if s.mode != Mode.INITIALIZING and not s.horizontal_std_m <= self.diag_max_hstd:
+            st.merge(H.WARN, f"horizontal sigma {s.horizontal_std_m:.2f} m above {self.diag_max_hstd:g} m")
+        st.add("updates_accepted", s.updates_accepted)
+        st.add("updates_rejected", s.updates_rejected)
+        c = getattr(self.fusion, "counters", None)
+        if c is not None:
+            st.add("late_dropped", getattr(c, "late", 0))
+            st.add("reanchored", getattr(c, "reanchor", 0))
+        if st.level == H.OK:
+            st.message = f"{s.mode.name}, horizontal sigma {s.horizontal_std_m:.2f} m"
+
+
+def _transform(stamp_ns: int, parent: str, child: str, T: Pose) -> TransformStamped:
+    m = TransformStamped()
+    m.header.stamp = ns_to_stamp(stamp_ns)
+    m.header.frame_id = parent
+    m.child_frame_id = child
+    m.transform.translation.x, m.transform.translation.y, m.transform.translation.z = (float(v) for v in T.p)
+    q = T.quat_xyzw
+    m.transform.rotation.x, m.transform.rotation.y, m.transform.rotation.z, m.transform.rotation.w = (
+        float(v) for v in q)
+    return m
 
 
 def main(args=None) -> int:

@@ -63,7 +63,7 @@ def qos_profile(qos: QosClass | str | None) -> Qos:
 
     SENSOR -> the sensor-data profile (BEST_EFFORT, KEEP_LAST 5, VOLATILE), RELIABLE ->
     RELIABLE KEEP_LAST 10 VOLATILE, LATCHED -> RELIABLE KEEP_LAST 1 TRANSIENT_LOCAL,
-    CLOCK -> BEST_EFFORT KEEP_LAST 1.
+    CLOCK -> BEST_EFFORT KEEP_LAST 1, TF -> RELIABLE KEEP_LAST 100 VOLATILE.
     """
     cls = QosClass(qos) if qos is not None else QosClass.RELIABLE
     rel, depth, dur = {
@@ -71,6 +71,7 @@ def qos_profile(qos: QosClass | str | None) -> Qos:
         QosClass.RELIABLE: (QosReliability.RELIABLE, 10, QosDurability.VOLATILE),
         QosClass.LATCHED: (QosReliability.RELIABLE, 1, QosDurability.TRANSIENT_LOCAL),
         QosClass.CLOCK: (QosReliability.BEST_EFFORT, 1, QosDurability.VOLATILE),
+        QosClass.TF: (QosReliability.RELIABLE, 100, QosDurability.VOLATILE),
     }[cls]
     return Qos(QosHistory.KEEP_LAST, depth, rel, dur, _INFINITE, _INFINITE,
                QosLiveliness.AUTOMATIC, _INFINITE, False)

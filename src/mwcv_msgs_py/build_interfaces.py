@@ -1,4 +1,8 @@
-"""Generate the ``mwcv_msgs`` ROS 2 interfaces and install them into this virtualenv.
+"""Generate the ``mwcv_msgs`` (and ``tf2_msgs``) ROS 2 interfaces and install them into this virtualenv.
+
+Each package of :data:`PACKAGES` (``interfaces/<pkg>``) is built, stamped and installed on its
+own, in order, by the steps below; ``tf2_msgs`` carries upstream's ``TFMessage`` (same names and
+fields, hence the same type hash) because /tf needs it and no tf2_msgs wheel exists.
 
 Run as::
 
@@ -74,6 +78,10 @@ import time
 from pathlib import Path
 
 PACKAGE_NAME = 'mwcv_msgs'
+#: Every interface package built here, in build order. ``tf2_msgs`` (issue 16) is the upstream
+#: package's ``TFMessage`` only (same package, message and field names, so its RIHS01 type hash
+#: is the one rosbags, RViz and tf2 compute): no tf2_msgs wheel exists on PyPI and /tf needs it.
+PACKAGES = ('mwcv_msgs', 'tf2_msgs')
 # Bump when the build recipe changes in a way that must trigger a rebuild.
 RECIPE_VERSION = 1
 
@@ -81,8 +89,14 @@ HERE = Path(__file__).resolve().parent
 PKG_SRC = HERE / 'interfaces' / PACKAGE_NAME
 STAMP_NAME = 'mwcv_build_stamp.json'
 
+
+def pkg_src(pkg: str = PACKAGE_NAME) -> Path:
+    """Source directory of an interface package (``interfaces/<pkg>``)."""
+    return HERE / 'interfaces' / pkg
+
 # Distributions whose version changes the generated code / ABI (hashed into the stamp).
 _HASHED_DIST_PREFIXES = ('ros-rosidl', 'ros-std-msgs', 'ros-builtin-interfaces', 'ros-rmw',
+                         'ros-geometry-msgs',
                          'ros-fastcdr', 'ros-fastrtps', 'ros-rcutils', 'ros-ament-cmake')
 _HASHED_DISTS = ('numpy',)
 
@@ -127,16 +141,16 @@ _WHEEL_BUILD_PREFIX_REGEX = '/opt/python/[^/]+'
 _VERIFY_SNIPPET = r'''
 import importlib, sys
 from rclpy.serialization import serialize_message, deserialize_message
-names = sys.argv[1:]
-mod = importlib.import_module("mwcv_msgs.msg")
+pkg, names = sys.argv[1], sys.argv[2:]
+mod = importlib.import_module(f"{pkg}.msg")
 for name in names:
     cls = getattr(mod, name)
     cls.__class__.__import_type_support__()
     if cls.__class__._TYPE_SUPPORT is None:
-        raise SystemExit(f"mwcv_msgs/msg/{name}: typesupport did not load")
+        raise SystemExit(f"{pkg}/msg/{name}: typesupport did not load")
     msg = cls()
     if deserialize_message(serialize_message(msg), cls) != msg:
-        raise SystemExit(f"mwcv_msgs/msg/{name}: serialization round trip failed")
+        raise SystemExit(f"{pkg}/msg/{name}: serialization round trip failed")
 print("ok", len(names))
 '''
 
@@ -145,13 +159,13 @@ class BuildError(RuntimeError):
     """A step failed; the message says which and why."""
 
 
-def _log(msg: str) -> None:
-    print(f'[mwcv_msgs] {msg}', flush=True)
+def _log(msg: str, pkg: str = PACKAGE_NAME) -> None:
+    print(f'[{pkg}] {msg}', flush=True)
 
 
 # --------------------------------------------------------------------------- inputs / stamp
-def _msg_files() -> list[Path]:
-    return sorted((PKG_SRC / 'msg').glob('*.msg'))
+def _msg_files(pkg: str = PACKAGE_NAME) -> list[Path]:
+    return sorted((pkg_src(pkg) / 'msg').glob('*.msg'))
 
 
 def _dist_versions() -> dict[str, str]:
@@ -163,7 +177,7 @@ def _dist_versions() -> dict[str, str]:
     return dict(sorted(versions.items()))
 
 
-def compute_input_hash(prefix: Path) -> str:
+def compute_input_hash(prefix: Path, pkg: str = PACKAGE_NAME) -> str:
     """Hash of everything that determines the installed artefacts."""
     h = hashlib.sha256()
 
@@ -174,25 +188,25 @@ def compute_input_hash(prefix: Path) -> str:
     add('python', f'{sys.version}\n{sys.executable}\n{prefix}'.encode())
     add('dists', json.dumps(_dist_versions()).encode())
     for name in ('package.xml', 'CMakeLists.txt'):
-        add(name, (PKG_SRC / name).read_bytes())
-    for path in _msg_files():
+        add(name, (pkg_src(pkg) / name).read_bytes())
+    for path in _msg_files(pkg):
         add(f'msg/{path.name}', path.read_bytes())
     return h.hexdigest()
 
 
-def stamp_path(prefix: Path) -> Path:
-    return prefix / 'share' / PACKAGE_NAME / STAMP_NAME
+def stamp_path(prefix: Path, pkg: str = PACKAGE_NAME) -> Path:
+    return prefix / 'share' / pkg / STAMP_NAME
 
 
-def read_stamp(prefix: Path) -> dict | None:
+def read_stamp(prefix: Path, pkg: str = PACKAGE_NAME) -> dict | None:
     try:
-        return json.loads(stamp_path(prefix).read_text())
+        return json.loads(stamp_path(prefix, pkg).read_text())
     except (OSError, ValueError):
         return None
 
 
-def is_up_to_date(prefix: Path, input_hash: str) -> tuple[bool, str]:
-    stamp = read_stamp(prefix)
+def is_up_to_date(prefix: Path, input_hash: str, pkg: str = PACKAGE_NAME) -> tuple[bool, str]:
+    stamp = read_stamp(prefix, pkg)
     if stamp is None:
         return False, 'not installed (no stamp)'
     if stamp.get('input_hash') != input_hash:
@@ -205,9 +219,9 @@ def is_up_to_date(prefix: Path, input_hash: str) -> tuple[bool, str]:
     return True, 'up to date'
 
 
-def uninstall(prefix: Path) -> int:
+def uninstall(prefix: Path, pkg: str = PACKAGE_NAME) -> int:
     """Remove the files recorded in the stamp (and the stamp). Returns the count removed."""
-    stamp = read_stamp(prefix)
+    stamp = read_stamp(prefix, pkg)
     files = list(stamp.get('installed_files', [])) if stamp else []
     removed = 0
     dirs: set[Path] = set()
@@ -220,14 +234,14 @@ def uninstall(prefix: Path) -> int:
             path.unlink()
             removed += 1
         dirs.update(prefix / p for p in relpath.parents if p != Path('.'))
-    sp = stamp_path(prefix)
+    sp = stamp_path(prefix, pkg)
     if sp.exists():
         sp.unlink()
     dirs.add(sp.parent)
     # Byte-code caches of the removed Python modules, and empty directories that CMake
     # installed without listing them in its manifest (e.g. include/.../dds_fastrtps).
     for d in list(dirs):
-        if PACKAGE_NAME not in d.relative_to(prefix).parts or not d.is_dir():
+        if pkg not in d.relative_to(prefix).parts or not d.is_dir():
             continue
         for root, subdirs, _files in os.walk(d, topdown=False):
             for sub in subdirs:
@@ -259,7 +273,7 @@ def _find_tool(name: str, prefix: Path) -> str | None:
     return shutil.which(name)
 
 
-def check_tools(prefix: Path) -> dict[str, str]:
+def check_tools(prefix: Path, pkg: str = PACKAGE_NAME) -> dict[str, str]:
     problems = []
     tools = {}
     hint_msgs = "install the 'msgs' extra: .venv/bin/pip install -e '.[msgs]'"
@@ -298,7 +312,8 @@ def check_tools(prefix: Path) -> dict[str, str]:
 
     for pkg in ('ament_cmake', 'ament_cmake_ros', 'rosidl_default_generators',
                 'rosidl_core_generators', 'python_cmake_module', 'std_msgs',
-                'builtin_interfaces', 'rosidl_typesupport_fastrtps_c'):
+                'builtin_interfaces', 'rosidl_typesupport_fastrtps_c',
+                *(('geometry_msgs',) if pkg == 'tf2_msgs' else ())):
         if not (prefix / 'share' / pkg / 'cmake').is_dir():
             problems.append(f'CMake package {pkg!r} missing under {prefix}/share ({hint_msgs})')
 
@@ -325,19 +340,20 @@ def _run(step: str, cmd: list[str], log: Path, env: dict[str, str], cwd: Path) -
     return dt
 
 
-def _default_build_dir() -> Path:
+def _default_build_dir(pkg: str = PACKAGE_NAME) -> Path:
     repo = HERE.parent.parent  # <repo>/src/mwcv_msgs_py -> <repo>
     if (repo / 'pyproject.toml').is_file():
-        return repo / 'build' / PACKAGE_NAME
+        return repo / 'build' / pkg
     # Not running from a source checkout (non-editable install): use a temp dir.
     import tempfile
-    return Path(tempfile.gettempdir()) / f'{PACKAGE_NAME}-build-{os.getuid()}'
+    return Path(tempfile.gettempdir()) / f'{pkg}-build-{os.getuid()}'
 
 
-def build_and_install(prefix: Path, build_dir: Path, jobs: int | None) -> list[str]:
-    tools = check_tools(prefix)
-    _log(f'building {len(_msg_files())} messages from {PKG_SRC}')
-    _log(f'build dir {build_dir}, install prefix {prefix}')
+def build_and_install(prefix: Path, build_dir: Path, jobs: int | None,
+                      pkg: str = PACKAGE_NAME) -> list[str]:
+    tools = check_tools(prefix, pkg)
+    _log(f'building {len(_msg_files(pkg))} messages from {pkg_src(pkg)}', pkg)
+    _log(f'build dir {build_dir}, install prefix {prefix}', pkg)
 
     # A fresh build dir every time: no stale generated files from removed messages, no
     # CMake cache from another prefix/interpreter.
@@ -365,7 +381,7 @@ def build_and_install(prefix: Path, build_dir: Path, jobs: int | None) -> list[s
             / 'site-packages'
 
     configure = [
-        tools['cmake'], '-G', 'Ninja', '-S', str(PKG_SRC), '-B', str(build_dir),
+        tools['cmake'], '-G', 'Ninja', '-S', str(pkg_src(pkg)), '-B', str(build_dir),
         f'-DCMAKE_MAKE_PROGRAM={tools["ninja"]}',
         '-DCMAKE_BUILD_TYPE=Release',
         '-DBUILD_TESTING=OFF',
@@ -382,18 +398,18 @@ def build_and_install(prefix: Path, build_dir: Path, jobs: int | None) -> list[s
         f'-DMWCV_NUMPY_INCLUDE_DIR={tools["numpy_include"]}',
     ]
     dt = _run('cmake configure', configure, build_dir / 'configure.log', env, build_dir)
-    _log(f'configured in {dt:.1f} s')
+    _log(f'configured in {dt:.1f} s', pkg)
 
     build = [tools['cmake'], '--build', str(build_dir)]
     if jobs:
         build += ['--parallel', str(jobs)]
     dt = _run('build', build, build_dir / 'build.log', env, build_dir)
-    _log(f'compiled in {dt:.1f} s')
+    _log(f'compiled in {dt:.1f} s', pkg)
 
     # Remove what the previous build installed, then install the new build.
-    removed = uninstall(prefix)
+    removed = uninstall(prefix, pkg)
     if removed:
-        _log(f'removed {removed} files of the previous install')
+        _log(f'removed {removed} files of the previous install', pkg)
     dt = _run('install', [tools['cmake'], '--install', str(build_dir)],
               build_dir / 'install.log', env, build_dir)
 
@@ -409,15 +425,15 @@ def build_and_install(prefix: Path, build_dir: Path, jobs: int | None) -> list[s
             raise BuildError(f'install wrote outside the prefix {prefix}: {path}') from None
         if rel not in installed:
             installed.append(rel)
-    _log(f'installed {len(installed)} files in {dt:.1f} s')
+    _log(f'installed {len(installed)} files in {dt:.1f} s', pkg)
     return installed
 
 
-def verify(prefix: Path) -> None:
-    names = [p.stem for p in _msg_files()]
+def verify(prefix: Path, pkg: str = PACKAGE_NAME) -> None:
+    names = [p.stem for p in _msg_files(pkg)]
     env = {k: v for k, v in os.environ.items()
            if k not in ('_ROS_WHEELS_BOOTSTRAP_COMPLETE', 'PYTHONPATH')}
-    proc = subprocess.run([sys.executable, '-c', _VERIFY_SNIPPET, *names], env=env,
+    proc = subprocess.run([sys.executable, '-c', _VERIFY_SNIPPET, pkg, *names], env=env,
                           capture_output=True, text=True, check=False, timeout=120,
                           stdin=subprocess.DEVNULL, cwd=str(prefix))
     if proc.returncode != 0:
@@ -454,44 +470,60 @@ def main(argv: list[str] | None = None) -> int:
     prefix = prefix.resolve()
 
     if args.uninstall:
-        n = uninstall(prefix)
-        _log(f'uninstalled ({n} files removed from {prefix})')
+        for pkg in PACKAGES:
+            n = uninstall(prefix, pkg)
+            _log(f'uninstalled ({n} files removed from {prefix})', pkg)
         return 0
+    if args.build_dir is not None and len(PACKAGES) > 1:
+        build_root = args.build_dir  # one sub-directory per package
+    else:
+        build_root = None
+    stale = False
+    for pkg in PACKAGES:
+        rc = _build_package(prefix, pkg, args, None if build_root is None else build_root / pkg)
+        if rc == 1 and args.check:
+            stale = True
+        elif rc:
+            return rc
+    return 1 if stale else 0
 
+
+def _build_package(prefix: Path, pkg: str, args, build_dir: Path | None) -> int:
+    """Check / build / install one interface package; 0 ok, 1 stale (--check) or failed."""
     t0 = time.monotonic()
     try:
-        if not _msg_files():
-            raise BuildError(f'no .msg files found in {PKG_SRC / "msg"}')
-        input_hash = compute_input_hash(prefix)
-        ok, reason = is_up_to_date(prefix, input_hash)
+        if not _msg_files(pkg):
+            raise BuildError(f'no .msg files found in {pkg_src(pkg) / "msg"}')
+        input_hash = compute_input_hash(prefix, pkg)
+        ok, reason = is_up_to_date(prefix, input_hash, pkg)
         if args.check:
-            _log(reason)
+            _log(reason, pkg)
             return 0 if ok else 1
         if ok and not args.force:
-            _log(f'up to date in {prefix} (use --force to rebuild)')
+            _log(f'up to date in {prefix} (use --force to rebuild)', pkg)
             return 0
-        _log('rebuilding: ' + ('--force' if ok else reason))
-        build_dir = (args.build_dir or _default_build_dir()).resolve()
-        installed = build_and_install(prefix, build_dir, args.jobs)
-        verify(prefix)
+        _log('rebuilding: ' + ('--force' if ok else reason), pkg)
+        build_dir = (build_dir or _default_build_dir(pkg)).resolve()
+        installed = build_and_install(prefix, build_dir, args.jobs, pkg)
+        verify(prefix, pkg)
         stamp = {
-            'package': PACKAGE_NAME,
+            'package': pkg,
             'input_hash': input_hash,
             'recipe_version': RECIPE_VERSION,
             'python': sys.executable,
             'built_at': time.strftime('%Y-%m-%dT%H:%M:%S%z'),
-            'messages': [p.stem for p in _msg_files()],
+            'messages': [p.stem for p in _msg_files(pkg)],
             'installed_files': installed,
         }
-        sp = stamp_path(prefix)
+        sp = stamp_path(prefix, pkg)
         sp.parent.mkdir(parents=True, exist_ok=True)
         tmp = sp.with_suffix('.tmp')
         tmp.write_text(json.dumps(stamp, indent=1) + '\n')
         tmp.replace(sp)
     except BuildError as exc:
-        print(f'[mwcv_msgs] error: {exc}', file=sys.stderr, flush=True)
+        print(f'[{pkg}] error: {exc}', file=sys.stderr, flush=True)
         return 1
-    _log(f'done in {time.monotonic() - t0:.1f} s: mwcv_msgs installed into {prefix}')
+    _log(f'done in {time.monotonic() - t0:.1f} s: {pkg} installed into {prefix}', pkg)
     return 0
 
 

@@ -36,6 +36,35 @@ def descriptor(p: Param) -> ParameterDescriptor:
     return d
 
 
+def subscribe_latched(node: Node, msg_type, topic, callback: Callable, remember: int = 16) -> list:
+    """Subscribe a latched contract topic so that *both* kinds of publisher reach ``callback``.
+
+    A TRANSIENT_LOCAL subscription gets the last sample of a latched publisher when it (or the
+    publisher) starts late (a restarted planner gets the goal), but DDS never matches it with a
+    VOLATILE publisher (RViz2's "2D Goal Pose", ``ros2 topic pub`` by default). A VOLATILE
+    subscription matches both but gets no history. So there are two, and a message from a
+    latched publisher, which arrives on both, is passed on once: the last ``remember`` messages
+    are kept and an equal one (same header stamp and content) is dropped. Consequence: publishing
+    the very same message (same stamp) twice is one message.
+    """
+    from collections import deque
+
+    from .qos import profile, volatile
+
+    seen: deque = deque(maxlen=remember)
+
+    def cb(msg) -> None:
+        for old in seen:
+            if old == msg:
+                return
+        seen.append(msg)
+        callback(msg)
+
+    name = topic.rel if hasattr(topic, "rel") else topic
+    return [node.create_subscription(msg_type, name, cb, profile(topic)),
+            node.create_subscription(msg_type, name, cb, volatile(topic))]
+
+
 class ParamError(RuntimeError):
     """A parameter value was rejected at start-up."""
 

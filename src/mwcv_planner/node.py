@@ -1,7 +1,8 @@
 """ROS node: the optimal planner plus a path follower (thin wrapper over mwcv_planner.core).
 
-Takes ``goal_pose`` (latched), ``obstacles`` (mwcv_msgs/ObstacleArray, latched, merged with the
-``obstacles`` parameter) and the current pose ``odometry/filtered``. On each new goal it plans
+Takes ``goal_pose`` and ``obstacles`` (mwcv_msgs/ObstacleArray, merged with the ``obstacles``
+parameter), each from latched or volatile publishers (RViz's "2D Goal Pose" is volatile), and the
+current pose ``odometry/local``. On each new goal it plans
 from the current pose with the base scenario's vehicle and weights, in a worker thread (a plan
 takes seconds: the executor keeps running), and publishes ``plan`` (nav_msgs/Path, stamped at
 plan start + t) and ``planner/status`` (diagnostic_msgs/DiagnosticStatus: OK with method, J and
@@ -15,7 +16,13 @@ goal with ``stop_decel_mps2``, and zero otherwise (no plan yet, planning, failed
 pose stale): the vehicle stands still until there is a plan to follow, and stops at the goal.
 
 Frames: the planner's x, y, psi (thesis eq. 3-12) are the map's east, north and yaw (ENU,
-counter-clockwise from east), so no conversion is needed.
+counter-clockwise from east): plans are made and published in ``map``. The follower closes its
+loop on the continuous pose of ``odometry/local`` (REP-105 ``odom``): the plan is converted into
+that frame with ``map -> odom`` from ``/tf`` once per correction (when the transform has moved by
+``plan_reconvert_m`` / ``plan_reconvert_deg`` since the last conversion), so a GNSS update moves
+the plan in odom instead of making the vehicle's pose jump; the heading reference goes out in the
+pose's frame. A pose already in ``map`` (e.g. the simulator's truth remapped onto
+``odometry/local``) needs no transform. ``/diagnostics``: pose input and the last planning result.
 """
 from __future__ import annotations
 
@@ -33,7 +40,9 @@ from rclpy.qos import qos_profile_sensor_data
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.conv import ns_to_stamp, quaternion_to_yaw, stamp_to_ns, yaw_to_quaternion
-from mwcv_msgs_py.node_util import Param, declare_all, run
+from mwcv_msgs_py import health as H
+from mwcv_msgs_py.diagnostics import Updater
+from mwcv_msgs_py.node_util import Param, declare_all, run, subscribe_latched
 from mwcv_msgs_py.qos import profile
 
 from .core.errors import PlanningError, ScenarioError
@@ -57,6 +66,10 @@ PARAMS = [
     Param("stop_decel_mps2", 0.3, "m/s^2", "deceleration of the speed taper before the goal", 0.01, 20.0),
     Param("initial_goal", [0.0], "m, m, deg", "[x, y, yaw_deg]: plan to this goal as soon as a pose arrives; [0.0] = none",
           read_only=True),
+    Param("map_frame", C.FRAME_MAP, "", "frame the plans are made in (goals, obstacles, /plan)", read_only=True),
+    Param("plan_reconvert_m", 0.01, "m", "map -> odom moved this far since the plan was converted: convert again",
+          0.0, 100.0),
+    Param("plan_reconvert_deg", 0.05, "deg", "... or turned this much", 0.0, 180.0),
 ]
 
 
@@ -82,8 +95,14 @@ class PlannerNode(Node):
         self.p = p
         self.param_obstacles = _flat_obstacles(p["obstacles"])
         self.topic_obstacles = np.zeros((0, 4))
-        self.pose: tuple[float, float, float] | None = None
+        self.pose: tuple[float, float, float] | None = None  # in map (planning)
+        self.pose_local: tuple[float, float, float] | None = None  # in the pose's frame (following)
+        self.pose_frame = ""
         self.pose_ns = 0
+        self.map_frame = p["map_frame"]
+        self.map_to: dict[str, tuple[float, float, float]] = {}  # child -> (x, y, yaw) of map -> child
+        self._tf_sub = None
+        self.plan_conversions = 0
         self.follower: PathFollower | None = None
         self.plan_t0_ns = 0
         self.goal_seq = 0
@@ -96,10 +115,14 @@ class PlannerNode(Node):
         self.pub_vel = (self.create_publisher(TwistStamped, C.CMD_VEL.rel, profile(C.CMD_VEL))
                         if p["speed_command_enabled"] else None)
         self.plan_speed = 0.0
-        self.create_subscription(Odometry, C.ODOM_FILTERED.rel, self._on_odom, qos_profile_sensor_data)
-        self.create_subscription(PoseStamped, C.GOAL.rel, self._on_goal, profile(C.GOAL))
-        self.create_subscription(ObstacleArray, C.OBSTACLES.rel, self._on_obstacles, profile(C.OBSTACLES))
+        self.create_subscription(Odometry, C.ODOM_LOCAL.rel, self._on_odom, qos_profile_sensor_data)
+        subscribe_latched(self, PoseStamped, C.GOAL, self._on_goal)
+        subscribe_latched(self, ObstacleArray, C.OBSTACLES, self._on_obstacles)
         self.create_timer(1.0 / p["follow_rate_hz"], self._follow)
+        self.diag = Updater(self)
+        self.rate_pose = self.diag.rate(C.ODOM_LOCAL.name, 0.0, stale_s=p["odom_timeout_s"])
+        self._last_result = (DiagnosticStatus.OK, "waiting for a goal", {})
+        self.diag.add("planning", self._diag_planning)
         ig = [float(v) for v in p["initial_goal"]]
         if ig != [0.0] and len(ig) != 3:
             raise ValueError(f"parameter 'initial_goal' must be [x, y, yaw_deg] or [0.0], got {ig}")
@@ -122,14 +145,52 @@ class PlannerNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_odom(self, msg: Odometry) -> None:
+        self.rate_pose.tick(self.diag.now_ns())
         x, y = msg.pose.pose.position.x, msg.pose.pose.position.y
         yaw = quaternion_to_yaw(msg.pose.pose.orientation)
         if math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw):
-            self.pose = (x, y, yaw)
+            frame = msg.header.frame_id
+            self.pose_local, self.pose_frame = (x, y, yaw), frame
+            if frame and frame != self.map_frame:
+                if self._tf_sub is None:
+                    from tf2_msgs.msg import TFMessage
+                    self._tf_sub = self.create_subscription(TFMessage, C.TF.name, self._on_tf, profile(C.TF))
+                T = self.map_to.get(frame)
+                if T is None:
+                    return  # no map -> odom yet: the pose is not known in map
+                c, s = math.cos(T[2]), math.sin(T[2])
+                self.pose = (T[0] + c * x - s * y, T[1] + s * x + c * y, yaw + T[2])
+            else:
+                self.pose = (x, y, yaw)
             self.pose_ns = stamp_to_ns(msg.header.stamp)
             if self.initial_goal is not None:
                 goal, self.initial_goal = self.initial_goal, None
                 self._start_goal(*goal)
+
+    def _on_tf(self, msg) -> None:
+        for t in msg.transforms:
+            if t.header.frame_id == self.map_frame:
+                tr = t.transform.translation
+                self.map_to[t.child_frame_id] = (tr.x, tr.y, quaternion_to_yaw(t.transform.rotation))
+
+    def _convert_plan(self, f: PathFollower) -> bool:
+        """Put the plan into the pose's frame when map -> that frame moved by more than the
+        re-conversion tolerance since the last conversion; False while no transform is known."""
+        if not self.pose_frame or self.pose_frame == self.map_frame:
+            return True
+        T = self.map_to.get(self.pose_frame)
+        if T is None:
+            return False
+        c, s = math.cos(T[2]), math.sin(T[2])
+        inv = (-(c * T[0] + s * T[1]), -(-s * T[0] + c * T[1]), -T[2])  # pose frame <- map
+        fx, fy, fyaw = f.frame
+        if getattr(f, "_converted", False) and math.hypot(inv[0] - fx, inv[1] - fy) <= self.p["plan_reconvert_m"] \
+                and abs(math.remainder(inv[2] - fyaw, 2 * math.pi)) <= math.radians(self.p["plan_reconvert_deg"]):
+            return True
+        f.set_frame(*inv)
+        f._converted = True
+        self.plan_conversions += 1
+        return True
 
     def _on_obstacles(self, msg: ObstacleArray) -> None:
         self.topic_obstacles = np.array([[o.x_m, o.y_m, o.sigma_m, o.c] for o in msg.obstacles]).reshape(-1, 4)
@@ -148,7 +209,8 @@ class PlannerNode(Node):
         if not self._pose_fresh():
             # planned as soon as a pose arrives (a goal may come before the first odometry)
             self.initial_goal = (gx, gy, gyaw)
-            self._status(DiagnosticStatus.WARN, "goal received: waiting for a current pose on odometry/filtered")
+            self._status(DiagnosticStatus.WARN, "goal received: waiting for a current pose on odometry/local "
+                         "(and map -> odom on /tf)")
             return
         self.goal_seq += 1
         seq = self.goal_seq
@@ -215,13 +277,13 @@ class PlannerNode(Node):
     def _follow(self) -> None:
         f = self.follower
         stamp = self.get_clock().now().to_msg()
-        if f is None or not self._pose_fresh():
+        if f is None or not self._pose_fresh() or not self._convert_plan(f):
             self._speed(stamp, 0.0)
             return
-        out = f.step(self.pose[0], self.pose[1])
+        out = f.step(self.pose_local[0], self.pose_local[1])
         m = HeadingReference()
         m.header.stamp = stamp
-        m.header.frame_id = C.FRAME_MAP
+        m.header.frame_id = self.pose_frame or self.map_frame
         m.heading_rad = float(out.heading_rad)
         self.pub_ref.publish(m)
         self._speed(stamp, 0.0 if out.done else stop_taper_speed(
@@ -238,7 +300,21 @@ class PlannerNode(Node):
             m.twist.linear.x = float(v)
             self.pub_vel.publish(m)
 
+    def _diag_planning(self, st: H.Status, _now_ns: int) -> None:
+        level, message, values = self._last_result
+        st.merge(H.ERROR if level == DiagnosticStatus.ERROR else H.WARN if level == DiagnosticStatus.WARN else H.OK,
+                 message)
+        if level == DiagnosticStatus.OK:
+            st.message = message
+        for k, v in values.items():
+            st.add(k, v)
+        st.add("plan_conversions", self.plan_conversions)
+        if self.follower is not None and self.pose_frame and self.pose_frame != self.map_frame \
+                and self.pose_frame not in self.map_to:
+            st.merge(H.WARN, f"no {self.map_frame} -> {self.pose_frame} on /tf: cannot follow")
+
     def _status(self, level, message: str, **values) -> None:
+        self._last_result = (level, message, dict(values))
         s = DiagnosticStatus(level=level, name="planner", message=message, hardware_id="")
         s.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         self.pub_status.publish(s)

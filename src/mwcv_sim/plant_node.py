@@ -4,9 +4,14 @@ Subscribes ``wheel_cmd`` (mwcv_msgs/WheelCommands) and, with ``speed_command_ena
 ``cmd_vel`` (geometry_msgs/TwistStamped: linear.x is the forward-speed setpoint, reached at
 ``max_accel_mps2``; a command older than ``speed_command_timeout_s`` brakes to a stop, like a
 vehicle whose autonomy went silent; without it the speed stays ``speed_mps``), steps the identified model at ``rate_hz``
-and publishes ``ground_truth/odom`` (nav_msgs/Odometry: pose in ``map``, twist in
-``base_link``). With ``publish_clock`` it is the graph's clock: it advances simulated time by
+and publishes ``ground_truth/odom`` (nav_msgs/Odometry: pose in ``map``, twist in the child frame
+``truth/base_link``) and, with ``publish_tf``, ``map -> truth/base_link`` on ``/tf``: the truth has
+its own frame names so nothing collides with the estimate's ``map -> odom -> base_link``
+(the plant's ``map`` is the fusion's when the fusion's datum is the plant's, as in the mission).
+With ``publish_clock`` it is the graph's clock: it advances simulated time by
 one step per tick, ``realtime_factor`` times faster than the wall clock, and publishes ``/clock``.
+``/diagnostics``: the real-time factor reached (WARN below 90 % of ``realtime_factor``) and the
+command inputs.
 
 The vehicle's sensors are emulated in the same process, from the exact plant state after
 every integration step (:class:`mwcv_sim.core.sensors.SensorSuite`): ``imu/data``,
@@ -29,6 +34,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.conv import ns_to_stamp, stamp_to_ns, wheel_array, yaw_to_quaternion
+from mwcv_msgs_py import health as H
+from mwcv_msgs_py.diagnostics import Updater
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
 from mwcv_sim.core.plant import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
@@ -52,6 +59,10 @@ PARAMS = [
     Param("publish_clock", False, "", "drive /clock (the other nodes then run with use_sim_time)", read_only=True),
     Param("realtime_factor", 1.0, "", "sim seconds per wall second when publishing /clock", 0.01, 100.0, read_only=True),
     Param("command_timeout_s", 0.5, "s", "wheel commands older than this (sim time) are replaced by zero", 0.0, 60.0),
+    Param("publish_tf", True, "", "publish map -> truth/base_link on /tf with the ground truth", read_only=True),
+    Param("truth_frame_prefix", C.TRUTH_PREFIX, "", "prefix of the truth's body frame (child of map)", read_only=True),
+    Param("diag_realtime_warn", 0.9, "", "WARN when the real-time factor reached is below this share of the target",
+          0.0, 1.0, read_only=True),
     # the sensor emulators (defaults and units: mwcv_sim.core.sensors.SENSOR_PARAMS, docs/sim.md)
     *[Param(name, default, unit, desc, lo, hi, read_only=True) for name, default, unit, desc, lo, hi in SENSOR_PARAMS],
 ]
@@ -87,6 +98,19 @@ class PlantNode(Node):
             f"holds at most {model.max_holdable_heading_deg(p['actuator_limit']):.2f} deg of heading "
             f"(sum |G_i(0)| = {np.sum(np.abs(model.dc_gains())):.2f} deg per unit)")
         self.pub_odom = self.create_publisher(Odometry, C.GROUND_TRUTH.rel, profile(C.GROUND_TRUTH))
+        self.truth_frame = p["truth_frame_prefix"] + C.FRAME_BASE
+        self.pub_tf = None
+        if p["publish_tf"]:
+            from tf2_msgs.msg import TFMessage
+            self._TFMessage = TFMessage
+            self.pub_tf = self.create_publisher(TFMessage, C.TF.name, profile(C.TF))
+        self.diag = Updater(self)
+        self.rate_cmd = self.diag.rate(C.WHEEL_CMD.name, 0.0, stale_s=max(1.0, self.cmd_timeout_ns / 1e9),
+                                       required=False)
+        self.target_rtf = p["realtime_factor"] if p["publish_clock"] else 1.0
+        self.diag_rtf_warn = p["diag_realtime_warn"]
+        self._rtf_mark: tuple[float, int] | None = None  # (wall s, sim ns) at the last check
+        self.diag.add("simulation", self._diag_sim)
         self.create_subscription(WheelCommands, C.WHEEL_CMD.rel, self._on_cmd, profile(C.WHEEL_CMD))
         if self.speed_command:
             self.plant.speed_setpoint_mps = self.plant.speed_mps  # until the first command
@@ -136,6 +160,7 @@ class PlantNode(Node):
             return
         self._u = u
         self._u_stamp_ns = stamp_to_ns(msg.header.stamp)
+        self.rate_cmd.tick(self.diag.now_ns())
 
     def _on_cmd_vel(self, msg: TwistStamped) -> None:
         v = msg.twist.linear.x
@@ -183,13 +208,37 @@ class PlantNode(Node):
         m = Odometry()
         m.header.stamp = ns_to_stamp(now_ns)
         m.header.frame_id = C.FRAME_MAP
-        m.child_frame_id = C.FRAME_BASE
+        m.child_frame_id = self.truth_frame
         m.pose.pose.position.x = float(self.plant.pos[0])
         m.pose.pose.position.y = float(self.plant.pos[1])
         m.pose.pose.orientation = yaw_to_quaternion(self.plant.yaw_rad)
         m.twist.twist.linear.x = self.plant.speed_mps
         m.twist.twist.angular.z = self.plant.yaw_rate_radps
         self.pub_odom.publish(m)
+        if self.pub_tf is not None:
+            from geometry_msgs.msg import TransformStamped
+            t = TransformStamped(header=m.header, child_frame_id=self.truth_frame)
+            t.transform.translation.x, t.transform.translation.y = m.pose.pose.position.x, m.pose.pose.position.y
+            t.transform.rotation = m.pose.pose.orientation
+            self.pub_tf.publish(self._TFMessage(transforms=[t]))
+
+    def _diag_sim(self, st: H.Status, now_ns: int) -> None:
+        """Real-time factor: sim time advanced per wall second since the last check."""
+        import time
+        wall = time.monotonic()
+        sim = self._now_ns()
+        st.add("plant_steps", self._k)
+        st.add("speed_mps", self.plant.speed_mps)
+        if self._rtf_mark is not None and wall > self._rtf_mark[0]:
+            rtf = (sim - self._rtf_mark[1]) / 1e9 / (wall - self._rtf_mark[0])
+            st.add("realtime_factor", rtf)
+            st.add("realtime_factor_target", self.target_rtf)
+            if rtf < self.diag_rtf_warn * self.target_rtf:
+                st.merge(H.WARN, f"simulation at {rtf:.2f}x real time, target {self.target_rtf:g}x "
+                                 "(machine overloaded: every sensor runs slow in wall time)")
+            else:
+                st.message = f"{rtf:.2f}x real time"
+        self._rtf_mark = (wall, sim)
 
 
 def main(args=None) -> int:

@@ -14,7 +14,7 @@ def heading_loop(steps=((0.0, 0.0), (1.0, 10.0)), rate: float = 2.0, ctrl_respaw
         {"name": "heading_ctrl", "node": "heading_ctrl",
          "params_files": ["pkg://mwcv_heading_ctrl/params/heading_ctrl.yaml"],
          "parameters": {"actuator_limit": limit},
-         "remap": {"odometry/filtered": "ground_truth/odom"}, "required": ctrl_required,
+         "remap": {"odometry/local": "ground_truth/odom"}, "required": ctrl_required,
          "respawn": ctrl_respawn, "respawn_delay_s": 0.5, "ready_topic": "/wheel_cmd"},
     ]
     if reference:

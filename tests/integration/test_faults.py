@@ -241,11 +241,11 @@ def test_estimation_error_bounded_through_a_gnss_outage_and_recovering(mwcv_grap
 def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_kill(mwcv_graph):
     fz, dr, kill_at = (7.0, 9.0), (11.0, 13.0), 15.0
     faults = {"faults": [
-        {"kind": "freeze", "topic": "/odometry/filtered", "start_s": fz[0], "end_s": fz[1]},
-        {"kind": "drop", "topic": "/odometry/filtered", "start_s": dr[0], "end_s": dr[1]},
+        {"kind": "freeze", "topic": "/odometry/local", "start_s": fz[0], "end_s": fz[1]},
+        {"kind": "drop", "topic": "/odometry/local", "start_s": dr[0], "end_s": dr[1]},
         {"kind": "kill", "node": "heading_ctrl", "at_s": kill_at}]}
     g = mwcv_graph(small_graph(), faults=faults)
-    _watch(g, C.WHEEL_CMD.name, C.ODOM_FILTERED.name)
+    _watch(g, C.WHEEL_CMD.name, C.ODOM_LOCAL.name)
     g.publish_heading_ref(deg=10.0)
     first_pid = g.pid("heading_ctrl")
     g.sleep(kill_at - g.now())
@@ -266,7 +266,7 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     # what the controllers received: nothing stamped inside either window; in the frozen one, copies
     # of the last message before it instead (the fusion output is 100 Hz; the count of copies
     # depends on how many outputs the fusion managed under the machine's load: at least half)
-    odom = g.messages(C.ODOM_FILTERED.name)
+    odom = g.messages(C.ODOM_LOCAL.name)
     for a, b in (fz, dr):
         assert not [m for m in odom if a * NS <= _ns(m) <= b * NS], (a, b)
     s_frozen = max(_ns(m) for m in odom if _ns(m) < fz[0] * NS)

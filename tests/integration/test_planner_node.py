@@ -13,7 +13,7 @@ GRAPH = {"name": "planner", "nodes": [
     {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
      "parameters": {"speed_mps": 0.0}, "ready_topic": "/ground_truth/odom", "required": True},
     {"name": "planner", "node": "planner", "params_files": ["pkg://mwcv_planner/params/planner.yaml"],
-     "parameters": {"speed_mps": 1.5}, "remap": {"odometry/filtered": "ground_truth/odom"},
+     "parameters": {"speed_mps": 1.5}, "remap": {"odometry/local": "ground_truth/odom"},
      "ready_topic": "/planner/status", "required": True},
 ]}
 

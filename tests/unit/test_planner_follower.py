@@ -74,3 +74,28 @@ def test_stop_taper_brakes_to_zero_on_the_tolerance_circle():
         v = stop_taper_speed(U, d, tol, a)
         d -= v * dt
     assert d == pytest.approx(tol, abs=0.01)
+
+
+def test_plan_converted_into_odom_gives_the_same_heading_in_odom():
+    """The follower in odom (plan converted with map -> odom) commands the same physical
+    heading as in map: the odom heading plus the map -> odom yaw. A wrong conversion (inverse
+    transform, yaw left out, progress reset) fails."""
+    s = np.linspace(0, 1, 300)
+    xy = np.column_stack([40 * s, 5 * np.sin(2 * np.pi * s)])
+    f_map = PathFollower(xy, goal_yaw_rad=0.3, lookahead_m=4.0)
+    f_odom = PathFollower(xy, goal_yaw_rad=0.3, lookahead_m=4.0)
+    # map -> odom: odom's origin at (2, -1) in map, rotated by 0.4 rad
+    mx, my, myaw = 2.0, -1.0, 0.4
+    c, s_ = math.cos(myaw), math.sin(myaw)
+    # odom <- map (the inverse), what set_frame takes
+    ox, oy = -(c * mx + s_ * my), -(-s_ * mx + c * my)
+    for k, (px, py) in enumerate([(1.0, 0.5), (10.0, 3.0), (20.0, -0.5), (30.0, -4.0)]):
+        if k == 2:
+            f_odom.set_frame(ox, oy, -myaw)  # converted late: progress is kept
+        elif k == 0:
+            f_odom.set_frame(ox, oy, -myaw)
+        qx, qy = c * (px - mx) + s_ * (py - my), -s_ * (px - mx) + c * (py - my)  # the pose in odom
+        a, b = f_map.step(px, py), f_odom.step(qx, qy)
+        assert math.remainder(b.heading_rad + myaw - a.heading_rad, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+        assert f_map.k == f_odom.k and b.distance_to_goal_m == pytest.approx(a.distance_to_goal_m)
+    assert f_odom.goal_yaw == pytest.approx(0.3 - myaw)

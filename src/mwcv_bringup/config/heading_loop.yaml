@@ -21,7 +21,7 @@ nodes:
     node: heading_ctrl
     params_files: [pkg://mwcv_heading_ctrl/params/heading_ctrl.yaml]
     # no fusion in this graph: close the loop on the simulator's truth
-    remap: {odometry/filtered: ground_truth/odom}
+    remap: {odometry/local: ground_truth/odom}
     required: false
     respawn: true
     ready_topic: /wheel_cmd

@@ -27,3 +27,9 @@
     stale_timeout_s: 0.2          # heading older than this -> hold safe (zero) command [s]
     stale_hold_last_s: 0.0        # stale heading: hold the last command this long before zero [s]
     assumed_delay_steps: 1        # transport delay assumed by the stability check [samples]
+    map_frame: map                # references in this frame are turned into the measurement's with /tf
+    # /diagnostics (mwcv_msgs_py.health)
+    diag_odom_hz: 0.0             # expected odometry/local rate, 0 = staleness only [Hz]
+    diag_rate_tolerance: 0.3      # relative band around the expected rate before WARN
+    diag_saturated_warn: 0.2      # share of the last second's steps saturated above which WARN
+    diag_stale_warn: 0.2          # share of the last second's steps in HOLD_STALE above which WARN

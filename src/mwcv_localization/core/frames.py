@@ -146,3 +146,31 @@ class OdomTracker:
         if self.T_map_odom is None:
             raise RuntimeError("OdomTracker.odom_pose before the first update")
         return self.T_map_odom.inverse() * T_map_base
+
+
+def nav_at_map_pose(datum_rad: tuple[float, float, float], p_map_m, C_bm, like=None):
+    """The filter's nominal state with ``base_link`` at ``p_map_m`` (map ENU at the datum) and
+    attitude ``C_bm`` (base_link -> map), for ``set_pose``: velocity and biases are those of
+    ``like`` (a running filter's :class:`~.ins.NavState`: the vehicle keeps moving) or zero.
+
+    The map axes are the ENU axes at the datum; the filter's are ENU at its own position, a
+    rotation of a few microradians per 100 m away (taken into account, so the filter's
+    :meth:`~.fusion.LooseFusion.output` gives back exactly this pose).
+    """
+    from . import earth
+    from .ins import NavState
+
+    lat0, lon0, h0 = datum_rad
+    p = np.asarray(p_map_m, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)) or not np.all(np.isfinite(C_bm)):
+        raise ValueError("set_pose: position and orientation must be finite")
+    lat, lon, h = (float(v) for v in earth.enu_to_geodetic(p, lat0, lon0, h0))
+    C_em = earth.rot_ecef_to_enu(lat0, lon0)
+    C_ne = earth.rot_ecef_to_enu(lat, lon).T  # local ENU -> ECEF
+    C_nm = C_em @ C_ne  # local ENU -> map
+    C_bn = C_nm.T @ np.asarray(C_bm, dtype=float)
+    if like is None:
+        return NavState(lat, lon, h, np.zeros(3), C_bn)
+    # the velocity keeps its direction relative to the body (the vehicle moves the way it faces)
+    v_b = like.C_bn.T @ like.v_enu_mps
+    return NavState(lat, lon, h, C_bn @ v_b, C_bn, like.b_a_mps2.copy(), like.b_g_radps.copy())

@@ -53,12 +53,26 @@ class PathFollower:
         if not lookahead_m > 0 or not goal_tolerance_m > 0:
             raise ValueError(f"lookahead_m ({lookahead_m}) and goal_tolerance_m ({goal_tolerance_m}) must be > 0")
         self.xy = xy
+        self.xy_plan, self.goal_yaw_plan = xy, float(goal_yaw_rad)  # as planned (map)
+        self.frame = (0.0, 0.0, 0.0)
         self.s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
         self.goal_yaw = float(goal_yaw_rad)
         self.L = float(lookahead_m)
         self.tol = float(goal_tolerance_m)
         self.k = 0
         self.done = False
+
+    def set_frame(self, x: float, y: float, yaw_rad: float) -> None:
+        """Follow the plan in another frame: ``(x, y, yaw_rad)`` is the plan frame's pose in the
+        frame the vehicle's pose comes in (``odom <- map``, planar). The path and goal heading
+        are converted once here (REP-105: the follower closes its loop on the continuous odom
+        pose, and a GNSS correction moves the plan in odom, never the vehicle); the arc lengths,
+        hence the progress so far, are unchanged by a rigid motion."""
+        c, s_ = math.cos(yaw_rad), math.sin(yaw_rad)
+        R = np.array([[c, -s_], [s_, c]])
+        self.xy = self.xy_plan @ R.T + np.array([x, y])
+        self.goal_yaw = self.goal_yaw_plan + yaw_rad
+        self.frame = (float(x), float(y), float(yaw_rad))
 
     def step(self, x: float, y: float) -> FollowerOutput:
         p = np.array([x, y])

@@ -14,3 +14,6 @@
     speed_command_enabled: true   # publish cmd_vel: the plan's speed while following, 0 otherwise
     stop_decel_mps2: 0.3          # deceleration of the speed taper before the goal [m/s^2]
     initial_goal: [0.0]           # [x, y, yaw_deg] planned as soon as a pose arrives; [0.0] = none
+    map_frame: map                # frame of plans, goals and obstacles
+    plan_reconvert_m: 0.01        # map -> odom moved this far since the plan was converted: convert again [m]
+    plan_reconvert_deg: 0.05      # ... or turned this much [deg]

@@ -7,8 +7,8 @@ faults:
   - {kind: spike, topic: /imu/data, start_s: 5.0, end_s: 10.0, probability: 0.02, magnitude: 2.0}
   - {kind: nan, topic: /imu/data, start_s: 5.0, end_s: 10.0, probability: 0.05}
   # the heading controllers' input frozen, then dropped
-  - {kind: freeze, topic: /odometry/filtered, start_s: 12.0, end_s: 13.0}
-  - {kind: drop, topic: /odometry/filtered, start_s: 14.0, end_s: 15.0}
+  - {kind: freeze, topic: /odometry/local, start_s: 12.0, end_s: 13.0}
+  - {kind: drop, topic: /odometry/local, start_s: 14.0, end_s: 15.0}
   # the GNSS receiver silent for 8 s, then fixes arrive 0.2 s late
   - {kind: gnss_outage, start_s: 18.0, end_s: 26.0}
   - {kind: delay, topic: /gps/fix, start_s: 26.0, end_s: 40.0, delay_s: 0.2}

@@ -6,7 +6,7 @@
 seed: 0
 faults:
   - kind: freeze
-    topic: /odometry/filtered   # the heading controllers' input
+    topic: /odometry/local      # the heading controllers' input (REP-105 odom)
     start_s: 10.0               # [s]
     end_s: 13.0                 # [s]
     restamp: false
