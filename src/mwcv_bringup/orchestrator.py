@@ -192,6 +192,8 @@ class Orchestrator:
         for key in PROGRESS_KEYS:
             if key in self.graph.progress:
                 self.monitor.watch(self.graph.progress[key], keep=1, lazy=True)
+        # /diagnostics of every node (1 Hz each): the health part of the progress line
+        self.monitor.watch("/diagnostics", keep=64)
         self.say(f"graph '{self.graph.name}': {len(self.procs)} nodes, ROS_DOMAIN_ID={self.domain_id}, "
                  f"run folder {self.run_dir}")
         for p in self.procs.values():
@@ -285,6 +287,11 @@ class Orchestrator:
         pl = logs[self.graph.progress["planner"]].latest() if "planner" in self.graph.progress else None
         if pl is not None:
             parts.append(f"planner: {pl.message}")
+        if "/diagnostics" in logs:
+            from mwcv_msgs_py.health import latest, summary_line
+            diags = latest(logs["/diagnostics"].messages())
+            if diags:
+                parts.append(summary_line(diags, limit=2))
         return " | ".join(parts)
 
     # ------------------------------------------------------------------ processes

@@ -21,20 +21,91 @@ def _yaw(q) -> float:
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
+def ref_in_map(ref_rows, map_yaw_rows, map_frame: str = C.FRAME_MAP) -> np.ndarray:
+    """Heading references ``[(t, yaw, frame_id), ...]`` as yaw in ``map`` (array (N, 2)).
+
+    The follower publishes its reference in ``odom`` (REP-105, the controllers' frame); to
+    compare it with the truth (in map) it is turned back with the yaw of ``map -> <frame>`` at
+    or before its stamp, ``map_yaw_rows = {frame: [(t, yaw), ...]}`` (from /tf). References in
+    ``map`` (or with no frame) are kept; one in a frame with no transform yet is left out.
+    """
+    out = []
+    series = {f: np.asarray(sorted(rows)).reshape(-1, 2) for f, rows in map_yaw_rows.items()}
+    for t, yaw, frame in ref_rows:
+        if not frame or frame == map_frame:
+            out.append((t, yaw))
+            continue
+        ser = series.get(frame)
+        if ser is None or not len(ser) or t < ser[0, 0]:
+            continue
+        k = int(np.searchsorted(ser[:, 0], t, side="right")) - 1
+        out.append((t, yaw + ser[k, 1]))
+    return np.array(out).reshape(-1, 2)
+
+
+def command_steps(cmd: np.ndarray, ref: np.ndarray, jump: float = 0.5, ref_step_deg: float = 1.0,
+                  settle_s: float = 1.0) -> dict[str, Any]:
+    """Per-step change of the wheel commands while tracking (issue 16).
+
+    ``cmd`` rows ``(t, r1, r2, l1, l2, status)`` (sorted), ``ref`` rows ``(t, yaw_rad)``. A step is
+    the largest change of the four commands between consecutive commands that both track (status
+    OK or SATURATED: a HOLD_STALE/INVALID transition to zero is the safety behaviour, not a jump).
+    ``command_step_p999`` is the 99.9th percentile over all tracking steps; ``command_jumps``
+    counts steps above ``jump`` while the reference is smooth: no change of it above
+    ``ref_step_deg`` within the last ``settle_s`` (a reference step, e.g. the goal heading at the
+    goal, legitimately moves the commands).
+    """
+    res: dict[str, Any] = {}
+    if len(cmd) < 2:
+        return res
+    track = np.isin(cmd[:, 5], (0, 1))
+    both = track[1:] & track[:-1]
+    du = np.max(np.abs(np.diff(cmd[:, 1:5], axis=0)), axis=1)[both]
+    t = cmd[1:, 0][both]
+    if not len(du):
+        return res
+    smooth = np.ones(len(t), dtype=bool)
+    if len(ref) > 1:
+        dr = np.rad2deg(np.abs((np.diff(ref[:, 1]) + np.pi) % (2 * np.pi) - np.pi))
+        t_steps = ref[1:, 0][dr > ref_step_deg]
+        for ts in t_steps:
+            smooth &= ~((t >= ts) & (t <= ts + settle_s))
+    res.update(command_step_p999=float(np.quantile(du, 0.999)), command_step_max=float(du.max()),
+               command_jumps=int(np.sum((du > jump) & smooth)), command_steps_counted=int(len(du)),
+               command_steps_smooth_ref=int(smooth.sum()))
+    return res
+
+
 def load_heading_series(bag: Path) -> dict[str, np.ndarray]:
-    """Arrays from a run bag: reference, truth heading/pose, wheel commands (header stamps, s)."""
-    ref, truth, cmd = [], [], []
-    for topic, _t, _ns, m in read_messages(bag, [C.HEADING_REF.name, C.GROUND_TRUTH.name, C.WHEEL_CMD.name]):
+    """Arrays from a run bag: reference (yaw in map), truth heading/pose, wheel commands (header
+    stamps, s); also ``diag``: the latest /diagnostics entry by name and each entry's worst level."""
+    ref_rows, truth, cmd, map_yaw = [], [], [], {}
+    diag_last: dict[str, Any] = {}
+    diag_worst: dict[str, int] = {}
+    topics = [C.HEADING_REF.name, C.GROUND_TRUTH.name, C.WHEEL_CMD.name, C.TF.name, C.DIAGNOSTICS.name]
+    for topic, _t, _ns, m in read_messages(bag, topics):
         if topic == C.HEADING_REF.name:
-            ref.append((_stamp(m.header), m.heading_rad))
+            ref_rows.append((_stamp(m.header), m.heading_rad, m.header.frame_id))
         elif topic == C.GROUND_TRUTH.name:
             truth.append((_stamp(m.header), _yaw(m.pose.pose.orientation), m.pose.pose.position.x, m.pose.pose.position.y))
-        else:
+        elif topic == C.WHEEL_CMD.name:
             cmd.append((_stamp(m.header), m.r1, m.r2, m.l1, m.l2, m.status))
-    out = {"ref": np.array(ref).reshape(-1, 2), "truth": np.array(truth).reshape(-1, 4), "cmd": np.array(cmd).reshape(-1, 6)}
+        elif topic == C.TF.name:
+            for tr in m.transforms:
+                if tr.header.frame_id == C.FRAME_MAP and not tr.child_frame_id.startswith(C.TRUTH_PREFIX):
+                    map_yaw.setdefault(tr.child_frame_id, []).append((_stamp(tr.header), _yaw(tr.transform.rotation)))
+        else:
+            from mwcv_msgs_py.health import level_of
+            for st in m.status:
+                diag_last[st.name] = st
+                diag_worst[st.name] = max(diag_worst.get(st.name, 0), level_of(st))
+    ref_rows.sort(key=lambda r: r[0])
+    out = {"ref": ref_in_map(ref_rows, map_yaw), "truth": np.array(truth).reshape(-1, 4),
+           "cmd": np.array(cmd).reshape(-1, 6)}
     for k in out:
         if len(out[k]):
             out[k] = out[k][np.argsort(out[k][:, 0], kind="stable")]
+    out["diag"] = {"last": diag_last, "worst": diag_worst}
     return out
 
 
@@ -62,6 +133,7 @@ def heading_metrics(s: dict[str, np.ndarray], limit: float | None) -> dict[str, 
                 res["stale_fraction_while_tracking"] = float(np.mean(cmd[tracking, 5] == 2))
         if limit is not None:
             res["commands_within_limit"] = bool(np.max(np.abs(u)) <= limit + 1e-9)
+        res.update(command_steps(cmd, ref))
     if len(tr):
         res["distance_travelled_m"] = float(np.sum(np.hypot(np.diff(tr[:, 2]), np.diff(tr[:, 3]))))
     return res
@@ -206,10 +278,22 @@ def write_report(bag: Path, run_dir: Path, graph, info: dict[str, Any]) -> str:
         lines.append(f"   {t:<22} {d['count']:>7} msgs {d['rate_hz']:8.1f} Hz")
     for k, v in m.items():
         lines.append(f"{k:<26}: {v:.3f}" if isinstance(v, float) else f"{k:<26}: {v}")
+    from mwcv_msgs_py.health import LEVEL_NAMES, level_of, summary_line
+    diag = s["diag"]
+    if diag["last"]:
+        lines.append(f"diagnostics : at the end {summary_line(diag['last'], limit=5)}")
+        worst = {n: lv for n, lv in diag["worst"].items() if lv > 0}
+        if worst:
+            lines.append("   worst during the run: " + ", ".join(f"{n} {LEVEL_NAMES.get(lv, lv)}"
+                                                          for n, lv in sorted(worst.items())))
     lines.append("exit codes  : " + ", ".join(f"{n}={c}" for n, c in info.get("exit_codes", {}).items()))
     lines.append(f"plot        : {run_dir / 'plot.png'}")
     text = "\n".join(lines)
     (run_dir / "summary.txt").write_text(text + "\n")
+    diag_json = {"final": {n: {"level": LEVEL_NAMES.get(level_of(st), level_of(st)), "message": st.message}
+                           for n, st in sorted(diag["last"].items())},
+                 "worst": {n: LEVEL_NAMES.get(lv, lv) for n, lv in sorted(diag["worst"].items())}}
     (run_dir / "summary.json").write_text(json.dumps({"graph": graph.name, "stop_reason": info.get("stop_reason"),
-                                                      "exit_codes": info.get("exit_codes", {}), **m}, indent=2) + "\n")
+                                                      "exit_codes": info.get("exit_codes", {}), **m,
+                                                      "diagnostics": diag_json}, indent=2) + "\n")
     return text

@@ -179,11 +179,10 @@ class GraphHandle:
         (``"<node>: <check>"``; levels ``mwcv_msgs_py.health`` OK 0 / WARN 1 / ERROR 2, as
         ``ord(status.level)``); ``node`` keeps that node's entries only. The first call starts
         collecting (call it early, e.g. right after the graph is up)."""
-        out: dict[str, Any] = {}
-        for arr in self.messages("/diagnostics"):
-            for st in arr.status:
-                if node is None or st.name.split(":", 1)[0] == node.lstrip("/"):
-                    out[st.name] = st
+        from mwcv_msgs_py.health import latest
+        out = latest(self.messages("/diagnostics"))
+        if node is not None:
+            out = {n: st for n, st in out.items() if n.split(":", 1)[0] == node.lstrip("/")}
         return out
 
     def wait_for_diagnostic(self, name: str, level: int | Callable[[int], bool], timeout: float = 10.0,
@@ -278,8 +277,8 @@ class GraphHandle:
 
 def _level(status) -> int:
     """DiagnosticStatus.level (a one-byte ``bytes`` in rclpy) as an int."""
-    lv = status.level
-    return lv[0] if isinstance(lv, (bytes, bytearray)) else int(lv)
+    from mwcv_msgs_py.health import level_of
+    return level_of(status)
 
 
 def _worker_index() -> int:

@@ -164,3 +164,36 @@ def nis_check(status: Status, nis: float, dof: int, gate: float) -> None:
     status.add("nis_gate", gate)
     if nis > gate:
         status.merge(WARN, f"last NIS {nis:.1f} above its gate {gate:.1f} ({dof} dof)")
+
+
+# --------------------------------------------------------------------------- readers
+# What `mwcv up` (console and summary) and the pytest plugin (g.diagnostics()) read: one
+# definition of "the state of the graph's health" for all of them.
+def level_of(status) -> int:
+    """``DiagnosticStatus.level`` as an int (rclpy gives one byte as ``bytes``, rosbags an int)."""
+    lv = status.level
+    return lv[0] if isinstance(lv, (bytes, bytearray)) else int(lv)
+
+
+def latest(arrays) -> dict:
+    """The latest status of every entry name over a sequence of ``DiagnosticArray`` messages
+    (in receive order); the value is the status message object itself."""
+    out: dict = {}
+    for arr in arrays:
+        for st in arr.status:
+            out[st.name] = st
+    return out
+
+
+def summary_line(entries: dict, limit: int = 3) -> str:
+    """One line: how many entries at each level and the worst ones with their messages, e.g.
+    ``diag 9 OK, 1 WARN: fusion: gps/fix: gps/fix at 0.5 Hz, expected 1 Hz +-30 %``."""
+    if not entries:
+        return "diag: none yet"
+    counts = {lv: 0 for lv in (OK, WARN, ERROR, STALE)}
+    for st in entries.values():
+        counts[min(level_of(st), STALE)] += 1
+    head = ", ".join(f"{n} {LEVEL_NAMES[lv]}" for lv, n in counts.items() if n)
+    bad = sorted((st for st in entries.values() if level_of(st) > OK), key=lambda s: (-level_of(s), s.name))
+    tail = "; ".join(f"{s.name}: {s.message}" for s in bad[:limit])
+    return f"diag {head}" + (f": {tail}" if tail else "")

@@ -26,6 +26,7 @@ pose's frame. A pose already in ``map`` (e.g. the simulator's truth remapped ont
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import threading
@@ -115,7 +116,11 @@ class PlannerNode(Node):
         self.pub_vel = (self.create_publisher(TwistStamped, C.CMD_VEL.rel, profile(C.CMD_VEL))
                         if p["speed_command_enabled"] else None)
         self.plan_speed = 0.0
-        self.create_subscription(Odometry, C.ODOM_LOCAL.rel, self._on_odom, qos_profile_sensor_data)
+        # raw (CDR) subscriptions, decoded at the follow rate only: the 100 Hz pose and /tf would
+        # otherwise cost a deserialisation each (~0.5 ms in rclpy on the loaded 2-core machine)
+        self._odom_raw: bytes | None = None
+        self._tf_raw: collections.deque = collections.deque(maxlen=8)
+        self.create_subscription(Odometry, C.ODOM_LOCAL.rel, self._on_odom_raw, qos_profile_sensor_data, raw=True)
         subscribe_latched(self, PoseStamped, C.GOAL, self._on_goal)
         subscribe_latched(self, ObstacleArray, C.OBSTACLES, self._on_obstacles)
         self.create_timer(1.0 / p["follow_rate_hz"], self._follow)
@@ -144,8 +149,31 @@ class PlannerNode(Node):
             self.p[prm.name] = prm.value
         return SetParametersResult(successful=True)
 
-    def _on_odom(self, msg: Odometry) -> None:
+    def _on_odom_raw(self, raw: bytes) -> None:
         self.rate_pose.tick(self.diag.now_ns())
+        first = self._odom_raw is None
+        self._odom_raw = raw
+        if first or self.initial_goal is not None:
+            self._update_pose()
+
+    def _on_tf_raw(self, raw: bytes) -> None:
+        self._tf_raw.append(raw)
+
+    def _update_pose(self) -> None:
+        """Decode the newest pose (and the newest map -> odom on /tf) received."""
+        from rclpy.serialization import deserialize_message
+        if self._tf_raw:
+            from tf2_msgs.msg import TFMessage
+            while self._tf_raw:  # newest first: the first one with map -> <pose frame> is enough
+                msg = deserialize_message(self._tf_raw.pop(), TFMessage)
+                if self._on_tf(msg):
+                    break
+            self._tf_raw.clear()
+        if self._odom_raw is not None:
+            raw, self._odom_raw = self._odom_raw, None
+            self._on_odom(deserialize_message(raw, Odometry))
+
+    def _on_odom(self, msg: Odometry) -> None:
         x, y = msg.pose.pose.position.x, msg.pose.pose.position.y
         yaw = quaternion_to_yaw(msg.pose.pose.orientation)
         if math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw):
@@ -154,7 +182,8 @@ class PlannerNode(Node):
             if frame and frame != self.map_frame:
                 if self._tf_sub is None:
                     from tf2_msgs.msg import TFMessage
-                    self._tf_sub = self.create_subscription(TFMessage, C.TF.name, self._on_tf, profile(C.TF))
+                    self._tf_sub = self.create_subscription(TFMessage, C.TF.name, self._on_tf_raw, profile(C.TF),
+                                                            raw=True)
                 T = self.map_to.get(frame)
                 if T is None:
                     return  # no map -> odom yet: the pose is not known in map
@@ -167,11 +196,15 @@ class PlannerNode(Node):
                 goal, self.initial_goal = self.initial_goal, None
                 self._start_goal(*goal)
 
-    def _on_tf(self, msg) -> None:
+    def _on_tf(self, msg) -> bool:
+        """Keep map -> child transforms; True when one for the pose's frame was in ``msg``."""
+        hit = False
         for t in msg.transforms:
             if t.header.frame_id == self.map_frame:
                 tr = t.transform.translation
                 self.map_to[t.child_frame_id] = (tr.x, tr.y, quaternion_to_yaw(t.transform.rotation))
+                hit = hit or t.child_frame_id == self.pose_frame
+        return hit
 
     def _convert_plan(self, f: PathFollower) -> bool:
         """Put the plan into the pose's frame when map -> that frame moved by more than the
@@ -206,6 +239,7 @@ class PlannerNode(Node):
         if not all(math.isfinite(v) for v in (gx, gy, gyaw)):
             self._status(DiagnosticStatus.ERROR, "goal rejected: non-finite pose")
             return
+        self._update_pose()
         if not self._pose_fresh():
             # planned as soon as a pose arrives (a goal may come before the first odometry)
             self.initial_goal = (gx, gy, gyaw)
@@ -275,6 +309,7 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ following
     def _follow(self) -> None:
+        self._update_pose()
         f = self.follower
         stamp = self.get_clock().now().to_msg()
         if f is None or not self._pose_fresh() or not self._convert_plan(f):

@@ -5,7 +5,7 @@ Subscribes ``wheel_cmd`` (mwcv_msgs/WheelCommands) and, with ``speed_command_ena
 ``max_accel_mps2``; a command older than ``speed_command_timeout_s`` brakes to a stop, like a
 vehicle whose autonomy went silent; without it the speed stays ``speed_mps``), steps the identified model at ``rate_hz``
 and publishes ``ground_truth/odom`` (nav_msgs/Odometry: pose in ``map``, twist in the child frame
-``truth/base_link``) and, with ``publish_tf``, ``map -> truth/base_link`` on ``/tf``: the truth has
+``truth/base_link``) and, with ``publish_tf`` (off by default), ``map -> truth/base_link`` on ``/tf``: the truth has
 its own frame names so nothing collides with the estimate's ``map -> odom -> base_link``
 (the plant's ``map`` is the fusion's when the fusion's datum is the plant's, as in the mission).
 With ``publish_clock`` it is the graph's clock: it advances simulated time by
@@ -59,7 +59,9 @@ PARAMS = [
     Param("publish_clock", False, "", "drive /clock (the other nodes then run with use_sim_time)", read_only=True),
     Param("realtime_factor", 1.0, "", "sim seconds per wall second when publishing /clock", 0.01, 100.0, read_only=True),
     Param("command_timeout_s", 0.5, "s", "wheel commands older than this (sim time) are replaced by zero", 0.0, 60.0),
-    Param("publish_tf", True, "", "publish map -> truth/base_link on /tf with the ground truth", read_only=True),
+    # off by default: the clock source's 100 Hz is the graph's pace, and every /tf subscriber would
+    # deserialize the truth too; turn it on to see the truth next to the estimate in RViz/Foxglove
+    Param("publish_tf", False, "", "publish map -> truth/base_link on /tf with the ground truth", read_only=True),
     Param("truth_frame_prefix", C.TRUTH_PREFIX, "", "prefix of the truth's body frame (child of map)", read_only=True),
     Param("diag_realtime_warn", 0.9, "", "WARN when the real-time factor reached is below this share of the target",
           0.0, 1.0, read_only=True),

@@ -102,16 +102,22 @@ def test_tf_composes_to_the_fused_pose_and_odom_never_jumps(mwcv_graph):
             ob = _pose_of_tf(tf[(C.FRAME_ODOM, C.FRAME_BASE, s)])
             assert np.abs(lo.p - ob.p).max() < 1e-9 and local[s].header.frame_id == C.FRAME_ODOM
     # the odom track: between consecutive outputs at most what the vehicle covers in that time
-    # (speed from the truth; +5 % and 1 mm: the filter's velocity error, the prediction's hold)
+    # (speed from the truth, +5 % for the filter's velocity error) + 5 mm: the published pose is
+    # carried 0.1 s ahead with the filter's velocity (predict_to_newest_imu), which a GNSS
+    # velocity update changes by a few cm/s
     v_max = max(m.twist.twist.linear.x for m in g.messages(C.GROUND_TRUTH.name))
-    odom = sorted((s, _pose_of_odom(m).p) for s, m in local.items())
-    steps = [(np.linalg.norm(b[1][:2] - a[1][:2]), (b[0] - a[0]) / NS) for a, b in zip(odom, odom[1:]) if b[0] > a[0]]
-    bad = [(d, dt) for d, dt in steps if d > 1.05 * v_max * dt + 1e-3]
-    assert not bad, f"{len(bad)} odom jumps, e.g. {bad[:3]} (v_max {v_max:.2f} m/s)"
+    slack = 5e-3
+
+    def excess(track):
+        return np.array([np.linalg.norm(b[1][:2] - a[1][:2]) - 1.05 * v_max * (b[0] - a[0]) / NS
+                         for a, b in zip(track, track[1:]) if b[0] > a[0]])
+
+    odom_excess = excess(sorted((s, _pose_of_odom(m).p) for s, m in local.items()))
+    map_excess = excess(sorted((s, _pose_of_odom(m).p) for s, m in filtered.items()))
+    assert odom_excess.max() <= slack, (f"{np.sum(odom_excess > slack)} odom jumps, largest "
+                                        f"{odom_excess.max() * 1e3:.1f} mm beyond the motion (v_max {v_max:.2f} m/s)")
     # the map track does jump at the GNSS updates (else the bound above proves nothing)
-    fm = sorted((s, _pose_of_odom(m).p) for s, m in filtered.items())
-    map_excess = max(np.linalg.norm(b[1][:2] - a[1][:2]) - v_max * (b[0] - a[0]) / NS for a, b in zip(fm, fm[1:]))
-    assert map_excess > 1e-3, map_excess
+    assert map_excess.max() > 2 * slack, (map_excess.max(), odom_excess.max())
     # the sensors on /tf_static: the lever arm and the mounting
     static = {t.child_frame_id: t for arr in g.messages(C.TF_STATIC.name) for t in arr.transforms}
     gps = static[C.FRAME_GPS].transform.translation

@@ -31,6 +31,7 @@ track again, like tf2 clears its buffer on a time jump.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,8 +121,8 @@ class OdomTracker:
     def update(self, stamp_ns: int, T_map_base: Pose, v_body_mps, w_body_radps) -> tuple[Pose, Pose]:
         v = np.asarray(v_body_mps, dtype=float)
         w = np.asarray(w_body_radps, dtype=float)
-        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(w)) and np.all(np.isfinite(T_map_base.p))
-                and np.all(np.isfinite(T_map_base.R))):
+        # one sum of everything: NaN/Inf anywhere makes it non-finite (cheap at 100 Hz)
+        if not math.isfinite(float(v.sum() + w.sum() + T_map_base.p.sum() + T_map_base.R.sum())):
             raise ValueError("OdomTracker.update: non-finite pose or twist")
         stamp_ns = int(stamp_ns)
         if self._last is not None and stamp_ns < self._last[0]:

@@ -25,7 +25,7 @@
     publish_clock: false      # drive /clock (set use_sim_time on the other nodes)
     realtime_factor: 1.0      # sim seconds per wall second when publish_clock is true (0: as fast as possible)
     command_timeout_s: 0.5    # wheel commands older than this are replaced by zero [s]
-    publish_tf: true                                # map -> truth/base_link on /tf with the ground truth
+    publish_tf: false                               # map -> truth/base_link on /tf with the ground truth (off: 100 Hz of TF from the clock source)
     truth_frame_prefix: truth/                      # the truth's body frame is <prefix>base_link (no collision with the estimate)
     diag_realtime_warn: 0.9                         # /diagnostics WARN below this share of realtime_factor
     # --- sensor emulators (mwcv_sim.core.sensors.SENSOR_PARAMS; models and sources: docs/sim.md)
