@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped, TwistWithCovarianceStamped
 from mwcv_msgs.msg import HeadingReference, LocalizationStatus, WheelCommands
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -44,6 +44,7 @@ from tf2_msgs.msg import TFMessage
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py import health as H
 from mwcv_msgs_py.bag import typestore
+from mwcv_msgs_py.conv import ns_to_stamp
 from mwcv_msgs_py.diagnostics import Updater
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
@@ -270,15 +271,15 @@ class FusionNode(Node):
         self._tf_last_ns = odom.stamp_ns
         tfs = [_transform(odom.stamp_ns, f["map_frame"], f["odom_frame"], T_map_odom)] if self.tf_map_odom else []
         tfs.append(_transform(odom.stamp_ns, f["odom_frame"], f["base_link_frame"], T_odom_base))
-        self.pub_tf.publish(_tf_cdr(tfs))
+        self.pub_tf.publish(TFMessage(transforms=tfs))
 
-    def _static_tf(self) -> bytes:
+    def _static_tf(self) -> TFMessage:
         f = self.frames
         R_mount = rpy_to_dcm(*(math.radians(a) for a in self.core_params.get("imu_mounting_rpy_deg", [0.0] * 3)))
         lever = np.asarray(self.core_params.get("lever_arm_m", [0.0] * 3), dtype=float)
         now = self.get_clock().now().nanoseconds
-        return _tf_cdr([_transform(now, f["base_link_frame"], f["imu_frame"], Pose(R_mount, np.zeros(3))),
-                        _transform(now, f["base_link_frame"], f["gps_frame"], Pose(np.eye(3), lever))])
+        return TFMessage(transforms=[_transform(now, f["base_link_frame"], f["imu_frame"], Pose(R_mount, np.zeros(3))),
+                                     _transform(now, f["base_link_frame"], f["gps_frame"], Pose(np.eye(3), lever))])
 
     # ------------------------------------------------------------------ set_pose, reset
     def _on_set_pose(self, msg: PoseWithCovarianceStamped) -> None:
@@ -372,21 +373,17 @@ class FusionNode(Node):
             st.message = f"{s.mode.name}, horizontal sigma {s.horizontal_std_m:.2f} m"
 
 
-def _transform(stamp_ns: int, parent: str, child: str, T: Pose):
-    """geometry_msgs/TransformStamped as a rosbags object (published as CDR bytes like the other
-    outputs: building rclpy messages field by field costs ~1.6x more at 100 Hz)."""
-    ty = typestore().types
-    x, y, z = (float(v) for v in T.p)
-    qx, qy, qz, qw = (float(v) for v in T.quat_xyzw)
-    return ty["geometry_msgs/msg/TransformStamped"](
-        header=M.header(stamp_ns, parent), child_frame_id=child,
-        transform=ty["geometry_msgs/msg/Transform"](
-            translation=ty["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
-            rotation=ty["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)))
-
-
-def _tf_cdr(transforms) -> bytes:
-    return bytes(typestore().serialize_cdr(typestore().types[C.TF.type](transforms=transforms), C.TF.type))
+def _transform(stamp_ns: int, parent: str, child: str, T: Pose) -> TransformStamped:
+    # rclpy message (serialised in C at publish): 22 us of CPU against 39 us for a rosbags object
+    # plus its Python CDR (measured with time.process_time, /tmp micro-benchmark, issue 16)
+    m = TransformStamped()
+    m.header.stamp = ns_to_stamp(stamp_ns)
+    m.header.frame_id = parent
+    m.child_frame_id = child
+    tr, rot = m.transform.translation, m.transform.rotation
+    tr.x, tr.y, tr.z = (float(v) for v in T.p)
+    rot.x, rot.y, rot.z, rot.w = (float(v) for v in T.quat_xyzw)
+    return m
 
 
 def main(args=None) -> int:

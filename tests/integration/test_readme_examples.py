@@ -26,3 +26,13 @@ def test_readme_fusion_and_planner_examples_pass(pytester, monkeypatch):
     result = pytester.runpytest_subprocess(str(path), "-p", "no:cacheprovider", "-p", "no:xdist",
                                            f"--rootdir={pytester.path}", timeout=300)
     result.assert_outcomes(passed=2)
+
+
+def test_readme_diagnostics_example_passes(pytester, monkeypatch):
+    code = _block("DIAG = ")
+    monkeypatch.chdir(ROOT)
+    path = pytester.path / "test_readme_diag.py"
+    path.write_text(code)
+    result = pytester.runpytest_subprocess(str(path), "-p", "no:cacheprovider", "-p", "no:xdist",
+                                           f"--rootdir={pytester.path}", timeout=300)
+    result.assert_outcomes(passed=1)  # the IMU ERROR and the saturation WARN

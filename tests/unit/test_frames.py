@@ -109,3 +109,29 @@ def test_increment_and_composition_on_generated_poses(rpy, p, v, w, dt):
     mo, ob = tr.update(int(dt * NS), T1, v, w)
     comp = mo * ob
     assert np.allclose(comp.p, T1.p, atol=1e-6 * (1 + np.abs(p).max())) and np.allclose(comp.R, T1.R, atol=1e-9)
+
+
+def test_set_pose_state_gives_that_pose_back_from_the_filter():
+    """nav_at_map_pose (set_pose): a filter initialised with it outputs exactly the pose given
+    in map (through geodetic, ECEF and the datum's ENU, computed independently by the core's
+    output()), 100 m and 1 km from the datum; velocity kept in the body frame."""
+    from mwcv_localization.core.fusion import LooseFusion
+    from mwcv_localization.core.frames import nav_at_map_pose
+    from mwcv_localization.core.ins import NavState
+    from mwcv_localization.core.params import FusionParams
+
+    datum = (math.radians(43.9455), math.radians(-78.8964), 84.0)
+    for p_map, rpy in (((100.0, -40.0, 2.0), (0.02, -0.01, 1.2)), ((-700.0, 800.0, -5.0), (0.0, 0.05, -2.5))):
+        C_bm = rpy_to_dcm(*rpy)
+        like = NavState(datum[0], datum[1], datum[2], np.array([1.0, 0.5, 0.0]), rpy_to_dcm(0, 0, 0.3))
+        nav = nav_at_map_pose(datum, p_map, C_bm, like)
+        f = LooseFusion(FusionParams(datum="43.9455, -78.8964, 84.0"))
+        f.initialize(NS, nav, np.eye(15) * 1e-4)
+        out = f.output()
+        assert np.allclose(out.position_map_m, p_map, atol=1e-6)
+        R = Pose.from_quat(out.position_map_m, out.orientation_map_xyzw).R
+        assert np.allclose(R, C_bm, atol=1e-9)
+        # body velocity as before (the vehicle keeps moving the way it faces)
+        assert np.allclose(out.velocity_body_mps, like.C_bn.T @ like.v_enu_mps, atol=1e-9)
+    with pytest.raises(ValueError, match="finite"):
+        nav_at_map_pose(datum, (math.nan, 0.0, 0.0), np.eye(3))
