@@ -17,7 +17,9 @@ measurement's frame (``odom``); a reference in ``map_frame`` (a user, the step-p
 reference node) while the measurement is in another frame is turned into that frame with the
 latest ``map -> <frame>`` yaw from ``/tf`` (subscribed only once such a reference arrives; until a
 transform is known the command holds, HOLD_STALE). A reference with an empty frame is taken in
-the measurement's frame.
+the measurement's frame. Between two references the controllers carry the last one forward
+with its ``yaw_rate_radps`` for at most ``ref_extrapolate_s`` (the follower's 20 Hz staircase
+becomes a ramp: a 0.5 deg step every 50 ms kicked the commands by ~0.8 units, measured).
 
 Safe behaviour: before the first reference, or when the heading is older than
 ``stale_timeout_s``, the commands are zero (neutral steering) with status HOLD_STALE and the
@@ -91,6 +93,8 @@ PARAMS = [
     Param("assumed_delay_steps", 1, "samples", "transport delay assumed by the stability check", 0, 10, read_only=True),
     Param("map_frame", C.FRAME_MAP, "", "frame of references converted with /tf when the measurement is in another",
           read_only=True),
+    Param("ref_extrapolate_s", 0.1, "s", "carry the reference forward with its yaw_rate_radps for at most this long "
+          "after its stamp (0: hold it)", 0.0, 10.0),
     Param("diag_odom_hz", 0.0, "Hz", "expected odometry/local rate (0: only staleness is checked)", 0.0, 10000.0,
           read_only=True),
     Param("diag_rate_tolerance", 0.3, "", "relative band around the expected rate before WARN", 0.0, 0.99,
@@ -145,6 +149,9 @@ class HeadingCtrlNode(Node):
         self._yaw_unwrapped = 0.0
         self._yaw_ns = 0
         self._ref: float | None = None
+        self._ref_rate = 0.0
+        self._ref_ns = 0
+        self.ref_extrap_ns = int(p["ref_extrapolate_s"] * 1e9)
         self._ref_frame = ""
         self._meas_frame = ""
         self.map_frame = p["map_frame"]
@@ -174,6 +181,8 @@ class HeadingCtrlNode(Node):
                 self.stale_ns = int(prm.value * 1e9)
             elif prm.name == "stale_hold_last_s":
                 self.hold_ns = int(prm.value * 1e9)
+            elif prm.name == "ref_extrapolate_s":
+                self.ref_extrap_ns = int(prm.value * 1e9)
         return SetParametersResult(successful=True)
 
     def _on_odom(self, msg: Odometry) -> None:
@@ -190,6 +199,8 @@ class HeadingCtrlNode(Node):
     def _on_ref(self, msg: HeadingReference) -> None:
         self.rate_ref.tick(self.diag.now_ns())
         self._ref = msg.heading_rad
+        self._ref_rate = msg.yaw_rate_radps if math.isfinite(msg.yaw_rate_radps) else 0.0
+        self._ref_ns = stamp_to_ns(msg.header.stamp)
         self._ref_frame = msg.header.frame_id
         if self._ref_frame == self.map_frame and self._tf_sub is None:
             from tf2_msgs.msg import TFMessage
@@ -203,10 +214,15 @@ class HeadingCtrlNode(Node):
     def _ref_in_meas_frame(self) -> float | None:
         """The reference as a yaw in the measurement's frame; None while the transform is unknown."""
         rf, mf = self._ref_frame, self._meas_frame
+        ref = self._ref
+        if self._ref_rate and self.ref_extrap_ns and self._ref_ns:
+            # first-order hold: the reference's own rate since its stamp, at most ref_extrapolate_s
+            age = min(max(self.get_clock().now().nanoseconds - self._ref_ns, 0), self.ref_extrap_ns)
+            ref = ref + self._ref_rate * age * 1e-9
         if not rf or rf == mf or rf != self.map_frame:
-            return self._ref
+            return ref
         yaw = self._map_yaw.get(mf)
-        return None if yaw is None else self._ref - yaw
+        return None if yaw is None else ref - yaw
 
     def _tick(self) -> None:
         now = self.get_clock().now().nanoseconds

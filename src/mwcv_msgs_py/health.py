@@ -67,11 +67,14 @@ class RateMonitor:
     stale_s : nothing received for this long -> ERROR (required) / WARN (optional).
     required : False for optional inputs (compass, odometer): never published = OK.
     window_s : the rate is counted over this many seconds (diagnostic_updater: the last
-        ~5 updates of 1 s).
+        ~5 updates of 1 s); default 2 s, or 5 expected periods when longer (a 1 Hz topic counted
+        over 2 s reads 1 +- 0.5 Hz).
     """
 
     def __init__(self, topic: str, expected_hz: float, tolerance: float = 0.3, stale_s: float = 1.0,
-                 required: bool = True, window_s: float = 2.0) -> None:
+                 required: bool = True, window_s: float | None = None) -> None:
+        if window_s is None:
+            window_s = max(2.0, 5.0 / expected_hz) if expected_hz > 0 else 2.0
         if expected_hz < 0 or not 0 <= tolerance < 1 or not stale_s > 0 or not window_s > 0:
             raise ValueError(f"RateMonitor({topic!r}): expected_hz >= 0, 0 <= tolerance < 1, stale_s > 0 "
                              f"and window_s > 0 needed (got {expected_hz}, {tolerance}, {stale_s}, {window_s})")

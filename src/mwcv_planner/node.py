@@ -19,9 +19,10 @@ Frames: the planner's x, y, psi (thesis eq. 3-12) are the map's east, north and 
 counter-clockwise from east): plans are made and published in ``map``. The follower closes its
 loop on the continuous pose of ``odometry/local`` (REP-105 ``odom``): the plan is converted into
 that frame with ``map -> odom`` from ``/tf`` once per correction (when the transform has moved by
-``plan_reconvert_m`` / ``plan_reconvert_deg`` since the last conversion), so a GNSS update moves
-the plan in odom instead of making the vehicle's pose jump; the heading reference goes out in the
-pose's frame. A pose already in ``map`` (e.g. the simulator's truth remapped onto
+``plan_reconvert_m`` / ``plan_reconvert_deg`` since the last conversion; a correction is applied
+at most ``plan_correction_rate_*`` per second), so a GNSS update moves the plan in odom instead
+of making the vehicle's pose jump; the heading reference goes out in the pose's frame with its
+rate over the last follow period as ``yaw_rate_radps``. A pose already in ``map`` (e.g. the simulator's truth remapped onto
 ``odometry/local``) needs no transform. ``/diagnostics``: pose input and the last planning result.
 """
 from __future__ import annotations
@@ -71,6 +72,9 @@ PARAMS = [
     Param("plan_reconvert_m", 0.01, "m", "map -> odom moved this far since the plan was converted: convert again",
           0.0, 100.0),
     Param("plan_reconvert_deg", 0.05, "deg", "... or turned this much", 0.0, 180.0),
+    Param("plan_correction_rate_mps", 0.1, "m/s", "a correction moves the plan in odom at most this fast (0: at once)",
+          0.0, 100.0),
+    Param("plan_correction_rate_dps", 1.0, "deg/s", "... and turns it at most this fast (0: at once)", 0.0, 360.0),
 ]
 
 
@@ -217,11 +221,24 @@ class PlannerNode(Node):
         c, s = math.cos(T[2]), math.sin(T[2])
         inv = (-(c * T[0] + s * T[1]), -(-s * T[0] + c * T[1]), -T[2])  # pose frame <- map
         fx, fy, fyaw = f.frame
-        if getattr(f, "_converted", False) and math.hypot(inv[0] - fx, inv[1] - fy) <= self.p["plan_reconvert_m"] \
-                and abs(math.remainder(inv[2] - fyaw, 2 * math.pi)) <= math.radians(self.p["plan_reconvert_deg"]):
+        dx, dy, dyaw = inv[0] - fx, inv[1] - fy, math.remainder(inv[2] - fyaw, 2 * math.pi)
+        if not getattr(f, "_converted", False):
+            f.set_frame(*inv)  # the first conversion at once (nothing followed yet)
+            f._converted = True
+            self.plan_conversions += 1
             return True
-        f.set_frame(*inv)
-        f._converted = True
+        if math.hypot(dx, dy) <= self.p["plan_reconvert_m"] and abs(dyaw) <= math.radians(self.p["plan_reconvert_deg"]):
+            return True
+        # Decision (measured in the mission): a 1 Hz GNSS correction of 5-10 cm moved the plan, so the
+        # pure-pursuit reference, by 1-1.6 deg at once: a 1-2.5 unit kick of the wheel commands at
+        # every fix. The correction is applied at most plan_correction_rate_* per second instead
+        # (10 cm in 1 s: 0.07 deg per follow step); the plan still converges to map within ~1 s.
+        dt = 1.0 / self.p["follow_rate_hz"]
+        vmax, wmax = self.p["plan_correction_rate_mps"] * dt, math.radians(self.p["plan_correction_rate_dps"]) * dt
+        d = math.hypot(dx, dy)
+        k = 1.0 if vmax <= 0.0 or d <= vmax else vmax / d
+        yaw_step = dyaw if wmax <= 0.0 else max(-wmax, min(wmax, dyaw))
+        f.set_frame(fx + k * dx, fy + k * dy, fyaw + yaw_step)
         self.plan_conversions += 1
         return True
 
@@ -320,6 +337,12 @@ class PlannerNode(Node):
         m.header.stamp = stamp
         m.header.frame_id = self.pose_frame or self.map_frame
         m.heading_rad = float(out.heading_rad)
+        # the reference's rate over the last follow period (0 at the goal): the controllers carry
+        # the reference forward with it between two follow steps (a ramp instead of a 20 Hz staircase)
+        prev = getattr(f, "_last_heading", None)
+        f._last_heading = None if out.done else out.heading_rad
+        m.yaw_rate_radps = 0.0 if out.done or prev is None else \
+            float(math.remainder(out.heading_rad - prev, 2 * math.pi) * self.p["follow_rate_hz"])
         self.pub_ref.publish(m)
         self._speed(stamp, 0.0 if out.done else stop_taper_speed(
             self.plan_speed, out.distance_to_goal_m, self.p["goal_tolerance_m"], self.p["stop_decel_mps2"]))

@@ -99,3 +99,15 @@ def test_plan_converted_into_odom_gives_the_same_heading_in_odom():
         assert math.remainder(b.heading_rad + myaw - a.heading_rad, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
         assert f_map.k == f_odom.k and b.distance_to_goal_m == pytest.approx(a.distance_to_goal_m)
     assert f_odom.goal_yaw == pytest.approx(0.3 - myaw)
+
+
+def test_reference_is_continuous_along_a_coarse_path():
+    """Points 2 m apart on a curve: driving along it in 1 cm steps, the reference never steps by
+    more than the geometry allows (a vertex target would jump at every point: ~2 m / L of angle)."""
+    s = np.linspace(0, 1, 26)  # 25 segments over ~50 m
+    xy = np.column_stack([50 * s, 6 * np.sin(np.pi * s)])
+    f = PathFollower(xy, goal_yaw_rad=0.0, lookahead_m=4.0)
+    dense = np.linspace(0, 1, 4001)[:3000]
+    path = np.column_stack([np.interp(dense, s, xy[:, 0]), np.interp(dense, s, xy[:, 1])])
+    h = np.array([f.step(px, py + 0.3).heading_rad for px, py in path])
+    assert np.max(np.abs(np.diff(h))) < math.radians(0.2)

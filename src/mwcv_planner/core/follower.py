@@ -2,9 +2,10 @@
 heading controllers track (the link between the planner of ch.3 and the controllers of ch.8).
 
 At each step the follower finds the closest path point ahead of its last progress (progress
-never runs backwards, so a path that loops near itself is followed in order), takes the first
-point at least ``lookahead_m`` further along the path, and commands the heading from the
-vehicle to that point. Within ``goal_tolerance_m`` of the end it reports the goal reached and
+never runs backwards, so a path that loops near itself is followed in order), projects the
+vehicle on the segments next to it, takes the point ``lookahead_m`` further along the path
+(interpolated between path points, so the target moves continuously), and commands the heading
+from the vehicle to that point. Within ``goal_tolerance_m`` of the end it reports the goal reached and
 commands the goal heading. :func:`stop_taper_speed` is the forward speed that goes with it: the
 plan's speed, tapered so that braking at a constant deceleration ends at the goal tolerance.
 """
@@ -74,6 +75,21 @@ class PathFollower:
         self.goal_yaw = self.goal_yaw_plan + yaw_rad
         self.frame = (float(x), float(y), float(yaw_rad))
 
+    def _project(self, p: np.ndarray) -> float:
+        """Arc length of ``p`` projected on the segments before and after vertex ``k``."""
+        best_d, best_s = np.inf, float(self.s[self.k])
+        for i in (self.k - 1, self.k):
+            if i < 0 or i + 1 >= len(self.xy):
+                continue
+            a, b = self.xy[i], self.xy[i + 1]
+            ab = b - a
+            L2 = float(ab @ ab)
+            u = 0.0 if L2 <= 0.0 else min(max(float((p - a) @ ab) / L2, 0.0), 1.0)
+            d = float(np.hypot(*(a + u * ab - p)))
+            if d < best_d:
+                best_d, best_s = d, float(self.s[i] + u * (self.s[i + 1] - self.s[i]))
+        return best_s
+
     def step(self, x: float, y: float) -> FollowerOutput:
         p = np.array([x, y])
         d_goal = float(np.hypot(*(self.xy[-1] - p)))
@@ -86,8 +102,14 @@ class PathFollower:
         d = np.hypot(*(seg - p).T)
         self.k += int(np.argmin(d))
         cross = float(d.min())
-        j = int(np.searchsorted(self.s, self.s[self.k] + self.L))
-        target = self.xy[min(j, len(self.xy) - 1)]
+        # Decision (issue 16, measured in the mission): the look-ahead point is taken at a
+        # continuous arc length (the pose projected on the segments next to the closest vertex,
+        # plus L, interpolated along the path), not at a vertex: with the plan's ~0.6 m point
+        # spacing the vertex target jumped every 0.4 s at 1.5 m/s, a 0.6-0.9 deg step of the
+        # reference and a 1-1.6 unit kick of the wheel commands each time.
+        s_here = self._project(p)
+        s_t = min(s_here + self.L, self.s[-1])
+        target = np.array([np.interp(s_t, self.s, self.xy[:, 0]), np.interp(s_t, self.s, self.xy[:, 1])])
         v = target - p
         if np.hypot(*v) < 1e-6:
             heading = self.goal_yaw

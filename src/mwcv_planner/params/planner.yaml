@@ -17,3 +17,5 @@
     map_frame: map                # frame of plans, goals and obstacles
     plan_reconvert_m: 0.01        # map -> odom moved this far since the plan was converted: convert again [m]
     plan_reconvert_deg: 0.05      # ... or turned this much [deg]
+    plan_correction_rate_mps: 0.1 # a correction moves the plan in odom at most this fast, 0 = at once [m/s]
+    plan_correction_rate_dps: 1.0 # ... and turns it at most this fast, 0 = at once [deg/s]

@@ -1,0 +1,51 @@
+"""The run summary's command-smoothness figures (command_step_p999, command_jumps) and the
+reference turned from odom into map (mwcv_bringup.report), on generated series."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from mwcv_bringup.report import command_steps, ref_in_map
+
+
+def _cmd(u, status=None, dt=0.01):
+    n = len(u)
+    status = np.zeros(n) if status is None else np.asarray(status, dtype=float)
+    return np.column_stack([np.arange(n) * dt, u, u * 0.5, -u, np.zeros(n), status])
+
+
+@settings(max_examples=30, deadline=None)
+@given(n_jumps=st.integers(0, 6), seed=st.integers(0, 1000))
+def test_jumps_are_counted_and_the_percentile_is_the_per_step_change(n_jumps, seed):
+    rng = np.random.default_rng(seed)
+    du = rng.uniform(-0.05, 0.05, 3000)
+    at = rng.choice(np.arange(100, 2900), n_jumps, replace=False)
+    du[at] = rng.choice([-1.0, 1.0], n_jumps) * rng.uniform(0.6, 1.5, n_jumps)
+    u = np.cumsum(du)
+    r = command_steps(_cmd(u), np.zeros((0, 2)))
+    assert r["command_jumps"] == n_jumps
+    assert r["command_step_p999"] == pytest.approx(np.quantile(np.abs(np.diff(u)), 0.999))
+    assert r["command_step_max"] == pytest.approx(np.abs(np.diff(u)).max())
+
+
+def test_steps_into_or_out_of_hold_stale_and_after_a_reference_step_are_not_jumps():
+    u = np.zeros(1000)
+    u[300:] = 2.0          # a jump while tracking: counted
+    u[500:600] = 0.0       # HOLD_STALE (status 2) to zero and back: the safety behaviour
+    u[800:] = 3.0          # right after a reference step: the commands may move
+    status = np.zeros(1000)
+    status[500:600] = 2
+    ref = np.array([(0.0, 0.0), (7.95, 0.0), (8.0, math.radians(10.0))])
+    r = command_steps(_cmd(u, status), ref)
+    assert r["command_jumps"] == 1 and r["command_step_max"] == pytest.approx(2.0)
+
+
+def test_reference_in_odom_is_turned_into_map_with_the_transform_at_its_stamp():
+    refs = [(0.5, 0.1, "odom"), (1.5, 0.2, "odom"), (2.5, 0.3, "map"), (0.1, 0.0, "odom")]
+    map_yaw = {"odom": [(0.4, 0.01), (1.0, 0.05)]}
+    out = ref_in_map(refs, map_yaw)
+    # (0.1 s: no transform yet, left out); odom yaw + map -> odom yaw held from its stamp; map kept
+    assert np.allclose(out, [[0.5, 0.11], [1.5, 0.25], [2.5, 0.3]])
