@@ -95,6 +95,8 @@ PARAMS = [
           read_only=True),
     Param("ref_extrapolate_s", 0.1, "s", "carry the reference forward with its yaw_rate_radps for at most this long "
           "after its stamp (0: hold it)", 0.0, 10.0),
+    Param("meas_extrapolate_s", 0.05, "s", "carry the measured heading to the control instant with the odometry's "
+          "yaw rate, for at most this long after its stamp (0: use it as received)", 0.0, 1.0),
     Param("diag_odom_hz", 0.0, "Hz", "expected odometry/local rate (0: only staleness is checked)", 0.0, 10000.0,
           read_only=True),
     Param("diag_rate_tolerance", 0.3, "", "relative band around the expected rate before WARN", 0.0, 0.99,
@@ -148,6 +150,8 @@ class HeadingCtrlNode(Node):
         self._yaw: float | None = None
         self._yaw_unwrapped = 0.0
         self._yaw_ns = 0
+        self._yaw_rate = 0.0
+        self.meas_extrap_ns = int(p["meas_extrapolate_s"] * 1e9)
         self._ref: float | None = None
         self._ref_rate = 0.0
         self._ref_ns = 0
@@ -183,6 +187,8 @@ class HeadingCtrlNode(Node):
                 self.hold_ns = int(prm.value * 1e9)
             elif prm.name == "ref_extrapolate_s":
                 self.ref_extrap_ns = int(prm.value * 1e9)
+            elif prm.name == "meas_extrapolate_s":
+                self.meas_extrap_ns = int(prm.value * 1e9)
         return SetParametersResult(successful=True)
 
     def _on_odom(self, msg: Odometry) -> None:
@@ -195,6 +201,8 @@ class HeadingCtrlNode(Node):
             self._yaw_unwrapped = yaw
         self._yaw = yaw
         self._yaw_ns = stamp_to_ns(msg.header.stamp)
+        wz = msg.twist.twist.angular.z  # base_link z: the yaw rate of a vehicle on level ground
+        self._yaw_rate = wz if math.isfinite(wz) else 0.0
 
     def _on_ref(self, msg: HeadingReference) -> None:
         self.rate_ref.tick(self.diag.now_ns())
@@ -250,8 +258,12 @@ class HeadingCtrlNode(Node):
             self._active = False
         else:
             # thesis units (deg); the reference is taken on the circle nearest the measurement
-            meas_deg = math.degrees(self._yaw_unwrapped)
-            ref_deg = meas_deg + math.degrees(wrap_pi(ref - self._yaw))
+            # the heading carried from its stamp to now with the measured rate: on a loaded machine
+            # the odometry arrives in bursts 50-100 ms apart, and each burst kicked the D term
+            age_s = min(max(now - self._yaw_ns, 0), self.meas_extrap_ns) * 1e-9
+            ahead = self._yaw_rate * age_s
+            meas_deg = math.degrees(self._yaw_unwrapped + ahead)
+            ref_deg = meas_deg + math.degrees(wrap_pi(ref - self._yaw - ahead))
             if self.q_heading:
                 meas_deg = round(meas_deg / self.q_heading) * self.q_heading
             if not self._active:  # (re)start bumplessly from the command held so far
