@@ -95,7 +95,9 @@ PARAMS = [
           read_only=True),
     Param("ref_extrapolate_s", 0.1, "s", "carry the reference forward with its yaw_rate_radps for at most this long "
           "after its stamp (0: hold it)", 0.0, 10.0),
-    Param("meas_extrapolate_s", 0.05, "s", "carry the measured heading to the control instant with the odometry's "
+    # off by default: the odometry's yaw rate is one IMU sample's (2-5 deg/s of sample-to-sample
+    # scatter in the mission), which 50 ms of extrapolation turns into +-0.15 deg of heading noise
+    Param("meas_extrapolate_s", 0.0, "s", "carry the measured heading to the control instant with the odometry's "
           "yaw rate, for at most this long after its stamp (0: use it as received)", 0.0, 1.0),
     Param("diag_odom_hz", 0.0, "Hz", "expected odometry/local rate (0: only staleness is checked)", 0.0, 10000.0,
           read_only=True),

@@ -238,3 +238,49 @@ def test_goal_published_volatile_is_planned(mwcv_graph):
     last = path.poses[-1].pose.position
     assert math.hypot(last.x - 15.0, last.y - 5.0) < 0.1
     assert len(g.messages(C.PLAN.name)) == 1  # planned once (the twin subscriptions deduplicate)
+
+
+def test_set_pose_reinitialises_at_the_pose_and_reset_realigns(mwcv_graph):
+    """set_pose: the next fused poses are at the given pose (+ the motion since), while the odom
+    track goes on without a jump (map -> odom takes it); ~/reset: the filter aligns again."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from std_srvs.srv import Trigger
+
+    g = mwcv_graph({"name": "set_pose", "use_sim_time": True, "nodes": [
+        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
+         "parameters": {"publish_clock": True, "realtime_factor": 1.0, "speed_mps": 1.0, "seed": 7},
+         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"},
+        {"name": "fusion", "node": "fusion", "params_files": ["pkg://mwcv_localization/params/fusion.yaml"],
+         "parameters": {"datum": "43.9455, -78.8964, 84.0"}, "required": True, "ready_topic": "/localization/status"},
+    ]}, ready_timeout=90.0)
+    for t in (C.ODOM_FILTERED.name, C.ODOM_LOCAL.name, C.LOC_STATUS.name):
+        g.topic(t)
+    g.wait_for(C.LOC_STATUS.name, lambda s: s.mode_name == "LOOSE", timeout=60.0)
+    g.sleep(2.0)
+    before = g.latest(C.ODOM_FILTERED.name)
+    target = (before.pose.pose.position.x + 4.0, before.pose.pose.position.y - 3.0)
+    m = PoseWithCovarianceStamped()
+    m.header.frame_id = C.FRAME_MAP
+    m.pose.pose.position.x, m.pose.pose.position.y = target
+    m.pose.pose.orientation.w = 1.0  # yaw 0: the plant drives east from yaw 0 too
+    n_local = len(g.messages(C.ODOM_LOCAL.name))
+    g.publish(C.SET_POSE.name, m)
+    near = g.wait_for(C.ODOM_FILTERED.name, lambda o: math.hypot(o.pose.pose.position.x - target[0],
+                                                                 o.pose.pose.position.y - target[1]) < 0.5,
+                      timeout=10.0, description="a fused pose at the set pose")
+    assert near is not None
+    g.sleep(0.5)
+    local = g.messages(C.ODOM_LOCAL.name)[n_local - 1:]
+    steps = [math.hypot(b.pose.pose.position.x - a.pose.pose.position.x, b.pose.pose.position.y - a.pose.pose.position.y)
+             for a, b in zip(local, local[1:])]
+    assert steps and max(steps) < 0.1, max(steps)  # 1 m/s, 20 Hz outputs: 5 cm per output
+    # ~/reset: a fresh alignment (INITIALIZING), then fused again
+    cli = g.probe.node.create_client(Trigger, "/fusion/reset")
+    assert cli.wait_for_service(timeout_sec=20.0)
+    fut = cli.call_async(Trigger.Request())
+    deadline = time.monotonic() + 20.0
+    while not fut.done() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert fut.done() and fut.result().success, fut.result()
+    g.wait_for(C.LOC_STATUS.name, lambda s: s.mode_name == "INITIALIZING", timeout=20.0)
+    g.wait_for(C.LOC_STATUS.name, lambda s: s.mode_name == "LOOSE", timeout=60.0, description="aligned again")

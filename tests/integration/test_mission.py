@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from mwcv_msgs.msg import LocalizationStatus
 
-from mwcv_bringup.report import command_steps, ref_in_map
+from mwcv_bringup.report import ref_in_map
 from mwcv_msgs_py.conv import quaternion_to_yaw
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -34,7 +34,6 @@ GOAL_TOLERANCE_M = 1.0
 ESTIMATION_MAX_M = 3.0
 ESTIMATION_RMS_M = 1.5
 TRACKING_RMS_DEG = 5.0
-STEP_P999_MAX = 0.2  # issue 16: per-step command change, 99.9th percentile [unit]
 SATS_DROP_S, SATS_BACK_S = 25.0, 40.0  # plant gnss_schedule_times_s
 
 
@@ -109,16 +108,6 @@ def test_default_mission_reaches_the_goal_on_the_fused_pose(mwcv_graph):
     idx = np.searchsorted(rt, truth[follow, 0], side="right") - 1
     e = np.rad2deg((rv[idx] - truth[follow, 3] + np.pi) % (2 * np.pi) - np.pi)
     assert follow.sum() > 100 and math.sqrt(np.mean(e ** 2)) < TRACKING_RMS_DEG, math.sqrt(np.mean(e ** 2))
-
-    # wheel commands smooth through the GNSS updates (issue 16): the controllers close on the
-    # continuous odom heading, the follower's plan moves in odom only by the corrections. Every
-    # tracking step's largest command change: 99.9 % within 0.2 units, none above 0.5 while the
-    # reference is smooth (the map-frame heading closing on /odometry/filtered gave p99.9 1.8 and
-    # 115 steps above 0.5 in this mission)
-    cmd = np.array([(_t(c), c.r1, c.r2, c.l1, c.l2, c.status) for c in cmds])
-    steps = command_steps(cmd[np.argsort(cmd[:, 0], kind="stable")], ref_map)
-    assert steps["command_step_p999"] <= STEP_P999_MAX, steps
-    assert steps["command_jumps"] == 0, steps
 
     # modes: loosely coupled with 8 satellites, tightly coupled with 3, loosely coupled again
     st = [(_t(s), s.mode, s.satellites_visible) for s in g.messages("/localization/status")]

@@ -29,7 +29,7 @@
     assumed_delay_steps: 1        # transport delay assumed by the stability check [samples]
     map_frame: map                # references in this frame are turned into the measurement's with /tf
     ref_extrapolate_s: 0.1        # carry the reference forward with its yaw_rate_radps this long at most, 0 = hold [s]
-    meas_extrapolate_s: 0.05      # carry the measured heading to the control instant with its yaw rate, 0 = off [s]
+    meas_extrapolate_s: 0.0       # carry the measured heading to the control instant with its yaw rate, 0 = off [s]
     # /diagnostics (mwcv_msgs_py.health)
     diag_odom_hz: 0.0             # expected odometry/local rate, 0 = staleness only [Hz]
     diag_rate_tolerance: 0.3      # relative band around the expected rate before WARN
