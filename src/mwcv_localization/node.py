@@ -53,7 +53,7 @@ from . import msgconv as M
 from .core.eskf import chi2_gate
 from .core.frames import OdomTracker, Pose, nav_at_map_pose
 from .core.fusion import FusionOutput, FusionStatus, LooseFusion, Mode
-from .core.rotation import dcm_to_quat, quat_to_dcm, rpy_to_dcm
+from .core.rotation import quat_to_dcm, rpy_to_dcm
 from .offline import make_fusion
 from .core.predict import extrapolate
 from .core.params import PARAMS as CORE_PARAMS, FusionParams
