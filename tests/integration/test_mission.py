@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 from mwcv_msgs.msg import LocalizationStatus
 
+from mwcv_bringup.report import ref_in_map
 from mwcv_msgs_py.conv import quaternion_to_yaw
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -47,7 +48,7 @@ def _finite(*values) -> bool:
 def test_default_mission_reaches_the_goal_on_the_fused_pose(mwcv_graph):
     g = mwcv_graph("mission", rate=1.0, ready_timeout=90.0)
     for topic in ("/ground_truth/odom", "/odometry/filtered", "/localization/status", "/heading_ref",
-                  "/wheel_cmd", "/cmd_vel"):
+                  "/wheel_cmd", "/cmd_vel", "/tf"):
         g.topic(topic)
     g.wait_for("/planner/status", lambda s: s.message == "goal reached", timeout=240.0,
                         since_now=False, description="the planner reporting the goal reached")
@@ -92,8 +93,16 @@ def test_default_mission_reaches_the_goal_on_the_fused_pose(mwcv_graph):
     assert window.any() and err[window].max() < ESTIMATION_MAX_M
 
     # heading tracking while following: truth heading against the zero-order-held reference
-    rt = np.array([_t(r) for r in refs])
-    rv = np.unwrap([r.heading_rad for r in refs])
+    # (the follower publishes it in odom, REP-105: turned into map with map -> odom from /tf)
+    map_yaw = {}
+    for arr in g.messages("/tf"):
+        for tr in arr.transforms:
+            if tr.header.frame_id == "map":
+                map_yaw.setdefault(tr.child_frame_id, []).append((_t(tr), quaternion_to_yaw(tr.transform.rotation)))
+    ref_map = ref_in_map([(_t(r), r.heading_rad, r.header.frame_id) for r in refs], map_yaw)
+    assert len(ref_map) > 0.9 * len(refs)
+    rt = ref_map[:, 0]
+    rv = np.unwrap(ref_map[:, 1])
     t_done = max(_t(v) for v in g.messages("/cmd_vel") if v.twist.linear.x > 0.0)  # the follower's last speed
     follow = (truth[:, 0] > rt[0] + 2.0) & (truth[:, 0] < t_done)
     idx = np.searchsorted(rt, truth[follow, 0], side="right") - 1
