@@ -76,78 +76,327 @@ def qos_profile(qos: QosClass | str | None) -> Qos:
                QosLiveliness.AUTOMATIC, _INFINITE, False)
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+FLUSH_PERIOD_S = 1.0  # a chunk reaches the disk at least this often (crash safety, issue 20)
+
+
+def dump_qos(profiles: Sequence[Qos]) -> list[dict]:
+    """rosbag2 v9 (Jazzy) YAML form of offered QoS profiles (rosbags' own dumper)."""
+    from rosbags.rosbag2.metadata import dump_qos_v9
+    return dump_qos_v9(list(profiles))
+
+
+def _yaml_text(obj) -> str:
+    from io import StringIO
+
+    from ruamel.yaml import YAML
+    yml = YAML(typ="safe")
+    yml.default_flow_style = False
+    buf = StringIO()
+    yml.dump(obj, buf)
+    return buf.getvalue()
+
+
+def _write_atomic(path: Path, text: str, fsync: bool) -> None:
+    """Write ``path`` through a temporary file and a rename, so a crash leaves the old or the new
+    file, never half of one."""
+    import os
+
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf8") as f:
+        f.write(text)
+        if fsync:
+            f.flush()
+            os.fsync(f.fileno())
+    tmp.replace(path)
+
+
+class _Topic:
+    __slots__ = ("name", "type", "msgdef", "encoding", "rihs01", "qos", "count")
+
+    def __init__(self, name, type_, msgdef, encoding, rihs01, qos) -> None:
+        self.name, self.type, self.msgdef, self.encoding = name, type_, msgdef, encoding
+        self.rihs01, self.qos, self.count = rihs01, list(qos), 0
+
+
+class _StorageFile:
+    """One ``.mcap`` file of a bag, written by the ``mcap`` library's Writer (chunked, zstd,
+    CRCs, indexed), schemas and channels inside the chunks, as rosbag2's MCAP plugin lays out."""
+
+    def __init__(self, path: Path) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        from importlib.metadata import version
+        self.path = path
+        self.stream = open(path, "xb")
+        self.mcap = Writer(self.stream, compression=CompressionType.ZSTD)
+        self.mcap.start(profile="ros2", library=f"mwcv_msgs_py.bag (mcap {version('mcap')})")
+        self.schemas: dict[str, int] = {}
+        self.channels: dict[str, int] = {}
+        self.start_ns: int | None = None
+        self.end_ns = 0
+        self.count = 0
+
+    def channel(self, t: _Topic) -> int:
+        cid = self.channels.get(t.name)
+        if cid is None:
+            sid = self.schemas.get(t.type)
+            if sid is None:
+                sid = self.schemas[t.type] = self.mcap.register_schema(
+                    t.type, t.encoding, t.msgdef.encode())
+            cid = self.channels[t.name] = self.mcap.register_channel(
+                t.name, "cdr", sid, {"offered_qos_profiles": _yaml_text(dump_qos(t.qos)).strip(),
+                                     "topic_type_hash": t.rihs01})
+        return cid
+
+    def write(self, t: _Topic, stamp_ns: int, data) -> None:
+        self.mcap.add_message(self.channel(t), log_time=stamp_ns, publish_time=stamp_ns,
+                              data=bytes(data))
+        self.start_ns = stamp_ns if self.start_ns is None else min(self.start_ns, stamp_ns)
+        self.end_ns = max(self.end_ns, stamp_ns)
+        self.count += 1
+
+    def flush(self, fsync: bool) -> None:
+        import os
+        self.mcap.flush()  # finishes the chunk in progress and writes it with its message index
+        if fsync:
+            os.fsync(self.stream.fileno())
+
+    def size(self) -> int:
+        return self.stream.tell()
+
+    def close(self, serialized_metadata: str) -> None:
+        import os
+        self.mcap.add_metadata("rosbag2", {"serialized_metadata": serialized_metadata})
+        self.mcap.finish()
+        self.stream.flush()
+        os.fsync(self.stream.fileno())
+        self.stream.close()
+
+
 class BagWriter:
-    """Context manager writing a new rosbag2 bag directory (version 9, MCAP storage).
+    """Context manager writing a new rosbag2 bag directory (metadata version 9, MCAP storage)
+    that survives a crash of the writing process.
+
+    Storage is written with the ``mcap`` library (rosbags' own MCAP writer keeps up to 1 MiB in
+    memory and writes the index only at close, so a killed recorder left an empty file). Each
+    chunk is finished, written and fsync'ed at least every ``flush_period_s`` (on the next
+    :meth:`write`, or by the owner calling :meth:`flush` from a timer when no message comes);
+    schemas and channels travel inside the chunks, so a SIGKILL leaves every completed chunk
+    readable. ``metadata.yaml`` is written when the bag is opened, rewritten (atomically) when a
+    topic or a file is added, and with the final counts at close. A bag whose writer died is
+    made whole by :func:`recover_bag` (``mwcv bag recover``); readers refuse it until then.
 
     Parameters
     ----------
     path : str or Path
-        Bag directory to create; an existing path is refused (``FileExistsError``).
+        Bag directory to create; an existing path is refused (``FileExistsError``). Files are
+        named ``<bag>_<i>.mcap`` as rosbag2 names them.
     custom_data : dict[str, str], optional
         Written into ``metadata.yaml``'s ``custom_data`` (e.g. the importer's provenance).
+    flush_period_s : float
+        Longest time a received message stays in memory (0: flush after every message).
+    max_bag_duration_s, max_bag_size_bytes : float, int
+        Split into a new storage file when the current one spans this much receive time or
+        holds this many bytes (0: never), like ``ros2 bag record --max-bag-duration/-size``.
+    fsync : bool
+        fsync each flushed chunk (survives a power cut, not only a killed process).
     """
 
-    def __init__(self, path: str | Path, custom_data: dict[str, str] | None = None) -> None:
+    def __init__(self, path: str | Path, custom_data: dict[str, str] | None = None, *,
+                 flush_period_s: float = FLUSH_PERIOD_S, max_bag_duration_s: float = 0.0,
+                 max_bag_size_bytes: int = 0, fsync: bool = True) -> None:
         self.path = Path(path)
         if self.path.exists():
             raise FileExistsError(f"bag path {self.path} already exists; choose a new one "
                                   "(rosbag2 never overwrites)")
-        self._writer: Writer | None = None
-        self._conns: dict[str, Any] = {}
-        self._types: dict[str, str] = {}
+        self._topics: dict[str, _Topic] = {}
         self._custom = dict(custom_data or {})
+        self._files: list[dict] = []  # closed files: path, start, duration, count
+        self._file: _StorageFile | None = None
+        self._open = False
+        self.flush_period_ns = int(flush_period_s * 1e9)
+        self.max_duration_ns = int(max_bag_duration_s * 1e9)
+        self.max_size = int(max_bag_size_bytes)
+        self.fsync = fsync
+        self._last_flush = 0
         self.counts: dict[str, int] = {}
 
+    # -- lifecycle ---------------------------------------------------------------------------
     def __enter__(self) -> "BagWriter":
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        for k, v in self._custom.items():
-            self._writer.set_custom_data(k, v)
-        self._writer.open()
+        import time
+        self.path.mkdir(parents=True, exist_ok=False)
+        self._open = True
+        self._new_file()
+        self._last_flush = time.monotonic_ns()
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        self.close()
 
+    def close(self) -> None:
+        """Finish the storage file (index, summary) and write the final metadata.yaml."""
+        if not self._open:
+            return
+        self._close_file()
+        self._write_metadata()
+        self._open = False
+
+    def _new_file(self) -> None:
+        self._file = _StorageFile(self.path / f"{self.path.name}_{len(self._files)}.mcap")
+        for t in self._topics.values():  # every file is readable alone, as rosbag2 splits
+            self._file.channel(t)
+        self._write_metadata()
+
+    def _close_file(self) -> None:
+        f = self._file
+        entry = self._file_entry(f)
+        f.close(_yaml_text(self._metadata([*self._files, entry])).strip())
+        self._files.append(entry)
+        self._file = None
+
+    @staticmethod
+    def _file_entry(f: _StorageFile) -> dict:
+        start = f.start_ns or 0
+        return {"path": f.path.name, "starting_time": {"nanoseconds_since_epoch": start},
+                "duration": {"nanoseconds": max(0, f.end_ns - start)}, "message_count": f.count}
+
+    def _metadata(self, files: list[dict]) -> dict:
+        starts = [f["starting_time"]["nanoseconds_since_epoch"] for f in files if f["message_count"]]
+        ends = [f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"]
+                for f in files if f["message_count"]]
+        start = min(starts) if starts else 0
+        return {
+            "version": 9, "storage_identifier": "mcap",
+            "relative_file_paths": [f["path"] for f in files],
+            "duration": {"nanoseconds": (max(ends) - start) if ends else 0},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": sum(f["message_count"] for f in files),
+            "topics_with_message_count": [
+                {"topic_metadata": {"name": t.name, "type": t.type, "serialization_format": "cdr",
+                                    "offered_qos_profiles": dump_qos(t.qos),
+                                    "type_description_hash": t.rihs01},
+                 "message_count": t.count} for t in self._topics.values()],
+            "compression_format": "", "compression_mode": "",
+            "files": files, "custom_data": dict(self._custom) or None, "ros_distro": "jazzy",
+        }
+
+    def _write_metadata(self) -> None:
+        files = self._files + ([self._file_entry(self._file)] if self._file is not None else [])
+        _write_atomic(self.path / "metadata.yaml",
+                      _yaml_text({"rosbag2_bagfile_information": self._metadata(files)}), self.fsync)
+
+    # -- topics and messages -----------------------------------------------------------------
     def set_custom_data(self, key: str, value: str | dict | list) -> None:
         """Store a string (dicts/lists as JSON) in the metadata's custom_data (before close)."""
         if not isinstance(value, str):
             value = json.dumps(value)
-        if self._writer is None:
-            self._custom[key] = value
-        else:
-            self._writer.set_custom_data(key, value)
+        self._custom[key] = value
+        if self._open:
+            self._write_metadata()
 
-    def add_topic(self, name: str, type_name: str, qos: QosClass | str | None = None) -> None:
-        """Register a topic; ``qos`` defaults to the contract's class for contract topics."""
-        if self._writer is None:
+    def add_topic(self, name: str, type_name: str, qos: QosClass | str | None = None, *,
+                  offered_qos: Sequence[Qos] | None = None, msgdef: str | None = None,
+                  rihs01: str | None = None) -> None:
+        """Register a topic.
+
+        ``offered_qos`` (what the publishers offered, as recorded by ``ros2 bag record``) wins;
+        else ``qos`` (a contract class; defaults to the contract's class for contract topics).
+        ``msgdef``/``rihs01`` (the definition and type hash, e.g. copied from another bag)
+        default to what the typestore computes.
+        """
+        if not self._open:
             raise BagError("BagWriter: add_topic() outside the 'with' block")
-        if name in self._conns:
-            if self._types[name] != type_name:
-                raise BagError(f"topic {name} already registered with type {self._types[name]}")
+        if name in self._topics:
+            if self._topics[name].type != type_name:
+                raise BagError(f"topic {name} already registered with type {self._topics[name].type}")
             return
-        if qos is None and name in BY_NAME:
-            qos = BY_NAME[name].qos
-        self._conns[name] = self._writer.add_connection(
-            name, type_name, typestore=typestore(), offered_qos_profiles=[qos_profile(qos)])
-        self._types[name] = type_name
+        if offered_qos is None:
+            if qos is None and name in BY_NAME:
+                qos = BY_NAME[name].qos
+            offered_qos = [qos_profile(qos)]
+        if msgdef is None or rihs01 is None:
+            ts = typestore()
+            msgdef, _ = ts.generate_msgdef(type_name, ros_version=2)
+            rihs01 = ts.hash_rihs01(type_name)
+        encoding = "ros2idl" if msgdef.startswith("=" * 80 + "\nIDL: ") else "ros2msg"
+        t = self._topics[name] = _Topic(name, type_name, msgdef, encoding, rihs01, offered_qos)
         self.counts[name] = 0
+        self._file.channel(t)
+        self._write_metadata()
 
     def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
         """Serialize ``msg`` (a rosbags typestore message object) and write it."""
-        data = typestore().serialize_cdr(msg, self._types[self._conn_name(topic)])
+        data = typestore().serialize_cdr(msg, self._topic(topic).type)
         self.write_raw(topic, stamp_ns, data)
 
     def write_raw(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
         """Write already serialized CDR bytes (e.g. from an rclpy raw subscription)."""
-        self._writer.write(self._conns[self._conn_name(topic)], int(stamp_ns), data)
+        import time
+        t = self._topic(topic)
+        stamp_ns = int(stamp_ns)
+        f = self._file
+        if f.count and ((self.max_duration_ns and stamp_ns - f.start_ns >= self.max_duration_ns)
+                        or (self.max_size and f.size() >= self.max_size)):
+            self._close_file()
+            self._new_file()
+        self._file.write(t, stamp_ns, data)
+        t.count += 1
         self.counts[topic] += 1
+        if time.monotonic_ns() - self._last_flush >= self.flush_period_ns:
+            self.flush()
 
-    def _conn_name(self, topic: str) -> str:
-        if topic not in self._conns:
+    def flush(self) -> None:
+        """Write the chunk in progress to the disk now (call it from a timer at least every
+        ``flush_period_s`` when messages may stop)."""
+        import time
+        if self._file is not None:
+            self._file.flush(self.fsync)
+        self._last_flush = time.monotonic_ns()
+
+    def _topic(self, topic: str) -> _Topic:
+        if not self._open:
+            raise BagError("BagWriter: write outside the 'with' block")
+        t = self._topics.get(topic)
+        if t is None:
             raise BagError(f"topic {topic} not registered: call add_topic() first")
-        return topic
+        return t
+
+
+def _metadata_info(path: Path) -> dict:
+    import yaml
+    try:
+        return yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    except Exception as exc:
+        raise BagError(f"bag {path}: metadata.yaml unreadable: {exc}") from exc
+
+
+def storage_files(path: str | Path) -> list[Path]:
+    """The bag's storage files: those metadata.yaml lists plus any ``*.mcap`` next to them
+    (a recorder killed right after a split has not listed its newest file yet)."""
+    p = Path(path)
+    listed = []
+    if (p / "metadata.yaml").exists():
+        try:
+            listed = [p / f for f in _metadata_info(p).get("relative_file_paths") or []]
+        except BagError:
+            listed = []
+    extra = sorted(f for f in p.glob("*.mcap") if f not in listed)
+    return [f for f in listed if f.exists()] + extra
+
+
+def unfinished_files(path: str | Path) -> list[Path]:
+    """MCAP files of the bag that do not end with the MCAP magic (their writer died)."""
+    out = []
+    for f in storage_files(path):
+        if f.suffix != ".mcap":
+            continue
+        with open(f, "rb") as fh:
+            size = fh.seek(0, 2)
+            fh.seek(max(0, size - len(MCAP_MAGIC)))
+            if size < 2 * len(MCAP_MAGIC) or fh.read() != MCAP_MAGIC:
+                out.append(f)
+    return out
 
 
 def _open_reader(path: str | Path):
@@ -156,6 +405,10 @@ def _open_reader(path: str | Path):
     p = Path(path)
     if not p.exists():
         raise BagError(f"bag {p} does not exist")
+    if p.is_dir() and (unfinished_files(p) or (not (p / "metadata.yaml").exists()
+                                               and list(p.glob("*.mcap")))):
+        raise BagError(f"bag {p} is truncated or corrupt: it was not finalised (its recorder was "
+                       f"killed?); run `mwcv bag recover {p}` to keep every complete chunk")
     try:
         reader = AnyReader([p], default_typestore=typestore())
         reader.open()
@@ -163,6 +416,119 @@ def _open_reader(path: str | Path):
         raise BagError(f"bag {p} cannot be opened (truncated or corrupt?): "
                        f"{type(exc).__name__}: {exc}") from exc
     return reader
+
+
+def _iter_mcap_records(f: Path, stop: list):
+    """Schema, Channel and Message records of a (possibly truncated) MCAP file, in file order,
+    as the ``mcap`` library's sequential StreamReader reads them (the way ``mcap recover``
+    reads): it stops at the first truncated or corrupt record (a chunk counts only once it is
+    whole and its CRC matches) and appends that error to ``stop``."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    with open(f, "rb") as fh:
+        try:
+            for r in StreamReader(fh, validate_crcs=True).records:
+                if isinstance(r, (Schema, Channel, Message)):
+                    yield r
+        except Exception as exc:  # EndOfFile, CRCValidationError, InvalidMagic, struct.error...
+            stop.append(exc)
+
+
+def recover_bag(path: str | Path) -> dict:
+    """Rewrite a bag whose writer died into a complete, indexed one, in place.
+
+    Each MCAP file is read with the ``mcap`` library's sequential StreamReader (CRCs checked)
+    up to its first incomplete or corrupt record; everything read (every complete chunk) is
+    written into a new file with the same schemas, channels (QoS and type hash kept) and
+    messages, which replaces the old one; then ``metadata.yaml`` is rebuilt from the files'
+    contents (custom_data kept). A finished bag is left untouched.
+
+    Returns ``{"path", "files": [{"path", "messages", "kept_bytes", "dropped_bytes", "stopped_by"}],
+    "message_count", "topics": {name: count}, "changed"}``.
+    """
+    from mcap.records import Channel, Message, Schema
+    from rosbags.rosbag2.metadata import parse_qos
+
+    p = Path(path)
+    if not p.is_dir():
+        raise BagError(f"bag {p} does not exist (a rosbag2 bag is a directory)")
+    files = storage_files(p)
+    if not files:
+        raise BagError(f"bag {p} has no .mcap storage file (sqlite3 bags are not recovered)")
+    broken = set(unfinished_files(p))
+    custom = {}
+    if (p / "metadata.yaml").exists():
+        try:
+            custom = dict(_metadata_info(p).get("custom_data") or {})
+        except BagError:
+            pass
+    report = {"path": str(p), "files": [], "message_count": 0, "topics": {},
+              "changed": bool(broken) or not (p / "metadata.yaml").exists()}
+    if not report["changed"]:
+        info = bag_info(p, verify=False)
+        report.update(message_count=info["message_count"],
+                      topics={k: v["count"] for k, v in info["topics"].items()})
+        return report
+    tmpdir = p / ".recover"
+    if tmpdir.exists():
+        import shutil
+        shutil.rmtree(tmpdir)
+    w = BagWriter(tmpdir / p.name, custom_data=custom, fsync=True)
+    w.__enter__()
+    try:
+        for i, f in enumerate(files):
+            if i:
+                w._close_file()
+                w._new_file()
+            stop: list = []
+            schemas: dict[int, Schema] = {}
+            chans: dict[int, Channel] = {}
+            n = 0
+            for r in _iter_mcap_records(f, stop):
+                if isinstance(r, Schema):
+                    schemas[r.id] = r
+                elif isinstance(r, Channel):
+                    chans[r.id] = r
+                    sch = schemas.get(r.schema_id)
+                    if sch is None:
+                        continue
+                    qos = parse_qos(r.metadata.get("offered_qos_profiles", "") or [])
+                    w.add_topic(r.topic, sch.name, offered_qos=qos,
+                                msgdef=sch.data.decode(), rihs01=r.metadata.get("topic_type_hash")
+                                or typestore().hash_rihs01(sch.name))
+                elif isinstance(r, Message):
+                    c = chans.get(r.channel_id)
+                    if c is None or c.topic not in w._topics:
+                        continue
+                    w._file.write(w._topics[c.topic], r.log_time, r.data)
+                    w._topics[c.topic].count += 1
+                    w.counts[c.topic] += 1
+                    n += 1
+            err = stop[0] if stop else None
+            report["files"].append({
+                "path": f.name, "messages": n, "stopped_by": None if err is None else
+                (f"{type(err).__name__}: {err}" if str(err) else type(err).__name__)})
+        w.close()
+    except BaseException:
+        import shutil
+        shutil.rmtree(tmpdir, ignore_errors=True)
+        raise
+    # swap in: new files first, then the metadata that lists them, then drop the old files
+    new_files = sorted((tmpdir / p.name).glob("*.mcap"))
+    for f in files:
+        if f.name not in {n.name for n in new_files}:
+            f.unlink()
+    for nf in new_files:
+        nf.replace(p / nf.name)
+    (tmpdir / p.name / "metadata.yaml").replace(p / "metadata.yaml")
+    import shutil
+    shutil.rmtree(tmpdir, ignore_errors=True)
+    report["message_count"] = sum(w.counts.values())
+    report["topics"] = dict(w.counts)
+    for fr, nf in zip(report["files"], new_files):
+        fr["written_as"] = nf.name
+    return report
 
 
 def read_messages(path: str | Path, topics: Sequence[str] | None = None
@@ -232,7 +598,8 @@ def bag_info(path: str | Path, verify: bool = True) -> dict:
         last: dict[str, int] = {}
         for c in reader.connections:
             per.setdefault(c.topic, {"type": c.msgtype, "count": 0, "rate_hz": 0.0,
-                                     "qos": _qos_name(c)})
+                                     "qos": _qos_name(c), "type_hash": c.digest,
+                                     "offered_qos_profiles": dump_qos(_offered(c))})
         if verify:
             try:
                 for conn, t_ns, _ in reader.messages():
@@ -254,11 +621,26 @@ def bag_info(path: str | Path, verify: bool = True) -> dict:
             start, end = min(first.values()), max(last.values())
         else:  # rosbags' end_time is one past the last stamp
             start, end = reader.start_time, max(reader.start_time, reader.end_time - 1)
-        return {"path": str(path), "storage": "mcap", "start_ns": int(start),
+        files = storage_files(path) or sorted(Path(path).glob("*.db3"))
+        meta = _metadata_info(Path(path)) if (Path(path) / "metadata.yaml").exists() else {}
+        if not files and meta:
+            files = [Path(path) / f for f in meta.get("relative_file_paths") or []]
+        return {"path": str(path), "storage": meta.get("storage_identifier") or "mcap",
+                "files": [f.name for f in files],
+                "size_bytes": sum(f.stat().st_size for f in files if f.exists()),
+                "start_ns": int(start),
                 "end_ns": int(end), "duration_s": (end - start) / 1e9 if total else 0.0,
-                "message_count": total, "topics": per}
+                "message_count": total, "topics": per,
+                "custom_data": dict(meta.get("custom_data") or {})}
     finally:
         reader.close()
+
+
+def _offered(conn) -> list[Qos]:
+    try:
+        return list(conn.ext.offered_qos_profiles or [])
+    except AttributeError:
+        return []
 
 
 def _qos_name(conn) -> str:
@@ -274,16 +656,36 @@ def _qos_name(conn) -> str:
 def copy_bag(src: str | Path, dst: str | Path, start_s: float = 0.0, duration_s: float | None = None,
              topics: Sequence[str] | None = None) -> int:
     """Copy a time window (seconds from the bag start) of ``src`` into a new bag ``dst``,
-    messages unchanged (raw CDR); returns the number of messages copied."""
+    messages unchanged (raw CDR), each topic with its recorded QoS, definition and type hash;
+    returns the number of messages copied."""
+    return filter_bag(src, dst, topics=topics, start_s=start_s,
+                      end_s=None if duration_s is None else start_s + duration_s)
+
+
+def filter_bag(src: str | Path, dst: str | Path, topics: Sequence[str] | None = None,
+               start_s: float = 0.0, end_s: float | None = None) -> int:
+    """Copy the messages of ``topics`` (all when None) received in [start_s, end_s) seconds
+    from the bag start into a new bag ``dst``; returns the number copied (``mwcv bag filter``).
+    custom_data is kept, plus ``mwcv_filter`` saying what was cut."""
     reader = _open_reader(src)
     n = 0
     try:
+        known = {c.topic for c in reader.connections}
+        missing = sorted(set(topics or ()) - known)
+        if missing:
+            raise BagError(f"bag {src} has no topic {', '.join(missing)} (it has {', '.join(sorted(known))})")
         t0 = reader.start_time + int(start_s * 1e9)
-        t1 = None if duration_s is None else t0 + int(duration_s * 1e9)
+        t1 = None if end_s is None else reader.start_time + int(end_s * 1e9)
+        if t1 is not None and t1 <= t0:
+            raise BagError(f"--end {end_s} must be after --start {start_s}")
         conns = [c for c in reader.connections if topics is None or c.topic in set(topics)]
-        with BagWriter(dst) as w:
+        custom = dict(custom_data(src)) if (Path(src) / "metadata.yaml").exists() else {}
+        custom["mwcv_filter"] = json.dumps({"source": str(src), "topics": list(topics) if topics else None,
+                                            "start_s": start_s, "end_s": end_s})
+        with BagWriter(dst, custom_data=custom) as w:
             for c in conns:
-                w.add_topic(c.topic, c.msgtype)
+                w.add_topic(c.topic, c.msgtype, offered_qos=_offered(c), msgdef=c.msgdef.data or None,
+                            rihs01=c.digest or None)
             for c, t_ns, raw in reader.messages(connections=conns, start=t0, stop=t1):
                 w.write_raw(c.topic, t_ns, raw)
                 n += 1
