@@ -44,12 +44,63 @@ def _bag_info(ns: argparse.Namespace) -> int:
     if ns.json:
         print(json.dumps(info, indent=2))
         return 0
-    print(f"bag:      {info['path']}\nduration: {info['duration_s']:.3f} s\nmessages: {info['message_count']}")
+    # the fields and their order of `ros2 bag info`
+    print(f"Files:             {', '.join(info['files'])}\n"
+          f"Bag size:          {_size(info['size_bytes'])}\n"
+          f"Storage id:        {info['storage']}\n"
+          f"Duration:          {info['duration_s']:.3f} s")
     if info["message_count"]:
-        print(f"start:    {info['start_ns'] * 1e-9:.3f} s\nend:      {info['end_ns'] * 1e-9:.3f} s")
+        print(f"Start:             {info['start_ns'] * 1e-9:.9f} s\n"
+              f"End:               {info['end_ns'] * 1e-9:.9f} s")
+    print(f"Messages:          {info['message_count']}")
+    print("Topic information:")
     w = max([len(t) for t in info["topics"]] + [5])
     for t, d in info["topics"].items():
-        print(f"  {t:<{w}}  {d['type']:<40} {d['count']:>8} msgs  {d['rate_hz']:8.2f} Hz")
+        print(f"  {t:<{w}}  {d['type']:<40} {d['count']:>8} msgs  {d['rate_hz']:8.2f} Hz  {d['qos']}")
+    if info["custom_data"]:
+        print("Custom data:")
+        for k, v in info["custom_data"].items():
+            print(f"  {k}: {v if len(v) <= 200 else v[:197] + '...'}")
+    return 0
+
+
+def _size(n: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.1f} {unit}" if unit != "B" else f"{n} B"
+        n /= 1024
+    return str(n)
+
+
+def _bag_recover(ns: argparse.Namespace) -> int:
+    from mwcv_msgs_py.bag import BagError, recover_bag
+    try:
+        rep = recover_bag(ns.bag)
+    except BagError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    if not rep["changed"]:
+        print(f"{ns.bag}: already complete ({rep['message_count']} messages), nothing to recover")
+        return 0
+    for f in rep["files"]:
+        why = ""
+        if f["stopped_by"]:
+            why = (f"; {f['dropped_bytes']} bytes after the last complete chunk dropped ({f['stopped_by']})"
+                   if f["dropped_bytes"] else "; the file ended after its last complete chunk (no index: writer died)")
+        print(f"{f['path']}: {f['messages']} messages recovered{why}")
+    print(f"{ns.bag}: recovered {rep['message_count']} messages on {len(rep['topics'])} topics: "
+          + ", ".join(f"{k} {v}" for k, v in rep["topics"].items()))
+    return 0
+
+
+def _bag_filter(ns: argparse.Namespace) -> int:
+    from mwcv_msgs_py.bag import BagError, filter_bag
+    try:
+        n = filter_bag(ns.input, ns.output, topics=ns.topics, start_s=ns.start, end_s=ns.end)
+    except (BagError, FileExistsError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(f"{ns.output}: {n} messages")
     return 0
 
 
@@ -91,10 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("ros_args", nargs=argparse.REMAINDER)
     p.set_defaults(func=_node)
 
-    p = sub.add_parser("record", help="record topics into a rosbag2 (MCAP) bag until Ctrl-C")
-    p.add_argument("topics", nargs="+", help="topic names, or 'all' for every contract topic")
-    p.add_argument("--out", required=True, help="bag directory to create")
-    p.add_argument("--use-sim-time", action="store_true", help="stamp with /clock time")
+    p = sub.add_parser("record", help="record topics into a rosbag2 (MCAP) bag until Ctrl-C, like ros2 bag record")
+    from .recorder import register_args
+    register_args(p)
     p.set_defaults(func=_record)
 
     p = sub.add_parser("bag", help="bag tools")
@@ -104,6 +154,16 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("bag")
     q.add_argument("--json", action="store_true")
     q.set_defaults(func=_bag_info)
+    q = bsub.add_parser("recover", help="make a bag whose recorder died complete and readable, in place")
+    q.add_argument("bag")
+    q.set_defaults(func=_bag_recover)
+    q = bsub.add_parser("filter", help="copy some topics / a time window of a bag into a new bag")
+    q.add_argument("input")
+    q.add_argument("output")
+    q.add_argument("--topics", nargs="+", default=None, help="keep only these topics (default: all)")
+    q.add_argument("--start", type=float, default=0.0, help="seconds from the bag start (default 0)")
+    q.add_argument("--end", type=float, default=None, help="seconds from the bag start (default: the end)")
+    q.set_defaults(func=_bag_filter)
 
     p = sub.add_parser("bench", help="run the benchmarks, write a JSON report (make bench)")
     p.add_argument("--out", default="bench/report.json")

@@ -1,19 +1,40 @@
 """ROS node + verb: record topics into a rosbag2 bag (MCAP storage), like ``ros2 bag record``.
 
-``mwcv record TOPIC... --out BAG`` (or the ``recorder`` node in a graph, parameters ``topics``
-and ``output``). Messages are written as received (serialized CDR, no decode/encode), stamped
-with the node clock at reception (sim time under ``use_sim_time``), as rosbag2 does. Types of
-contract topics are known in advance; others are taken from the graph as they appear. On
-SIGINT/SIGTERM the bag is closed and finalised (metadata.yaml written) before the process exits.
+``mwcv record [TOPIC...] [-a] [-e REGEX] [--exclude REGEX] [-o BAG]`` (or the ``recorder`` node in
+a graph: parameters ``topics``, ``all``, ``regex``, ``exclude``, ``output``, ...).
+
+* What is recorded: the listed topics, plus with ``all`` every topic discovered on the graph
+  (``topics: [all]`` means the same), plus those matching ``regex``; ``exclude`` (a regex) takes
+  topics out. Hidden topics (a name part starting with ``_``) are left out, as ``ros2 bag record``
+  does without ``--include-hidden-topics``. The graph is looked at every ``discovery_period_s``,
+  so topics that appear later (a namespaced vehicle, a fault relay) are recorded from then on.
+* QoS: like rosbag2's adaptive QoS, the subscription is RELIABLE only when every publisher
+  offers RELIABLE, TRANSIENT_LOCAL only when every publisher offers it (so a best-effort
+  publisher is never missed and latched topics get their last message), re-created when a new
+  publisher needs a weaker profile. Contract topics are subscribed before any publisher appears
+  (with the contract's profile, weakened the same way when a publisher needs it) so a run bag
+  has the first messages. The metadata records the publishers' offered profiles (queried when
+  the topic's first message or publisher is seen), not the subscription's.
+* Messages are written as received (serialized CDR, no decode/encode), stamped with the node
+  clock at reception (sim time under ``use_sim_time``), as rosbag2 does.
+* Crash safety (issue 20): :class:`~mwcv_msgs_py.bag.BagWriter` writes a chunk at least every
+  ``flush_period_s`` (a steady-clock timer here flushes when messages stop), so a SIGKILLed
+  recorder leaves everything but the last < ``flush_period_s`` on disk; ``mwcv bag recover``
+  makes such a bag whole. On SIGINT/SIGTERM the bag is finalised before the process exits.
+* Splitting: ``max_bag_duration_s`` / ``max_bag_size_bytes`` start a new ``<bag>_<i>.mcap``.
 """
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+import threading
+import time
 from pathlib import Path
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter
@@ -22,86 +43,245 @@ from mwcv_msgs_py.node_util import Param, declare_all, run
 from .probe import msg_class
 
 PARAMS = [
-    Param("topics", [""], "", "topics to record (absolute names); [''] or ['all'] = every contract topic", read_only=True),
+    Param("topics", [""], "", "topics to record (absolute names); ['all'] = every topic on the graph", read_only=True),
+    Param("all", False, "", "record every topic discovered on the graph (ros2 bag record -a)", read_only=True),
+    Param("regex", "", "", "also record every discovered topic matching this regex (ros2 bag record -e)", read_only=True),
+    Param("exclude", "", "", "never record topics matching this regex (ros2 bag record --exclude)", read_only=True),
     Param("output", "", "", "bag directory to create (must not exist)", read_only=True),
-    Param("discovery_period_s", 0.5, "s", "how often to look for the types of non-contract topics", 0.05, 60.0, read_only=True),
+    Param("discovery_period_s", 0.5, "s", "how often the graph is looked at for new topics and publishers",
+          0.05, 60.0, read_only=True),
+    Param("flush_period_s", 0.5, "s", "longest time a received message stays in memory (crash safety)",
+          0.0, 10.0, read_only=True),
+    Param("max_bag_duration_s", 0.0, "s", "split into a new storage file after this much time (0: never)",
+          0.0, 1e9, read_only=True),
+    Param("max_bag_size_bytes", 0, "B", "split into a new storage file at this size (0: never)", 0, 2**62,
+          read_only=True),
 ]
 
+_DEPTH = 100  # subscription queue: 1 s of a 100 Hz topic while the executor is busy
 
-def _sub_qos(topic_name: str) -> QoSProfile:
-    t = C.BY_NAME.get(topic_name)
-    if t is None or t.qos in (C.QosClass.SENSOR, C.QosClass.CLOCK):
-        # BEST_EFFORT subscribers match both reliable and best-effort publishers
-        return QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
-                          durability=DurabilityPolicy.VOLATILE)
+
+def hidden(name: str) -> bool:
+    """rosbag2's rule: a topic with a name part starting with '_' is hidden."""
+    return any(part.startswith("_") for part in name.split("/"))
+
+
+def adapted_qos(offered: list[QoSProfile], default: QoSProfile | None = None) -> QoSProfile:
+    """rosbag2's adaptive subscription QoS for these publishers' offered profiles.
+
+    RELIABLE only when every publisher is RELIABLE, TRANSIENT_LOCAL only when every one is;
+    with no publisher, ``default`` (else RELIABLE VOLATILE).
+    """
+    if not offered:
+        return default or QoSProfile(depth=_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                                     durability=DurabilityPolicy.VOLATILE)
+    rel = (ReliabilityPolicy.RELIABLE if all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+           else ReliabilityPolicy.BEST_EFFORT)
+    dur = (DurabilityPolicy.TRANSIENT_LOCAL
+           if all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+           else DurabilityPolicy.VOLATILE)
+    return QoSProfile(depth=_DEPTH, history=HistoryPolicy.KEEP_LAST, reliability=rel, durability=dur)
+
+
+def _weaker(sub: QoSProfile, need: QoSProfile) -> bool:
+    """True when a subscription ``sub`` would not match publishers that ``need`` adapts to."""
+    return ((sub.reliability == ReliabilityPolicy.RELIABLE and need.reliability != ReliabilityPolicy.RELIABLE)
+            or (sub.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                and need.durability != DurabilityPolicy.TRANSIENT_LOCAL))
+
+
+def _contract_qos(name: str) -> QoSProfile:
+    t = C.BY_NAME[name]
+    if t.qos in (C.QosClass.SENSOR, C.QosClass.CLOCK):
+        return QoSProfile(depth=_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
     if t.qos == C.QosClass.LATCHED:
-        return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    return QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return QoSProfile(depth=_DEPTH, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+def to_rosbags_qos(q: QoSProfile):
+    """An rclpy QoSProfile as the rosbags Qos that rosbag2 writes into the metadata."""
+    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                    QosTime)
+
+    def dur(d) -> QosTime:
+        ns = d.nanoseconds
+        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+    return Qos(QosHistory(int(q.history)), int(q.depth), QosReliability(int(q.reliability)),
+               QosDurability(int(q.durability)), dur(q.deadline), dur(q.lifespan),
+               QosLiveliness(int(q.liveliness)), dur(q.liveliness_lease_duration),
+               bool(q.avoid_ros_namespace_conventions))
 
 
 class RecorderNode(Node):
-    def __init__(self, topics: list[str] | None = None, output: str | None = None) -> None:
+    def __init__(self, topics: list[str] | None = None, output: str | None = None, *,
+                 record_all: bool | None = None, regex: str | None = None, exclude: str | None = None) -> None:
         super().__init__("recorder")
         p = declare_all(self, PARAMS)
         topics = topics if topics is not None else [t for t in p["topics"] if t]
-        if not topics or topics == ["all"]:
-            topics = [t.name for t in C.ALL_TOPICS]
+        self.all = bool(p["all"] if record_all is None else record_all) or "all" in topics
+        topics = [t for t in topics if t != "all"]
+        if not topics and not self.all and not (regex or p["regex"]):
+            self.all = True  # `ros2 bag record` with nothing selected refuses; a graph's `record: []` never starts us
+        try:
+            self.regex = re.compile(regex if regex is not None else p["regex"]) if (regex or p["regex"]) else None
+            self.exclude = re.compile(exclude if exclude is not None else p["exclude"]) \
+                if (exclude or p["exclude"]) else None
+        except re.error as exc:
+            raise ValueError(f"recorder: bad regex: {exc}") from None
         self.topics = [t if t.startswith("/") else "/" + t for t in topics]
         out = output or p["output"]
         if not out:
             raise ValueError("recorder: parameter 'output' (bag directory) is required")
-        self.writer = BagWriter(Path(out))
+        self._lock = threading.Lock()
+        self.writer = BagWriter(Path(out), flush_period_s=p["flush_period_s"],
+                                max_bag_duration_s=p["max_bag_duration_s"],
+                                max_bag_size_bytes=int(p["max_bag_size_bytes"]))
         self.writer.__enter__()
         self.counts: dict[str, int] = {}
-        self._pending = []
-        self._subs = []
-        for name in self.topics:
-            t = C.BY_NAME.get(name)
-            if t is not None:
-                self._subscribe(name, t.type)
-            else:
-                self._pending.append(name)
-        if self._pending:
-            self.create_timer(p["discovery_period_s"], self._discover)
-        self.get_logger().info(f"recording {len(self.topics)} topics into {out}")
+        self._subs: dict[str, tuple] = {}  # name -> (subscription, qos, type)
+        self._registered: set[str] = set()
+        self._warned: set[str] = set()
+        # contract topics asked for (or all of them under `all`) are subscribed at once (first messages)
+        early = [t.name for t in C.ALL_TOPICS] if self.all else [t for t in self.topics if t in C.BY_NAME]
+        for name in early:
+            if self._wanted(name):
+                self._subscribe(name, C.BY_NAME[name].type, _contract_qos(name))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p["discovery_period_s"], self._discover, clock=steady)
+        if p["flush_period_s"] > 0:
+            self.create_timer(p["flush_period_s"], self._flush, clock=steady)
+        what = (["every topic"] if self.all else []) + self.topics + (
+            [f"/{self.regex.pattern}/"] if self.regex else [])
+        self.get_logger().info(f"recording {', '.join(what)}"
+                               + (f" except /{self.exclude.pattern}/" if self.exclude else "") + f" into {out}")
+        self._discover()
 
-    def _subscribe(self, name: str, type_name: str) -> None:
-        qos = C.BY_NAME[name].qos if name in C.BY_NAME else C.QosClass.SENSOR
-        self.writer.add_topic(name, type_name, qos=qos)
-        self.counts[name] = 0
+    def _wanted(self, name: str) -> bool:
+        if self.exclude is not None and self.exclude.search(name):
+            return False
+        if name in self.topics:
+            return True
+        if hidden(name):
+            return False
+        return self.all or (self.regex is not None and self.regex.search(name) is not None)
 
-        def cb(raw: bytes, _name=name) -> None:
-            self.writer.write_raw(_name, self.get_clock().now().nanoseconds, raw)
-            self.counts[_name] += 1
+    def _subscribe(self, name: str, type_name: str, qos: QoSProfile) -> None:
+        try:
+            cls = msg_class(type_name)
+        except (ImportError, AttributeError, ValueError):
+            if name not in self._warned:
+                self.get_logger().warn(f"{name}: type {type_name} cannot be imported here: not recorded")
+                self._warned.add(name)
+            return
+        self.counts.setdefault(name, 0)
+        old = self._subs.pop(name, None)
+        if old is not None:
+            self.destroy_subscription(old[0])
 
-        self._subs.append(self.create_subscription(msg_class(type_name), name, cb, _sub_qos(name), raw=True))
+        def cb(raw: bytes, _name=name, _type=type_name) -> None:
+            with self._lock:
+                if self.writer is None:
+                    return
+                if _name not in self._registered and not self._register(_name, _type):
+                    return
+                self.writer.write_raw(_name, self.get_clock().now().nanoseconds, raw)
+                self.counts[_name] += 1
+
+        self._subs[name] = (self.create_subscription(cls, name, cb, qos, raw=True), qos, type_name)
+
+    def _offered(self, name: str) -> list[QoSProfile]:
+        return [i.qos_profile for i in self.get_publishers_info_by_topic(name)
+                if i.node_name != self.get_name() or i.node_namespace != self.get_namespace()]
+
+    def _register(self, name: str, type_name: str) -> bool:
+        """Add the topic to the bag with its publishers' offered QoS (caller holds the lock)."""
+        from mwcv_msgs_py.bag import BagError
+        offered = [to_rosbags_qos(q) for q in self._offered(name)]
+        try:
+            self.writer.add_topic(name, type_name, offered_qos=offered or None,
+                                  qos=C.BY_NAME[name].qos if name in C.BY_NAME else C.QosClass.RELIABLE)
+        except (BagError, KeyError, ValueError) as exc:  # type unknown to the typestore
+            if name not in self._warned:
+                self.get_logger().warn(f"{name}: cannot be recorded ({type(exc).__name__}: {exc})")
+                self._warned.add(name)
+            return False
+        self._registered.add(name)
+        return True
 
     def _discover(self) -> None:
-        known = dict(self.get_topic_names_and_types())
-        for name in list(self._pending):
-            if name in known and known[name]:
-                self._subscribe(name, known[name][0])
-                self._pending.remove(name)
+        for name, types in self.get_topic_names_and_types():
+            if not types or not self._wanted(name):
+                continue
+            offered = self._offered(name)
+            if not offered:
+                continue
+            need = adapted_qos(offered)
+            cur = self._subs.get(name)
+            if cur is None:
+                if name in self._warned:
+                    continue
+                self._subscribe(name, types[0], need)
+            elif _weaker(cur[1], need):
+                self.get_logger().info(f"{name}: a publisher offers {need.reliability.name} "
+                                       f"{need.durability.name}: subscription adapted")
+                self._subscribe(name, cur[2], need)
+            with self._lock:
+                if name in self._subs and name not in self._registered and self.writer is not None:
+                    self._register(name, self._subs[name][2])
+
+    def _flush(self) -> None:
+        with self._lock:
+            if self.writer is not None:
+                self.writer.flush()
 
     def close(self) -> None:
-        if self.writer is not None:
-            self.writer.__exit__(None, None, None)
-            total = sum(self.counts.values())
-            print(f"recorder: bag closed, {total} messages: " +
-                  ", ".join(f"{k} {v}" for k, v in self.counts.items()), file=sys.stderr, flush=True)
-            self.writer = None
+        with self._lock:
+            if self.writer is not None:
+                self.writer.close()
+                total = sum(self.counts.values())
+                print(f"recorder: bag closed, {total} messages: " +
+                      ", ".join(f"{k} {v}" for k, v in self.counts.items() if v), file=sys.stderr, flush=True)
+                self.writer = None
 
 
 def main(args=None) -> int:
     return run(RecorderNode, args)
 
 
+def default_bag_name() -> str:
+    """rosbag2's default bag name: rosbag2_YYYY_MM_DD-HH_MM_SS (local time)."""
+    return time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+
+
 def record_cmd(ns: argparse.Namespace) -> int:
-    """`mwcv record TOPIC... --out BAG`."""
-    out = Path(ns.out)
+    """`mwcv record [TOPIC...] [-a] [-e REGEX] [--exclude REGEX] [-o BAG]`."""
+    topics = list(ns.topics or [])
+    if not topics and not ns.all and not ns.regex:
+        print("error: give topics, -a (every topic) or -e REGEX, as `ros2 bag record` needs", file=sys.stderr)
+        return 2
+    out = Path(ns.out or default_bag_name())
     if out.exists():
         print(f"error: {out} exists; choose a new bag directory", file=sys.stderr)
         return 2
     ros_args = ["--ros-args"] + (["-p", "use_sim_time:=true"] if ns.use_sim_time else [])
-    return run(lambda: RecorderNode(list(ns.topics), str(out)), [sys.argv[0], *ros_args])
+    ros_args += ["-p", f"max_bag_duration_s:={float(ns.max_bag_duration)}",
+                 "-p", f"max_bag_size_bytes:={int(ns.max_bag_size)}"]
+    return run(lambda: RecorderNode(topics, str(out), record_all=ns.all, regex=ns.regex or "",
+                                    exclude=ns.exclude or ""), [sys.argv[0], *ros_args])
+
+
+def register_args(p: argparse.ArgumentParser) -> None:
+    """The `mwcv record` options (rosbag2's names)."""
+    p.add_argument("topics", nargs="*", help="topic names ('all' = -a)")
+    p.add_argument("-a", "--all", action="store_true", help="every topic discovered on the graph")
+    p.add_argument("-e", "--regex", default=None, help="also every topic matching this regex")
+    p.add_argument("-x", "--exclude", "--exclude-regex", dest="exclude", default=None, help="leave out topics matching this regex")
+    p.add_argument("-o", "--output", "--out", dest="out", default=None,
+                   help="bag directory to create (default rosbag2_YYYY_MM_DD-HH_MM_SS)")
+    p.add_argument("-d", "--max-bag-duration", type=float, default=0.0, metavar="S",
+                   help="split into a new storage file every S seconds (0: never)")
+    p.add_argument("-b", "--max-bag-size", type=int, default=0, metavar="BYTES",
+                   help="split into a new storage file at this size (0: never)")
+    p.add_argument("--use-sim-time", action="store_true", help="stamp with /clock time")

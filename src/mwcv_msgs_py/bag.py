@@ -427,12 +427,16 @@ def _iter_mcap_records(f: Path, stop: list):
     from mcap.stream_reader import StreamReader
 
     with open(f, "rb") as fh:
+        reader = StreamReader(fh, validate_crcs=True)
+        good = 0
         try:
-            for r in StreamReader(fh, validate_crcs=True).records:
+            for r in reader.records:
+                # the reader's byte count (a private field) is the end of the last whole record
+                good = getattr(reader._stream, "count", good)
                 if isinstance(r, (Schema, Channel, Message)):
                     yield r
         except Exception as exc:  # EndOfFile, CRCValidationError, InvalidMagic, struct.error...
-            stop.append(exc)
+            stop.append((exc, good, f.stat().st_size))
 
 
 def recover_bag(path: str | Path) -> dict:
@@ -444,7 +448,7 @@ def recover_bag(path: str | Path) -> dict:
     messages, which replaces the old one; then ``metadata.yaml`` is rebuilt from the files'
     contents (custom_data kept). A finished bag is left untouched.
 
-    Returns ``{"path", "files": [{"path", "messages", "kept_bytes", "dropped_bytes", "stopped_by"}],
+    Returns ``{"path", "files": [{"path", "messages", "dropped_bytes", "stopped_by", "written_as"}],
     "message_count", "topics": {name: count}, "changed"}``.
     """
     from mcap.records import Channel, Message, Schema
@@ -505,9 +509,9 @@ def recover_bag(path: str | Path) -> dict:
                     w._topics[c.topic].count += 1
                     w.counts[c.topic] += 1
                     n += 1
-            err = stop[0] if stop else None
+            err, good, size = stop[0] if stop else (None, f.stat().st_size, f.stat().st_size)
             report["files"].append({
-                "path": f.name, "messages": n, "stopped_by": None if err is None else
+                "path": f.name, "messages": n, "dropped_bytes": size - good, "stopped_by": None if err is None else
                 (f"{type(err).__name__}: {err}" if str(err) else type(err).__name__)})
         w.close()
     except BaseException:
