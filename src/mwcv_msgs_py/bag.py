@@ -87,14 +87,14 @@ def dump_qos(profiles: Sequence[Qos]) -> list[dict]:
 
 
 def _yaml_text(obj) -> str:
-    from io import StringIO
+    """Block-style YAML (PyYAML's libyaml emitter when present: metadata is rewritten often)."""
+    import yaml
+    return yaml.dump(obj, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper), default_flow_style=False)
 
-    from ruamel.yaml import YAML
-    yml = YAML(typ="safe")
-    yml.default_flow_style = False
-    buf = StringIO()
-    yml.dump(obj, buf)
-    return buf.getvalue()
+
+def _yaml_load(text: str):
+    import yaml
+    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
 
 
 def _write_atomic(path: Path, text: str, fsync: bool) -> None:
@@ -165,12 +165,13 @@ class _StorageFile:
     def size(self) -> int:
         return self.stream.tell()
 
-    def close(self, serialized_metadata: str) -> None:
+    def close(self, serialized_metadata: str, fsync: bool) -> None:
         import os
         self.mcap.add_metadata("rosbag2", {"serialized_metadata": serialized_metadata})
         self.mcap.finish()
         self.stream.flush()
-        os.fsync(self.stream.fileno())
+        if fsync:
+            os.fsync(self.stream.fileno())
         self.stream.close()
 
 
@@ -251,7 +252,7 @@ class BagWriter:
     def _close_file(self) -> None:
         f = self._file
         entry = self._file_entry(f)
-        f.close(_yaml_text(self._metadata([*self._files, entry])).strip())
+        f.close(_yaml_text(self._metadata([*self._files, entry])).strip(), self.fsync)
         self._files.append(entry)
         self._file = None
 
@@ -364,9 +365,8 @@ class BagWriter:
 
 
 def _metadata_info(path: Path) -> dict:
-    import yaml
     try:
-        return yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        return _yaml_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     except Exception as exc:
         raise BagError(f"bag {path}: metadata.yaml unreadable: {exc}") from exc
 
@@ -439,7 +439,7 @@ def _iter_mcap_records(f: Path, stop: list):
             stop.append((exc, good, f.stat().st_size))
 
 
-def recover_bag(path: str | Path) -> dict:
+def recover_bag(path: str | Path, fsync: bool = True) -> dict:
     """Rewrite a bag whose writer died into a complete, indexed one, in place.
 
     Each MCAP file is read with the ``mcap`` library's sequential StreamReader (CRCs checked)
@@ -478,7 +478,7 @@ def recover_bag(path: str | Path) -> dict:
     if tmpdir.exists():
         import shutil
         shutil.rmtree(tmpdir)
-    w = BagWriter(tmpdir / p.name, custom_data=custom, fsync=True)
+    w = BagWriter(tmpdir / p.name, custom_data=custom, fsync=fsync)
     w.__enter__()
     try:
         for i, f in enumerate(files):
