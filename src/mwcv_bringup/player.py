@@ -1,22 +1,42 @@
 """ROS node: play a rosbag2 bag into the live graph, like ``ros2 bag play``.
 
-Parameters: ``bag`` (path), ``rate`` (playback speed), ``clock`` (publish ``/clock`` from the bag
-time at ``clock_rate_hz``, wall timer, like ``--clock``), ``start_offset_s``, ``loop``,
-``topics`` (subset; [''] = all), ``remap`` (["/a:=/b", ...]), ``start_delay_s`` (wall seconds
-before the first message, so late subscribers can match), ``exit_at_end``.
+Parameters (``mwcv replay`` sets them from its rosbag2-style options): ``bag``; ``rate``;
+``clock`` + ``clock_rate_hz`` (publish ``/clock`` from the bag time on a wall timer; a recorded
+``/clock`` is then *not* played, as rosbag2 does since 0.28, so there is one clock);
+``start_offset_s``; ``playback_duration_s``; ``start_delay_s`` (``--delay``); ``start_paused``;
+``loop``; ``topics`` / ``topics_regex`` / ``exclude_regex`` (which topics: the list and the
+regex are OR-ed, the exclusion wins); ``remap`` (["/a:=/b", ...]); ``qos_overrides_path``;
+``exit_at_end``; ``progress_file`` / ``control_file`` (see below).
 
-Timing comes from the bag's receive timestamps, as ros2 bag play does. Messages are published
-as the serialized CDR bytes stored in the bag (no decode/encode), with the contract's QoS for
-known topics (RELIABLE otherwise). At the end of the bag the node exits with code 0 unless
-``loop`` is set or ``exit_at_end`` is false.
+* Timing comes from the bag's receive timestamps; messages are published as the serialized CDR
+  bytes stored in the bag (no decode/encode).
+* QoS, as ``ros2 bag play``: each topic is published with the profile its recorded publishers
+  offered (``offered_qos_profiles``: RELIABLE / TRANSIENT_LOCAL only when every recorded
+  publisher offered it; KEEP_LAST with the offered depth, 10 when discovery recorded none), the
+  contract's profile when the bag recorded none; ``qos_overrides_path`` is a YAML file in
+  rosbag2's ``--qos-profile-overrides-path`` format (``/topic: {reliability: reliable,
+  durability: transient_local, history: keep_last, depth: 10, ...}``) that wins.
+* Progress: a ``[RUNNING]  Bag Time ...  Duration .../...`` line in bag time, on the terminal
+  when stdout is one (quiet otherwise), and as JSON in ``progress_file`` for ``mwcv replay``
+  (whose node processes have no terminal) to show.
+* Control: space pauses/resumes, ``s`` plays the next message while paused, up/down arrows
+  change the rate by 10 % - from the keyboard when this process has a terminal, else as the
+  words ``toggle``, ``next``, ``faster``, ``slower`` appended to ``control_file`` (``mwcv replay``
+  forwards its keyboard that way).
 """
 from __future__ import annotations
 
+import json
+import os
+import re
+import sys
 import threading
 import time
+from pathlib import Path
 
 import rclpy
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from mwcv_msgs_py import contract as C
@@ -30,20 +50,96 @@ from .probe import msg_class
 PARAMS = [
     Param("bag", "", "", "rosbag2 bag directory to play", read_only=True),
     Param("rate", 1.0, "", "playback speed (bag seconds per wall second)", 0.01, 1000.0, read_only=True),
-    Param("clock", False, "", "publish /clock from the bag time", read_only=True),
+    Param("clock", False, "", "publish /clock from the bag time (a recorded /clock is then not played)", read_only=True),
     Param("clock_rate_hz", 40.0, "Hz", "/clock publish rate (wall)", 1.0, 1000.0, read_only=True),
     Param("start_offset_s", 0.0, "s", "skip this much of the bag's beginning", 0.0, 1e9, read_only=True),
-    Param("start_delay_s", 0.5, "s", "wall delay before the first message (lets subscribers match)", 0.0, 60.0, read_only=True),
+    Param("start_delay_s", 0.5, "s", "wall delay before the first message (lets subscribers match)", 0.0, 600.0, read_only=True),
+    Param("start_paused", False, "", "start paused (resume with space / 'toggle')", read_only=True),
     Param("playback_duration_s", 0.0, "s", "play only this much of the bag (0: all)", 0.0, 1e9, read_only=True),
     Param("loop", False, "", "play the bag again at its end", read_only=True),
     Param("wait_for_subscribers", [""], "",
           "before playing, wait until each of these played topics has a subscriber", read_only=True),
     Param("wait_timeout_s", 30.0, "s", "longest wait for those subscribers, then play anyway", 0.0, 600.0,
           read_only=True),
-    Param("topics", [""], "", "topics to play; [''] = all", read_only=True),
+    Param("topics", [""], "", "topics to play; [''] = all (unless topics_regex is set)", read_only=True),
+    Param("topics_regex", "", "", "also play topics matching this regex", read_only=True),
+    Param("exclude_regex", "", "", "never play topics matching this regex", read_only=True),
     Param("remap", [""], "", "topic remaps as 'from:=to'", read_only=True),
+    Param("qos_overrides_path", "", "", "rosbag2 --qos-profile-overrides-path YAML", read_only=True),
+    Param("progress_file", "", "", "write the progress as JSON here (for mwcv replay)", read_only=True),
+    Param("control_file", "", "", "read control words (toggle/next/faster/slower) appended here", read_only=True),
     Param("exit_at_end", True, "", "exit (code 0) when the bag is done", read_only=True),
 ]
+
+_QOS_KEYS = {"history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness",
+             "liveliness_lease_duration", "avoid_ros_namespace_conventions"}
+
+
+def select_topics(names, topics=(), regex: str = "", exclude: str = "") -> list[str]:
+    """ros2 bag play's selection: the listed topics and the regex matches (all when neither
+    is given), minus the exclusion regex."""
+    try:
+        inc = re.compile(regex) if regex else None
+        exc = re.compile(exclude) if exclude else None
+    except re.error as e:
+        raise ValueError(f"player: bad regex: {e}") from None
+    wanted = set(topics)
+    out = []
+    for n in names:
+        chosen = (not wanted and inc is None) or n in wanted or (inc is not None and inc.search(n) is not None)
+        if chosen and not (exc is not None and exc.search(n)):
+            out.append(n)
+    return out
+
+
+def qos_from_offered(offered) -> QoSProfile | None:
+    """rosbag2 play's publisher profile for a topic's recorded offered profiles (rosbags Qos)."""
+    if not offered:
+        return None
+    rel = (ReliabilityPolicy.RELIABLE if all(q.reliability.name == "RELIABLE" for q in offered)
+           else ReliabilityPolicy.BEST_EFFORT)
+    dur = (DurabilityPolicy.TRANSIENT_LOCAL if all(q.durability.name == "TRANSIENT_LOCAL" for q in offered)
+           else DurabilityPolicy.VOLATILE)
+    depth = max(int(q.depth) for q in offered) or 10  # discovery does not carry the depth: 0
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=rel, durability=dur)
+
+
+def load_qos_overrides(path: str | Path) -> dict[str, QoSProfile]:
+    """A rosbag2 ``--qos-profile-overrides-path`` YAML -> {topic: QoSProfile}; a clear
+    ValueError for an unknown key or value."""
+    import yaml
+    from rclpy.duration import Duration
+    from rclpy.qos import LivelinessPolicy
+
+    try:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"QoS overrides {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"QoS overrides {path}: expected a mapping topic -> profile")
+    enums = {"history": HistoryPolicy, "reliability": ReliabilityPolicy, "durability": DurabilityPolicy,
+             "liveliness": LivelinessPolicy}
+    out = {}
+    for topic, prof in data.items():
+        if not isinstance(prof, dict) or set(prof) - _QOS_KEYS:
+            raise ValueError(f"QoS overrides {path}: {topic}: keys must be among {sorted(_QOS_KEYS)}")
+        kw = {}
+        for k, v in prof.items():
+            if k in enums:
+                try:
+                    kw[k] = enums[k][str(v).upper()] if not isinstance(v, int) else enums[k](v)
+                except (KeyError, ValueError):
+                    raise ValueError(f"QoS overrides {path}: {topic}.{k}: unknown value {v!r}") from None
+            elif k in ("deadline", "lifespan", "liveliness_lease_duration"):
+                kw[k] = Duration(seconds=int(v.get("sec", 0)), nanoseconds=int(v.get("nsec", 0)))
+            elif k == "depth":
+                kw[k] = int(v)
+            else:
+                kw[k] = bool(v)
+        kw.setdefault("history", HistoryPolicy.KEEP_LAST)
+        kw.setdefault("depth", 10)
+        out[str(topic)] = QoSProfile(**kw)
+    return out
 
 
 class PlayerNode(Node):
@@ -57,7 +153,6 @@ class PlayerNode(Node):
             reader = _open_reader(p["bag"])
         except BagError as exc:
             raise ValueError(str(exc)) from None
-        wanted = {t for t in p["topics"] if t}
         remap = {}
         for r in p["remap"]:
             if r:
@@ -65,50 +160,137 @@ class PlayerNode(Node):
                 if not sep:
                     raise ValueError(f"player: remap '{r}' must be 'from:=to'")
                 remap[a] = b
+        overrides = load_qos_overrides(p["qos_overrides_path"]) if p["qos_overrides_path"] else {}
         self.reader = reader
-        self.conns = [c for c in reader.connections if not wanted or c.topic in wanted]
+        names = sorted({c.topic for c in reader.connections})
+        chosen = set(select_topics(names, [t for t in p["topics"] if t], p["topics_regex"], p["exclude_regex"]))
+        if p["clock"] and C.CLOCK.name in chosen:
+            chosen.discard(C.CLOCK.name)  # one clock: ours (rosbag2 >= 0.28 under --clock)
+            self.get_logger().info("the bag's recorded /clock is not played: --clock publishes the clock")
+        self.conns = [c for c in reader.connections if c.topic in chosen]
         if not self.conns:
-            raise ValueError(f"player: none of the topics {sorted(wanted)} is in the bag "
-                             f"(it has {sorted({c.topic for c in reader.connections})})")
+            raise ValueError(f"player: no topic of the bag selected (it has {names})")
         self.pubs = {}
         for c in self.conns:
             out = remap.get(c.topic, c.topic)
-            t = C.BY_NAME.get(out) or C.BY_NAME.get(c.topic)
-            qos = profile(t) if t is not None else profile(C.QosClass.RELIABLE)
+            qos = overrides.get(out) or overrides.get(c.topic)
+            if qos is None:
+                qos = qos_from_offered(getattr(c.ext, "offered_qos_profiles", None))
+            if qos is None:
+                t = C.BY_NAME.get(out) or C.BY_NAME.get(c.topic)
+                qos = profile(t) if t is not None else profile(C.QosClass.RELIABLE)
             self.pubs[c.id] = self.create_publisher(msg_class(c.msgtype), out, qos)
         self.t_bag0 = reader.start_time + int(p["start_offset_s"] * 1e9)
+        self.t_end = reader.end_time - 1
+        if p["playback_duration_s"] > 0:
+            self.t_end = min(self.t_end, self.t_bag0 + int(p["playback_duration_s"] * 1e9))
         self.bag_now_ns = self.t_bag0
         self.published = 0
+        self.passes = 0
+        self.rate = float(p["rate"])
+        self.paused = bool(p["start_paused"])
+        self._next = 0  # messages to play while paused ('s' / 'next')
         self._stop = threading.Event()
+        self._tty = sys.stdout.isatty()
         if p["clock"]:
             self.pub_clock = self.create_publisher(ClockMsg, C.CLOCK.name, profile(C.CLOCK))
             from rclpy.clock import Clock, ClockType
             self.create_timer(1.0 / p["clock_rate_hz"], self._tick_clock, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f"playing {p['bag']} ({len(self.conns)} topics) at {p['rate']:g}x"
-                               + (" with /clock" if p["clock"] else ""))
+        self.get_logger().info(f"playing {p['bag']} ({len(self.conns)} topics) at {self.rate:g}x"
+                               + (" with /clock" if p["clock"] else "") + (", paused" if self.paused else ""))
         self._thread = threading.Thread(target=self._play, daemon=True)
         self._thread.start()
+        self._threads = [threading.Thread(target=self._status_loop, daemon=True)]
+        if sys.stdin.isatty():
+            self._threads.append(threading.Thread(target=self._keyboard, daemon=True))
+        for th in self._threads:
+            th.start()
+
+    # -- control ------------------------------------------------------------------------------
+    def command(self, word: str) -> None:
+        """toggle / pause / resume / next / faster / slower / rate=R (keyboard, control file)."""
+        if word == "toggle":
+            self.paused = not self.paused
+        elif word in ("pause", "resume"):
+            self.paused = word == "pause"
+        elif word == "next":
+            self._next += 1
+        elif word in ("faster", "slower"):
+            self.rate = min(1000.0, max(0.01, self.rate * (1.1 if word == "faster" else 1 / 1.1)))
+        elif word.startswith("rate="):
+            self.rate = min(1000.0, max(0.01, float(word[5:])))
+        else:
+            return
+        self.get_logger().info(f"{'paused' if self.paused else 'playing'} at {self.rate:.3g}x")
+
+    def _keyboard(self) -> None:
+        import termios
+        import tty
+        fd = sys.stdin.fileno()
+        old = termios.tcgetattr(fd)
+        try:
+            tty.setcbreak(fd)
+            while not self._stop.is_set():
+                ch = os.read(fd, 3).decode(errors="ignore")
+                self.command({" ": "toggle", "s": "next", "\x1b[A": "faster", "\x1b[B": "slower"}.get(ch, ""))
+        except (OSError, termios.error):
+            pass
+        finally:
+            termios.tcsetattr(fd, termios.TCSADRAIN, old)
+
+    def _status_loop(self) -> None:
+        ctl = Path(self.p["control_file"]) if self.p["control_file"] else None
+        prog = Path(self.p["progress_file"]) if self.p["progress_file"] else None
+        pos = 0
+        while not self._stop.wait(0.1):
+            if ctl is not None and ctl.exists():
+                with open(ctl) as f:
+                    f.seek(pos)
+                    for line in f.read().split():
+                        self.command(line.strip())
+                    pos = f.tell()
+            state = {"bag_time_ns": int(self.bag_now_ns), "start_ns": int(self.t_bag0), "end_ns": int(self.t_end),
+                     "paused": self.paused, "rate": self.rate, "published": self.published, "pass": self.passes}
+            if prog is not None:
+                tmp = prog.with_name(prog.name + ".tmp")
+                tmp.write_text(json.dumps(state))
+                tmp.replace(prog)
+            if self._tty:
+                sys.stdout.write("\r" + progress_line(state))
+                sys.stdout.flush()
 
     def _tick_clock(self) -> None:
         self.pub_clock.publish(ClockMsg(clock=ns_to_stamp(self.bag_now_ns)))
 
+    # -- playback ------------------------------------------------------------------------------
     def _play(self) -> None:
-        rate = self.p["rate"]
         try:
             self._wait_for_subscribers([t for t in self.p["wait_for_subscribers"] if t], self.p["wait_timeout_s"])
             time.sleep(self.p["start_delay_s"])
             while not self._stop.is_set():
-                wall0 = time.monotonic()
-                stop_ns = (self.t_bag0 + int(self.p["playback_duration_s"] * 1e9)
-                           if self.p["playback_duration_s"] > 0 else None)
-                for conn, t_ns, raw in self.reader.messages(connections=self.conns, start=self.t_bag0, stop=stop_ns):
-                    due = wall0 + (t_ns - self.t_bag0) * 1e-9 / rate
+                self.passes += 1
+                # bag time advances with the wall clock times the rate, and stands still while paused
+                bag_t, wall_t = self.t_bag0, time.monotonic()
+                for conn, t_ns, raw in self.reader.messages(connections=self.conns, start=self.t_bag0,
+                                                            stop=self.t_end + 1):
                     while not self._stop.is_set():
-                        self.bag_now_ns = self.t_bag0 + int((time.monotonic() - wall0) * rate * 1e9)
-                        dt = due - time.monotonic()
-                        if dt <= 0:
+                        now = time.monotonic()
+                        if self.paused:
+                            bag_t = max(bag_t, self.bag_now_ns)
+                            if self._next:
+                                self._next -= 1
+                                bag_t, wall_t = t_ns, now
+                                break
+                            wall_t = now
+                            self._stop.wait(0.02)
+                            continue
+                        cur = bag_t + int((now - wall_t) * self.rate * 1e9)
+                        self.bag_now_ns = min(max(self.bag_now_ns, cur), t_ns)
+                        if cur >= t_ns:
                             break
-                        self._stop.wait(min(dt, 0.02))
+                        # re-anchor so a rate change applies from now on
+                        bag_t, wall_t = cur, now
+                        self._stop.wait(min((t_ns - cur) * 1e-9 / self.rate, 0.02))
                     if self._stop.is_set():
                         return
                     self.bag_now_ns = max(self.bag_now_ns, t_ns)
@@ -116,6 +298,9 @@ class PlayerNode(Node):
                     self.published += 1
                 if not self.p["loop"]:
                     break
+                self.bag_now_ns = self.t_bag0
+            if self._tty:
+                sys.stdout.write("\n")
             self.get_logger().info(f"end of bag: {self.published} messages published")
             if self.p["exit_at_end"]:
                 time.sleep(0.3)  # let reliable messages go out
@@ -141,6 +326,13 @@ class PlayerNode(Node):
         self._stop.set()
         self._thread.join(timeout=2.0)
         self.reader.close()
+
+
+def progress_line(state: dict) -> str:
+    """rosbag2's progress line, in bag time."""
+    now, start, end = state["bag_time_ns"], state["start_ns"], state["end_ns"]
+    return (f" [{'PAUSED ' if state['paused'] else 'RUNNING'}]  Bag Time: {now * 1e-9:.6f}  "
+            f"Duration: {(now - start) * 1e-9:.6f}/{(end - start) * 1e-9:.6f}  rate {state['rate']:.3g}x ")
 
 
 def main(args=None) -> int:

@@ -17,6 +17,7 @@ drift apart.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 import time
 
@@ -47,6 +48,12 @@ PARAMS = [*CORE_PARAMS] + [
     # 2 s: a loaded 2-core machine stalls every input for 0.5 s now and then (measured in the
     # mission), and what arrives after a flush with older stamps is dropped; a bag's end waits 2 s
     Param("flush_after_s", 2.0, "s", "no input for this long (wall): process what is queued (end of a bag)", 0.01, 60.0),
+    # robot_localization's reset_on_time_jump: a looped bag (`mwcv replay --loop`) or a restarted
+    # source sends stamps from the past, which the running filter would all drop as late. 1 s is
+    # far beyond the out-of-order spread the queue absorbs (latency_window_s) and far below a loop.
+    Param("reset_on_time_jump_s", 1.0, "s",
+          "an input stamp this much older than the newest of its topic: input time jumped back, start a fresh "
+          "filter from the same parameters (0: never)", 0.0, 1e6, read_only=True),
     Param("predict_to_newest_imu", False, "",
           "publish odometry/filtered carried forward to the newest IMU sample (low latency for control loops; "
           "the offline fuse writes the un-predicted output)", read_only=True),
@@ -57,7 +64,8 @@ class FusionNode(Node):
     def __init__(self) -> None:
         super().__init__("fusion")
         p = declare_all(self, PARAMS)
-        node_only = ("process_period_s", "imu_stall_s", "flush_after_s", "predict_to_newest_imu")
+        node_only = ("process_period_s", "imu_stall_s", "flush_after_s", "predict_to_newest_imu",
+                     "reset_on_time_jump_s")
         core = {k: v for k, v in p.items() if k not in node_only}
         self.predict = p["predict_to_newest_imu"]
         self._gyro: collections.deque = collections.deque(maxlen=2000)  # (stamp_ns, omega base_link)
@@ -66,7 +74,12 @@ class FusionNode(Node):
         self._flushed = True
         self.imu_stall_ns = int(p["imu_stall_s"] * 1e9)
         # mode loose: LooseFusion on gps/fix; loose_raw/tight/switching: TightFusion on gnss/raw
-        self.fusion = make_fusion(FusionParams(**core))  # ValueError -> clear exit 2
+        self.core_params = FusionParams(**core)
+        self.fusion = make_fusion(self.core_params)  # ValueError -> clear exit 2
+        self.jump_ns = int(p["reset_on_time_jump_s"] * 1e9)
+        self.resets = 0  # fresh cores after a backward time jump (in the status message)
+        self._stale: dict[str, int] = {}  # topics whose messages may still be of the time before a reset
+        self._newest_in: dict[str, int] = {}  # newest stamp per input topic since the last reset
         self.ts = typestore()
         self.newest_ns: int | None = None
         self.newest_imu_ns: int | None = None
@@ -77,30 +90,33 @@ class FusionNode(Node):
                              reliability=qos_profile_sensor_data.reliability,
                              durability=qos_profile_sensor_data.durability)
         self.create_subscription(Imu, C.IMU.rel, self._on_imu, imu_qos)
-        self.create_subscription(NavSatFix, C.GPS_FIX.rel, lambda m: self._on(C.GPS_FIX.name, m), qos_profile_sensor_data)
+        # the 10-40 Hz inputs too: the sensor-data depth 5 dropped 10-35 % of /vehicle/speed and
+        # /gps/fix in a replay at 2x on a loaded machine (counted per pass of `mwcv replay --loop`)
+        qos_in = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST, reliability=imu_qos.reliability,
+                            durability=imu_qos.durability)
+        self.create_subscription(NavSatFix, C.GPS_FIX.rel, lambda m: self._on(C.GPS_FIX.name, m), qos_in)
         self.create_subscription(TwistWithCovarianceStamped, C.GPS_VEL.rel, lambda m: self._on(C.GPS_VEL.name, m),
-                                 qos_profile_sensor_data)
-        self.create_subscription(HeadingReference, C.COMPASS.rel, lambda m: self._on(C.COMPASS.name, m),
-                                 qos_profile_sensor_data)
+                                 qos_in)
+        self.create_subscription(HeadingReference, C.COMPASS.rel, lambda m: self._on(C.COMPASS.name, m), qos_in)
         if p["mode"] != "loose":  # raw epochs -> TightFusion.push_raw_epoch (via M.feed)
             from mwcv_msgs.msg import GnssRawEpoch
 
-            self.create_subscription(GnssRawEpoch, C.GNSS_RAW.rel, lambda m: self._on(C.GNSS_RAW.name, m),
-                                     qos_profile_sensor_data)
+            self.create_subscription(GnssRawEpoch, C.GNSS_RAW.rel, lambda m: self._on(C.GNSS_RAW.name, m), qos_in)
         # wheel commands veto the standstill detector (non-zero steering = driven); optional input
         self.create_subscription(WheelCommands, C.WHEEL_CMD.rel,
                                  lambda m: self.fusion.push_wheel_cmd(M.stamp_ns(m.header), (m.r1, m.r2, m.l1, m.l2)),
                                  profile(C.WHEEL_CMD))
         # forward speed (wheel odometer), optional: used whenever a source publishes (odom_* params)
         self.create_subscription(TwistWithCovarianceStamped, C.VEHICLE_SPEED.rel,
-                                 lambda m: self._on(C.VEHICLE_SPEED.name, m), qos_profile_sensor_data)
+                                 lambda m: self._on(C.VEHICLE_SPEED.name, m), qos_in)
         self.pub_odom = self.create_publisher(Odometry, C.ODOM_FILTERED.rel, profile(C.ODOM_FILTERED))
         self.pub_fix = self.create_publisher(NavSatFix, C.GPS_FILTERED.rel, profile(C.GPS_FILTERED))
         self.pub_status = self.create_publisher(LocalizationStatus, C.LOC_STATUS.rel, profile(C.LOC_STATUS))
         self.create_timer(p["process_period_s"], self._drain)
 
     def _on_imu(self, msg: Imu) -> None:
-        self._on(C.IMU.name, msg)
+        if not self._on(C.IMU.name, msg):
+            return
         t = M.stamp_ns(msg.header)
         if self.predict:
             w = msg.angular_velocity
@@ -109,13 +125,37 @@ class FusionNode(Node):
         if self.newest_imu_ns is None or t > self.newest_imu_ns:
             self.newest_imu_ns = t
 
-    def _on(self, topic: str, msg) -> None:
+    def _on(self, topic: str, msg) -> bool:
         self._last_rx = time.monotonic()
+        t = M.stamp_ns(msg.header)
+        if self.jump_ns:
+            last = self._newest_in.get(topic)
+            if topic in self._stale:  # its first message since a reset: the old time base's tail?
+                if self.newest_ns is not None and t > self.newest_ns + self.jump_ns:
+                    return False  # yes (queued behind the jump on a lagging subscription): dropped
+                del self._stale[topic]  # per-topic delivery is in order: the rest is new
+            elif last is not None and t < last - self.jump_ns:
+                self._reset_on_jump(topic, t, last)
+                last = None
+            self._newest_in[topic] = t if last is None or t > last else last
         self._flushed = False
         M.feed(self.fusion, topic, msg)
-        t = M.stamp_ns(msg.header)
         if self.newest_ns is None or t > self.newest_ns:
             self.newest_ns = t
+        return True
+
+    def _reset_on_jump(self, topic: str, t: int, last: int) -> None:
+        """Input time jumped back: publish what the old filter holds, start a fresh one."""
+        self._publish(self.fusion.flush())
+        self.fusion = make_fusion(self.core_params)  # the core's public API only
+        self.resets += 1
+        self._stale = {k: v for k, v in self._newest_in.items() if k != topic}
+        self._newest_in.clear()
+        self._gyro.clear()
+        self.newest_ns = self.newest_imu_ns = None
+        self._last_warning = ""
+        self.get_logger().warn(f"{topic} stamp {t * 1e-9:.3f} s is {(last - t) * 1e-9:.3f} s older than its newest: "
+                               f"input time jumped back, fusion reset (reset {self.resets})")
 
     def _predicted(self, out: FusionOutput) -> FusionOutput:
         """``out`` carried forward over the IMU samples received after it (core.predict)."""
@@ -140,17 +180,23 @@ class FusionNode(Node):
             self._flushed = True
         else:
             items = self.fusion.process_until(self.horizon_ns())
+        self._publish(items)
+        w = self.fusion.last_warning
+        if w and w != self._last_warning:
+            self.get_logger().warn(w, throttle_duration_sec=2.0)
+            self._last_warning = w
+
+    def _publish(self, items) -> None:
         for item in items:
             if isinstance(item, FusionOutput):
                 odom = self._predicted(item) if self.predict else item
                 self.pub_odom.publish(bytes(self.ts.serialize_cdr(M.odometry_msg(odom), C.ODOM_FILTERED.type)))
                 self.pub_fix.publish(bytes(self.ts.serialize_cdr(M.filtered_fix_msg(item), C.GPS_FILTERED.type)))
             elif isinstance(item, FusionStatus):
+                if self.resets:
+                    item = dataclasses.replace(item, message=f"{item.message}; resets on time jump: {self.resets}"
+                                               if item.message else f"resets on time jump: {self.resets}")
                 self.pub_status.publish(bytes(self.ts.serialize_cdr(M.status_msg(item), C.LOC_STATUS.type)))
-        w = self.fusion.last_warning
-        if w and w != self._last_warning:
-            self.get_logger().warn(w, throttle_duration_sec=2.0)
-            self._last_warning = w
 
 
 def main(args=None) -> int:
