@@ -2,7 +2,8 @@
 
 ``mwcv import walk --out BAG`` and ``mwcv import comma --out BAG`` write, by the contract
 (:mod:`mwcv_msgs_py.contract`): ``/imu/data`` (sensor_msgs/Imu, rad/s and specific force in
-m/s^2 including gravity, covariance[0] = -1 "not provided"), ``/gps/fix`` (NavSatFix,
+m/s^2 including gravity; orientation_covariance[0] = -1: no orientation is provided),
+``/gps/fix`` (NavSatFix,
 ellipsoidal altitude, ENU covariance from the receiver's sigmas when given),
 ``/gps/vel`` (TwistWithCovarianceStamped, ENU linear velocity), for comma2k19 the wheel speed
 on ``/vehicle/speed`` (TwistWithCovarianceStamped, base_link forward speed) and the reference
@@ -27,6 +28,15 @@ Decisions (each also in the bag's ``custom_data``):
   (it equals the receiver's NAV-PVT ``hMSL``, 21.4 m above NAV-PVT ``height``); the geoid
   separation ``height - hMSL`` of the matching NAV-PVT epoch from ``gnss_1730.ubx`` is added
   back. Q=1/2 (RTK fixed/float) -> status GBAS_FIX.
+* **IMU covariances** (sensor_msgs/Imu: all zeros = "covariance unknown", element 0 = -1 =
+  "this field is not provided"; the gyro and accelerometer *are* provided, so never -1). Walk:
+  the TDK ICM-45686's data-sheet white noise (gyro 0.0038 deg/s/sqrt(Hz), accelerometer
+  70 ug/sqrt(Hz), low-noise mode; also quoted in ``params/walk.yaml``) over the noise bandwidth
+  of the 100 Hz samples (Nyquist, 50 Hz): per-axis sigma = density x sqrt(50 Hz) = 4.7e-4 rad/s
+  and 4.9e-3 m/s^2 (:data:`WALK_IMU_GYRO_VAR`, :data:`WALK_IMU_ACCEL_VAR`). comma2k19: the
+  dataset does not name the device's IMU part (a phone-class IMU in the comma EON), so there is
+  no data sheet to take a number from: all zeros, "unknown", and the fusion's configured noise
+  applies (a guessed part's figures would look like knowledge).
 * **comma2k19 IMU.** Forward-right-down device axes -> FLU (y and z negated); the gyro is the
   device's bias-corrected ``gyro``. Boot time -> GPS time with the offset of
   ``global_pose/frame_times`` vs ``frame_gps_times`` (a pure offset, residual < 1e-9 s).
@@ -74,6 +84,14 @@ COMMA_DIR = "comma2k19_example_segment"
 COMMA_SPEED_EVERY = 4  # keep every 4th CAN speed sample (83 -> 21 Hz)
 NAVSAT_SERVICE_GPS, NAVSAT_SERVICE_GLONASS, NAVSAT_SERVICE_GALILEO = 1, 2, 8
 STATUS_FIX, STATUS_SBAS, STATUS_GBAS = 0, 1, 2
+# ICM-45686 data sheet (low-noise mode) white-noise densities, per axis, and the 100 Hz walk
+# samples' noise bandwidth (Nyquist): per-sample variance = density^2 x bandwidth (module doc)
+ICM45686_GYRO_DENSITY_RADPS = math.radians(0.0038)  # [rad/s/sqrt(Hz)]
+ICM45686_ACCEL_DENSITY_MPS2 = 70e-6 * earth.G0_MPS2  # [m/s^2/sqrt(Hz)]
+WALK_IMU_BANDWIDTH_HZ = 50.0
+WALK_IMU_GYRO_VAR = ICM45686_GYRO_DENSITY_RADPS ** 2 * WALK_IMU_BANDWIDTH_HZ   # [(rad/s)^2]
+WALK_IMU_ACCEL_VAR = ICM45686_ACCEL_DENSITY_MPS2 ** 2 * WALK_IMU_BANDWIDTH_HZ  # [(m/s^2)^2]
+COMMA_IMU_VAR = 0.0  # IMU part not documented by comma2k19: covariance unknown (all zeros)
 
 
 def default_data_dir() -> Path:
@@ -234,6 +252,8 @@ def import_walk(data_dir: Path, out: Path, progress=None) -> ImportReport:
         "imu_frame": "raw sensor axes (imu_link); mounting roll/pitch/yaw [180, 0, -90] deg "
                      "(source) is applied by the fusion, see params/walk.yaml",
         "imu": st,
+        "imu_covariance": f"ICM-45686 data sheet white noise (gyro 0.0038 deg/s/sqrt(Hz), accel 70 ug/sqrt(Hz)) "
+                          f"x sqrt(50 Hz): variances {WALK_IMU_GYRO_VAR:.3g} (rad/s)^2, {WALK_IMU_ACCEL_VAR:.3g} (m/s^2)^2",
         "gps_fix": "gnss_1730_sf.pos (RTK); height converted orthometric -> ellipsoidal with "
                    f"NAV-PVT geoid separation (median {N_median:.3f} m)",
         "reference": "same .pos solution as /gps/fix (the walk scores outage bridging only)",
@@ -250,7 +270,8 @@ def import_walk(data_dir: Path, out: Path, progress=None) -> ImportReport:
         svc = NAVSAT_SERVICE_GPS | NAVSAT_SERVICE_GALILEO
         for n, (t_ns, kind, k) in enumerate(items):
             if kind == 0:
-                bw.write(C.IMU.name, t_ns, M.imu_msg(t_ns, C.IMU.frame_id, w[k], a[k]))
+                bw.write(C.IMU.name, t_ns, M.imu_msg(t_ns, C.IMU.frame_id, w[k], a[k],
+                                                     WALK_IMU_GYRO_VAR, WALK_IMU_ACCEL_VAR))
             else:
                 q = int(pos["Q"][k])
                 status = {1: STATUS_GBAS, 2: STATUS_GBAS, 3: STATUS_SBAS, 4: STATUS_GBAS}.get(
@@ -338,6 +359,7 @@ def import_comma(data_dir: Path, out: Path, progress=None) -> ImportReport:
         "source": f"{seg} (commaai/comma2k19, MIT)",
         "time_scale": "GPS time, ns since 1970-01-01 without leap seconds (UTC + 18 s)",
         "boot_to_gps_offset_s": off,
+        "imu_covariance": "all zeros = unknown (the dataset does not name the IMU part)",
         "imu_frame": "forward-right-down device axes converted to FLU (y, z negated); "
                      "bias-corrected gyro",
         "gps_fix": "live_gnss_ublox, ellipsoidal altitude, covariance unknown (type 0); stamped "
@@ -361,7 +383,7 @@ def import_comma(data_dir: Path, out: Path, progress=None) -> ImportReport:
         for n, (t_ns, kind, k) in enumerate(items):
             if kind == 0:
                 bw.write(C.IMU.name, t_ns, M.imu_msg(t_ns, C.IMU.frame_id, gyr_flu[k],
-                                                     acc_flu[k]))
+                                                     acc_flu[k], COMMA_IMU_VAR, COMMA_IMU_VAR))
             elif kind == 1:
                 lat, lon, alt, speed, _, bearing = g[k, 0], g[k, 1], g[k, 4], g[k, 2], g[k, 3], \
                     g[k, 5]

@@ -51,7 +51,7 @@ from .core import earth
 from .core import satellite as SAT
 from .core.raw import RawEpoch, RawMeasurement, UsableSat, solve_ls
 from .importers import (GPS_EPOCH_UNIX_S, NAVSAT_SERVICE_GPS, STATUS_GBAS, WALK_DIR,
-                        ImportReport, _rtklib_cov_enu,
+                        WALK_IMU_ACCEL_VAR, WALK_IMU_GYRO_VAR, ImportReport, _rtklib_cov_enu,
                         read_walk_imu, walk_reference)
 from .rawconv import raw_epoch_msg
 
@@ -195,7 +195,8 @@ def import_walk_raw(data_dir: Path, out: Path, progress=None,
         items.sort()
         for n, (t_ns, kind, k) in enumerate(items):
             if kind == 0:
-                bw.write(C.IMU.name, t_ns, M.imu_msg(t_ns, C.IMU.frame_id, w[k], a[k]))
+                bw.write(C.IMU.name, t_ns, M.imu_msg(t_ns, C.IMU.frame_id, w[k], a[k],
+                                                     WALK_IMU_GYRO_VAR, WALK_IMU_ACCEL_VAR))
             elif kind == 1:
                 bw.write(C.GNSS_RAW.name, t_ns, raw_epoch_msg(epochs[k]))
             else:

@@ -80,7 +80,19 @@ def test_import_walk_imu_units_and_gravity_at_rest_in_flu(walk_bag):
     # +g on z in FLU (local gravity 9.80; the ICM45686 reads 1.2 % high here)
     assert 9.7 < f_base[2] < 10.0 and np.hypot(f_base[0], f_base[1]) < 0.3
     assert np.all(np.abs(w.mean(axis=0)) < 0.01)  # rad/s, not deg/s (bias ~0.2 deg/s)
-    assert imu[0][1].linear_acceleration_covariance[0] == -1.0  # not provided (REP-145)
+    # provided fields, so never -1; the ICM-45686 data sheet (3.8 mdps/sqrt(Hz), 70 ug/sqrt(Hz))
+    # over the 50 Hz Nyquist band of the 100 Hz samples, diagonal, per axis
+    m = imu[0][1]
+    gyro_sigma = 0.0038 * math.pi / 180 * math.sqrt(50.0)
+    accel_sigma = 70e-6 * 9.80665 * math.sqrt(50.0)
+    np.testing.assert_allclose(np.asarray(m.angular_velocity_covariance).reshape(3, 3),
+                               np.eye(3) * gyro_sigma ** 2, rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(m.linear_acceleration_covariance).reshape(3, 3),
+                               np.eye(3) * accel_sigma ** 2, rtol=1e-9)
+    assert m.orientation_covariance[0] == -1.0  # no orientation: not provided
+    # the measured scatter at rest is not below the data sheet's white noise (a wrong unit or
+    # a density used as a variance would be orders of magnitude off)
+    assert np.all(w[:500].std(axis=0) > 0.5 * gyro_sigma)
 
 
 def test_import_walk_heights_are_ellipsoidal_and_fix_equals_reference(walk_bag):
@@ -115,6 +127,9 @@ def test_import_comma_counts_frames_and_time_scale(comma_bag):
                   for _, m in imu])
     # FLU: gravity reads +z; the car accelerates forward from 8 to 20 m/s (mean +0.2 m/s^2)
     assert 9.5 < f[:, 2].mean() < 9.9
+    m = imu[0][1]  # IMU part not documented by the dataset: covariance unknown = all zeros
+    assert np.all(np.asarray(m.angular_velocity_covariance) == 0.0)
+    assert np.all(np.asarray(m.linear_acceleration_covariance) == 0.0)
     fix = _topic(comma_bag, C.GPS_FIX.name)[0][1]
     assert fix.position_covariance_type == 0  # unknown: no sigmas in the recording
     v = _topic(comma_bag, C.GPS_VEL.name)[0][1]
