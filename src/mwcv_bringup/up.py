@@ -143,7 +143,16 @@ def up(ns: argparse.Namespace) -> int:
     if bad:
         orch.say(f"nodes that did not exit cleanly: {bad}")
     if bag_dir.exists():
+        from mwcv_msgs_py.bag import BagError, recover_bag, unfinished_files
         from .report import write_report
+        if unfinished_files(bag_dir) or not (bag_dir / "metadata.yaml").exists():
+            # the recorder died (SIGKILL, OOM): keep every chunk it wrote, as `mwcv bag recover` does
+            try:
+                rep = recover_bag(bag_dir)
+                orch.say(f"the recorder did not finalise the bag: recovered {rep['message_count']} messages "
+                         f"(`mwcv bag recover`)")
+            except BagError as exc:
+                orch.say(f"the recorder did not finalise the bag and it could not be recovered: {exc}")
         try:
             text = write_report(bag_dir, run_dir, graph, info)
             print(text, flush=True)
