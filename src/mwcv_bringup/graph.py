@@ -207,9 +207,8 @@ def load_graph(path: str | Path, overrides: dict[str, Any] | None = None) -> Gra
         seen.add(spec.fqn)
         nodes.append(spec)
     rec = data.get("record", [])
-    if rec == "all":
-        from mwcv_msgs_py.contract import ALL_TOPICS
-        rec = [t.name for t in ALL_TOPICS]
+    if rec == "all":  # every topic on the graph (the recorder's `all`, like ros2 bag record -a)
+        rec = ["all"]
     g = Graph(name=str(data.get("name", path.stem)), nodes=nodes, source=path,
               description=str(data.get("description", "")), use_sim_time=bool(data.get("use_sim_time", False)),
               duration_s=float(data.get("duration_s", 0.0)), ready_timeout_s=float(data.get("ready_timeout_s", 30.0)),

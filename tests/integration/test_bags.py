@@ -1,0 +1,300 @@
+"""Bags users can trust (issue 20), as real processes over DDS.
+
+* A recorder SIGKILLed at a random moment of a running graph: after `mwcv bag recover`, at
+  least 95 % of the messages stamped before the last full second are in the bag, each equal
+  to what an independent subscriber (the test probe) received; the same for the run bag of
+  `mwcv up` (which recovers it itself).
+* `mwcv record -a`: every topic of the graph (a namespaced one too), read back with the mcap
+  library and with rosbags, type hashes as the publishers advertise them, QoS as offered.
+* `mwcv replay --loop` through the fusion: three passes, each fused, the 2nd and 3rd equal to
+  the offline `mwcv fuse` of the same bag (and so to the 1st).
+* Replaying a run bag with `--clock`: one clock (the recorded /clock is not played), the
+  recorded fusion outputs only when asked for.
+"""
+from __future__ import annotations
+
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from mwcv_msgs_py import contract as C
+from mwcv_msgs_py.bag import (BagError, BagWriter, bag_info, copy_bag, read_messages, recover_bag,
+                              typestore, unfinished_files)
+
+pytestmark = pytest.mark.integration
+ROOT = Path(__file__).resolve().parents[2]
+COMMA = ROOT / "bags" / "comma2k19_seg40"
+COMMA_PARAMS = ROOT / "src" / "mwcv_localization" / "params" / "comma.yaml"
+
+
+def _ref(name="heading_reference", ns=""):
+    n = {"name": name, "node": "heading_reference", "namespace": ns,
+         "parameters": {"step_times_s": [0.0, 1.0], "step_values_deg": [3.0, 5.0], "rate_hz": 50.0}}
+    if not ns:
+        n["ready_topic"] = "/heading_ref"
+    return n
+
+
+def _stamp(m) -> int:
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+
+def _spawn(args: list[str], env: dict):
+    """`mwcv ARGS` as a child process; its output lines collect in the returned list."""
+    import threading
+    proc = subprocess.Popen([sys.executable, "-m", "mwcv_bringup.cli", *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True).start()
+    return proc, lines
+
+
+def _wait_line(lines: list[str], pattern: str, timeout: float = 60.0):
+    import re
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for line in list(lines):
+            m = re.search(pattern, line)
+            if m:
+                return m
+        time.sleep(0.1)
+    raise AssertionError(f"no line matching {pattern!r} in:\n" + "".join(lines)[-2000:])
+
+
+def _wait_for_mcap(bag: Path, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not list(bag.glob("*.mcap")):
+        time.sleep(0.05)
+    assert list(bag.glob("*.mcap")), f"no storage file in {bag}"
+
+
+def test_a_killed_recorder_keeps_what_was_stamped_before_the_last_second(mwcv_graph):
+    g = mwcv_graph({"name": "rec_kill", "nodes": [_ref()]}, record=["all"])
+    log = g.topic("/heading_ref")
+    bag = g.run_dir / "bag"
+    _wait_for_mcap(bag)
+    g.wait_for("/heading_ref", timeout=20)
+    time.sleep(random.uniform(2.5, 4.0))  # a random moment
+    t_kill = time.time_ns()
+    g.kill("recorder", signal.SIGKILL)
+    time.sleep(0.5)
+    sent = {_stamp(m): m for m in log.messages()}
+    g.stop()
+    assert unfinished_files(bag), "a killed recorder cannot have finished its bag"
+    with pytest.raises(BagError, match="mwcv bag recover"):
+        bag_info(bag)
+    rep = recover_bag(bag)
+    got = {_stamp(m): m for _t, _ty, _ns, m in read_messages(bag, ["/heading_ref"])}
+    assert rep["topics"]["/heading_ref"] == len(got) > 0
+    # from the recorder's first message (its subscription matched late on a loaded machine) to
+    # one second before the kill
+    before = [s for s in sent if min(got) <= s <= t_kill - 1_000_000_000]
+    assert len(before) > 40, len(before)
+    kept = sum(s in got for s in before)
+    assert kept >= 0.95 * len(before), f"{kept} of {len(before)} messages stamped > 1 s before the kill"
+    for s, m in got.items():  # intact: what the probe received, field by field
+        assert s in sent, s
+        assert (m.heading_rad, m.yaw_rate_radps, m.header.frame_id) == \
+            (sent[s].heading_rad, sent[s].yaw_rate_radps, sent[s].header.frame_id)
+
+
+def test_up_recovers_the_run_bag_of_a_killed_recorder(tmp_path):
+    graph = tmp_path / "g.yaml"
+    graph.write_text(yaml.safe_dump({"name": "up_kill", "duration_s": 0, "record": "all", "nodes": [_ref()]}))
+    run = tmp_path / "run"
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc, lines = _spawn(["up", str(graph), "--isolated", "--run-dir", str(run)], env)
+    try:
+        deadline = time.monotonic() + 60
+        pid = int(_wait_line(lines, r"started recorder \(pid (\d+)\)").group(1))
+        _wait_for_mcap(run / "bag")
+        log = run / "logs" / "recorder.log"
+        while time.monotonic() < deadline and "recording" not in (log.read_text() if log.exists() else ""):
+            time.sleep(0.1)  # subscribed (its start takes seconds on a loaded machine)
+        time.sleep(random.uniform(2.5, 4.0))
+        t_kill = time.time_ns()
+        os.kill(pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+        time.sleep(0.2)
+        text = "".join(lines)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert "recovered" in text, text[-2000:]
+    stamps = np.array(sorted(_stamp(m) for *_x, m in read_messages(run / "bag", ["/heading_ref"])))
+    assert stamps[-1] >= t_kill - 1_000_000_000, (t_kill - stamps[-1]) / 1e9
+    # 50 Hz from the first recorded message on up to 1 s before the kill, nothing missing
+    expected = (t_kill - 1_000_000_000 - stamps[0]) / 20e6
+    assert expected > 40
+    assert np.sum(stamps <= t_kill - 1_000_000_000) >= 0.95 * expected
+
+
+def test_record_all_reads_back_with_mcap_and_rosbags_hashes_and_qos_as_offered(mwcv_graph, tmp_path):
+    g = mwcv_graph({"name": "rec_all", "nodes": [_ref(), _ref("heading_reference2", "veh2")]})
+    g.wait_for("/veh2/heading_ref", timeout=20, type="mwcv_msgs/msg/HeadingReference")
+    out = tmp_path / "all"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(g.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc, lines = _spawn(["record", "-a", "-x", "^/parameter_events$", "-o", str(out)], env)
+    try:
+        _wait_line(lines, "recording every topic")
+        time.sleep(3.0)
+        node = g.probe.node
+        graph_topics = {n: t for n, t in node.get_topic_names_and_types()
+                        if node.get_publishers_info_by_topic(n) and not any(p.startswith("_") for p in n.split("/"))}
+        offered = {n: [i for i in node.get_publishers_info_by_topic(n)] for n in graph_topics}
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+        time.sleep(0.2)
+        text = "".join(lines)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, text
+    want = set(graph_topics) - {"/parameter_events"}
+    assert {"/heading_ref", "/veh2/heading_ref", "/rosout"} <= want
+    # rosbags
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out], default_typestore=typestore()) as r:
+        conns = {c.topic: c for c in r.connections}
+        assert set(conns) == want, (set(conns) ^ want)
+        counts = {c.topic: c.msgcount for c in r.connections}
+        for name, c in conns.items():
+            assert c.msgtype == graph_topics[name][0]
+            pubs = [i for i in offered[name] if i.node_name != "recorder"]
+            hashes = {str(i.topic_type_hash) for i in pubs}
+            assert c.digest in hashes, (name, c.digest, hashes)
+            rec = c.ext.offered_qos_profiles
+            assert sorted((q.reliability.name, q.durability.name) for q in rec) == \
+                sorted((i.qos_profile.reliability.name, i.qos_profile.durability.name) for i in pubs), name
+        for c, _t, raw in r.messages():
+            r.deserialize(raw, c.msgtype)  # every message decodes
+    assert counts["/heading_ref"] > 50 and counts["/veh2/heading_ref"] > 50
+    # the mcap library (and mcap-ros2-support's own decoder), file by file
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    seen: dict[str, int] = {}
+    for f in sorted(out.glob("*.mcap")):
+        with open(f, "rb") as fh:
+            for _s, ch, _m, dec in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+                seen[ch.topic] = seen.get(ch.topic, 0) + 1
+                if ch.topic.endswith("heading_ref"):
+                    assert math.isfinite(dec.heading_rad)
+    assert seen == {k: v for k, v in counts.items() if v}
+
+
+def _passes(bag: Path) -> list[dict[int, tuple]]:
+    out: list[dict] = []
+    prev = None
+    for _t, _ty, _ns, m in read_messages(bag, ["/odometry/filtered"]):
+        s = _stamp(m)
+        if prev is None or s < prev - 1_000_000_000:
+            out.append({})
+        p = m.pose.pose.position
+        out[-1][s] = (p.x, p.y, p.z)
+        prev = s
+    return out
+
+
+def test_replay_loop_through_the_fusion_gives_three_equal_passes(mwcv_graph, tmp_path):
+    from mwcv_bringup.replay import build_replay_graph
+    from mwcv_localization.core.params import load_params
+    from mwcv_localization.offline import fuse_bag
+    bag = tmp_path / "short"
+    copy_bag(COMMA, bag, duration_s=6.0)
+    offline = tmp_path / "offline"
+    fuse_bag(bag, offline, load_params(COMMA_PARAMS), progress=False)
+    ref = _passes(offline)[0]
+    g_spec = build_replay_graph(bag, rate=1.0, loop=True, fusion_params=[COMMA_PARAMS])
+    nodes = [{"name": n.name, "node": n.node, "parameters": n.parameters,
+              "params_files": [str(f) for f in n.params_files], "required": n.required} for n in g_spec.nodes]
+    g = mwcv_graph({"name": "loop", "nodes": nodes}, record=["/odometry/filtered", "/localization/status"])
+    # the 4th pass starting means the 3rd one is complete (its tail flushed at the reset)
+    st = g.wait_for("/localization/status", lambda m: "resets on time jump: 3" in m.message, timeout=90)
+    assert st is not None
+    g.stop()
+    passes = _passes(g.run_dir / "bag")[:3]
+    assert len(passes) == 3
+    for k, p in enumerate(passes):
+        common = set(p) & set(ref)
+        assert len(common) >= 0.9 * len(ref), f"pass {k + 1}: {len(common)} of {len(ref)} offline outputs"
+        d = max(math.dist(p[s], ref[s]) for s in common)
+        assert d < 0.05, f"pass {k + 1} differs from the offline fuse by {d:.3f} m"
+    for k in (1, 2):
+        common = set(passes[k]) & set(passes[0])
+        assert max(math.dist(passes[k][s], passes[0][s]) for s in common) < 0.05
+
+
+def _run_bag(tmp_path: Path) -> Path:
+    """A run bag like `mwcv up` with `record: all` leaves: the fusion inputs, a recorded /clock
+    1000 s ahead of the bag time and recorded fusion outputs marked by an impossible position."""
+    src = tmp_path / "src"
+    copy_bag(COMMA, src, duration_s=4.0, topics=["/imu/data", "/gps/fix", "/gps/vel"])
+    from mwcv_localization import msgconv as M
+    from mwcv_localization.core.fusion import FusionOutput  # noqa: F401  (type of the outputs)
+    T = typestore().types
+    out = tmp_path / "run_bag"
+    from mwcv_msgs_py.bag import _open_reader
+    r = _open_reader(src)
+    with BagWriter(out) as w:
+        for c in r.connections:
+            w.add_topic(c.topic, c.msgtype)
+        w.add_topic(C.CLOCK.name, C.CLOCK.type)
+        w.add_topic(C.ODOM_FILTERED.name, C.ODOM_FILTERED.type)
+        last_clock = 0
+        for c, t, raw in r.messages():
+            w.write_raw(c.topic, t, raw)
+            if t - last_clock >= 50_000_000:
+                last_clock = t
+                w.write(C.CLOCK.name, t, T["rosgraph_msgs/msg/Clock"](clock=M.header(t + 1000 * 10**9, "").stamp))
+                odom = T["nav_msgs/msg/Odometry"](
+                    header=M.header(t, "map"), child_frame_id="recorded",
+                    pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                        pose=T["geometry_msgs/msg/Pose"](
+                            position=T["geometry_msgs/msg/Point"](x=12345.0, y=0.0, z=0.0),
+                            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+                        covariance=np.zeros(36)),
+                    twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                        twist=T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+                                                           angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)),
+                        covariance=np.zeros(36)))
+                w.write(C.ODOM_FILTERED.name, t, odom)
+    r.close()
+    return out
+
+
+@pytest.mark.parametrize("ask_outputs", [False, True])
+def test_replaying_a_run_bag_with_clock_gives_one_clock_and_outputs_only_when_asked(mwcv_graph, tmp_path,
+                                                                                 ask_outputs):
+    from mwcv_bringup.replay import FUSION_INPUTS, build_replay_graph
+    bag = _run_bag(tmp_path)
+    info = bag_info(bag)
+    topics = ([*FUSION_INPUTS, "/odometry/filtered"] if ask_outputs else None)
+    g_spec = build_replay_graph(bag, rate=1.0, clock=20.0, topics=topics, fusion_params=[COMMA_PARAMS])
+    nodes = [{"name": n.name, "node": n.node, "parameters": n.parameters, "clock_source": n.clock_source,
+              "params_files": [str(f) for f in n.params_files], "required": n.required} for n in g_spec.nodes]
+    g = mwcv_graph({"name": "clock", "use_sim_time": True, "nodes": nodes})
+    clock, odom = g.topic("/clock"), g.topic("/odometry/filtered")
+    t0 = time.monotonic()
+    while g.alive("player") and time.monotonic() - t0 < 60:
+        time.sleep(0.2)
+    n_pubs = len(g.probe.node.get_publishers_info_by_topic("/clock"))
+    g.stop()
+    ticks = [m.clock.sec * 10**9 + m.clock.nanosec for m in clock.messages()]
+    assert len(ticks) > 20
+    # one clock: the player's, in bag time (the recorded one is 1000 s ahead), never going back
+    assert all(info["start_ns"] <= t <= info["end_ns"] + 10**9 for t in ticks), (min(ticks), max(ticks))
+    assert all(b >= a for a, b in zip(ticks, ticks[1:]))
+    assert n_pubs <= 1
+    recorded = [m for m in odom.messages() if m.child_frame_id == "recorded"]
+    assert (len(recorded) > 0) == ask_outputs, len(recorded)
