@@ -298,3 +298,49 @@ def test_replaying_a_run_bag_with_clock_gives_one_clock_and_outputs_only_when_as
     assert n_pubs <= 1
     recorded = [m for m in odom.messages() if m.child_frame_id == "recorded"]
     assert (len(recorded) > 0) == ask_outputs, len(recorded)
+
+
+def test_replay_cli_loop_clock_start_offset_remap_and_a_quiet_progress(tmp_path):
+    """`mwcv replay` options end to end (issue 22): --loop, --clock HZ, --start-offset,
+    --playback-duration, --remap, --topics; not a terminal: no progress line."""
+    from mwcv_bringup.probe import Probe
+    from mwcv_bringup.testing import next_domain_id
+    bag = tmp_path / "b"
+    copy_bag(COMMA, bag, duration_s=6.0, topics=["/imu/data", "/gps/fix"])
+    info = bag_info(bag)
+    t0 = info["start_ns"]
+    domain = next_domain_id()
+    probe = Probe(domain)
+    try:
+        imu2, imu, clock = (probe.watch("/imu2", "sensor_msgs/msg/Imu"), probe.watch("/imu/data"),
+                            probe.watch("/clock"))
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        proc, lines = _spawn(["replay", str(bag), "--no-fusion", "--domain", str(domain), "--loop",
+                              "--start-offset", "1.5", "--playback-duration", "1.0", "--topics", "/imu/data",
+                              "--remap", "/imu/data:=/imu2", "--run-dir", str(tmp_path / "run"),
+                              "--clock", "25"], env)
+        try:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                st = [_stamp(m) for m in imu2.messages()]
+                if sum(b < a for a, b in zip(st, st[1:])) >= 2:  # two loops seen
+                    break
+                time.sleep(0.2)
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=30)
+            time.sleep(0.2)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        st = [_stamp(m) for m in imu2.messages()]
+        assert sum(b < a for a, b in zip(st, st[1:])) >= 2, "no loop seen"
+        assert min(st) >= t0 + 1.5e9 and max(st) <= t0 + 2.5e9 + 1, ((min(st) - t0) / 1e9, (max(st) - t0) / 1e9)
+        assert imu.count == 0  # remapped away
+        ticks = [m.clock.sec * 10**9 + m.clock.nanosec for m in clock.messages()]
+        assert len(ticks) > 10 and min(ticks) >= t0 + 1.5e9 - 1 and max(ticks) <= t0 + 2.5e9 + 1
+        text = "".join(lines)
+        assert proc.returncode == 0, text[-2000:]
+        assert "[RUNNING]" not in text and "Bag Time" not in text  # quiet when not a terminal
+    finally:
+        probe.close()
