@@ -135,11 +135,22 @@ class RecorderNode(Node):
         if not out:
             raise ValueError("recorder: parameter 'output' (bag directory) is required")
         self._lock = threading.Lock()
-        self.writer = BagWriter(Path(out), flush_period_s=p["flush_period_s"],
-                                max_bag_duration_s=p["max_bag_duration_s"],
-                                max_bag_size_bytes=int(p["max_bag_size_bytes"]))
-        self.writer.__enter__()
         self.counts: dict[str, int] = {}
+        # the bag (and its metadata.yaml) exists from the start, as with ros2 bag record
+        self.writer: BagWriter | None = BagWriter(Path(out), flush_period_s=p["flush_period_s"],
+                                                  max_bag_duration_s=p["max_bag_duration_s"],
+                                                  max_bag_size_bytes=int(p["max_bag_size_bytes"]))
+        self.writer.__enter__()
+        try:
+            self._start(p, out)
+        except BaseException:
+            interrupted = not self.context.ok()
+            self.close()  # a finalised bag whatever happens while starting
+            if interrupted:  # SIGINT/SIGTERM while starting (seconds on a loaded machine): clean exit
+                raise KeyboardInterrupt from None
+            raise
+
+    def _start(self, p: dict, out: str) -> None:
         self._subs: dict[str, tuple] = {}  # name -> (subscription, qos, type)
         self._registered: set[str] = set()
         self._warned: set[str] = set()
@@ -182,7 +193,7 @@ class RecorderNode(Node):
 
         def cb(raw: bytes, _name=name, _type=type_name) -> None:
             with self._lock:
-                if self.writer is None:
+                if self.writer is None:  # closed (or not open yet)
                     return
                 if _name not in self._registered and not self._register(_name, _type):
                     return

@@ -623,8 +623,10 @@ def bag_info(path: str | Path, verify: bool = True) -> dict:
         total = sum(d["count"] for d in per.values())
         if first:
             start, end = min(first.values()), max(last.values())
-        else:  # rosbags' end_time is one past the last stamp
+        elif not verify and reader.message_count:  # rosbags' end_time is one past the last stamp
             start, end = reader.start_time, max(reader.start_time, reader.end_time - 1)
+        else:  # no message: rosbags reports 2**63 - 1 as the start
+            start = end = 0
         files = storage_files(path) or sorted(Path(path).glob("*.db3"))
         meta = _metadata_info(Path(path)) if (Path(path) / "metadata.yaml").exists() else {}
         if not files and meta:
