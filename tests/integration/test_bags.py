@@ -70,6 +70,15 @@ def _wait_line(lines: list[str], pattern: str, timeout: float = 60.0):
     raise AssertionError(f"no line matching {pattern!r} in:\n" + "".join(lines)[-2000:])
 
 
+def _wait_for_writes(bag: Path, timeout=60.0):
+    """Until the recorder has written its first messages (a bag holds only a header and no chunk
+    before; its subscriptions match seconds after it starts on a loaded machine)."""
+    _wait_for_mcap(bag, timeout)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and sum(f.stat().st_size for f in bag.glob("*.mcap")) < 300:
+        time.sleep(0.05)
+
+
 def _wait_for_mcap(bag: Path, timeout=30.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and not list(bag.glob("*.mcap")):
@@ -81,8 +90,7 @@ def test_a_killed_recorder_keeps_what_was_stamped_before_the_last_second(mwcv_gr
     g = mwcv_graph({"name": "rec_kill", "nodes": [_ref()]}, record=["all"])
     log = g.topic("/heading_ref")
     bag = g.run_dir / "bag"
-    _wait_for_mcap(bag)
-    g.wait_for("/heading_ref", timeout=20)
+    _wait_for_writes(bag)
     time.sleep(random.uniform(2.5, 4.0))  # a random moment
     t_kill = time.time_ns()
     g.kill("recorder", signal.SIGKILL)
@@ -116,10 +124,7 @@ def test_up_recovers_the_run_bag_of_a_killed_recorder(tmp_path):
     try:
         deadline = time.monotonic() + 60
         pid = int(_wait_line(lines, r"started recorder \(pid (\d+)\)").group(1))
-        _wait_for_mcap(run / "bag")
-        log = run / "logs" / "recorder.log"
-        while time.monotonic() < deadline and "recording" not in (log.read_text() if log.exists() else ""):
-            time.sleep(0.1)  # subscribed (its start takes seconds on a loaded machine)
+        _wait_for_writes(run / "bag")
         time.sleep(random.uniform(2.5, 4.0))
         t_kill = time.time_ns()
         os.kill(pid, signal.SIGKILL)
