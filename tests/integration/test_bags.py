@@ -349,3 +349,44 @@ def test_replay_cli_loop_clock_start_offset_remap_and_a_quiet_progress(tmp_path)
         assert "[RUNNING]" not in text and "Bag Time" not in text  # quiet when not a terminal
     finally:
         probe.close()
+
+
+def test_replay_start_paused_resumes_and_changes_rate_from_the_control_channel(tmp_path):
+    """--start-paused: nothing is played until 'toggle' (the word the keyboard's space sends);
+    'faster' raises the rate by 10 %; the progress file shows the state in bag time."""
+    import json
+    from mwcv_bringup.probe import Probe
+    from mwcv_bringup.testing import next_domain_id
+    bag = tmp_path / "b"
+    copy_bag(COMMA, bag, duration_s=4.0, topics=["/imu/data"])
+    domain = next_domain_id()
+    probe = Probe(domain)
+    run = tmp_path / "run"
+    try:
+        imu = probe.watch("/imu/data")
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        proc, lines = _spawn(["replay", str(bag), "--no-fusion", "--domain", str(domain), "--start-paused",
+                              "--delay", "0", "--run-dir", str(run)], env)
+        try:
+            prog = run / "player_progress.json"
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not prog.exists():
+                time.sleep(0.1)
+            time.sleep(2.0)
+            state = json.loads(prog.read_text())
+            assert state["paused"] and state["published"] == 0 and imu.count == 0, state
+            with open(run / "player_control", "a") as f:
+                f.write("faster\ntoggle\n")
+            while time.monotonic() < deadline and imu.count < 50:
+                time.sleep(0.1)
+            state = json.loads(prog.read_text())
+            assert not state["paused"] and state["rate"] == pytest.approx(1.1) and imu.count >= 50, state
+            assert state["start_ns"] <= state["bag_time_ns"] <= state["end_ns"]
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    finally:
+        probe.close()
