@@ -1,15 +1,20 @@
-"""The project's rosbag2 I/O (pure Python, no rclpy): rosbags + MCAP storage.
+"""The project's rosbag2 I/O (pure Python, no rclpy): the ``mcap`` library writes, rosbags reads.
 
 * :func:`typestore` - ROS 2 Jazzy types plus every ``mwcv_msgs/msg/*`` type, parsed from the
   ``.msg`` files of this package (so bags can be written before the interfaces are generated).
-* :class:`BagWriter` - writes a new rosbag2 bag (metadata version 9, MCAP storage); refuses an
-  existing path. Topics are registered with the offered QoS of their contract class (sensor
-  topics get the sensor-data profile), messages are written decoded (:meth:`BagWriter.write`)
-  or as CDR bytes (:meth:`BagWriter.write_raw`).
+* :class:`BagWriter` - writes a new rosbag2 bag (metadata version 9, MCAP storage, files
+  ``<bag>_<i>.mcap`` split by duration/size) that survives a killed writer: chunks reach the
+  disk at least every ``flush_period_s``, ``metadata.yaml`` is written early and at the end;
+  refuses an existing path. Topics are registered with the offered QoS of their contract class
+  (sensor topics get the sensor-data profile) or the QoS the publishers offered; messages are
+  written decoded (:meth:`BagWriter.write`) or as CDR bytes (:meth:`BagWriter.write_raw`).
 * :func:`read_messages` - ``(topic, type, t_ns, msg)`` in receive-time order via
   ``rosbags.highlevel.AnyReader`` (custom types are taken from the bag itself).
-* :func:`bag_info` - duration, start/end and per-topic type, count and rate; raises
-  :class:`BagError` with a clear message for a missing, truncated or corrupt bag.
+* :func:`bag_info` - storage, files, size, duration, start/end, custom_data and per-topic type,
+  count, rate, QoS and type hash; raises :class:`BagError` with a clear message for a missing,
+  truncated or corrupt bag, naming ``mwcv bag recover`` for one whose writer died.
+* :func:`recover_bag` - makes such a bag whole in place (the mcap library's sequential reader);
+  :func:`filter_bag` / :func:`copy_bag` - topics and a time window into a new bag.
 
 Example::
 
@@ -26,7 +31,6 @@ from typing import Any, Iterator, Sequence
 
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
                                 QosTime)
-from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 from .contract import BY_NAME, QosClass

@@ -246,7 +246,6 @@ def _run_bag(tmp_path: Path) -> Path:
     src = tmp_path / "src"
     copy_bag(COMMA, src, duration_s=4.0, topics=["/imu/data", "/gps/fix", "/gps/vel"])
     from mwcv_localization import msgconv as M
-    from mwcv_localization.core.fusion import FusionOutput  # noqa: F401  (type of the outputs)
     T = typestore().types
     out = tmp_path / "run_bag"
     from mwcv_msgs_py.bag import _open_reader

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from mwcv_msgs_py import contract as C
-from mwcv_msgs_py.bag import BagWriter, bag_info, read_messages, typestore
+from mwcv_msgs_py.bag import BagWriter, bag_info, read_messages
 
 NAMES = st.lists(st.from_regex(r"/[a-z]{1,4}(/[a-z_]{1,4})?", fullmatch=True), min_size=1, max_size=8, unique=True)
 
