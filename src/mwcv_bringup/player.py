@@ -224,19 +224,20 @@ class PlayerNode(Node):
         self.get_logger().info(f"{'paused' if self.paused else 'playing'} at {self.rate:.3g}x")
 
     def _keyboard(self) -> None:
+        import select
         import termios
         import tty
         fd = sys.stdin.fileno()
-        old = termios.tcgetattr(fd)
         try:
+            self._tty_attrs = termios.tcgetattr(fd)  # restored by close()
             tty.setcbreak(fd)
             while not self._stop.is_set():
+                if not select.select([fd], [], [], 0.1)[0]:
+                    continue
                 ch = os.read(fd, 3).decode(errors="ignore")
                 self.command({" ": "toggle", "s": "next", "\x1b[A": "faster", "\x1b[B": "slower"}.get(ch, ""))
         except (OSError, termios.error):
             pass
-        finally:
-            termios.tcsetattr(fd, termios.TCSADRAIN, old)
 
     def _status_loop(self) -> None:
         ctl = Path(self.p["control_file"]) if self.p["control_file"] else None
@@ -325,6 +326,9 @@ class PlayerNode(Node):
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
+        if getattr(self, "_tty_attrs", None) is not None:  # the terminal back to line mode
+            import termios
+            termios.tcsetattr(sys.stdin.fileno(), termios.TCSADRAIN, self._tty_attrs)
         self.reader.close()
 
 

@@ -389,3 +389,49 @@ def test_replay_start_paused_resumes_and_changes_rate_from_the_control_channel(t
                 proc.wait()
     finally:
         probe.close()
+
+
+def test_player_on_a_terminal_shows_bag_time_and_takes_the_keyboard(tmp_path):
+    """On a terminal (a pty here) the player prints rosbag2's progress line in bag time and
+    space resumes a --start-paused playback; it then plays to the end and exits 0."""
+    import pty
+    import select
+    from mwcv_bringup.testing import next_domain_id
+    bag = tmp_path / "b"
+    copy_bag(COMMA, bag, duration_s=1.5, topics=["/imu/data"])
+    t0 = bag_info(bag)["start_ns"]
+    master, slave = pty.openpty()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain_id()), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc = subprocess.Popen([sys.executable, "-m", "mwcv_bringup.cli", "node", "player", "--ros-args",
+                             "-p", f"bag:={bag}", "-p", "start_paused:=true", "-p", "start_delay_s:=0.0"],
+                            stdin=slave, stdout=slave, stderr=slave, env=env, close_fds=True)
+    os.close(slave)
+    out = b""
+
+    def read_until(token: bytes, timeout: float) -> bool:
+        nonlocal out
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if select.select([master], [], [], 0.1)[0]:
+                try:
+                    out += os.read(master, 4096)
+                except OSError:
+                    return token in out
+            if token in out:
+                return True
+        return False
+
+    try:
+        assert read_until(b"[PAUSED ]", 60), out[-500:]
+        assert b"Bag Time: %.6f" % (t0 * 1e-9) in out  # paused at the first message's bag time
+        os.write(master, b" ")
+        assert read_until(b"[RUNNING]", 20), out[-500:]
+        proc.wait(timeout=30)
+        read_until(b"end of bag", 2)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        os.close(master)
+    assert proc.returncode == 0, out[-1000:]
+    assert b"end of bag" in out
