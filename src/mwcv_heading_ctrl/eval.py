@@ -69,8 +69,14 @@ def _limit(limit: float | None) -> float:
 def run_inprocess(controller: str, scenario: str, rate_hz: float = 100.0, limit: float | None = 3.0,
                   delay_steps: int = 0, quantum_deg: float = 0.0, quantum_cmd: float = 0.0,
                   check_stability: bool = True, **options) -> Result:
-    """The controller core on the plant core; raises ValueError if the sampled loop is unstable."""
+    """The controller core on the plant core; raises ValueError if the sampled loop is unstable.
+
+    ``mpc``: the in-process run is not real time, so unless ``mpc_time_budget_s`` is given no
+    solve counts as late (the figures are then deterministic; the node keeps its budget);
+    ``info["fallbacks"]`` counts the failed solves."""
     from .node import check_stability as _check
+    if controller == "mpc":
+        options = {"mpc_time_budget_s": math.inf, **options}
     d = designs.build(controller, **options)
     dt = 1.0 / rate_hz
     info = dict(d.info)
@@ -78,7 +84,10 @@ def run_inprocess(controller: str, scenario: str, rate_hz: float = 100.0, limit:
         info["max_stable_dt_s"] = _check(d, rate_hz, delay_steps)
     sc = scenarios.get(scenario)
     lim = _limit(limit)
-    run = simulate(d.make(dt, lim), sc, dt, lim, delay_steps, quantum_deg, quantum_cmd)
+    core = d.make(dt, lim)
+    run = simulate(core, sc, dt, lim, delay_steps, quantum_deg, quantum_cmd)
+    if hasattr(core, "fallbacks"):
+        info["fallbacks"] = core.fallbacks
     m = metrics.compute(sc, run.t, run.r, run.y, run.u)
     return Result(controller, scenario, "inprocess", rate_hz, limit, delay_steps, m, run.t, run.r, run.y, run.u, info)
 

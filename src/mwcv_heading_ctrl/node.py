@@ -3,7 +3,8 @@
 One node, ``heading_ctrl``; the parameter ``controller`` selects the design
 (:mod:`mwcv_heading_ctrl.core.designs`): ``pid`` (Table 8-1), ``fuzzy`` (Sec. 8.2),
 ``hinf_published`` (eq. 9-7..9-13), ``hinf_synth`` (re-synthesis from eq. 9-6..9-12),
-``alloc`` (beyond the thesis: allocation across the wheels, respects the actuator limit).
+``alloc`` (beyond the thesis: allocation across the wheels, respects the actuator limit),
+``mpc`` (beyond the thesis: model-predictive control with the limit as constraints, issue 21).
 
 Subscribes the state estimate ``odometry/filtered`` (nav_msgs/Odometry; remap it to
 ``ground_truth/odom`` to close the loop on the simulator's truth) and ``heading_ref``
@@ -26,6 +27,13 @@ refuses to start (exit code 2, the limit in the message) when the loop would be 
 
 ``quantize_heading_deg`` / ``quantize_command`` round the heading and the commands to a step,
 like the integer serial link of the thesis's processor-in-the-loop runs (0: off).
+
+``mpc``: a QP that fails or takes longer than ``mpc_time_budget_s`` gives the saturated
+``alloc`` command for that step (the core does the switch); such a command is published with
+``controller`` = ``mpc:fallback`` (the message has no status value for it) and counted: the
+node logs the number of fallbacks and of steps every 10 s when it has grown.
+For ``mpc`` the start-up stability check is that of the unconstrained MPC with its observer
+and that of the ``alloc`` fallback (both must be stable).
 """
 from __future__ import annotations
 
@@ -69,6 +77,27 @@ PARAMS = [
           read_only=True),
     Param("alloc_r2_lag_s", DEFAULTS["alloc_r2_lag_s"], "s", "alloc: lag on R2's share (its RHP zero), 0 = none",
           0.0, 100.0, read_only=True),
+    Param("mpc_horizon_steps", DEFAULTS["mpc_horizon_steps"], "samples", "mpc: prediction horizon N", 1, 1000,
+          read_only=True),
+    Param("mpc_q", DEFAULTS["mpc_q"], "1/deg^2", "mpc: weight of the squared heading error", 1e-9, 1e9, read_only=True),
+    Param("mpc_r", DEFAULTS["mpc_r"], "1/unit^2", "mpc: weight of the squared command deviation from its target",
+          0.0, 1e9, read_only=True),
+    Param("mpc_s", DEFAULTS["mpc_s"], "1/unit^2", "mpc: weight of the squared command change per sample", 0.0, 1e9,
+          read_only=True),
+    Param("mpc_rate_limit", DEFAULTS["mpc_rate_limit"], "unit/s", "mpc: command rate limit per wheel, 0 = none",
+          0.0, 1e9, read_only=True),
+    Param("mpc_sigma_u", DEFAULTS["mpc_sigma_u"], "unit", "mpc observer: input noise per wheel", 0.0, 1e3,
+          read_only=True),
+    Param("mpc_sigma_d", DEFAULTS["mpc_sigma_d"], "deg", "mpc observer: output-disturbance random walk per sample",
+          1e-9, 1e3, read_only=True),
+    Param("mpc_sigma_y", DEFAULTS["mpc_sigma_y"], "deg", "mpc observer: heading measurement noise", 1e-9, 1e3,
+          read_only=True),
+    Param("mpc_time_budget_s", DEFAULTS["mpc_time_budget_s"], "s", "mpc: a slower solve falls back to alloc",
+          1e-6, 10.0, read_only=True),
+    Param("mpc_max_iter", DEFAULTS["mpc_max_iter"], "", "mpc: OSQP iteration cap (reached: fallback)", 1, 100000,
+          read_only=True),
+    Param("mpc_eps", DEFAULTS["mpc_eps"], "", "mpc: OSQP absolute and relative tolerance", 1e-9, 1.0,
+          read_only=True),
     Param("quantize_heading_deg", 0.0, "deg", "round the heading to this step (serial-link analogue), 0 = off",
           0.0, 10.0, read_only=True),
     Param("quantize_command", 0.0, "plant input unit", "round the commands to this step, 0 = off", 0.0, 10.0,
@@ -124,12 +153,22 @@ class HeadingCtrlNode(Node):
         self._yaw_ns = 0
         self._ref: float | None = None
         self._active = False
+        self._fallbacks_logged = 0
         self.add_on_set_parameters_callback(self._on_set)
         self.pub = self.create_publisher(WheelCommands, C.WHEEL_CMD.rel, profile(C.WHEEL_CMD))
         # best effort matches reliable and best-effort publishers (fusion output or simulator truth)
         self.create_subscription(Odometry, C.ODOM_FILTERED.rel, self._on_odom, qos_profile_sensor_data)
         self.create_subscription(HeadingReference, C.HEADING_REF.rel, self._on_ref, profile(C.HEADING_REF))
         self.create_timer(self.dt_s, self._tick)
+        if hasattr(self.bank, "fallbacks"):
+            self.create_timer(10.0, self.log_fallbacks)
+
+    def log_fallbacks(self) -> None:
+        """mpc: the count of fallback commands, when it grew."""
+        n = self.bank.fallbacks
+        if n != self._fallbacks_logged:
+            self._fallbacks_logged = n
+            self.get_logger().warn(f"mpc: {n} fallback(s) to alloc in {self.bank.steps} steps")
 
     def _on_set(self, params):
         from rcl_interfaces.msg import SetParametersResult
@@ -184,6 +223,8 @@ class HeadingCtrlNode(Node):
             if self.q_cmd:  # rounding must not carry a command past the limit
                 u = np.clip(np.round(u / self.q_cmd) * self.q_cmd, -self.bank.limit, self.bank.limit)
             out.status = WheelCommands.STATUS_SATURATED if self.bank.saturated else WheelCommands.STATUS_OK
+            if getattr(self.bank, "used_fallback", False):
+                out.controller = f"{self.controller}:fallback"
         self._u_last = u
         out.r1, out.r2, out.l1, out.l2 = (float(v) for v in u)
         self.pub.publish(out)

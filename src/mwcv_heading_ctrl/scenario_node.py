@@ -67,7 +67,7 @@ class ScenarioNode(Node):
         self._seen_cmd = False
         self._written = False
         self.rows: list[tuple[float, ...]] = []  # t, heading_deg (rel. initial), d, n, r
-        self.cmds: list[tuple[float, ...]] = []  # t, r1, r2, l1, l2, status
+        self.cmds: list[tuple[float, ...]] = []  # t, r1, r2, l1, l2, status, fallback (mpc: 1 = alloc's)
         self.pub_odom = self.create_publisher(Odometry, C.ODOM_FILTERED.rel, profile(C.ODOM_FILTERED))
         self.pub_ref = self.create_publisher(HeadingReference, C.HEADING_REF.rel, profile(C.HEADING_REF))
         self.create_subscription(Odometry, C.GROUND_TRUTH.rel, self._on_truth, qos_profile_sensor_data)
@@ -117,7 +117,8 @@ class ScenarioNode(Node):
         self._seen_cmd = True
         t = self._t(stamp_to_ns(msg.header.stamp))
         if t is not None and t >= 0.0:
-            self.cmds.append((t, msg.r1, msg.r2, msg.l1, msg.l2, float(msg.status)))
+            self.cmds.append((t, msg.r1, msg.r2, msg.l1, msg.l2, float(msg.status),
+                              float(msg.controller.endswith(":fallback"))))
 
     def _tick(self) -> None:
         now = self.get_clock().now().nanoseconds
@@ -138,7 +139,7 @@ class ScenarioNode(Node):
             return
         self.output.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.output.with_suffix(".tmp.npz")
-        np.savez(tmp, truth=np.array(self.rows).reshape(-1, 5), cmd=np.array(self.cmds).reshape(-1, 6),
+        np.savez(tmp, truth=np.array(self.rows).reshape(-1, 5), cmd=np.array(self.cmds).reshape(-1, 7),
                  scenario=self.sc.name, complete=bool(self.rows and self.rows[-1][0] >= self.sc.duration_s))
         tmp.replace(self.output)
         self._written = True

@@ -11,7 +11,9 @@ Every design gives
 Names: ``pid`` (Table 8-1), ``fuzzy`` (Sec. 8.2, our breakpoints), ``hinf_published``
 (eq. 9-7..9-13), ``hinf_synth`` (re-synthesis from eq. 9-6..9-12 with python-control), ``alloc``
 (beyond the thesis: virtual PI with min-max allocation and anti-windup, respects the limit by
-construction).
+construction), ``mpc`` (beyond the thesis, issue 21: linear MPC on the ch.7 model with the limit
+as box constraints, Kalman observer with an output disturbance, ``alloc`` as the fallback of a
+failed or late solve; :mod:`.mpc`).
 """
 from __future__ import annotations
 
@@ -29,7 +31,7 @@ from .fuzzy import FuzzyBank, FuzzyMaps, load_design
 from .lti import LtiBank, discretize_bank
 from .pid import TABLE_8_1, PidBank, PidGains
 
-CONTROLLERS = ("pid", "fuzzy", "hinf_published", "hinf_synth", "alloc")
+CONTROLLERS = ("pid", "fuzzy", "hinf_published", "hinf_synth", "alloc", "mpc")
 
 #: Options of each design (the node's parameters carry the same names).
 DEFAULTS: dict[str, Any] = {
@@ -40,6 +42,10 @@ DEFAULTS: dict[str, Any] = {
     "hinf_discretization": "tustin",
     "alloc_kp": 15.0, "alloc_ki": 15.0, "alloc_kd": 0.0, "alloc_derivative_filter_s": 0.05,
     "alloc_method": "minmax", "alloc_r2_lag_s": 2.0,
+    # mpc: see MpcWeights (core/mpc.py) for the meaning; docs/controllers.md for the choice
+    "mpc_horizon_steps": 20, "mpc_q": 1.0, "mpc_r": 1e-3, "mpc_s": 1e-2, "mpc_rate_limit": 0.0,
+    "mpc_sigma_u": 0.05, "mpc_sigma_d": 0.05, "mpc_sigma_y": 0.05, "mpc_time_budget_s": 0.005,
+    "mpc_max_iter": 200, "mpc_eps": 1e-4,
 }
 
 
@@ -50,9 +56,15 @@ class Design:
     linear_at: Callable[[float], tuple]
     info: dict[str, Any] = field(default_factory=dict)
 
+    #: linear models of further controllers that can take over (mpc: its alloc fallback); the
+    #: loop must be stable with each of them
+    also_linear_at: tuple[Callable[[float], tuple], ...] = ()
+
     def max_stable_dt(self, delay_steps: int = 1, model: PlantModel | None = None) -> float:
-        """Largest stable sample time of the sampled loop with all four wheels [s]."""
-        return max_stable_dt(model or PlantModel(), self.linear_at, delay_steps=delay_steps)
+        """Largest stable sample time of the sampled loop with all four wheels [s] (the least
+        over the design and the controllers that can take over from it)."""
+        return min(max_stable_dt(model or PlantModel(), f, delay_steps=delay_steps)
+                   for f in (self.linear_at, *self.also_linear_at))
 
 
 def build(name: str, **options) -> Design:
@@ -85,15 +97,23 @@ def build(name: str, **options) -> Design:
             return discretize_bank(_c, dt, _m)
 
         return Design(name, lambda dt, lim: LtiBank(linear_at(dt), dt, lim), linear_at, info)
-    if name == "alloc":
+    if name in ("alloc", "mpc"):
         from .allocation import ALLOCATIONS
         if o["alloc_method"] not in ALLOCATIONS:
             raise ValueError(f"parameter 'alloc_method' must be one of {', '.join(ALLOCATIONS)}, "
                              f"got '{o['alloc_method']}'")
         gains = AllocGains(o["alloc_kp"], o["alloc_ki"], o["alloc_kd"], o["alloc_derivative_filter_s"],
                            o["alloc_method"], o["alloc_r2_lag_s"])
-        return Design(name, lambda dt, lim: AllocatedPid(gains, dt, lim),
-                      lambda dt: AllocatedPid(gains, dt).linear_ss(), {"method": gains.method})
+        alloc_lin = lambda dt: AllocatedPid(gains, dt).linear_ss()  # noqa: E731
+        if name == "alloc":
+            return Design(name, lambda dt, lim: AllocatedPid(gains, dt, lim), alloc_lin, {"method": gains.method})
+        from .mpc import MpcController, MpcWeights
+        w = MpcWeights(**{k[4:]: o[k] for k in DEFAULTS if k.startswith("mpc_")})
+        # the stability check: the unconstrained MPC with its observer, and the alloc fallback
+        return Design(name, lambda dt, lim: MpcController(w, dt, lim, fallback_gains=gains),
+                      lambda dt: MpcController(w, dt, solver=False).linear_ss(),
+                      {"horizon_steps": w.horizon_steps, "time_budget_s": w.time_budget_s},
+                      also_linear_at=(alloc_lin,))
     raise ValueError(f"parameter 'controller': unknown controller '{name}' (available: {', '.join(CONTROLLERS)})")
 
 

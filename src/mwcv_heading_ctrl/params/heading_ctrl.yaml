@@ -1,7 +1,7 @@
 # Four-wheel heading controller (mwcv_heading_ctrl.node). Defaults live in node.py (PARAMS).
 /**:
   ros__parameters:
-    controller: pid               # pid | fuzzy | hinf_published | hinf_synth | alloc
+    controller: pid               # pid | fuzzy | hinf_published | hinf_synth | alloc | mpc
     rate_hz: 100.0                # control rate [Hz] (hinf_*: the loop needs > 245 Hz, use 500)
     actuator_limit: 3.0           # per-wheel command clip [plant input unit]
     # pid (Table 8-1)
@@ -21,6 +21,18 @@
     alloc_derivative_filter_s: 0.05   # [s]
     alloc_method: minmax          # minmax | pinv (least squares + saturation redistribution)
     alloc_r2_lag_s: 2.0           # first-order lag on R2's share (right-half-plane zero) [s]
+    # mpc (beyond the thesis, issue 21): linear MPC on the ch.7 model, OSQP; alloc above is its fallback
+    mpc_horizon_steps: 20         # prediction horizon [samples] (terminal cost: the infinite-horizon LQR's)
+    mpc_q: 1.0                    # weight of the squared heading error [1/deg^2]
+    mpc_r: 0.001                  # weight of the squared command deviation from the held target [1/unit^2]
+    mpc_s: 0.01                   # weight of the squared command change per sample [1/unit^2]
+    mpc_rate_limit: 0.0           # command rate limit per wheel [unit/s], 0 = none
+    mpc_sigma_u: 0.05             # observer: input noise per wheel [unit]
+    mpc_sigma_d: 0.05             # observer: output-disturbance random walk per sample [deg]
+    mpc_sigma_y: 0.05             # observer: heading measurement noise [deg]
+    mpc_time_budget_s: 0.005      # a slower (or failed) solve gives alloc's command for that step [s]
+    mpc_max_iter: 200             # OSQP iteration cap
+    mpc_eps: 0.0001               # OSQP absolute / relative tolerance
     # processor-in-the-loop analogue (the thesis's integer serial link); 0 = off
     quantize_heading_deg: 0.0     # [deg]
     quantize_command: 0.0         # [plant input unit]
