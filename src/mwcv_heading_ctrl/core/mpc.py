@@ -28,11 +28,11 @@ variables, the actuator limit as box constraints and an optional rate limit. Pie
 * **Fallback** - a solve that is not ``solved`` (or ``solved inaccurate``), or that takes longer
   than ``time_budget_s`` (OSQP's own time limit plus the wall time of update + solve), gives
   the saturated ``alloc`` command for that step instead (:class:`.allocation.AllocatedPid`,
-  restarted bumplessly from the last applied command when a fallback begins); ``fallbacks``
-  counts them. The observer always propagates the command that was applied.
+  restarted bumplessly from the last applied command when a fallback begins; with a rate
+  limit its change is clipped to the limit too); ``fallbacks`` counts them. The observer always propagates the command that was applied.
 
-The applied command is clipped to the box: OSQP meets constraints to its tolerance
-(``eps_abs``), not exactly.
+The applied command is clipped to the box and the rate limit: OSQP meets constraints to its
+tolerance (``eps_abs``), not exactly (the previous command is inside the box, so both hold).
 """
 from __future__ import annotations
 
@@ -76,7 +76,7 @@ class MpcWeights:
     sigma_d: float = 0.05
     sigma_y: float = 0.05
     time_budget_s: float = 0.004
-    max_iter: int = 200
+    max_iter: int = 1000
     eps: float = 1e-4
 
     def __post_init__(self) -> None:
@@ -319,7 +319,7 @@ class MpcController:
         self._solver.update(q=self._linear_term(x0, us, self.u), l=l, u=u)
         if self._warm is not None:
             self._solver.warm_start(x=self._warm[0], y=self._warm[1])
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)  # a failed solve is handled below
         self.last_solve_s = time.perf_counter() - t0
         self.last_status = res.info.status
         self.steps += 1
@@ -337,6 +337,9 @@ class MpcController:
             cmd = self.fallback.step(ref_deg, meas_deg)
             self.saturated = self.fallback.saturated
             self.fallbacks += 1
+        if self._rate:  # exactly (OSQP: to its tolerance), and for the fallback too
+            du = self.w.rate_limit * self.dt_s
+            cmd = np.clip(cmd, self.u - du, self.u + du)
         self.used_fallback = not ok
         self.u = cmd
         return cmd.copy()

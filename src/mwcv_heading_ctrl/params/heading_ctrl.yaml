@@ -31,7 +31,7 @@
     mpc_sigma_d: 0.05             # observer: output-disturbance random walk per sample [deg]
     mpc_sigma_y: 0.05             # observer: heading measurement noise [deg]
     mpc_time_budget_s: 0.005      # a slower (or failed) solve gives alloc's command for that step [s]
-    mpc_max_iter: 200             # OSQP iteration cap
+    mpc_max_iter: 1000            # OSQP iteration cap
     mpc_eps: 0.0001               # OSQP absolute / relative tolerance
     # processor-in-the-loop analogue (the thesis's integer serial link); 0 = off
     quantize_heading_deg: 0.0     # [deg]
