@@ -31,7 +31,7 @@ like the integer serial link of the thesis's processor-in-the-loop runs (0: off)
 ``mpc``: a QP that fails or takes longer than ``mpc_time_budget_s`` gives the saturated
 ``alloc`` command for that step (the core does the switch); such a command is published with
 ``controller`` = ``mpc:fallback`` (the message has no status value for it) and counted: the
-node logs the number of fallbacks and of steps every 10 s when it has grown.
+node logs the number of fallbacks and of steps when it has grown (at most every 10 s).
 For ``mpc`` the start-up stability check is that of the unconstrained MPC with its observer
 and that of the ``alloc`` fallback (both must be stable).
 """
@@ -161,14 +161,15 @@ class HeadingCtrlNode(Node):
         self.create_subscription(HeadingReference, C.HEADING_REF.rel, self._on_ref, profile(C.HEADING_REF))
         self.create_timer(self.dt_s, self._tick)
         if hasattr(self.bank, "fallbacks"):
-            self.create_timer(10.0, self.log_fallbacks)
+            self.create_timer(1.0, self.log_fallbacks)
 
     def log_fallbacks(self) -> None:
         """mpc: the count of fallback commands, when it grew."""
         n = self.bank.fallbacks
         if n != self._fallbacks_logged:
             self._fallbacks_logged = n
-            self.get_logger().warn(f"mpc: {n} fallback(s) to alloc in {self.bank.steps} steps")
+            self.get_logger().warn(f"mpc: {n} fallback(s) to alloc in {self.bank.steps} steps",
+                                   throttle_duration_sec=10.0)
 
     def _on_set(self, params):
         from rcl_interfaces.msg import SetParametersResult

@@ -16,7 +16,7 @@ from mwcv_heading_ctrl.eval import run_dds, run_inprocess, series_from_npz
 
 pytestmark = pytest.mark.integration
 
-RATES = {"pid": 100.0, "fuzzy": 100.0, "alloc": 100.0, "hinf_published": 500.0, "hinf_synth": 500.0}
+RATES = {"pid": 100.0, "fuzzy": 100.0, "alloc": 100.0, "hinf_published": 500.0, "hinf_synth": 500.0, "mpc": 100.0}
 
 
 @pytest.mark.parametrize("controller", list(RATES))
@@ -38,6 +38,21 @@ def test_controller_tracks_a_feasible_reference_like_its_inprocess_twin(controll
     assert dds.info["heading_samples"] > 0.8 * 5.0 * rate  # a sample lost here and there at most
     if controller != "fuzzy":  # the static fuzzy maps keep a steady-state error (unit-tested)
         assert abs(np.mean(dds.y[last]) - 10.0) < 0.5
+
+
+def test_mpc_node_falls_back_to_alloc_on_late_solves_and_flags_them(mwcv_domain, tmp_path):
+    """A time budget no solve can meet: every command is alloc's, flagged (controller
+    'mpc:fallback'), and the loop still tracks like the alloc twin (one sample of delay)."""
+    dds = run_dds("mpc", "step10", 100.0, 3.0, realtime_factor=1.0, domain_id=mwcv_domain, run_dir=tmp_path,
+                  timeout_s=90.0, ctrl_params={"mpc_time_budget_s": 1e-6})
+    with np.load(tmp_path / "scenario.npz") as z:
+        cmd = z["cmd"]
+    active = np.isin(cmd[:, 5], [WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED])
+    assert active.sum() > 300 and np.all(cmd[active, 6] == 1.0)
+    twin = run_inprocess("alloc", "step10", 100.0, 3.0, delay_steps=1)
+    assert np.sqrt(np.mean((dds.y - np.interp(dds.t, twin.t, twin.y)) ** 2)) < 0.5
+    assert dds.metrics["max_abs_u"] <= 3.0 + 1e-9
+    assert "fallback(s) to alloc" in (tmp_path / "run" / "logs" / "heading_ctrl.log").read_text(errors="replace")
 
 
 def _node(domain, *ros_args, timeout=90):
