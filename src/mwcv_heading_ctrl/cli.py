@@ -25,7 +25,7 @@ def register(sub) -> None:
                                    "overshoot, steady-state error, RMS error, disturbance rejection times, "
                                    "control-effort variance and max |u|.")
     p.add_argument("--controller", default="pid",
-                   help="pid | fuzzy | hinf_published | hinf_synth | alloc, a comma list, or all (default: %(default)s)")
+                   help="pid | fuzzy | hinf_published | hinf_synth | alloc | mpc, a comma list, or all (default: %(default)s)")
     p.add_argument("--scenario", default="step25",
                    help="step25 | sine35 | circle | impulse | noise, a comma list, or all (default: %(default)s)")
     p.add_argument("--limit", default="3.0",
@@ -59,4 +59,6 @@ def register(sub) -> None:
     p.add_argument("--no-dds", action="store_true", help="skip the over-DDS comparison")
     p.add_argument("--run-dir", default=None, help="dds: keep each run's graph, logs and record here")
     p.add_argument("--realtime-factor", type=float, default=1.0, help="dds: sim seconds per wall second")
+    p.add_argument("--bound-only", action="store_true",
+                   help="only the minimum-time bound section (OCP, every controller's limited step, plot)")
     p.set_defaults(func=_report)

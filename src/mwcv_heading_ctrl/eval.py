@@ -411,10 +411,89 @@ THESIS_CLAIMS = {
 }
 
 
-def summary_table(results: list[Result], claims: bool = True) -> str:
-    """One row per controller and limit, key figures of every scenario (markdown)."""
+def bound(step_deg: float = 25.0, limit: float = 3.0) -> dict[str, Any]:
+    """The physical limit of the step (:mod:`.core.min_time`): least 2 % settling time and least
+    time to an exact equilibrium, with the optimal trajectory (exact ZOH, 1 ms) for the plot."""
+    from scipy import signal as _sig
+
+    from mwcv_sim.core.plant import PlantModel
+
+    from .core.min_time import min_settling_time
+    r = min_settling_time(step_deg, limit)
+    eq = min_settling_time(step_deg, limit, exact=True)
+    A, B, C = PlantModel().state_space()
+    x, ts, ys, t = np.zeros(A.shape[0]), [0.0], [0.0], 0.0
+    for u, d in zip(r.u, np.diff(r.t_s)):
+        m = max(1, int(np.ceil(d / 0.001)))
+        Ad, Bd, _, _, _ = _sig.cont2discrete((A, B, C, np.zeros((1, 4))), d / m, method="zoh")
+        for _ in range(m):
+            x = Ad @ x + Bd @ u
+            t += d / m
+            ts.append(t)
+            ys.append(float(C[0] @ x))
+    return {"settling_s": r.T_s, "equilibrium_s": eq.T_s, "band_violation_deg": r.band_violation_deg,
+            "t": np.array(ts), "y": np.array(ys), "u": r.u, "t_u": r.t_s, "step_deg": step_deg, "limit": limit}
+
+
+def bound_plot(b: dict, runs: list[Result], path: Path, t_step: float = 1.0, xlim=(0.0, 2.5)) -> None:
+    """The limited step of each run against the minimum-time trajectory, with the 2 % band."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    s = b["step_deg"]
+    a1.axhspan(0.98 * s, 1.02 * s, color="0.85", label="2 % band")
+    a1.plot(b["t"] + t_step, b["y"], "k", lw=1.6, label=f"minimum time (OCP): settles in {b['settling_s']:.3f} s")
+    a1.axvline(t_step + b["settling_s"], color="k", ls=":", lw=1)
+    for r in runs:
+        a1.plot(r.t, r.y, lw=1.1, label=f"{r.controller}: {_fmt(r.metrics['settling_time_s'])} s")
+        a2.plot(r.t, np.max(np.abs(r.u), axis=1), lw=0.9, label=r.controller)
+    a2.step(b["t_u"][:-1] + t_step, np.max(np.abs(b["u"]), axis=1), "k", where="post", lw=1.2, label="OCP")
+    a1.set_ylabel("heading [deg]")
+    a1.set_ylim(-0.1 * s, 1.15 * s)
+    a1.grid(alpha=0.3)
+    a1.legend(fontsize=8, loc="lower right")
+    a2.set_ylabel("max_i |u_i|")
+    a2.set_xlabel("t [s]")
+    a2.grid(alpha=0.3)
+    a1.set_xlim(*xlim)
+    fig.suptitle(f"{s:g} deg step at limit {b['limit']:g} against the physical limit (in-process; "
+                 f"{', '.join(f'{r.controller} {r.rate_hz:g} Hz' for r in runs)})", fontsize=10)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def bound_section(out: Path, rate: float = 100.0) -> tuple[list[str], dict]:
+    """Markdown: the bound, each controller's limited step against it, and the plot; the bound."""
+    b = bound()
+    # each design at its own rate (hinf_*: 500 Hz, as the node needs; the others ``rate``)
+    runs = [run_inprocess(c, "step25", 500.0 if c.startswith("hinf") else rate, 3.0, 0, check_stability=False)
+            for c in designs.CONTROLLERS]
+    bound_plot(b, [r for r in runs if r.controller in ("pid", "alloc", "mpc", "hinf_synth")],
+               out / "img" / "ctrl_step25_bound.png")
+    lines = [f"Minimum-time OCP (`core/min_time.py`): least 2 % settling time **{b['settling_s']:.3f} s** "
+             f"(exact heading outside the band between the nodes: {b['band_violation_deg']:.1e} deg), "
+             f"least time to an exact equilibrium {b['equilibrium_s']:.2f} s.", "",
+             "| controller | rate [Hz] | settle 2% [s] | / bound | overshoot [%] |", "|---|---|---|---|---|",
+             f"| *minimum time (OCP)* | - | {b['settling_s']:.3f} | 1 | 0 |"]
+    for r in runs:
+        st = r.metrics["settling_time_s"]
+        lines.append(f"| {r.controller} | {r.rate_hz:g} | {_fmt(st)} | "
+                     f"{_fmt(st / b['settling_s']) if np.isfinite(st) else '-'} | {_fmt(r.metrics['overshoot_pct'])} |")
+    return lines, b
+
+
+def summary_table(results: list[Result], claims: bool = True, bound_s: float | None = None) -> str:
+    """One row per controller and limit, key figures of every scenario (markdown); ``bound_s``:
+    a row with the minimum-time bound of the limited step's settling time."""
     head = ["controller", "limit", *[lab for _, _, lab in SUMMARY]]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    if bound_s is not None:
+        lines.append("| " + " | ".join(["*minimum time (OCP)*", "3", *[
+            _fmt(bound_s) if lab == "step settle 2% [s]" else ("0" if lab == "step OS [%]" else "-")
+            for _, _, lab in SUMMARY]]) + " |")
     for c in designs.CONTROLLERS:
         for lim in (3.0, None):
             row = [c, "3" if lim else "none"]
@@ -433,6 +512,10 @@ def ctrl_report(ns) -> int:
     out = Path(ns.out)
     img = out / "img"
     rate = ns.rate
+    if getattr(ns, "bound_only", False):
+        lines, _ = bound_section(out)
+        print("\n".join(lines))
+        return 0
     all_res: list[Result] = []
     for s in scenarios.SCENARIOS:
         per = [run_inprocess(c, s, rate, lim, 0) for c in designs.CONTROLLERS for lim in (3.0, None)]
@@ -440,8 +523,11 @@ def ctrl_report(ns) -> int:
         plot(per, img / f"ctrl_{s}.png", f"{s}: {scenarios.get(s).description} (in-process, {rate:g} Hz)",
              columns=[[r for r in per if r.limit is not None], [r for r in per if r.limit is None]],
              column_titles=["actuator limit 3", "no limit"], xlim=_XLIM[s])
+    bsec, b = bound_section(out)
     lines = [f"<!-- generated by `mwcv ctrl-report --out {ns.out} --rate {rate:g}` -->", "",
-             "## Summary", "", summary_table(all_res), "", "## Every run", "", table(all_res, markdown=True)]
+             "## Summary", "", summary_table(all_res, bound_s=b["settling_s"]), "",
+             "## The physical limit (25 deg step, limit 3, 100 Hz)", "", *bsec, "",
+             "## Every run", "", table(all_res, markdown=True)]
     pil: list[Result] = []
     if not ns.no_dds:
         for c in designs.CONTROLLERS:
