@@ -208,4 +208,7 @@ def test_minimum_time_bound_is_below_every_controller_and_holds_the_band():
     t = np.linspace(0.0, 1.0, 10001)
     reach = sum(np.cumsum(np.abs(signal.impulse(THESIS_TFS[w], T=t)[1])) * (t[1] - t[0]) for w in THESIS_TFS)
     t_reach = t[np.argmax(3.0 * reach >= 24.5)]
-    assert 0.1 < t_reach <= r.T_s + 1e-3
+    assert t_reach - 1e-3 <= r.T_s
+    # ... and here that necessary condition is also sufficient: the OCP meets it within 1 %
+    # (a bang-bang move on each wheel's response sign that then holds the band)
+    assert r.T_s <= 1.01 * t_reach

@@ -74,7 +74,7 @@ class MpcWeights:
     rate_limit: float = 0.0
     sigma_u: float = 0.05
     sigma_d: float = 0.05
-    sigma_y: float = 0.05
+    sigma_y: float = 0.5
     time_budget_s: float = 0.004
     max_iter: int = 1000
     eps: float = 1e-4

@@ -29,7 +29,7 @@
     mpc_rate_limit: 0.0           # command rate limit per wheel [unit/s], 0 = none
     mpc_sigma_u: 0.05             # observer: input noise per wheel [unit]
     mpc_sigma_d: 0.05             # observer: output-disturbance random walk per sample [deg]
-    mpc_sigma_y: 0.05             # observer: heading measurement noise [deg]
+    mpc_sigma_y: 0.5              # observer: heading measurement noise [deg] (the fused heading: ~0.5)
     mpc_time_budget_s: 0.005      # a slower (or failed) solve gives alloc's command for that step [s]
     mpc_max_iter: 1000            # OSQP iteration cap
     mpc_eps: 0.0001               # OSQP absolute / relative tolerance
