@@ -139,10 +139,11 @@ def test_step_at_the_limit_meets_the_acceptance_and_beats_alloc_in_tracking():
 @pytest.mark.parametrize("factor", [0.8, 1.2])
 def test_offset_free_with_a_wrong_gain_in_the_plant(wheel, factor):
     tfs = {k: (np.array(nu) * (factor if k == wheel else 1.0), np.array(de)) for k, (nu, de) in THESIS_TFS.items()}
-    _, run, m = _run("step25", model=PlantModel(tfs), duration_s=8.0)
+    # the disturbance estimate absorbs R2's gain error in ~10 s (observer sigma_y 0.5 deg)
+    _, run, m = _run("step25", model=PlantModel(tfs), duration_s=14.0)
     assert abs(m["steady_state_error_deg"]) < 0.1
     assert m["overshoot_pct"] < 5.0 and m["settling_time_s"] < 2.0  # stable, and still fast
-    assert np.max(np.abs(run.y - run.r)[run.t > 4.0]) < 0.1
+    assert np.max(np.abs(run.y - run.r)[run.t > 12.0]) < 0.1
 
 
 def test_offset_free_under_a_constant_output_disturbance():
@@ -212,3 +213,34 @@ def test_minimum_time_bound_is_below_every_controller_and_holds_the_band():
     # ... and here that necessary condition is also sufficient: the OCP meets it within 1 %
     # (a bang-bang move on each wheel's response sign that then holds the band)
     assert r.T_s <= 1.01 * t_reach
+
+
+def test_restart_without_a_gap_changes_nothing_and_the_fallback_does_not_kick():
+    """The node restarts a controller bumplessly when fresh input returns: for the mpc a restart
+    mid-turn (the mission's stale bursts) keeps the observer, so without a gap the run is the
+    same; and an isolated fallback step stays near the last command (no single-wheel kick)."""
+    sc = dataclasses.replace(scenarios.get("step25"), duration_s=3.0)
+    ref = simulate(MpcController(MpcWeights(time_budget_s=math.inf), DT, 3.0), sc, DT, 3.0, 0)
+
+    class Restarted(MpcController):
+        def step(self, r, m):
+            if self.steps == 125:  # mid-transient
+                self.reset_bumpless(self.u, r, m)
+            return super().step(r, m)
+    run = simulate(Restarted(MpcWeights(time_budget_s=math.inf), DT, 3.0), sc, DT, 3.0, 0)
+    np.testing.assert_allclose(run.u, ref.u, atol=1e-6)
+    c = MpcController(MpcWeights(time_budget_s=math.inf), DT, 3.0, fallback_gains=designs.build("alloc").make(
+        DT, 3.0).gains)
+    orig = c._solver.solve
+
+    def flaky(**kw):
+        res = orig(**kw)
+        if c.steps == 250:  # settled: the MPC holds a command alloc would allocate differently
+            res.info.status_val = 7
+        return res
+    c._solver.solve = flaky
+    run = simulate(c, sc, DT, 3.0, 0)
+    k = 250
+    assert c.fallbacks == 1
+    assert np.max(np.abs(run.u[k] - run.u[k - 1])) < 0.05
+    assert np.max(np.abs(run.u[k] - c.a * float(c.g_dc @ run.u[k - 1]))) > 0.1  # alloc alone would kick

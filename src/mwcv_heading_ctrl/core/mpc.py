@@ -28,8 +28,10 @@ variables, the actuator limit as box constraints and an optional rate limit. Pie
 * **Fallback** - a solve that is not ``solved`` (or ``solved inaccurate``), or that takes longer
   than ``time_budget_s`` (OSQP's own time limit plus the wall time of update + solve), gives
   the saturated ``alloc`` command for that step instead (:class:`.allocation.AllocatedPid`,
-  restarted bumplessly from the last applied command when a fallback begins; with a rate
-  limit its change is clipped to the limit too); ``fallbacks`` counts them. The observer always propagates the command that was applied.
+  restarted bumplessly from the last applied command when a fallback begins, plus the
+  difference between that command and alloc's own allocation, decaying with
+  :data:`FALLBACK_BLEND_S`, clipped to the box; with a rate limit its change is clipped to the
+  limit too); ``fallbacks`` counts them. The observer always propagates the command that was applied.
 
 The applied command is clipped to the box and the rate limit: OSQP meets constraints to its
 tolerance (``eps_abs``), not exactly (the previous command is inside the box, so both hold).
@@ -48,6 +50,9 @@ from mwcv_sim.core.plant import PlantModel
 from .allocation import AllocatedPid, AllocGains, allocation_vector
 
 _OK = (1, 2)  # OSQP_SOLVED, OSQP_SOLVED_INACCURATE
+#: time constant of the fallback's bumpless transfer: the difference between the last MPC
+#: command and alloc's allocation of the same steady heading decays with it [s]
+FALLBACK_BLEND_S = 0.5
 
 
 @dataclass
@@ -170,6 +175,8 @@ class MpcController:
         self.P, self.K_lqr = terminal_cost(self.A, self.B, self.Q, self.R, self.S)
         self._build_qp()
         self.fallback = AllocatedPid(fallback_gains or AllocGains(), self.dt_s, self.limit, model)
+        self._fb_decay = float(np.exp(-self.dt_s / FALLBACK_BLEND_S))
+        self._fb_offset = np.zeros(4)
         self.fallbacks = 0
         self.steps = 0
         self.last_solve_s = 0.0
@@ -283,11 +290,18 @@ class MpcController:
         self.fallback.reset()
 
     def reset_bumpless(self, u_applied, ref_deg: float, meas_deg: float) -> None:
-        """Continue from ``u_applied`` held so far: the observer starts at the steady state of
-        that command, the measurement's difference to it in the disturbance."""
+        """Continue from ``u_applied`` held so far (the node calls this when fresh input returns).
+
+        An observer that has run keeps its estimate and continues with ``u_applied`` as the last
+        command: the next measurement update corrects it. Decision: re-initialising it at the
+        steady state of the held command instead was tried in the mission, where the fused
+        heading went stale in bursts in the middle of a turn; the wrong velocity states then
+        turned the vehicle 40 deg the wrong way. Never started: the steady state of
+        ``u_applied``, the measurement's difference to it in the disturbance."""
         u0 = np.asarray(u_applied, float).reshape(4).copy()
-        x = self._Xs @ u0
-        self.z = np.concatenate([x, [float(meas_deg) - float(self.C[0] @ x)]])
+        if not self._started:
+            x = self._Xs @ u0
+            self.z = np.concatenate([x, [float(meas_deg) - float(self.C[0] @ x)]])
         self.u = u0
         self._started = True
         self._fallback_active = False
@@ -333,8 +347,14 @@ class MpcController:
         else:
             if not self._fallback_active:
                 self.fallback.reset_bumpless(self.u, ref_deg, meas_deg)
+                # alloc spreads the same steady heading over the wheels differently from the MPC:
+                # the difference to the last command is carried and decays (time constant
+                # FALLBACK_BLEND_S), so an isolated fallback does not kick single wheels
+                self._fb_offset = self.u - self.a * float(self.g_dc @ self.u)
+                self._fb_offset[1] = 0.0  # alloc's R2 restarts from it exactly (its lag state)
                 self._fallback_active = True
-            cmd = self.fallback.step(ref_deg, meas_deg)
+            self._fb_offset *= self._fb_decay
+            cmd = np.clip(self.fallback.step(ref_deg, meas_deg) + self._fb_offset, -self.limit, self.limit)
             self.saturated = self.fallback.saturated
             self.fallbacks += 1
         if self._rate:  # exactly (OSQP: to its tolerance), and for the fallback too
