@@ -43,7 +43,7 @@ DEFAULTS: dict[str, Any] = {
     "alloc_kp": 15.0, "alloc_ki": 15.0, "alloc_kd": 0.0, "alloc_derivative_filter_s": 0.05,
     "alloc_method": "minmax", "alloc_r2_lag_s": 2.0,
     # mpc: see MpcWeights (core/mpc.py) for the meaning; docs/controllers.md for the choice
-    "mpc_horizon_steps": 20, "mpc_q": 1.0, "mpc_r": 1e-3, "mpc_s": 1e-2, "mpc_rate_limit": 0.0,
+    "mpc_horizon_steps": 20, "mpc_q": 1.0, "mpc_r": 1e-3, "mpc_s": 0.05, "mpc_rate_limit": 0.0,
     "mpc_sigma_u": 0.05, "mpc_sigma_d": 0.05, "mpc_sigma_y": 0.5, "mpc_time_budget_s": 0.005,
     "mpc_max_iter": 1000, "mpc_eps": 1e-4,
 }

@@ -75,12 +75,12 @@ class MpcWeights:
     horizon_steps: int = 40
     q: float = 1.0
     r: float = 1e-3
-    s: float = 1e-2
+    s: float = 0.05
     rate_limit: float = 0.0
     sigma_u: float = 0.05
     sigma_d: float = 0.05
     sigma_y: float = 0.5
-    time_budget_s: float = 0.004
+    time_budget_s: float = 0.005
     max_iter: int = 1000
     eps: float = 1e-4
 

@@ -25,7 +25,7 @@
     mpc_horizon_steps: 20         # prediction horizon [samples] (terminal cost: the infinite-horizon LQR's)
     mpc_q: 1.0                    # weight of the squared heading error [1/deg^2]
     mpc_r: 0.001                  # weight of the squared command deviation from the held target [1/unit^2]
-    mpc_s: 0.01                   # weight of the squared command change per sample [1/unit^2]
+    mpc_s: 0.05                   # weight of the squared command change per sample [1/unit^2]
     mpc_rate_limit: 0.0           # command rate limit per wheel [unit/s], 0 = none
     mpc_sigma_u: 0.05             # observer: input noise per wheel [unit]
     mpc_sigma_d: 0.05             # observer: output-disturbance random walk per sample [deg]
