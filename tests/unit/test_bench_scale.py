@@ -36,11 +36,21 @@ def test_vehicles_graph_one_clock_unique_names_namespaces():
 def test_proc_cpu_counts_this_process():
     from mwcv_bringup.bench_executor import proc_cpu_s
 
-    c0 = proc_cpu_s(os.getpid())
+    import resource
+
+    def rusage_s() -> float:  # the kernel's other account of the same CPU time: getrusage(2)
+        r = resource.getrusage(resource.RUSAGE_SELF)
+        return r.ru_utime + r.ru_stime
+
+    c0, r0 = proc_cpu_s(os.getpid()), rusage_s()
     x = 0
-    for i in range(300_000):
-        x += i * i
-    assert proc_cpu_s(os.getpid()) >= c0 > 0.0
+    while rusage_s() - r0 < 0.2:  # burn 0.2 s of CPU (CPU time, not wall time: load does not matter)
+        for i in range(10_000):
+            x += i * i
+    dc, dr = proc_cpu_s(os.getpid()) - c0, rusage_s() - r0
+    # /proc/<pid>/stat counts in clock ticks (1/SC_CLK_TCK s): the two agree to two ticks, which
+    # a wrong field (children's time: 0), a missing tick conversion (x100) or a constant all fail
+    assert dc == pytest.approx(dr, abs=2.0 / os.sysconf("SC_CLK_TCK") + 0.01), (dc, dr)
 
 
 def _extrapolate_reference(out, imu, w_off, max_horizon_s=0.5):

@@ -119,9 +119,16 @@ def test_inprocess_loop_matches_scipy_dlsim_of_the_closed_loop(delay):
 
 def test_quantisation_like_the_serial_link():
     sc = scenarios.get("step10")
-    run = simulate(_Gain([-0.5, 0.2, 0.5, 0.5]), sc, 0.01, np.inf, quantum_deg=0.5, quantum_cmd=0.1)
+    K = np.array([-0.5, 0.2, 0.5, 0.5])
+    run = simulate(_Gain(K), sc, 0.01, np.inf, quantum_deg=0.5, quantum_cmd=0.1)
+    # the measurement is the true heading (step10 has no noise) to the nearest half degree, and
+    # the command the controller's output to the nearest 0.1: an all-zero or unquantised output
+    # fails one of these (the heading moves through ~20 half-degree levels, so neither is trivial)
+    assert np.all(np.abs(run.meas - run.y) <= 0.25 + 1e-9)
     assert np.allclose(run.meas / 0.5, np.round(run.meas / 0.5))
-    assert np.allclose(run.u / 0.1, np.round(run.u / 0.1))
+    assert len(np.unique(run.meas)) >= 10 and np.abs(run.y - run.meas).max() > 0.1
+    np.testing.assert_allclose(run.u, np.round(np.outer(run.r - run.meas, K) / 0.1) * 0.1, atol=1e-12)
+    assert np.allclose(run.u / 0.1, np.round(run.u / 0.1)) and np.abs(run.u).max() >= 0.5
 
 
 def test_ctrl_eval_writes_json_and_plot(tmp_path, capsys):

@@ -23,7 +23,14 @@ def _freq(ss, w):
 
 def test_published_controllers_have_the_fast_poles_of_the_gap_note():
     fastest = sorted(np.abs(np.roots(hinf.PUBLISHED[w][1])).max() for w in WHEELS)
-    assert fastest[0] == pytest.approx(2195, rel=0.15)  # R2: 1925 rad/s
+    # R2's denominator s^3 + a s^2 + b s + c (eq. 9-9), derived by hand: c / b = 5e-4 rad/s is a
+    # root to first order, so the other two are those of s^2 + a s + b, the fastest at
+    # (a + sqrt(a^2 - 4 b)) / 2 = (2195 + 1656.0) / 2 = 1925.5 rad/s (the 2195 the coefficient
+    # shows is their sum, not a pole).
+    _, a, b, c = hinf.PUBLISHED["r2"][1]
+    assert c / b < 1e-3 * b / a  # the slow root is far from the other two: the deflation holds
+    assert fastest[0] == pytest.approx((a + np.sqrt(a * a - 4.0 * b)) / 2.0, rel=1e-5)
+    assert fastest[0] == pytest.approx(1925.5, abs=0.1)
     assert 8000 < fastest[1] < fastest[2] < fastest[3] < 13100
 
 
