@@ -20,14 +20,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mwcv_bringup.hosts import netns_unavailable_reason
 from mwcv_msgs_py import contract as C
 
 from ._graphs import yaw_deg
 
-REASON = netns_unavailable_reason(try_create=True)
-pytestmark = [pytest.mark.integration,
-              pytest.mark.skipif(REASON is not None, reason=f"network namespaces unavailable: {REASON}")]
+# netns_capable (tests/conftest.py) creates a scratch namespace when the test starts, not at
+# collection time, and skips with the reason where that fails
+pytestmark = [pytest.mark.integration, pytest.mark.usefixtures("netns_capable")]
 
 RATE = 1.0  # sim speed: this graph's processes pay for UDP on a shared 2-core machine
 STEP_S, STEP_DEG = 2.0, 10.0

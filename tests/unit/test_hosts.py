@@ -121,8 +121,7 @@ def test_stale_namespaces_are_those_of_dead_processes(monkeypatch):
     assert H.stale_namespaces() == [f"mw{dead}x0-sim"]
 
 
-@pytest.mark.skipif(H.netns_unavailable_reason() is not None, reason=f"{H.netns_unavailable_reason()}")
-def test_namespaces_up_down_idempotent_and_link_counters():
+def test_namespaces_up_down_idempotent_and_link_counters(netns_capable):
     assert H.netns_unavailable_reason(try_create=True) is None  # the scratch namespace: made and removed
     assert not [n for n in H.Netns(H.load_layout("two_hosts")).existing() if n.endswith("x99-probe")]
     net = H.Netns(H.load_layout("two_hosts"))
