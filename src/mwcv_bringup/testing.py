@@ -59,6 +59,7 @@ class GraphHandle:
         self.domain_id = orch.domain_id
         self.run_dir = orch.run_dir
         self._stopped = False
+        self._watched: set[str] = set()  # topics the test asked for (history since then)
 
     # ------------------------------------------------------------------ time
     @property
@@ -88,15 +89,41 @@ class GraphHandle:
             time.sleep(0.01)
 
     # ------------------------------------------------------------------ topics
+    # Decision (issue 22): history is only what arrived since the test asked for the topic
+    # (``topic()``, ``wait_for()``); the orchestrator's own subscriptions do not count (ready
+    # topics are dropped once the graph is up, progress topics keep one raw message). So
+    # ``messages()`` and ``rate()`` on a topic the test never asked for raise, saying how to
+    # watch it, instead of answering [] / 0.0 (an ``all(...)`` over [] is always true), and
+    # ``latest()`` on such a topic starts watching and waits for its first message: "the latest
+    # value" then means the value now, which is what a test asking for it wants.
+
     def topic(self, name: str, type: str | None = None):
         """Start collecting ``name`` (idempotent); returns its log (count, messages(), latest())."""
-        return self.probe.watch(name, type)
+        log = self.probe.watch(name, type)
+        self._watched.add(name)
+        return log
+
+    def _history(self, name: str, what: str, type: str | None):
+        if name not in self._watched:
+            raise GraphTestError(
+                f"{what}('{name}'): the test is not watching {name}, so there is no history to give; "
+                f"call g.topic('{name}') before the messages you want arrive (e.g. right after "
+                "mwcv_graph(...)); ready topics are not kept once the graph is up")
+        return self.topic(name, type)
 
     def messages(self, name: str, type: str | None = None) -> list[Any]:
-        return self.topic(name, type).messages()
+        """Every message on ``name`` since the test started watching it (``topic()``/``wait_for()``)."""
+        return self._history(name, "messages", type).messages()
 
-    def latest(self, name: str, type: str | None = None) -> Any | None:
-        return self.topic(name, type).latest()
+    def latest(self, name: str, type: str | None = None, timeout: float = 10.0) -> Any:
+        """The last message on ``name``. On a topic not watched yet: watches it and waits up to
+        ``timeout`` wall seconds for its first message (:class:`GraphTestError` if none comes)."""
+        if name in self._watched:
+            m = self.topic(name, type).latest()
+            if m is not None:
+                return m
+        return self.wait_for(name, timeout=timeout, type=type, since_now=False,
+                             description=f"a first message (latest('{name}'))")
 
     def wait_for(self, name: str, predicate: Callable[[Any], bool] | None = None, timeout: float = 10.0,
                  *, type: str | None = None, description: str | None = None, clock: str = "wall",
@@ -138,8 +165,9 @@ class GraphHandle:
                 log.cond.wait(timeout=0.05)
 
     def rate(self, name: str, window: float = 2.0, type: str | None = None) -> float:
-        """Measured rate [Hz] over the last ``window`` seconds (probe clock: sim or wall)."""
-        items = self.topic(name, type).stamped()
+        """Measured rate [Hz] over the last ``window`` seconds (probe clock: sim or wall) of a
+        topic the test watches (raises otherwise, like :meth:`messages`)."""
+        items = self._history(name, "rate", type).stamped()
         if len(items) < 2:
             return 0.0
         t_end = items[-1][0]
@@ -224,12 +252,87 @@ class GraphHandle:
     def exit_codes(self) -> dict[str, list[int]]:
         return {n: list(p.exit_codes) for n, p in self.orch.procs.items()}
 
-    def assert_exit_codes(self, allowed: Iterable[int] = (0,)) -> None:
-        allowed = set(allowed)
-        bad = {n: c for n, c in self.stop().items() if not c or c[-1] not in allowed}
-        if bad:
-            raise GraphTestError(f"unexpected exit codes {bad} (allowed {sorted(allowed)})"
-                                 + self.orch._log_tails(list(bad)))
+    def assert_exit_codes(self, killed: dict[str, int] | None = None) -> dict[str, list[int]]:
+        """Stop the graph and check every node's exit codes with the suite's one policy
+        (:func:`check_exit_codes`); ``killed``: {node: signal} the test sent. Returns the codes."""
+        codes = self.stop()
+        logs = {n: self.log(n) for n in codes}
+        problems = check_exit_codes(codes, logs, killed)
+        if problems:
+            raise GraphTestError("; ".join(problems) + self.orch._log_tails(sorted(
+                n for n in codes if any(p.startswith(f"{n}:") for p in problems))))
+        return codes
+
+
+#: The rclpy 7.1 race at SIGINT (see :func:`check_exit_codes`): the text of its exception.
+RCLPY_SIGINT_RACE = "Unable to convert call argument"
+
+
+def _start_logs(text: str) -> list[str]:
+    """A node's log (the orchestrator appends ``# start N: cmd`` before each start) per start."""
+    parts, cur = [], None
+    for line in text.splitlines():
+        if line.startswith("# start "):
+            cur = []
+            parts.append(cur)
+        elif cur is not None:
+            cur.append(line)
+    return ["\n".join(p) for p in parts]
+
+
+def check_exit_codes(codes: dict[str, list[int]], logs: dict[str, str] | None = None,
+                     killed: dict[str, int] | None = None) -> list[str]:
+    """The suite's one exit-code policy at shutdown; returns what breaks it (empty: all fine).
+
+    Every test checks exit codes through this (:meth:`GraphHandle.assert_exit_codes`, or
+    directly with the ``exit_codes`` of an ``mwcv up`` summary and its ``logs/`` texts).
+
+    * A node the orchestrator stopped (SIGINT, ordered shutdown) exits **0**.
+    * Exception, decided once here: rclpy 7.1 sometimes raises "Unable to convert call
+      argument" from ``take_message`` when SIGINT lands in the middle of a take (seen in graphs
+      with and without faults), and the node exits **1** with that traceback. Exit 1 is
+      accepted only when that start's log carries :data:`RCLPY_SIGINT_RACE`; any other exit 1
+      (an exception at shutdown, a failed close) fails. Without ``logs`` exit 1 always fails.
+    * ``killed={node: sig}``: the test (or a fault plan) sent ``sig`` to ``node``: its first
+      start ended with ``-sig``; a respawned node's later starts follow the rules above.
+    * Every node ran at least once and none is left without an exit code.
+    """
+    logs = logs or {}
+    killed = dict(killed or {})
+    problems = []
+    for name, c in codes.items():
+        per_start = _start_logs(logs.get(name, ""))
+        if not c:
+            problems.append(f"{name}: no exit code (never started or still running)")
+            continue
+        rest = list(enumerate(c))
+        if name in killed:
+            sig = int(killed.pop(name))
+            if c[0] != -sig:
+                problems.append(f"{name}: first exit code {c[0]}, expected -{sig} (killed with "
+                                f"{signal.Signals(sig).name})")
+            rest = rest[1:]
+        for i, code in rest:
+            if code == 0:
+                continue
+            if code == 1 and i < len(per_start) and RCLPY_SIGINT_RACE in per_start[i]:
+                continue
+            problems.append(f"{name}: exit code {code} at start {i + 1} (allowed: 0, or 1 with the rclpy "
+                            f"SIGINT race '{RCLPY_SIGINT_RACE}' in its log)")
+    for name in killed:
+        problems.append(f"{name}: expected to have been killed, but it is not in the graph")
+    return problems
+
+
+def assert_run_exit_codes(codes: dict[str, list[int]], run_dir: str | Path,
+                          killed: dict[str, int] | None = None) -> None:
+    """:func:`check_exit_codes` for a run made outside the fixture (``mwcv up``, ``run_dds``):
+    the codes of its summary and the node logs in ``run_dir/logs``."""
+    logs = {n: p.read_text(errors="replace") for n in codes
+            if (p := Path(run_dir) / "logs" / f"{n}.log").exists()}
+    problems = check_exit_codes(codes, logs, killed)
+    if problems:
+        raise GraphTestError("; ".join(problems) + f" (logs in {Path(run_dir) / 'logs'})")
 
 
 def _worker_index() -> int:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from mwcv_msgs.msg import WheelCommands
 
+from mwcv_bringup.testing import assert_run_exit_codes
 from mwcv_heading_ctrl.eval import run_dds, run_inprocess, series_from_npz
 
 pytestmark = pytest.mark.integration
@@ -27,7 +28,7 @@ def test_controller_tracks_a_feasible_reference_like_its_inprocess_twin(controll
     rtf = 0.25 if rate > 100 else 1.0
     dds = run_dds(controller, "step10", rate, 3.0, realtime_factor=rtf, domain_id=mwcv_domain,
                   run_dir=tmp_path, timeout_s=120.0)
-    assert all(c == [0] for c in dds.info["exit_codes"].values()), dds.info["exit_codes"]
+    assert_run_exit_codes(dds.info["exit_codes"], tmp_path / "run")
     # the processes over DDS behave like the cores with one sample of transport delay
     twin = run_inprocess(controller, "step10", rate, 3.0, delay_steps=1)
     y_twin = np.interp(dds.t, twin.t, twin.y)

@@ -19,6 +19,7 @@ import pytest
 import yaml
 from mwcv_msgs.msg import LocalizationStatus, WheelCommands
 
+from mwcv_bringup.testing import assert_run_exit_codes
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import bag_info, read_messages
 
@@ -83,20 +84,12 @@ def _floats(msg):
 
 
 def _assert_stopped(g, killed: str | None = None) -> dict:
-    """Stop the graph; every process gone, the relay exited 0, a killed node's first code -9.
-
-    (Other nodes may exit 1 at SIGINT: rclpy 7.1 sometimes raises "Unable to convert call argument"
-    from take_message when the signal lands mid-take; seen in graphs without faults too.)
-    """
-    codes = g.stop()
+    """Stop the graph: every process gone, exit codes by the plugin's one policy
+    (mwcv_bringup.testing.check_exit_codes), a killed node respawned once, the others started once."""
+    codes = g.assert_exit_codes(killed={killed: signal.SIGKILL} if killed else None)
     for name, p in g.orch.procs.items():
         assert not p.alive, name
-    assert codes["fault_injector"] == [0], codes
-    for name, c in codes.items():
-        if name == killed:
-            assert c[0] == -signal.SIGKILL and len(c) == 2 and c[-1] in (0, 1), codes
-        else:
-            assert len(c) == 1 and c[0] in (0, 1), codes
+    assert all(len(c) == (2 if name == killed else 1) for name, c in codes.items()), codes
     return codes
 
 
@@ -304,8 +297,7 @@ def test_killing_a_required_node_ends_mwcv_up_cleanly_with_a_finalised_bag(tmp_p
     info = json.loads((run / "run.json").read_text())
     assert info["failed"] and info["stop_reason"].startswith("required node 'fusion' exited with code -9")
     assert info["exit_codes"]["fusion"] == [-9]
-    assert info["exit_codes"]["recorder"] == [0] and info["exit_codes"]["plant"] == [0], info["exit_codes"]
-    assert all(c in ([0], [1]) for c in info["exit_codes"].values() if c != [-9]), info["exit_codes"]  # see _assert_stopped
+    assert_run_exit_codes(info["exit_codes"], run, killed={"fusion": signal.SIGKILL})
     b = bag_info(run / "bag")  # finalised: metadata written, every message readable
     assert b["topics"][C.GROUND_TRUTH.name]["count"] > 0 and b["topics"][C.ODOM_FILTERED.name]["count"] > 0
     last_odom = max(_t(m) for topic, _ty, _t_ns, m in read_messages(run / "bag", [C.ODOM_FILTERED.name]))

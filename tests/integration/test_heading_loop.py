@@ -2,6 +2,7 @@
 written with the project's pytest plugin (fixtures ``mwcv_graph`` / ``mwcv_domain``)."""
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -14,6 +15,7 @@ import numpy as np
 import pytest
 
 from mwcv_bringup.report import heading_metrics, load_heading_series
+from mwcv_bringup.testing import assert_run_exit_codes
 from mwcv_msgs_py.bag import bag_info
 
 from ._graphs import heading_loop, yaw_deg
@@ -49,7 +51,7 @@ def test_heading_settles_on_reference_within_limit(mwcv_graph):
     assert np.abs(np.array(tail) - 10.0).max() < 0.5, "heading did not stay on the reference"
     assert g.rate("/ground_truth/odom") == pytest.approx(100.0, rel=0.1)  # sim-time rate
     pids = [g.pid(n) for n in g.orch.procs]
-    g.assert_exit_codes((0,))
+    g.assert_exit_codes()
     _assert_gone(pids)
     m = heading_metrics(load_heading_series(g.run_dir / "bag"), limit=3.0)
     assert m["commands_within_limit"] and m["max_abs_command"] > 2.9  # the step does saturate
@@ -71,8 +73,8 @@ def test_respawned_controller_recovers_the_loop(mwcv_graph):
     g.publish_heading_ref(deg=-8.0)
     g.wait_for("/ground_truth/odom", lambda m: abs(yaw_deg(m) + 8.0) < 0.5, timeout=10.0, clock="sim",
                description="heading within 0.5 deg of -8 deg after the respawn")
-    codes = g.stop()
-    assert codes["heading_ctrl"][0] == -signal.SIGKILL and codes["heading_ctrl"][-1] == 0
+    codes = g.assert_exit_codes(killed={"heading_ctrl": signal.SIGKILL})
+    assert len(codes["heading_ctrl"]) == 2  # killed once, respawned once
 
 
 def test_required_node_death_ends_run_with_clear_reason_and_finalised_bag(mwcv_graph):
@@ -84,7 +86,7 @@ def test_required_node_death_ends_run_with_clear_reason_and_finalised_bag(mwcv_g
     g.kill("plant", signal.SIGKILL)
     with pytest.raises(NodeDied, match="required node 'plant' exited with code -9"):
         g.sleep(10.0, clock="wall")
-    g.stop()
+    g.assert_exit_codes(killed={"plant": signal.SIGKILL})
     _assert_gone(pids)
     left = [f for f in segments if Path(f).exists()]
     assert not left, f"shared-memory segments of the killed plant left behind: {left}"
@@ -108,6 +110,7 @@ def test_mwcv_up_leaves_bag_plot_and_summary(tmp_path, mwcv_domain):
     assert "all 4 nodes up" in r.stdout
     info = bag_info(run / "bag")
     assert 5.0 < info["duration_s"] < 8.0
+    assert_run_exit_codes(json.loads((run / "run.json").read_text())["exit_codes"], run)
 
 
 def test_mwcv_up_stops_cleanly_on_sigint(tmp_path, mwcv_domain):
@@ -134,6 +137,7 @@ def test_mwcv_up_stops_cleanly_on_sigint(tmp_path, mwcv_domain):
     assert "SIGINT received" in text
     assert (run / "bag" / "metadata.yaml").exists()
     assert (run / "summary.txt").exists()
+    assert_run_exit_codes(json.loads((run / "run.json").read_text())["exit_codes"], run)
     pids = [int(x) for x in re.findall(r"started \w+ \(pid (\d+)", text)]
     assert len(pids) == 4
     _assert_gone(pids)

@@ -18,6 +18,17 @@ def _block(marker: str) -> str:
     raise AssertionError(f"no README python block with {marker!r}")
 
 
+def test_readme_heading_loop_example_passes(pytester, monkeypatch):
+    """The first example (its second test needs a bag maker the README leaves to the reader)."""
+    code = _block("PLANT_AND_CTRL = ")
+    path = pytester.path / "test_readme_heading.py"
+    path.write_text(code)
+    result = pytester.runpytest_subprocess(str(path), "-p", "no:cacheprovider", "-p", "no:xdist",
+                                           "-k", "test_heading_loop_settles", f"--rootdir={pytester.path}", timeout=120)
+    result.assert_outcomes(passed=1, deselected=1)
+
+
+@pytest.mark.timeout(360)  # longer than the pytester run's own 300 s, so its report comes first
 def test_readme_fusion_and_planner_examples_pass(pytester, monkeypatch):
     code = _block("FUSION = ")
     monkeypatch.chdir(ROOT)  # the examples use repository-relative paths

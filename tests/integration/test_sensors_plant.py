@@ -27,7 +27,7 @@ def test_plant_publishes_sensors_consistent_with_truth_and_schedule(mwcv_graph):
                                          "gnss_schedule_counts": [-1, 4, 3]}})
     g.publish_heading_ref(deg=10.0)  # a turn, so that yaw rate and centripetal force show
     g.sleep(14.0)
-    g.assert_exit_codes((0,))
+    g.assert_exit_codes()
 
     by = {t: [] for t in SENSOR_TOPICS}
     for topic, _typ, _tr, msg in read_messages(g.run_dir / "bag"):

@@ -136,5 +136,5 @@ def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
     gap = _t(back) - last_before  # >= the 1.5 s without any message, less the probe's jitter
     assert gap >= 1.0 * RATE, f"the plant's time advanced only {gap:.2f} s during the {time.monotonic() - t_down:.1f} s outage"
 
-    g.assert_exit_codes((0,))
+    g.assert_exit_codes()
     assert not names & _netns_ids(), "namespaces left after the shutdown"
