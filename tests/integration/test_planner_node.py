@@ -3,11 +3,37 @@ reference; an impossible goal is answered with a reason and no path."""
 from __future__ import annotations
 
 import math
+import signal
+import time
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
 pytestmark = pytest.mark.integration
+LOOKAHEAD_M = 3.0  # planner.yaml
+ODOM_TIMEOUT_S = 1.0  # planner.yaml
+FOLLOW_RATE_HZ = 20.0  # planner.yaml
+
+
+def _t(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _xy(path):
+    return [(p.pose.position.x, p.pose.position.y) for p in path.poses]
+
+
+def _pursuit_heading(path, pose_xy, lookahead_m: float) -> float:
+    """Heading from ``pose_xy`` to the first path point ``lookahead_m`` along the path from the
+    path point closest to the pose (the follower's rule, module docstring of core/follower.py)."""
+    xy = _xy(path)
+    k = min(range(len(xy)), key=lambda i: math.dist(xy[i], pose_xy))
+    s = 0.0
+    for i in range(k + 1, len(xy)):
+        s += math.dist(xy[i - 1], xy[i])
+        if s >= lookahead_m:
+            return math.atan2(xy[i][1] - pose_xy[1], xy[i][0] - pose_xy[0])
+    return math.atan2(xy[-1][1] - pose_xy[1], xy[-1][0] - pose_xy[0])
 
 GRAPH = {"name": "planner", "nodes": [
     {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
@@ -31,7 +57,12 @@ def test_planner_answers_a_goal_with_a_path(mwcv_graph):
     st = g.wait_for("/planner/status", lambda s: s.message == "following the plan", timeout=10.0, since_now=False)
     assert st.level == DiagnosticStatus.OK and {kv.key for kv in st.values} >= {"method", "J", "solve_time_s"}
     ref = g.wait_for("/heading_ref", timeout=5.0, since_now=False)
-    assert abs(ref.heading_rad) < math.radians(60)  # towards the goal, north-east of the origin
+    # pure pursuit from the standing vehicle: the heading to the first path point LOOKAHEAD_M
+    # along the path, computed here from the published path; the goal is north-east (ENU, CCW
+    # from east), so a mirrored solution (y or the heading's sign flipped) gives about -expected
+    expected = _pursuit_heading(path, (0.0, 0.0), LOOKAHEAD_M)
+    assert 0.0 < expected < math.atan2(8.0, 20.0) + math.radians(20.0)
+    assert abs(ref.heading_rad - expected) < math.radians(1.0), (math.degrees(ref.heading_rad), math.degrees(expected))
 
 
 def test_impossible_goal_reports_a_reason_and_no_path(mwcv_graph):
@@ -42,3 +73,52 @@ def test_impossible_goal_reports_a_reason_and_no_path(mwcv_graph):
                     since_now=False)
     assert "failed" in st.message or "rejected" in st.message
     assert g.messages("/plan") == []
+
+
+def test_second_goal_replans_and_a_stale_pose_stops_the_vehicle(mwcv_graph):
+    """A second goal while following: a new path from the current pose to it, and the heading
+    reference follows the new path. Then the pose goes stale (the plant, the only pose source,
+    is killed): after odom_timeout_s (on the pose's own stamps) the planner commands zero speed
+    and no heading reference at all."""
+    graph = {**GRAPH, "nodes": [dict(GRAPH["nodes"][0], required=False,
+                                     parameters={"speed_mps": 0.0, "speed_command_enabled": True, "imu_enabled": False,
+                                                 "compass_enabled": False, "gnss_enabled": False}),
+                                GRAPH["nodes"][1]]}
+    g = mwcv_graph(graph)
+    for t in ("/plan", "/heading_ref", "/cmd_vel", "/ground_truth/odom"):
+        g.topic(t)
+    g.publish_goal(20.0, 8.0, math.radians(20.0))
+    first = g.wait_for("/plan", lambda m: len(m.poses) > 10, timeout=60.0, since_now=False, description="a first path")
+    g.wait_for("/ground_truth/odom", lambda m: m.twist.twist.linear.x > 1.0, timeout=20.0,
+               description="the vehicle driving the first plan (> 1 m/s: 1 m done at 0.5 m/s^2)")
+    t_goal = time.time()  # the plant's stamps are on the wall clock here (no /clock)
+    g.publish_goal(12.0, -10.0, math.radians(-60.0))  # south-east: the other side of the first path
+    second = g.wait_for("/plan", lambda m: math.dist(_xy(m)[-1], (12.0, -10.0)) < 0.1, timeout=60.0,
+                        description="a path to the second goal")
+    assert math.dist(_xy(first)[-1], (20.0, 8.0)) < 0.1 and _t(second) > _t(first)
+    # the second path starts where the vehicle was when the goal came, not at the origin (the
+    # goal takes well under 0.3 s to arrive: 0.5 m at 1.5 m/s)
+    start = second.poses[0].pose.position
+    odom = g.messages("/ground_truth/odom")
+    at_goal = min(odom, key=lambda m: abs(_t(m) - t_goal)).pose.pose.position
+    assert math.hypot(start.x, start.y) > 0.9 and math.hypot(start.x - at_goal.x, start.y - at_goal.y) < 0.5
+    # the references after the new plan follow the new path (pure pursuit from the pose then)
+    ref = g.wait_for("/heading_ref", timeout=5.0)
+    pose = min(odom + g.messages("/ground_truth/odom"), key=lambda m: abs(_t(m) - _t(ref)))
+    expected = _pursuit_heading(second, (pose.pose.pose.position.x, pose.pose.pose.position.y), LOOKAHEAD_M)
+    err = math.remainder(ref.heading_rad - expected, 2 * math.pi)
+    assert abs(err) < math.radians(10.0), (math.degrees(ref.heading_rad), math.degrees(expected))
+
+    # the pose goes stale: the last pose's stamp + odom_timeout_s is when following must stop
+    t_kill = time.time()
+    g.kill("plant")
+    g.wait_for("/cmd_vel", lambda m: _t(m) > t_kill + ODOM_TIMEOUT_S + 1.0, timeout=10.0,
+               description="speed commands stamped a second past the pose timeout")
+    t_last = max(_t(m) for m in g.messages("/ground_truth/odom"))
+    late = t_last + ODOM_TIMEOUT_S + 1.0 / FOLLOW_RATE_HZ  # one follow period for the timer's phase
+    vels = [m for m in g.messages("/cmd_vel") if _t(m) > late]
+    assert len(vels) >= FOLLOW_RATE_HZ * 0.5 and all(m.twist.linear.x == 0.0 for m in vels), \
+        [m.twist.linear.x for m in vels][:10]
+    assert any(m.twist.linear.x > 0.5 for m in g.messages("/cmd_vel") if _t(m) < t_last)  # it was driving
+    assert not [m for m in g.messages("/heading_ref") if _t(m) > late], "heading references on a stale pose"
+    g.assert_exit_codes(killed={"plant": signal.SIGKILL})
