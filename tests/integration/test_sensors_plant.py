@@ -21,10 +21,29 @@ def _t(msg) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
+# IMU errors for this test: no bias (a random turn-on bias of 8.7e-4 rad/s / 0.05 m/s^2 would
+# hide the effects checked: Earth rate 5.1e-5 rad/s, the turn's mean U r ~0.02 m/s^2, the
+# latitude's 0.025 m/s^2 on gravity) and a tenth of the shipped white noise, so that the mean
+# over ~1400 samples resolves them: 4 sigma of the mean is ~1e-5 rad/s and ~4e-4 m/s^2 (the
+# Coriolis and Eotvos terms, 1.5e-4 m/s^2, are in the expectation but below that)
+GYRO_N, ACCEL_N, IMU_HZ = 8.7e-6, 3.9e-4, 100.0
+OMEGA_E = 7.2921151467e-5  # WGS-84 Earth rate [rad/s]
+LAT, ALT = math.radians(43.9455), 84.0  # plant.yaml datum
+
+
+def _gravity_1980(lat: float, h: float) -> float:
+    """International gravity formula 1980 (GRS80) with the linear free-air term: an independent
+    stand-in for the plant's WGS-84 Somigliana gravity (they differ by ~2e-6 m/s^2 here)."""
+    return 9.780327 * (1 + 0.0053024 * math.sin(lat) ** 2 - 0.0000058 * math.sin(2 * lat) ** 2) - 3.086e-6 * h
+
+
 def test_plant_publishes_sensors_consistent_with_truth_and_schedule(mwcv_graph):
     g = mwcv_graph(heading_loop(reference=False, duration_s=0.0, sensors=True), record=SENSOR_TOPICS,
                    parameters={"plant": {"seed": 1, "gnss_schedule_times_s": [0.0, 6.0, 10.0],
-                                         "gnss_schedule_counts": [-1, 4, 3]}})
+                                         "gnss_schedule_counts": [-1, 4, 3],
+                                         "imu_gyro_bias_sigma_radps": 0.0, "imu_accel_bias_sigma_mps2": 0.0,
+                                         "imu_gyro_noise_density_radps_rthz": GYRO_N,
+                                         "imu_accel_noise_density_mps2_rthz": ACCEL_N}})
     g.publish_heading_ref(deg=10.0)  # a turn, so that yaw rate and centripetal force show
     g.sleep(14.0)
     g.assert_exit_codes()
@@ -37,20 +56,33 @@ def test_plant_publishes_sensors_consistent_with_truth_and_schedule(mwcv_graph):
     assert span_s > 10.0 and len(imu) >= 0.95 * (100 * span_s + 1)  # 100 Hz, best effort
     assert all(_t(m) % 10_000_000 == 0 for m in imu)  # on the 10 ms grid of sim time
 
-    # IMU against the truth at the same stamps: gyro z = yaw rate + Earth rate, f = [0, U r, g]
-    lat = math.radians(43.9455)
-    rz, fy, fz = [], [], []
+    # IMU against the truth at the same stamps (level vehicle, FLU body, ENU map): gyro z = yaw
+    # rate + the Earth rate's up component; f_y = U r (centripetal) + 2 w U sin(lat) (Coriolis);
+    # f_z = gravity - 2 w U cos(lat) cos(psi) (Eotvos)
+    rz, fy, fz, centripetal = [], [], [], []
     for m in imu:
         o = odom.get(_t(m))
         if o is None:
             continue
         r, U = o.twist.twist.angular.z, o.twist.twist.linear.x
-        rz.append(m.angular_velocity.z - r - 7.2921151467e-5 * math.sin(lat))
-        fy.append(m.linear_acceleration.y - U * r)
-        fz.append(m.linear_acceleration.z - 9.8030)  # normal gravity at the datum
-    assert len(rz) > 500
-    assert abs(np.mean(rz)) < 4 * 8.7e-4 and 0.5 * 8.7e-4 < np.std(rz) < 2 * 8.7e-4
-    assert abs(np.mean(fy)) < 4 * 0.05 and abs(np.mean(fz)) < 4 * 0.05
+        q = o.pose.pose.orientation
+        psi = math.atan2(2 * q.w * q.z, 1 - 2 * q.z * q.z)
+        rz.append(m.angular_velocity.z - r - OMEGA_E * math.sin(LAT))
+        fy.append(m.linear_acceleration.y - U * r - 2 * OMEGA_E * U * math.sin(LAT))
+        fz.append(m.linear_acceleration.z - _gravity_1980(LAT, ALT) + 2 * OMEGA_E * U * math.cos(LAT) * math.cos(psi))
+        centripetal.append(U * r)
+    n = len(rz)
+    sg, sa = GYRO_N * math.sqrt(IMU_HZ), ACCEL_N * math.sqrt(IMU_HZ)  # per-sample white noise sigma
+    assert n > 500
+    # means within 4 sigma of the mean of white noise (the only error left), plus 2e-6 m/s^2 for
+    # the gravity formulas' difference; spreads within 20 % (7 sigma of a sample std at n > 500)
+    assert abs(np.mean(rz)) < 4 * sg / math.sqrt(n) and np.std(rz) == pytest.approx(sg, rel=0.2)
+    assert abs(np.mean(fy)) < 4 * sa / math.sqrt(n) and np.std(fy) == pytest.approx(sa, rel=0.2)
+    assert abs(np.mean(fz)) < 4 * sa / math.sqrt(n) + 2e-6 and np.std(fz) == pytest.approx(sa, rel=0.2)
+    # the bounds resolve every term: each is at least twice the bound it is checked against
+    assert OMEGA_E * math.sin(LAT) > 2 * 4 * sg / math.sqrt(n)
+    assert np.mean(centripetal) > 2 * 4 * sa / math.sqrt(n)  # the turn's U r, on average
+    assert _gravity_1980(LAT, ALT) - _gravity_1980(0.0, ALT) > 2 * 4 * sa / math.sqrt(n)
     assert max(abs(o.twist.twist.angular.z) for o in odom.values()) > 0.05  # it did turn
 
     # compass = truth yaw + 1 deg bias + 0.5 deg noise
@@ -82,3 +114,48 @@ def test_plant_publishes_sensors_consistent_with_truth_and_schedule(mwcv_graph):
         else:
             assert m.status.status == -1
     assert all(_t(m) * 1e-9 < 10.0 for m in by[C.GPS_VEL.name]) and len(by[C.GPS_VEL.name]) >= 8
+
+
+def test_plant_brakes_to_a_stop_when_speed_commands_go_stale(mwcv_graph):
+    """One speed command, never repeated: the plant accelerates towards it at max_accel_mps2
+    while the command is fresh (its stamp at most speed_command_timeout_s old, sim time), then
+    brakes at the same rate to a standstill. Asserted on the truth's sim stamps: a plant that
+    keeps the last command (no timeout) reaches 2 m/s; one that holds speed_mps when stale, or
+    stops at once, fails the ramp."""
+    from geometry_msgs.msg import TwistStamped
+    v0, accel, timeout, v_cmd = 0.5, 0.5, 0.5, 2.0
+    graph = {"name": "plant_speed", "use_sim_time": True, "nodes": [
+        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
+         "parameters": {"publish_clock": True, "realtime_factor": 2.0, "speed_mps": v0, "max_accel_mps2": accel,
+                        "speed_command_enabled": True, "speed_command_timeout_s": timeout,
+                        "imu_enabled": False, "compass_enabled": False, "gnss_enabled": False},
+         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"}]}
+    g = mwcv_graph(graph)
+    truth = g.topic(C.GROUND_TRUTH.name)
+    g.sleep(0.5)
+    m = TwistStamped()
+    m.header.stamp = g.probe.node.get_clock().now().to_msg()  # sim time
+    m.header.frame_id = C.FRAME_BASE
+    m.twist.linear.x = v_cmd
+    g.publish(C.CMD_VEL.name, m)
+    t_c = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+    t_end = t_c + timeout + (v0 + accel * timeout) / accel + 1.0  # past the latest possible stop
+    g.wait_for(C.GROUND_TRUTH.name, lambda o: _t(o) * 1e-9 > t_end, timeout=t_end - t_c + 5.0, clock="sim",
+               description=f"the truth past {t_end:.2f} s sim")
+    g.assert_exit_codes()
+
+    tv = np.array([(_t(o) * 1e-9, o.twist.twist.linear.x) for o in truth.messages()])
+    period = 1.0 / 100.0  # publish_rate_hz: the command is held for a whole publish period
+    before = tv[tv[:, 0] <= t_c]
+    assert len(before) > 10 and np.all(before[:, 1] == v0)  # no command yet: speed_mps, unchanged
+    k = int(np.argmax(tv[:, 1]))
+    t_peak, v_peak = tv[k]
+    # the ramp ends when the command turns stale, whenever it arrived (the later, the lower the peak)
+    assert abs(t_peak - (t_c + timeout)) <= 2 * period, (t_peak, t_c)
+    assert v0 + 0.5 * accel * timeout < v_peak <= v0 + accel * (timeout + period) + 1e-9, v_peak
+    # then braking at max_accel_mps2 to zero, and standing still
+    brake = tv[(tv[:, 0] > t_peak + period) & (tv[:, 1] > 0.0)]
+    slope = np.polyfit(brake[:, 0], brake[:, 1], 1)[0]
+    assert len(brake) > 50 and slope == pytest.approx(-accel, rel=0.02), slope
+    t_stop = t_peak + v_peak / accel
+    assert np.all(tv[tv[:, 0] > t_stop + 2 * period, 1] == 0.0) and tv[-1, 0] > t_stop + 0.5
