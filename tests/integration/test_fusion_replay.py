@@ -1,6 +1,13 @@
 """The fusion node as a real process fed by a replayed bag: it must agree with the offline
 ``mwcv fuse`` of the same data (same core, same order by header stamps), and stay within a
-bound of the reference. Uses the first 20 s of the shipped car recording (comma2k19)."""
+bound of the reference. Uses the first 20 s of the shipped car recording (comma2k19).
+
+The bound: against the recording's own reference trajectory (``/reference/fix``, the owner's
+offline INS/GNSS/vision solution), the live node's ``/gps/filtered`` is no worse than the raw
+u-blox fixes it fuses, scored the same way (``mwcv eval-fusion``): horizontal RMS at most the
+fixes' RMS, the maximum at most the fixes' maximum plus the live-vs-offline tolerance. A filter
+that drifts, rotates or lags its input fails it; the node-vs-offline check alone (same core on
+both sides) would not see that."""
 from __future__ import annotations
 
 import math
@@ -49,7 +56,7 @@ def test_replay_through_the_fusion_node_agrees_with_offline_fuse(mwcv_graph, sho
     g = mwcv_graph(graph, replay=short_bag, replay_rate=rate,
                    parameters={"player": {"wait_for_subscribers": ["/imu/data"], "topics":
                                           list(FUSION_INPUTS)}},
-                   record=["/odometry/filtered", "/localization/status"])
+                   record=["/odometry/filtered", "/gps/filtered", "/localization/status"])
     deadline_s = 20.0 / rate + 30.0
     import time
     t0 = time.monotonic()
@@ -68,3 +75,10 @@ def test_replay_through_the_fusion_node_agrees_with_offline_fuse(mwcv_graph, sho
     d = np.array([math.dist(live[t], ref[t]) for t in common])
     assert d.max() < 0.05, f"live vs offline position differs by up to {d.max():.3f} m"
     assert status is not None and status.mode_name == "LOOSE" and status.updates_rejected == 0, status
+
+    from mwcv_localization.evaluate import evaluate
+    score = evaluate(g.run_dir / "bag", short_bag)
+    fused, raw = score["overall"], score["gnss_fix"]
+    assert score["reference_topic"] == "/reference/fix" and fused["n"] > 0.9 * len(ref) and raw["n"] > 100
+    assert fused["horizontal_rms_m"] <= raw["horizontal_rms_m"], (fused, raw)
+    assert fused["horizontal_max_m"] <= raw["horizontal_max_m"] + 0.05, (fused, raw)
