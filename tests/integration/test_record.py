@@ -50,3 +50,29 @@ def test_record_refuses_an_existing_bag(tmp_path):
     r = subprocess.run([sys.executable, "-m", "mwcv_bringup.cli", "record", "/heading_ref", "--out",
                         str(tmp_path / "bag")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "exists" in r.stderr
+
+
+def test_recorder_discovers_the_type_of_a_non_contract_topic(mwcv_graph):
+    """A topic the contract does not know (here std_msgs/String from the test) appears only after
+    the recorder started: the recorder takes its type from the graph, subscribes, and records
+    what follows, in order, next to a contract topic."""
+    from std_msgs.msg import String
+
+    g = mwcv_graph(REF_GRAPH, record=["/heading_ref", "/test/chatter"])
+    g.sleep(1.0, clock="wall")  # a few of the recorder's discovery periods (0.5 s) with no such topic
+    g.publish("/test/chatter", String(data="hello"), wait_subscribers=0)  # the topic appears
+    if not g.probe.wait_subscribers("/test/chatter", 1, 15.0):
+        raise AssertionError("the recorder never subscribed to /test/chatter (type not discovered)")
+    n = 20
+    for k in range(n):
+        g.publish("/test/chatter", String(data=f"msg {k}"))
+        time.sleep(0.02)
+    g.sleep(1.0, clock="wall")  # the last ones on their way (best effort, localhost)
+    g.assert_exit_codes()
+    from mwcv_msgs_py.bag import read_messages
+    got = [(ty, m.data) for topic, ty, _t, m in read_messages(g.run_dir / "bag", ["/test/chatter"])]
+    assert got and {ty for ty, _ in got} == {"std_msgs/msg/String"}, got[:3]
+    data = [d for _, d in got if d != "hello"]
+    ks = [int(d.split()[1]) for d in data]
+    assert ks == sorted(ks) and len(set(ks)) == len(ks) and len(ks) >= 0.75 * n, data  # in order, best effort
+    assert bag_info(g.run_dir / "bag")["topics"]["/heading_ref"]["count"] > 0
