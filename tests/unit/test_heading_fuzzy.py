@@ -2,7 +2,6 @@
 integration, the local linearisation against polynomial algebra, the static error against a
 fixed-point solution, and bad design files."""
 import dataclasses
-import time
 
 import numpy as np
 import pytest
@@ -104,13 +103,9 @@ def test_static_controller_leaves_the_predicted_steady_state_error():
         assert run.r[-1] - run.y[-1] == pytest.approx(e_ss, abs=0.02)
 
 
-def test_one_step_of_the_four_flcs_is_fast_enough_for_the_control_rate():
-    bank = FuzzyBank(MAPS, 0.01, 3.0)
-    t0 = time.perf_counter()
-    for k in range(200):
-        bank.step(1.0, 0.01 * k)
-    per_step = (time.perf_counter() - t0) / 200
-    assert per_step < 0.005  # half the 10 ms period even on a loaded machine (~0.3 ms measured)
+# Speed of one step of the four FLCs against the 10 ms period: a benchmark, not a test (a
+# wall-clock threshold fails on a loaded machine): `mwcv bench`, control.cores fuzzy_step_us and
+# fuzzy_share_of_period (README table).
 
 
 def _design_with(tmp_path, mutate):

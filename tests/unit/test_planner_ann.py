@@ -73,7 +73,7 @@ def test_shipped_network_reaches_goal_from_unseen_start():
     A, B = r.X[:, 3:5], ref.X[:, 3:5]
     dist = np.min(np.hypot(A[:, None, 0] - B[None, :, 0], A[:, None, 1] - B[None, :, 1]), axis=1)
     assert dist.max() < 1.0   # follows the optimal path
-    assert r.diagnostics["inference_time_per_step_s"] < 1e-3
+    # inference speed: `mwcv bench`, planner.thesis ann_step_us (a benchmark, not a test)
 
 
 def test_copying_network_holds_its_steer_and_is_rejected():
