@@ -47,9 +47,17 @@ def test_heading_settles_on_reference_within_limit(mwcv_graph):
     g.wait_for("/ground_truth/odom", lambda m: abs(yaw_deg(m) - 10.0) < 0.5, timeout=10.0, clock="sim",
                description="heading within 0.5 deg of 10 deg")
     g.sleep(3.0)
-    tail = [yaw_deg(m) for m in g.messages("/ground_truth/odom")[-200:]]  # last 2 sim s at 100 Hz
-    assert np.abs(np.array(tail) - 10.0).max() < 0.5, "heading did not stay on the reference"
-    assert g.rate("/ground_truth/odom") == pytest.approx(100.0, rel=0.1)  # sim-time rate
+    odom = g.messages("/ground_truth/odom")
+    t_end = odom[-1].header.stamp.sec + odom[-1].header.stamp.nanosec * 1e-9
+    tail = [yaw_deg(m) for m in odom if m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 > t_end - 2.0]
+    # the last 2 sim s by the plant's stamps (a count of messages would depend on what the best
+    # effort probe caught under load): at least half of their 200 arrived, all on the reference
+    assert len(tail) > 100 and np.abs(np.array(tail) - 10.0).max() < 0.5, "heading did not stay on the reference"
+    # 100 Hz of sim time, from the plant's own stamps (the probe's receipt rate would depend on
+    # the load): on the 10 ms grid, and mostly consecutive (the probe is best effort)
+    st = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in g.messages("/ground_truth/odom")])
+    d = np.diff(st)
+    assert len(d) > 100 and np.all(d > 0) and np.all(d % 10_000_000 == 0) and np.median(d) == 10_000_000
     pids = [g.pid(n) for n in g.orch.procs]
     g.assert_exit_codes()
     _assert_gone(pids)
@@ -126,7 +134,9 @@ def test_mwcv_up_stops_cleanly_on_sigint(tmp_path, mwcv_domain):
                 break
         time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=30)
+        # a guard, not a speed check: the ordered stop (up to 3 x 5 s) plus plot and summary on a
+        # loaded machine
+        out, _ = proc.communicate(timeout=120)
         lines.append(out)
     finally:
         if proc.poll() is None:

@@ -9,7 +9,8 @@ import time
 
 import pytest
 
-from mwcv_msgs_py.bag import bag_info
+from mwcv_bringup.testing import check_exit_codes
+from mwcv_msgs_py.bag import bag_info, read_messages
 
 pytestmark = pytest.mark.integration
 
@@ -21,28 +22,43 @@ REF_GRAPH = {"name": "ref", "nodes": [
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_record_finalises_the_bag_on_signal(mwcv_graph, tmp_path, sig):
     g = mwcv_graph(REF_GRAPH)
+    seen = g.topic("/heading_ref")  # reliable, like the recorder: what the graph published
     out = tmp_path / "bag"
     env = dict(os.environ, ROS_DOMAIN_ID=str(g.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.Popen([sys.executable, "-m", "mwcv_bringup.cli", "record", "/heading_ref", "/wheel_cmd",
                              "--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not list(out.glob("*.mcap")):
+        # the recorder is up once it subscribed (the probe + the recorder on /heading_ref), then
+        # a few dozen messages: a count, not a wall-clock wait (under load the recorder can
+        # still be constructing its node seconds after its bag file appeared)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and g.probe.node.count_subscribers("/heading_ref") < 2:
             time.sleep(0.1)
-        time.sleep(2.0)  # ~100 messages at 50 Hz
+        assert g.probe.node.count_subscribers("/heading_ref") >= 2, "the recorder never subscribed"
+        n0 = seen.count
+        g.wait_for("/heading_ref", lambda _m: seen.count >= n0 + 30, timeout=60.0, description="30 more messages")
         proc.send_signal(sig)
         text, _ = proc.communicate(timeout=20)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 0, text
+    problems = check_exit_codes({"record": [proc.returncode]}, {"record": "# start 1\n" + text})
+    assert not problems, (problems, text)
     assert "bag closed" in text
     info = bag_info(out)  # metadata.yaml written, every message readable
-    n = info["topics"]["/heading_ref"]["count"]
-    assert n >= 40, info
-    assert info["topics"]["/heading_ref"]["rate_hz"] == pytest.approx(50.0, rel=0.2)
     assert info["topics"].get("/wheel_cmd", {"count": 0})["count"] == 0
+    # what was recorded is what the graph published while recording, in order: the recorded
+    # header stamps are strictly increasing, each one was also seen by the test's own reliable
+    # subscription, and (reliable, depth 10) at most a history overflow's worth is missing
+    # (counts and order, not a rate on the wall clock: the publisher's timer slows under load)
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+              for *_x, m in read_messages(out, ["/heading_ref"])]
+    probe = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in seen.messages()]
+    assert len(stamps) >= 10 and all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert set(stamps) <= set(probe), sorted(set(stamps) - set(probe))[:5]
+    span = [s for s in probe if stamps[0] <= s <= stamps[-1]]
+    assert len(span) - len(stamps) <= 10, (len(span), len(stamps))
 
 
 def test_record_refuses_an_existing_bag(tmp_path):
@@ -69,7 +85,6 @@ def test_recorder_discovers_the_type_of_a_non_contract_topic(mwcv_graph):
         time.sleep(0.02)
     g.sleep(1.0, clock="wall")  # the last ones on their way (best effort, localhost)
     g.assert_exit_codes()
-    from mwcv_msgs_py.bag import read_messages
     got = [(ty, m.data) for topic, ty, _t, m in read_messages(g.run_dir / "bag", ["/test/chatter"])]
     assert got and {ty for ty, _ in got} == {"std_msgs/msg/String"}, got[:3]
     data = [d for _, d in got if d != "hello"]
