@@ -8,6 +8,12 @@ Registered by the package (entry point ``pytest11: mwcv``), so any project that 
   domain, waits until every node is up, and returns a :class:`GraphHandle`. Every graph a test
   started is shut down afterwards, also when the test fails; on failure each node's log tail is
   attached to the test report.
+* :func:`check_exit_codes`: the one exit-code policy at shutdown every test uses
+  (:meth:`GraphHandle.assert_exit_codes`, :func:`assert_run_exit_codes` for ``mwcv up`` runs).
+
+History is what arrived since the test asked for a topic: ``messages()``/``rate()`` on a topic
+the test never watched raise, ``latest()`` waits for its first message (see
+:meth:`GraphHandle.topic`).
 
 Example::
 

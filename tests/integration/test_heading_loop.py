@@ -90,6 +90,10 @@ def test_required_node_death_ends_run_with_clear_reason_and_finalised_bag(mwcv_g
     g = mwcv_graph(heading_loop(duration_s=60.0), record=RECORD)
     g.sleep(1.0)
     segments = [f for f in _shm_mappings(g.pid("plant")) if "port" not in f]
+    # the leak check below needs something to check: on one host (fastdds.xml) Fast DDS maps
+    # its shared-memory segments; none found means the check would pass without looking
+    assert segments and all(Path(f).exists() for f in segments), \
+        f"the plant maps no Fast DDS shared-memory segment ({_shm_mappings(g.pid('plant'))}): nothing to check"
     pids = [g.pid(n) for n in g.orch.procs]
     g.kill("plant", signal.SIGKILL)
     with pytest.raises(NodeDied, match="required node 'plant' exited with code -9"):

@@ -38,6 +38,7 @@ EXAMPLE = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.timeout(300 + 60)  # longer than the pytester run's own 240 s plus the checks
 def test_passing_and_failing_examples_and_teardown_after_failure(pytester, tmp_path, monkeypatch):
     pids_file = tmp_path / "pids.json"
     monkeypatch.setenv("PIDS_FILE", str(pids_file))
