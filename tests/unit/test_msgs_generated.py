@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mwcv_bringup.testing import next_domain_id
+
 from mwcv_msgs_py import build_interfaces
 
 PKG_SRC = build_interfaces.PKG_SRC
@@ -293,7 +295,9 @@ def ros_context(monkeypatch):
         ctx.try_shutdown()
 
 
-DDS_DOMAIN_ID = 101
+# a domain of this worker's MWCV_TEST_DOMAIN_BASE range (a fixed id collided with a second
+# checkout's suite running beside this one)
+DDS_DOMAIN_ID = next_domain_id()
 
 
 def _wait_for(predicate, timeout: float, executor=None, step: float = 0.05) -> bool:
