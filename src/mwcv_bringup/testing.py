@@ -260,7 +260,12 @@ class GraphHandle:
 
     def assert_exit_codes(self, killed: dict[str, int] | None = None) -> dict[str, list[int]]:
         """Stop the graph and check every node's exit codes with the suite's one policy
-        (:func:`check_exit_codes`); ``killed``: {node: signal} the test sent. Returns the codes."""
+        (:func:`check_exit_codes`); ``killed``: {node: signal} the test sent. Returns the codes.
+
+        (The former ``assert_exit_codes(allowed=(0,))`` form, a sequence of codes, is still
+        accepted and means no kill: the policy, not the caller, decides what is allowed.)"""
+        if killed is not None and not isinstance(killed, dict):
+            killed = None
         codes = self.stop()
         logs = {n: self.log(n) for n in codes}
         problems = check_exit_codes(codes, logs, killed)
