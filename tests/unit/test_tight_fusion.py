@@ -36,6 +36,12 @@ def switching_run(counts_scenario):
     return _run(counts_scenario, "switching")
 
 
+@pytest.fixture(scope="module")
+def tight_run(counts_scenario):
+    """The clean tight-only run the corrupted ones are compared with."""
+    return _run(counts_scenario, "tight")
+
+
 def test_switch_happens_at_the_right_satellite_counts_with_hysteresis(counts_scenario,
                                                                        switching_run):
     """Expected from the rule and the schedule alone: TIGHT at the first 3-satellite epoch
@@ -114,7 +120,7 @@ def test_switching_stays_bounded_where_loosely_coupled_only_drifts(hard_scenario
     assert sw.fusion.raw_counters.tight_epochs >= 89
 
 
-def test_outlier_on_one_satellite_is_rejected_alone(counts_scenario):
+def test_outlier_on_one_satellite_is_rejected_alone(counts_scenario, tight_run):
     """A 40 m error on one satellite's pseudorange for 20 epochs of the tight phase: exactly
     those pseudoranges are rejected, the others of the same epochs are used, and the error
     stays within 1 m of the clean run's, while a filter without the gate is pulled off by
@@ -130,7 +136,7 @@ def test_outlier_on_one_satellite_is_rejected_alone(counts_scenario):
               if m.svid == prn else m for m in ep.measurements]
         return RawEpoch(ep.stamp_ns, ms, ep.gps_week, ep.gps_tow_s)
 
-    clean = _run(sc, "tight")
+    clean = tight_run
     dirty = _run(sc, "tight", corrupt)
     c0, c1 = clean.fusion.raw_counters, dirty.fusion.raw_counters
     assert c1.pr_rejected - c0.pr_rejected == len(bad)
@@ -141,6 +147,37 @@ def test_outlier_on_one_satellite_is_rejected_alone(counts_scenario):
     ungated = SR.run_fusion(_patched_ungated(), sc, corrupt)
     dev_ungated = np.max(np.abs(ungated.err_h_m[win] - clean.err_h_m[win]))
     assert dev < 1.0 and dev_ungated > 2.0 and dev_ungated > 4.0 * dev, (dev, dev_ungated)
+
+
+C_MPS = 299_792_458.0
+
+
+def test_receiver_clock_jump_is_reanchored_once_and_the_pseudoranges_stay_in_use(counts_scenario, tight_run):
+    """A receiver that steers its clock in whole milliseconds: from t = 81 s every pseudorange
+    is 1 ms x c = 299.8 km longer (the rates, from the Doppler, do not change). Through the
+    public API only: the filter re-anchors its clock bias once, keeps using every pseudorange
+    after the jump (a filter that only gates them would reject all, for good) and its error
+    stays that of the run without the jump."""
+    sc = counts_scenario
+    k_jump = 80  # epoch index (t = 81 s): the tight phase (3 satellites from 60 s)
+
+    def jump(k, ep):
+        if k < k_jump:
+            return ep
+        ms = [RawMeasurement(**{**m.__dict__, "pseudorange_m": m.pseudorange_m + 1e-3 * C_MPS})
+              for m in ep.measurements]
+        return RawEpoch(ep.stamp_ns, ms, ep.gps_week, ep.gps_tow_s)
+
+    clean = tight_run
+    jumped = _run(sc, "tight", jump)
+    c0, c1 = clean.fusion.raw_counters, jumped.fusion.raw_counters
+    after = jumped.t_s > 81.0
+    dev = np.max(np.abs(jumped.err_h_m[after] - clean.err_h_m[after]))
+    assert dev < 0.1, dev
+    n_epoch = len(sc.epochs[k_jump].measurements)
+    # every pseudorange after the jump is used; at most the jump epoch's first pass is rejected
+    assert c1.pr_accepted >= c0.pr_accepted and c1.pr_rejected - c0.pr_rejected <= n_epoch, (c0, c1)
+    assert c1.clock_reanchor - c0.clock_reanchor == 1, (c0.clock_reanchor, c1.clock_reanchor)
 
 
 def _patched_ungated():
