@@ -30,6 +30,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.usefixtures("netns_capable")]
 
 RATE = 1.0  # sim speed: this graph's processes pay for UDP on a shared 2-core machine
 STEP_S, STEP_DEG = 2.0, 10.0
+OUTAGE_S = 1.5  # link down this long (wall s)
 
 
 def split_graph() -> dict:
@@ -65,14 +66,7 @@ def _shm_mappings(pid: int) -> list[str]:
     return sorted({line.split()[-1] for line in maps.splitlines() if "/dev/shm/fast" in line})
 
 
-def _count_after(log, settle_s: float, window_s: float) -> int:
-    """Messages that arrive in ``window_s`` wall seconds, after ``settle_s`` (in-flight ones)."""
-    time.sleep(settle_s)
-    n0 = log.count
-    time.sleep(window_s)
-    return log.count - n0
-
-
+@pytest.mark.timeout(480)  # its waits: ready 60 s, a sim-time wait (wall guard 10 x 25 + 30 s), 15 s, shutdown
 def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
     g = mwcv_graph(split_graph(), ready_timeout=60.0)
     net = g.orch.netns
@@ -121,20 +115,28 @@ def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
     sim_tx = c1["sim"]["tx_bytes"] - c0["sim"]["tx_bytes"]  # the same bytes from the other end (read a bit apart)
     assert abs(sim_tx - rx) < 0.1 * rx, (sim_tx, rx)
 
-    # link down: nothing from the plant arrives while the plant runs on (its sim time, on the wall
-    # clock, goes on); link up: its messages arrive again, stamped past the outage
+    # link down for OUTAGE_S: the plant runs on (its sim time, on its host's wall clock, goes on)
+    # but nothing it sends arrives; link up: its messages arrive again. Asserted on the plant's
+    # own stamps, in arrival order, not on how long the probe took to drain what was in flight:
+    # the messages from the link going down up to the first one after it came back show exactly
+    # one hole, right before that first one, of at least the outage less one second of slack
     truth = g.topic(C.GROUND_TRUTH.name)
+    n0, before = truth.count, truth.latest()
     net.set_link(False)
     try:
-        t_down = time.monotonic()
-        assert _count_after(truth, 0.3, 1.5) == 0, "plant messages arrived with the link down"
-        last_before = _t(truth.latest())
+        time.sleep(OUTAGE_S)  # the outage itself (not an assertion)
         assert g.alive("plant")
     finally:
         net.set_link(True)
     back = g.wait_for(C.GROUND_TRUTH.name, timeout=15.0, description="plant messages again after the link is back")
-    gap = _t(back) - last_before  # >= the 1.5 s without any message, less the probe's jitter
-    assert gap >= 1.0 * RATE, f"the plant's time advanced only {gap:.2f} s during the {time.monotonic() - t_down:.1f} s outage"
+    with truth.cond:
+        since = [m for _t_recv, m in list(truth.items)[-(truth.count - n0):]] if truth.count > n0 else []
+    stamps = [_t(before)] + [_t(m) for m in since]
+    k = stamps.index(_t(back))
+    d = np.diff(stamps[:k + 1])
+    assert np.all(d > 0), stamps[:k + 1]  # in order
+    assert int(np.argmax(d)) == k - 1 and d[-1] >= (OUTAGE_S - 0.5) * RATE, \
+        f"the largest hole is {d.max():.2f} s sim, at {int(np.argmax(d))} of {k}: messages arrived during the outage"
 
     g.assert_exit_codes()
     assert not names & _netns_ids(), "namespaces left after the shutdown"
