@@ -146,16 +146,20 @@ def test_imu_nan_and_spikes_never_reach_an_output(mwcv_graph):
         bad = [m for m in msgs if not all(math.isfinite(v) for v in _floats(m))]
         assert not bad, f"{topic}: {len(bad)} of {len(msgs)} messages carry NaN/Inf, first {bad[0]}"
     assert any(_t(m) > t1 for m in g.messages(C.ODOM_FILTERED.name))
-    # the relay held the fixes of the window for delay_s (sim time; /clock resolution 10 ms + the hop):
-    # measured from each fix's stamp (when the plant made it: the relay cannot have it earlier), not
-    # from the probe's own receipt of the raw fix, which is late by however busy the probe is
-    sent = {_ns(m) for m in raw_fix.messages()}
-    lag = {_t(m): t - _t(m) for t, m in g.topic(C.GPS_FIX.name).stamped() if _ns(m) in sent}
-    inside = [v for k, v in lag.items() if t0 <= k <= t1]
-    outside = [v for k, v in lag.items() if not t0 <= k <= t1]
-    # (the probe's own receipt lags by up to ~0.1 s sim at 2x on a loaded machine: bounds of delay/2)
-    assert len(inside) >= 3 and all(delay - 0.011 <= v <= delay + delay / 2 for v in inside), inside
-    assert outside and all(v < delay / 2 for v in outside), outside
+    # the relay held the fixes of the window for delay_s (sim time; /clock resolution 10 ms + the hop).
+    # Lower bound from each fix's stamp (when the plant made it: the relay cannot have it earlier;
+    # the probe's lateness only adds to it). Upper bounds against the probe's own receipt of the same
+    # fix before the relay: the probe's lateness under load is in both receipts and cancels, what
+    # is left is the relay's hold (delay_s inside the window, none outside) plus its hop
+    raw_recv = {_ns(m): t for t, m in raw_fix.stamped()}
+    relayed = [(t, m) for t, m in g.topic(C.GPS_FIX.name).stamped() if _ns(m) in raw_recv]
+    lag = {_t(m): t - _t(m) for t, m in relayed}
+    held = {_t(m): t - raw_recv[_ns(m)] for t, m in relayed}
+    inside = [k for k in lag if t0 <= k <= t1]
+    outside = [k for k in lag if not t0 <= k <= t1]
+    assert len(inside) >= 3 and all(lag[k] >= delay - 0.011 for k in inside), lag
+    assert all(held[k] <= delay + delay / 2 for k in inside), held
+    assert outside and all(held[k] < delay / 2 for k in outside), held
     _assert_stopped(g)
 
 
@@ -253,7 +257,11 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     g.wait_for(C.WHEEL_CMD.name, lambda m: m.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED),
                timeout=30.0, description="a tracking command from the respawned controller")
     g.sleep(1.0)
-    assert g.rate(C.WHEEL_CMD.name, window=0.8) > 0.5 * 100.0  # heading_ctrl rate_hz, sim time
+    # the respawned controller runs at its rate_hz (100 Hz of sim time), from its own stamps
+    # (the probe's receipt rate would depend on the load): mostly consecutive 10 ms steps (a
+    # median needs some, not all: the best-effort probe lost 2/3 of them at load 21)
+    st = np.array([_ns(m) for m in g.messages(C.WHEEL_CMD.name) if _ns(m) > kill_at * NS])
+    assert len(st) >= 10 and np.all(np.diff(st) > 0) and np.median(np.diff(st)) == pytest.approx(10_000_000, abs=1_000_000)
     _assert_stopped(g, killed="heading_ctrl")
 
     # what the controllers received: nothing stamped inside either window; in the frozen one, copies
