@@ -36,6 +36,13 @@ TRACKING_RMS_DEG = 5.0
 SATS_DROP_S, SATS_BACK_S = 25.0, 40.0  # plant gnss_schedule_times_s
 
 
+def _segment_distance(a, b, p) -> float:
+    """Distance from point p to the segment a-b."""
+    a, b, p = (np.asarray(v, float) for v in (a, b, p))
+    s = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    return float(np.hypot(*(a + s * (b - a) - p)))
+
+
 def _t(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
@@ -44,10 +51,11 @@ def _finite(*values) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+@pytest.mark.timeout(420)  # its waits: ready 90 s + goal 240 s + 3 s + the shutdown, so they report first
 def test_default_mission_reaches_the_goal_on_the_fused_pose(mwcv_graph):
     g = mwcv_graph("mission", rate=1.0, ready_timeout=90.0)
     for topic in ("/ground_truth/odom", "/odometry/filtered", "/localization/status", "/heading_ref",
-                  "/wheel_cmd", "/cmd_vel"):
+                  "/wheel_cmd", "/cmd_vel", "/plan"):
         g.topic(topic)
     g.wait_for("/planner/status", lambda s: s.message == "goal reached", timeout=240.0,
                         since_now=False, description="the planner reporting the goal reached")
@@ -77,9 +85,20 @@ def test_default_mission_reaches_the_goal_on_the_fused_pose(mwcv_graph):
     dist_goal = math.hypot(truth[-1, 1] - GOAL[0], truth[-1, 2] - GOAL[1])
     assert dist_goal <= GOAL_TOLERANCE_M + ESTIMATION_MAX_M, (dist_goal, truth[-1])
     assert abs(truth[-1, 4]) < 0.05, f"still moving at {truth[-1, 4]:.2f} m/s after the goal"
-    # around the obstacle, outside its 1-sigma disc (the truth, not the estimate)
+    # around the obstacle (the truth, not the estimate). The plan, made in the estimated frame,
+    # keeps well outside the field's 2 sigma (f_R = exp(-d^2 / (2 sigma^2)) < 0.14; ~3 sigma,
+    # 5.96 m); the vehicle drives the plan in the estimated frame, so the truth may pass closer
+    # by the estimation error, bounded by ESTIMATION_MAX_M: that is the bound. A straight line
+    # from the start to the goal (2.41 m, 1.2 sigma) fails it, the old 1-sigma disc did not.
+    plan = g.messages("/plan")[-1]
+    plan_xy = np.array([(p.pose.position.x, p.pose.position.y) for p in plan.poses])
+    plan_clearance = np.min(np.hypot(plan_xy[:, 0] - OBSTACLE[0], plan_xy[:, 1] - OBSTACLE[1]))
+    assert plan_clearance > 2.0 * OBSTACLE[2], f"the plan passes {plan_clearance:.2f} m from the obstacle"
+    bound = plan_clearance - ESTIMATION_MAX_M
+    assert _segment_distance(truth[0, 1:3], GOAL, OBSTACLE[:2]) < bound  # the bound tells the two apart
     clearance = np.min(np.hypot(truth[:, 1] - OBSTACLE[0], truth[:, 2] - OBSTACLE[1]))
-    assert clearance > OBSTACLE[2], f"passed {clearance:.2f} m from the obstacle centre"
+    assert clearance > bound, (f"passed {clearance:.2f} m from the obstacle centre (< the plan's "
+                               f"{plan_clearance:.2f} m less {ESTIMATION_MAX_M:g} m)")
     assert truth[:, 1].max() > GOAL[0] - GOAL_TOLERANCE_M - ESTIMATION_MAX_M
 
     # fused position against the truth, over the whole run after initialisation
