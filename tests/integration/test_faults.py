@@ -19,6 +19,7 @@ import pytest
 import yaml
 from mwcv_msgs.msg import LocalizationStatus, WheelCommands
 
+from mwcv_bringup.testing import assert_run_exit_codes
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import bag_info, read_messages
 
@@ -83,20 +84,12 @@ def _floats(msg):
 
 
 def _assert_stopped(g, killed: str | None = None) -> dict:
-    """Stop the graph; every process gone, the relay exited 0, a killed node's first code -9.
-
-    (Other nodes may exit 1 at SIGINT: rclpy 7.1 sometimes raises "Unable to convert call argument"
-    from take_message when the signal lands mid-take; seen in graphs without faults too.)
-    """
-    codes = g.stop()
+    """Stop the graph: every process gone, exit codes by the plugin's one policy
+    (mwcv_bringup.testing.check_exit_codes), a killed node respawned once, the others started once."""
+    codes = g.assert_exit_codes(killed={killed: signal.SIGKILL} if killed else None)
     for name, p in g.orch.procs.items():
         assert not p.alive, name
-    assert codes["fault_injector"] == [0], codes
-    for name, c in codes.items():
-        if name == killed:
-            assert c[0] == -signal.SIGKILL and len(c) == 2 and c[-1] in (0, 1), codes
-        else:
-            assert len(c) == 1 and c[0] in (0, 1), codes
+    assert all(len(c) == (2 if name == killed else 1) for name, c in codes.items()), codes
     return codes
 
 
@@ -153,16 +146,20 @@ def test_imu_nan_and_spikes_never_reach_an_output(mwcv_graph):
         bad = [m for m in msgs if not all(math.isfinite(v) for v in _floats(m))]
         assert not bad, f"{topic}: {len(bad)} of {len(msgs)} messages carry NaN/Inf, first {bad[0]}"
     assert any(_t(m) > t1 for m in g.messages(C.ODOM_FILTERED.name))
-    # the relay held the fixes of the window for delay_s (sim time; /clock resolution 10 ms + the hop):
-    # measured from each fix's stamp (when the plant made it: the relay cannot have it earlier), not
-    # from the probe's own receipt of the raw fix, which is late by however busy the probe is
-    sent = {_ns(m) for m in raw_fix.messages()}
-    lag = {_t(m): t - _t(m) for t, m in g.topic(C.GPS_FIX.name).stamped() if _ns(m) in sent}
-    inside = [v for k, v in lag.items() if t0 <= k <= t1]
-    outside = [v for k, v in lag.items() if not t0 <= k <= t1]
-    # (the probe's own receipt lags by up to ~0.1 s sim at 2x on a loaded machine: bounds of delay/2)
-    assert len(inside) >= 3 and all(delay - 0.011 <= v <= delay + delay / 2 for v in inside), inside
-    assert outside and all(v < delay / 2 for v in outside), outside
+    # the relay held the fixes of the window for delay_s (sim time; /clock resolution 10 ms + the hop).
+    # Lower bound from each fix's stamp (when the plant made it: the relay cannot have it earlier;
+    # the probe's lateness only adds to it). Upper bounds against the probe's own receipt of the same
+    # fix before the relay: the probe's lateness under load is in both receipts and cancels, what
+    # is left is the relay's hold (delay_s inside the window, none outside) plus its hop
+    raw_recv = {_ns(m): t for t, m in raw_fix.stamped()}
+    relayed = [(t, m) for t, m in g.topic(C.GPS_FIX.name).stamped() if _ns(m) in raw_recv]
+    lag = {_t(m): t - _t(m) for t, m in relayed}
+    held = {_t(m): t - raw_recv[_ns(m)] for t, m in relayed}
+    inside = [k for k in lag if t0 <= k <= t1]
+    outside = [k for k in lag if not t0 <= k <= t1]
+    assert len(inside) >= 3 and all(lag[k] >= delay - 0.011 for k in inside), lag
+    assert all(held[k] <= delay + delay / 2 for k in inside), held
+    assert outside and all(held[k] < delay / 2 for k in outside), held
     _assert_stopped(g)
 
 
@@ -260,7 +257,11 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     g.wait_for(C.WHEEL_CMD.name, lambda m: m.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED),
                timeout=30.0, description="a tracking command from the respawned controller")
     g.sleep(1.0)
-    assert g.rate(C.WHEEL_CMD.name, window=0.8) > 0.5 * 100.0  # heading_ctrl rate_hz, sim time
+    # the respawned controller runs at its rate_hz (100 Hz of sim time), from its own stamps
+    # (the probe's receipt rate would depend on the load): mostly consecutive 10 ms steps (a
+    # median needs some, not all: the best-effort probe lost 2/3 of them at load 21)
+    st = np.array([_ns(m) for m in g.messages(C.WHEEL_CMD.name) if _ns(m) > kill_at * NS])
+    assert len(st) >= 10 and np.all(np.diff(st) > 0) and np.median(np.diff(st)) == pytest.approx(10_000_000, abs=1_000_000)
     _assert_stopped(g, killed="heading_ctrl")
 
     # what the controllers received: nothing stamped inside either window; in the frozen one, copies
@@ -304,8 +305,7 @@ def test_killing_a_required_node_ends_mwcv_up_cleanly_with_a_finalised_bag(tmp_p
     info = json.loads((run / "run.json").read_text())
     assert info["failed"] and info["stop_reason"].startswith("required node 'fusion' exited with code -9")
     assert info["exit_codes"]["fusion"] == [-9]
-    assert info["exit_codes"]["recorder"] == [0] and info["exit_codes"]["plant"] == [0], info["exit_codes"]
-    assert all(c in ([0], [1]) for c in info["exit_codes"].values() if c != [-9]), info["exit_codes"]  # see _assert_stopped
+    assert_run_exit_codes(info["exit_codes"], run, killed={"fusion": signal.SIGKILL})
     b = bag_info(run / "bag")  # finalised: metadata written, every message readable
     assert b["topics"][C.GROUND_TRUTH.name]["count"] > 0 and b["topics"][C.ODOM_FILTERED.name]["count"] > 0
     last_odom = max(_t(m) for topic, _ty, _t_ns, m in read_messages(run / "bag", [C.ODOM_FILTERED.name]))
