@@ -774,7 +774,8 @@ class LooseFusion:
             P[VEL, :] = 0.0
             P[:, VEL] = 0.0
             P[VEL, VEL] = np.diag(np.full(3, self.p.vel_default_std_mps**2))
-            P[v.axes, v.axes] = v.var
+            iv = VEL.start + v.axes  # the velocity rows (issue 15: this wrote onto POS)
+            P[iv, iv] = v.var
         self.kf.P = P
         self.counters.reanchor += 1
         self._warn("reanchor", f"{self._consecutive_rejects} fixes rejected in a row: position "
