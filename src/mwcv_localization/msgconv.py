@@ -59,7 +59,9 @@ def feed(fusion: LooseFusion, topic: str, msg) -> bool:
     """Push a contract-topic message into the fusion core; False if the topic is not an input."""
     if topic == C.IMU.name:
         t, w, f = imu_from_msg(msg)
-        fusion.push_imu(t, w, f)
+        # the covariances as given (sensor_msgs/Imu conventions: core/imu_noise.py)
+        fusion.push_imu(t, w, f, msg.angular_velocity_covariance,
+                        msg.linear_acceleration_covariance)
     elif topic == C.GPS_FIX.name:
         fusion.push_fix(**fix_from_msg(msg))
     elif topic == C.GPS_VEL.name:

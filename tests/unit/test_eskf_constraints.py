@@ -87,6 +87,8 @@ def test_accepted_velocities_do_not_block_the_position_reanchoring():
         fu.process_until(t_ns)
     c = fu.counters
     assert c.vel_rejected == 0 and c.reanchor >= 1
-    assert c.fix_rejected == fu.p.gate_max_consecutive * c.reanchor
+    # the run ends after gate_max_consecutive fixes or reject_timeout_s (2 Hz: 7 fixes in 3 s)
+    run = min(fu.p.gate_max_consecutive, int(round(fu.p.reject_timeout_s * 2.0)) + 1)
+    assert c.fix_rejected == run * c.reanchor
     e = S.nav_error(traj, sim.t_s[-1], fu.nav)
     assert abs(e[1] + 300.0) < 3.0  # follows the (jumped) fixes after the re-anchor

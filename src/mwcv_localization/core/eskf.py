@@ -24,7 +24,12 @@ from filterpy.kalman import KalmanFilter
 from scipy.stats import chi2
 
 
-@lru_cache(maxsize=64)
+class NonFiniteError(FloatingPointError, ValueError):
+    """A non-finite covariance or measurement inside the filter (the fusion core catches it:
+    re-initialise and report, never crash, never publish NaN)."""
+
+
+@lru_cache(maxsize=256)
 def chi2_gate(probability: float, dof: int) -> float:
     """Chi-square quantile used as the innovation gate (NIS threshold) for ``dof`` rows."""
     return float(chi2.ppf(probability, dof))
@@ -95,7 +100,7 @@ class ErrorStateKF:
             nis = math.inf
         return S, nis
 
-    def update(self, y, H, R, gate: float = math.inf) -> UpdateResult:
+    def update(self, y, H, R, gate: float = math.inf, R_gate=None) -> UpdateResult:
         """Measurement update on the error state (thesis eq. 6-9, 6-10), with an NIS gate.
 
         Parameters
@@ -108,12 +113,15 @@ class ErrorStateKF:
             Measurement noise covariance.
         gate : float
             Reject (no state change) when the NIS exceeds this value.
+        R_gate : ndarray, shape (m, m), optional
+            Noise used for the gate test only (``S_gate = H P H^T + R_gate``; a floored ``R``,
+            :mod:`.divergence`); the gain and the returned NIS use ``R``.
 
         Returns
         -------
         UpdateResult
             ``dx`` is the error-state estimate the caller must inject into the nominal state;
-            the filter's own error state is reset to zero.
+            the filter's own error state is reset to zero. ``nis`` is computed with ``R``.
         """
         y = np.asarray(y, dtype=float).reshape(-1)
         H = np.asarray(H, dtype=float)
@@ -123,9 +131,10 @@ class ErrorStateKF:
             raise ValueError(f"update: y has {m} rows, H must be ({m}, {self.n}) and R ({m}, {m}); "
                              f"got H {H.shape}, R {R.shape}")
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(H)) and np.all(np.isfinite(R))):
-            raise ValueError("update: y, H and R must be finite")
+            raise NonFiniteError("update: y, H and R must be finite")
         _, nis = self.innovation(y, H, R)
-        if not nis <= gate:
+        nis_gate = nis if R_gate is None else self.innovation(y, H, np.asarray(R_gate))[1]
+        if not nis_gate <= gate:
             return UpdateResult(False, nis, m, None)
         self._kf.x[:] = 0.0
         self._kf.update(y.reshape(m, 1), R=R, H=H)
@@ -133,6 +142,25 @@ class ErrorStateKF:
         self._kf.x[:] = 0.0
         self.check_and_repair()
         return UpdateResult(True, nis, m, dx)
+
+    def consider_update(self, y, H, R, M: np.ndarray, gate: float = math.inf) -> UpdateResult:
+        """Update with the gain restricted to ``K = M K_opt`` (Schmidt "consider" states: ``M``
+        projects out the components of the error state this measurement must not correct).
+
+        The covariance is exact for that gain (Joseph form
+        ``P = (I - K H) P (I - K H)^T + K R K^T``), so it stays consistent although ``K`` is not
+        optimal. Same gate and result as :meth:`update`.
+        """
+        y = np.asarray(y, dtype=float).reshape(-1)
+        S, nis = self.innovation(y, H, R)
+        if not nis <= gate:
+            return UpdateResult(False, nis, len(y), None)
+        P = self._kf.P
+        K = M @ (P @ H.T @ np.linalg.inv(S))
+        A = np.eye(self.n) - K @ H
+        self.P = A @ P @ A.T + K @ R @ K.T
+        self.check_and_repair()
+        return UpdateResult(True, nis, len(y), K @ y)
 
     def reset_jacobian(self, G: np.ndarray) -> None:
         """Covariance of the reset error after injection: ``P <- G P G^T``."""
@@ -147,7 +175,7 @@ class ErrorStateKF:
         """
         P = 0.5 * (self._kf.P + self._kf.P.T)
         if not np.all(np.isfinite(P)):
-            raise FloatingPointError("error covariance became non-finite")
+            raise NonFiniteError("error covariance became non-finite")
         try:
             np.linalg.cholesky(P)
             self._kf.P = P

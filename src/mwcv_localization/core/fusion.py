@@ -91,7 +91,10 @@ from enum import IntEnum
 import numpy as np
 
 from . import earth
-from .eskf import ErrorStateKF, UpdateResult, chi2_gate
+from .alignment import FixTrack, drive_direction, wrap
+from .divergence import DivergenceMonitor
+from .eskf import ErrorStateKF, NonFiniteError, UpdateResult, chi2_gate
+from .imu_noise import ImuNoise, SpikeScreen
 from .ins import (ATT, BA, BG, N_STATES, POS, VEL, NavState, discretize, error_dynamics,
                   mechanize, process_noise, reorthonormalize)
 from .params import FusionParams
@@ -239,11 +242,14 @@ class Counters:
     odom_rejected: int = 0
     nis_fix_sum: float = 0.0
     nis_fix_dof_sum: int = 0
+    recoveries: int = 0  # re-initialisations of attitude, velocity, biases from the GNSS track
+    imu_rejected: int = 0  # IMU spikes replaced by the last accepted sample
+    filter_reset: int = 0  # non-finite covariance/state: the filter started again
 
     def summary(self) -> str:
-        keys = ("imu_duplicate", "imu_invalid", "imu_gap", "late", "fix_no_fix", "fix_invalid",
-                "fix_rejected", "vel_invalid", "vel_rejected", "reanchor", "cov_repair",
-                "odom_invalid", "odom_rejected")
+        keys = ("imu_duplicate", "imu_invalid", "imu_rejected", "imu_gap", "late", "fix_no_fix",
+                "fix_invalid", "fix_rejected", "vel_invalid", "vel_rejected", "reanchor",
+                "recoveries", "filter_reset", "cov_repair", "odom_invalid", "odom_rejected")
         parts = [f"{k}={getattr(self, k)}" for k in keys if getattr(self, k)]
         return ", ".join(parts) if parts else "ok"
 
@@ -269,6 +275,10 @@ class _Init:
     last_vel: GnssVelocity | None = None
     vel_hist: list = field(default_factory=list)  # recent GNSS velocities (in-motion levelling)
     since_check: int = 0
+    gnss_still: bool | None = None  # what the GNSS (fix track or velocity) says now
+    f_ref: np.ndarray | None = None  # mean specific force of the levelling window (static)
+    wait_t0_s: float | None = None  # start of the levelling's wait for GNSS standstill evidence
+    noise_t_s: float = -math.inf  # last standstill noise observation
 
 
 class LooseFusion:
@@ -286,8 +296,20 @@ class LooseFusion:
         self.R_mount = rpy_to_dcm(*(math.radians(a) for a in p.imu_mounting_rpy_deg))
         self._mounted = bool(np.any(p.imu_mounting_rpy_deg))
         self.lever_b = np.asarray(p.lever_arm_m, dtype=float)
-        self.Qc = process_noise(p.accel_noise_density, p.gyro_noise_density, p.accel_bias_std,
-                                p.accel_bias_tau_s, p.gyro_bias_std, p.gyro_bias_tau_s)
+        if p.imu_noise_source not in ("max", "parameter"):
+            raise ValueError(f"fusion parameter 'imu_noise_source' must be 'max' or 'parameter', "
+                             f"got {p.imu_noise_source!r}")
+        # effective IMU noise densities (core/imu_noise.py): Qc is rebuilt when they change
+        self.noise = ImuNoise(p.gyro_noise_density, p.accel_noise_density,
+                              use_message=p.imu_noise_source == "max",
+                              use_standstill=p.imu_noise_source == "max")
+        self._qc_version = -1
+        self._refresh_qc()
+        self.screen = SpikeScreen(p.imu_spike_gyro_radps, p.imu_spike_accel_mps2)
+        self.monitor = DivergenceMonitor(p.nis_window_s, p.nis_alarm_probability,
+                                         p.nis_min_count, p.reject_timeout_s,
+                                         p.gate_max_consecutive, p.recover_cooldown_s)
+        self.track = FixTrack()  # recent fixes: standstill, speed and course from GNSS alone
         self.counters = Counters()
         self.mode = Mode.INITIALIZING
         self.nav: NavState | None = None
@@ -335,6 +357,7 @@ class LooseFusion:
         self._still_w_sum = np.zeros(3)  # raw gyro sum / count since the last rate update
         self._still_n = 0
         self._next_zupt_ns: int | None = None
+        self._noise_win_ns = -(1 << 62)  # end of the last window the noise was estimated on
         self._hold_yaw: tuple[float, float] | None = None  # (yaw, var) when the stop began
         self._cmds: list = []  # (stamp_ns, moving) of the wheel commands, sorted
         self.last_standstill: Standstill | None = None
@@ -345,10 +368,25 @@ class LooseFusion:
         self._status_period_ns = int(round(_NS / p.status_rate_hz))
         self._latency_ns = int(round(p.latency_window_s * _NS))
 
+    def _refresh_qc(self) -> None:
+        """Continuous process noise from the effective densities (:class:`ImuNoise`)."""
+        if self._qc_version != self.noise.version:
+            p = self.p
+            self.Qc = process_noise(self.noise.accel, self.noise.gyro, p.accel_bias_std,
+                                    p.accel_bias_tau_s, p.gyro_bias_std, p.gyro_bias_tau_s)
+            self._qc_version = self.noise.version
+
     # ------------------------------------------------------------------ input side
-    def push_imu(self, stamp_ns: int, omega_radps, accel_mps2) -> None:
+    def push_imu(self, stamp_ns: int, omega_radps, accel_mps2, gyro_cov=None,
+                 accel_cov=None) -> None:
         """Queue an IMU sample: angular rate [rad/s] and specific force incl. gravity [m/s^2]
-        in ``imu_link`` (rotated to ``base_link`` by ``imu_mounting_rpy_deg`` here)."""
+        in ``imu_link`` (rotated to ``base_link`` by ``imu_mounting_rpy_deg`` here).
+
+        ``gyro_cov`` / ``accel_cov``: the message's 9 covariance values (sensor_msgs/Imu
+        conventions, :func:`~.imu_noise.density_from_covariance`); they can only raise the
+        noise the filter assumes (``imu_noise_source``)."""
+        if gyro_cov is not None or accel_cov is not None:
+            self.noise.observe_message(gyro_cov, accel_cov, self._dt_imu_s)
         w0, w1, w2 = omega_radps
         f0, f1, f2 = accel_mps2
         if not (math.isfinite(w0 + w1 + w2) and math.isfinite(f0 + f1 + f2)):
@@ -529,21 +567,42 @@ class LooseFusion:
         while q and q[0][0] <= limit:
             stamp, kind, _, payload = heapq.heappop(q)
             self._horizon_ns = stamp if self._horizon_ns is None else max(self._horizon_ns, stamp)
-            if kind == _KIND_IMU:
-                self._on_imu(stamp, payload[0], payload[1], out)
-            elif kind == _KIND_FIX:
-                self._on_fix(payload)
-            elif kind == _KIND_VEL:
-                self._on_vel(payload)
-            elif kind == _KIND_HEADING:
-                self._on_heading(stamp, *payload)
-            elif kind == _KIND_ODOM:
-                self._on_odom(payload)
-            else:  # kinds > _KIND_FIX belong to subclasses (tight.py: raw GNSS epochs)
-                self._on_extra(kind, stamp, payload)
+            try:
+                if kind == _KIND_IMU:
+                    self._on_imu(stamp, payload[0], payload[1], out)
+                elif kind == _KIND_FIX:
+                    self._on_fix(payload)
+                elif kind == _KIND_VEL:
+                    self._on_vel(payload)
+                elif kind == _KIND_HEADING:
+                    self._on_heading(stamp, *payload)
+                elif kind == _KIND_ODOM:
+                    self._on_odom(payload)
+                else:  # kinds > _KIND_FIX belong to subclasses (tight.py: raw GNSS epochs)
+                    self._on_extra(kind, stamp, payload)
+            except (NonFiniteError, np.linalg.LinAlgError) as e:
+                self._filter_failed(stamp, str(e))
         if self._horizon_ns is None or limit > self._horizon_ns:
             self._horizon_ns = limit if self._horizon_ns is None else max(self._horizon_ns, limit)
         return out
+
+    def _filter_failed(self, stamp: int, why: str) -> None:
+        """A non-finite covariance or state, or a singular matrix inside the filter (issue 22):
+        never crash, never publish NaN. The filter is dropped and self-initialises again from
+        the next IMU window and fixes (the datum is kept, so the map frame does not move);
+        counted (``filter_reset``) and reported in the status message."""
+        self.counters.filter_reset += 1
+        self._warn("filter_reset", f"filter failed ({why}): re-initialising", count=False)
+        self.nav = None
+        self.kf = None
+        self._sf = None
+        self._init = _Init()
+        self.track.clear()
+        self.mode = Mode.INITIALIZING
+        self._zupt_active = self._nhc_active = False
+        self._hold_yaw = None
+        self._still_win.clear()
+        self._T_acc, self._fn_acc, self._C_acc = 0.0, np.zeros(3), np.zeros((3, 3))
 
     def _on_extra(self, kind: int, stamp: int, payload) -> None:
         """Hook for measurement kinds a subclass queues with :meth:`_push`."""
@@ -577,6 +636,7 @@ class LooseFusion:
             self._set_datum(nav.lat_rad, nav.lon_rad, nav.h_m)
         self.mode = Mode.LOOSE
         self._last_gnss_ns = int(stamp_ns)
+        self.monitor.reset(int(stamp_ns))
 
     # ------------------------------------------------------------------ IMU
     def _on_imu(self, stamp: int, w_b, f_b, out: list) -> None:
@@ -585,6 +645,10 @@ class LooseFusion:
         if self._last_imu_ns is not None and stamp <= self._last_imu_ns:
             self._warn("imu_duplicate", "IMU sample with a repeated stamp dropped")
             return
+        w_b, f_b, spike = self.screen.screen(w_b, f_b)
+        if spike:
+            c.imu_rejected += 1
+            self._warn("imu_rejected", "IMU spike replaced by the previous sample", count=False)
         gap_s = (stamp - self._last_imu_ns) / _NS if self._last_imu_ns is not None else 0.0
         if gap_s > self.p.imu_max_gap_s:
             self._warn("imu_gap", f"IMU gap of {gap_s:.3f} s (integrated with held rates)")
@@ -625,6 +689,11 @@ class LooseFusion:
         T = self._T_acc
         if T <= 0.0:
             return
+        nav = self.nav
+        if not math.isfinite(nav.lat_rad + nav.lon_rad + nav.h_m + float(nav.v_enu_mps.sum())
+                             + float(nav.C_bn.sum())):
+            raise NonFiniteError("navigation state became non-finite")
+        self._refresh_qc()
         F = error_dynamics(self.nav, self._fn_acc / T, self._C_acc / T, self.p.accel_bias_tau_s,
                            self.p.gyro_bias_tau_s)
         Phi, Qd = discretize(F, self.Qc, T)
@@ -635,6 +704,8 @@ class LooseFusion:
             Qd_n[self._sf, self._sf] = self.p.odom_scale_rw**2 * T
             Phi, Qd = Phi_n, Qd_n
         self.kf.predict(Phi, Qd)
+        if not math.isfinite(float(self.kf.P.sum())):
+            raise NonFiniteError("error covariance became non-finite")
         # Gauss-Markov mean decay of the bias estimates over T (consistent with F_baba, F_bgbg)
         nav = self.nav
         nav.b_a_mps2 = nav.b_a_mps2 * math.exp(-T / self.p.accel_bias_tau_s)
@@ -670,6 +741,18 @@ class LooseFusion:
         H[:, ATT] = -skew(la)
         return y, H
 
+    def _gate_floor(self, R: np.ndarray, std: float) -> np.ndarray:
+        """``R`` with its diagonal raised to ``std^2`` for the gate test only (b1 of
+        fusion-robustness.md): a centimetre fix cannot lock out a filter a decimetre off."""
+        lo = std * std
+        d = np.diag(R)
+        if np.all(d >= lo):
+            return R
+        return R + np.diag(np.maximum(lo - d, 0.0))
+
+    def _track_add(self, fix: GnssFix, yaw: float) -> None:
+        self.track.add(fix.stamp_ns, fix.lat_deg, fix.lon_deg, fix.alt_m, fix.cov_enu_m2, yaw)
+
     def _on_fix(self, fix: GnssFix) -> None:
         if self.nav is None:
             self._init_fix(fix)
@@ -678,8 +761,10 @@ class LooseFusion:
             self._warn("late", "fix older than the filter time dropped")
             return
         self._advance_to(fix.stamp_ns)
+        self._track_add(fix, self.yaw_jacobian()[0])
         y, H = self._fix_model(fix.lat_deg, fix.lon_deg, fix.alt_m)
-        res = self.kf.update(y, H, fix.cov_enu_m2, self._gate(3))
+        res = self.kf.update(y, H, fix.cov_enu_m2, self._gate(3),
+                             R_gate=self._gate_floor(fix.cov_enu_m2, self.p.gate_min_std_m))
         self._last_nis, self._last_nis_dof = res.nis, 3
         c = self.counters
         if res.accepted:
@@ -689,13 +774,20 @@ class LooseFusion:
             c.nis_fix_dof_sum += 3
             self._gnss_ok(fix.stamp_ns)
             self._sats_used = fix.satellites
+            self._consecutive_rejects = 0
         else:
             c.fix_rejected += 1
             self._consecutive_rejects += 1
             self._warn("fix_rejected", f"fix rejected by the innovation gate (NIS {res.nis:.1f})",
                        count=False)
-            if self._consecutive_rejects >= self.p.gate_max_consecutive:
-                self._reanchor(fix)
+        nis_dof = self.monitor.window_nis_per_dof
+        why = self.monitor.add_fix(fix.stamp_ns, res.nis, 3, res.accepted)
+        if why is not None:
+            if why.startswith("windowed NIS") and nis_dof > 1.0:
+                # accepted fixes but an over-confident filter: Q too small for this IMU (in
+                # situ noise not seen at a standstill); sigma scales with sqrt(NIS / dof)
+                self.noise.inflate(min(math.sqrt(nis_dof), 4.0))
+            self.recover(fix, why)
 
     def _on_vel(self, vel: GnssVelocity) -> None:
         if self.nav is None:
@@ -704,18 +796,7 @@ class LooseFusion:
             st.vel_hist.append(vel)
             while st.vel_hist and (vel.stamp_ns - st.vel_hist[0].stamp_ns) > 3 * _NS:
                 st.vel_hist.pop(0)
-            moving = self._gnss_moving(vel)
-            if st.static and moving and not st.gnss_still_seen:
-                # the IMU looked still but GNSS says the vehicle moves and never said it stood
-                # (constant velocity looks static to an IMU): the "gyro bias" was a turn rate.
-                st.static = st.still = False
-                st.b_g = np.zeros(3)
-                self._warn("static_false", "IMU window looked static but GNSS shows motion: "
-                           "in-motion alignment", count=False)
-            elif st.static and moving:
-                st.still = False  # started to move: stop refining the static estimates
-            elif st.static and not moving:
-                st.gnss_still_seen = True
+            self._init_gnss_motion(self._gnss_moving(vel))
             self._try_heading_from_velocity(vel)
             return
         if vel.stamp_ns < self._t_ns:
@@ -732,7 +813,9 @@ class LooseFusion:
         Hf[:, BG] = nav.C_bn @ skew(self.lever_b)
         ax = vel.axes
         y = (vel.v_enu_mps - v_ant)[ax]
-        res = self.kf.update(y, Hf[ax], np.diag(vel.var), self._gate(len(ax)))
+        R = np.diag(vel.var)
+        res = self.kf.update(y, Hf[ax], R, self._gate(len(ax)),
+                             R_gate=self._gate_floor(R, self.p.gate_min_std_mps))
         c = self.counters
         if res.accepted:
             self._inject(res.dx)
@@ -754,33 +837,96 @@ class LooseFusion:
         if self.mode == Mode.DEAD_RECKONING:
             self.mode = Mode.LOOSE
 
-    def _reanchor(self, fix: GnssFix) -> None:
-        """Too many rejections in a row: trust GNSS again (see module docstring, 'Gating')."""
+    def recover(self, fix: GnssFix, why: str) -> None:
+        """Re-initialise from the GNSS track (issue 15 item 2; the ladder of
+        fusion-robustness.md b3/b4 collapsed into one bounded step, :mod:`.divergence` says when).
+
+        Re-anchoring only the position keeps the attitude, velocity and biases that made the
+        filter diverge (the unseen drive: NIS 59, 92, 234, 509 ... for good). So:
+
+        * position: the fix (minus the lever arm), ``P_pos`` = the fix covariance;
+        * velocity: a GNSS velocity within 0.5 s, else the fix track's (:mod:`.alignment`),
+          with their honest variances; without either the estimate is kept at (1 m/s)^2;
+        * yaw: the course when the track's speed is above ``heading_min_speed_mps`` (the body
+          points along it, or against it when the filter's own velocity said the car was
+          reversing and its yaw agrees with that within 45 deg), ``P_yaw`` from the course;
+          else the yaw is kept with a (30 deg)^2 variance;
+        * roll, pitch: kept, ``level_init_std_deg``; biases: kept (reset to zero when beyond
+          3 sigma of their turn-on priors), variances back to the priors;
+        * no cross-covariances (the old ones belong to the inconsistent state); appended
+          states (odometer scale, receiver clock) keep their own block.
+
+        Counted (``reanchor`` and ``recoveries``), warned and reported in the status.
+        """
         nav = self.nav
+        p = self.p
+        c = self.counters
+        tr = self.track.course(p.heading_min_baseline_m, p.heading_min_speed_mps,
+                               math.radians(p.heading_init_std_deg))
+        yaw_old, _ = self.yaw_jacobian()
+        v_body_x = float((nav.C_bn.T @ nav.v_enu_mps)[0])
+        n = self.kf.n
+        P_old = self.kf.P
+        P = np.zeros((n, n))
+        if n > N_STATES:
+            P[N_STATES:, N_STATES:] = P_old[N_STATES:, N_STATES:]
+        lvl = math.radians(p.level_init_std_deg) ** 2
+        P[6, 6] = P[7, 7] = lvl
+        v = self._init.last_vel
+        if v is not None and abs(v.stamp_ns - fix.stamp_ns) < 0.5 * _NS:
+            nav.v_enu_mps = nav.v_enu_mps.copy()
+            nav.v_enu_mps[v.axes] = v.v_enu_mps[v.axes]
+            P[VEL, VEL] = np.diag(np.full(3, self.p.vel_default_std_mps**2))
+            iv = VEL.start + v.axes  # the velocity rows (issue 15: this wrote onto POS)
+            P[iv, iv] = v.var
+            sp = math.hypot(v.v_enu_mps[0], v.v_enu_mps[1]) if (0 in v.axes and 1 in v.axes) \
+                else 0.0
+            course = math.atan2(v.v_enu_mps[1], v.v_enu_mps[0])
+            sig = math.sqrt(max(v.var[0], v.var[1])) if sp > 0 else math.inf
+            course_std = math.hypot(math.radians(p.heading_init_std_deg), sig / max(sp, 1e-3))
+        elif tr is not None:
+            nav.v_enu_mps = tr[0].copy()
+            P[VEL, VEL] = np.diag(tr[1])
+            course, course_std, sp = tr[2], tr[3], tr[4]
+            win = self._still_win
+            if len(win) >= 10:
+                sign = drive_direction(np.array([x[1] for x in win]),
+                                       np.array([x[2] for x in win]), nav.C_bn, sp, tr[5])
+                if sign:
+                    v_body_x = sign * sp  # the IMU's word on the direction beats the filter's
+        else:
+            P[VEL, VEL] = np.eye(3)
+            sp, course, course_std = 0.0, 0.0, math.inf
+        yaw_var = math.radians(30.0) ** 2
+        if sp >= p.heading_min_speed_mps and course_std < math.radians(30.0):
+            reverse = v_body_x < -0.5 and (abs(wrap(yaw_old - course - math.pi)) < math.radians(45)
+                                           or len(self._still_win) >= 10)
+            yaw_new = wrap(course + math.pi) if reverse else course
+            nav.C_bn = rpy_to_dcm(0.0, 0.0, wrap(yaw_new - yaw_old)) @ nav.C_bn
+            yaw_var = course_std ** 2
+        P[8, 8] = yaw_var
+        # position after the attitude (the lever arm rotates with it)
         la = nav.C_bn @ self.lever_b
         d = nav.position_error_to(math.radians(fix.lat_deg), math.radians(fix.lon_deg),
                                   fix.alt_m) - la
         dx = np.zeros(N_STATES)
         dx[POS] = d
         nav.inject(dx)
-        P = self.kf.P.copy()
-        P[POS, :] = 0.0
-        P[:, POS] = 0.0
         P[POS, POS] = fix.cov_enu_m2
-        v = self._init.last_vel
-        if v is not None and abs(v.stamp_ns - fix.stamp_ns) < 0.5 * _NS:
-            nav.v_enu_mps = nav.v_enu_mps.copy()
-            nav.v_enu_mps[v.axes] = v.v_enu_mps[v.axes]
-            P[VEL, :] = 0.0
-            P[:, VEL] = 0.0
-            P[VEL, VEL] = np.diag(np.full(3, self.p.vel_default_std_mps**2))
-            iv = VEL.start + v.axes  # the velocity rows (issue 15: this wrote onto POS)
-            P[iv, iv] = v.var
+        if np.any(np.abs(nav.b_a_mps2) > 3.0 * p.accel_bias_init_std):
+            nav.b_a_mps2 = np.zeros(3)
+        if np.any(np.abs(nav.b_g_radps) > 3.0 * p.gyro_bias_init_std):
+            nav.b_g_radps = np.zeros(3)
+        P[BA, BA] = np.eye(3) * p.accel_bias_init_std**2
+        P[BG, BG] = np.eye(3) * max(p.gyro_bias_init_std**2, float(np.max(np.diag(P_old[BG, BG]))))
         self.kf.P = P
-        self.counters.reanchor += 1
-        self._warn("reanchor", f"{self._consecutive_rejects} fixes rejected in a row: position "
-                   "re-anchored to GNSS", count=False)
+        c.reanchor += 1
+        c.recoveries += 1
+        self._hold_yaw = None
+        self._warn("recoveries", f"{why}: attitude, velocity and biases re-initialised from the "
+                   f"GNSS track (speed {sp:.1f} m/s)", count=False)
         self._consecutive_rejects = 0
+        self.monitor.reset(fix.stamp_ns)
         self._gnss_ok(fix.stamp_ns)
 
     def _inject(self, dx: np.ndarray) -> None:
@@ -983,33 +1129,25 @@ class LooseFusion:
         vertical channel alone instead: up position and velocity, pitch, the y gyro bias and
         the z accelerometer bias.
         """
-        kf = self.kf
         self._propagate_cov()
-        y = np.asarray(y, dtype=float).reshape(-1)
-        S, nis = kf.innovation(y, H, R)
-        if not nis <= gate:
-            return UpdateResult(False, nis, len(y), None)
-        P = kf.P
-        K = P @ H.T @ np.linalg.inv(S)
         C = self.nav.C_bn
-        Py = np.eye(3) - np.outer(C[:, 1], C[:, 1])
-        K[ATT] = Py @ K[ATT]
-        K[BG.start + 1] = 0.0
+        M = np.eye(self.kf.n)  # the gain projection (ErrorStateKF.consider_update)
+        M[ATT, ATT] = np.eye(3) - np.outer(C[:, 1], C[:, 1])
+        M[BG.start + 1, BG.start + 1] = 0.0
         if channel == "vertical":
-            K[POS.start + 2] = K[VEL.start + 2] = 0.0  # ENU up
-            K[BA.start + 2] = 0.0
+            M[POS.start + 2, POS.start + 2] = M[VEL.start + 2, VEL.start + 2] = 0.0  # ENU up
+            M[BA.start + 2, BA.start + 2] = 0.0
         else:
             Px = np.eye(3) - np.outer(C[:, 0], C[:, 0])
-            K[POS] = Px @ K[POS]
-            K[VEL] = Px @ K[VEL]
-            K[BA.start] = 0.0
+            M[POS, POS] = Px
+            M[VEL, VEL] = Px
+            M[BA.start, BA.start] = 0.0
             if self._sf is not None:  # the odometer scale is along-track too
-                K[self._sf] = 0.0
-        A = np.eye(kf.n) - K @ H
-        kf.P = A @ P @ A.T + K @ R @ K.T
-        dx = K @ y
-        self._inject(dx)
-        return UpdateResult(True, nis, len(y), dx)
+                M[self._sf, self._sf] = 0.0
+        res = self.kf.consider_update(y, H, R, M, gate)
+        if res.accepted:
+            self._inject(res.dx)
+        return res
 
     # ------------------------------------------------------------------ standstill
     def standstill_test(self, w_b: np.ndarray, f_b: np.ndarray) -> Standstill:
@@ -1039,8 +1177,8 @@ class LooseFusion:
         P = self.kf.P
         n = len(w_b)
         k2 = p.zupt_noise_scale**2
-        va = k2 * p.accel_noise_density**2 / self._dt_imu_s
-        vg = k2 * p.gyro_noise_density**2 / self._dt_imu_s
+        va = k2 * self.noise.accel**2 / self._dt_imu_s
+        vg = k2 * self.noise.gyro**2 / self._dt_imu_s
         fm = f_b.mean(axis=0)
         wm = w_b.mean(axis=0)
         t_var = float(((f_b - fm) ** 2).sum() / va + ((w_b - wm) ** 2).sum() / vg)
@@ -1069,8 +1207,9 @@ class LooseFusion:
         win = self._still_win
         still = False
         if len(win) >= 5 and win[-1][0] - win[0][0] >= 0.8 * p.zupt_window_s * _NS:
-            st = self.standstill_test(np.array([x[1] for x in win]),
-                                      np.array([x[2] for x in win]))
+            W = np.array([x[1] for x in win])
+            Fw = np.array([x[2] for x in win])
+            st = self.standstill_test(W, Fw)
             self.last_standstill = st
             still = st.imu_still
             odo = self._odom_motion(stamp)  # a fresh odometer speed replaces the speed guard
@@ -1083,6 +1222,9 @@ class LooseFusion:
             H[:, VEL] = np.eye(3)
             r = self.update(-nav.v_enu_mps, H, np.eye(3) * p.zupt_std_mps**2, self._gate(3))
             still = r.accepted
+            if still and win[-1][0] - self._noise_win_ns >= p.zupt_window_s * _NS:
+                self._noise_win_ns = win[-1][0]  # disjoint windows: the in-situ noise
+                self.noise.observe_standstill(W, Fw, self._dt_imu_s)
             self.counters.zupt += int(r.accepted)
             self.counters.zupt_rejected += int(not r.accepted)
         self._zupt_active = still
@@ -1096,7 +1238,7 @@ class LooseFusion:
             H = np.zeros((3, self.kf.n))
             H[:, ATT] = CT @ skew(w_ie)
             H[:, BG] = np.eye(3)
-            var = (p.zupt_noise_scale * p.gyro_noise_density)**2 / (n_new * self._dt_imu_s) \
+            var = (p.zupt_noise_scale * self.noise.gyro)**2 / (n_new * self._dt_imu_s) \
                 + p.zupt_rate_std_radps**2
             r = self.update(w_new - nav.b_g_radps - CT @ w_ie, H, np.eye(3) * var,
                             self._gate(3))
@@ -1140,9 +1282,67 @@ class LooseFusion:
         return (math.atan2(C[1, 0], C[0, 0]),
                 np.array([-C[2, 0] * C[0, 0] / h2, -C[2, 0] * C[1, 0] / h2, 1.0]))
 
-    def _is_static(self, w: np.ndarray, f: np.ndarray) -> bool:
+    def _is_quiet(self, w: np.ndarray, f: np.ndarray) -> bool:
+        """The IMU variance test: every axis' std below the static_* thresholds (fails under
+        engine vibration: 0.05 rad/s, 0.13 m/s^2 at idle)."""
         return bool(np.max(np.std(w, axis=0)) < self.p.static_gyro_std_radps
                     and np.max(np.std(f, axis=0)) < self.p.static_accel_std_mps2)
+
+    def _mean_still(self, w: np.ndarray, f: np.ndarray) -> bool:
+        """The vibration-proof IMU test on window *means*: no steady rotation
+        (``|mean w| < static_gyro_mean_radps``) and no steady acceleration
+        (``| |mean f| - g | < static_gravity_tol_mps2``). Constant velocity passes it too:
+        it needs the GNSS to confirm (:meth:`_is_static`)."""
+        wm = w.mean(axis=0)
+        fm = f.mean(axis=0)
+        ok = bool(math.sqrt(float(wm @ wm)) < self.p.static_gyro_mean_radps
+                  and abs(math.sqrt(float(fm @ fm)) - earth.G0_MPS2)
+                  < self.p.static_gravity_tol_mps2)
+        ref = self._init.f_ref
+        if ok and ref is not None:
+            # after a static levelling the mean specific force of a standing car does not
+            # change (vibration averages out: 0.13 m/s^2 over 100 samples -> 0.013); a car
+            # pulling away at 0.3 m/s^2 changes it at once (|f| alone: only by a^2 / 2g)
+            tol = max(0.03, 6.0 * float(np.max(np.std(f, axis=0))) / math.sqrt(len(f)))
+            d = fm - ref
+            ok = math.sqrt(float(d @ d)) < tol
+        return ok
+
+    def _is_static(self, w: np.ndarray, f: np.ndarray) -> bool:
+        """Standing still (issue 15 item 1): never while the GNSS says moving; otherwise the
+        IMU variance test, or the mean test confirmed by the GNSS (fix spread or velocity) or a
+        fresh odometer speed at zero (engine vibration fails the variance test, not these)."""
+        st = self._init
+        if st.gnss_still is False:
+            return False
+        if self._is_quiet(w, f):
+            return True
+        odo = self._odom_motion(self._last_imu_ns or 0) if self._last_imu_ns else None
+        return (st.gnss_still is True or odo is False) and self._mean_still(w, f)
+
+    def _observe_init_noise(self, t_s: float, w: np.ndarray, f: np.ndarray) -> None:
+        st = self._init
+        if t_s - st.noise_t_s >= self.p.align_window_s:
+            st.noise_t_s = t_s
+            self.noise.observe_standstill(w, f, self._dt_imu_s)
+
+    def _init_gnss_motion(self, moving: bool | None) -> None:
+        """What the GNSS says about motion while initialising (velocity or fix track)."""
+        st = self._init
+        if moving is None:
+            return
+        st.gnss_still = not moving
+        if st.static and moving and not st.gnss_still_seen:
+            # the IMU looked still but GNSS says the vehicle moves and never said it stood
+            # (constant velocity looks static to an IMU): the "gyro bias" was a turn rate.
+            st.static = st.still = False
+            st.b_g = np.zeros(3)
+            self._warn("static_false", "IMU window looked static but GNSS shows motion: "
+                       "in-motion alignment", count=False)
+        elif st.static and moving:
+            st.still = False  # started to move: stop refining the static estimates
+        elif not moving:
+            st.gnss_still_seen = True
 
     # ------------------------------------------------------------------ self-initialisation
     def _init_imu(self, stamp: int, w_b, f_b, gap_s: float) -> None:
@@ -1151,6 +1351,18 @@ class LooseFusion:
         if not st.levelled:
             st.buf.append((t_s, w_b, f_b))
             if t_s - st.buf[0][0] >= self.p.align_window_s:
+                if st.wait_t0_s is None:
+                    st.wait_t0_s = st.buf[0][0]  # first window: start of the GNSS wait
+                w = np.array([b[1] for b in st.buf])
+                f = np.array([b[2] for b in st.buf])
+                # too noisy for the variance test but maybe standing (engine running): wait
+                # up to static_wait_gnss_s for the fixes to decide, sliding the window
+                if (st.gnss_still is None and not self._is_quiet(w, f)
+                        and self._mean_still(w, f)
+                        and t_s - st.wait_t0_s < self.p.static_wait_gnss_s):
+                    while st.buf and t_s - st.buf[0][0] > self.p.align_window_s:
+                        st.buf.pop(0)
+                    return
                 self._level()
             return
         # heading phase: gyro-propagated attitude, yaw arbitrary until a heading arrives
@@ -1166,6 +1378,7 @@ class LooseFusion:
             w = np.array([b[1] for b in st.buf])
             f = np.array([b[2] for b in st.buf])
             if self._is_static(w, f):  # still static: refine gyro bias and levelling
+                self._observe_init_noise(t_s, w, f)
                 st.static_w_sum += w[-10:].sum(axis=0)
                 st.static_n += 10
                 st.static_t1_s = t_s
@@ -1193,6 +1406,8 @@ class LooseFusion:
         st.static = st.still = self._is_static(w, f)
         self._relevel(f.mean(axis=0), keep_yaw=False)
         if st.static:
+            st.f_ref = f.mean(axis=0)
+            self._observe_init_noise(st.buf[-1][0], w, f)
             st.static_w_sum = w.sum(axis=0)
             st.static_n = len(w)
             st.static_t0_s, st.static_t1_s = st.buf[0][0], st.buf[-1][0]
@@ -1209,29 +1424,29 @@ class LooseFusion:
         st.C_bn = rpy_to_dcm(roll, pitch, yaw)
 
     def _init_fix(self, fix: GnssFix) -> None:
+        """A fix while initialising: standstill evidence and, without /gps/vel, the heading
+        from the fix track (:class:`~.alignment.FixTrack`: course corrected by half the gyro
+        yaw change over the baseline, speed extrapolated to the newest fix, honest sigmas)."""
         st = self._init
         st.last_fix = fix
-        if st.last_vel is not None or not st.levelled or st.base_fix is None:
-            st.base_fix = fix  # with a velocity topic the course comes from /gps/vel
+        yaw_g = math.atan2(st.C_bn[1, 0], st.C_bn[0, 0]) if st.C_bn is not None else 0.0
+        self._track_add(fix, yaw_g)
+        if st.last_vel is not None:
+            return  # with a velocity topic the course and motion come from /gps/vel
+        still = self.track.motion()
+        self._init_gnss_motion(None if still is None else not still)
+        if not st.levelled:
             return
-        a, b = st.base_fix, fix
-        d = NavState(math.radians(a.lat_deg), math.radians(a.lon_deg), a.alt_m).position_error_to(
-            math.radians(b.lat_deg), math.radians(b.lon_deg), b.alt_m)
-        dt = (b.stamp_ns - a.stamp_ns) / _NS
-        base = math.hypot(d[0], d[1])
-        sig = math.sqrt(0.5 * (a.cov_enu_m2[0, 0] + a.cov_enu_m2[1, 1] + b.cov_enu_m2[0, 0]
-                               + b.cov_enu_m2[1, 1]))
-        if dt <= 0.0 or dt > 2.0:
-            st.base_fix = fix  # too old a baseline start: restart from this fix
-            return
-        if base >= max(self.p.heading_min_baseline_m, 10.0 * sig):  # course sigma <= 0.1 rad
-            if base / dt >= self.p.heading_min_speed_mps:
-                v = np.array([d[0] / dt, d[1] / dt, d[2] / dt])
-                yaw_std = max(math.radians(self.p.heading_init_std_deg), sig / base)
-                v_var = np.full(3, 2.0 * sig * sig / (dt * dt))
-                self._finish_init(b.stamp_ns, math.atan2(d[1], d[0]), yaw_std, v, v_var)
-            st.base_fix = fix
-        # else: keep the older end of the baseline until it is long enough
+        tr = self.track.course(self.p.heading_min_baseline_m, self.p.heading_min_speed_mps,
+                               math.radians(self.p.heading_init_std_deg))
+        if tr is not None:
+            v, v_var, course, course_std, speed, acc = tr
+            w = np.array([b[1] for b in st.buf])
+            f = np.array([b[2] for b in st.buf])
+            if drive_direction(w, f, st.C_bn, speed, acc) < 0:  # backing out: body = course + pi
+                course = wrap(course + math.pi)
+                LOG.info("initial heading: the IMU says reversing (course + 180 deg)")
+            self._finish_init(fix.stamp_ns, course, course_std, v, v_var)
 
     def _try_heading_from_velocity(self, vel: GnssVelocity) -> None:
         st = self._init
@@ -1321,7 +1536,7 @@ class LooseFusion:
         if st.static:
             lvl = max(p.accel_bias_init_std / earth.G0_MPS2, math.radians(0.05))
             T = max(st.static_t1_s - st.static_t0_s, 1e-3)
-            bg_var = p.gyro_noise_density**2 / T + (earth.OMEGA_E_RADPS * math.cos(
+            bg_var = self.noise.gyro**2 / T + (earth.OMEGA_E_RADPS * math.cos(
                 nav.lat_rad))**2 + p.gyro_bias_std**2 * min(1.0, 2.0 * T / p.gyro_bias_tau_s)
         else:
             lvl = math.radians(p.level_init_std_deg)
@@ -1338,6 +1553,7 @@ class LooseFusion:
         self._t_ns = max(stamp, self._last_imu_ns or stamp)
         self.mode = Mode.LOOSE
         self._last_gnss_ns = stamp
+        self.monitor.reset(stamp)
         r, pch, yw = dcm_to_rpy(C)
         LOG.info("initialised: roll %.2f pitch %.2f yaw %.2f deg (+-%.1f), %s alignment",
                  math.degrees(r), math.degrees(pch), math.degrees(yw), math.degrees(yaw_std),
@@ -1356,7 +1572,12 @@ class LooseFusion:
         if stamp >= self._next_out_ns:
             self._next_out_ns = (stamp // self._out_period_ns + 1) * self._out_period_ns
             if self.nav is not None:
-                out.append(self.output())
+                o = self.output()
+                if math.isfinite(float(o.position_map_m.sum()) + float(o.pose_covariance.sum())
+                                 + float(o.velocity_map_mps.sum()) + sum(o.orientation_map_xyzw)):
+                    out.append(o)
+                else:  # never publish NaN (issue 22)
+                    self._filter_failed(stamp, "non-finite output")
         if stamp >= self._next_status_ns:
             self._next_status_ns = (stamp // self._status_period_ns + 1) * self._status_period_ns
             out.append(self.status())
@@ -1393,7 +1614,7 @@ class LooseFusion:
         twist_cov = np.zeros((6, 6))
         twist_cov[:3, :3] = nav.C_bn.T @ P[VEL, VEL] @ nav.C_bn
         # gyro bias uncertainty plus the white noise of one IMU sample
-        twist_cov[3:, 3:] = P[BG, BG] + np.eye(3) * self.p.gyro_noise_density**2 / self._dt_imu_s
+        twist_cov[3:, 3:] = P[BG, BG] + np.eye(3) * self.noise.gyro**2 / self._dt_imu_s
         return FusionOutput(
             stamp_ns=self._t_ns, position_map_m=pos, orientation_map_xyzw=dcm_to_quat(C_bm),
             velocity_map_mps=C_nm @ nav.v_enu_mps, velocity_body_mps=nav.C_bn.T @ nav.v_enu_mps,
@@ -1426,6 +1647,9 @@ class LooseFusion:
             msg += (f"; odometer {c.odom} updates ({c.odom_rejected} rejected), scale "
                     f"{100.0 * self.odom_scale:+.2f} %" if self._sf is not None else
                     f"; odometer {c.odom} updates ({c.odom_rejected} rejected)")
+        nz = self.noise
+        if (nz.gyro, nz.accel) != (self.p.gyro_noise_density, self.p.accel_noise_density):
+            msg += f"; {nz.describe()}"  # the densities in use differ from the parameters
         if self.mode == Mode.INITIALIZING:
             st = self._init
             msg = ("waiting for IMU levelling" if not st.levelled else

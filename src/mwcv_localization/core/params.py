@@ -25,7 +25,9 @@ NODE_NAME = "fusion"
 
 PARAMS: tuple[ParamSpec, ...] = (
     # --- IMU error model (thesis eq. 6-26 and the gyro equation below it)
-    ParamSpec("accel_noise_density", 2.0e-3, "m/s^2/sqrt(Hz)",
+    # defaults: a consumer MEMS IMU (ICM-426xx/456xx class) in a car, not its datasheet
+    # (fusion-robustness.md (c); README "IMU parameters from a datasheet")
+    ParamSpec("accel_noise_density", 3.0e-3, "m/s^2/sqrt(Hz)",
               "accelerometer white noise (velocity random walk)", 1e-6, 10.0),
     ParamSpec("gyro_noise_density", 1.0e-4, "rad/s/sqrt(Hz)",
               "gyro white noise (angle random walk)", 1e-8, 1.0),
@@ -43,6 +45,15 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("imu_mounting_rpy_deg", [0.0, 0.0, 0.0], "deg",
               "orientation of imu_link in base_link, ZYX roll pitch yaw (v_base = R v_imu)",
               read_only=True),
+    ParamSpec("imu_noise_source", "max", "",
+              "noise densities used: max = the largest of the parameters, the Imu message "
+              "covariances and the standstill estimate; parameter = the parameters only",
+              read_only=True),
+    ParamSpec("imu_spike_gyro_radps", 1.0, "rad/s",
+              "a gyro axis jumping more than this from the last accepted sample is a spike "
+              "(replaced by that sample, counted)", 0.01, 1e4),
+    ParamSpec("imu_spike_accel_mps2", 20.0, "m/s^2",
+              "same for the accelerometer", 0.1, 1e5),
     ParamSpec("imu_max_gap_s", 0.5, "s",
               "IMU intervals longer than this are counted as gaps (still integrated)", 0.001, 60.0),
     # --- GNSS measurements
@@ -64,6 +75,23 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("gate_max_consecutive", 10, "",
               "after this many consecutive rejected fixes, re-anchor position/velocity to GNSS", 1,
               100000),
+    ParamSpec("gate_min_std_m", 0.3, "m",
+              "fix gate floor: the NIS gate uses max(R, this^2) (a cm covariance cannot lock "
+              "the filter out; the gain keeps R)", 0.0, 100.0),
+    ParamSpec("gate_min_std_mps", 0.2, "m/s", "GNSS velocity gate floor (as gate_min_std_m)",
+              0.0, 100.0),
+    ParamSpec("reject_timeout_s", 3.0, "s",
+              "fixes rejected for this long (or gate_max_consecutive in a row): re-initialise "
+              "from the GNSS track", 0.1, 3600.0),
+    ParamSpec("nis_window_s", 20.0, "s", "window of the fix NIS consistency check", 1.0, 3600.0),
+    ParamSpec("nis_alarm_probability", 0.999, "",
+              "windowed fix NIS above this chi-square quantile: re-initialise from the GNSS "
+              "track", 0.5, 0.99999999),
+    ParamSpec("nis_min_count", 5, "", "fixes needed in the window before the NIS check", 1,
+              100000),
+    ParamSpec("recover_cooldown_s", 20.0, "s",
+              "no NIS-triggered re-initialisation within this time of the last one", 0.0,
+              3600.0),
     ParamSpec("gnss_timeout_s", 2.0, "s",
               "no accepted GNSS update for this long -> mode DEAD_RECKONING", 0.05, 3600.0),
     # --- self-initialisation
@@ -73,6 +101,14 @@ PARAMS: tuple[ParamSpec, ...] = (
               "static if every gyro axis std over the window is below this", 1e-6, 1.0),
     ParamSpec("static_accel_std_mps2", 0.1, "m/s^2",
               "static if every accelerometer axis std over the window is below this", 1e-5, 10.0),
+    ParamSpec("static_gyro_mean_radps", 0.05, "rad/s",
+              "still (vibration-proof): window-mean rate below this and GNSS fixes say still",
+              1e-6, 10.0),
+    ParamSpec("static_gravity_tol_mps2", 0.3, "m/s^2",
+              "... and window-mean specific force within this of gravity", 1e-4, 10.0),
+    ParamSpec("static_wait_gnss_s", 5.0, "s",
+              "an IMU window too noisy for the variance test waits this long for the fixes to "
+              "decide standstill before levelling as moving", 0.0, 600.0),
     ParamSpec("heading_min_speed_mps", 1.0, "m/s",
               "GNSS speed needed to take the initial heading from the course", 0.05, 100.0),
     ParamSpec("heading_min_baseline_m", 2.0, "m",

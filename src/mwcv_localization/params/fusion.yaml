@@ -5,7 +5,7 @@
 fusion:
   ros__parameters:
     # --- IMU error model (thesis eq. 6-26): white noise densities, Gauss-Markov biases
-    accel_noise_density: 0.002              # accelerometer white noise (velocity random walk) [m/s^2/sqrt(Hz)] (range [1e-06, 10.0]), default 0.002
+    accel_noise_density: 0.003              # accelerometer white noise (velocity random walk) [m/s^2/sqrt(Hz)] (range [1e-06, 10.0]), default 0.003
     gyro_noise_density: 0.0001              # gyro white noise (angle random walk) [rad/s/sqrt(Hz)] (range [1e-08, 1.0]), default 0.0001
     accel_bias_std: 0.02                    # accelerometer bias Gauss-Markov steady-state sigma (eq. 6-26 sigma_f) [m/s^2] (range [1e-08, 10.0]), default 0.02
     accel_bias_tau_s: 1000.0                # accelerometer bias correlation time 1/beta_f [s] (range [1.0, 1000000000.0]), default 1000.0
@@ -14,6 +14,9 @@ fusion:
     accel_bias_init_std: 0.15               # initial (turn-on) accelerometer bias sigma [m/s^2] (range [1e-06, 10.0]), default 0.15
     gyro_bias_init_std: 0.01                # initial gyro bias sigma when no static alignment was possible [rad/s] (range [1e-08, 1.0]), default 0.01
     imu_mounting_rpy_deg: [0.0, 0.0, 0.0]   # orientation of imu_link in base_link, ZYX roll pitch yaw (v_base = R v_imu) [deg], default [0.0, 0.0, 0.0]
+    imu_noise_source: "max"                 # noise densities used: max = the largest of the parameters, the Imu message covariances and the standstill estimate; parameter = the parameters only, default "max"
+    imu_spike_gyro_radps: 1.0               # a gyro axis jumping more than this from the last accepted sample is a spike (replaced by that sample, counted) [rad/s] (range [0.01, 10000.0]), default 1.0
+    imu_spike_accel_mps2: 20.0              # same for the accelerometer [m/s^2] (range [0.1, 100000.0]), default 20.0
     imu_max_gap_s: 0.5                      # IMU intervals longer than this are counted as gaps (still integrated) [s] (range [0.001, 60.0]), default 0.5
     # --- GNSS measurements
     lever_arm_m: [0.0, 0.0, 0.0]            # GNSS antenna position in base_link (FLU) [m], default [0.0, 0.0, 0.0]
@@ -25,11 +28,21 @@ fusion:
     vel_min_std_mps: 0.02                   # floor on each GNSS velocity sigma [m/s] (range [1e-05, 10.0]), default 0.02
     gate_probability: 0.9999                # chi-square innovation gate: reject updates with NIS above this quantile (range [0.5, 0.99999999]), default 0.9999
     gate_max_consecutive: 10                # after this many consecutive rejected fixes, re-anchor position/velocity to GNSS (range [1, 100000]), default 10
+    gate_min_std_m: 0.3                     # fix gate floor: the NIS gate uses max(R, this^2) (a cm covariance cannot lock the filter out; the gain keeps R) [m] (range [0.0, 100.0]), default 0.3
+    gate_min_std_mps: 0.2                   # GNSS velocity gate floor (as gate_min_std_m) [m/s] (range [0.0, 100.0]), default 0.2
+    reject_timeout_s: 3.0                   # fixes rejected for this long (or gate_max_consecutive in a row): re-initialise from the GNSS track [s] (range [0.1, 3600.0]), default 3.0
+    nis_window_s: 20.0                      # window of the fix NIS consistency check [s] (range [1.0, 3600.0]), default 20.0
+    nis_alarm_probability: 0.999            # windowed fix NIS above this chi-square quantile: re-initialise from the GNSS track (range [0.5, 0.99999999]), default 0.999
+    nis_min_count: 5                        # fixes needed in the window before the NIS check (range [1, 100000]), default 5
+    recover_cooldown_s: 20.0                # no NIS-triggered re-initialisation within this time of the last one [s] (range [0.0, 3600.0]), default 20.0
     gnss_timeout_s: 2.0                     # no accepted GNSS update for this long -> mode DEAD_RECKONING [s] (range [0.05, 3600.0]), default 2.0
     # --- self-initialisation (no hand-typed initial state)
     align_window_s: 1.0                     # IMU window for levelling and the static test [s] (range [0.05, 60.0]), default 1.0
     static_gyro_std_radps: 0.01             # static if every gyro axis std over the window is below this [rad/s] (range [1e-06, 1.0]), default 0.01
     static_accel_std_mps2: 0.1              # static if every accelerometer axis std over the window is below this [m/s^2] (range [1e-05, 10.0]), default 0.1
+    static_gyro_mean_radps: 0.05            # still (vibration-proof): window-mean rate below this and GNSS fixes say still [rad/s] (range [1e-06, 10.0]), default 0.05
+    static_gravity_tol_mps2: 0.3            # ... and window-mean specific force within this of gravity [m/s^2] (range [0.0001, 10.0]), default 0.3
+    static_wait_gnss_s: 5.0                 # an IMU window too noisy for the variance test waits this long for the fixes to decide standstill before levelling as moving [s] (range [0.0, 600.0]), default 5.0
     heading_min_speed_mps: 1.0              # GNSS speed needed to take the initial heading from the course [m/s] (range [0.05, 100.0]), default 1.0
     heading_min_baseline_m: 2.0             # fix-to-fix distance needed for a course when there is no /gps/vel [m] (range [0.01, 1000.0]), default 2.0
     heading_init_std_deg: 5.0               # sigma of the initial heading (course vs body axis: crab, mounting) [deg] (range [0.01, 180.0]), default 5.0
