@@ -1,0 +1,187 @@
+"""The acceptance metrics of issue 15, computed exactly as the issue states them.
+
+Input: the fused track (``/gps/filtered`` of ``mwcv fuse``, or the in-memory
+:class:`~..core.fusion.FusionOutput` items) and a reference track (stamps, lat/lon/alt of the
+point ``/gps/filtered`` estimates). Both go to ENU metres at the first reference point (exact,
+through ECEF); the fused track is interpolated linearly at each **reference epoch**
+(:func:`~..evaluate.interpolate`, not across output gaps longer than ``max_gap_s``).
+
+* ``rate_hz``: outputs per second over the output span ((n - 1) / span); must be >= 10 Hz.
+* ``all_finite``: every output's latitude, longitude, altitude and position covariance finite
+  (non-finite outputs are counted, and left out of the interpolation).
+* ``convergence_share``: from ``convergence_delay_s`` (30 s) after the first output on, the
+  share of the reference epochs whose horizontal error is at most ``convergence_radius_m``
+  (0.5 m). Reference epochs without a fused position (before the first output, in an output
+  gap) count as **not** converged: nothing is dropped from the denominator.
+* ``horizontal_rms_m``: RMS of the horizontal error over the same epochs (those with a fused
+  position; how many lack one is in ``missing_epochs``). With 1 Hz fixes this is the issue's
+  "horizontal RMS at most 0.10 m".
+* Outages (windows ``[start, start + len)`` [ns]): per window the maximum horizontal error
+  over its reference epochs (:func:`~..evaluate.outage_stats`), and ``rms_of_max_m``, the RMS
+  of these maxima over the windows (a window with no fused position inside scores inf).
+
+:data:`ACCEPTANCE` holds the issue's bounds; :func:`check` compares a result with them.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core import earth
+from ..evaluate import interpolate, outage_stats
+
+#: The acceptance bounds of issue 15 ("Acceptance").
+ACCEPTANCE = {
+    "min_rate_hz": 10.0,
+    "convergence_delay_s": 30.0,
+    "convergence_radius_m": 0.5,
+    "convergence_share": 0.95,
+    "horizontal_rms_m": 0.10,  # 1 Hz RTK fixes
+    "outage_10s_rms_of_max_m": 3.0,  # eleven 10 s outages
+    "outage_30s_rms_of_max_m": 43.0,  # five 30 s outages
+}
+
+
+@dataclass
+class Track:
+    """A fused track: stamps [ns], lat/lon/alt (N, 3) [deg, deg, m], and whether each output
+    (position and its covariance) was finite."""
+
+    t_ns: np.ndarray
+    lla: np.ndarray
+    finite: np.ndarray
+
+
+def track_from_outputs(outputs) -> Track:
+    """:class:`Track` of :class:`~..core.fusion.FusionOutput` items (others are ignored)."""
+    from ..core.fusion import FusionOutput
+
+    outs = [o for o in outputs if isinstance(o, FusionOutput)]
+    t = np.array([o.stamp_ns for o in outs], dtype=np.int64)
+    lla = np.array([(o.lat_deg, o.lon_deg, o.alt_m) for o in outs], dtype=float).reshape(-1, 3)
+    fin = np.array([bool(np.all(np.isfinite(np.asarray(o.position_covariance_enu_m2))))
+                    for o in outs], dtype=bool)
+    return Track(t, lla, fin & np.all(np.isfinite(lla), axis=1))
+
+
+def track_from_bag(fused_bag) -> Track:
+    """:class:`Track` of a fused bag's ``/gps/filtered`` (every message, whatever its status)."""
+    from mwcv_msgs_py import contract as C
+    from mwcv_msgs_py.bag import read_messages
+
+    from ..msgconv import stamp_ns
+
+    t, lla, fin = [], [], []
+    for _, _, _, m in read_messages(fused_bag, [C.GPS_FILTERED.name]):
+        t.append(stamp_ns(m.header))
+        lla.append((m.latitude, m.longitude, m.altitude))
+        fin.append(bool(np.all(np.isfinite(np.asarray(m.position_covariance, dtype=float)))))
+    lla_a = np.array(lla, dtype=float).reshape(-1, 3)
+    return Track(np.array(t, dtype=np.int64), lla_a,
+                 np.array(fin, dtype=bool) & np.all(np.isfinite(lla_a), axis=1))
+
+
+def reference_from_bag(bag, topic: str | None = None):
+    """``(stamps [ns], lla (N, 3))`` of a bag's ``/reference/fix`` (valid, finite fixes)."""
+    from mwcv_msgs_py import contract as C
+    from mwcv_msgs_py.bag import read_messages
+
+    from ..msgconv import stamp_ns
+
+    t, lla = [], []
+    for _, _, _, m in read_messages(bag, [topic or C.REFERENCE_FIX.name]):
+        if m.status.status >= 0 and all(map(math.isfinite, (m.latitude, m.longitude,
+                                                              m.altitude))):
+            t.append(stamp_ns(m.header))
+            lla.append((m.latitude, m.longitude, m.altitude))
+    return np.array(t, dtype=np.int64), np.array(lla, dtype=float).reshape(-1, 3)
+
+
+def _enu(lla, origin):
+    return earth.geodetic_to_enu(np.radians(lla[:, 0]), np.radians(lla[:, 1]), lla[:, 2],
+                                 *origin)
+
+
+def horizontal_errors(track: Track, reference, max_gap_s: float = 0.5):
+    """Horizontal and vertical error at each reference epoch: ``(t_ref, eh, ev, valid)``;
+    ``eh``/``ev`` are nan where the fused track has no position (``valid`` False)."""
+    t_ref, lla_ref = reference
+    t_ref = np.asarray(t_ref, dtype=np.int64)
+    n = len(t_ref)
+    eh, ev = np.full(n, np.nan), np.full(n, np.nan)
+    ok = track.finite
+    if n == 0 or ok.sum() < 1:
+        return t_ref, eh, ev, np.zeros(n, dtype=bool)
+    lr = np.radians(lla_ref[0])
+    origin = (float(lr[0]), float(lr[1]), float(lla_ref[0, 2]))
+    x_ref = _enu(lla_ref, origin)
+    tf, xf = track.t_ns[ok], _enu(track.lla[ok], origin)
+    if len(tf) == 1:
+        xi, valid = np.repeat(xf, n, axis=0), t_ref == tf[0]
+    else:
+        xi, valid = interpolate(tf, xf, t_ref, max_gap_s)
+    e = xi - x_ref
+    eh[valid] = np.hypot(e[valid, 0], e[valid, 1])
+    ev[valid] = e[valid, 2]
+    return t_ref, eh, ev, valid
+
+
+def score(track: Track, reference, outages_ns=(), max_gap_s: float = 0.5,
+          convergence_delay_s: float = ACCEPTANCE["convergence_delay_s"],
+          convergence_radius_m: float = ACCEPTANCE["convergence_radius_m"]) -> dict:
+    """The metrics of the module docstring for one run (``outages_ns``: its GNSS windows)."""
+    n = len(track.t_ns)
+    res: dict = {"outputs": int(n), "nonfinite_outputs": int((~track.finite).sum()),
+                 "all_finite": bool(track.finite.all()) and n > 0}
+    if n < 2:
+        res.update(rate_hz=0.0, convergence_share=0.0, horizontal_rms_m=math.inf,
+                   epochs=0, missing_epochs=0)
+        res["outages"] = [{"n": 0, "horizontal_max_m": math.inf} for _ in outages_ns]
+        res["rms_of_max_m"] = math.inf if len(outages_ns) else math.nan
+        return res
+    span = (track.t_ns[-1] - track.t_ns[0]) / 1e9
+    res["rate_hz"] = (n - 1) / span if span > 0 else math.inf
+    t_ref, eh, ev, valid = horizontal_errors(track, reference, max_gap_s)
+    t_conv = int(track.t_ns[0]) + int(convergence_delay_s * 1e9)
+    sel = t_ref >= t_conv
+    good = sel & valid
+    res["first_output_ns"] = int(track.t_ns[0])
+    res["epochs"] = int(sel.sum())
+    res["missing_epochs"] = int((sel & ~valid).sum())
+    res["convergence_share"] = float((eh[good] <= convergence_radius_m).sum() / sel.sum()) \
+        if sel.any() else 0.0
+    res["horizontal_rms_m"] = float(np.sqrt(np.mean(eh[good] ** 2))) if good.any() else math.inf
+    res["horizontal_max_m"] = float(np.max(eh[good])) if good.any() else math.inf
+    res["horizontal_p95_m"] = float(np.percentile(eh[good], 95)) if good.any() else math.inf
+    if len(outages_ns):
+        st = outage_stats(t_ref[valid], eh[valid], ev[valid], list(outages_ns))["outages"]
+        mx = [d.get("horizontal_max_m", math.inf) if d.get("n") else math.inf for d in st]
+        res["outages"] = [{"start_ns": int(a), "length_s": (b - a) / 1e9, "n": d.get("n", 0),
+                           "horizontal_max_m": m} for (a, b), d, m in zip(outages_ns, st, mx)]
+        res["rms_of_max_m"] = float(np.sqrt(np.mean(np.square(mx))))
+    return res
+
+
+def outage_windows(t_from_s: float, t_to_s: float, n: int, length_s: float):
+    """``n`` windows of ``length_s`` spread evenly over ``[t_from_s, t_to_s]`` (each centred
+    in its share of the span), as ``(start, length)`` pairs for ``mwcv fuse --outage``."""
+    period = (t_to_s - t_from_s) / n
+    if period < length_s + 5.0:
+        raise ValueError(f"{n} outages of {length_s} s do not fit in "
+                         f"[{t_from_s:.0f}, {t_to_s:.0f}] s with 5 s of fixes between")
+    return [(t_from_s + k * period + 0.5 * (period - length_s), length_s) for k in range(n)]
+
+
+def check(result: dict, kind: str) -> dict:
+    """The acceptance verdicts of one run: ``kind`` 'fixes', 'outage_10s' or 'outage_30s'."""
+    a = ACCEPTANCE
+    v = {"rate": result.get("rate_hz", 0.0) >= a["min_rate_hz"],
+         "finite": bool(result.get("all_finite"))}
+    if kind == "fixes":
+        v["convergence"] = result.get("convergence_share", 0.0) >= a["convergence_share"]
+        v["rms"] = result.get("horizontal_rms_m", math.inf) <= a["horizontal_rms_m"]
+    else:
+        v["outages"] = result.get("rms_of_max_m", math.inf) <= a[f"{kind}_rms_of_max_m"]
+    return v
