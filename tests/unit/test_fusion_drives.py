@@ -1,0 +1,82 @@
+"""Issue 15's acceptance matrix on short simulated drives (mwcv_localization.testing.matrix):
+the fusion with its **default parameters**, fed exactly as ``mwcv fuse`` feeds a bag that holds
+only ``/imu/data`` and ``/gps/fix``.
+
+Drives of 150 s (the 40 s standstill with the engine running, then 110 s of urban driving;
+the moving starts begin ~60 s in) instead of the bench's 10 minutes, so each run takes seconds.
+The bounds are the issue's acceptance, unchanged (testing.score.ACCEPTANCE):
+
+* from 30 s after the first output, >= 95 % of the 10 Hz reference epochs within 0.5 m;
+* horizontal RMS over those epochs <= 0.10 m with the 1 Hz RTK fixes (the reference filter
+  KF-GINS, given its initial state by hand, gets 0.115 m on the real drive);
+* 10 s outages: RMS of the per-outage maximum horizontal error <= 3.0 m; 30 s: <= 43 m (on
+  these drives two 10 s outages and one 30 s outage fit, after the convergence allowance);
+* /gps/filtered at >= 10 Hz, every output finite.
+
+The bounds are per-epoch error statistics, so they do not depend on the drive's length except
+through the allowance. Today's core (before issue 15) fails all of them: that is the point.
+The seeds are fixed here for reproducibility; ``python -m mwcv_localization.testing.matrix``
+draws fresh ones.
+"""
+from __future__ import annotations
+
+import functools
+import logging
+
+import pytest
+
+from mwcv_localization.testing import matrix as X
+from mwcv_localization.testing import score as S
+from mwcv_localization.testing.drive import make_drive
+
+DURATION_S = 150.0
+SEED = 9151  # base seed of this file (case seed = SEED * 100 + case index)
+
+
+@functools.lru_cache(maxsize=None)
+def _drive(case: str):
+    i = list(X.CASES).index(case)
+    d = make_drive(X.case_config(case, SEED * 100 + i, DURATION_S))
+    return d, d.messages()
+
+
+def _run(case: str, kind: str):
+    from mwcv_localization.core.params import FusionParams
+
+    d, msgs = _drive(case)
+    params = FusionParams()
+    opts = X.CASES[case][1]
+    init = X.heading_error_init(d, opts["heading_error_deg"], params) \
+        if "heading_error_deg" in opts else None
+    outages = None
+    if kind == "outage_10s":
+        outages = X.case_outages(d, 10.0, 11)
+    elif kind == "outage_30s":
+        outages = X.case_outages(d, 30.0, 5)
+    logging.disable(logging.WARNING)  # the core warns on every rejected fix
+    try:
+        r = X.run_drive(d, params, outages, init, msgs)
+    finally:
+        logging.disable(logging.NOTSET)
+    return r
+
+
+def _summary(r):
+    keys = ("convergence_share", "horizontal_rms_m", "horizontal_max_m", "rms_of_max_m",
+            "rate_hz", "all_finite", "missing_epochs", "final_mode", "counters")
+    return {k: r.get(k) for k in keys if k in r}
+
+
+@pytest.mark.parametrize("case", list(X.CASES))
+def test_drive_converges_and_holds_the_rtk_track(case):
+    r = _run(case, "fixes")
+    v = S.check(r, "fixes")
+    assert all(v.values()), (case, v, _summary(r))
+
+
+@pytest.mark.parametrize("kind", ["outage_10s", "outage_30s"])
+def test_standing_start_bridges_gnss_outages(kind):
+    r = _run("standing", kind)
+    assert len(r["outages"]) >= 1
+    v = S.check(r, kind)
+    assert all(v.values()), (kind, v, _summary(r), [o["horizontal_max_m"] for o in r["outages"]])
