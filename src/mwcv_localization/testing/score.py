@@ -156,11 +156,16 @@ def score(track: Track, reference, outages_ns=(), max_gap_s: float = 0.5,
     res["horizontal_max_m"] = float(np.max(eh[good])) if good.any() else math.inf
     res["horizontal_p95_m"] = float(np.percentile(eh[good], 95)) if good.any() else math.inf
     if len(outages_ns):
+        # a window without reference epochs (e.g. only float RTK there) is not scored; one
+        # whose reference epochs have no fused position scores inf
         st = outage_stats(t_ref[valid], eh[valid], ev[valid], list(outages_ns))["outages"]
+        n_ref = [int(((t_ref >= a) & (t_ref < b)).sum()) for a, b in outages_ns]
         mx = [d.get("horizontal_max_m", math.inf) if d.get("n") else math.inf for d in st]
         res["outages"] = [{"start_ns": int(a), "length_s": (b - a) / 1e9, "n": d.get("n", 0),
-                           "horizontal_max_m": m} for (a, b), d, m in zip(outages_ns, st, mx)]
-        res["rms_of_max_m"] = float(np.sqrt(np.mean(np.square(mx))))
+                           "reference_epochs": nr, "horizontal_max_m": m}
+                          for (a, b), d, m, nr in zip(outages_ns, st, mx, n_ref)]
+        scored = [m for m, nr in zip(mx, n_ref) if nr]
+        res["rms_of_max_m"] = float(np.sqrt(np.mean(np.square(scored)))) if scored else math.nan
     return res
 
 
