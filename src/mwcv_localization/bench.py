@@ -109,3 +109,14 @@ def _outage_constraints(ctx) -> dict:
 
 
 BENCHES["fusion.outage_constraints"] = _outage_constraints
+
+
+def _sim_drive(ctx) -> dict:
+    """``fusion.sim_drive``: issue 15's simulated 10-minute urban drive through ``mwcv fuse``
+    with the defaults (testing/bench.py): offline speed and the acceptance metrics."""
+    from .testing.bench import sim_drive_bench
+
+    return sim_drive_bench(ctx)
+
+
+BENCHES["fusion.sim_drive"] = _sim_drive
