@@ -111,3 +111,36 @@ def test_outage_windows_are_even_and_fit():
     starts = np.array([a for a, _ in w])
     assert starts[0] >= 80.0 and starts[-1] + 10.0 <= 595.0
     assert np.allclose(np.diff(starts), (595.0 - 80.0) / 11)
+
+
+def test_score_bag_reads_gps_filtered_and_the_outages_of_mwcv_fuse(tmp_path):
+    """A fused bag written here (/gps/filtered 0.2 m north of the truth at 20 Hz, 1.0 m inside
+    one 10 s outage listed in custom_data as mwcv fuse writes it) against a /reference/fix bag."""
+    import json
+
+    from mwcv_msgs_py import contract as C
+    from mwcv_msgs_py.bag import BagWriter
+
+    from mwcv_localization import msgconv as M
+
+    ref_t, ref_lla, _ = _reference(100.0)
+    with BagWriter(tmp_path / "ref") as bw:
+        bw.add_topic(C.REFERENCE_FIX.name, C.REFERENCE_FIX.type)
+        for t, (la, lo, al) in zip(ref_t, ref_lla):
+            bw.write(C.REFERENCE_FIX.name, int(t), M.navsatfix_msg(int(t), "base_link", la, lo,
+                                                                   al, None, 0, 2))
+    t = np.round(np.arange(0.0, 100.0 + 1e-9, 0.05), 6)
+    win = (T0 + 50 * NS, T0 + 60 * NS)
+    tr = _track(t, np.where((t >= 50.0) & (t < 60.0), 1.0, 0.2))
+    with BagWriter(tmp_path / "fused") as bw:
+        bw.add_topic(C.GPS_FILTERED.name, C.GPS_FILTERED.type)
+        for k in range(len(t)):
+            bw.write(C.GPS_FILTERED.name, int(tr.t_ns[k]), M.navsatfix_msg(
+                int(tr.t_ns[k]), "base_link", *tr.lla[k], np.eye(3) * 0.01, 3, 0))
+        bw.set_custom_data("mwcv_fuse", json.dumps({"outages_ns": [list(win)]}))
+    r = S.score_bag(tmp_path / "fused", tmp_path / "ref")
+    assert r["kind"] == "outage_10s" and len(r["outages"]) == 1
+    assert abs(r["rms_of_max_m"] - 1.0) < 1e-4
+    assert r["pass"] == {"rate": True, "finite": True, "outages": True}
+    e = np.where((ref_t >= win[0]) & (ref_t < win[1]), 1.0, 0.2)[ref_t >= T0 + 30 * NS]
+    assert abs(r["horizontal_rms_m"] - math.sqrt(np.mean(e**2))) < 1e-4

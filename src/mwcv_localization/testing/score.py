@@ -182,11 +182,78 @@ def outage_windows(t_from_s: float, t_to_s: float, n: int, length_s: float):
 def check(result: dict, kind: str) -> dict:
     """The acceptance verdicts of one run: ``kind`` 'fixes', 'outage_10s' or 'outage_30s'."""
     a = ACCEPTANCE
-    v = {"rate": result.get("rate_hz", 0.0) >= a["min_rate_hz"],
+    v = {"rate": bool(result.get("rate_hz", 0.0) >= a["min_rate_hz"]),
          "finite": bool(result.get("all_finite"))}
     if kind == "fixes":
-        v["convergence"] = result.get("convergence_share", 0.0) >= a["convergence_share"]
-        v["rms"] = result.get("horizontal_rms_m", math.inf) <= a["horizontal_rms_m"]
+        v["convergence"] = bool(result.get("convergence_share", 0.0) >= a["convergence_share"])
+        v["rms"] = bool(result.get("horizontal_rms_m", math.inf) <= a["horizontal_rms_m"])
     else:
-        v["outages"] = result.get("rms_of_max_m", math.inf) <= a[f"{kind}_rms_of_max_m"]
+        v["outages"] = bool(result.get("rms_of_max_m", math.inf) <= a[f"{kind}_rms_of_max_m"])
     return v
+
+
+def score_bag(fused_bag, reference_bag, reference_rate_hz: float | None = 10.0) -> dict:
+    """Score a ``mwcv fuse`` output bag against a reference bag's ``/reference/fix`` (e.g.
+    the ``truth`` bag of :func:`~.drive.write_drive`); the outage windows come from the fused
+    bag's ``custom_data`` (``mwcv_fuse``, what ``--outage`` dropped). ``reference_rate_hz``
+    thins the reference to those epochs (None: every one)."""
+    import json
+
+    from mwcv_msgs_py.bag import custom_data
+
+    meta = json.loads(custom_data(fused_bag).get("mwcv_fuse") or "{}")
+    windows = [tuple(w) for w in meta.get("outages_ns", [])]
+    t, lla = reference_from_bag(reference_bag)
+    if reference_rate_hz and len(t) > 1:
+        period = int(round(1e9 / reference_rate_hz))
+        _, first = np.unique((t - t[0]) // period, return_index=True)
+        t, lla = t[first], lla[first]
+    r = score(track_from_bag(fused_bag), (t, lla), windows)
+    lengths = {round((b - a) / 1e9) for a, b in windows}
+    kind = "fixes" if not windows else f"outage_{lengths.pop()}s" if len(lengths) == 1 else None
+    if kind in ("fixes", "outage_10s", "outage_30s"):
+        r["kind"] = kind
+        r["pass"] = check(r, kind)
+    return r
+
+
+def main(argv=None) -> int:
+    """``python -m mwcv_localization.testing.score FUSED_BAG --reference BAG [--json]``."""
+    import argparse
+    import json
+    import sys
+
+    from mwcv_msgs_py.bag import BagError
+
+    ap = argparse.ArgumentParser(prog="python -m mwcv_localization.testing.score",
+                                 description="Issue 15's acceptance metrics of a mwcv fuse "
+                                             "output against a reference track.")
+    ap.add_argument("fused_bag")
+    ap.add_argument("--reference", required=True,
+                    help="bag with /reference/fix (e.g. OUT_DIR/truth of the drive generator)")
+    ap.add_argument("--reference-rate", type=float, default=10.0, metavar="HZ",
+                    help="score at this many reference epochs per second (0: all)")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        r = score_bag(a.fused_bag, a.reference, a.reference_rate or None)
+    except (BagError, FileNotFoundError, ValueError) as exc:
+        print(f"score: error: {exc}", file=sys.stderr)
+        return 2
+    if a.json:
+        print(json.dumps(r, indent=2, default=float))
+        return 0
+    print(f"{a.fused_bag}: {r['outputs']} outputs at {r['rate_hz']:.1f} Hz, finite "
+          f"{r['all_finite']}; from 30 s after the first output: converged "
+          f"{100 * r['convergence_share']:.1f} % (<= 0.5 m), horizontal RMS "
+          f"{r['horizontal_rms_m']:.3f} m, max {r.get('horizontal_max_m', math.nan):.3f} m")
+    if r.get("outages"):
+        print(f"  {len(r['outages'])} outages: RMS of the per-outage maximum "
+              f"{r['rms_of_max_m']:.2f} m")
+    if "pass" in r:
+        print(f"  acceptance ({r['kind']}): {r['pass']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
