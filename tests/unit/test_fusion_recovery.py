@@ -56,3 +56,75 @@ def test_reanchor_puts_velocity_variances_on_the_velocity_rows():
     vel_var = np.diag(seen[VEL, VEL])
     np.testing.assert_allclose(pos_var, np.diag(sim.fix_cov_enu_m2), rtol=0.05)
     np.testing.assert_allclose(vel_var, [0.3**2] * 3, rtol=0.05)
+
+
+def _feed(fu, sim, t_from=0.0, t_to=math.inf, hook=None):
+    outs = []
+    for t, kind, k in sim.events(with_velocity=False):
+        if t <= t_from or t > t_to:
+            continue
+        t_ns = int(round(t * NS))
+        if kind == 0:
+            fu.push_imu(t_ns, sim.omega_radps[k], sim.accel_mps2[k])
+        elif kind == 1:
+            fu.push_fix(t_ns, sim.fix_lat_deg[k], sim.fix_lon_deg[k], sim.fix_alt_m[k],
+                        sim.fix_cov_enu_m2, cov_type=2)
+        if hook is not None:
+            hook(t)
+        outs += [o for o in fu.process_until(t_ns) if isinstance(o, FusionOutput)]
+    return outs
+
+
+def _horizontal_error(sim, o):
+    tr = S.truth(sim.traj, o.stamp_ns / NS)
+    from mwcv_localization.core.ins import NavState
+
+    d = NavState(math.radians(o.lat_deg), math.radians(o.lon_deg), o.alt_m).position_error_to(
+        tr.lat_rad, tr.lon_rad, tr.h_m)
+    return math.hypot(d[0], d[1])
+
+
+def test_an_overconfident_wrong_heading_is_reinitialised_from_the_gnss_track():
+    """Told a yaw 90 deg off with a tiny covariance (0.5 deg) while driving, the filter gates
+    out every good 1 Hz RTK fix; re-anchoring the position alone (the old rule) keeps the yaw
+    that caused it. The recovery must re-initialise the yaw from the fix track: within a few
+    seconds the fixes are accepted again and the error is centimetres."""
+    sim = _drive(seed=4, dur=45.0)
+    t0 = 8.0  # moving at ~8 m/s
+    nav = S.truth(sim.traj, t0)
+    from mwcv_localization.core.rotation import rpy_to_dcm
+
+    nav.C_bn = rpy_to_dcm(0.0, 0.0, math.radians(90.0)) @ nav.C_bn
+    P0 = np.diag([1e-4] * 3 + [1e-4] * 3 + [math.radians(0.5) ** 2] * 3 + [1e-4] * 3
+                 + [1e-8] * 3)
+    fu = LooseFusion(FusionParams())
+    fu.initialize(int(t0 * NS), nav, P0)
+    outs = _feed(fu, sim, t_from=t0)
+    c = fu.counters
+    assert c.recoveries >= 1
+    assert "recoveries=" in fu.status().message
+    late = [o for o in outs if o.stamp_ns / NS > t0 + 15.0]
+    err = np.array([_horizontal_error(sim, o) for o in late])
+    assert np.all(np.isfinite(err)) and np.sqrt(np.mean(err**2)) < 0.1, err.max()
+    assert c.fix_rejected <= 6  # good fixes rejected for a few seconds, not for good
+
+
+def test_a_non_finite_covariance_reinitialises_instead_of_crashing():
+    """Issue 22: a NaN in P (or a FloatingPointError inside the filter) must not raise out of
+    process_until nor reach an output: the filter starts again, reports it, and converges."""
+    sim = _drive(seed=5, dur=40.0)
+    fu = LooseFusion(FusionParams())
+    state = {"done": False}
+
+    def poison(t):
+        if not state["done"] and t >= 15.0 and fu.kf is not None:
+            fu.kf._kf.P[3, 3] = float("nan")  # what a numerical blow-up leaves behind
+            state["done"] = True
+
+    outs = _feed(fu, sim, hook=poison)
+    assert state["done"] and fu.counters.filter_reset >= 1
+    assert "filter_reset=" in fu.status().message
+    for o in outs:
+        assert np.all(np.isfinite(o.position_map_m)) and np.all(np.isfinite(o.pose_covariance))
+    assert fu.nav is not None  # initialised again from the IMU and the fixes
+    assert _horizontal_error(sim, outs[-1]) < 0.1

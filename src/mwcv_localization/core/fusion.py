@@ -93,8 +93,9 @@ import numpy as np
 from . import earth
 from .alignment import FixTrack, drive_direction, wrap
 from .divergence import DivergenceMonitor
-from .eskf import ErrorStateKF, NonFiniteError, UpdateResult, chi2_gate
+from .eskf import ErrorStateKF, NonFiniteError, chi2_gate
 from .imu_noise import ImuNoise, SpikeScreen
+from . import measurements as meas
 from .ins import (ATT, BA, BG, N_STATES, POS, VEL, NavState, discretize, error_dynamics,
                   mechanize, process_noise, reorthonormalize)
 from .params import FusionParams
@@ -732,13 +733,8 @@ class LooseFusion:
         return chi2_gate(self.p.gate_probability, dof)
 
     def _fix_model(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """Innovation and H of a position fix of the antenna (lever arm ``lever_b`` in base_link)."""
-        nav = self.nav
-        la = nav.C_bn @ self.lever_b
-        y = nav.position_error_to(math.radians(lat_deg), math.radians(lon_deg), alt_m) - la
-        H = np.zeros((3, self.kf.n))
-        H[:, POS] = np.eye(3)
-        H[:, ATT] = -skew(la)
+        """Innovation and H of a position fix of the antenna (:func:`.measurements.fix_model`)."""
+        y, H, _ = meas.fix_model(self.nav, self.lever_b, self.kf.n, lat_deg, lon_deg, alt_m, None)
         return y, H
 
     def _gate_floor(self, R: np.ndarray, std: float) -> np.ndarray:
@@ -803,18 +799,10 @@ class LooseFusion:
             self._warn("late", "GNSS velocity older than the filter time dropped")
             return
         self._advance_to(vel.stamp_ns)
-        nav = self.nav
-        w_b = self._w_last - nav.b_g_radps
-        lv = np.cross(w_b, self.lever_b)
-        v_ant = nav.v_enu_mps + nav.C_bn @ lv
-        Hf = np.zeros((3, self.kf.n))
-        Hf[:, VEL] = np.eye(3)
-        Hf[:, ATT] = -skew(nav.C_bn @ lv)
-        Hf[:, BG] = nav.C_bn @ skew(self.lever_b)
         ax = vel.axes
-        y = (vel.v_enu_mps - v_ant)[ax]
-        R = np.diag(vel.var)
-        res = self.kf.update(y, Hf[ax], R, self._gate(len(ax)),
+        y, H, R = meas.gnss_velocity_model(self.nav, self.lever_b, self.kf.n, self._w_last,
+                                           vel.v_enu_mps, ax, vel.var)
+        res = self.kf.update(y, H, R, self._gate(len(ax)),
                              R_gate=self._gate_floor(R, self.p.gate_min_std_mps))
         c = self.counters
         if res.accepted:
@@ -1065,20 +1053,9 @@ class LooseFusion:
         [l x] dbg]_x + v_x ds``: the rows of ``H`` (the last on the scale-factor state when
         it is in the filter); ``y = z - (1 + s) v_x``. Returns ``v_x`` as the third item.
         """
-        nav = self.nav
-        CT = nav.C_bn.T
         w = self._w_last if omega_b_radps is None else np.asarray(omega_b_radps, dtype=float)
-        w_eb = w - nav.b_g_radps - CT @ earth.earth_rate_enu(nav.lat_rad)
-        l = self.odom_point_b
-        v_x = float((CT @ nav.v_enu_mps)[0] + np.cross(w_eb, l)[0])
-        k = 1.0 + self.odom_scale
-        H = np.zeros((1, self.kf.n))
-        H[0, VEL] = k * CT[0]
-        H[0, ATT] = k * (CT @ skew(nav.v_enu_mps))[0]
-        H[0, BG] = k * skew(l)[0]
-        if self._sf is not None:
-            H[0, self._sf] = v_x
-        return np.array([float(speed_mps) - k * v_x]), H, v_x
+        return meas.odom_model(self.nav, self.odom_point_b, self.kf.n, w, self.odom_scale,
+                               self._sf, speed_mps)
 
     def nhc_measurement(self, omega_b_radps=None) -> tuple[np.ndarray, np.ndarray]:
         """Innovation and design matrix of the non-holonomic constraint: rows lateral (y) and,
@@ -1095,18 +1072,8 @@ class LooseFusion:
         order ``v_l^b`` changes by ``C^T dv + C^T [v x] phi + [l x] dbg``: those are the rows of
         ``H`` (velocity, attitude, gyro bias); the innovation is ``y = -[v_l^b]_yz``.
         """
-        nav = self.nav
-        CT = nav.C_bn.T
         w = self._w_last if omega_b_radps is None else np.asarray(omega_b_radps, dtype=float)
-        w_eb = w - nav.b_g_radps - CT @ earth.earth_rate_enu(nav.lat_rad)
-        l = self.nhc_point_b
-        v_l = CT @ nav.v_enu_mps + np.cross(w_eb, l)
-        rows = slice(1, 3) if self.p.nhc_vertical else slice(1, 2)
-        H = np.zeros((rows.stop - 1, self.kf.n))
-        H[:, VEL] = CT[rows]
-        H[:, ATT] = (CT @ skew(nav.v_enu_mps))[rows]
-        H[:, BG] = skew(l)[rows]
-        return -v_l[rows], H
+        return meas.nhc_model(self.nav, self.nhc_point_b, self.kf.n, w, self.p.nhc_vertical)
 
     def consider_update(self, y, H, R, gate: float = math.inf, channel: str = "along_track"):
         """Update that leaves the along-track channel alone (Schmidt "consider" states); used
@@ -1218,9 +1185,7 @@ class LooseFusion:
                 self.counters.standstill_vetoed += 1
                 still = False
         if still:  # zero velocity (at rest every point of the body has v = 0: no lever arm)
-            H = np.zeros((3, self.kf.n))
-            H[:, VEL] = np.eye(3)
-            r = self.update(-nav.v_enu_mps, H, np.eye(3) * p.zupt_std_mps**2, self._gate(3))
+            r = self.update(*meas.zupt_model(nav, self.kf.n, p.zupt_std_mps), self._gate(3))
             still = r.accepted
             if still and win[-1][0] - self._noise_win_ns >= p.zupt_window_s * _NS:
                 self._noise_win_ns = win[-1][0]  # disjoint windows: the in-situ noise
@@ -1233,15 +1198,9 @@ class LooseFusion:
             return
         nav = self.nav
         if n_new > 0:  # zero angular rate, on the samples since the last test (white noise)
-            CT = nav.C_bn.T
-            w_ie = earth.earth_rate_enu(nav.lat_rad)
-            H = np.zeros((3, self.kf.n))
-            H[:, ATT] = CT @ skew(w_ie)
-            H[:, BG] = np.eye(3)
             var = (p.zupt_noise_scale * self.noise.gyro)**2 / (n_new * self._dt_imu_s) \
                 + p.zupt_rate_std_radps**2
-            r = self.update(w_new - nav.b_g_radps - CT @ w_ie, H, np.eye(3) * var,
-                            self._gate(3))
+            r = self.update(*meas.zaru_model(nav, self.kf.n, w_new, var), self._gate(3))
             self.counters.zaru += int(r.accepted)
         if p.zupt_heading_hold:
             self._heading_hold()
