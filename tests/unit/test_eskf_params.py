@@ -21,7 +21,7 @@ def test_params_fusion_yaml_mirrors_the_table():
         assert "default" in line and (not p.unit or f"[{p.unit}]" in line), line
 
 
-@pytest.mark.parametrize("name", ["walk.yaml", "comma.yaml"])
+@pytest.mark.parametrize("name", ["walk.yaml", "comma.yaml", "imu_icm456xx_car.yaml"])
 def test_params_recording_files_are_valid_overrides(name):
     over = read_yaml_overrides(PARAMS_DIR / name)
     assert over and set(over) <= {p.name for p in PARAMS}
