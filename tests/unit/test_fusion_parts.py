@@ -160,6 +160,6 @@ def test_divergence_monitor_rules():
         assert m.add_fix(k * NS, 500.0, 3, False) is None
     assert "rejected" in m.add_fix(63 * NS, 500.0, 3, False)  # 3 s: always acted on
     m.reset(63 * NS)
-    for k in range(64, 83):  # over-confident but accepted (NIS/dof 4): within the cooldown
-        assert m.add_fix(k * NS, 12.0, 3, True) is None
-    assert any(m.add_fix(k * NS, 12.0, 3, True) for k in range(84, 90))
+    for k in range(64, 83):  # over-confident but accepted (NIS/dof 5): within the cooldown
+        assert m.add_fix(k * NS, 15.0, 3, True) is None
+    assert any(m.add_fix(k * NS, 15.0, 3, True) for k in range(84, 90))

@@ -11,7 +11,11 @@ re-initialised from the GNSS track (:meth:`~.fusion.LooseFusion.recover`):
   degrees of freedom for a consistent filter; above its ``nis_alarm_probability`` quantile the
   filter is over-confident (a ``Q`` too small for this IMU, a wrong attitude or bias): accepted
   fixes then pull the state but the errors that caused them stay. At least
-  ``nis_min_count`` fixes are needed.
+  ``nis_min_count`` fixes are needed, and the mean NIS per degree of freedom must also exceed
+  ``nis_alarm_ratio`` (4: the real error twice the filter's sigma). Decision: real GNSS errors
+  are correlated in time (multipath, RTK ambiguity drift), so over 80 fixes of a 4 Hz receiver
+  the chi-square bound alone fires on a healthy filter (the walk recording: NIS/dof 2.4-2.7 in
+  20 s windows, and every reset before an outage cost metres).
 
 Both rules share a cooldown of ``recover_cooldown_s`` after a recovery (a re-initialised
 filter needs a few fixes to settle; repeated resets during straight cruising would random-walk
@@ -32,7 +36,9 @@ _NS = 1_000_000_000
 
 class DivergenceMonitor:
     def __init__(self, window_s: float, probability: float, min_count: int,
-                 reject_timeout_s: float, max_consecutive: int, cooldown_s: float) -> None:
+                 reject_timeout_s: float, max_consecutive: int, cooldown_s: float,
+                 min_ratio: float = 4.0) -> None:
+        self.min_ratio = float(min_ratio)
         self.window_ns = int(window_s * _NS)
         self.probability = probability
         self.min_count = int(min_count)
@@ -86,7 +92,8 @@ class DivergenceMonitor:
             return self.last_reason
         if self._quiet_until_ns is not None and stamp_ns < self._quiet_until_ns:
             return None
-        if len(win) >= self.min_count and self._sum > chi2_gate(self.probability, self._dof):
+        if len(win) >= self.min_count and self._sum > self.min_ratio * self._dof \
+                and self._sum > chi2_gate(self.probability, self._dof):
             self.last_reason = (f"windowed NIS {self._sum:.0f} over {len(win)} fixes above its "
                                 f"{self.probability} chi-square({self._dof}) bound "
                                 f"{chi2_gate(self.probability, self._dof):.0f}")

@@ -309,7 +309,8 @@ class LooseFusion:
         self.screen = SpikeScreen(p.imu_spike_gyro_radps, p.imu_spike_accel_mps2)
         self.monitor = DivergenceMonitor(p.nis_window_s, p.nis_alarm_probability,
                                          p.nis_min_count, p.reject_timeout_s,
-                                         p.gate_max_consecutive, p.recover_cooldown_s)
+                                         p.gate_max_consecutive, p.recover_cooldown_s,
+                                         p.nis_alarm_ratio)
         self.track = FixTrack()  # recent fixes: standstill, speed and course from GNSS alone
         self.counters = Counters()
         self.mode = Mode.INITIALIZING

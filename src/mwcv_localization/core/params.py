@@ -78,8 +78,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("gate_min_std_m", 0.3, "m",
               "fix gate floor: the NIS gate uses max(R, this^2) (a cm covariance cannot lock "
               "the filter out; the gain keeps R)", 0.0, 100.0),
-    ParamSpec("gate_min_std_mps", 0.2, "m/s", "GNSS velocity gate floor (as gate_min_std_m)",
-              0.0, 100.0),
+    # 0 (off): on the walk recording a 0.2 m/s floor accepted the 47 of 475 hand-swing Doppler
+    # velocities the plain gate rejects and doubled the 10 s outage error (0.7 -> 1.5 m)
+    ParamSpec("gate_min_std_mps", 0.0, "m/s", "GNSS velocity gate floor (as gate_min_std_m; "
+              "0 = off)", 0.0, 100.0),
     ParamSpec("reject_timeout_s", 3.0, "s",
               "fixes rejected for this long (or gate_max_consecutive in a row): re-initialise "
               "from the GNSS track", 0.1, 3600.0),
@@ -87,6 +89,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("nis_alarm_probability", 0.999, "",
               "windowed fix NIS above this chi-square quantile: re-initialise from the GNSS "
               "track", 0.5, 0.99999999),
+    ParamSpec("nis_alarm_ratio", 4.0, "",
+              "... and only when the window's mean NIS per dof is above this (GNSS errors are "
+              "correlated in time)", 1.0, 1e6),
     ParamSpec("nis_min_count", 5, "", "fixes needed in the window before the NIS check", 1,
               100000),
     ParamSpec("recover_cooldown_s", 20.0, "s",

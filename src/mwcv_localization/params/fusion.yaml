@@ -29,10 +29,11 @@ fusion:
     gate_probability: 0.9999                # chi-square innovation gate: reject updates with NIS above this quantile (range [0.5, 0.99999999]), default 0.9999
     gate_max_consecutive: 10                # after this many consecutive rejected fixes, re-anchor position/velocity to GNSS (range [1, 100000]), default 10
     gate_min_std_m: 0.3                     # fix gate floor: the NIS gate uses max(R, this^2) (a cm covariance cannot lock the filter out; the gain keeps R) [m] (range [0.0, 100.0]), default 0.3
-    gate_min_std_mps: 0.2                   # GNSS velocity gate floor (as gate_min_std_m) [m/s] (range [0.0, 100.0]), default 0.2
+    gate_min_std_mps: 0.0                   # GNSS velocity gate floor (as gate_min_std_m; 0 = off) [m/s] (range [0.0, 100.0]), default 0.0
     reject_timeout_s: 3.0                   # fixes rejected for this long (or gate_max_consecutive in a row): re-initialise from the GNSS track [s] (range [0.1, 3600.0]), default 3.0
     nis_window_s: 20.0                      # window of the fix NIS consistency check [s] (range [1.0, 3600.0]), default 20.0
     nis_alarm_probability: 0.999            # windowed fix NIS above this chi-square quantile: re-initialise from the GNSS track (range [0.5, 0.99999999]), default 0.999
+    nis_alarm_ratio: 4.0                    # ... and only when the window's mean NIS per dof is above this (GNSS errors are correlated in time) (range [1.0, 1000000.0]), default 4.0
     nis_min_count: 5                        # fixes needed in the window before the NIS check (range [1, 100000]), default 5
     recover_cooldown_s: 20.0                # no NIS-triggered re-initialisation within this time of the last one [s] (range [0.0, 3600.0]), default 20.0
     gnss_timeout_s: 2.0                     # no accepted GNSS update for this long -> mode DEAD_RECKONING [s] (range [0.05, 3600.0]), default 2.0

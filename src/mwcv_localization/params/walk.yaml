@@ -25,3 +25,7 @@ fusion:
     # standstill still moves with the body (no zero-velocity/zero-rate instants to rely on).
     nhc_enabled: false
     zupt_enabled: false
+    # The densities above are tuned on this recording (NIS/dof ~1); a hand-held device never
+    # stands still (the standstill noise estimate would read the hand's tremor as sensor noise):
+    # use the parameters alone, not the larger of them and the estimate (core/imu_noise.py).
+    imu_noise_source: "parameter"
