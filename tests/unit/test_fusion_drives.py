@@ -80,3 +80,21 @@ def test_standing_start_bridges_gnss_outages(kind):
     assert len(r["outages"]) >= 1
     v = S.check(r, kind)
     assert all(v.values()), (kind, v, _summary(r), [o["horizontal_max_m"] for o in r["outages"]])
+
+
+def test_matrix_command_prints_the_table_and_writes_the_json(tmp_path, capsys):
+    import json
+
+    logging.disable(logging.WARNING)
+    try:
+        rc = X.main(["--seed", "7", "--duration", "100", "--case", "standing", "--runs", "fixes",
+                     "--json", str(tmp_path / "m.json")])
+    finally:
+        logging.disable(logging.NOTSET)
+    assert rc == 0
+    out = capsys.readouterr()
+    assert "| standing | 700 |" in out.out and "base seed 7" in out.err
+    res = json.loads((tmp_path / "m.json").read_text())
+    run = res["cases"]["standing"]["runs"]["fixes"]
+    assert set(run["pass"]) == {"rate", "finite", "convergence", "rms"}
+    assert run["rate_hz"] > 0 and run["epochs"] > 0

@@ -180,7 +180,7 @@ def run_matrix(base_seed: int, duration_s: float = 600.0, cases=None, params=Non
         res["cases"][name] = run_case(name, base_seed * 100 + i, duration_s, params, runs,
                                       n10, n30)
         if progress:
-            progress(name)
+            progress(name, res["cases"][name])
     return res
 
 
@@ -243,7 +243,11 @@ def main(argv=None) -> int:
     print(f"matrix: base seed {seed}, {a.duration:g} s drives, "
           f"params {a.params or 'defaults'}", file=sys.stderr)
     res = run_matrix(seed, a.duration, a.case, params, runs,
-                     progress=lambda n: print(f"  {n} done", file=sys.stderr))
+                     progress=lambda n, c: print(f"  {n} done: " + json.dumps(
+                         {k: {m: v.get(m) for m in ("convergence_share", "horizontal_rms_m",
+                                                    "rms_of_max_m", "realtime_factor")}
+                          for k, v in c["runs"].items()}, default=float), file=sys.stderr,
+                         flush=True))
     print(table(res), end="")
     if a.json:
         txt = json.dumps(res, indent=2, default=float)
