@@ -118,6 +118,7 @@ class DriveConfig:
     reverse: bool = True  # one reverse manoeuvre mid-drive
     reverse_first: bool = False  # ... or backing out of a parking space after the standstill
     reverse_speed_mps: float = 2.0
+    reverse_after_s: float | None = None  # force the mid-drive reverse at this time (stop first)
     initial_heading_deg: float | None = None  # ENU yaw at the start; None: random
     imu_rate_hz: float = 100.0
     fix_rate_hz: float = 1.0
@@ -221,7 +222,12 @@ def plan_route(cfg: DriveConfig, rng: np.random.Generator) -> Route:
     margin = 25.0  # room for the final stop
     while t < end - margin:
         r = rng.uniform()
-        if v == 0.0:
+        if cfg.reverse and not reversed_ and cfg.reverse_after_s is not None and \
+                t >= cfg.reverse_after_s and v != 0.0:
+            stop()
+            reverse_manoeuvre()
+            reversed_ = True
+        elif v == 0.0:
             speed_to(rng.uniform(cfg.min_cruise_speed_mps, cfg.max_speed_mps), "accelerating")
         elif r < 0.35:  # intersection: slow down, turn 90 deg left or right
             speed_to(cfg.turn_speed_mps, "slowing")
@@ -233,8 +239,8 @@ def plan_route(cfg: DriveConfig, rng: np.random.Generator) -> Route:
                  rng.uniform(60.0, 150.0), "curve")
         elif r < 0.75:
             stop()
-            if cfg.reverse and not reversed_ and t > cfg.standstill_s + 0.4 * (
-                    end - cfg.standstill_s):
+            if cfg.reverse and not reversed_ and cfg.reverse_after_s is None and \
+                    t > cfg.standstill_s + 0.4 * (end - cfg.standstill_s):
                 reverse_manoeuvre()
                 reversed_ = True
         else:

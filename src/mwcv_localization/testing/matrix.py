@@ -27,6 +27,10 @@ Cases (:data:`CASES`):
   the IMU samples.
 * ``reverse``: the standing start, then backing out of a parking space (reversing with a
   turn) before driving forward: the first GNSS course is 180 deg off the body heading.
+* ``reverse_mid``: the standing start with the reverse manoeuvre forced at the first moment
+  after 70 s (stop, back into a space with a turn, stop, pull away): a converged filter
+  reversing and driving off again (on a fresh 10-minute drive the core of issue 15's first
+  version lost up to 15 m pulling away after such a manoeuvre).
 """
 from __future__ import annotations
 
@@ -50,6 +54,7 @@ CASES: dict = {
     "gyro_z_bias": ({"imu": {"gyro_z_turn_on_radps": 0.003}}, {}),
     "spikes": ({"spike_rate": 0.05, "gyro_spike_radps": 5.0}, {}),
     "reverse": ({"reverse_first": True}, {}),
+    "reverse_mid": ({"reverse_after_s": 70.0}, {}),
 }
 RUNS = ("fixes", "outage_10s", "outage_30s")
 _NS = 1_000_000_000
