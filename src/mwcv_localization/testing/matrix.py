@@ -27,6 +27,10 @@ Cases (:data:`CASES`):
   the IMU samples.
 * ``reverse``: the standing start, then backing out of a parking space (reversing with a
   turn) before driving forward: the first GNSS course is 180 deg off the body heading.
+* ``reverse_mid``: the standing start with the reverse manoeuvre forced at the first moment
+  after 70 s (stop, back into a space with a turn, stop, pull away): a converged filter
+  reversing and driving off again (on a fresh 10-minute drive the core of issue 15's first
+  version lost up to 15 m pulling away after such a manoeuvre).
 """
 from __future__ import annotations
 
@@ -50,6 +54,7 @@ CASES: dict = {
     "gyro_z_bias": ({"imu": {"gyro_z_turn_on_radps": 0.003}}, {}),
     "spikes": ({"spike_rate": 0.05, "gyro_spike_radps": 5.0}, {}),
     "reverse": ({"reverse_first": True}, {}),
+    "reverse_mid": ({"reverse_after_s": 70.0}, {}),
 }
 RUNS = ("fixes", "outage_10s", "outage_30s")
 _NS = 1_000_000_000
@@ -180,7 +185,7 @@ def run_matrix(base_seed: int, duration_s: float = 600.0, cases=None, params=Non
         res["cases"][name] = run_case(name, base_seed * 100 + i, duration_s, params, runs,
                                       n10, n30)
         if progress:
-            progress(name)
+            progress(name, res["cases"][name])
     return res
 
 
@@ -243,7 +248,11 @@ def main(argv=None) -> int:
     print(f"matrix: base seed {seed}, {a.duration:g} s drives, "
           f"params {a.params or 'defaults'}", file=sys.stderr)
     res = run_matrix(seed, a.duration, a.case, params, runs,
-                     progress=lambda n: print(f"  {n} done", file=sys.stderr))
+                     progress=lambda n, c: print(f"  {n} done: " + json.dumps(
+                         {k: {m: v.get(m) for m in ("convergence_share", "horizontal_rms_m",
+                                                    "rms_of_max_m", "realtime_factor")}
+                          for k, v in c["runs"].items()}, default=float), file=sys.stderr,
+                         flush=True))
     print(table(res), end="")
     if a.json:
         txt = json.dumps(res, indent=2, default=float)
