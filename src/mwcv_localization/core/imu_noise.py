@@ -84,6 +84,7 @@ class ImuNoise:
         self.gyro, self.accel = self.cfg
         self._logged: set[str] = set()
         self._last_cov: tuple | None = None
+        self._n_msg = 0
 
     def _refresh(self) -> None:
         g = max(self.cfg[0], self.msg[0], self.still[0])
@@ -95,6 +96,9 @@ class ImuNoise:
     def observe_message(self, gyro_cov, accel_cov, dt_s: float) -> None:
         """The covariances of one ``sensor_msgs/Imu`` (9 values each, or None)."""
         if not self.use_message or (gyro_cov is None and accel_cov is None):
+            return
+        self._n_msg += 1
+        if self._n_msg % 100 != 1:  # drivers send constants: look once per 100 messages
             return
         key = (tuple(gyro_cov) if gyro_cov is not None else None,
                tuple(accel_cov) if accel_cov is not None else None, round(dt_s, 4))
@@ -166,10 +170,11 @@ class SpikeScreen:
         """``(w, f, replaced)``: the sample to integrate and whether it was a spike."""
         w0, f0 = self._w, self._f
         if w0 is not None and self._run < self.max_run:
-            dw, df = w - w0, f - f0
-            if (abs(dw[0]) > self.gyro_jump or abs(dw[1]) > self.gyro_jump
-                    or abs(dw[2]) > self.gyro_jump or abs(df[0]) > self.accel_jump
-                    or abs(df[1]) > self.accel_jump or abs(df[2]) > self.accel_jump):
+            a, b, c = (w - w0).tolist()  # python floats: cheaper than numpy scalars per sample
+            d, e, g = (f - f0).tolist()
+            gj, aj = self.gyro_jump, self.accel_jump
+            if (a > gj or -a > gj or b > gj or -b > gj or c > gj or -c > gj
+                    or d > aj or -d > aj or e > aj or -e > aj or g > aj or -g > aj):
                 self._run += 1
                 self.rejected += 1
                 return w0, f0, True
