@@ -214,7 +214,7 @@ class GraphHandle:
         ``ord(status.level)``); ``node`` keeps that node's entries only. The first call starts
         collecting (call it early, e.g. right after the graph is up)."""
         from mwcv_msgs_py.health import latest
-        out = latest(self.messages("/diagnostics"))
+        out = latest(self.topic("/diagnostics").messages())  # the first call starts watching
         if node is not None:
             out = {n: st for n, st in out.items() if n.split(":", 1)[0] == node.lstrip("/")}
         return out

@@ -109,7 +109,9 @@ def test_a_killed_recorder_keeps_what_was_stamped_before_the_last_second(mwcv_gr
     assert len(before) > 40, len(before)
     kept = sum(s in got for s in before)
     assert kept >= 0.95 * len(before), f"{kept} of {len(before)} messages stamped > 1 s before the kill"
-    for s, m in got.items():  # intact: what the probe received, field by field
+    # intact: what the probe received, field by field (messages recorded before the probe's
+    # subscription matched cannot be compared)
+    for s, m in ((s, m) for s, m in got.items() if min(sent) <= s <= max(sent)):
         assert s in sent, s
         assert (m.heading_rad, m.yaw_rate_radps, m.header.frame_id) == \
             (sent[s].heading_rad, sent[s].yaw_rate_radps, sent[s].header.frame_id)

@@ -34,7 +34,7 @@ def _graph(tmp_path: Path) -> dict:
     g["nodes"] += [
         {"name": "planner", "node": "planner", "params_files": ["pkg://mwcv_planner/params/planner.yaml"],
          "parameters": {"speed_mps": 1.5, "speed_command_enabled": False, "obstacles": [10.0, -6.0, 1.0, 1.0]},
-         "remap": {"odometry/filtered": "ground_truth/odom"}, "ready_topic": "/planner/status", "required": True},
+         "remap": {"odometry/local": "ground_truth/odom"}, "ready_topic": "/planner/status", "required": True},
         {"name": "foxglove", "node": "foxglove", "required": True, "params_files": ["pkg://mwcv_bringup/params/foxglove.yaml"],
          "parameters": {"port": 0, "port_file": str(tmp_path / "port"), "discovery_period_s": 0.5}},
     ]
