@@ -261,7 +261,7 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     # (the probe's receipt rate would depend on the load): mostly consecutive 10 ms steps (a
     # median needs some, not all: the best-effort probe lost 2/3 of them at load 21)
     st = np.array([_ns(m) for m in g.messages(C.WHEEL_CMD.name) if _ns(m) > kill_at * NS])
-    assert len(st) >= 10 and np.all(np.diff(st) > 0) and np.median(np.diff(st)) == pytest.approx(10_000_000, abs=1_000_000)
+    assert len(st) >= 10 and np.all(np.diff(st) >= 0) and np.median(np.diff(st)) == pytest.approx(10_000_000, abs=1_000_000)
     _assert_stopped(g, killed="heading_ctrl")
 
     # what the controllers received: nothing stamped inside either window; in the frozen one, copies

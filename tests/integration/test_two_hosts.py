@@ -135,8 +135,11 @@ def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
     k = stamps.index(_t(back))
     d = np.diff(stamps[:k + 1])
     assert np.all(d > 0), stamps[:k + 1]  # in order
-    assert int(np.argmax(d)) == k - 1 and d[-1] >= (OUTAGE_S - 0.5) * RATE, \
-        f"the largest hole is {d.max():.2f} s sim, at {int(np.argmax(d))} of {k}: messages arrived during the outage"
+    # exactly one hole (``back`` may be a few messages after the first one past the outage:
+    # those arrived between the link coming back and the wait), as long as the outage less slack
+    holes = int(np.sum(d > 0.5 * RATE))
+    assert holes == 1 and d.max() >= (OUTAGE_S - 0.5) * RATE, \
+        f"{holes} holes, the largest {d.max():.2f} s sim: messages arrived during the outage"
 
     g.assert_exit_codes()
     assert not names & _netns_ids(), "namespaces left after the shutdown"
