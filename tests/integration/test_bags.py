@@ -182,8 +182,14 @@ def test_record_all_reads_back_with_mcap_and_rosbags_hashes_and_qos_as_offered(m
             hashes = {str(i.topic_type_hash) for i in pubs}
             assert c.digest in hashes, (name, c.digest, hashes)
             rec = c.ext.offered_qos_profiles
-            assert sorted((q.reliability.name, q.durability.name) for q in rec) == \
-                sorted((i.qos_profile.reliability.name, i.qos_profile.durability.name) for i in pubs), name
+            # as offered: each recorded profile is one a publisher offers; the same list where the
+            # publishers are fixed (/rosout gains one per node that starts after the recorder did)
+            rec_q = sorted((q.reliability.name, q.durability.name) for q in rec)
+            pub_q = sorted((i.qos_profile.reliability.name, i.qos_profile.durability.name) for i in pubs)
+            if name == "/rosout":
+                assert rec_q and set(rec_q) <= set(pub_q), (name, rec_q, pub_q)
+            else:
+                assert rec_q == pub_q, name
         for c, _t, raw in r.messages():
             r.deserialize(raw, c.msgtype)  # every message decodes
     assert counts["/heading_ref"] > 50 and counts["/veh2/heading_ref"] > 50
