@@ -93,23 +93,36 @@ def test_bridge_live_view_of_the_heading_loop(mwcv_graph, tmp_path):
         sid = c.subscribe("/ground_truth/odom")
         assert c.pump(20.0, until=lambda: len(c.messages.get(sid, [])) >= 50), "no odometry frames"
         assert _bridge_subs(g, "/ground_truth/odom") == 1
-        # the frames decode into what a DDS subscriber of the same topic received (same stamp)
-        dds = {_stamp_ns(m.header.stamp): m for m in truth.messages()}
+        # the frames decode into what a DDS subscriber of the same topic received (same stamp).
+        # Both sides are BEST_EFFORT (depth 5) and either may drop a sample on a loaded machine,
+        # so the comparison runs until 20 frames met their DDS twin; every match must be exact.
+        checked: set[int] = set()
         matched = 0
-        for log_ns, payload, _t in c.messages[sid]:
-            m = ts.deserialize_cdr(payload, "nav_msgs/msg/Odometry")
-            stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-            # logged at the graph's sim time (from /clock), not the wall clock
-            assert 0 <= log_ns - stamp < 2_000_000_000, (log_ns, stamp)
-            ref = dds.get(stamp)
-            if ref is None:
-                continue
-            matched += 1
-            p, q = m.pose.pose, ref.pose.pose
-            assert (p.position.x, p.position.y, p.orientation.z, p.orientation.w, m.twist.twist.angular.z) == \
-                (q.position.x, q.position.y, q.orientation.z, q.orientation.w, ref.twist.twist.angular.z)
-            assert m.header.frame_id == ref.header.frame_id == "map"
-        assert matched >= 20, f"only {matched} frames matched a DDS message by stamp"
+
+        def compare() -> bool:
+            nonlocal matched
+            dds = {_stamp_ns(m.header.stamp): m for m in truth.messages()}
+            for log_ns, payload, _t in list(c.messages[sid]):
+                m = ts.deserialize_cdr(payload, "nav_msgs/msg/Odometry")
+                stamp = _stamp_ns(m.header.stamp)
+                # logged at the graph's sim time (from /clock), not the wall clock
+                assert 0 <= log_ns - stamp < 2_000_000_000, (log_ns, stamp)
+                ref = dds.get(stamp)
+                if ref is None or stamp in checked:
+                    continue
+                checked.add(stamp)
+                matched += 1
+                p, q = m.pose.pose, ref.pose.pose
+                assert (p.position.x, p.position.y, p.orientation.z, p.orientation.w, m.twist.twist.angular.z) == \
+                    (q.position.x, q.position.y, q.orientation.z, q.orientation.w, ref.twist.twist.angular.z)
+                assert m.header.frame_id == ref.header.frame_id == "map"
+            return matched >= 20
+
+        end = time.monotonic() + 60.0
+        while not compare() and time.monotonic() < end:
+            c.pump(1.0)
+        assert matched >= 20, (f"only {matched} of {len(c.messages[sid])} frames matched one of "
+                               f"{len(truth.messages())} DDS messages by stamp")
         assert c.times and abs(c.times[-1] * 1e-9 - g.now()) < 5.0, "server time is not the sim time"
 
         # a goal through the client: the planner plans to it
