@@ -49,6 +49,10 @@ _PR_SET_PDEATHSIG = 1
 
 
 def _child_preexec() -> None:  # runs in the child between fork and exec
+    # a node never inherits an ignored SIGINT/SIGTERM (a shell's background job, nohup, a CI
+    # runner): until it installs its stop flag (mwcv_msgs_py.signals) the defaults apply
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_DFL)
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except OSError:

@@ -18,6 +18,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, Si
 from rclpy.node import Node
 
 from .param_table import Param  # noqa: F401  (re-exported: nodes import Param from here)
+from .signals import StopFlag, release, stop_flag
 
 
 def descriptor(p: Param) -> ParameterDescriptor:
@@ -119,53 +120,33 @@ def make_executor(kind: str | None = None, context=None):
     return SingleThreadedExecutor(context=context)
 
 
-def spin(executor, kind: str, context=None) -> None:
-    """Spin until SIGINT/SIGTERM or the context shuts down.
-
-    EventsExecutor (rclpy 7.1) needs two things here: its ``spin()`` does not return on a
-    signal, and a KeyboardInterrupt raised inside a callback (where a busy node nearly always
-    is when the signal comes) is caught and logged by the executor, which then goes on. So for
-    it SIGINT/SIGTERM only set a flag, and ``spin_once`` with a short timeout is looped until the
-    flag is set; the node then shuts down like after the KeyboardInterrupt of the others.
-    """
-    if kind != "events":
-        executor.spin()
-        return
-    import signal
-    import threading
-    stop = threading.Event()
-    prev = {}
-
-    def on_signal(_signum, _frame) -> None:
-        stop.set()
-
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            prev[sig] = signal.signal(sig, on_signal)
+def spin(executor, stop: StopFlag, context=None) -> None:
+    """Spin until ``stop`` is set (SIGINT/SIGTERM) or the context shuts down (any executor)."""
     ok = (lambda: context.ok()) if context is not None else rclpy.ok
-    try:
-        while not stop.is_set() and ok():
-            executor.spin_once(timeout_sec=0.05)
-    finally:
-        for sig, h in prev.items():
-            signal.signal(sig, h)
+    while not stop.is_set() and ok():
+        executor.spin_once(timeout_sec=0.05)
 
 
 def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: str | None = None) -> int:
     """init, spin until SIGINT/SIGTERM, clean shutdown; returns the process exit code.
 
     ``executor`` (else ``$MWCV_EXECUTOR``, else :data:`DEFAULT_EXECUTOR`): ``events``,
-    ``single`` or ``multi``.
+    ``single`` or ``multi``. A signal during construction ends the node right after it (see
+    :mod:`mwcv_msgs_py.signals`).
     """
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
+    from rclpy.signals import SignalHandlerOptions
+    stop = stop_flag()  # the CLI installed it before the node's imports; else now
+    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = ex = None
     code = 0
     try:
         kind = executor_kind(executor)
+        if stop.is_set():  # stopped before it was built: nothing to build or to close
+            return 0
         node = make_node()
         ex = make_executor(kind)
         ex.add_node(node)
-        spin(ex, kind)
+        spin(ex, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParamError as exc:
@@ -179,6 +160,15 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
             close = getattr(node, "close", None)
             if close is not None:
                 close()
+        # The executor lets go of the node's entities before they are destroyed: an
+        # EventsExecutor torn down after destroy_node() (its destructor ran when this frame was
+        # freed) called into an already destroyed QoS event handler and segfaulted at exit once in
+        # ~600 node runs (rclpy 7.1; upstream ros2/rclpy#1644 is the same family of crash).
+        if ex is not None:
+            ex.shutdown(timeout_sec=1.0)
+            del ex
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        release()
     return code

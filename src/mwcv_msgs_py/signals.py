@@ -1,0 +1,67 @@
+"""SIGINT/SIGTERM as a stop flag for the node processes (pure: no rclpy import, so the CLI can
+install it before the heavy imports of a node).
+
+Decision: a node process takes the two signals itself, as early as it can, instead of through
+rclpy's handlers (``rclpy.init`` is called with ``SignalHandlerOptions.NO``, see
+:func:`mwcv_msgs_py.node_util.run`). Measured with rclpy 7.1 on a loaded machine (load 18):
+
+* a SIGINT that arrived after ``rclpy.init`` but before spinning (a node still constructing,
+  seconds under load) was lost: the node spun on, ignoring it, until the orchestrator escalated
+  to SIGTERM/SIGKILL (5 of 5 times with a SIGINT 2-6 s after the start);
+* EventsExecutor does not return from ``spin()`` on a signal, and a KeyboardInterrupt raised in
+  a callback is caught and logged by the executor, which goes on; raised inside a ``take`` it
+  became "Unable to convert call argument" and exit 1.
+
+So a signal only sets this flag, whenever it comes; a node whose flag is set before it is built
+is not built, and :func:`mwcv_msgs_py.node_util.spin` loops ``spin_once`` until the flag is set.
+Only the main thread can install it (elsewhere :func:`stop_flag` returns a flag no signal sets).
+"""
+from __future__ import annotations
+
+import signal
+import threading
+
+
+class StopFlag:
+    """Set by SIGINT or SIGTERM once installed; :meth:`restore` puts the previous handlers back."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signum: int | None = None
+        self._prev: dict = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._prev[sig] = signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum, _frame) -> None:
+        self.signum = signum
+        self.event.set()
+
+    def is_set(self) -> bool:
+        return self.event.is_set()
+
+    def restore(self) -> None:
+        for sig, h in self._prev.items():
+            signal.signal(sig, h)
+        self._prev.clear()
+
+
+_FLAG: StopFlag | None = None
+
+
+def stop_flag() -> StopFlag:
+    """The process's stop flag, installed on the first call (idempotent)."""
+    global _FLAG
+    if _FLAG is None:
+        _FLAG = StopFlag()
+    return _FLAG
+
+
+def release() -> None:
+    """Restore the handlers that were there before :func:`stop_flag` and forget the flag."""
+    global _FLAG
+    if _FLAG is not None:
+        _FLAG.restore()
+        _FLAG = None
