@@ -49,6 +49,10 @@ _PR_SET_PDEATHSIG = 1
 
 
 def _child_preexec() -> None:  # runs in the child between fork and exec
+    # PR_SET_PDEATHSIG fires when the *thread* that forked the child ends (prctl(2)), not only
+    # the process: nodes are spawned (start, respawns in wait) from the thread that drives the
+    # orchestrator, which must outlive them (every caller uses the main thread; so do pytest-xdist
+    # 3.9 workers, checked when the escalation test's flake was diagnosed: not this, see there)
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except OSError:
