@@ -199,6 +199,10 @@ class RecorderNode(Node):
                     return
                 self.writer.write_raw(_name, self.get_clock().now().nanoseconds, raw)
                 self.counts[_name] += 1
+                if self.counts[_name] == 1:
+                    # evidence of a matched subscription (rosbag2 only says "Subscribed to topic"):
+                    # under load a publisher matches a new subscription seconds after it exists
+                    self.get_logger().info(f"{_name}: first message received")
 
         self._subs[name] = (self.create_subscription(cls, name, cb, qos, raw=True), qos, type_name)
 

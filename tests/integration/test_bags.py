@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pytest
@@ -70,13 +71,17 @@ def _wait_line(lines: list[str], pattern: str, timeout: float = 60.0):
     raise AssertionError(f"no line matching {pattern!r} in:\n" + "".join(lines)[-2000:])
 
 
-def _wait_for_writes(bag: Path, timeout=60.0):
-    """Until the recorder has written its first messages (a bag holds only a header and no chunk
-    before; its subscriptions match seconds after it starts on a loaded machine)."""
+def _wait_for_writes(bag: Path, log: Callable[[], str], timeout=90.0):
+    """Until the recorder has received its first /heading_ref message (its own log line; its
+    subscriptions match seconds after it starts on a loaded machine). ``log``: the recorder's log
+    text so far. (It waited for 300 bytes of storage file before, and went on silently when
+    they never came.)"""
     _wait_for_mcap(bag, timeout)
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and sum(f.stat().st_size for f in bag.glob("*.mcap")) < 300:
+    while time.monotonic() < deadline and "/heading_ref: first message received" not in log():
         time.sleep(0.05)
+    assert "/heading_ref: first message received" in log(), \
+        f"the recorder received no /heading_ref message in {timeout:g} s:\n" + log()[-2000:]
 
 
 def _wait_for_mcap(bag: Path, timeout=30.0):
@@ -90,7 +95,7 @@ def test_a_killed_recorder_keeps_what_was_stamped_before_the_last_second(mwcv_gr
     g = mwcv_graph({"name": "rec_kill", "nodes": [_ref()]}, record=["all"])
     log = g.topic("/heading_ref")
     bag = g.run_dir / "bag"
-    _wait_for_writes(bag)
+    _wait_for_writes(bag, lambda: g.log("recorder"))
     time.sleep(random.uniform(2.5, 4.0))  # a random moment
     t_kill = time.time_ns()
     g.kill("recorder", signal.SIGKILL)
@@ -118,32 +123,44 @@ def test_a_killed_recorder_keeps_what_was_stamped_before_the_last_second(mwcv_gr
 
 
 def test_up_recovers_the_run_bag_of_a_killed_recorder(tmp_path):
+    from mwcv_bringup.probe import Probe
+    from mwcv_bringup.testing import next_domain_id
     graph = tmp_path / "g.yaml"
     graph.write_text(yaml.safe_dump({"name": "up_kill", "duration_s": 0, "record": "all", "nodes": [_ref()]}))
     run = tmp_path / "run"
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc, lines = _spawn(["up", str(graph), "--isolated", "--run-dir", str(run)], env)
+    domain = next_domain_id()  # the worker's range (``--isolated`` picks from the pid: may collide)
+    # a reliable probe of what the graph published: the reference (the publisher's timer runs
+    # slower than 50 Hz under load, so a count from the wall clock is no reference)
+    probe = Probe(domain, name="up_kill_probe")
     try:
-        deadline = time.monotonic() + 60
-        pid = int(_wait_line(lines, r"started recorder \(pid (\d+)\)").group(1))
-        _wait_for_writes(run / "bag")
-        time.sleep(random.uniform(2.5, 4.0))
-        t_kill = time.time_ns()
-        os.kill(pid, signal.SIGKILL)
-        proc.wait(timeout=60)
-        time.sleep(0.2)
-        text = "".join(lines)
+        log = probe.watch("/heading_ref")
+        proc, lines = _spawn(["up", str(graph), "--domain", str(domain), "--run-dir", str(run)], env)
+        try:
+            pid = int(_wait_line(lines, r"started recorder \(pid (\d+)\)").group(1))
+            rec_log = run / "logs" / "recorder.log"
+            _wait_for_writes(run / "bag", lambda: rec_log.read_text(errors="replace") if rec_log.exists() else "")
+            time.sleep(random.uniform(2.5, 4.0))  # a random moment
+            t_kill = time.time_ns()
+            os.kill(pid, signal.SIGKILL)
+            proc.wait(timeout=60)
+            text = "".join(lines)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        sent = sorted(_stamp(m) for m in log.messages())
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        probe.close()
     assert "recovered" in text, text[-2000:]
-    stamps = np.array(sorted(_stamp(m) for *_x, m in read_messages(run / "bag", ["/heading_ref"])))
-    assert stamps[-1] >= t_kill - 1_000_000_000, (t_kill - stamps[-1]) / 1e9
-    # 50 Hz from the first recorded message on up to 1 s before the kill, nothing missing
-    expected = (t_kill - 1_000_000_000 - stamps[0]) / 20e6
-    assert expected > 40
-    assert np.sum(stamps <= t_kill - 1_000_000_000) >= 0.95 * expected
+    got = set(_stamp(m) for *_x, m in read_messages(run / "bag", ["/heading_ref"]))
+    assert got, "the recovered bag holds no /heading_ref message"
+    # what the probe saw from the recorder's first message (and the probe's) up to 1 s before
+    # the kill is in the recovered bag, nothing missing but a 5 % margin
+    before = [s for s in sent if max(min(got), sent[0]) <= s <= t_kill - 1_000_000_000]
+    assert len(before) > 40, (len(before), "messages seen in the window: the random kill came too early?")
+    kept = sum(s in got for s in before)
+    assert kept >= 0.95 * len(before), f"{kept} of {len(before)} messages stamped > 1 s before the kill"
 
 
 def test_record_all_reads_back_with_mcap_and_rosbags_hashes_and_qos_as_offered(mwcv_graph, tmp_path):

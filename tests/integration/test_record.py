@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -27,22 +28,31 @@ def test_record_finalises_the_bag_on_signal(mwcv_graph, tmp_path, sig):
     env = dict(os.environ, ROS_DOMAIN_ID=str(g.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.Popen([sys.executable, "-m", "mwcv_bringup.cli", "record", "/heading_ref", "/wheel_cmd",
                              "--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+    reader.start()
     try:
-        # the recorder is up once it subscribed (the probe + the recorder on /heading_ref), then
-        # a few dozen messages: a count, not a wall-clock wait (under load the recorder can
-        # still be constructing its node seconds after its bag file appeared)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and g.probe.node.count_subscribers("/heading_ref") < 2:
-            time.sleep(0.1)
-        assert g.probe.node.count_subscribers("/heading_ref") >= 2, "the recorder never subscribed"
+        # the recorder is up once it received its first message (its own log line), then a few
+        # dozen more at the probe: counts, not a wall-clock wait. Decision (a diagnosed flake:
+        # 1 of ~30 recorded once, 0 in 9 of 20 runs at load 12): the subscription that the
+        # probe's graph shows (count_subscribers) matches the publisher seconds later under
+        # load, so the signal could come before the recorder had received anything
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and proc.poll() is None and \
+                not any("/heading_ref: first message received" in ln for ln in list(lines)):
+            time.sleep(0.05)
+        assert any("/heading_ref: first message received" in ln for ln in list(lines)), \
+            "the recorder received no /heading_ref message in 90 s:\n" + "".join(lines)[-2000:]
         n0 = seen.count
         g.wait_for("/heading_ref", lambda _m: seen.count >= n0 + 30, timeout=60.0, description="30 more messages")
         proc.send_signal(sig)
-        text, _ = proc.communicate(timeout=20)
+        proc.wait(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        reader.join(timeout=10)
+    text = "".join(lines)
     problems = check_exit_codes({"record": [proc.returncode]}, {"record": "# start 1\n" + text})
     assert not problems, (problems, text)
     assert "bag closed" in text
@@ -55,7 +65,11 @@ def test_record_finalises_the_bag_on_signal(mwcv_graph, tmp_path, sig):
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
               for *_x, m in read_messages(out, ["/heading_ref"])]
     probe = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in seen.messages()]
-    assert len(stamps) >= 10 and all(b > a for a, b in zip(stamps, stamps[1:]))
+    # the probe saw 30 published after the recorder's first message and before the signal: the
+    # recorder has them but for a history overflow's worth (10) still in flight at the signal
+    # (41-46 recorded in 20 runs at load 14; a recorder that stops writing after 15 fails here)
+    assert len(stamps) >= 30 - 10, (len(stamps), "recorded of 30+ published while recording")
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
     assert set(stamps) <= set(probe), sorted(set(stamps) - set(probe))[:5]
     span = [s for s in probe if stamps[0] <= s <= stamps[-1]]
     assert len(span) - len(stamps) <= 10, (len(span), len(stamps))
