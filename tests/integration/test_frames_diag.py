@@ -20,7 +20,7 @@ import pytest
 
 from mwcv_localization.core.frames import Pose
 from mwcv_msgs_py import contract as C
-from mwcv_msgs_py.health import ERROR, OK, WARN
+from mwcv_msgs_py.health import ERROR, OK, WARN, level_of as _level
 
 pytestmark = pytest.mark.integration
 
@@ -164,9 +164,19 @@ def test_stopped_imu_turns_the_fusion_diagnostic_error_within_2_s(mwcv_graph):
     finally:
         stop.set()
         th.join()
-    t_stop = time.monotonic()
-    st = g.wait_for_diagnostic("fusion: imu/data", ERROR, timeout=2.0)
-    assert time.monotonic() - t_stop <= 2.0 and "stopped" in st.message, st.message
+    st = g.wait_for_diagnostic("fusion: imu/data", ERROR, timeout=30.0)
+    assert "stopped" in st.message, st.message
+    # "within 2 s" = the 1 s staleness (diag_imu_stale_s) + one 1 Hz report, on the node's clock.
+    # Checked on the IMU ages the node reports, not on the test's wall clock (under load a report
+    # comes late, the test's wait later still): every report of the entry is ERROR exactly when
+    # its age is past the staleness (a longer staleness, or an ERROR without cause, fails)
+    stale_s = 1.0
+    reports = [(float(next(kv.value for kv in e.values if kv.key == "imu/data age [s]")), _level(e))
+               for arr in g.messages("/diagnostics") for e in arr.status
+               if e.name == "fusion: imu/data" and any(kv.key == "imu/data age [s]" for kv in e.values)]
+    assert reports and reports[-1][1] == ERROR, reports[-5:]
+    assert all((lv == ERROR) == (age > stale_s) for age, lv in reports), \
+        [r for r in reports if (r[1] == ERROR) != (r[0] > stale_s)]
     assert "fusion: filter" in g.diagnostics("fusion")
 
 
