@@ -69,11 +69,12 @@ def test_parallel_graphs_do_not_see_each_other(mwcv_graph):
     assert a.domain_id != b.domain_id
     a.wait_for("/heading_ref", timeout=5.0)
     b.wait_for("/heading_ref", timeout=5.0)
-    a.sleep(1.0, clock="wall")
+    for g in (a, b):  # a few dozen each (a count, not a wall-clock window: 50 Hz publishers slow under load)
+        g.wait_for("/heading_ref", lambda _m, _g=g: len(_g.messages("/heading_ref")) >= 25, timeout=60.0,
+                   description="25 messages")
     va = {round(math.degrees(m.heading_rad), 6) for m in a.messages("/heading_ref")}
     vb = {round(math.degrees(m.heading_rad), 6) for m in b.messages("/heading_ref")}
     assert va == {11.0} and vb == {-22.0}
-    assert len(va) and len(a.messages("/heading_ref")) >= 2 and len(b.messages("/heading_ref")) >= 2
 
 
 def test_parameters_of_a_running_node(mwcv_graph):

@@ -53,8 +53,13 @@ def test_plant_publishes_sensors_consistent_with_truth_and_schedule(mwcv_graph):
         by[topic].append(msg)
     imu, odom = by[C.IMU.name], {_t(m): m for m in by[C.GROUND_TRUTH.name]}
     span_s = (_t(imu[-1]) - _t(imu[0])) * 1e-9
-    assert span_s > 10.0 and len(imu) >= 0.95 * (100 * span_s + 1)  # 100 Hz, best effort
+    # 100 Hz of sim time: on the 10 ms grid, strictly increasing, mostly consecutive steps (the
+    # recorder's subscription is best effort: under load it loses messages, so their share is no
+    # check of the plant; a median of 10 ms is: a 50 Hz plant gives 20 ms)
+    steps = np.diff([_t(m) for m in imu])
+    assert span_s > 10.0 and len(imu) >= 0.5 * (100 * span_s + 1), (span_s, len(imu))
     assert all(_t(m) % 10_000_000 == 0 for m in imu)  # on the 10 ms grid of sim time
+    assert np.all(steps > 0) and np.median(steps) == 10_000_000, (steps.min(), np.median(steps))
 
     # IMU against the truth at the same stamps (level vehicle, FLU body, ENU map): gyro z = yaw
     # rate + the Earth rate's up component; f_y = U r (centripetal) + 2 w U sin(lat) (Coriolis);
