@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 import yaml
 
+from mwcv_bringup.testing import check_exit_codes
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import (BagError, BagWriter, bag_info, copy_bag, read_messages, recover_bag,
                               typestore, unfinished_files)
@@ -171,7 +172,15 @@ def test_record_all_reads_back_with_mcap_and_rosbags_hashes_and_qos_as_offered(m
     proc, lines = _spawn(["record", "-a", "-x", "^/parameter_events$", "-o", str(out)], env)
     try:
         _wait_line(lines, "recording every topic")
-        time.sleep(3.0)
+        # each reference received by the recorder (its subscriptions match seconds late under
+        # load), then 60 more of each at the probe: counts, not a fixed 3 s window
+        for t in ("/heading_ref", "/veh2/heading_ref"):
+            _wait_line(lines, rf"\]: {t}: first message received", timeout=90.0)
+        for t in ("/heading_ref", "/veh2/heading_ref"):
+            log = g.topic(t, type="mwcv_msgs/msg/HeadingReference")
+            n0 = log.count
+            g.wait_for(t, lambda _m, _log=log, _n0=n0: _log.count >= _n0 + 60, timeout=60.0,
+                       type="mwcv_msgs/msg/HeadingReference", description="60 more messages")
         node = g.probe.node
         graph_topics = {n: t for n, t in node.get_topic_names_and_types()
                         if node.get_publishers_info_by_topic(n) and not any(p.startswith("_") for p in n.split("/"))}
@@ -184,7 +193,8 @@ def test_record_all_reads_back_with_mcap_and_rosbags_hashes_and_qos_as_offered(m
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 0, text
+    problems = check_exit_codes({"record": [proc.returncode]}, {"record": "# start 1\n" + text})  # after SIGINT
+    assert not problems, (problems, text[-2000:])
     want = set(graph_topics) - {"/parameter_events"}
     assert {"/heading_ref", "/veh2/heading_ref", "/rosout"} <= want
     # rosbags
