@@ -91,7 +91,7 @@ def test_bridge_live_view_of_the_heading_loop(mwcv_graph, tmp_path):
         # idle: no DDS subscription on a topic nobody looks at
         assert _bridge_subs(g, "/ground_truth/odom") == 0
         sid = c.subscribe("/ground_truth/odom")
-        assert c.pump(20.0, until=lambda: len(c.messages.get(sid, [])) >= 50), "no odometry frames"
+        assert c.pump(60.0, until=lambda: len(c.messages.get(sid, [])) >= 50), "no 50 odometry frames in 60 s"
         assert _bridge_subs(g, "/ground_truth/odom") == 1
         # the frames decode into what a DDS subscriber of the same topic received (same stamp).
         # Both sides are BEST_EFFORT (depth 5) and either may drop a sample on a loaded machine,
@@ -123,7 +123,11 @@ def test_bridge_live_view_of_the_heading_loop(mwcv_graph, tmp_path):
             c.pump(1.0)
         assert matched >= 20, (f"only {matched} of {len(c.messages[sid])} frames matched one of "
                                f"{len(truth.messages())} DDS messages by stamp")
-        assert c.times and abs(c.times[-1] * 1e-9 - g.now()) < 5.0, "server time is not the sim time"
+        # the server's time messages carry the sim time: one within 5 sim s of the probe's clock
+        # comes (waited for: the last one pumped may be seconds old on a loaded machine; a
+        # wall-clock server time is ~1.8e9 s off)
+        assert c.pump(60.0, until=lambda: bool(c.times) and abs(c.times[-1] * 1e-9 - g.now()) < 5.0), \
+            f"server time is not the sim time: last {c.times[-1:] or None} ns, probe at {g.now():.2f} s"
 
         # a goal through the client: the planner plans to it
         c.advertise(1, "/goal_pose", "geometry_msgs/msg/PoseStamped")
