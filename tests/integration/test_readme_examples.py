@@ -39,6 +39,7 @@ def test_readme_fusion_and_planner_examples_pass(pytester, monkeypatch):
     result.assert_outcomes(passed=2)
 
 
+@pytest.mark.timeout(360)  # longer than the pytester run's own 300 s, so its report comes first
 def test_readme_diagnostics_example_passes(pytester, monkeypatch):
     code = _block("DIAG = ")
     monkeypatch.chdir(ROOT)
