@@ -97,11 +97,16 @@ def test_recorder_discovers_the_type_of_a_non_contract_topic(mwcv_graph):
     for k in range(n):
         g.publish("/test/chatter", String(data=f"msg {k}"))
         time.sleep(0.02)
-    g.sleep(1.0, clock="wall")  # the last ones on their way (best effort, localhost)
+    # the last ones on their way: until the recorder's reader acknowledged every one (the
+    # probe's publisher is RELIABLE, depth 10, and so the recorder's adapted subscription), not
+    # a fixed 1 s; what it has not taken from its reader when SIGINT comes is not recorded
+    from rclpy.duration import Duration
+    assert g.probe.publisher("/test/chatter").wait_for_all_acked(Duration(seconds=30)), \
+        "the recorder did not acknowledge /test/chatter within 30 s"
     g.assert_exit_codes()
     got = [(ty, m.data) for topic, ty, _t, m in read_messages(g.run_dir / "bag", ["/test/chatter"])]
     assert got and {ty for ty, _ in got} == {"std_msgs/msg/String"}, got[:3]
     data = [d for _, d in got if d != "hello"]
     ks = [int(d.split()[1]) for d in data]
-    assert ks == sorted(ks) and len(set(ks)) == len(ks) and len(ks) >= 0.75 * n, data  # in order, best effort
+    assert ks == sorted(ks) and len(set(ks)) == len(ks) and len(ks) >= 0.75 * n, data  # in order; KEEP_LAST 10 may drop
     assert bag_info(g.run_dir / "bag")["topics"]["/heading_ref"]["count"] > 0
