@@ -16,7 +16,9 @@ a graph: parameters ``topics``, ``all``, ``regex``, ``exclude``, ``output``, ...
   has the first messages. The metadata records the publishers' offered profiles (queried when
   the topic's first message or publisher is seen), not the subscription's.
 * Messages are written as received (serialized CDR, no decode/encode), stamped with the node
-  clock at reception (sim time under ``use_sim_time``), as rosbag2 does.
+  clock at reception (sim time under ``use_sim_time``), as rosbag2 does. The first message of
+  each topic is logged (``<topic>: first message received``): the evidence that a subscription
+  has matched, which tests and users wait for (a new subscription matches seconds late under load).
 * Crash safety (issue 20): :class:`~mwcv_msgs_py.bag.BagWriter` writes a chunk at least every
   ``flush_period_s`` (a steady-clock timer here flushes when messages stop), so a SIGKILLed
   recorder leaves everything but the last < ``flush_period_s`` on disk; ``mwcv bag recover``
