@@ -1,6 +1,7 @@
 """`mwcv record` finalises a clean bag on SIGINT and on SIGTERM."""
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -58,19 +59,27 @@ def test_record_finalises_the_bag_on_signal(mwcv_graph, tmp_path, sig):
     assert "bag closed" in text
     info = bag_info(out)  # metadata.yaml written, every message readable
     assert info["topics"].get("/wheel_cmd", {"count": 0})["count"] == 0
-    # what was recorded is what the graph published while recording, in order: the recorded
-    # header stamps are strictly increasing, each one was also seen by the test's own reliable
-    # subscription, and (reliable, depth 10) at most a history overflow's worth is missing
+    # what was recorded is what the graph published while recording, in order: intact, header
+    # stamps strictly increasing, mostly seen by the test's own reliable subscription too, and of
+    # what that saw in the recorded span at most a history overflow's worth (10) is missing
     # (counts and order, not a rate on the wall clock: the publisher's timer slows under load)
-    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-              for *_x, m in read_messages(out, ["/heading_ref"])]
+    recorded = [m for *_x, m in read_messages(out, ["/heading_ref"])]
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in recorded]
+    # what the graph publishes (its configuration: 3 deg in map), intact
+    assert all(m.heading_rad == pytest.approx(math.radians(3.0), abs=1e-12) and m.header.frame_id == "map"
+               for m in recorded), {(m.heading_rad, m.header.frame_id) for m in recorded}
     probe = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in seen.messages()]
     # the probe saw 30 published after the recorder's first message and before the signal: the
     # recorder has them but for a history overflow's worth (10) still in flight at the signal
     # (41-46 recorded in 20 runs at load 14; a recorder that stops writing after 15 fails here)
     assert len(stamps) >= 30 - 10, (len(stamps), "recorded of 30+ published while recording")
     assert all(b > a for a, b in zip(stamps, stamps[1:]))
-    assert set(stamps) <= set(probe), sorted(set(stamps) - set(probe))[:5]
+    # seen by the probe too; not all of them: the publisher keeps one sample (/heading_ref is
+    # latched, KEEP_LAST 1), so a reliable subscriber whose executor is late by a 20 ms period
+    # under load loses one, the probe as well as the recorder (seen at load 21: the probe had
+    # missed some the recorder holds)
+    unseen = set(stamps) - set(probe)
+    assert len(unseen) <= 0.25 * len(stamps), (len(unseen), len(stamps), sorted(unseen)[:5])
     span = [s for s in probe if stamps[0] <= s <= stamps[-1]]
     assert len(span) - len(stamps) <= 10, (len(span), len(stamps))
 
