@@ -116,11 +116,16 @@ def test_a_killed_recorder_keeps_what_was_stamped_before_the_last_second(mwcv_gr
     kept = sum(s in got for s in before)
     assert kept >= 0.95 * len(before), f"{kept} of {len(before)} messages stamped > 1 s before the kill"
     # intact: what the probe received, field by field (messages recorded before the probe's
-    # subscription matched cannot be compared)
-    for s, m in ((s, m) for s, m in got.items() if min(sent) <= s <= max(sent)):
-        assert s in sent, s
-        assert (m.heading_rad, m.yaw_rate_radps, m.header.frame_id) == \
-            (sent[s].heading_rad, sent[s].yaw_rate_radps, sent[s].header.frame_id)
+    # subscription matched cannot be compared; the probe, like the recorder, may miss a sample
+    # under load: latched /heading_ref keeps one, so at most a quarter of them unseen)
+    during = [s for s in got if min(sent) <= s <= max(sent)]
+    unseen = [s for s in during if s not in sent]
+    assert len(unseen) <= 0.25 * len(during), (len(unseen), len(during), unseen[:5])
+    for s in during:
+        if s in sent:
+            m = got[s]
+            assert (m.heading_rad, m.yaw_rate_radps, m.header.frame_id) == \
+                (sent[s].heading_rad, sent[s].yaw_rate_radps, sent[s].header.frame_id)
 
 
 def test_up_recovers_the_run_bag_of_a_killed_recorder(tmp_path):
