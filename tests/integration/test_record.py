@@ -1,10 +1,12 @@
 """`mwcv record` finalises a clean bag on SIGINT and on SIGTERM."""
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -27,36 +29,57 @@ def test_record_finalises_the_bag_on_signal(mwcv_graph, tmp_path, sig):
     env = dict(os.environ, ROS_DOMAIN_ID=str(g.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.Popen([sys.executable, "-m", "mwcv_bringup.cli", "record", "/heading_ref", "/wheel_cmd",
                              "--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+    reader.start()
     try:
-        # the recorder is up once it subscribed (the probe + the recorder on /heading_ref), then
-        # a few dozen messages: a count, not a wall-clock wait (under load the recorder can
-        # still be constructing its node seconds after its bag file appeared)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and g.probe.node.count_subscribers("/heading_ref") < 2:
-            time.sleep(0.1)
-        assert g.probe.node.count_subscribers("/heading_ref") >= 2, "the recorder never subscribed"
+        # the recorder is up once it received its first message (its own log line), then a few
+        # dozen more at the probe: counts, not a wall-clock wait. Decision (a diagnosed flake:
+        # 1 of ~30 recorded once, 0 in 9 of 20 runs at load 12): the subscription that the
+        # probe's graph shows (count_subscribers) matches the publisher seconds later under
+        # load, so the signal could come before the recorder had received anything
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and proc.poll() is None and \
+                not any("/heading_ref: first message received" in ln for ln in list(lines)):
+            time.sleep(0.05)
+        assert any("/heading_ref: first message received" in ln for ln in list(lines)), \
+            "the recorder received no /heading_ref message in 90 s:\n" + "".join(lines)[-2000:]
         n0 = seen.count
         g.wait_for("/heading_ref", lambda _m: seen.count >= n0 + 30, timeout=60.0, description="30 more messages")
         proc.send_signal(sig)
-        text, _ = proc.communicate(timeout=20)
+        proc.wait(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        reader.join(timeout=10)
+    text = "".join(lines)
     problems = check_exit_codes({"record": [proc.returncode]}, {"record": "# start 1\n" + text})
     assert not problems, (problems, text)
     assert "bag closed" in text
     info = bag_info(out)  # metadata.yaml written, every message readable
     assert info["topics"].get("/wheel_cmd", {"count": 0})["count"] == 0
-    # what was recorded is what the graph published while recording, in order: the recorded
-    # header stamps are strictly increasing, each one was also seen by the test's own reliable
-    # subscription, and (reliable, depth 10) at most a history overflow's worth is missing
+    # what was recorded is what the graph published while recording, in order: intact, header
+    # stamps strictly increasing, mostly seen by the test's own reliable subscription too, and of
+    # what that saw in the recorded span at most a history overflow's worth (10) is missing
     # (counts and order, not a rate on the wall clock: the publisher's timer slows under load)
-    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-              for *_x, m in read_messages(out, ["/heading_ref"])]
+    recorded = [m for *_x, m in read_messages(out, ["/heading_ref"])]
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in recorded]
+    # what the graph publishes (its configuration: 3 deg in map), intact
+    assert all(m.heading_rad == pytest.approx(math.radians(3.0), abs=1e-12) and m.header.frame_id == "map"
+               for m in recorded), {(m.heading_rad, m.header.frame_id) for m in recorded}
     probe = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in seen.messages()]
-    assert len(stamps) >= 10 and all(b > a for a, b in zip(stamps, stamps[1:]))
-    assert set(stamps) <= set(probe), sorted(set(stamps) - set(probe))[:5]
+    # the probe saw 30 published after the recorder's first message and before the signal: the
+    # recorder has them but for a history overflow's worth (10) still in flight at the signal
+    # (41-46 recorded in 20 runs at load 14; a recorder that stops writing after 15 fails here)
+    assert len(stamps) >= 30 - 10, (len(stamps), "recorded of 30+ published while recording")
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    # seen by the probe too; not all of them: the publisher keeps one sample (/heading_ref is
+    # latched, KEEP_LAST 1), so a reliable subscriber whose executor is late by a 20 ms period
+    # under load loses one, the probe as well as the recorder (seen at load 21: the probe had
+    # missed some the recorder holds)
+    unseen = set(stamps) - set(probe)
+    assert len(unseen) <= 0.25 * len(stamps), (len(unseen), len(stamps), sorted(unseen)[:5])
     span = [s for s in probe if stamps[0] <= s <= stamps[-1]]
     assert len(span) - len(stamps) <= 10, (len(span), len(stamps))
 
@@ -83,11 +106,16 @@ def test_recorder_discovers_the_type_of_a_non_contract_topic(mwcv_graph):
     for k in range(n):
         g.publish("/test/chatter", String(data=f"msg {k}"))
         time.sleep(0.02)
-    g.sleep(1.0, clock="wall")  # the last ones on their way (best effort, localhost)
+    # the last ones on their way: until the recorder's reader acknowledged every one (the
+    # probe's publisher is RELIABLE, depth 10, and so the recorder's adapted subscription), not
+    # a fixed 1 s; what it has not taken from its reader when SIGINT comes is not recorded
+    from rclpy.duration import Duration
+    assert g.probe.publisher("/test/chatter").wait_for_all_acked(Duration(seconds=30)), \
+        "the recorder did not acknowledge /test/chatter within 30 s"
     g.assert_exit_codes()
     got = [(ty, m.data) for topic, ty, _t, m in read_messages(g.run_dir / "bag", ["/test/chatter"])]
     assert got and {ty for ty, _ in got} == {"std_msgs/msg/String"}, got[:3]
     data = [d for _, d in got if d != "hello"]
     ks = [int(d.split()[1]) for d in data]
-    assert ks == sorted(ks) and len(set(ks)) == len(ks) and len(ks) >= 0.75 * n, data  # in order, best effort
+    assert ks == sorted(ks) and len(set(ks)) == len(ks) and len(ks) >= 0.75 * n, data  # in order; KEEP_LAST 10 may drop
     assert bag_info(g.run_dir / "bag")["topics"]["/heading_ref"]["count"] > 0
