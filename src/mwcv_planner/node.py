@@ -80,6 +80,10 @@ PARAMS = [
     Param("plan_correction_rate_mps", 0.1, "m/s", "a correction moves the plan in odom at most this fast (0: at once)",
           0.0, 100.0),
     Param("plan_correction_rate_dps", 1.0, "deg/s", "... and turns it at most this fast (0: at once)", 0.0, 360.0),
+    Param("replan_on_obstacles", True, "", "obstacles on the topic changed while following: replan to the same goal, "
+          "warm-started from the current plan (direct)"),
+    Param("nlp_expand", True, "", "build the direct NLP expanded at start-up (seconds once; each solve ~2x faster)",
+          read_only=True),
 ]
 
 
@@ -144,7 +148,25 @@ class PlannerNode(Node):
         if ig != [0.0] and len(ig) != 3:
             raise ValueError(f"parameter 'initial_goal' must be [x, y, yaw_deg] or [0.0], got {ig}")
         self.initial_goal = (ig[0], ig[1], math.radians(ig[2])) if len(ig) == 3 else None
+        self._goal: tuple[float, float, float] | None = None
+        self._last_res = None  # the last direct plan (warm start of a replan)
+        self.replans = 0
         self._status(DiagnosticStatus.OK, "waiting for a goal")
+        if p["method"] in ("direct", "pmp"):
+            threading.Thread(target=self._prepare, daemon=True).start()
+
+    def _prepare(self) -> None:
+        """Build the NLPs of the planning problems' structure once, at start-up (a first goal
+        waits for it: the build holds the planning lock). Replans then only solve."""
+        from .core.direct import prepare
+        with self._busy:
+            try:
+                prob = self.problem((0.0, 0.0, 0.0), (1.0e3, 0.0, 0.0), check=False)
+                t = prepare(prob, expand=self.p["nlp_expand"])
+            except (PlanningError, ScenarioError, ValueError) as exc:  # the first goal reports it
+                self.get_logger().warn(f"planner NLP not prepared: {exc}")
+                return
+            self.get_logger().info(f"planner NLP built in {t:.2f} s")
 
     # ------------------------------------------------------------------ inputs
     def _on_set(self, params):
@@ -252,8 +274,12 @@ class PlannerNode(Node):
         return True
 
     def _on_obstacles(self, msg: ObstacleArray) -> None:
-        self.topic_obstacles = np.array([[o.x_m, o.y_m, o.sigma_m, o.c] for o in msg.obstacles]).reshape(-1, 4)
+        new = np.array([[o.x_m, o.y_m, o.sigma_m, o.c] for o in msg.obstacles]).reshape(-1, 4)
+        changed = new.shape != self.topic_obstacles.shape or not np.array_equal(new, self.topic_obstacles)
+        self.topic_obstacles = new
         self._markers()
+        if changed and self.p["replan_on_obstacles"] and self.follower is not None and self._goal is not None:
+            self._start_goal(*self._goal, replan=True)
 
     def _pose_fresh(self) -> bool:
         now = self.get_clock().now().nanoseconds
@@ -262,7 +288,7 @@ class PlannerNode(Node):
     def _on_goal(self, msg: PoseStamped) -> None:
         self._start_goal(msg.pose.position.x, msg.pose.position.y, quaternion_to_yaw(msg.pose.orientation))
 
-    def _start_goal(self, gx: float, gy: float, gyaw: float) -> None:
+    def _start_goal(self, gx: float, gy: float, gyaw: float, replan: bool = False) -> None:
         if not all(math.isfinite(v) for v in (gx, gy, gyaw)):
             self._status(DiagnosticStatus.ERROR, "goal rejected: non-finite pose")
             return
@@ -276,14 +302,17 @@ class PlannerNode(Node):
         self.goal_seq += 1
         seq = self.goal_seq
         start = self.pose
-        self.follower = None  # replanning: stop following the old path
-        self._status(DiagnosticStatus.OK, f"planning to ({gx:.2f}, {gy:.2f}, {math.degrees(gyaw):.1f} deg) "
-                     f"with {self.p['method']}")
-        threading.Thread(target=self._plan, args=(seq, start, (gx, gy, gyaw)), daemon=True).start()
+        self._goal = (gx, gy, gyaw)
+        if not replan:
+            self.follower = None  # a new goal: stop following the old path (a replan follows it meanwhile)
+        self._status(DiagnosticStatus.OK, f"{'replanning' if replan else 'planning'} to ({gx:.2f}, {gy:.2f}, "
+                     f"{math.degrees(gyaw):.1f} deg) with {self.p['method']}")
+        threading.Thread(target=self._plan, args=(seq, start, (gx, gy, gyaw), replan), daemon=True).start()
 
     # ------------------------------------------------------------------ planning
-    def problem(self, start, goal):
-        """The base scenario from ``start`` to ``goal`` (x, y, yaw) with the current obstacles."""
+    def problem(self, start, goal, check: bool = True):
+        """The base scenario from ``start`` to ``goal`` (x, y, yaw) with the current obstacles
+        (``check=False``: without the feasibility checks, for the NLP's structure only)."""
         prob = self.base
         if self.p["speed_mps"] > 0:
             prob = prob.with_speed(float(self.p["speed_mps"]))
@@ -292,6 +321,11 @@ class PlannerNode(Node):
         # the goal yaw is taken on the branch nearest the start yaw (the model's psi is continuous)
         gyaw = start[2] + math.atan2(math.sin(goal[2] - start[2]), math.cos(goal[2] - start[2]))
         obstacles = np.vstack([self.param_obstacles, self.topic_obstacles])
+        if not check:
+            X0, Xf = prob.X0.copy(), prob.Xf.copy()
+            X0[2:5], Xf[2:5] = (start[2], start[0], start[1]), (gyaw, goal[0], goal[1])
+            return dataclasses.replace(prob, obstacles=obstacles, X0=X0, Xf=Xf,
+                                       tf=float(self.p["tf_s"]) if self.p["tf_s"] > 0 else prob.tf)
         prob = prob.with_obstacles([tuple(o) for o in obstacles]).with_goal(goal[0], goal[1], gyaw)
         prob = prob.with_start(start[0], start[1], start[2])  # validates the whole problem
         if self.p["tf_s"] > 0:
@@ -299,11 +333,24 @@ class PlannerNode(Node):
         check_feasible(prob)
         return prob
 
-    def _plan(self, seq: int, start, goal) -> None:
+    def _plan(self, seq: int, start, goal, replan: bool = False) -> None:
         with self._busy:
+            if seq != self.goal_seq:
+                return  # a newer goal (or replan) is queued behind this one
             try:
                 prob = self.problem(start, goal)
-                res = plan(prob, self.p["method"])
+                res, how = None, "cold"
+                expand = bool(self.p["nlp_expand"])
+                prev = self._last_res
+                if replan and prev is not None and self.p["method"] == "direct":
+                    # warm start from the current plan, from its point closest to the start pose
+                    k = int(np.argmin(np.hypot(prev.X[:, 3] - start[0], prev.X[:, 4] - start[1])))
+                    try:
+                        res, how = plan(prob, "direct", warm_start=(prev, float(prev.t_s[k])), expand=expand), "warm"
+                    except PlanningError as exc:  # e.g. the obstacle sits on the old path: the global stage
+                        self.get_logger().warn(f"warm replan failed ({exc.reason}), planning cold")
+                if res is None:
+                    res = plan(prob, self.p["method"], expand=expand)
             except (PlanningError, ScenarioError, ValueError) as exc:
                 reason = getattr(exc, "reason", type(exc).__name__)
                 self._status(DiagnosticStatus.ERROR, f"planning failed ({reason}): {exc}")
@@ -311,6 +358,8 @@ class PlannerNode(Node):
                 return
             if seq != self.goal_seq:
                 return  # a newer goal arrived meanwhile
+            self._last_res = res if res.method == "direct" else None
+            self.replans += int(replan)
             t0 = self.get_clock().now().nanoseconds
             path = Path()
             path.header.stamp = ns_to_stamp(t0)
@@ -331,7 +380,8 @@ class PlannerNode(Node):
             if len(res.min_obstacle_distance_m):
                 extra["min_obstacle_distance_m"] = f"{min(res.min_obstacle_distance_m):.3f}"
             self._status(DiagnosticStatus.OK, "following the plan", method=res.method, J=f"{res.J:.6g}",
-                         solve_time_s=f"{res.solve_time_s:.3f}", points=str(len(path.poses)), **extra)
+                         solve_time_s=f"{res.solve_time_s:.3f}", points=str(len(path.poses)), start=how,
+                         replans=str(self.replans), **extra)
             self.get_logger().info(f"plan: {res.method}, J={res.J:.4g}, {res.solve_time_s:.2f} s, "
                                    f"{len(path.poses)} points")
 

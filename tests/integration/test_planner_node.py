@@ -122,3 +122,34 @@ def test_second_goal_replans_and_a_stale_pose_stops_the_vehicle(mwcv_graph):
     assert any(m.twist.linear.x > 0.5 for m in g.messages("/cmd_vel") if _t(m) < t_last)  # it was driving
     assert not [m for m in g.messages("/heading_ref") if _t(m) > late], "heading references on a stale pose"
     g.assert_exit_codes(killed={"plant": signal.SIGKILL})
+
+
+def test_new_obstacles_while_following_replan_warm_around_them(mwcv_graph):
+    """Obstacles published while the vehicle follows a plan: a replan to the same goal from the
+    current pose, warm-started from the current plan (status ``start = warm``), around them."""
+    from mwcv_msgs.msg import Obstacle, ObstacleArray
+
+    graph = {**GRAPH, "nodes": [dict(GRAPH["nodes"][0], parameters={
+        "speed_mps": 0.0, "speed_command_enabled": True, "imu_enabled": False, "compass_enabled": False,
+        "gnss_enabled": False}), GRAPH["nodes"][1]]}
+    g = mwcv_graph(graph)
+    for t in ("/plan", "/ground_truth/odom"):
+        g.topic(t)
+    g.publish_goal(30.0, 0.0, 0.0)
+    first = g.wait_for("/plan", lambda m: len(m.poses) > 10, timeout=60.0, since_now=False, description="a first path")
+    g.wait_for("/ground_truth/odom", lambda m: m.pose.pose.position.x > 1.0, timeout=30.0,
+               description="the vehicle 1 m along the first plan")
+    msg = ObstacleArray()
+    msg.header.frame_id = "map"
+    msg.obstacles = [Obstacle(x_m=16.0, y_m=0.3, sigma_m=2.0, c=1.0)]  # on the first path, ahead
+    assert min(math.dist(p, (16.0, 0.3)) for p in _xy(first)) < 1.0
+    g.publish("/obstacles", msg)
+    second = g.wait_for("/plan", lambda m: _t(m) > _t(first), timeout=60.0, description="a replanned path")
+    st = g.wait_for("/planner/status", lambda s: s.message == "following the plan"
+                    and {kv.key: kv.value for kv in s.values}.get("replans") == "1", timeout=10.0,
+                    since_now=False, description="the replan's status")
+    values = {kv.key: kv.value for kv in st.values}
+    assert values["start"] == "warm", values
+    xy = _xy(second)
+    assert math.dist(xy[-1], (30.0, 0.0)) < 0.1 and xy[0][0] > 0.9  # from the moving vehicle to the goal
+    assert min(math.dist(p, (16.0, 0.3)) for p in xy) > 2.0  # outside the obstacle's sigma

@@ -7,6 +7,7 @@ multipliers of the continuity constraints approximate the costates (:func:`costa
 """
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -42,6 +43,7 @@ class DirectSolution:
     solve_time_s: float
     label: str = ""
     stats: dict = field(default_factory=dict)
+    raw: dict | None = field(default=None, repr=False)  # scaled NLP x, lam_x, lam_g (warm starts)
 
 
 def _collocation_coefficients(d: int = 3):
@@ -63,17 +65,57 @@ def _collocation_coefficients(d: int = 3):
     return tau, C, D, B
 
 
-def _interval_function(p: Problem, d: int) -> ca.Function:
+class _SymCoef:
+    """Coefficients of eq. 3-11 as CasADi symbols (the speed is a parameter of the NLP)."""
+
+    NAMES = ("U", "a11", "a12", "a21", "a22", "b11", "b21", "a1")
+
+    def __init__(self, v):
+        for i, n in enumerate(self.NAMES):
+            setattr(self, n, v[i])
+
+
+class _SymProblem:
+    """What :func:`~.model.dynamics` and :func:`~.model.running_cost` read of a Problem, with
+    the per-plan data as CasADi symbols: the coefficients (the speed), the goal (the attractor's
+    centre), the obstacles (padded slots with a 0/1 weight) and the borders. The weights and
+    exponents stay numbers (they are structural: part of :class:`NlpKey`)."""
+
+    def __init__(self, key: "NlpKey", P):
+        self.coef = _SymCoef(P[:8])
+        self.goal_xy = (P[8], P[9])
+        o = 10
+        self.obstacles = []
+        for c in key.obstacle_c:
+            self.obstacles.append([P[o], P[o + 1], P[o + 2], c, P[o + 3]])
+            o += 4
+        self.borders = []
+        for c in key.border_c:
+            self.borders.append([P[o], P[o + 1], P[o + 2], P[o + 3], P[o + 4], c])
+            o += 5
+        self.Q, self.R, self.W, self.W_A, self.sigma_A = (np.array(key.Q), key.R, key.W, key.W_A,
+                                                          key.sigma_A)
+
+    @staticmethod
+    def size(key: "NlpKey") -> int:
+        return 10 + 4 * len(key.obstacle_c) + 5 * len(key.border_c)
+
+
+def _interval_function(key: "NlpKey") -> ca.Function:
     """CasADi function of one collocation interval (scaled variables).
 
-    (Xk_s, Xc_s (6 x d), u_s, h) -> (collocation residuals / S (6 x d), X_end / S, integral of L)
+    (Xk_s, Xc_s (6 x d), u_s, h, P) -> (collocation residuals / S (6 x d), X_end / S, integral
+    of L), P the problem parameters of :class:`_SymProblem`.
     """
+    d = key.d
     _tau, C, D, B = _collocation_coefficients(d)
     S = ca.DM(STATE_SCALE)
     Xk_s = ca.SX.sym("Xk", 6)
     Xc_s = ca.SX.sym("Xc", 6, d)
     u_s = ca.SX.sym("u")
     h = ca.SX.sym("h")
+    P = ca.SX.sym("P", _SymProblem.size(key))
+    p = _SymProblem(key, P)
     u = U_SCALE * u_s
     pts = [S * Xk_s] + [S * Xc_s[:, j] for j in range(d)]
     res, q = [], 0
@@ -84,7 +126,7 @@ def _interval_function(p: Problem, d: int) -> ca.Function:
         res.append((h * f - xp) / S)
         q = q + B[j] * h * running_cost(p, xs, u, CA)
     Xend = sum(D[r] * pts[r] for r in range(d + 1))
-    return ca.Function("interval", [Xk_s, Xc_s, u_s, h], [ca.horzcat(*res), Xend / S, q])
+    return ca.Function("interval", [Xk_s, Xc_s, u_s, h, P], [ca.horzcat(*res), Xend / S, q])
 
 
 def costates_from_duals(nu: np.ndarray, X: np.ndarray, u: np.ndarray, p: Problem,
@@ -105,17 +147,148 @@ def costates_from_duals(nu: np.ndarray, X: np.ndarray, u: np.ndarray, p: Problem
     return lam
 
 
-class Transcription:
-    """Direct collocation NLP of one problem, built once and solved from any guess.
+#: Obstacle slots of a parametric NLP: at least this many (inactive ones have weight 0), so
+#: that a replan with one obstacle more or less reuses the NLP. Each slot costs an exp() per
+#: collocation point (measured: see the README planner section).
+MIN_OBSTACLE_SLOTS = 3
+
+
+@dataclass(frozen=True)
+class NlpKey:
+    """The structure of a parametric NLP: what a replan cannot change without a rebuild.
+
+    Intervals N, collocation degree d, free or fixed final time, the exponent c of each
+    obstacle slot and border, and the cost weights (Q, R, W, W_A, sigma_A). The vehicle,
+    speed, start, goal, obstacle positions and sizes and the final time are parameters or
+    bounds of the NLP (the vehicle enters only through the speed-dependent coefficients of
+    eq. 3-11, which are parameters).
+    """
+
+    N: int
+    d: int
+    free: bool
+    obstacle_c: tuple
+    border_c: tuple
+    Q: tuple
+    R: float
+    W: float
+    W_A: float
+    sigma_A: float
+    max_iter: int = 500
+    tol: float = 1e-8
+    expand: bool = False
+
+    @staticmethod
+    def of(p: Problem, N: int, d: int = 3, min_slots: int = MIN_OBSTACLE_SLOTS,
+           max_iter: int = 500, tol: float = 1e-8, expand: bool = False) -> "NlpKey":
+        cs = tuple(float(c) for c in p.obstacles[:, 3])
+        cs = cs + (1.0,) * max(0, min_slots - len(cs))
+        return NlpKey(N=int(N), d=int(d), free=p.tf is None, obstacle_c=cs,
+                      border_c=tuple(float(b[5]) for b in p.borders),
+                      Q=tuple(float(q) for q in p.Q), R=float(p.R), W=float(p.W),
+                      W_A=float(p.W_A), sigma_A=float(p.sigma_A), max_iter=int(max_iter),
+                      tol=float(tol), expand=bool(expand))
+
+
+class ParametricNlp:
+    """Direct collocation NLP of one problem structure (:class:`NlpKey`), built once and
+    solved for any start, goal, obstacles, speed and final time of that structure.
 
     Legendre collocation of degree 3 on N intervals with piecewise-constant u (an A-stable
     scheme: the lateral/yaw modes, up to -24 1/s at 2 m/s, would need RK4 steps < 0.1 s in a
     shooting method). Decision variables (scaled by :data:`STATE_SCALE`, :data:`U_SCALE`):
     the states at the N + 1 nodes and at the 3 N collocation points, the N controls and, for
-    a free final time, T / T_guess. Constraints: the collocation equations, continuity at
-    the nodes, and the boundary conditions of eq. 3-23 (as bounds). Objective: the
-    collocation quadrature of L (eq. 3-19). CasADi SX graphs, ``nlpsol("ipopt")``, exact
-    Hessian.
+    a free final time, T / T_n (T_n a parameter: the final-time scale). Constraints: the
+    collocation equations, continuity at the nodes, and the boundary conditions of eq. 3-23
+    (as bounds: they change per solve without a rebuild). Objective: the collocation
+    quadrature of L (eq. 3-19). Parameters: see :class:`_SymProblem`, plus T_n. CasADi SX
+    graph of one interval called through ``map`` from an MX NLP (CasADi differentiates one
+    interval, not N; building takes ~0.4 s, ``expand`` would make it 10x longer for a 1.5x
+    faster solve), ``nlpsol("ipopt")``, exact Hessian.
+
+    Build one through :func:`get_nlp` (an LRU cache of the structures seen).
+    """
+
+    def __init__(self, key: NlpKey):
+        self.key = key
+        N, d = key.N, key.d
+        self.N, self.d, self.free = N, d, key.free
+        self.tau = _collocation_coefficients(d)[0]
+        self.nP = _SymProblem.size(key)
+        t0 = time.perf_counter()
+        G = _interval_function(key).map("intervals", "serial", N, [3, 4], [])
+        Xs = ca.MX.sym("Xs", 6, N + 1)
+        Xc = ca.MX.sym("Xc", 6, d * N)
+        Us = ca.MX.sym("Us", 1, N)
+        P = ca.MX.sym("P", self.nP + 1)
+        Tn = P[self.nP]
+        if self.free:
+            Ts = ca.MX.sym("Ts")
+            T = Tn * Ts
+        else:
+            Ts = ca.MX(0, 1)
+            T = Tn
+        res, Xend, q = G(Xs[:, :N], Xc, Us, T / N, P[:self.nP])
+        cont = Xs[:, 1:] - Xend
+        w = ca.vertcat(ca.vec(Xs), ca.vec(Xc), ca.vec(Us), Ts)
+        g = ca.vertcat(ca.vec(cont), ca.vec(res))
+        nlp = {"f": ca.sum2(q), "x": w, "g": g, "p": P}
+        base = {"print_level": 0, "sb": "yes", "max_iter": key.max_iter, "tol": key.tol}
+        self.solver = ca.nlpsol("ocp", "ipopt", nlp, {
+            "print_time": False, "error_on_fail": False, "expand": key.expand,
+            "ipopt": dict(base, mu_strategy="adaptive")})
+        self._nlp, self._base_opts, self._warm_solver = nlp, base, None
+        self.nX, self.nC, self.nw = 6 * (N + 1), 6 * d * N, int(w.shape[0])
+        self.build_time_s = time.perf_counter() - t0
+
+    @property
+    def warm_solver(self):
+        """The same NLP with IPOPT's warm-start options (built on first use).
+
+        Decision (measured, README): a warm start from the shifted previous plan starts next
+        to the solution, where the adaptive barrier strategy of a cold start spends its first
+        iterations re-centring: ``warm_start_init_point`` with the previous multipliers and a
+        small fixed initial barrier (mu_init 1e-6, monotone) keep the start point instead.
+        """
+        if self._warm_solver is None:
+            self._warm_solver = ca.nlpsol("ocp_warm", "ipopt", self._nlp, {
+                "print_time": False, "error_on_fail": False, "expand": self.key.expand,
+                "ipopt": dict(self._base_opts, warm_start_init_point="yes", mu_init=1e-6,
+                              mu_strategy="monotone", warm_start_bound_push=1e-9,
+                              warm_start_mult_bound_push=1e-9, warm_start_slack_bound_push=1e-9)})
+        return self._warm_solver
+
+    def parameters(self, p: Problem, Tn: float) -> np.ndarray:
+        """The parameter vector of problem ``p`` (checked against this structure)."""
+        key = NlpKey.of(p, self.N, self.d, min_slots=len(self.key.obstacle_c),
+                        max_iter=self.key.max_iter, tol=self.key.tol, expand=self.key.expand)
+        if key != self.key:
+            raise ValueError(f"problem '{p.name}' does not have this NLP's structure "
+                             f"({key} != {self.key})")
+        k = p.coef
+        v = [k.U, k.a11, k.a12, k.a21, k.a22, k.b11, k.b21, k.a1, *p.goal_xy]
+        for i in range(len(self.key.obstacle_c)):
+            if i < len(p.obstacles):
+                rx, ry, sig, _c = p.obstacles[i]
+                v += [rx, ry, sig, 1.0]
+            else:  # inactive slot: weight 0 (placed at the goal with a unit size: finite terms)
+                v += [p.Xf[3], p.Xf[4], 1.0, 0.0]
+        for b in p.borders:
+            v += list(b[:5])
+        return np.array(v + [Tn], dtype=float)
+
+
+@functools.lru_cache(maxsize=8)
+def get_nlp(key: NlpKey) -> ParametricNlp:
+    """The parametric NLP of a structure, built on first use and kept (8 structures: a node
+    needs one, a benchmark one per speed class of weights; each holds ~10 MB)."""
+    return ParametricNlp(key)
+
+
+class Transcription:
+    """The parametric NLP of :class:`ParametricNlp` bound to one problem: bounds and
+    parameters of ``p``; the NLP comes from the cache (:func:`get_nlp`), so building a
+    Transcription of a problem whose structure was seen costs nothing.
 
     Parameters
     ----------
@@ -126,38 +299,25 @@ class Transcription:
         Collocation degree.
     T_guess : float
         Final-time scale for a free final time [s] (the variable is T / T_guess).
+    expand : bool
+        CasADi ``expand`` (an SX NLP): ~10x the build time for ~2.5x faster function
+        evaluations (measured, README): what a node that replans wants, not a one-shot CLI.
     """
 
     def __init__(self, p: Problem, N: int, d: int = 3, T_guess: float | None = None,
-                 max_iter: int = 500, tol: float = 1e-8):
+                 max_iter: int = 500, tol: float = 1e-8, expand: bool = False):
         self.p, self.N, self.d = p, N, d
+        self.nlp = get_nlp(NlpKey.of(p, N, d, max_iter=max_iter, tol=tol, expand=expand))
+        self.solver, self.tau = self.nlp.solver, self.nlp.tau
+        self.nX, self.nC = self.nlp.nX, self.nlp.nC
         dist = math.hypot(*(p.Xf[3:5] - p.X0[3:5]))
         self.free = p.tf is None
         self.Tn = float(T_guess if T_guess is not None else (p.tf or 1.5 * dist / p.U))
-        self.tau = _collocation_coefficients(d)[0]
-        # the interval function is an SX graph (cheap derivatives); the NLP around it is MX
-        # calling it through map, so that CasADi differentiates one interval, not N of them
-        G = _interval_function(p, d).map(N)
-        Xs = ca.MX.sym("Xs", 6, N + 1)
-        Xc = ca.MX.sym("Xc", 6, d * N)
-        Us = ca.MX.sym("Us", 1, N)
-        if self.free:
-            Ts = ca.MX.sym("Ts")
-            T = self.Tn * Ts
-        else:
-            Ts = ca.MX(0, 1)
-            T = float(p.tf)
-        res, Xend, q = G(Xs[:, :N], Xc, Us, T / N)
-        cont = Xs[:, 1:] - Xend
-        w = ca.vertcat(ca.vec(Xs), ca.vec(Xc), ca.vec(Us), Ts)
-        g = ca.vertcat(ca.vec(cont), ca.vec(res))
-        self.solver = ca.nlpsol("ocp", "ipopt", {"f": ca.sum2(q), "x": w, "g": g},
-                                {"print_time": False, "error_on_fail": False,
-                                 "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter,
-                                           "tol": tol, "mu_strategy": "adaptive"}})
-        self.nX, self.nC = 6 * (N + 1), 6 * d * N
-        lbx = -np.inf * np.ones(w.shape[0])
-        ubx = np.inf * np.ones(w.shape[0])
+        if not self.free:
+            self.Tn = float(p.tf)
+        self.P = self.nlp.parameters(p, self.Tn)
+        lbx = -np.inf * np.ones(self.nlp.nw)
+        ubx = np.inf * np.ones(self.nlp.nw)
         # boundary conditions (eq. 3-23) as bounds on the first and last node
         lbx[:6] = ubx[:6] = p.X0 / STATE_SCALE
         lbx[self.nX - 6:self.nX] = ubx[self.nX - 6:self.nX] = p.Xf / STATE_SCALE
@@ -167,8 +327,21 @@ class Transcription:
             ubx[-1] = 20.0 * max(dist / p.U, 1.0) / self.Tn
         self.lbx, self.ubx = lbx, ubx
 
-    def solve(self, guess: Guess) -> DirectSolution:
-        """Solve from one guess (interpolated to this N if needed).
+    def initial_point(self, guess: Guess) -> np.ndarray:
+        """The scaled NLP variables of a guess (collocation points interpolated)."""
+        if guess.u.size != self.N:
+            raise ValueError(f"guess has {guess.u.size} intervals, the transcription {self.N}")
+        tk = guess.t_s
+        tc = (tk[:-1, None] + self.tau[None, 1:] * np.diff(tk)[:, None]).ravel()
+        Xc0 = np.vstack([np.interp(tc, tk, guess.X[i]) for i in range(6)])
+        w0 = np.concatenate([(guess.X / STATE_SCALE[:, None]).ravel(order="F"),
+                             (Xc0 / STATE_SCALE[:, None]).ravel(order="F"),
+                             guess.u / U_SCALE] + ([[guess.T_s / self.Tn]] if self.free else []))
+        return np.clip(w0, self.lbx, self.ubx)
+
+    def solve(self, guess: Guess, warm: "DirectSolution | None" = None) -> DirectSolution:
+        """Solve from one guess (N intervals); ``warm``: a solution of this NLP structure
+        whose variables and multipliers start IPOPT in warm-start mode (:attr:`ParametricNlp.warm_solver`).
 
         Raises
         ------
@@ -176,20 +349,16 @@ class Transcription:
             ``not_converged`` when IPOPT does not report success.
         """
         p, N = self.p, self.N
-        if guess.u.size != N:
-            raise ValueError(f"guess has {guess.u.size} intervals, the transcription {N}")
-        # collocation points: the guess interpolated at t_k + tau_j h
-        tk = guess.t_s
-        tc = (tk[:-1, None] + self.tau[None, 1:] * np.diff(tk)[:, None]).ravel()
-        Xc0 = np.vstack([np.interp(tc, tk, guess.X[i]) for i in range(6)])
-        w0 = np.concatenate([(guess.X / STATE_SCALE[:, None]).ravel(order="F"),
-                             (Xc0 / STATE_SCALE[:, None]).ravel(order="F"),
-                             guess.u / U_SCALE] + ([[guess.T_s / self.Tn]] if self.free else []))
-        w0 = np.clip(w0, self.lbx, self.ubx)
+        kw = {}
+        solver = self.solver
+        if warm is not None and warm.raw is not None and warm.raw["x"].size == self.nlp.nw:
+            solver = self.nlp.warm_solver
+            kw = {"lam_x0": warm.raw["lam_x"], "lam_g0": warm.raw["lam_g"]}
+        w0 = self.initial_point(guess)
         t0 = time.perf_counter()
-        r = self.solver(x0=w0, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0)
+        r = solver(x0=w0, p=self.P, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0, **kw)
         elapsed = time.perf_counter() - t0
-        stats = self.solver.stats()
+        stats = solver.stats()
         if not stats.get("success", False):
             raise PlanningError("not_converged", f"IPOPT did not converge from guess "
                                 f"'{guess.label}': {stats.get('return_status')}")
@@ -201,10 +370,11 @@ class Transcription:
         # multipliers of the scaled continuity Xs_k+1 - Xend_k / S = 0 -> of X_k+1 - Xend_k = 0
         nu = np.asarray(r["lam_g"]).ravel()[:6 * N].reshape(N, 6).T / STATE_SCALE[:, None]
         lam = costates_from_duals(nu, Xv, uv, p, Tv / N)
+        raw = {k: np.asarray(r[k]).ravel() for k in ("x", "lam_x", "lam_g")}
         return DirectSolution(t_s=np.linspace(0.0, Tv, N + 1), X=Xv, u=uv, lam=lam,
                               J=float(r["f"]), T_s=Tv, iterations=int(stats["iter_count"]),
                               solve_time_s=elapsed, label=guess.label,
-                              stats={"return_status": stats.get("return_status")})
+                              stats={"return_status": stats.get("return_status")}, raw=raw)
 
 
 def solve_direct(p: Problem, guess: Guess, d: int = 3) -> DirectSolution:
@@ -212,9 +382,142 @@ def solve_direct(p: Problem, guess: Guess, d: int = 3) -> DirectSolution:
     return Transcription(p, len(guess.u), d, T_guess=guess.T_s).solve(guess)
 
 
+def guess_cost(p: Problem, g: Guess) -> float:
+    """Cost of eq. 3-19 (+ attractor) along a guess's own states and controls (trapezoid rule,
+    no integration of the dynamics): the cheap score of its homotopy class, see
+    :func:`solve_global`."""
+    from .model import running_cost
+
+    return float(np.trapezoid(running_cost(p, g.X, np.append(g.u, g.u[-1])), g.t_s))
+
+
+#: The global stage's coarse grid: intervals = max(COARSE_MIN, N // COARSE_FACTOR), and its
+#: IPOPT tolerance (a score needs J to ~1e-4, not 1e-8).
+COARSE_FACTOR, COARSE_MIN, COARSE_TOL = 4, 20, 1e-5
+#: Classes whose coarse J is within this fraction of the best one are all solved on the full
+#: grid (the coarse grid's discretisation error could reorder classes closer than that:
+#: measured, the coarse J is 0.2-0.3 % above the full one, by nearly the same amount for
+#: every class of a problem).
+CLASS_MARGIN = 0.005
+#: Distinct classes (local optima of the coarse grid) solved on the full grid, best coarse J
+#: first: the coarse grid can misjudge a class that threads between close obstacles
+#: (measured: one at 87.0 coarse, 68.8 full, next to one at 83.6 coarse, 81.5 full).
+CLASSES = 2
+
+
+def resampled_guess(sol: DirectSolution, N: int, label: str) -> Guess:
+    """A solution on another grid of N intervals (states interpolated at the new nodes, the
+    zoh control sampled at the interval midpoints)."""
+    t = np.linspace(0.0, sol.T_s, N + 1)
+    X = np.vstack([np.interp(t, sol.t_s, sol.X[i]) for i in range(6)])
+    tm = 0.5 * (t[1:] + t[:-1])
+    u = sol.u[np.clip(np.searchsorted(sol.t_s, tm, side="right") - 1, 0, sol.u.size - 1)]
+    return Guess(t_s=t, X=X, u=u, T_s=sol.T_s, label=label)
+
+
+def solve_global(p: Problem, N: int = 120, d: int = 3, max_obstacles: int = 4,
+                 extra_guesses: list[Guess] | None = None, expand: bool = False,
+                 classes: int | None = None, coarse_N: int | None = None
+                 ) -> tuple[DirectSolution, list[dict]]:
+    """A cheap global stage that picks the homotopy class, then one full NLP solve of it.
+
+    The obstacle field has local optima, one per side of each obstacle near the path (a
+    gradient method converges to the one of its guess). The classes are enumerated by
+    :func:`~.guesses.candidate_guesses` (each base curve times the 2^n combinations of sides of
+    the n <= ``max_obstacles`` obstacles near it: at most 2 x 16 guesses); each is solved on a
+    coarse grid (N / 4 intervals, tolerance 1e-5: about a tenth of a full solve), and only the
+    class with the lowest coarse J (and any within :data:`CLASS_MARGIN` of it) is solved on the
+    full grid, starting from its coarse solution.
+
+    Decision (measured, README planner section): the cost of a guess's own path
+    (:func:`guess_cost`, microseconds) was tried first as the score: it ranks the classes of
+    the shipped two-obstacle scenario wrongly (its "left" guess is 8 % cheaper, the optimum is
+    on the right by 1 %), and on generated scenarios its best class was 18 % worse than the
+    optimum in 1 of 5, so the score is the coarse solve. The blind multi-start
+    (:func:`solve_multistart`, a full solve per guess) remains the tests' reference.
+
+    Returns (best, tried) as :func:`solve_multistart`; ``tried`` lists every guess with its
+    coarse J (``J_coarse``) and, for the ones solved on the full grid, J and status.
+    """
+    guesses = candidate_guesses(p, N, max_obstacles) + list(extra_guesses or [])
+    classes = CLASSES if classes is None else classes
+    Nc = coarse_N or max(COARSE_MIN, N // COARSE_FACTOR)
+    T_guess = float(np.median([g.T_s for g in guesses]))
+    coarse = Transcription(p, Nc, d, T_guess=T_guess, tol=COARSE_TOL, expand=expand)
+    tried, scored = [], []
+    for g in guesses:
+        row = {"guess": g.label}
+        tried.append(row)
+        try:
+            sc = coarse.solve(resampled_guess(g, Nc, g.label) if Nc != N else g)
+        except PlanningError as exc:
+            row.update(J_coarse=None, status=f"coarse: {exc}")
+            continue
+        row.update(J_coarse=sc.J, status="coarse ok", iterations_coarse=sc.iterations)
+        scored.append((sc.J, len(scored), sc, row))
+    scored.sort(key=lambda t: (t[0], t[1]))
+    fine = Transcription(p, N, d, T_guess=T_guess, expand=expand)
+    best, seen = None, []
+    for Jc, _i, sc, row in scored:
+        if len(seen) >= classes and Jc > (1.0 + CLASS_MARGIN) * scored[0][0]:
+            break
+        if any(abs(Jc - J0) <= 1e-6 * abs(J0) and np.allclose(sc.X[3:5], X0, atol=1e-2)
+               for J0, X0 in seen):
+            row["status"] = "coarse ok, same optimum as a solved guess"
+            continue
+        seen.append((Jc, sc.X[3:5]))
+        try:
+            sol = fine.solve(resampled_guess(sc, N, row["guess"]))
+        except PlanningError as exc:  # the next class by coarse J
+            row["status"] = str(exc)
+            continue
+        row.update(J=sol.J, status="ok", iterations=sol.iterations, T_s=sol.T_s)
+        if best is None or sol.J < best.J:
+            best = sol
+    if best is None:
+        raise PlanningError("not_converged", f"IPOPT converged from none of the {len(guesses)} "
+                            f"initial guesses: {[t['status'] for t in tried]}")
+    return best, tried
+
+
+def prepare(p: Problem, N: int = 120, d: int = 3, expand: bool = False) -> float:
+    """Build (into the cache) the NLPs :func:`solve_global` and a replan of a problem of
+    ``p``'s structure use: the full grid and the coarse one. Returns the build time [s]."""
+    t0 = time.perf_counter()
+    get_nlp(NlpKey.of(p, N, d, expand=expand))
+    get_nlp(NlpKey.of(p, max(COARSE_MIN, N // COARSE_FACTOR), d, tol=COARSE_TOL, expand=expand))
+    return time.perf_counter() - t0
+
+
+def shifted_guess(p: Problem, t_s: np.ndarray, X: np.ndarray, u: np.ndarray, shift_s: float,
+                  N: int) -> Guess:
+    """A replan's initial guess: the previous plan (t_s (K,), X (6, K), u zoh (K - 1,) or
+    (K,)) from ``shift_s`` on, resampled on N intervals over the remaining time, and corrected
+    to start at ``p.X0`` (the offset of the new start to the old path at ``shift_s`` fades out
+    linearly to the goal, which stays). The final time of a free-tf problem starts at the
+    remaining time."""
+    t_s = np.asarray(t_s, float)
+    X = np.asarray(X, float)
+    u = np.asarray(u, float)[:t_s.size - 1]
+    shift = float(np.clip(shift_s, 0.0, 0.9 * t_s[-1]))
+    T = float(t_s[-1] - shift) if p.tf is None else float(p.tf)
+    t = np.linspace(0.0, T, N + 1)
+    tq = shift + t * (t_s[-1] - shift) / T
+    Xg = np.vstack([np.interp(tq, t_s, X[i]) for i in range(6)])
+    fade = 1.0 - t / T
+    Xg += (p.X0 - Xg[:, 0])[:, None] * fade[None, :]
+    Xg += (p.Xf - Xg[:, -1])[:, None] * (1.0 - fade)[None, :]
+    tm = 0.5 * (tq[1:] + tq[:-1])
+    ug = u[np.clip(np.searchsorted(t_s, tm, side="right") - 1, 0, u.size - 1)]
+    return Guess(t_s=t, X=Xg, u=ug, T_s=T, label=f"shifted previous plan (+{shift:.2f} s)")
+
+
 def solve_multistart(p: Problem, N: int = 120, d: int = 3, max_obstacles: int = 3,
                      extra_guesses: list[Guess] | None = None) -> tuple[DirectSolution, list[dict]]:
     """Solve from every candidate guess (:func:`~.guesses.candidate_guesses`), keep the cheapest.
+
+    The blind multi-start (the old default, now the reference of the tests and benchmarks
+    against which :func:`solve_global` is checked).
 
     Returns
     -------

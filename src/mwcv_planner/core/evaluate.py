@@ -48,8 +48,72 @@ def _f_aug(p: Problem, Z: np.ndarray, u: float) -> np.ndarray:
     return np.array(dynamics(p, X, u) + [running_cost(p, X, u)])
 
 
+def _rk4_function(p: Problem):
+    """One RK4 step of the augmented system [X; cost] as a CasADi SX function
+    ``(Z (7,), [u_a, u_mid, u_b, h]) -> Z'``, the same formulas as the numpy loop of
+    :func:`evaluate_python` (built per problem in ~10 ms; called through ``mapaccum``, it
+    replays a path ~50x faster than the Python loop: 0.85 s of CPU for a 36 s path with 0.01 s
+    steps, which was the largest part of ``mwcv plan --method direct``)."""
+    import casadi as ca
+
+    from .model import CA
+
+    Z = ca.SX.sym("Z", 7)
+    w = ca.SX.sym("w", 4)
+    ua, um, ub, h = w[0], w[1], w[2], w[3]
+
+    def f(Zv, u):
+        xs = [Zv[i] for i in range(6)]
+        return ca.vertcat(*dynamics(p, xs, u, CA), running_cost(p, xs, u, CA))
+
+    k1 = f(Z, ua)
+    k2 = f(Z + 0.5 * h * k1, um)
+    k3 = f(Z + 0.5 * h * k2, um)
+    k4 = f(Z + h * k3, ub)
+    return ca.Function("rk4", [Z, w], [Z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)])
+
+
+def _fine_steps(t_s: np.ndarray, u: np.ndarray, hold: str, h_max_s: float):
+    """Per fine RK4 step: [u_a, u_mid, u_b, h] (4, M), and the index of each sample's last
+    step (K - 1,)."""
+    cols, ends = [], []
+    for k in range(t_s.size - 1):
+        t0, t1 = t_s[k], t_s[k + 1]
+        n = max(1, int(math.ceil((t1 - t0) / h_max_s - 1e-9)))
+        h = (t1 - t0) / n
+        i = np.arange(n)
+        if hold == "zoh":
+            ua = um = ub = np.full(n, u[k])
+        else:
+            w = (i * h) / (t1 - t0)
+            du = u[k + 1] - u[k]
+            ua = u[k] + du * w
+            um = u[k] + du * (w + 0.5 * h / (t1 - t0))
+            ub = u[k] + du * (w + h / (t1 - t0))
+        cols.append(np.vstack([ua, um, ub, np.full(n, h)]))
+        ends.append(n)
+    return np.hstack(cols), np.cumsum(ends) - 1
+
+
+def _check_inputs(t_s, u, hold):
+    if hold not in HOLDS:
+        raise ValueError(f"hold = {hold!r} must be one of {HOLDS}")
+    t_s = np.asarray(t_s, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if t_s.ndim != 1 or u.shape != t_s.shape or t_s.size < 2:
+        raise ValueError(f"t_s and u must be 1-D arrays of the same length >= 2, got "
+                         f"{t_s.shape} and {u.shape}")
+    if not (np.all(np.isfinite(u)) and np.all(np.diff(t_s) > 0)):
+        raise ValueError("u must be finite and t_s strictly increasing")
+    return t_s, u
+
+
 def evaluate(p: Problem, t_s: np.ndarray, u: np.ndarray, hold: str, h_max_s: float = 0.01) -> Evaluation:
     """Replay a control history on the full model from ``p.X0`` and integrate the cost.
+
+    Fine-step RK4 (steps of at most ``h_max_s``, an integer number per sample interval),
+    compiled by CasADi (:func:`_rk4_function`); :func:`evaluate_python` is the same
+    computation in a Python loop (the tests compare them).
 
     Parameters
     ----------
@@ -61,15 +125,33 @@ def evaluate(p: Problem, t_s: np.ndarray, u: np.ndarray, hold: str, h_max_s: flo
     h_max_s : float
         Largest RK4 step [s].
     """
-    if hold not in HOLDS:
-        raise ValueError(f"hold = {hold!r} must be one of {HOLDS}")
-    t_s = np.asarray(t_s, dtype=float)
-    u = np.asarray(u, dtype=float)
-    if t_s.ndim != 1 or u.shape != t_s.shape or t_s.size < 2:
-        raise ValueError(f"t_s and u must be 1-D arrays of the same length >= 2, got "
-                         f"{t_s.shape} and {u.shape}")
-    if not (np.all(np.isfinite(u)) and np.all(np.diff(t_s) > 0)):
-        raise ValueError("u must be finite and t_s strictly increasing")
+    t_s, u = _check_inputs(t_s, u, hold)
+    W, ends = _fine_steps(t_s, u, hold, h_max_s)
+    Z0 = np.concatenate([p.X0, [0.0]])
+    Zs = np.asarray(_rk4_function(p).mapaccum("replay", W.shape[1])(Z0, W))
+    X = np.hstack([Z0[:6, None], Zs[:6, ends]])
+    F = np.hstack([Z0[3:5, None], Zs[3:5]])
+    Z = Zs[:, -1]
+    dmin = [float(np.min(np.hypot(F[0] - rx, F[1] - ry))) for rx, ry, _s, _c in p.obstacles]
+    return Evaluation(J=float(Z[6]), X_end=Z[:6].copy(), final_error=Z[:6] - p.Xf,
+                      t_s=t_s.copy(), X=X, min_obstacle_distance_m=dmin)
+
+
+def evaluate_python(p: Problem, t_s: np.ndarray, u: np.ndarray, hold: str,
+                    h_max_s: float = 0.01) -> Evaluation:
+    """:func:`evaluate` as a Python loop over the RK4 steps (the reference of the tests).
+
+    Parameters
+    ----------
+    t_s : ndarray (K,)
+        Sample times, starting at 0 [s].
+    u : ndarray (K,)
+        Steer rate samples [rad/s] (for "zoh" the last one is unused).
+    hold : {"zoh", "linear"}
+    h_max_s : float
+        Largest RK4 step [s].
+    """
+    t_s, u = _check_inputs(t_s, u, hold)
     Z = np.concatenate([p.X0, [0.0]])
     ts, Xs = [0.0], [Z[:6].copy()]
     fine_xy = [Z[3:5].copy()]

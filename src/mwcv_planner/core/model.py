@@ -114,12 +114,19 @@ def dynamics_jacobian(p: Problem, X: np.ndarray) -> np.ndarray:
 
 def _segment_q(x, y, seg, xp):
     """Normalised squared distance d^2 / sigma^2 from (x, y) to a border segment."""
-    x0, y0, x1, y1, sig, _c = seg
+    x0, y0, x1, y1, sig = seg[:5]
     dx, dy = x1 - x0, y1 - y0
     L2 = dx * dx + dy * dy
     t = xp.clip(((x - x0) * dx + (y - y0) * dy) / L2, 0.0, 1.0)
     ex, ey = x - x0 - t * dx, y - y0 - t * dy
     return (ex * ex + ey * ey) / sig**2, ex, ey
+
+
+def _slot_weight(row, i: int):
+    """Weight of an obstacle/border slot: an extra column ``row[i]`` when present (the
+    parametric NLP of :mod:`.direct` pads the obstacles to a fixed count with weight-0 slots),
+    else 1."""
+    return row[i] if len(row) > i else 1.0
 
 
 def potential(p: Problem, x, y, xp=NP):
@@ -134,14 +141,18 @@ def potential(p: Problem, x, y, xp=NP):
       the distance to a centre),
     * ``f_A = 1 - exp(-((x - ax)^2 + (y - ay)^2) / (2 sigma_A^2))`` (eq. 3-14), centred on the
       goal position.
+
+    An obstacle row may carry a fifth column and a border row a seventh: the slot's weight
+    (1 active, 0 an inactive padding slot of the parametric NLP, :class:`.direct.ParametricNlp`).
     """
     total = 0.0 * x
-    for rx, ry, sig, c in p.obstacles:
+    for row in p.obstacles:
+        rx, ry, sig, c = row[:4]
         q = ((x - rx) ** 2 + (y - ry) ** 2) / sig**2
-        total = total + p.W * xp.exp(-0.5 * _pow(q, c))
+        total = total + _slot_weight(row, 4) * p.W * xp.exp(-0.5 * _pow(q, c))
     for seg in p.borders:
         q, _, _ = _segment_q(x, y, seg, xp)
-        total = total + p.W * xp.exp(-0.5 * _pow(q, seg[5]))
+        total = total + _slot_weight(seg, 6) * p.W * xp.exp(-0.5 * _pow(q, seg[5]))
     if p.W_A > 0.0:
         ax, ay = p.goal_xy
         total = total + p.W_A * (1.0 - xp.exp(-((x - ax) ** 2 + (y - ay) ** 2)

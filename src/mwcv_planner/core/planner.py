@@ -163,7 +163,8 @@ def _finish(p: Problem, method: str, t_s, X, u, hold, solve_time_s, diag, tolera
 
 
 def plan(problem, method: str, *, nodes: int = 120, dp_grid=None, ann=None,
-         tolerance: tuple[float, float] | None = None) -> PlanResult:
+         tolerance: tuple[float, float] | None = None,
+         warm_start: tuple[PlanResult, float] | None = None, expand: bool = False) -> PlanResult:
     """Plan a path between the problem's two poses.
 
     Parameters
@@ -172,7 +173,8 @@ def plan(problem, method: str, *, nodes: int = 120, dp_grid=None, ann=None,
         The scenario (see :mod:`.scenario`).
     method : {"pmp", "direct", "dp", "ann"}
         ``pmp``: indirect BVP (eq. 3-20..3-24) by solve_bvp, warm-started by ``direct``;
-        ``direct``: multiple shooting + IPOPT from several guesses; ``dp``: dynamic
+        ``direct``: collocation + IPOPT, the homotopy class picked by a cheap global stage
+        (:func:`~.direct.solve_global`); ``dp``: dynamic
         programming on a grid (ch.5); ``ann``: the 5-20-1 network of ch.4 in closed loop
         (a feedback law for the goal it was trained for; it ignores a fixed tf and stops at
         the closest approach to the goal).
@@ -184,6 +186,12 @@ def plan(problem, method: str, *, nodes: int = 120, dp_grid=None, ann=None,
         The network (default: the shipped weights, ``data/ann_weights.json``).
     tolerance : (position_m, heading_deg), optional
         Acceptance of the final pose (default :data:`DEFAULT_TOLERANCES`).
+    warm_start : (PlanResult, shift_s), optional
+        ``direct`` only: a replan. One NLP solve from the previous direct plan shifted by
+        ``shift_s`` (:func:`~.direct.shifted_guess`; it keeps the previous plan's homotopy
+        class), no global stage.
+    expand : bool
+        ``direct``/``pmp``: build the NLP expanded (slower to build, faster to solve; a node).
 
     Raises
     ------
@@ -198,32 +206,40 @@ def plan(problem, method: str, *, nodes: int = 120, dp_grid=None, ann=None,
         raise ScenarioError(f"nodes = {nodes!r} is out of range: must be an integer in [20, 2000]")
     p = as_problem(problem)
     if method == "direct":
-        return _plan_direct(p, nodes, tolerance)
+        return _plan_direct(p, nodes, tolerance, warm_start, expand)
     if method == "pmp":
-        return _plan_pmp(p, nodes, tolerance)
+        return _plan_pmp(p, nodes, tolerance, expand)
     if method == "dp":
         return _plan_dp(p, dp_grid, tolerance)
     return _plan_ann(p, ann, tolerance)
 
 
-def _plan_direct(p, nodes, tolerance):
-    from .direct import solve_multistart
+def _plan_direct(p, nodes, tolerance, warm_start=None, expand=False):
+    from .direct import Transcription, shifted_guess, solve_global
 
     t0 = time.perf_counter()
-    best, tried = solve_multistart(p, N=nodes)
+    if warm_start is not None:
+        prev, shift = warm_start
+        if prev.method != "direct":
+            raise PlanningError("bad_method", f"warm_start must be a direct plan, not {prev.method}")
+        g = shifted_guess(p, prev.t_s, prev.X.T, prev.u, shift, nodes)
+        best = Transcription(p, nodes, T_guess=g.T_s, expand=expand).solve(g)
+        tried = [{"guess": g.label, "J": best.J, "status": "ok", "iterations": best.iterations}]
+    else:
+        best, tried = solve_global(p, N=nodes, expand=expand)
     elapsed = time.perf_counter() - t0
     diag = {"J_nlp": best.J, "intervals": nodes, "best_guess": best.label,
-            "iterations": best.iterations, "guesses": tried}
+            "iterations": best.iterations, "guesses": tried, "warm_start": warm_start is not None}
     u = np.append(best.u, best.u[-1])
     return _finish(p, "direct", best.t_s, best.X, u, "zoh", elapsed, diag, tolerance)
 
 
-def _plan_pmp(p, nodes, tolerance):
-    from .direct import solve_multistart
+def _plan_pmp(p, nodes, tolerance, expand=False):
+    from .direct import solve_global
     from .pmp import solve_pmp, warm_costates
 
     t0 = time.perf_counter()
-    best, tried = solve_multistart(p, N=nodes)
+    best, tried = solve_global(p, N=nodes, expand=expand)
     u_knots = np.concatenate([[best.u[0]], 0.5 * (best.u[1:] + best.u[:-1]), [best.u[-1]]])
     lam0 = warm_costates(p, best.t_s, best.X, u_knots, best.lam)
     t_warm = time.perf_counter() - t0

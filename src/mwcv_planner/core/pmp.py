@@ -16,7 +16,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_bvp
 
 from .errors import PlanningError
 from .model import dynamics, dynamics_jacobian, running_cost, running_cost_gradient
@@ -131,6 +130,10 @@ def solve_pmp(p: Problem, t_s: np.ndarray, X: np.ndarray, lam: np.ndarray, tol: 
     PlanningError
         ``not_converged`` when solve_bvp fails (status != 0).
     """
+    # imported here: scipy.integrate costs 0.5 s of CPU to import, and the direct method uses
+    # this module's costate equation only (costates_from_duals)
+    from scipy.integrate import solve_bvp
+
     T0 = float(t_s[-1] - t_s[0])
     tau = (t_s - t_s[0]) / T0
     free = p.tf is None

@@ -19,3 +19,5 @@
     plan_reconvert_deg: 0.05      # ... or turned this much [deg]
     plan_correction_rate_mps: 0.1 # a correction moves the plan in odom at most this fast, 0 = at once [m/s]
     plan_correction_rate_dps: 1.0 # ... and turns it at most this fast, 0 = at once [deg/s]
+    replan_on_obstacles: true     # obstacles on the topic changed while following: replan, warm-started (direct)
+    nlp_expand: true              # build the direct NLP expanded at start-up (seconds once; faster solves)
