@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -258,3 +259,144 @@ def _bench_entry(ctx) -> dict:
 
 
 BENCHES = {"planner.thesis": _bench_entry}
+
+
+# ---------------------------------------------------------------- issue 18: planner speed
+def _generated_scenarios(n: int) -> list[dict]:
+    """Scenario dicts nobody tuned the planner to (seeded): 1-3 obstacles on or next to the
+    straight line to a goal 45-75 m away, 2.5-8 m/s, the shipped weights (the generator of
+    tests/unit/test_planner_speed.py)."""
+    out = []
+    for seed in range(100, 100 + n):
+        rng = np.random.default_rng(seed)
+        k = int(rng.integers(1, 4))
+        U = float(rng.uniform(2.5, 8.0))
+        L, ang = rng.uniform(45, 75), rng.uniform(-0.6, 0.9)
+        gx, gy = L * math.cos(ang), L * math.sin(ang)
+        gpsi = math.degrees(2 * ang) if rng.random() < 0.5 else float(rng.uniform(-90, 90))
+        obs = []
+        for f in np.sort(rng.uniform(0.25, 0.8, k)):
+            sig = float(rng.uniform(1.5, 3.0))
+            off = float(rng.uniform(-1.0, 1.0)) * sig
+            obs.append(dict(x=float(f * gx - off * math.sin(ang)),
+                            y=float(f * gy + off * math.cos(ang)), sigma=sig, c=1.0))
+        out.append(dict(name=f"generated{seed}", speed=U, start=dict(x=0, y=0, psi_deg=0),
+                        goal=dict(x=float(gx), y=float(gy), psi_deg=float(gpsi)), tf="free",
+                        weights=dict(Q_diag=[1, 1, 0, 0, 1e-2, 10], R=10), obstacles=obs,
+                        repulsor_weight=30, attractor=dict(weight=1, sigma=30)))
+    return out
+
+
+def _bench_replan(ctx) -> dict:
+    """`mwcv bench` entry: replans as the node makes them (expanded NLP built once, warm start
+    from the current plan) against the cold plan of the same problem (global stage) and the
+    old blind multi-start, in the same run. A 70 m plan at the node's 1.5 m/s around one
+    obstacle; replans from points along it 0.3 m off the path, with the obstacle where it was
+    (pose drift) and moved 1 m (an obstacle update)."""
+    from .core import direct
+    from .core.planner import plan
+    from .core.scenario import load_scenario
+
+    base = dataclasses_replace_borders(load_scenario("two_points_9kmh")).with_speed(1.5)
+    p = base.with_obstacles([(35.0, 9.0, 2.0, 1.0)]).with_goal(65.0, 25.0, math.radians(30.0))
+    t0 = time.perf_counter()
+    build_s = direct.prepare(p, expand=True)
+    cold = plan(p, "direct", expand=True)
+    t_cold = time.perf_counter() - t0 - build_s
+    t0 = time.perf_counter()
+    ms, _ = direct.solve_multistart(p, N=120, max_obstacles=4)
+    t_ms = time.perf_counter() - t0
+    shifts = (5.0, 15.0) if ctx.quick else (5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
+    rows = []
+    for obstacle_move in (0.0, 1.0):
+        q0 = p.with_obstacles([(35.0 + obstacle_move, 9.0 - obstacle_move, 2.0, 1.0)])
+        for sh in shifts:
+            k = int(np.searchsorted(cold.t_s, sh))
+            x, y, psi = cold.X[k, 3], cold.X[k, 4], cold.X[k, 2]
+            q = q0.with_start(float(x - 0.3 * math.sin(psi)), float(y + 0.3 * math.cos(psi)), float(psi))
+            t0, c0 = time.perf_counter(), time.process_time()
+            r = plan(q, "direct", warm_start=(cold, float(cold.t_s[k])), expand=True)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            ref = plan(q, "direct", expand=True)
+            rows.append({"shift_s": sh, "obstacle_moved_m": obstacle_move, "replan_s": wall, "replan_cpu_s": cpu,
+                         "iterations": r.diagnostics["iterations"], "J": r.J, "J_cold": ref.J,
+                         "cold_s": ref.solve_time_s})
+    times = [r["replan_s"] for r in rows]
+    med = float(np.median(times))
+    return {"nlp_build_s": build_s, "cold_plan_s": t_cold, "multistart_s": t_ms,
+            "replan_median_s": med, "replan_max_s": float(np.max(times)),
+            "replan_cpu_median_s": float(np.median([r["replan_cpu_s"] for r in rows])),
+            "replan_cpu_max_s": float(np.max([r["replan_cpu_s"] for r in rows])),
+            "replan_iterations_median": float(np.median([r["iterations"] for r in rows])),
+            "ratio_cold_over_replan": t_cold / med, "ratio_multistart_over_replan": t_ms / med,
+            "J_replan_over_J_cold_max": float(max(r["J"] / r["J_cold"] for r in rows)),
+            "aim_replan_s": 0.1, "load_avg_1m": os.getloadavg()[0], "results": rows}
+
+
+def dataclasses_replace_borders(p):
+    """The problem without its border repulsors (the node's default, ``keep_borders`` false)."""
+    import dataclasses
+
+    return dataclasses.replace(p, borders=np.zeros((0, 6)))
+
+
+def _bench_cli(ctx) -> dict:
+    """`mwcv bench` entry: wall time of the whole ``mwcv plan SCEN --method direct`` command
+    (a new process: imports, NLP build, global stage, replay, output) for every shipped
+    scenario and for generated ones of the same size, and ``--method pmp`` on the thesis
+    scenarios; the same-run baseline is the bare start-up of the command (``mwcv plan
+    --help``), and the user+system CPU of each command is reported next to its wall time (this
+    machine's load moves the wall time, not the CPU)."""
+    import json
+    import resource
+    import shutil
+    import subprocess
+
+    import yaml
+
+    from .core.scenario import shipped_scenarios
+
+    exe = shutil.which("mwcv")
+    cmd0 = [exe] if exe else [sys.executable, "-m", "mwcv_bringup.cli"]
+    work = Path(ctx.work_dir) / "planner_cli"
+    work.mkdir(parents=True, exist_ok=True)
+
+    def run(args):
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        out = subprocess.run(cmd0 + args, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        return out, wall, cpu
+
+    _o, base_wall, base_cpu = run(["plan", "--help"])
+    scen = {n: str(pth) for n, pth in sorted(shipped_scenarios().items())}
+    gens = _generated_scenarios(2 if ctx.quick else 4)
+    for d in gens:
+        f = work / f"{d['name']}.yaml"
+        f.write_text(yaml.safe_dump(d))
+        scen[d["name"]] = str(f)
+    if ctx.quick:
+        scen = dict(list(scen.items())[:2] + list(scen.items())[-2:])
+    rows = {}
+    for name, path in scen.items():
+        for method in ("direct",) + (("pmp",) if name in THESIS_SCENARIOS[:3] else ()):
+            j = work / f"{name}.{method}.json"
+            out, wall, cpu = run(["plan", path, "--method", method, "--json", str(j)])
+            row = {"wall_s": wall, "cpu_s": cpu, "exit": out.returncode}
+            if out.returncode == 0:
+                d = json.loads(j.read_text())
+                row.update(J=d["J"], solve_time_s=d["solve_time_s"])
+            rows[f"{name}:{method}"] = row
+    direct_walls = [r["wall_s"] for k, r in rows.items() if k.endswith(":direct")]
+    direct_cpus = [r["cpu_s"] for k, r in rows.items() if k.endswith(":direct")]
+    return {"startup_wall_s": base_wall, "startup_cpu_s": base_cpu,
+            "direct_wall_max_s": float(max(direct_walls)), "direct_cpu_max_s": float(max(direct_cpus)),
+            "direct_wall_median_s": float(np.median(direct_walls)),
+            "ratio_direct_wall_max_over_startup": float(max(direct_walls)) / base_wall,
+            "aim_wall_s": 2.0, "load_avg_1m": os.getloadavg()[0], "results": rows}
+
+
+BENCHES["planner.replan"] = _bench_replan
+BENCHES["planner.cli"] = _bench_cli

@@ -15,6 +15,14 @@ linear.x) at the same rate: the planning speed while following, tapered to reach
 goal with ``stop_decel_mps2``, and zero otherwise (no plan yet, planning, failed, goal reached,
 pose stale): the vehicle stands still until there is a plan to follow, and stops at the goal.
 
+Speed (issue 18): with ``direct`` or ``pmp`` the node builds the NLPs of its problems'
+structure at start-up (``nlp_expand``: expanded, seconds once, then each solve ~2x faster), so
+a goal only solves. With ``replan_on_obstacles``, obstacles on the topic that change while a plan
+is followed trigger a replan to the same goal from the current pose, warm-started from the
+current plan (``direct``: one NLP solve, no global stage; the vehicle keeps following the old
+plan meanwhile; should the warm solve fail, a cold plan); the status reports ``start`` (warm or
+cold) and the number of ``replans``.
+
 It also publishes ``planner/markers`` (visualization_msgs/MarkerArray, latched: the obstacles,
 the last plan and its goal, :mod:`mwcv_planner.markers`) for a 3D view.
 

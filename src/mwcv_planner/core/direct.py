@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import PlanningError
 from .guesses import Guess, candidate_guesses
-from .model import CA, dynamics, running_cost
+from .model import CA, MIN_OBSTACLE_SLOTS, SymProblem, dynamics, problem_parameters, running_cost
 from .scenario import Problem
 
 #: Typical magnitudes of [V r psi x y delta] used to scale the NLP variables.
@@ -43,7 +43,6 @@ class DirectSolution:
     solve_time_s: float
     label: str = ""
     stats: dict = field(default_factory=dict)
-    raw: dict | None = field(default=None, repr=False)  # scaled NLP x, lam_x, lam_g (warm starts)
 
 
 def _collocation_coefficients(d: int = 3):
@@ -65,40 +64,7 @@ def _collocation_coefficients(d: int = 3):
     return tau, C, D, B
 
 
-class _SymCoef:
-    """Coefficients of eq. 3-11 as CasADi symbols (the speed is a parameter of the NLP)."""
-
-    NAMES = ("U", "a11", "a12", "a21", "a22", "b11", "b21", "a1")
-
-    def __init__(self, v):
-        for i, n in enumerate(self.NAMES):
-            setattr(self, n, v[i])
-
-
-class _SymProblem:
-    """What :func:`~.model.dynamics` and :func:`~.model.running_cost` read of a Problem, with
-    the per-plan data as CasADi symbols: the coefficients (the speed), the goal (the attractor's
-    centre), the obstacles (padded slots with a 0/1 weight) and the borders. The weights and
-    exponents stay numbers (they are structural: part of :class:`NlpKey`)."""
-
-    def __init__(self, key: "NlpKey", P):
-        self.coef = _SymCoef(P[:8])
-        self.goal_xy = (P[8], P[9])
-        o = 10
-        self.obstacles = []
-        for c in key.obstacle_c:
-            self.obstacles.append([P[o], P[o + 1], P[o + 2], c, P[o + 3]])
-            o += 4
-        self.borders = []
-        for c in key.border_c:
-            self.borders.append([P[o], P[o + 1], P[o + 2], P[o + 3], P[o + 4], c])
-            o += 5
-        self.Q, self.R, self.W, self.W_A, self.sigma_A = (np.array(key.Q), key.R, key.W, key.W_A,
-                                                          key.sigma_A)
-
-    @staticmethod
-    def size(key: "NlpKey") -> int:
-        return 10 + 4 * len(key.obstacle_c) + 5 * len(key.border_c)
+_SymProblem = SymProblem
 
 
 def _interval_function(key: "NlpKey") -> ca.Function:
@@ -147,10 +113,6 @@ def costates_from_duals(nu: np.ndarray, X: np.ndarray, u: np.ndarray, p: Problem
     return lam
 
 
-#: Obstacle slots of a parametric NLP: at least this many (inactive ones have weight 0), so
-#: that a replan with one obstacle more or less reuses the NLP. Each slot costs an exp() per
-#: collocation point (measured: see the README planner section).
-MIN_OBSTACLE_SLOTS = 3
 
 
 @dataclass(frozen=True)
@@ -203,8 +165,15 @@ class ParametricNlp:
     (as bounds: they change per solve without a rebuild). Objective: the collocation
     quadrature of L (eq. 3-19). Parameters: see :class:`_SymProblem`, plus T_n. CasADi SX
     graph of one interval called through ``map`` from an MX NLP (CasADi differentiates one
-    interval, not N; building takes ~0.4 s, ``expand`` would make it 10x longer for a 1.5x
-    faster solve), ``nlpsol("ipopt")``, exact Hessian.
+    interval, not N), ``nlpsol("ipopt")``, exact Hessian.
+
+    Decisions (measured on the loaded 2-core machine, CPU time of a 5-iteration solve of the
+    two-obstacle scenario): MX build 0.4-0.6 s, solve 0.37 s (0.22 s of it in the derivative
+    functions); ``key.expand`` (SX NLP): build 5-11 s, solve 0.15 s, what a node that builds
+    once and replans wants, not a one-shot ``mwcv plan``. CasADi C code generation of the MX
+    NLP: 4 MB of C, 35 s of gcc -O1, solve 0.13 s: no better than ``expand`` for the node and
+    far too slow to build per command, so it is not used. IPOPT itself (MUMPS) is then ~0.1 s
+    of the solve.
 
     Build one through :func:`get_nlp` (an LRU cache of the structures seen).
     """
@@ -237,26 +206,8 @@ class ParametricNlp:
         self.solver = ca.nlpsol("ocp", "ipopt", nlp, {
             "print_time": False, "error_on_fail": False, "expand": key.expand,
             "ipopt": dict(base, mu_strategy="adaptive")})
-        self._nlp, self._base_opts, self._warm_solver = nlp, base, None
         self.nX, self.nC, self.nw = 6 * (N + 1), 6 * d * N, int(w.shape[0])
         self.build_time_s = time.perf_counter() - t0
-
-    @property
-    def warm_solver(self):
-        """The same NLP with IPOPT's warm-start options (built on first use).
-
-        Decision (measured, README): a warm start from the shifted previous plan starts next
-        to the solution, where the adaptive barrier strategy of a cold start spends its first
-        iterations re-centring: ``warm_start_init_point`` with the previous multipliers and a
-        small fixed initial barrier (mu_init 1e-6, monotone) keep the start point instead.
-        """
-        if self._warm_solver is None:
-            self._warm_solver = ca.nlpsol("ocp_warm", "ipopt", self._nlp, {
-                "print_time": False, "error_on_fail": False, "expand": self.key.expand,
-                "ipopt": dict(self._base_opts, warm_start_init_point="yes", mu_init=1e-6,
-                              mu_strategy="monotone", warm_start_bound_push=1e-9,
-                              warm_start_mult_bound_push=1e-9, warm_start_slack_bound_push=1e-9)})
-        return self._warm_solver
 
     def parameters(self, p: Problem, Tn: float) -> np.ndarray:
         """The parameter vector of problem ``p`` (checked against this structure)."""
@@ -265,17 +216,7 @@ class ParametricNlp:
         if key != self.key:
             raise ValueError(f"problem '{p.name}' does not have this NLP's structure "
                              f"({key} != {self.key})")
-        k = p.coef
-        v = [k.U, k.a11, k.a12, k.a21, k.a22, k.b11, k.b21, k.a1, *p.goal_xy]
-        for i in range(len(self.key.obstacle_c)):
-            if i < len(p.obstacles):
-                rx, ry, sig, _c = p.obstacles[i]
-                v += [rx, ry, sig, 1.0]
-            else:  # inactive slot: weight 0 (placed at the goal with a unit size: finite terms)
-                v += [p.Xf[3], p.Xf[4], 1.0, 0.0]
-        for b in p.borders:
-            v += list(b[:5])
-        return np.array(v + [Tn], dtype=float)
+        return np.append(problem_parameters(p, len(self.key.obstacle_c)), Tn)
 
 
 @functools.lru_cache(maxsize=8)
@@ -300,8 +241,8 @@ class Transcription:
     T_guess : float
         Final-time scale for a free final time [s] (the variable is T / T_guess).
     expand : bool
-        CasADi ``expand`` (an SX NLP): ~10x the build time for ~2.5x faster function
-        evaluations (measured, README): what a node that replans wants, not a one-shot CLI.
+        CasADi ``expand`` (an SX NLP): ~10x the build time for a ~2.5x faster solve (see
+        :class:`ParametricNlp`): what a node that replans wants, not a one-shot CLI.
     """
 
     def __init__(self, p: Problem, N: int, d: int = 3, T_guess: float | None = None,
@@ -339,9 +280,13 @@ class Transcription:
                              guess.u / U_SCALE] + ([[guess.T_s / self.Tn]] if self.free else []))
         return np.clip(w0, self.lbx, self.ubx)
 
-    def solve(self, guess: Guess, warm: "DirectSolution | None" = None) -> DirectSolution:
-        """Solve from one guess (N intervals); ``warm``: a solution of this NLP structure
-        whose variables and multipliers start IPOPT in warm-start mode (:attr:`ParametricNlp.warm_solver`).
+    def solve(self, guess: Guess) -> DirectSolution:
+        """Solve from one guess (N intervals).
+
+        A replan's warm start is its guess (:func:`shifted_guess`). Decision (measured):
+        IPOPT's warm-start mode with the previous multipliers shifted the same way, or zero,
+        took the same 4-5 iterations as this cold mode from the shifted guess (a replan moves
+        the start by 0.3 m and an obstacle by 1 m), so it is not used.
 
         Raises
         ------
@@ -349,14 +294,10 @@ class Transcription:
             ``not_converged`` when IPOPT does not report success.
         """
         p, N = self.p, self.N
-        kw = {}
         solver = self.solver
-        if warm is not None and warm.raw is not None and warm.raw["x"].size == self.nlp.nw:
-            solver = self.nlp.warm_solver
-            kw = {"lam_x0": warm.raw["lam_x"], "lam_g0": warm.raw["lam_g"]}
         w0 = self.initial_point(guess)
         t0 = time.perf_counter()
-        r = solver(x0=w0, p=self.P, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0, **kw)
+        r = solver(x0=w0, p=self.P, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0)
         elapsed = time.perf_counter() - t0
         stats = solver.stats()
         if not stats.get("success", False):
@@ -370,11 +311,10 @@ class Transcription:
         # multipliers of the scaled continuity Xs_k+1 - Xend_k / S = 0 -> of X_k+1 - Xend_k = 0
         nu = np.asarray(r["lam_g"]).ravel()[:6 * N].reshape(N, 6).T / STATE_SCALE[:, None]
         lam = costates_from_duals(nu, Xv, uv, p, Tv / N)
-        raw = {k: np.asarray(r[k]).ravel() for k in ("x", "lam_x", "lam_g")}
         return DirectSolution(t_s=np.linspace(0.0, Tv, N + 1), X=Xv, u=uv, lam=lam,
                               J=float(r["f"]), T_s=Tv, iterations=int(stats["iter_count"]),
                               solve_time_s=elapsed, label=guess.label,
-                              stats={"return_status": stats.get("return_status")}, raw=raw)
+                              stats={"return_status": stats.get("return_status")})
 
 
 def solve_direct(p: Problem, guess: Guess, d: int = 3) -> DirectSolution:

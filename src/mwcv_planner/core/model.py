@@ -222,3 +222,64 @@ def rk4_step(p: Problem, X: np.ndarray, u: float, dt_s: float, substeps: int = 1
         k4 = np.array(dynamics(p, X + h * k3, u))
         X = X + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
     return X
+
+
+# ------------------------------------------------------- parametric (CasADi) form of a problem
+#: Obstacle slots of a parametric function: at least this many (inactive ones have weight 0),
+#: so that one more or less obstacle (a replan) reuses the built function.
+MIN_OBSTACLE_SLOTS = 3
+
+
+class SymCoef:
+    """Coefficients of eq. 3-11 as CasADi symbols (the speed is a parameter of the NLP)."""
+
+    NAMES = ("U", "a11", "a12", "a21", "a22", "b11", "b21", "a1")
+
+    def __init__(self, v):
+        for i, n in enumerate(self.NAMES):
+            setattr(self, n, v[i])
+
+
+class SymProblem:
+    """What :func:`~.model.dynamics` and :func:`~.model.running_cost` read of a Problem, with
+    the per-plan data as CasADi symbols: the coefficients (the speed), the goal (the attractor's
+    centre), the obstacles (padded slots with a 0/1 weight) and the borders. The weights and
+    exponents stay numbers (they are structural: ``key`` has them as attributes, obstacle_c,
+    border_c, Q, R, W, W_A, sigma_A, e.g. a :class:`.direct.NlpKey`)."""
+
+    def __init__(self, key: "NlpKey", P):
+        self.coef = SymCoef(P[:8])
+        self.goal_xy = (P[8], P[9])
+        o = 10
+        self.obstacles = []
+        for c in key.obstacle_c:
+            self.obstacles.append([P[o], P[o + 1], P[o + 2], c, P[o + 3]])
+            o += 4
+        self.borders = []
+        for c in key.border_c:
+            self.borders.append([P[o], P[o + 1], P[o + 2], P[o + 3], P[o + 4], c])
+            o += 5
+        self.Q, self.R, self.W, self.W_A, self.sigma_A = (np.array(key.Q), key.R, key.W, key.W_A,
+                                                          key.sigma_A)
+
+    @staticmethod
+    def size(key: "NlpKey") -> int:
+        return 10 + 4 * len(key.obstacle_c) + 5 * len(key.border_c)
+
+
+def problem_parameters(p: Problem, slots: int) -> np.ndarray:
+    """The parameter vector of :class:`SymProblem` for problem ``p`` with ``slots`` obstacle
+    slots: coefficients of eq. 3-11, goal, obstacles (x, y, sigma, weight 1; inactive slots
+    weight 0, placed at the goal with a unit size: finite terms), borders (x0, y0, x1, y1,
+    sigma)."""
+    k = p.coef
+    v = [k.U, k.a11, k.a12, k.a21, k.a22, k.b11, k.b21, k.a1, *p.goal_xy]
+    for i in range(slots):
+        if i < len(p.obstacles):
+            rx, ry, sig, _c = p.obstacles[i]
+            v += [rx, ry, sig, 1.0]
+        else:
+            v += [p.Xf[3], p.Xf[4], 1.0, 0.0]
+    for b in p.borders:
+        v += list(b[:5])
+    return np.array(v, dtype=float)
