@@ -41,6 +41,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
+import os
 import threading
 
 import numpy as np
@@ -167,6 +168,10 @@ class PlannerNode(Node):
         """Build the NLPs of the planning problems' structure once, at start-up (a first goal
         waits for it: the build holds the planning lock). Replans then only solve."""
         from .core.direct import prepare
+        try:  # Linux: this thread only, niced: the build (seconds of CPU) yields to the control loop
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+        except (AttributeError, OSError):
+            pass
         with self._busy:
             try:
                 prob = self.problem((0.0, 0.0, 0.0), (1.0e3, 0.0, 0.0), check=False)

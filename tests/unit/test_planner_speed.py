@@ -58,7 +58,9 @@ def test_global_stage_within_1pc_of_many_start_reference_and_collision_free(name
 
 def test_cached_nlp_gives_the_same_answer_as_a_fresh_build():
     a = load_scenario("two_obstacles_9kmh")
-    b = a.with_speed(6.3).with_obstacles([(25.0, -1.0, 2.5, 1.0)]).with_goal(60.0, 30.0, 0.5)
+    # the obstacle sits on b's obstacle-free path (which passes (30.4, 6.1)): a solve that
+    # ignored b's obstacles would pass through it
+    b = a.with_speed(6.3).with_obstacles([(30.0, 6.0, 2.5, 1.0)]).with_goal(60.0, 30.0, 0.5)
     key = direct.NlpKey.of(b, 60)
     assert key == direct.NlpKey.of(a, 60)  # same structure: the NLP is reused
     g = direct.candidate_guesses(b, 60)[0]
@@ -74,10 +76,11 @@ def test_cached_nlp_gives_the_same_answer_as_a_fresh_build():
     assert fresh.nlp is not cached.nlp
     assert s1.J == pytest.approx(s2.J, rel=1e-10)
     np.testing.assert_allclose(s1.X, s2.X, atol=1e-8)
-    # and the parameters really are b's: its obstacle is cleared, at its speed
+    # and the parameters really are b's: the replay on b's model (its speed, coefficients,
+    # goal) reaches b's goal with the NLP's cost, and b's obstacle is cleared
     ev = evaluate(b, s1.t_s, np.append(s1.u, s1.u[-1]), "zoh")
-    assert ev.min_obstacle_distance_m[0] > 2.5 and ev.position_error_m < 0.1
-    assert s1.T_s * b.U >= math.hypot(60.0, 30.0)
+    assert ev.position_error_m < 0.1 and ev.J == pytest.approx(s1.J, rel=0.01)
+    assert ev.min_obstacle_distance_m[0] > 2.5
 
 
 def test_structure_mismatch_is_refused():
