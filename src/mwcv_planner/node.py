@@ -291,7 +291,8 @@ class PlannerNode(Node):
         changed = new.shape != self.topic_obstacles.shape or not np.array_equal(new, self.topic_obstacles)
         self.topic_obstacles = new
         self._markers()
-        if changed and self.p["replan_on_obstacles"] and self.follower is not None and self._goal is not None:
+        if changed and self.p["replan_on_obstacles"] and self.follower is not None and self._goal is not None \
+                and not self._reached_reported:  # following, not at the goal yet
             self._start_goal(*self._goal, replan=True)
 
     def _pose_fresh(self) -> bool:
