@@ -97,7 +97,10 @@ def _contract_qos(name: str) -> QoSProfile:
     if t.qos in (C.QosClass.SENSOR, C.QosClass.CLOCK):
         return QoSProfile(depth=_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
     if t.qos == C.QosClass.LATCHED:
-        return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        # the same queue as every other topic: a latched topic can be a stream too (/heading_ref
+        # at 50 Hz), and the first message's callback registers the topic (metadata.yaml written
+        # and fsync'ed: 0.7 s seen under load), during which a depth of 10 overflowed and lost 34
+        return QoSProfile(depth=_DEPTH, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     return QoSProfile(depth=_DEPTH, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
