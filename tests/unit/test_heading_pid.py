@@ -172,3 +172,70 @@ def test_spectral_radius_reports_instability_with_delay_at_slow_rate():
     f = lambda h: PidBank(gains, h).linear_ss()  # noqa: E731
     assert spectral_radius(PlantModel(), f, 0.01, delay_steps=1) < 1.0
     assert spectral_radius(PlantModel(), f, 0.05, delay_steps=1) > 1.0
+
+
+def _python_control_step(b: float, c: float, tf_s: float, step_deg: float, t: np.ndarray) -> np.ndarray:
+    """Unlimited step response of the continuous 2-DOF PID loop, built with python-control alone:
+    u_i = Cr_i r - Cy_i psi, Cr_i = Kp b + Ki/s + Kd c s/(Tf s + 1), Cy_i the same with b = c = 1,
+    psi = sum_i G_i u_i, so psi/r = (sum G_i Cr_i) / (1 + sum G_i Cy_i)."""
+    import control as ct
+    s = ct.tf("s")
+    gr = gy = 0
+    for w, kp, ki, kd in zip(WHEELS, KP, KI, KD):
+        g = ct.tf(*THESIS_TFS[w])
+        gr = gr + ct.ss(g * (kp * b + ki / s + kd * c * s / (tf_s * s + 1)))
+        gy = gy + ct.ss(g * (kp + ki / s + kd * s / (tf_s * s + 1)))
+    loop = ct.series(gr, ct.feedback(ct.ss(ct.tf([1.0], [1.0])), gy))
+    return step_deg * ct.step_response(loop, T=t).outputs.squeeze()
+
+
+@pytest.mark.parametrize("b,c", [(1.0, 0.0), (1.0, 1.0), (0.5, 0.5)])
+def test_setpoint_weighted_step_matches_an_independent_python_control_simulation(b, c):
+    """The bank's unlimited 25 deg step (backward Euler at 1 ms, no delay) follows python-control's
+    continuous simulation of the same 2-DOF loop, and its 2 % settling time agrees. The weights
+    matter: derivative on the measurement (c = 0) settles in ~6 s, on the error (c = 1) in ~0.2 s
+    (issue 18), so a bank that ignored b or c would be seconds off for one of the pairs."""
+    from mwcv_heading_ctrl.core import metrics
+    from mwcv_heading_ctrl.core.scenarios import Scenario
+    from mwcv_heading_ctrl.core.simulate import simulate
+    dt, step, t0 = 0.001, 25.0, 0.1  # the bank sees r = 0 first, then the step (a kick when c > 0)
+    sc = Scenario("step", "25 deg step at 0.1 s", 8.0, step_time_s=t0, step_deg=step)
+    run = simulate(PidBank(PidGains.thesis(tf_s=0.2, b=b, c=c), dt), sc, dt)
+    after = run.t >= t0 - 1e-9
+    ref_y = np.zeros_like(run.y)
+    ref_y[after] = _python_control_step(b, c, 0.2, step, run.t[after] - run.t[after][0])
+    # within a few samples of the kick the one-sample difference of the discrete loop shows
+    late = run.t >= t0 + 0.02
+    assert np.max(np.abs(run.y[late] - ref_y[late])) < 0.01 * step
+    mine = metrics.step_metrics(run.t, run.y, run.r, t0, step)["settling_time_s"]
+    theirs = metrics.step_metrics(run.t, ref_y, run.r, t0, step)["settling_time_s"]
+    assert mine == pytest.approx(theirs, rel=0.1, abs=0.02)
+
+
+def test_derivative_on_the_measurement_settles_slowly_and_on_the_error_fast():
+    """The figures behind the default c = 1 (docs/controllers.md), from python-control alone."""
+    from mwcv_heading_ctrl.core import metrics
+    t = np.arange(0.0, 12.0, 0.001)
+    r = np.full_like(t, 25.0)
+    slow = metrics.step_metrics(t, _python_control_step(1.0, 0.0, 0.2, 25.0, t), r, 0.0, 25.0)["settling_time_s"]
+    fast = metrics.step_metrics(t, _python_control_step(1.0, 1.0, 0.2, 25.0, t), r, 0.0, 25.0)["settling_time_s"]
+    assert 5.0 < slow < 7.0 and fast < 0.5
+
+
+def test_setpoint_weights_leave_the_loop_and_its_bumpless_restart_unchanged():
+    """b and c change only the reference path: a pure output disturbance (r = 0) gives the same
+    commands for any weights, and a bumpless restart continues from the applied command."""
+    rng = np.random.default_rng(3)
+    meas = np.cumsum(rng.normal(0, 0.3, 300))
+    outs = []
+    for b, c in [(1.0, 1.0), (0.3, 0.0), (0.0, 0.7)]:
+        bank = PidBank(PidGains.thesis(b=b, c=c), 0.01)
+        outs.append(np.array([bank.step(0.0, m) for m in meas]))
+    np.testing.assert_allclose(outs[1], outs[0], atol=1e-12)
+    np.testing.assert_allclose(outs[2], outs[0], atol=1e-12)
+    bank = PidBank(PidGains.thesis(b=0.4, c=0.6), 0.01)
+    u0 = np.array([0.5, -1.0, 2.0, 0.1])
+    bank.reset_bumpless(u0, 12.0, 3.0)
+    np.testing.assert_allclose(bank.step(12.0, 3.0), u0 + KI * 0.01 * 9.0, atol=1e-12)
+    with pytest.raises(ValueError, match="setpoint weight c"):
+        PidGains.thesis(c=1.5)

@@ -37,6 +37,8 @@ CONTROLLERS = ("pid", "fuzzy", "hinf_published", "hinf_synth", "alloc", "mpc")
 DEFAULTS: dict[str, Any] = {
     "kp": list(TABLE_8_1["kp"]), "ki": list(TABLE_8_1["ki"]), "kd": list(TABLE_8_1["kd"]),
     "derivative_filter_s": 0.2,
+    # 2-DOF PID setpoint weights, b = c = 1 chosen by measurement (core/pid.py, docs/controllers.md)
+    "pid_b": 1.0, "pid_c": 1.0,
     "fuzzy_design": "",
     "hinf_reduce_above_radps": hinf.DEFAULT_CUTOFF_RADPS,
     "hinf_discretization": "tustin",
@@ -74,7 +76,7 @@ def build(name: str, **options) -> Design:
         raise ValueError(f"unknown controller options {sorted(unknown)} (known: {sorted(DEFAULTS)})")
     o = {**DEFAULTS, **options}
     if name == "pid":
-        gains = PidGains(o["kp"], o["ki"], o["kd"], tf_s=o["derivative_filter_s"])
+        gains = PidGains(o["kp"], o["ki"], o["kd"], tf_s=o["derivative_filter_s"], b=o["pid_b"], c=o["pid_c"])
         return Design(name, lambda dt, lim: PidBank(gains, dt, lim), lambda dt: PidBank(gains, dt).linear_ss())
     if name == "fuzzy":
         maps = FuzzyMaps(load_design(o["fuzzy_design"] or None))

@@ -1,8 +1,13 @@
 """Four discrete PID heading controllers, one per front wheel (thesis ch.8, Table 8-1).
 
-Each wheel i gets the same heading error e = psi_ref - psi [deg] and computes::
+Each wheel i gets the same heading reference r and measurement psi [deg] and computes the
+two-degree-of-freedom (setpoint-weighted) PID of Astrom & Hagglund::
 
-    u_i = Kp_i e + Ki_i * integral(e) dt + Kd_i * d/dt(-psi) (filtered)
+    u_i = Kp_i (b r - psi) + Ki_i * integral(r - psi) dt + Kd_i * d/dt(c r - psi) (filtered)
+
+``b`` = ``c`` = 1 is the one-degree-of-freedom PID of eq. 8-1 acting on e = r - psi; ``c`` = 0
+puts the derivative on the measurement. The weights change only how the reference enters, not
+the loop (its poles, margins and the disturbance response are those of b = c = 1).
 
 Decision on eq. 8-1 (thesis-gaps): the thesis prints U = Kp(1 + 1/(Ki s) + Kd s) E with the
 Table 8-1 values. Read literally (Ki as an integral *time*) the four loops acting together on the
@@ -12,8 +17,13 @@ Kp + Ki/s + Kd s (Ki, Kd as gains) they are stable. We use the parallel form; th
 
 Implementation choices (beyond the thesis):
 
-* derivative on the measurement (no derivative kick on reference steps) with a first-order
-  filter of time constant ``tf_s``;
+* setpoint weights ``b`` (proportional) and ``c`` (derivative), defaults b = 1, c = 1 chosen
+  by measurement (docs/controllers.md, ``mwcv ctrl-eval --controller pid --pid-c 0|1``): the
+  derivative on the measurement alone (c = 0) makes the 25 deg step settle in ~6 s instead of
+  ~0.2-0.5 s, because Table 8-1's loop *relies* on the large Kd of R2 acting on the reference (R2's
+  right-half-plane zero: its P share is tiny, Kd = -0.945 does the work); c = 1 gives a one-sample
+  derivative kick on a reference step, filtered by ``tf_s`` and clipped at the limit. A first-order
+  filter of time constant ``tf_s`` on the derivative;
 * backward-Euler integral and derivative (the discrete poles stay inside the unit circle for
   any sample time);
 * output clipping at ``limit`` with conditional-integration anti-windup (an integrator stops
@@ -45,6 +55,8 @@ class PidGains:
     ki: np.ndarray
     kd: np.ndarray
     tf_s: float = 0.2  # derivative filter time constant [s]
+    b: float = 1.0  # setpoint weight of the proportional term (1: on the error)
+    c: float = 1.0  # setpoint weight of the derivative term (0: on the measurement, 1: on the error)
 
     @classmethod
     def thesis(cls, **kw) -> "PidGains":
@@ -58,6 +70,11 @@ class PidGains:
             setattr(self, name, v)
         if not (self.tf_s > 0.0 and np.isfinite(self.tf_s)):
             raise ValueError(f"derivative filter time constant tf_s must be > 0, got {self.tf_s}")
+        for name in ("b", "c"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ValueError(f"PID setpoint weight {name} must be in [0, 1], got {v}")
+            setattr(self, name, v)
 
 
 class PidBank:
@@ -93,8 +110,8 @@ class PidBank:
 
     def reset(self) -> None:
         self.i_term = np.zeros(4)  # integrator contribution to u, per wheel
-        self.d_filt = 0.0  # filtered d(-psi)/dt [deg/s]
-        self.prev_meas: float | None = None
+        self.d_filt = 0.0  # filtered d(c r - psi)/dt [deg/s]
+        self.prev_d_in: float | None = None  # c r - psi at the previous step
         self.u = np.zeros(4)
         self.saturated = False
 
@@ -102,21 +119,21 @@ class PidBank:
         """Continue smoothly from the command ``u_applied`` that another controller produced."""
         u_applied = np.asarray(u_applied, dtype=float).reshape(4)
         self.d_filt = 0.0
-        self.prev_meas = float(meas_deg)
-        e = ref_deg - meas_deg
-        self.i_term = u_applied - self.g.kp * e
+        self.prev_d_in = self.g.c * float(ref_deg) - float(meas_deg)
+        self.i_term = u_applied - self.g.kp * (self.g.b * ref_deg - meas_deg)
         self.u = u_applied.copy()
 
     def step(self, ref_deg: float, meas_deg: float) -> np.ndarray:
         """One control step: returns the clipped commands R1 R2 L1 L2."""
         g, h = self.g, self.dt_s
         e = ref_deg - meas_deg
-        if self.prev_meas is None:
-            self.prev_meas = meas_deg
-        self.d_filt = self._a * self.d_filt + self._b * (self.prev_meas - meas_deg)
-        self.prev_meas = meas_deg
+        d_in = g.c * ref_deg - meas_deg
+        if self.prev_d_in is None:
+            self.prev_d_in = d_in
+        self.d_filt = self._a * self.d_filt + self._b * (d_in - self.prev_d_in)
+        self.prev_d_in = d_in
         di = g.ki * h * e  # backward Euler
-        v = g.kp * e + self.i_term + di + g.kd * self.d_filt
+        v = g.kp * (g.b * ref_deg - meas_deg) + self.i_term + di + g.kd * self.d_filt
         u = np.clip(v, -self.limit, self.limit)
         # conditional integration: freeze the wheels whose output is clipped and whose
         # integrator increment points further into the limit
@@ -132,7 +149,7 @@ class PidBank:
         All four wheels see the same error, so one integrator state and one derivative-filter
         state serve all of them (the per-wheel integrators of :meth:`step` are ``Ki_i`` times
         the shared one while nothing saturates). For loop analysis the derivative acts on e
-        (same loop as derivative on the measurement). States: [sum of e*h up to k-1,
+        (the setpoint weights b, c change only the reference path, not the loop). States: [sum of e*h up to k-1,
         d filter at k-1, e at k-1].
         """
         g, h, a, b = self.g, self.dt_s, self._a, self._b
