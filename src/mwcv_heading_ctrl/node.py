@@ -10,8 +10,17 @@ Subscribes the continuous state estimate ``odometry/local`` (nav_msgs/Odometry i
 REP-105: it never jumps at a GNSS update, so neither do the P and D terms; remap it to
 ``ground_truth/odom`` to close the loop on the simulator's truth) and ``heading_ref``
 (mwcv_msgs/HeadingReference, latched or volatile publishers); publishes ``wheel_cmd``
-(mwcv_msgs/WheelCommands) at ``rate_hz`` and ``/diagnostics`` (input rates, saturation and
-HOLD_STALE shares).
+(mwcv_msgs/WheelCommands) and ``/diagnostics`` (input rates, saturation and HOLD_STALE shares).
+
+Event-driven (issue 18, ``compute_on: odometry``, the default): a command is computed as soon as
+a new heading arrives (decimated to ``rate_hz``; a missed message counts as held-input steps,
+:func:`~mwcv_heading_ctrl.core.trigger.steps_due`), so a fresh heading no longer waits up to a
+timer period; the timer at ``rate_hz`` is only the watchdog that publishes the safe command while
+the input is stale or missing. A heading that stalls and then arrives in a burst is stepped message
+by message (the timer version stepped once on the newest of the burst, a jump of several samples'
+heading change). ``compute_on: timer`` is the former behaviour (the latency benchmark's baseline).
+A reference jump of at most ``ref_blend_max_deg`` (the follower's at each GNSS correction) is
+blended in over ``ref_blend_s`` (:class:`~mwcv_heading_ctrl.core.trigger.ReferenceBlend`).
 
 Frames: the reference's yaw is in its header frame. The follower publishes it in the
 measurement's frame (``odom``); a reference in ``map_frame`` (a user, the step-profile
@@ -60,6 +69,7 @@ from rclpy.qos import qos_profile_sensor_data
 from mwcv_heading_ctrl.core import designs
 from mwcv_heading_ctrl.core.allocation import ALLOCATIONS
 from mwcv_heading_ctrl.core.designs import CONTROLLERS, DEFAULTS
+from mwcv_heading_ctrl.core.trigger import ReferenceBlend, steps_due
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.conv import quaternion_to_yaw, stamp_to_ns, wrap_pi
 from mwcv_msgs_py import health as H
@@ -70,12 +80,18 @@ from mwcv_msgs_py.qos import profile
 PARAMS = [
     Param("controller", "pid", "", f"controller design: {' | '.join(CONTROLLERS)}", read_only=True),
     Param("rate_hz", 100.0, "Hz", "control rate", 1.0, 2000.0, read_only=True),
+    Param("compute_on", "odometry", "", "odometry: a command per new heading, the timer only the stale-input "
+          "watchdog | timer: a command per timer period", read_only=True),
     Param("actuator_limit", 3.0, "plant input unit", "per-wheel command clip", 1e-6, 1e6, read_only=True),
     Param("kp", DEFAULTS["kp"], "unit/deg", "pid: proportional gains R1 R2 L1 L2 (Table 8-1)", read_only=True),
     Param("ki", DEFAULTS["ki"], "unit/(deg s)", "pid: integral gains, parallel form (Table 8-1)", read_only=True),
     Param("kd", DEFAULTS["kd"], "unit s/deg", "pid: derivative gains (Table 8-1)", read_only=True),
     Param("derivative_filter_s", DEFAULTS["derivative_filter_s"], "s", "pid: derivative filter time constant",
           1e-4, 10.0, read_only=True),
+    Param("pid_b", DEFAULTS["pid_b"], "", "pid: setpoint weight of the proportional term (2-DOF PID)", 0.0, 1.0,
+          read_only=True),
+    Param("pid_c", DEFAULTS["pid_c"], "", "pid: setpoint weight of the derivative term (0: on the measurement)",
+          0.0, 1.0, read_only=True),
     Param("fuzzy_design", DEFAULTS["fuzzy_design"], "", "fuzzy: design YAML path ('' = the shipped designs/fuzzy.yaml)",
           read_only=True),
     Param("hinf_reduce_above_radps", DEFAULTS["hinf_reduce_above_radps"], "rad/s",
@@ -122,6 +138,10 @@ PARAMS = [
     Param("assumed_delay_steps", 1, "samples", "transport delay assumed by the stability check", 0, 10, read_only=True),
     Param("map_frame", C.FRAME_MAP, "", "frame of references converted with /tf when the measurement is in another",
           read_only=True),
+    Param("ref_blend_s", 0.2, "s", "a reference jump of at most ref_blend_max_deg decays over this time constant "
+          "(0: taken at once)", 0.0, 10.0, read_only=True),
+    Param("ref_blend_max_deg", 3.0, "deg", "larger reference jumps are commanded steps, taken at once", 0.0, 180.0,
+          read_only=True),
     Param("ref_extrapolate_s", 0.1, "s", "carry the reference forward with its yaw_rate_radps for at most this long "
           "after its stamp (0: hold it)", 0.0, 10.0),
     # off by default: the odometry's yaw rate is one IMU sample's (2-5 deg/s of sample-to-sample
@@ -165,6 +185,13 @@ class HeadingCtrlNode(Node):
             raise ValueError(f"parameter 'controller': unknown controller '{p['controller']}' "
                              f"(available: {', '.join(CONTROLLERS)})")
         self.dt_s = 1.0 / p["rate_hz"]
+        if p["compute_on"] not in ("odometry", "timer"):
+            raise ValueError(f"parameter 'compute_on' must be 'odometry' or 'timer', got '{p['compute_on']}'")
+        self.event_driven = p["compute_on"] == "odometry"
+        self.dt_ns = int(round(self.dt_s * 1e9))
+        self._step_stamp_ns: int | None = None  # stamp of the last heading stepped (event-driven)
+        self._last_inputs: tuple[float, float] | None = None  # (ref_deg, meas_deg) of the last step
+        self.blend = ReferenceBlend(p["ref_blend_s"], math.radians(p["ref_blend_max_deg"]))
         design = designs.build(p["controller"], **{k: p[k] for k in _DESIGN_KEYS})
         dmax = check_stability(design, p["rate_hz"], p["assumed_delay_steps"])
         self.bank = design.make(self.dt_s, p["actuator_limit"])
@@ -245,13 +272,23 @@ class HeadingCtrlNode(Node):
         self._yaw_ns = stamp_to_ns(msg.header.stamp)
         wz = msg.twist.twist.angular.z  # base_link z: the yaw rate of a vehicle on level ground
         self._yaw_rate = wz if math.isfinite(wz) else 0.0
+        if self.event_driven:
+            n = steps_due(self._yaw_ns, self._step_stamp_ns, self.dt_ns, max(1, self.stale_ns // self.dt_ns))
+            if n:
+                self._step_stamp_ns = self._yaw_ns
+                self._control(n)
 
     def _on_ref(self, msg: HeadingReference) -> None:
         self.rate_ref.tick(self.diag.now_ns())
+        now = self.get_clock().now().nanoseconds
+        same_frame = self._ref is not None and msg.header.frame_id == self._ref_frame
+        before = self._ref_own_frame(now) if same_frame else None
         self._ref = msg.heading_rad
         self._ref_rate = msg.yaw_rate_radps if math.isfinite(msg.yaw_rate_radps) else 0.0
         self._ref_ns = stamp_to_ns(msg.header.stamp)
         self._ref_frame = msg.header.frame_id
+        if math.isfinite(self._ref):
+            self.blend.on_new(before, self._ref_own_frame(now, blended=False), now)
         if self._ref_frame == self.map_frame and self._tf_sub is None:
             from tf2_msgs.msg import TFMessage
             self._tf_sub = self.create_subscription(TFMessage, C.TF.name, self._on_tf, profile(C.TF))
@@ -261,20 +298,39 @@ class HeadingCtrlNode(Node):
             if t.header.frame_id == self.map_frame:
                 self._map_yaw[t.child_frame_id] = quaternion_to_yaw(t.transform.rotation)
 
-    def _ref_in_meas_frame(self) -> float | None:
-        """The reference as a yaw in the measurement's frame; None while the transform is unknown."""
-        rf, mf = self._ref_frame, self._meas_frame
+    def _ref_own_frame(self, now_ns: int, blended: bool = True) -> float:
+        """The reference at ``now_ns`` in its own frame: carried forward with its rate, plus the
+        decaying offset of a blended jump."""
         ref = self._ref
         if self._ref_rate and self.ref_extrap_ns and self._ref_ns:
             # first-order hold: the reference's own rate since its stamp, at most ref_extrapolate_s
-            age = min(max(self.get_clock().now().nanoseconds - self._ref_ns, 0), self.ref_extrap_ns)
+            age = min(max(now_ns - self._ref_ns, 0), self.ref_extrap_ns)
             ref = ref + self._ref_rate * age * 1e-9
+        return ref + self.blend.offset(now_ns) if blended else ref
+
+    def _ref_in_meas_frame(self) -> float | None:
+        """The reference as a yaw in the measurement's frame; None while the transform is unknown."""
+        rf, mf = self._ref_frame, self._meas_frame
+        ref = self._ref_own_frame(self.get_clock().now().nanoseconds)
         if not rf or rf == mf or rf != self.map_frame:
             return ref
         yaw = self._map_yaw.get(mf)
         return None if yaw is None else ref - yaw
 
     def _tick(self) -> None:
+        """Timer: the control step (``compute_on: timer``) or the watchdog, which publishes the safe
+        command while the heading is stale or missing, the reference missing or invalid."""
+        if self.event_driven:
+            now = self.get_clock().now().nanoseconds
+            fresh = (self._yaw is not None and self._ref is not None and now - self._yaw_ns <= self.stale_ns
+                     and math.isfinite(self._yaw) and math.isfinite(self._ref))
+            if fresh:
+                return  # the next heading computes the command
+        self._control(1)
+
+    def _control(self, n_steps: int) -> None:
+        """Compute and publish one command; ``n_steps`` > 1: the controller first steps
+        ``n_steps - 1`` times on the previous inputs (headings missed since the last step)."""
         now = self.get_clock().now().nanoseconds
         out = WheelCommands()
         out.header.stamp = self.get_clock().now().to_msg()
@@ -311,6 +367,11 @@ class HeadingCtrlNode(Node):
             if not self._active:  # (re)start bumplessly from the command held so far
                 self.bank.reset_bumpless(self._u_last, ref_deg, meas_deg)
                 self._active = True
+            elif n_steps > 1 and self._last_inputs is not None:
+                # the elapsed periods without a heading, on the inputs held (what the timer did)
+                for _ in range(n_steps - 1):
+                    self.bank.step(*self._last_inputs)
+            self._last_inputs = (ref_deg, meas_deg)
             u = self.bank.step(ref_deg, meas_deg)
             if self.q_cmd:  # rounding must not carry a command past the limit
                 u = np.clip(np.round(u / self.q_cmd) * self.q_cmd, -self.bank.limit, self.bank.limit)

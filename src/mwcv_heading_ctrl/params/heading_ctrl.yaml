@@ -3,12 +3,15 @@
   ros__parameters:
     controller: pid               # pid | fuzzy | hinf_published | hinf_synth | alloc | mpc
     rate_hz: 100.0                # control rate [Hz] (hinf_*: the loop needs > 245 Hz, use 500)
+    compute_on: odometry          # odometry: a command per new heading, timer = stale watchdog | timer
     actuator_limit: 3.0           # per-wheel command clip [plant input unit]
     # pid (Table 8-1)
     kp: [-2.672, 0.0801, 1.626, 1.268]      # R1 R2 L1 L2 [unit/deg]
     ki: [-4.449, 0.016, 1.488, 1.129]       # integral *gain* (parallel form) [unit/(deg s)]
     kd: [-0.0515, -0.945, -0.031, -0.066]   # [unit s/deg]
     derivative_filter_s: 0.2      # derivative low-pass time constant [s]
+    pid_b: 1.0                    # setpoint weight of P (2-DOF PID): u = Kp (b r - y) + ...
+    pid_c: 1.0                    # setpoint weight of D, 0 = derivative on the measurement (step settles 6 s, not 0.2 s)
     # fuzzy (Sec. 8.2): breakpoints and rules in a design YAML
     fuzzy_design: ""              # path; "" = mwcv_heading_ctrl/designs/fuzzy.yaml
     # hinf_published (eq. 9-7..9-13) / hinf_synth (mixsyn from eq. 9-6..9-12, W_u = 1)
@@ -40,6 +43,8 @@
     stale_hold_last_s: 0.0        # stale heading: hold the last command this long before zero [s]
     assumed_delay_steps: 1        # transport delay assumed by the stability check [samples]
     map_frame: map                # references in this frame are turned into the measurement's with /tf
+    ref_blend_s: 0.2              # a reference jump <= ref_blend_max_deg decays with this time constant, 0 = off [s]
+    ref_blend_max_deg: 3.0        # larger jumps are commanded steps, taken at once [deg]
     ref_extrapolate_s: 0.1        # carry the reference forward with its yaw_rate_radps this long at most, 0 = hold [s]
     meas_extrapolate_s: 0.0       # carry the measured heading to the control instant with its yaw rate, 0 = off [s]
     # /diagnostics (mwcv_msgs_py.health)

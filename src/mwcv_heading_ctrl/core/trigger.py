@@ -1,0 +1,67 @@
+"""When the heading node computes a command, and how a new reference enters (issue 18 aim 3, issue 16).
+
+Two small pure pieces of the node's timing, kept out of the ROS wrapper so they are unit-tested:
+
+* :func:`steps_due` - event-driven control: the command is computed when a new heading
+  (odometry) arrives, not on a timer (a fresh heading waited up to a period: p99 10-20 ms from
+  heading to command at 100 Hz). The controllers are fixed-sample-time designs, so a message is
+  worth ``round(dt_stamp / dt)`` controller steps: a source faster than the control rate is
+  decimated (a message less than 0.75 of a period after the last stepped one is only stored), a
+  dropped or late message is covered by extra steps with the inputs held (what the timer did in
+  that gap: the integrators see the elapsed time). The node's timer remains only as the watchdog
+  for stale input.
+* :class:`ReferenceBlend` - a small jump of the reference is blended in over ``tau_s`` instead of
+  stepping the P term. Measured cause (mission run, ``docs/controllers.md``): the follower turns
+  its plan from ``map`` into ``odom`` once per GNSS correction, so at every fix the lookahead point
+  moves and its heading reference jumps by 0.5-0.9 deg (0.15-0.2 s after the fix); with ``alloc``'s
+  kp = 15 that stepped each wheel by 0.6-1.4 units. A jump larger than ``max_deg`` is a commanded
+  step (a user's, the step-profile reference) and is taken at once. Between references the
+  reference is still carried forward with its own rate (node: ``ref_extrapolate_s``); only the
+  discontinuity decays, so a smooth (ramp) reference gets no lag.
+"""
+from __future__ import annotations
+
+import math
+
+
+def steps_due(stamp_ns: int, last_ns: int | None, dt_ns: int, max_steps: int) -> int:
+    """Controller steps a heading stamped ``stamp_ns`` is worth after the one stepped at ``last_ns``.
+
+    0: too soon (a faster source, a duplicate or an older stamp; only stored); 1: the first
+    heading or one a period on; n > 1: messages were missed, n - 1 steps hold the previous inputs.
+    At most ``max_steps`` (beyond that the watchdog had taken over and the restart is bumpless).
+    """
+    if last_ns is None:
+        return 1
+    gap = stamp_ns - last_ns
+    if gap < 0.75 * dt_ns:
+        return 0
+    return int(min(max(1, round(gap / dt_ns)), max(1, max_steps)))
+
+
+class ReferenceBlend:
+    """An additive offset that makes a small reference jump continuous and lets it decay.
+
+    ``on_new(before, after, t_ns)``: ``before`` is the reference the controller used up to now (as
+    extrapolated to ``t_ns``), ``after`` the new one at ``t_ns`` [rad]; ``offset(t_ns)`` is added to
+    the new reference afterwards: ``before - after`` at ``t_ns``, decaying with ``tau_s``.
+    ``tau_s`` = 0 switches the blending off.
+    """
+
+    def __init__(self, tau_s: float, max_jump_rad: float) -> None:
+        if not (tau_s >= 0.0 and math.isfinite(tau_s)):
+            raise ValueError(f"reference blend time constant must be >= 0 and finite, got {tau_s}")
+        self.tau_ns = tau_s * 1e9
+        self.max_jump = max_jump_rad
+        self._off0 = 0.0
+        self._t0 = 0
+
+    def offset(self, t_ns: int) -> float:
+        if not self._off0 or not self.tau_ns:
+            return 0.0
+        return self._off0 * math.exp(-max(t_ns - self._t0, 0) / self.tau_ns)
+
+    def on_new(self, before: float | None, after: float, t_ns: int) -> None:
+        jump = 0.0 if before is None or not self.tau_ns else math.remainder(before - after, math.tau)
+        self._off0 = jump if math.isfinite(jump) and abs(jump) <= self.max_jump else 0.0
+        self._t0 = t_ns

@@ -1,0 +1,83 @@
+"""The heading node's timing cores (mwcv_heading_ctrl.core.trigger): how many controller steps a
+heading is worth (event-driven control, issue 18) and the blending of small reference jumps
+(issue 16), on generated inputs."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from mwcv_heading_ctrl.core.trigger import ReferenceBlend, steps_due
+
+DT = 10_000_000  # 100 Hz
+
+
+@settings(max_examples=200, deadline=None)
+@given(gaps=st.lists(st.integers(0, 60_000_000), min_size=1, max_size=200))
+def test_steps_cover_the_elapsed_time_of_the_stepped_headings(gaps):
+    """Over any sequence of stamps, the steps taken equal the elapsed time in periods (to half a
+    period per stepped message), a message < 0.75 period after the last stepped one is not
+    stepped, and the first always is."""
+    stamps = np.cumsum([1_000_000_000] + gaps)
+    last, total, stepped = None, 0, []
+    for s in stamps:
+        n = steps_due(int(s), last, DT, max_steps=100)
+        if last is None:
+            assert n == 1
+        elif s - last < 0.75 * DT:
+            assert n == 0
+        else:
+            assert n >= 1 and abs(n * DT - (s - last)) <= 0.5 * DT
+        if n:
+            total += n
+            stepped.append(s)
+            last = int(s)
+    assert abs((total - 1) * DT - (stepped[-1] - stepped[0])) <= 0.5 * DT * len(stepped)
+
+
+def test_a_faster_source_is_decimated_and_long_gaps_are_capped():
+    stamps = np.arange(0, 1_000_000_000, 5_000_000)  # 200 Hz headings, 100 Hz control
+    last, steps = None, []
+    for s in stamps:
+        n = steps_due(int(s), last, DT, 20)
+        if n:
+            steps.append(n)
+            last = int(s)
+    assert len(steps) == 100 and set(steps) == {1}
+    assert steps_due(2_000_000_000, 0, DT, max_steps=20) == 20
+    assert steps_due(5, 10, DT, 20) == 0  # an older stamp
+
+
+@settings(max_examples=100, deadline=None)
+@given(jump_deg=st.floats(-2.9, 2.9), tau=st.floats(0.05, 1.0), rate=st.floats(-0.3, 0.3))
+def test_a_small_jump_is_continuous_then_decays_and_a_ramp_keeps_its_slope(jump_deg, tau, rate):
+    """Reference r(t) = rate t + jump (from t = 1 s): blended it is continuous at the jump and
+    converges to the new reference with time constant tau; the ramp's slope is not delayed."""
+    b = ReferenceBlend(tau, math.radians(3.0))
+    t1 = 1_000_000_000
+    before = rate * 1.0
+    after = before + math.radians(jump_deg)
+    b.on_new(before, after, t1)
+    assert after + b.offset(t1) == pytest.approx(before, abs=1e-12)
+    for k in (1, 2, 3):
+        t = t1 + int(k * tau * 1e9)
+        assert b.offset(t) == pytest.approx(-math.radians(jump_deg) * math.exp(-k), rel=1e-6, abs=1e-12)
+    # the slope of the blended reference right after the jump: the ramp's plus the decay
+    h = 1_000  # 1 us
+    s = ((after + rate * 1e-6 + b.offset(t1 + h)) - (after + b.offset(t1))) / 1e-6
+    assert s == pytest.approx(rate + math.radians(jump_deg) / tau, rel=1e-2, abs=1e-3)
+
+
+def test_a_large_jump_is_a_commanded_step_and_the_circle_is_respected():
+    b = ReferenceBlend(0.2, math.radians(3.0))
+    b.on_new(0.0, math.radians(25.0), 0)
+    assert b.offset(0) == 0.0  # a 25 deg step is taken at once
+    b.on_new(math.pi - 0.01, -math.pi + 0.01, 0)  # 0.02 rad across the +-pi cut, not 2 pi
+    assert b.offset(0) == pytest.approx(-0.02)
+    off = ReferenceBlend(0.0, math.radians(3.0))
+    off.on_new(0.0, 0.01, 0)
+    assert off.offset(0) == 0.0
+    with pytest.raises(ValueError, match="time constant"):
+        ReferenceBlend(-1.0, 1.0)
