@@ -145,11 +145,9 @@ def bench_cmd(ns: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------- graph-level benchmarks
-def _bench_dds_control_latency(ctx: BenchContext) -> dict:
-    """Heading message -> wheel command through DDS: the controller process alone, fed by a
-    probe publishing odometry at 100 Hz; latency = first /wheel_cmd received after each odometry
-    message was published (the controller is timer-driven at 100 Hz, so up to one period plus
-    transport)."""
+def _control_latency_ms(ctx: BenchContext, compute_on: str):
+    """Latencies [ms] from each odometry message published by the probe to the first /wheel_cmd
+    received after it, with the controller's ``compute_on`` mode."""
     import numpy as np
     from nav_msgs.msg import Odometry
 
@@ -157,10 +155,11 @@ def _bench_dds_control_latency(ctx: BenchContext) -> dict:
     from .graph import load_graph
     from .orchestrator import Orchestrator, pick_domain_id
 
-    tmp = ctx.work_dir / f"latency_{os.getpid()}"
+    tmp = ctx.work_dir / f"latency_{compute_on}_{os.getpid()}"
     tmp.mkdir(parents=True, exist_ok=True)
     gfile = tmp / "graph.yaml"
-    gfile.write_text("name: latency\nnodes:\n  - {name: heading_ctrl, node: heading_ctrl, ready_topic: /wheel_cmd}\n")
+    gfile.write_text("name: latency\nnodes:\n  - {name: heading_ctrl, node: heading_ctrl, ready_topic: /wheel_cmd, "
+                     f"parameters: {{compute_on: {compute_on}}}}}\n")
     orch = Orchestrator(load_graph(gfile), tmp / f"run_{time.time_ns()}", pick_domain_id(), echo=False,
                         print_fn=lambda _s: None)
     lat = []
@@ -192,12 +191,25 @@ def _bench_dds_control_latency(ctx: BenchContext) -> dict:
                 lat.append(recv_np[i] - t_send)
     finally:
         orch.shutdown()
-    lat = np.array(lat) * 1e3
+    return np.array(lat) * 1e3
+
+
+def _bench_dds_control_latency(ctx: BenchContext) -> dict:
+    """Heading message -> wheel command through DDS: the controller process alone, fed by a
+    probe publishing odometry at 100 Hz; latency = first /wheel_cmd received after each odometry
+    message was published. The controller computes on each heading (``compute_on: odometry``,
+    issue 18: the aim is p99 <= 2 ms); the same run measures the timer-driven version
+    (``compute_on: timer``, up to one 10 ms period plus transport) as the baseline of the ratios."""
+    import numpy as np
+    ev = _control_latency_ms(ctx, "odometry")
+    tm = _control_latency_ms(ctx, "timer")
     period_ms = 10.0
-    return {"samples": int(len(lat)), "p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
-            "max_ms": float(lat.max()), "control_period_ms": period_ms,
-            "ratio_p50_ms": float(np.percentile(lat, 50) / period_ms),
-            "ratio_p99_ms": float(np.percentile(lat, 99) / period_ms)}
+    p50, p99 = float(np.percentile(ev, 50)), float(np.percentile(ev, 99))
+    t50, t99 = float(np.percentile(tm, 50)), float(np.percentile(tm, 99))
+    return {"samples": int(len(ev)), "p50_ms": p50, "p99_ms": p99, "max_ms": float(ev.max()),
+            "control_period_ms": period_ms, "ratio_p50_ms": p50 / period_ms, "ratio_p99_ms": p99 / period_ms,
+            "timer_samples": int(len(tm)), "timer_p50_ms": t50, "timer_p99_ms": t99, "timer_max_ms": float(tm.max()),
+            "event_over_timer_p50": p50 / t50, "event_over_timer_p99": p99 / t99}
 
 
 def _bench_graph_realtime_factor(ctx: BenchContext) -> dict:
