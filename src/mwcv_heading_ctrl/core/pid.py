@@ -17,12 +17,14 @@ Kp + Ki/s + Kd s (Ki, Kd as gains) they are stable. We use the parallel form; th
 
 Implementation choices (beyond the thesis):
 
-* setpoint weights ``b`` (proportional) and ``c`` (derivative), defaults b = 1, c = 1 chosen
-  by measurement (docs/controllers.md, ``mwcv ctrl-eval --controller pid --pid-c 0|1``): the
-  derivative on the measurement alone (c = 0) makes the 25 deg step settle in ~6 s instead of
-  ~0.2-0.5 s, because Table 8-1's loop *relies* on the large Kd of R2 acting on the reference (R2's
-  right-half-plane zero: its P share is tiny, Kd = -0.945 does the work); c = 1 gives a one-sample
-  derivative kick on a reference step, filtered by ``tf_s`` and clipped at the limit. A first-order
+* setpoint weights ``b`` (proportional) and ``c`` (derivative), defaults b = c = 1, chosen by
+  measurement (docs/controllers.md, "2-DOF PID"): with the derivative on the measurement alone
+  (c = 0) the unlimited 25 deg step settles in 6.0 s instead of 0.21 s (python-control gives the
+  same, ``tests/unit/test_heading_pid.py``): with c = 0 the reference enters only through the P and
+  I terms, while Table 8-1's derivative gains (R2: Kd -0.945 against Kp 0.08) are large; with the limit 3
+  the two settle alike (1.12 vs 1.24 s at 100 Hz, 1 sample delay) and c = 1 rises faster (0.53 vs
+  0.73 s). The price of c = 1 is a one-sample derivative kick on a reference *step* (clipped at the
+  limit); a ramp reference (the follower's) has none. b < 1 only slows the step. A first-order
   filter of time constant ``tf_s`` on the derivative;
 * backward-Euler integral and derivative (the discrete poles stay inside the unit circle for
   any sample time);
