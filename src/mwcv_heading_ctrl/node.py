@@ -146,6 +146,9 @@ PARAMS = [
           "after its stamp (0: hold it)", 0.0, 10.0),
     # off by default: the odometry's yaw rate is one IMU sample's (2-5 deg/s of sample-to-sample
     # scatter in the mission), which 50 ms of extrapolation turns into +-0.15 deg of heading noise
+    # (measured with the timer, whose phase added up to a period of age). Event-driven, the age
+    # is the transport and fusion latency only: 0.1 s gave better mission figures at 0.5x, but one
+    # loaded 1x test_mission run with it lost tracking (undiagnosed), so it stays off (controllers.md)
     Param("meas_extrapolate_s", 0.0, "s", "carry the measured heading to the control instant with the odometry's "
           "yaw rate, for at most this long after its stamp (0: use it as received)", 0.0, 1.0),
     Param("diag_odom_hz", 0.0, "Hz", "expected odometry/local rate (0: only staleness is checked)", 0.0, 10000.0,
