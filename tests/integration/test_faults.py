@@ -257,11 +257,20 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     g.wait_for(C.WHEEL_CMD.name, lambda m: m.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED),
                timeout=30.0, description="a tracking command from the respawned controller")
     g.sleep(1.0)
-    # the respawned controller runs at its rate_hz (100 Hz of sim time), from its own stamps
-    # (the probe's receipt rate would depend on the load): mostly consecutive 10 ms steps (a
-    # median needs some, not all: the best-effort probe lost 2/3 of them at load 21)
+    # the respawned controller steps on the headings it gets (compute_on: odometry, the default:
+    # one command per new heading, decimated to rate_hz), from the stamps (the probe's receipt
+    # rate would depend on the load): never faster than rate_hz over the span, and as often as
+    # the headings come: the median command step at most a period above the median step of the
+    # odometry/local stamps the same probe saw meanwhile (both best effort; under load the fusion
+    # itself publishes at 46-79 Hz of its 100, so a fixed 10 ms would test the fusion's load)
     st = np.array([_ns(m) for m in g.messages(C.WHEEL_CMD.name) if _ns(m) > kill_at * NS])
-    assert len(st) >= 10 and np.all(np.diff(st) >= 0) and np.median(np.diff(st)) == pytest.approx(10_000_000, abs=1_000_000)
+    assert len(st) >= 10 and np.all(np.diff(st) >= 0), len(st)
+    od = np.unique([_ns(m) for m in g.messages(C.ODOM_LOCAL.name) if st[0] <= _ns(m) <= st[-1]])
+    dt_ns = 10_000_000  # small_graph's heading_ctrl rate_hz: 100
+    # (+0.2 s: commands are stamped on arrival, and a late burst of headings compresses them)
+    assert len(st) <= (st[-1] - st[0] + 200_000_000) / dt_ns + 1, (len(st), (st[-1] - st[0]) / dt_ns)
+    assert len(od) >= 5 and np.median(np.diff(st)) <= np.median(np.diff(od)) + dt_ns, \
+        (np.median(np.diff(st)), np.median(np.diff(od)))
     _assert_stopped(g, killed="heading_ctrl")
 
     # what the controllers received: nothing stamped inside either window; in the frozen one, copies
