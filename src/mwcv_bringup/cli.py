@@ -194,7 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["node"]:  # a node process: SIGINT/SIGTERM stop it from here on, even mid-import
+    if argv[:1] in (["node"], ["record"]):  # a node process: SIGINT/SIGTERM stop it from here on, even mid-import
         from mwcv_msgs_py.signals import stop_flag
         stop_flag()
     ap = build_parser()

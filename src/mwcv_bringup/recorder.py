@@ -149,10 +149,7 @@ class RecorderNode(Node):
         try:
             self._start(p, out)
         except BaseException:
-            interrupted = not self.context.ok()
             self.close()  # a finalised bag whatever happens while starting
-            if interrupted:  # SIGINT/SIGTERM while starting (seconds on a loaded machine): clean exit
-                raise KeyboardInterrupt from None
             raise
 
     def _start(self, p: dict, out: str) -> None:

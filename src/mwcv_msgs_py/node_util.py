@@ -18,7 +18,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, Si
 from rclpy.node import Node
 
 from .param_table import Param  # noqa: F401  (re-exported: nodes import Param from here)
-from .signals import StopFlag, release, stop_flag
+from .signals import StopFlag, release, signal_name, stop_flag
 
 
 def descriptor(p: Param) -> ParameterDescriptor:
@@ -142,6 +142,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
     try:
         kind = executor_kind(executor)
         if stop.is_set():  # stopped before it was built: nothing to build or to close
+            print(f"{signal_name(stop.signum)} before the node was built: not started", file=sys.stderr)
             return 0
         node = make_node()
         ex = make_executor(kind)

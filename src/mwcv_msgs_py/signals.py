@@ -51,6 +51,14 @@ class StopFlag:
 _FLAG: StopFlag | None = None
 
 
+def signal_name(signum: int | None) -> str:
+    """'SIGINT' for 2 (a signal's name; 'a signal' when unknown)."""
+    try:
+        return signal.Signals(signum).name
+    except (TypeError, ValueError):
+        return "a signal"
+
+
 def stop_flag() -> StopFlag:
     """The process's stop flag, installed on the first call (idempotent)."""
     global _FLAG
