@@ -85,6 +85,9 @@ def run_bench(out_dir: str | Path, quick: bool = False, log=print) -> dict:
             if method == "dp":
                 rows[method]["grid"] = r.diagnostics["grid"]["shape_delta_x_y_psi"]
                 rows[method]["n_states"] = r.diagnostics["grid"]["n_states"]
+                rows[method]["grid_description"] = r.diagnostics["grid_description"]
+                rows[method]["memory_mb"] = r.diagnostics["memory_mb"]
+                rows[method]["n_states_all_levels"] = r.diagnostics["n_states_all_levels"]
             if method == "pmp":
                 rows[method]["hamiltonian_drift_rel"] = r.diagnostics["hamiltonian_drift_rel"]
             log(f"{name:22s} {method:6s} J = {r.J:9.3f}  t = {r.solve_time_s:6.2f} s  "
@@ -96,7 +99,9 @@ def run_bench(out_dir: str | Path, quick: bool = False, log=print) -> dict:
                 "J_dp_over_J_pmp": dp["J"] / pm["J"],
                 "time_pmp_over_time_dp": pm["solve_time_s"] / dp["solve_time_s"],
                 "pmp_time_saving": 1.0 - pm["solve_time_s"] / dp["solve_time_s"],
-                "dp_grid": dp["grid"], "dp_states": dp["n_states"]}
+                "dp_grid": dp["grid"], "dp_states": dp["n_states"],
+                "dp_grid_description": dp["grid_description"], "dp_memory_mb": dp["memory_mb"],
+                "dp_states_all_levels": dp["n_states_all_levels"]}
             if "J" in rows.get("direct", {}):
                 res["dp_vs_pmp"][name]["J_direct_over_J_pmp"] = rows["direct"]["J"] / pm["J"]
         if runs:
@@ -185,11 +190,14 @@ def markdown_tables(res: dict) -> str:
                      f"{r['heading_error_deg']:+.2f} | {obs} |")
     L += ["", f"DP against PMP ({res['thesis_claim']}):", "",
           "| scenario | J_dp / J_pmp | J_direct / J_pmp | t_pmp / t_dp | PMP time saving | "
-          "DP grid (delta, x, y, psi) |", "|---|---|---|---|---|---|"]
+          "DP grid | finest level (delta, x, y, psi): active states | all levels' states | "
+          "DP memory [MB] |", "|---|---|---|---|---|---|---|---|---|"]
     for name, r in res["dp_vs_pmp"].items():
         L.append(f"| {name} | {r['J_dp_over_J_pmp']:.4f} | {r.get('J_direct_over_J_pmp', math.nan):.5f} "
                  f"| {r['time_pmp_over_time_dp']:.3f} | {100 * r['pmp_time_saving']:.0f} % | "
-                 f"{' x '.join(map(str, r['dp_grid']))} = {r['dp_states']} |")
+                 f"{r.get('dp_grid_description', '-')} | {' x '.join(map(str, r['dp_grid']))}: "
+                 f"{r['dp_states']} | {r.get('dp_states_all_levels', '-')} | "
+                 f"{r.get('dp_memory_mb', math.nan):.0f} |")
     L += ["", "ANN (5-20-1) against the optimal path from start points not in the training grid:",
           "", "| start | J_ann / J_opt | final error [m / deg] | max distance to optimal [m] | "
           "inference [us/step] |", "|---|---|---|---|---|"]

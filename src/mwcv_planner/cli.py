@@ -34,7 +34,11 @@ def register(subparsers) -> None:
                     help="collocation intervals of the direct method / pmp warm start "
                          "(20..2000, default 120)")
     sp.add_argument("--dp-grid", choices=("default", "coarse"), default="default",
-                    help="DP grid resolution (default: 2 m, 5 deg, 0.04 rad)")
+                    help="DP grid: default = 4 m / 10 deg / 0.07 rad box sized from the "
+                         "scenario + 2 tube levels to 1 m / 2.5 deg; coarse = the box only")
+    sp.add_argument("--dp-levels", type=int, default=None,
+                    help="DP grid levels (1 = box only, each further level halves x, y, psi "
+                         "spacings in a tube around the previous path; 1..5)")
     sp.add_argument("--ann", metavar="WEIGHTS.json", help="network weights (default: shipped)")
     sp.add_argument("--no-compare", action="store_true",
                     help="for dp/ann: skip the reference pmp run (ratios, ANN vs optimal)")
@@ -85,7 +89,15 @@ def cmd_plan(args) -> int:
         if args.method == "dp":
             from .core.dp import DPGrid
 
-            kw["dp_grid"] = DPGrid.coarse() if args.dp_grid == "coarse" else DPGrid()
+            from dataclasses import replace
+
+            grid = DPGrid.coarse() if args.dp_grid == "coarse" else DPGrid()
+            if args.dp_levels is not None:
+                try:
+                    grid = replace(grid, levels=args.dp_levels)
+                except ValueError as exc:
+                    raise ScenarioError(f"--dp-levels: {exc}") from None
+            kw["dp_grid"] = grid
         if args.method == "ann" and args.ann:
             kw["ann"] = args.ann
         res = plan(p, args.method, **kw)

@@ -4,27 +4,67 @@ Grid and model (decisions where the thesis is silent)
 ------------------------------------------------------
 * State grid: the thesis's DP constraints (eq. 5-14) list psi, x, y and delta, so the grid is
   over ``(x, y, psi, delta)``. Its bounds in eq. 5-14 (psi in [0, pi], x, y in [0, 100],
-  delta in [0, 1] rad) fit only a left turn inside a 100 m square; we take the box around the
-  start, goal and obstacles plus a margin, a heading range around the start and goal headings
-  and a symmetric steer range, so that obstacles can be passed on either side. Leaving the
-  grid is forbidden (state constraint, as eq. 5-14). Grid sizes are not given in the thesis;
-  they are :class:`DPGrid` fields and are reported with every result.
+  delta in [0, 1] rad) fit only a left turn inside a 100 m square, and grid sizes are not
+  given at all. Fixed bounds fitted to a few scenarios fail on others (issue 23), so the
+  grid is **sized from the scenario** (:func:`_coarse_level`):
+
+  - x, y: the box around the start, the goal and the obstacles that matter, plus a margin
+    that grows with the path length the horizon forces beyond the straight line (fixed tf:
+    the path length ``L = U tf`` bounds every reachable point to the ellipse
+    ``|P - start| + |P - goal| <= L``; the box is clipped to it and cells outside it are not
+    computed);
+  - psi: the start and goal headings and the start-goal bearing, plus a margin and, for a
+    fixed tf, ``acos(d / L)`` (the heading a path of length L must be able to deviate from
+    the bearing to use its length up);
+  - delta: ``+-delta_max``, a symmetric range (obstacles can be passed on either side).
+
+* Refinement (:func:`solve_dp`): the first level is that whole box at the coarse spacings;
+  every further level halves the x, y and psi spacings on a **tube** around the previous
+  level's path: the (x, y, psi) cells within ``tube_cells`` previous-level cells of it
+  (Chebyshev distance, KD-tree), the delta band of the path, and, per stage, only the cells
+  whose nearest previous-level point is within ``tube_cells`` previous stages in time. The
+  stage time and the steer spacing stay those of the first level by default
+  (``refine_delta_dt=False``): halving them too doubles the stages and the steer nodes and
+  the semi-Lagrangian interpolation error per unit time (~h^2 / dt) then shrinks only
+  linearly; measured on a 7.8 m/s S-route it was both slower and worse (J 1.11 vs 0.92 of
+  the direct solution's). The route (which side of each obstacle) is chosen by the global
+  coarse pass; the tube levels make it precise. A free final time is solved by value
+  iteration on the first level only; the tube levels fix the horizon at that level's final
+  time (J is stationary in tf at the optimum, so this costs second order).
+* A path that reaches the edge of its grid (x, y box, psi or delta range, the tube, or the
+  control range on more than one stage) is a grid problem, not infeasibility: that level is
+  recomputed on a grown grid (margin, psi margin, delta range, tube width or n_u x1.5, up
+  to ``max_grow`` times) and the growths are reported. Only a problem that no grown grid
+  solves raises ``infeasible``.
 * Reduced model: V and r of eq. 3-11 settle in ~0.1 s (eigenvalues -19 and -12 1/s at
   2.5 m/s for the default vehicle), much faster than a path of tens of seconds, so on the
-  grid they are at their steady-state values for the current steer
-  (``V = gV delta, r = gr delta``, :meth:`Coefficients.steady_state_gains`); psi, x, y follow
+  grid they are on their slow manifold for the current steer and steer rate
+  (``V = gV delta + cV u, r = gr delta + cr u``, :meth:`Coefficients.steady_state_gains`,
+  :func:`_lag_gains`; the u term is the lag of a ramping steer, a third of the yaw rate
+  at 7.8 m/s and 0.5 rad/s, without which the grid's paths turn early); psi, x, y follow
   eq. 3-11/3-12 with a midpoint step (eq. 5-6 is the explicit Euler form; midpoint is
   second order at no cost). The path itself is then produced on the **full** model: a forward
   pass chooses u at every stage from the value function and integrates eq. 3-13.
 * Controls: ``u = j * d_delta / dt`` for ``j in -n_u..n_u``, so that the next steer lands on a
-  grid node (no interpolation along delta) — the control set is the steer grid's.
-* Stage cost ``g_D = dt * L`` at the step's midpoint (eq. 5-8 with a midpoint rule).
+  grid node (no interpolation along delta) — the control set is the steer grid's. A step
+  depends on the two steers only through their mean, so the transitions are computed once
+  per mean steer (``2 n_delta - 1`` of them), not per (steer, control) pair.
+* Stage cost ``g_D = dt * L`` (eq. 5-8): the V, r, delta terms at the step's midpoint, the
+  position terms (repulsors, attractor, x^2, y^2) by Simpson's rule with samples at most
+  1 m and sigma / 2 apart (a stage can be 8 m long; a midpoint rule steps over obstacles).
 * Free final time: value iteration of eq. 5-13 to a stationary value function, with the
   option of stopping at every stage at the terminal cost ``h`` (eq. 5-3/5-10); ``h`` is a
   quadratic penalty on the distance to the goal pose (a soft form of the final conditions of
   eq. 3-23 that a grid can represent). Fixed final time: ``N = tf / dt`` backward stages of
-  eq. 5-13 with ``J_NN = h``.
+  eq. 5-13 with ``J_NN = h`` (values stored as float32 for the forward pass).
 * Values between nodes: trilinear interpolation in (x, y, psi).
+* Final conditions: the grid path ends within about a cell of the goal (the soft terminal
+  cost). PMP and the direct method meet eq. 3-23 exactly, so the comparison would mix grid
+  error with an easier end condition; the DP path is therefore **polished**
+  (:func:`_polish`): a minimum-norm correction of the controls, spread over the path by
+  ``n_polish`` hat functions, found by Gauss-Newton on the full model, that zeroes the final
+  x, y, psi and delta errors. Its size (and the end error before it) is reported, so the
+  DP's own result stays visible; ``DPGrid(polish=False)`` turns it off.
 """
 from __future__ import annotations
 
@@ -33,9 +73,10 @@ import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .errors import PlanningError
-from .model import NP, potential, rk4_step
+from .model import NP, dynamics, potential, rk4_step
 from .scenario import Problem
 
 _BIG = 1.0e12  # value of forbidden (off-grid) states
@@ -43,6 +84,8 @@ _BIG = 1.0e12  # value of forbidden (off-grid) states
 # >= 1e-4): no admissible stage sequence; real costs are < 1e7 (J ~ 1e2..1e3, terminal
 # penalty W_terminal * (100 m)^2 = 1e5 for the defaults)
 _INFEASIBLE = 1.0e-4 * _BIG
+_NU_MAX = 6  # largest control set j = -6..6 steer steps per stage that the growth reaches
+_ELL = 10.0  # [m/rad] weight of heading and steer errors relative to position (terminal cost)
 
 
 @dataclass(frozen=True)
@@ -51,48 +94,71 @@ class DPGrid:
 
     Attributes
     ----------
-    dxy_m : spacing of x and y [m]
-    dpsi_deg : spacing of psi [deg]
-    ddelta_rad : spacing of delta [rad]
-    delta_max_rad : steer range [-delta_max, delta_max] [rad]
+    dxy_m, dpsi_deg, ddelta_rad : spacings of x and y [m], psi [deg], delta [rad] of the
+        first (coarse, whole-box) level; every further level halves them
+    delta_max_rad : initial steer range [-delta_max, delta_max] [rad] (grown when the path
+        saturates it)
     n_u : controls j = -n_u..n_u steer-grid steps per stage
-    margin_m : margin of the x, y box around start, goal and obstacles [m]
-    psi_margin_deg : margin of the psi range around the start and goal headings [deg]
+    margin_m : least margin of the x, y box around start, goal and obstacles [m]
+    psi_margin_deg : margin of the psi range around the start/goal headings and bearing [deg]
     step_cells : distance travelled per stage, in x-y cells (sets dt = step_cells dxy / U)
     W_terminal : weight of the terminal penalty h per m^2 of position error; heading and
         steer errors count as 10 m per rad
-    max_sweeps : cap on value-iteration sweeps
+    max_sweeps : cap on value-iteration sweeps (free final time)
+    levels : number of grids: the coarse box, then levels - 1 tube refinements
+    refine_delta_dt : also halve the steer spacing and the stage time per level
+    tube_cells : half-width of a refinement tube, in cells of the previous level
+    max_grow : how many times one level may grow its grid when its path reaches an edge
+    polish : correct the final controls to meet the goal pose exactly (see module doc)
+    n_polish : hat functions of that correction
     """
 
-    dxy_m: float = 2.0
-    dpsi_deg: float = 5.0
-    ddelta_rad: float = 0.04
+    dxy_m: float = 4.0
+    dpsi_deg: float = 10.0
+    ddelta_rad: float = 0.07
     delta_max_rad: float = 0.28
     n_u: int = 2
     margin_m: float = 12.0
-    psi_margin_deg: float = 45.0
+    psi_margin_deg: float = 30.0
     step_cells: float = 2.0
     W_terminal: float = 10.0
     max_sweeps: int = 400
+    levels: int = 3
+    tube_cells: float = 3.0
+    max_grow: int = 4
+    polish: bool = True
+    n_polish: int = 8
+    refine_delta_dt: bool = False
 
     def __post_init__(self):
         for name, lo, hi in (("dxy_m", 0.05, 50.0), ("dpsi_deg", 0.1, 90.0),
                              ("ddelta_rad", 1e-3, 0.5), ("delta_max_rad", 1e-3, 1.0),
                              ("margin_m", 0.0, 500.0), ("psi_margin_deg", 0.0, 180.0),
-                             ("step_cells", 0.25, 10.0), ("W_terminal", 1e-6, 1e9)):
+                             ("step_cells", 0.25, 10.0), ("W_terminal", 1e-6, 1e9),
+                             ("tube_cells", 1.0, 50.0)):
             v = getattr(self, name)
             if not (math.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f"DPGrid.{name} = {v!r} is out of range [{lo:g}, {hi:g}]")
-        if not (1 <= self.n_u <= 10):
-            raise ValueError(f"DPGrid.n_u = {self.n_u!r} is out of range [1, 10]")
-        if not (10 <= self.max_sweeps <= 100000):
-            raise ValueError(f"DPGrid.max_sweeps = {self.max_sweeps!r} is out of range "
-                             "[10, 100000]")
+        for name, lo, hi in (("n_u", 1, 10), ("max_sweeps", 10, 100000), ("levels", 1, 5),
+                             ("max_grow", 0, 10), ("n_polish", 2, 50)):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and lo <= v <= hi):
+                raise ValueError(f"DPGrid.{name} = {v!r} is out of range [{lo}, {hi}]")
 
     @classmethod
     def coarse(cls) -> "DPGrid":
-        """A fast grid for tests and quick looks (4 m, 10 deg, 0.07 rad)."""
-        return cls(dxy_m=4.0, dpsi_deg=10.0, ddelta_rad=0.07, delta_max_rad=0.28, n_u=1)
+        """A fast grid for tests and quick looks: one level at 4 m, 10 deg, 0.07 rad."""
+        return cls(dxy_m=4.0, dpsi_deg=10.0, ddelta_rad=0.07, delta_max_rad=0.28, n_u=1,
+                   levels=1)
+
+    def describe(self) -> str:
+        """One-line statement of the grid (for tables next to the DP figures)."""
+        fine = 2 ** (self.levels - 1)
+        fd = fine if self.refine_delta_dt else 1
+        return (f"{self.dxy_m:g} m / {self.dpsi_deg:g} deg / {self.ddelta_rad:g} rad box"
+                + (f" + {self.levels - 1} tube level(s) to {self.dxy_m / fine:g} m / "
+                   f"{self.dpsi_deg / fine:g} deg / {self.ddelta_rad / fd:g} rad"
+                   if self.levels > 1 else ""))
 
 
 @dataclass
@@ -102,38 +168,200 @@ class DPSolution:
     u: np.ndarray             # (K,) zoh, last sample repeated
     J_grid: float             # value function at the start (the DP's own cost estimate)
     sweeps: int
-    solve_time_s: float       # backward recursion + forward pass
-    grid: dict                # sizes, bounds, dt
-
-
-class _Axes:
-    def __init__(self, p: Problem, g: DPGrid):
-        xs = [p.X0[3], p.Xf[3], *p.obstacles[:, 0]]
-        ys = [p.X0[4], p.Xf[4], *p.obstacles[:, 1]]
-        self.x = _axis(min(xs) - g.margin_m, max(xs) + g.margin_m, g.dxy_m, anchor=p.Xf[3])
-        self.y = _axis(min(ys) - g.margin_m, max(ys) + g.margin_m, g.dxy_m, anchor=p.Xf[4])
-        m = math.radians(g.psi_margin_deg)
-        self.psi = _axis(min(p.X0[2], p.Xf[2]) - m, max(p.X0[2], p.Xf[2]) + m,
-                         math.radians(g.dpsi_deg), anchor=p.Xf[2])
-        nd = int(round(g.delta_max_rad / g.ddelta_rad))
-        self.delta = g.ddelta_rad * np.arange(-nd, nd + 1)
-        self.shape = (self.delta.size, self.x.size, self.y.size, self.psi.size)
+    solve_time_s: float       # all levels + polish
+    grid: dict                # finest level: sizes, bounds, dt; plus every level's figures
 
 
 def _axis(lo, hi, h, anchor):
-    """Regular axis of spacing h covering [lo, hi] with a node exactly at ``anchor``."""
-    i0 = math.floor((lo - anchor) / h)
-    i1 = math.ceil((hi - anchor) / h)
-    return anchor + h * np.arange(i0, i1 + 1)
+    """Regular axis of spacing h covering [lo, hi] with a node exactly at ``anchor``
+    (at least two nodes)."""
+    i0 = math.floor((lo - anchor) / h + 1e-9)
+    i1 = math.ceil((hi - anchor) / h - 1e-9)
+    return anchor + h * np.arange(i0, max(i1, i0 + 1) + 1)
 
 
-def _reduced_step(p: Problem, x, y, psi, d0, d1, dt):
-    """Midpoint step of the quasi-steady reduced model; returns next (x, y, psi) and the
-    midpoint state used by the stage cost."""
+class _Level:
+    """One grid: regular x, y, psi, delta axes and the active (x, y, psi) cells.
+
+    Values are stored compactly, ``V[delta index, active cell]``, with one extra column
+    (index ``n``) holding ``_BIG`` for every inactive or off-grid cell.
+    """
+
+    def __init__(self, x, y, psi, delta, active=None, t_cell=None):
+        self.x, self.y, self.psi, self.delta = x, y, psi, delta
+        self.shape = (delta.size, x.size, y.size, psi.size)
+        nxyp = x.size * y.size * psi.size
+        flat = np.arange(nxyp) if active is None else np.flatnonzero(active.ravel())
+        # tube levels: cells ordered by the time of their nearest previous-level point, so
+        # that the cells of one stage's time window are one contiguous slice
+        self.t_cell = None
+        if t_cell is not None:
+            key = t_cell.ravel()[flat]
+            order = np.argsort(key, kind="stable")
+            flat, self.t_cell = flat[order], key[order]
+        self.n = int(flat.size)
+        self.index = np.full(nxyp, self.n, dtype=np.int32)
+        self.index[flat] = np.arange(self.n, dtype=np.int32)
+        ix, iy, ip = np.unravel_index(flat, (x.size, y.size, psi.size))
+        self.X, self.Y, self.P = x[ix], y[iy], psi[ip]
+
+    @property
+    def n_states(self) -> int:
+        return int(self.n * self.delta.size)
+
+    def corners(self, xq, yq, pq):
+        """Compact indices (8, n) of the trilinear corners of the queries and the weights."""
+        x, y, psi = self.x, self.y, self.psi
+        valid = ((xq >= x[0]) & (xq <= x[-1]) & (yq >= y[0]) & (yq <= y[-1])
+                 & (pq >= psi[0]) & (pq <= psi[-1]))
+        fx = (xq - x[0]) / (x[1] - x[0])
+        fy = (yq - y[0]) / (y[1] - y[0])
+        fp = (pq - psi[0]) / (psi[1] - psi[0])
+        ix = np.clip(np.floor(fx).astype(np.int64), 0, x.size - 2)
+        iy = np.clip(np.floor(fy).astype(np.int64), 0, y.size - 2)
+        ip = np.clip(np.floor(fp).astype(np.int64), 0, psi.size - 2)
+        w = np.stack([np.clip(fx - ix, 0, 1), np.clip(fy - iy, 0, 1),
+                      np.clip(fp - ip, 0, 1)]).astype(np.float32)
+        ny, npsi = y.size, psi.size
+        base = (ix * ny + iy) * npsi + ip
+        off = np.array([0, 1, npsi, npsi + 1, ny * npsi, ny * npsi + 1, ny * npsi + npsi,
+                        ny * npsi + npsi + 1])
+        idx = self.index[np.where(valid, base, 0)[None, :] + off[:, None]]
+        idx[:, ~valid] = self.n
+        return idx, w
+
+    @staticmethod
+    def lerp(Vrow, c):
+        """Trilinear interpolation of one delta row ``Vrow`` (n + 1,) at corners ``c``."""
+        idx, (wx, wy, wp) = c
+        v = Vrow[idx]
+        a = v[0::2] * (1 - wp) + v[1::2] * wp      # along psi: (4, n)
+        b = a[0::2] * (1 - wy) + a[1::2] * wy      # along y:   (2, n)
+        return b[0] * (1 - wx) + b[1] * wx
+
+    def info(self) -> dict:
+        return {"shape_delta_x_y_psi": list(self.shape), "active_cells_x_y_psi": self.n,
+                "n_states": self.n_states,
+                "x_range_m": [float(self.x[0]), float(self.x[-1])],
+                "y_range_m": [float(self.y[0]), float(self.y[-1])],
+                "psi_range_deg": [math.degrees(self.psi[0]), math.degrees(self.psi[-1])],
+                "delta_range_rad": [float(self.delta[0]), float(self.delta[-1])],
+                "spacing_xy_m": float(self.x[1] - self.x[0]),
+                "spacing_psi_deg": math.degrees(self.psi[1] - self.psi[0]),
+                "spacing_delta_rad": float(self.delta[1] - self.delta[0])}
+
+
+def _bearing_branch(p: Problem) -> float:
+    """Start-goal bearing on the branch nearest the mean of the two headings."""
+    b = math.atan2(p.Xf[4] - p.X0[4], p.Xf[3] - p.X0[3])
+    mid = 0.5 * (p.X0[2] + p.Xf[2])
+    return b + 2 * math.pi * round((mid - b) / (2 * math.pi))
+
+
+def _coarse_level(p: Problem, g: DPGrid, margin_m: float, psi_margin: float,
+                  delta_max: float) -> _Level:
+    """The whole-box first level, sized from the scenario (see the module docstring)."""
+    S, G = p.X0[3:5], p.Xf[3:5]
+    d = float(np.hypot(*(G - S)))
+    L = p.U * p.tf if p.tf is not None else None
+    pts = [S, G]
+    for rx, ry, s, _c in p.obstacles:
+        # an obstacle matters if a path of the horizon's length can come within 3 sigma of it
+        P = np.array([rx, ry])
+        if L is None or np.hypot(*(P - S)) + np.hypot(*(P - G)) <= L + 6 * s:
+            pts.append(P)
+    pts = np.array(pts)
+    m = margin_m
+    psi_extra = 0.0
+    if L is not None:
+        b = 0.5 * math.sqrt(max(L * L - d * d, 0.0))   # semi-minor axis of the ellipse
+        m = max(m, 0.5 * b)
+        psi_extra = math.acos(min(1.0, d / L)) if L > 0 else 0.0
+    lo, hi = pts.min(axis=0) - m, pts.max(axis=0) + m
+    if L is not None:
+        # clip to the ellipse's bounding box (plus a cell)
+        c, a = 0.5 * (S + G), 0.5 * L
+        b = 0.5 * math.sqrt(max(L * L - d * d, 0.0))
+        th = math.atan2(G[1] - S[1], G[0] - S[0])
+        ex = math.sqrt((a * math.cos(th)) ** 2 + (b * math.sin(th)) ** 2) + g.dxy_m
+        ey = math.sqrt((a * math.sin(th)) ** 2 + (b * math.cos(th)) ** 2) + g.dxy_m
+        lo = np.maximum(lo, c - [ex, ey])
+        hi = np.minimum(hi, c + [ex, ey])
+    x = _axis(lo[0], hi[0], g.dxy_m, p.Xf[3])
+    y = _axis(lo[1], hi[1], g.dxy_m, p.Xf[4])
+    heads = [p.X0[2], p.Xf[2], _bearing_branch(p)]
+    ps = psi_margin + psi_extra
+    psi = _axis(min(heads) - ps, max(heads) + ps, math.radians(g.dpsi_deg), p.Xf[2])
+    nd = max(1, int(math.ceil(delta_max / g.ddelta_rad - 1e-9)))
+    delta = g.ddelta_rad * np.arange(-nd, nd + 1)
+    active = None
+    if L is not None:
+        Xg, Yg = np.meshgrid(x, y, indexing="ij")
+        inside = (np.hypot(Xg - S[0], Yg - S[1]) + np.hypot(Xg - G[0], Yg - G[1])
+                  <= L + 2 * g.dxy_m)
+        active = np.broadcast_to(inside[:, :, None], (x.size, y.size, psi.size))
+    return _Level(x, y, psi, delta, active)
+
+
+def _tube_level(p: Problem, path: np.ndarray, t_path: np.ndarray, h_xy: float, h_psi: float,
+                h_delta: float, w_xy: float, w_psi: float, w_delta: float) -> _Level:
+    """Level of spacings h_* on the tube of half-widths w_* around ``path`` (6, K) (times
+    ``t_path``); ``t_cell`` of the level is the time of each cell's nearest path point."""
+    # densify the path so that its points are closer than half a new cell
+    seg = np.hypot(np.diff(path[3]), np.diff(path[4]))
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    n = max(2, int(math.ceil(s[-1] / (0.5 * h_xy))) + 1)
+    sq = np.linspace(0.0, s[-1], n)
+    px, py = np.interp(sq, s, path[3]), np.interp(sq, s, path[4])
+    pp, pd = np.interp(sq, s, path[2]), np.interp(sq, s, path[5])
+    pt = np.interp(sq, s, t_path)
+    x = _axis(px.min() - w_xy, px.max() + w_xy, h_xy, p.Xf[3])
+    y = _axis(py.min() - w_xy, py.max() + w_xy, h_xy, p.Xf[4])
+    psi = _axis(pp.min() - w_psi, pp.max() + w_psi, h_psi, p.Xf[2])
+    lo_d = int(math.floor((pd.min() - w_delta) / h_delta + 1e-9))
+    hi_d = int(math.ceil((pd.max() + w_delta) / h_delta - 1e-9))
+    delta = h_delta * np.arange(min(lo_d, 0), max(hi_d, 0) + 1)
+    # (x, y, psi) cells within the tube: Chebyshev distance <= 1 in units of the widths
+    tree = cKDTree(np.column_stack([px / w_xy, py / w_xy, pp / w_psi]))
+    Xg, Yg = np.meshgrid(x, y, indexing="ij")
+    xy_tree = cKDTree(np.column_stack([px, py]))
+    dxy, _ = xy_tree.query(np.column_stack([Xg.ravel(), Yg.ravel()]), p=np.inf,
+                           distance_upper_bound=w_xy * (1 + 1e-9))
+    near = np.flatnonzero(np.isfinite(dxy))
+    active = np.zeros((x.size * y.size, psi.size), dtype=bool)
+    t_near = np.zeros((x.size * y.size, psi.size))
+    if near.size:
+        qx = np.repeat(Xg.ravel()[near], psi.size) / w_xy
+        qy = np.repeat(Yg.ravel()[near], psi.size) / w_xy
+        qp = np.tile(psi, near.size) / w_psi
+        d3, i3 = tree.query(np.column_stack([qx, qy, qp]), p=np.inf,
+                            distance_upper_bound=1.0 + 1e-9)
+        active[near] = np.isfinite(d3).reshape(near.size, psi.size)
+        t_near[near] = pt[np.minimum(i3, pt.size - 1)].reshape(near.size, psi.size)
+    return _Level(x, y, psi, delta, active.reshape(x.size, y.size, psi.size), t_near)
+
+
+def _lag_gains(p: Problem) -> tuple[float, float]:
+    """First-order correction of the quasi-steady (V, r) for a steer rate u.
+
+    With ``z = (V, r)``, ``dz/dt = A z + b delta`` (eq. 3-11) and ``delta' = u``, the slow
+    manifold is ``z = -A^-1 b delta - A^-2 b u + O(u')`` (singular perturbation): while the
+    steer ramps, V and r lag their steady values by ``A^-2 b u``. At 7.8 m/s and u = 0.5
+    rad/s that lag is ~0.2 rad/s of yaw rate, a third of the turn; without it the grid's
+    paths turn earlier than the full model does.
+    """
+    A, b = p.coef.A2, p.coef.B2
+    c = -np.linalg.solve(A, np.linalg.solve(A, b))
+    return float(c[0]), float(c[1])
+
+
+def _reduced_step(p: Problem, x, y, psi, dm, dt, u=0.0):
+    """Midpoint step of the quasi-steady reduced model at mean steer ``dm`` and steer rate
+    ``u``; returns next (x, y, psi) and the midpoint state used by the stage cost."""
     gV, gr = p.coef.steady_state_gains()
-    dm = 0.5 * (d0 + d1)
-    r = gr * dm
-    V = gV * dm
+    cV, cr = _lag_gains(p)
+    r = gr * dm + cr * u
+    V = gV * dm + cV * u
     lat = V + p.coef.a1 * r
     psim = psi + 0.5 * dt * r
     c, s = np.cos(psim), np.sin(psim)
@@ -142,97 +370,109 @@ def _reduced_step(p: Problem, x, y, psi, d0, d1, dt):
     return x + dt * vx, y + dt * vy, psi + dt * r, (V, r, psim, xm, ym, dm)
 
 
-def _stage_cost(p: Problem, mid, u, dt):
-    V, r, psim, xm, ym, dm = mid
+def _n_sub(p: Problem, dt: float) -> int:
+    """Simpson sub-intervals of a stage: points at most 1 m and half the narrowest repulsor
+    sigma apart, so that no obstacle fits between two cost samples."""
+    sig = [1.0] + [0.5 * s for s in p.obstacles[:, 2]] + [0.5 * s for s in p.borders[:, 4]]
+    n = int(math.ceil(p.U * dt / min(sig)))
+    return max(2, n + n % 2)
+
+
+def _stage_cost(p: Problem, x, y, psi, dm, dt, u, n_sub):
+    """dt * L of one stage without the control term (added per control): the V, r and
+    delta terms at the step's midpoint, the position terms (x^2, y^2, psi^2 weights and
+    the repulsors/attractor) by Simpson's rule over ``n_sub`` sub-steps of the path."""
+    V, r, _psi1, *_ = _reduced_step(p, x, y, psi, dm, dt, u)[3]
     Q = p.Q
-    L = (Q[0] * V**2 + Q[1] * r**2 + Q[2] * psim**2 + Q[3] * xm**2 + Q[4] * ym**2
-         + Q[5] * dm**2 + p.R * u * u + potential(p, xm, ym, NP))
-    return dt * L
-
-
-class _Interp:
-    """Trilinear interpolation in (x, y, psi) of one delta-slice, with off-grid = _BIG."""
-
-    def __init__(self, ax: _Axes, xq, yq, pq):
-        self.valid = ((xq >= ax.x[0]) & (xq <= ax.x[-1]) & (yq >= ax.y[0]) & (yq <= ax.y[-1])
-                      & (pq >= ax.psi[0]) & (pq <= ax.psi[-1]))
-        fx = (xq - ax.x[0]) / (ax.x[1] - ax.x[0])
-        fy = (yq - ax.y[0]) / (ax.y[1] - ax.y[0])
-        fp = (pq - ax.psi[0]) / (ax.psi[1] - ax.psi[0])
-        ix = np.clip(np.floor(fx).astype(np.int64), 0, ax.x.size - 2)
-        iy = np.clip(np.floor(fy).astype(np.int64), 0, ax.y.size - 2)
-        ip = np.clip(np.floor(fp).astype(np.int64), 0, ax.psi.size - 2)
-        self.wx = np.clip(fx - ix, 0, 1).astype(np.float64)
-        self.wy = np.clip(fy - iy, 0, 1).astype(np.float64)
-        self.wp = np.clip(fp - ip, 0, 1).astype(np.float64)
-        ny, npsi = ax.y.size, ax.psi.size
-        self.base = (ix * ny + iy) * npsi + ip
-        self.off = (0, 1, npsi, npsi + 1, ny * npsi, ny * npsi + 1, ny * npsi + npsi,
-                    ny * npsi + npsi + 1)
-
-    def __call__(self, Vflat):
-        b = self.base
-        wx, wy, wp = self.wx, self.wy, self.wp
-        o = self.off
-        v00 = Vflat[b + o[0]] * (1 - wp) + Vflat[b + o[1]] * wp
-        v01 = Vflat[b + o[2]] * (1 - wp) + Vflat[b + o[3]] * wp
-        v10 = Vflat[b + o[4]] * (1 - wp) + Vflat[b + o[5]] * wp
-        v11 = Vflat[b + o[6]] * (1 - wp) + Vflat[b + o[7]] * wp
-        v0 = v00 * (1 - wy) + v01 * wy
-        v1 = v10 * (1 - wy) + v11 * wy
-        out = v0 * (1 - wx) + v1 * wx
-        return np.where(self.valid, out, _BIG)
+    L = Q[0] * V**2 + Q[1] * r**2 + Q[5] * dm**2
+    acc = 0.0
+    for k in range(n_sub + 1):
+        wk = 1.0 if k in (0, n_sub) else (4.0 if k % 2 else 2.0)
+        if k == 0:
+            xs, ys, ps = x, y, psi
+        else:
+            xs, ys, ps, _ = _reduced_step(p, x, y, psi, dm, dt * k / n_sub, u)
+        acc = acc + wk * (Q[2] * ps**2 + Q[3] * xs**2 + Q[4] * ys**2 + potential(p, xs, ys, NP))
+    return dt * (L + acc / (3.0 * n_sub))
 
 
 def _terminal(p: Problem, g: DPGrid, x, y, psi, delta):
     """Terminal cost h (eq. 5-3/5-10): quadratic in the goal-pose error."""
-    ell = 10.0  # [m/rad] weight of heading and steer errors relative to position
     return g.W_terminal * ((x - p.Xf[3]) ** 2 + (y - p.Xf[4]) ** 2
-                           + (ell * (psi - p.Xf[2])) ** 2 + (ell * delta) ** 2)
+                           + (_ELL * (psi - p.Xf[2])) ** 2 + (_ELL * delta) ** 2)
 
 
-def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSolution:
-    """Solve the planning problem by DP (see the module docstring) and run the forward pass.
+class _Failed(Exception):
+    """A level's path reached an edge of its grid (``edges`` names them) or found none."""
 
-    Raises
-    ------
-    PlanningError
-        ``infeasible`` if the start is off the grid's value (no stage sequence reaches the
-        goal region), ``not_converged`` if value iteration hits ``max_sweeps``.
+    def __init__(self, edges):
+        super().__init__(", ".join(edges))
+        self.edges = set(edges)
+
+
+def _solve_level(p: Problem, g: DPGrid, lev: _Level, dt_nominal: float, tol: float,
+                 n_u: int, T: float | None = None, tau: float | None = None):
+    """Backward recursion (eq. 5-13) and forward pass on one level.
+
+    ``T``: horizon (default: the problem's tf; None = free final time). ``tau``: on a tube
+    level, stage k computes only the cells whose nearest previous-level point is within
+    ``tau`` seconds of t_k (a tube in time as well as in space).
+    Returns (t_s, X (6, K), u (K-1,), J_grid, sweeps, stats); raises :class:`_Failed`.
     """
-    g = grid or DPGrid()
-    t_start = time.perf_counter()
-    ax = _Axes(p, g)
-    nd, nx, ny, npsi = ax.shape
-    dt = g.step_cells * g.dxy_m / p.U
-    free = p.tf is None
+    t0 = time.perf_counter()
+    T = p.tf if T is None else T
+    free = T is None
+    dt = dt_nominal
+    N = None
     if not free:
-        N = max(1, int(round(p.tf / dt)))
-        dt = p.tf / N  # whole number of stages in the fixed final time
-    du = g.ddelta_rad / dt
-    Xg, Yg, Pg = np.meshgrid(ax.x, ax.y, ax.psi, indexing="ij")
-    Xg, Yg, Pg = Xg.ravel(), Yg.ravel(), Pg.ravel()
-    shifts = range(-g.n_u, g.n_u + 1)
-    # time-invariant transitions: (delta index, shift) -> interpolator and stage cost
-    trans = []
+        N = max(1, int(round(T / dt)))
+        dt = T / N  # whole number of stages in the fixed final time
+    dd = lev.delta[1] - lev.delta[0]
+    nd = lev.delta.size
+    du = dd / dt
+    shifts = range(-n_u, n_u + 1)
+    ucost = {j: dt * p.R * (j * du) ** 2 for j in shifts}
+    # transitions per (steer node i, control j): the step from delta_i to delta_i+j at
+    # steer rate u_j (the mean steer and the lag correction both depend on the pair)
+    trans, nbytes = {}, 0
+    nsub = _n_sub(p, dt)
     for i in range(nd):
-        row = []
         for j in shifts:
             k = i + j
-            if not 0 <= k < nd:
-                continue
-            xn, yn, pn, mid = _reduced_step(p, Xg, Yg, Pg, ax.delta[i], ax.delta[k], dt)
-            row.append((k, _Interp(ax, xn, yn, pn), _stage_cost(p, mid, j * du, dt)))
-        trans.append(row)
-    H = np.stack([_terminal(p, g, Xg, Yg, Pg, d) for d in ax.delta])  # (nd, nx*ny*npsi)
+            if 0 <= k < nd:
+                dm = 0.5 * (lev.delta[i] + lev.delta[k])
+                xn, yn, pn, mid = _reduced_step(p, lev.X, lev.Y, lev.P, dm, dt, j * du)
+                idx, w = lev.corners(xn, yn, pn)
+                c = _stage_cost(p, lev.X, lev.Y, lev.P, dm, dt, j * du, nsub) + ucost[j]
+                trans[i, j] = (idx, w, c)
+                nbytes += idx.nbytes + w.nbytes + c.nbytes
+    H = np.full((nd, lev.n + 1), _BIG)
+    for i in range(nd):
+        H[i, :-1] = _terminal(p, g, lev.X, lev.Y, lev.P, lev.delta[i])
+
+    def bellman(Vnext, out, sub=slice(None)):
+        """One stage of eq. 5-13 into ``out`` on the cells ``sub`` (a contiguous slice)."""
+        a, b, _ = sub.indices(lev.n)
+        if b <= a:
+            return out
+        for (i, j), (idx, w, c) in trans.items():
+            row = out[i, a:b]
+            np.minimum(row, c[a:b] + _Level.lerp(Vnext[i + j], (idx[:, a:b], w[:, a:b])),
+                       out=row)
+        return out
+
+    def stage_cells(k):
+        if tau is None or lev.t_cell is None:
+            return slice(None)
+        t = k * dt
+        return slice(int(np.searchsorted(lev.t_cell, t - tau, "left")),
+                     int(np.searchsorted(lev.t_cell, t + tau, "right")))
+
     if free:
         Vf = H.copy()
-        sweeps = 0
+        change = math.inf
         for sweeps in range(1, g.max_sweeps + 1):
-            Vn = H.copy()  # stopping is allowed at every stage: min(h, continuation)
-            for i in range(nd):
-                for k, itp, cost in trans[i]:
-                    np.minimum(Vn[i], cost + itp(Vf[k]), out=Vn[i])
+            Vn = bellman(Vf, H.copy())  # stopping is allowed at every stage: min(h, ...)
             finite = Vn < 0.5 * _BIG
             change = float(np.max(np.abs(Vn[finite] - Vf[finite]))) if finite.any() else 0.0
             Vf = Vn
@@ -241,65 +481,70 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
         else:
             raise PlanningError("not_converged", f"DP value iteration did not converge in "
                                 f"{g.max_sweeps} sweeps (last change {change:.3g})")
-        values = None
+        stage_value = lambda _k: Vf  # noqa: E731
+        nbytes += 3 * Vf.nbytes
     else:
-        values = [H]
-        for _ in range(N):
-            Vk1 = values[-1]
-            Vk = np.full_like(H, _BIG)
-            for i in range(nd):
-                for k, itp, cost in trans[i]:
-                    np.minimum(Vk[i], cost + itp(Vk1[k]), out=Vk[i])
-            values.append(Vk)
+        values = [H.astype(np.float32)]
+        V = H
+        for k in range(N - 1, -1, -1):
+            V = bellman(V, np.full_like(H, _BIG), stage_cells(k))
+            values.append(V.astype(np.float32))
         values.reverse()  # values[k] = cost-to-go with N - k stages left
         sweeps = N
+        stage_value = lambda k: values[k]  # noqa: E731
+        nbytes += sum(v.nbytes for v in values) + 2 * H.nbytes
+    t_back = time.perf_counter() - t0
+
     # forward pass on the full model
-    i0 = int(np.argmin(np.abs(ax.delta - p.X0[5])))
+    i = int(np.argmin(np.abs(lev.delta - p.X0[5])))
 
-    def value_at(V, i, x, y, psi):
-        return float(_Interp(ax, np.array([x]), np.array([y]), np.array([psi]))(V[i])[0])
+    def values_at(V, ks, xq, yq, pq):
+        idx, w = lev.corners(np.atleast_1d(xq), np.atleast_1d(yq), np.atleast_1d(pq))
+        v = V[np.asarray(ks)[None, :], idx].astype(float)
+        a = v[0::2] * (1 - w[2]) + v[1::2] * w[2]
+        b = a[0::2] * (1 - w[1]) + a[1::2] * w[1]
+        return b[0] * (1 - w[0]) + b[1] * w[0]
 
-    V_start = value_at(Vf if free else values[0], i0, p.X0[3], p.X0[4], p.X0[2])
+    V_start = float(values_at(stage_value(0), [i], p.X0[3], p.X0[4], p.X0[2])[0])
     if V_start >= _INFEASIBLE:
-        raise PlanningError("infeasible", "DP: no stage sequence on the grid reaches the goal "
-                            "region " + ("" if free else f"in tf = {p.tf:g} s ") + "without "
-                            "leaving the grid (enlarge DPGrid.margin_m / psi_margin_deg"
-                            + ("" if free else ", or choose tf nearer the free-tf optimum") + ")")
+        raise _Failed(["start"])
     X = p.X0.astype(float).copy()
-    i = i0
-    ts, Xs, us = [0.0], [X.copy()], []
+    ts, Xs, us, js_used = [0.0], [X.copy()], [], [0]
     n_max = int(g.max_sweeps) if free else N
+    sub = max(1, int(math.ceil(dt / 0.02)))
     for stage in range(n_max):
-        Vnext = Vf if free else values[stage + 1]
-        best_j, best_c = None, math.inf
-        for j in shifts:
-            k = i + j
-            if not 0 <= k < nd:
-                continue
-            xn, yn, pn, mid = _reduced_step(p, X[3], X[4], X[2], ax.delta[i], ax.delta[k], dt)
-            c = float(_stage_cost(p, mid, j * du, dt)) + value_at(Vnext, k, xn, yn, pn)
-            if c < best_c:
-                best_j, best_c = j, c
+        Vnext = stage_value(stage + 1)
+        js = np.array([j for j in shifts if 0 <= i + j < nd])
+        ks = i + js
+        dms = 0.5 * (lev.delta[i] + lev.delta[ks])
+        xn, yn, pn, mid = _reduced_step(p, X[3], X[4], X[2], dms, dt, js * du)
+        c = (_stage_cost(p, X[3], X[4], X[2], dms, dt, js * du, nsub)
+             + np.array([ucost[j] for j in js])
+             + values_at(Vnext, ks, xn, yn, pn))
+        b = int(np.argmin(c))
+        best_j, best_c = int(js[b]), float(c[b])
         if free:
-            stop_cost = float(_terminal(p, g, X[3], X[4], X[2], ax.delta[i]))
+            stop_cost = float(_terminal(p, g, X[3], X[4], X[2], lev.delta[i]))
             if stop_cost <= best_c:
                 # last, partial stage: coast (u = 0) for the fraction of dt that brings the
                 # pose closest to the goal (the free final time need not be a multiple of dt)
                 tau = np.linspace(0.0, dt, 81)[1:]
-                xn, yn, pn, _ = _reduced_step(p, X[3], X[4], X[2], ax.delta[i], ax.delta[i], tau)
-                h_tau = _terminal(p, g, xn, yn, pn, ax.delta[i])
-                m = int(np.argmin(h_tau))
-                if h_tau[m] < stop_cost:
-                    X = rk4_step(p, X, 0.0, float(tau[m]), substeps=max(1, int(math.ceil(tau[m] / 0.02))))
+                xt, yt, pt, _ = _reduced_step(p, X[3], X[4], X[2], lev.delta[i], tau)
+                h_tau = _terminal(p, g, xt, yt, pt, lev.delta[i])
+                mi = int(np.argmin(h_tau))
+                if h_tau[mi] < stop_cost:
+                    X = rk4_step(p, X, 0.0, float(tau[mi]),
+                                 substeps=max(1, int(math.ceil(tau[mi] / 0.02))))
                     us.append(0.0)
-                    ts.append(ts[-1] + float(tau[m]))
+                    ts.append(ts[-1] + float(tau[mi]))
                     Xs.append(X.copy())
                 break
-        if best_j is None or best_c >= 0.5 * _BIG:
-            raise PlanningError("infeasible", f"DP forward pass left the grid at stage {stage}")
+        if best_c >= 0.5 * _BIG:
+            raise _Failed(["forward"])
         u = best_j * du
-        X = rk4_step(p, X, u, dt, substeps=max(1, int(math.ceil(dt / 0.02))))
-        X[5] = ax.delta[i + best_j]  # exact on the steer grid (removes round-off)
+        js_used.append(best_j)
+        X = rk4_step(p, X, u, dt, substeps=sub)
+        X[5] = lev.delta[i + best_j]  # exact on the steer grid (removes round-off)
         i += best_j
         us.append(u)
         ts.append(ts[-1] + dt)
@@ -310,15 +555,198 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
                                 f"{n_max} stages")
     if not us:
         raise PlanningError("infeasible", "DP forward pass stopped at the start")
-    us.append(us[-1])
+    stats = {**lev.info(), "dt_s": dt, "stages": len(us), "sweeps": sweeps,
+             "n_controls": len(shifts), "u_max_radps": n_u * du,
+             # the control range binds (more than one stage at the largest step) and can grow
+             "u_saturated": bool(np.sum(np.abs(js_used) >= n_u) >= 2 and n_u < _NU_MAX),
+             "J_grid": V_start, "memory_mb": nbytes / 2**20,
+             "backward_time_s": t_back, "time_s": time.perf_counter() - t0}
+    return np.array(ts), np.array(Xs).T, np.array(us), V_start, sweeps, stats
+
+
+def _edges_touched(lev: _Level, X: np.ndarray, tube_path=None, widths=None) -> list[str]:
+    """Which edges of the level's grid the path X (6, K) reaches (within one cell): "xy",
+    "psi" (box levels) or "tube" (refined levels), and "delta" (the steer range)."""
+    out = []
+    hx, hp = lev.x[1] - lev.x[0], lev.psi[1] - lev.psi[0]
+    if tube_path is None:
+        if (X[3].min() < lev.x[0] + hx or X[3].max() > lev.x[-1] - hx
+                or X[4].min() < lev.y[0] + hx or X[4].max() > lev.y[-1] - hx):
+            out.append("xy")
+        if X[2].min() < lev.psi[0] + hp or X[2].max() > lev.psi[-1] - hp:
+            out.append("psi")
+    else:
+        w_xy, w_psi = widths
+        tree = cKDTree(np.column_stack([tube_path[3] / w_xy, tube_path[4] / w_xy,
+                                        tube_path[2] / w_psi]))
+        d, _ = tree.query(np.column_stack([X[3] / w_xy, X[4] / w_xy, X[2] / w_psi]), p=np.inf)
+        if d.max() > 1.0 - max(hx / w_xy, hp / w_psi):
+            out.append("tube")
+    hd = lev.delta[1] - lev.delta[0]
+    if X[5].min() < lev.delta[0] + 0.5 * hd or X[5].max() > lev.delta[-1] - 0.5 * hd:
+        out.append("delta")
+    return out
+
+
+def _rollout_final(p: Problem, U: np.ndarray, dts: np.ndarray) -> np.ndarray:
+    """Final states (6, n) of n zoh control histories U (n, K) with stage lengths dts (K,),
+    integrated together (RK4, h <= 0.02 s)."""
+    X = np.repeat(p.X0.astype(float)[:, None], U.shape[0], axis=1)
+    for k, dt in enumerate(dts):
+        sub = max(1, int(math.ceil(dt / 0.02)))
+        h = dt / sub
+        u = U[:, k]
+        for _ in range(sub):
+            k1 = np.array(dynamics(p, X, u))
+            k2 = np.array(dynamics(p, X + 0.5 * h * k1, u))
+            k3 = np.array(dynamics(p, X + 0.5 * h * k2, u))
+            k4 = np.array(dynamics(p, X + h * k3, u))
+            X = X + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return X
+
+
+def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray):
+    """Minimum-norm correction of the zoh controls u (K,) on the stages t_s (K+1,) that zeroes
+    the final x, y, psi, delta errors on the full model (Gauss-Newton, hat-function basis).
+
+    Returns (u_new, report dict); u_new is None if it did not converge.
+    """
+    dts = np.diff(t_s)
+    K = u.size
+    nb = min(g.n_polish, K)
+    tm = 0.5 * (t_s[1:] + t_s[:-1]) / t_s[-1]
+    centers = np.linspace(0.0, 1.0, nb)
+    width = 1.0 / (nb - 1)
+    B = np.clip(1.0 - np.abs(tm[None, :] - centers[:, None]) / width, 0.0, None)  # (nb, K)
+    scale = np.array([1.0, 1.0, _ELL, _ELL])
+
+    def err(Xf):
+        return (Xf[[3, 4, 2, 5]] - p.Xf[[3, 4, 2, 5], None]) * scale[:, None]
+
+    us = max(float(np.max(np.abs(u))), 1e-3)
+    eps = 1e-3 * us
+    c = np.zeros(nb)
+    e0 = None
+    for it in range(8):
+        base = u + c @ B
+        Ub = np.vstack([base[None, :], base[None, :] + eps * B])
+        Xf = _rollout_final(p, Ub, dts)
+        E = err(Xf)
+        e = E[:, 0]
+        if e0 is None:
+            e0 = e.copy()
+        if np.hypot(e[0], e[1]) < 1e-3 and abs(e[2]) < 1e-3 * _ELL and abs(e[3]) < 1e-4 * _ELL:
+            du = c @ B
+            return base, {"end_error_before_m": float(np.hypot(e0[0], e0[1])),
+                          "heading_error_before_deg": math.degrees(e0[2] / _ELL),
+                          "max_correction_radps": float(np.max(np.abs(du))),
+                          "rms_correction_radps": float(np.sqrt(np.mean(du ** 2))),
+                          "max_control_radps": us, "iterations": it}
+        Jm = (E[:, 1:] - E[:, :1]) / eps  # (4, nb)
+        c = c - np.linalg.lstsq(Jm, e, rcond=None)[0]
+    return None, {"end_error_before_m": float(np.hypot(e0[0], e0[1])), "converged": False}
+
+
+def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSolution:
+    """Solve the planning problem by DP (see the module docstring) and run the forward pass.
+
+    Raises
+    ------
+    PlanningError
+        ``infeasible`` if no grown grid holds a path from the start to the goal region,
+        ``not_converged`` if value iteration hits ``max_sweeps``.
+    """
+    g = grid or DPGrid()
+    t_start = time.perf_counter()
+    levels, grows = [], []
+    margin, psi_margin, dmax = g.margin_m, math.radians(g.psi_margin_deg), g.delta_max_rad
+    n_u = g.n_u
+    result = None
+    for attempt in range(g.max_grow + 1):
+        lev = _coarse_level(p, g, margin, psi_margin, dmax)
+        try:
+            out = _solve_level(p, g, lev, g.step_cells * g.dxy_m / p.U, tol, n_u)
+            edges = _edges_touched(lev, out[1]) + (["u"] if out[5]["u_saturated"] else [])
+        except _Failed as exc:
+            out, edges = None, sorted(exc.edges)
+        levels.append({"level": 0, **(out[5] if out else lev.info()), "edges": edges})
+        if not edges:
+            result = out
+            break
+        if out is not None and attempt == g.max_grow:
+            result = out  # the path is on the grid, only near an edge: keep it
+            break
+        grows.append({"level": 0, "edges": edges})
+        general = bool({"start", "forward"} & set(edges))
+        if general or "xy" in edges:
+            margin *= 1.5
+        if general or "psi" in edges:
+            psi_margin = 1.5 * psi_margin + math.radians(g.dpsi_deg)
+        if general or "delta" in edges:
+            dmax = min(1.0, 1.5 * dmax)
+        if general or "u" in edges:
+            n_u = min(_NU_MAX, int(math.ceil(1.5 * n_u)))
+    if result is None:
+        raise PlanningError("infeasible", "DP: no stage sequence on the grid reaches the goal "
+                            "region " + ("" if p.free_tf else f"in tf = {p.tf:g} s ")
+                            + f"even after growing the grid {g.max_grow} times "
+                            f"(last grid {levels[-1]['shape_delta_x_y_psi']}, edges "
+                            f"{levels[-1]['edges']})")
+    fine_level = 0
+    for lvl in range(1, g.levels):
+        f = 2.0 ** lvl
+        h_xy, h_psi = g.dxy_m / f, math.radians(g.dpsi_deg) / f
+        h_d = g.ddelta_rad / (f if g.refine_delta_dt else 1.0)
+        dt_lvl = g.step_cells * (h_xy if g.refine_delta_dt else g.dxy_m) / p.U
+        w = g.tube_cells
+        t_prev, prev = result[0], result[1]
+        # the horizon of the tube levels is the coarse path's final time (= tf when fixed;
+        # for a free tf the cost is stationary in tf at the optimum, so fixing it at the
+        # coarse estimate costs second order only)
+        T, dt_prev = float(t_prev[-1]), result[5]["dt_s"]
+        for attempt in range(g.max_grow + 1):
+            w_xy, w_psi, w_d = w * 2 * h_xy, w * 2 * h_psi, w * 2 * g.ddelta_rad / 2 ** (lvl - 1)
+            lev = _tube_level(p, prev, t_prev, h_xy, h_psi, h_d, w_xy, w_psi, w_d)
+            try:
+                out = _solve_level(p, g, lev, dt_lvl, tol, n_u, T=T,
+                                   tau=w * dt_prev)
+                edges = (_edges_touched(lev, out[1], prev, (w_xy, w_psi))
+                         + (["u"] if out[5]["u_saturated"] else []))
+            except _Failed as exc:
+                out, edges = None, sorted(exc.edges)
+            levels.append({"level": lvl, **(out[5] if out else lev.info()),
+                           "tube_halfwidth_m_deg_rad_s": [w_xy, math.degrees(w_psi), w_d,
+                                                          w * dt_prev],
+                           "edges": edges})
+            if not edges or (out is not None and attempt == g.max_grow):
+                break
+            grows.append({"level": lvl, "edges": edges})
+            if set(edges) - {"u"}:
+                w *= 1.5
+            if "u" in edges or "start" in edges:
+                n_u = min(_NU_MAX, int(math.ceil(1.5 * n_u)))
+        if out is None:
+            break  # keep the previous level's path (reported: fine_level < levels - 1)
+        result, fine_level = out, lvl
+    t_s, X, u, J_grid, sweeps, stats = result
+    polish = None
+    if g.polish:
+        u_new, polish = _polish(p, g, t_s, u)
+        if u_new is not None:
+            u = u_new
+            X = None  # recomputed below on the full model
+    if X is None:
+        from .evaluate import evaluate
+
+        ev = evaluate(p, t_s, np.append(u, u[-1]), "zoh", h_max_s=0.02)
+        X = np.vstack([np.interp(t_s, ev.t_s, ev.X[k]) for k in range(6)])
     elapsed = time.perf_counter() - t_start
-    info = {"shape_delta_x_y_psi": [nd, nx, ny, npsi], "n_states": int(nd * nx * ny * npsi),
-            "n_controls": len(shifts), "dt_s": dt, "stages": len(us) - 1,
-            "x_range_m": [float(ax.x[0]), float(ax.x[-1])],
-            "y_range_m": [float(ax.y[0]), float(ax.y[-1])],
-            "psi_range_deg": [math.degrees(ax.psi[0]), math.degrees(ax.psi[-1])],
-            "delta_range_rad": [float(ax.delta[0]), float(ax.delta[-1])],
-            "settings": asdict(g)}
-    return DPSolution(t_s=np.array(ts), X=np.array(Xs).T, u=np.array(us), J_grid=V_start,
+    info = {**{k: v for k, v in stats.items()}, "settings": asdict(g),
+            "description": g.describe(), "levels_used": fine_level + 1,
+            "levels": levels, "grows": grows, "polish": polish,
+            "n_states_total": int(sum(lv["n_states"] for lv in levels)),
+            "memory_mb_peak_level": float(max(lv.get("memory_mb", 0.0) for lv in levels)),
+            "time_s": elapsed}
+    return DPSolution(t_s=t_s, X=X, u=np.append(u, u[-1]), J_grid=J_grid,
                       sweeps=sweeps, solve_time_s=elapsed, grid=info)
 

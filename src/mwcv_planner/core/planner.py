@@ -245,8 +245,16 @@ def _plan_pmp(p, nodes, tolerance):
 def _plan_dp(p, grid, tolerance):
     from .dp import DPGrid, solve_dp
 
-    s = solve_dp(p, grid or DPGrid())
-    diag = {"J_grid": s.J_grid, "sweeps": s.sweeps, "grid": s.grid}
+    g = grid or DPGrid()
+    s = solve_dp(p, g)
+    # the figures the thesis comparison needs next to the DP time (issue 23): the grid, the
+    # number of states, memory and time; every level's figures are in diag["grid"]["levels"]
+    diag = {"J_grid": s.J_grid, "sweeps": s.sweeps, "grid_description": g.describe(),
+            "n_states": s.grid["n_states"], "n_states_all_levels": s.grid["n_states_total"],
+            "memory_mb": s.grid["memory_mb_peak_level"], "levels_used": s.grid["levels_used"],
+            "grid_growths": len(s.grid["grows"]),
+            "polish_end_error_before_m": (s.grid["polish"] or {}).get("end_error_before_m"),
+            "grid": s.grid}
     return _finish(p, "dp", s.t_s, s.X, s.u, "zoh", s.solve_time_s, diag, tolerance)
 
 
