@@ -97,7 +97,8 @@ def test_dp_fixed_final_time_beyond_the_old_grid(problem):
 
 def test_dp_grows_a_grid_that_is_too_small(problem):
     """A steer range too small for the turn is grown, and the growth is reported."""
-    r = plan(problem, "dp", dp_grid=replace(DPGrid.coarse(), delta_max_rad=0.07))
+    q = replace(problem, tf=11.5, name="fixed")  # fixed tf: no value iteration
+    r = plan(q, "dp", dp_grid=replace(DPGrid.coarse(), delta_max_rad=0.07))
     grows = r.diagnostics["grid"]["grows"]
     assert grows and any("delta" in gr["edges"] or "start" in gr["edges"] for gr in grows)
     assert r.diagnostics["grid"]["delta_range_rad"][1] > 0.07
