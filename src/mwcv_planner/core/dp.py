@@ -64,7 +64,10 @@ Grid and model (decisions where the thesis is silent)
   (:func:`_polish`): a minimum-norm correction of the controls, spread over the path by
   ``n_polish`` hat functions, found by Gauss-Newton on the full model, that zeroes the final
   x, y, psi and delta errors. Its size (and the end error before it) is reported, so the
-  DP's own result stays visible; ``DPGrid(polish=False)`` turns it off.
+  DP's own result stays visible; ``DPGrid(polish=False)`` turns it off. Known limit: the
+  correction minimises the control change, not the cost, and does not see the obstacles;
+  a 1 m end error next to an obstacle near the goal can be corrected into its core (the
+  planner then reports ``collision``).
 """
 from __future__ import annotations
 
@@ -721,7 +724,11 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
             if not edges or (out is not None and attempt == g.max_grow):
                 break
             grows.append({"level": lvl, "edges": edges})
-            if set(edges) - {"u"}:
+            if out is not None and "tube" in edges:
+                # the path moved to the tube's edge: iterate, a tube of the same width
+                # around the new path (cheaper than widening it; the route is refined)
+                t_prev, prev = out[0], out[1]
+            elif set(edges) - {"u"}:
                 w *= 1.5
             if "u" in edges or "start" in edges:
                 n_u = min(_NU_MAX, int(math.ceil(1.5 * n_u)))
