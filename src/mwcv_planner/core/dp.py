@@ -73,13 +73,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import PlanningError
-from .model import NP, dynamics, potential, rk4_step
+from .model import NP, dynamics, potential, rk4_step, running_cost
 from .scenario import Problem
 
 _BIG = 1.0e12  # value of forbidden (off-grid) states
@@ -242,6 +242,17 @@ class _Level:
         b = a[0::2] * (1 - wy) + a[1::2] * wy      # along y:   (2, n)
         return b[0] * (1 - wx) + b[1] * wx
 
+    def corners8(self, xq, yq, pq):
+        """The trilinear interpolation as a sparse row per query: compact column indices
+        (n, 8) int32 and the products of the weights (n, 8) float32 (a CSR matrix with 8
+        entries per row, see :func:`_matvec`)."""
+        idx, (wx, wy, wp) = self.corners(xq, yq, pq)
+        w = np.empty((8, idx.shape[1]), dtype=np.float32)
+        for k in range(8):  # corner k = (bit 2: x + 1, bit 1: y + 1, bit 0: psi + 1)
+            w[k] = ((wx if k & 4 else 1 - wx) * (wy if k & 2 else 1 - wy)
+                    * (wp if k & 1 else 1 - wp))
+        return np.ascontiguousarray(idx.T.astype(np.int32)), np.ascontiguousarray(w.T)
+
     def info(self) -> dict:
         return {"shape_delta_x_y_psi": list(self.shape), "active_cells_x_y_psi": self.n,
                 "n_states": self.n_states,
@@ -252,6 +263,20 @@ class _Level:
                 "spacing_xy_m": float(self.x[1] - self.x[0]),
                 "spacing_psi_deg": math.degrees(self.psi[1] - self.psi[0]),
                 "spacing_delta_rad": float(self.delta[1] - self.delta[0])}
+
+
+try:  # scipy's compiled CSR product, on row slices without copying (8 entries per row)
+    from scipy.sparse import _sparsetools
+
+    def _matvec(idx, w, V, a, b):
+        """Rows a:b of the interpolation matrix (idx, w of :meth:`_Level.corners8`) times V."""
+        out = np.zeros(b - a, dtype=np.float32)
+        _sparsetools.csr_matvec(b - a, V.size, 8 * np.arange(b - a + 1, dtype=np.int32),
+                                idx[a:b].ravel(), w[a:b].ravel(), V, out)
+        return out
+except ImportError:  # pragma: no cover - private module moved: the numpy gather (3x slower)
+    def _matvec(idx, w, V, a, b):
+        return np.einsum("nk,nk->n", V[idx[a:b]], w[a:b])
 
 
 def _bearing_branch(p: Problem) -> float:
@@ -358,45 +383,127 @@ def _lag_gains(p: Problem) -> tuple[float, float]:
     return float(c[0]), float(c[1])
 
 
-def _reduced_step(p: Problem, x, y, psi, dm, dt, u=0.0):
-    """Midpoint step of the quasi-steady reduced model at mean steer ``dm`` and steer rate
-    ``u``; returns next (x, y, psi) and the midpoint state used by the stage cost."""
+def _gains(p: Problem) -> tuple[float, float, float, float, float]:
+    """(gV, gr, cV, cr, a1): the quasi-steady gains, the lag gains of the reduced model and
+    the first axle's distance (the vehicle coefficients are computed once per level, not
+    once per transition)."""
     gV, gr = p.coef.steady_state_gains()
     cV, cr = _lag_gains(p)
+    return gV, gr, cV, cr, float(p.coef.a1)
+
+
+def _reduced_step(p: Problem, x, y, psi, dm, dt, u=0.0, gains=None, trig=None):
+    """Midpoint step of the quasi-steady reduced model at mean steer ``dm`` and steer rate
+    ``u``; returns next (x, y, psi) and the midpoint state used by the stage cost.
+
+    ``gains``: :func:`_gains` (computed if None); ``trig``: (cos psi, sin psi) if known
+    (the midpoint heading's cosine then costs two products instead of a cosine per cell)."""
+    gV, gr, cV, cr, a1 = gains or _gains(p)
     r = gr * dm + cr * u
     V = gV * dm + cV * u
-    lat = V + p.coef.a1 * r
-    psim = psi + 0.5 * dt * r
-    c, s = np.cos(psim), np.sin(psim)
+    lat = V + a1 * r
+    a = 0.5 * dt * r
+    psim = psi + a
+    if trig is None:
+        c, s = np.cos(psim), np.sin(psim)
+    else:
+        ca, sa = np.cos(a), np.sin(a)
+        c, s = trig[0] * ca - trig[1] * sa, trig[1] * ca + trig[0] * sa
     vx, vy = p.U * c - lat * s, p.U * s + lat * c
     xm, ym = x + 0.5 * dt * vx, y + 0.5 * dt * vy
     return x + dt * vx, y + dt * vy, psi + dt * r, (V, r, psim, xm, ym, dm)
 
 
 def _n_sub(p: Problem, dt: float) -> int:
-    """Simpson sub-intervals of a stage: points at most 1 m and half the narrowest repulsor
-    sigma apart, so that no obstacle fits between two cost samples."""
+    """Simpson sub-intervals of a stage for the repulsors: points at most 1 m and half the
+    narrowest repulsor sigma apart, so that no obstacle fits between two cost samples."""
     sig = [1.0] + [0.5 * s for s in p.obstacles[:, 2]] + [0.5 * s for s in p.borders[:, 4]]
     n = int(math.ceil(p.U * dt / min(sig)))
     return max(2, n + n % 2)
 
 
-def _stage_cost(p: Problem, x, y, psi, dm, dt, u, n_sub):
+def _repulsors(p: Problem) -> list[tuple[Problem, np.ndarray, float]]:
+    """Each repulsor as a one-repulsor problem (for :func:`~.model.potential`), with its
+    centre or segment end points (k, 2) and its reach: beyond 6 sigma (c >= 1) its field is
+    below W exp(-18) = 1.5e-8 W, so cells farther than a stage plus that never see it."""
+    none_o, none_b = np.zeros((0, 4)), np.zeros((0, 6))
+    out = []
+    for o in p.obstacles:
+        out.append((replace(p, obstacles=o[None, :], borders=none_b, W_A=0.0),
+                    o[None, :2], 6.0 * o[2] * max(1.0, 1.0 / max(o[3], 1e-3))))
+    for b in p.borders:
+        out.append((replace(p, obstacles=none_o, borders=b[None, :], W_A=0.0),
+                    np.array([b[0:2], b[2:4]]), 6.0 * b[4] * max(1.0, 1.0 / max(b[5], 1e-3))))
+    return out
+
+
+def _seg_dist(x, y, P):
+    """Distance from (x, y) to the point (P (1, 2)) or the segment (P (2, 2))."""
+    if P.shape[0] == 1:
+        return np.hypot(x - P[0, 0], y - P[0, 1])
+    d = P[1] - P[0]
+    t = np.clip(((x - P[0, 0]) * d[0] + (y - P[0, 1]) * d[1]) / max(d @ d, 1e-12), 0, 1)
+    return np.hypot(x - P[0, 0] - t * d[0], y - P[0, 1] - t * d[1])
+
+
+def _stage_cost(p: Problem, x, y, psi, dm, dt, u, n_sub, gains=None, trig=None, reps=None):
     """dt * L of one stage without the control term (added per control): the V, r and
-    delta terms at the step's midpoint, the position terms (x^2, y^2, psi^2 weights and
-    the repulsors/attractor) by Simpson's rule over ``n_sub`` sub-steps of the path."""
-    V, r, _psi1, *_ = _reduced_step(p, x, y, psi, dm, dt, u)[3]
+    delta terms at the step's midpoint, the position terms by Simpson's rule along the
+    step: the smooth ones (x^2, y^2, psi^2 weights and the attractor) on 2 intervals
+    (Simpson is exact for cubics; more if the attractor's sigma is under two steps), each repulsor
+    on ``n_sub`` intervals and only on the cells whose step comes within its reach (a
+    stage can be 8 m long; a coarse rule steps over obstacles)."""
+    gains = gains or _gains(p)
+    reps = _repulsors(p) if reps is None else reps
+    V, r, *_ = _reduced_step(p, x, y, psi, dm, dt, u, gains, trig)[3]
     Q = p.Q
     L = Q[0] * V**2 + Q[1] * r**2 + Q[5] * dm**2
-    acc = 0.0
-    for k in range(n_sub + 1):
-        wk = 1.0 if k in (0, n_sub) else (4.0 if k % 2 else 2.0)
-        if k == 0:
-            xs, ys, ps = x, y, psi
-        else:
-            xs, ys, ps, _ = _reduced_step(p, x, y, psi, dm, dt * k / n_sub, u)
-        acc = acc + wk * (Q[2] * ps**2 + Q[3] * xs**2 + Q[4] * ys**2 + potential(p, xs, ys, NP))
-    return dt * (L + acc / (3.0 * n_sub))
+
+    def sample(frac):
+        if frac == 0.0:
+            return x, y, psi
+        return _reduced_step(p, x, y, psi, dm, dt * frac, u, gains, trig)[:3]
+
+    smooth = 0.0
+    plain = replace(p, obstacles=np.zeros((0, 4)), borders=np.zeros((0, 6)))
+    n_s = int(math.ceil(p.U * dt / (0.5 * p.sigma_A))) if p.W_A > 0 else 2
+    n_s = max(2, n_s + n_s % 2)
+    for k in range(n_s + 1):
+        wk = 1.0 if k in (0, n_s) else (4.0 if k % 2 else 2.0)
+        xs, ys, ps = sample(k / n_s)
+        smooth = smooth + wk * (Q[2] * ps**2 + Q[3] * xs**2 + Q[4] * ys**2
+                                + potential(plain, xs, ys, NP))
+    total = dt * (L + smooth / (3.0 * n_s))
+    if not reps:
+        return total
+    shape = np.broadcast(x, y, psi, dm, u).shape
+    total = np.broadcast_to(total, shape).astype(float)
+    xb, yb = np.broadcast_to(x, shape), np.broadcast_to(y, shape)
+    reach_step = p.U * dt * 1.05 + 1e-9
+    samples = [sample(k / n_sub) for k in range(n_sub + 1)] if total.size <= 4096 else None
+    for q, P, reach in reps:
+        near = np.flatnonzero((_seg_dist(xb, yb, P) <= reach + reach_step).ravel())
+        if near.size == 0:
+            continue
+        acc = 0.0
+        if samples is None:  # the cells near this repulsor only
+            sub = [np.broadcast_to(v, shape).ravel()[near] if np.ndim(v) else v
+                   for v in (x, y, psi, dm, u)]
+            tr = None if trig is None else tuple(
+                np.broadcast_to(v, shape).ravel()[near] for v in trig)
+        for k in range(n_sub + 1):
+            wk = 1.0 if k in (0, n_sub) else (4.0 if k % 2 else 2.0)
+            if samples is not None:
+                xs, ys = (np.broadcast_to(v, shape).ravel()[near] for v in samples[k][:2])
+            elif k:
+                xs, ys = _reduced_step(p, sub[0], sub[1], sub[2], sub[3], dt * k / n_sub,
+                                       sub[4], gains, tr)[:2]
+            else:
+                xs, ys = sub[0], sub[1]
+            acc = acc + wk * potential(q, xs, ys, NP)
+        flat = total.reshape(-1)
+        flat[near] += dt * acc / (3.0 * n_sub)
+    return total
 
 
 def _terminal(p: Problem, g: DPGrid, x, y, psi, delta):
@@ -439,29 +546,37 @@ def _solve_level(p: Problem, g: DPGrid, lev: _Level, dt_nominal: float, tol: flo
     # steer rate u_j (the mean steer and the lag correction both depend on the pair)
     trans, nbytes = {}, 0
     nsub = _n_sub(p, dt)
+    gains, reps = _gains(p), _repulsors(p)
+    trig = (np.cos(lev.P), np.sin(lev.P))
     for i in range(nd):
         for j in shifts:
             k = i + j
             if 0 <= k < nd:
                 dm = 0.5 * (lev.delta[i] + lev.delta[k])
-                xn, yn, pn, mid = _reduced_step(p, lev.X, lev.Y, lev.P, dm, dt, j * du)
-                idx, w = lev.corners(xn, yn, pn)
-                c = _stage_cost(p, lev.X, lev.Y, lev.P, dm, dt, j * du, nsub) + ucost[j]
+                xn, yn, pn, _mid = _reduced_step(p, lev.X, lev.Y, lev.P, dm, dt, j * du,
+                                                 gains, trig)
+                idx, w = lev.corners8(xn, yn, pn)
+                c = (_stage_cost(p, lev.X, lev.Y, lev.P, dm, dt, j * du, nsub, gains, trig,
+                                 reps) + ucost[j]).astype(np.float32)
                 trans[i, j] = (idx, w, c)
                 nbytes += idx.nbytes + w.nbytes + c.nbytes
-    H = np.full((nd, lev.n + 1), _BIG)
+    del trig
+    # values in float32: J is 1e1..1e3 and the forbidden value 1e12 (float32 keeps 7 digits,
+    # far below the grid's own error; halves the memory and the traffic of the gathers)
+    H = np.full((nd, lev.n + 1), _BIG, dtype=np.float32)
     for i in range(nd):
         H[i, :-1] = _terminal(p, g, lev.X, lev.Y, lev.P, lev.delta[i])
 
     def bellman(Vnext, out, sub=slice(None)):
-        """One stage of eq. 5-13 into ``out`` on the cells ``sub`` (a contiguous slice)."""
+        """One stage of eq. 5-13 into ``out`` on the cells ``sub`` (a contiguous slice): per
+        (steer node, control), the precomputed interpolation rows times the next values
+        (a sparse product) plus the stage cost, minimised over the controls."""
         a, b, _ = sub.indices(lev.n)
         if b <= a:
             return out
         for (i, j), (idx, w, c) in trans.items():
             row = out[i, a:b]
-            np.minimum(row, c[a:b] + _Level.lerp(Vnext[i + j], (idx[:, a:b], w[:, a:b])),
-                       out=row)
+            np.minimum(row, c[a:b] + _matvec(idx, w, Vnext[i + j], a, b), out=row)
         return out
 
     def stage_cells(k):
@@ -487,11 +602,11 @@ def _solve_level(p: Problem, g: DPGrid, lev: _Level, dt_nominal: float, tol: flo
         stage_value = lambda _k: Vf  # noqa: E731
         nbytes += 3 * Vf.nbytes
     else:
-        values = [H.astype(np.float32)]
+        values = [H]
         V = H
         for k in range(N - 1, -1, -1):
             V = bellman(V, np.full_like(H, _BIG), stage_cells(k))
-            values.append(V.astype(np.float32))
+            values.append(V)
         values.reverse()  # values[k] = cost-to-go with N - k stages left
         sweeps = N
         stage_value = lambda k: values[k]  # noqa: E731
@@ -520,8 +635,8 @@ def _solve_level(p: Problem, g: DPGrid, lev: _Level, dt_nominal: float, tol: flo
         js = np.array([j for j in shifts if 0 <= i + j < nd])
         ks = i + js
         dms = 0.5 * (lev.delta[i] + lev.delta[ks])
-        xn, yn, pn, mid = _reduced_step(p, X[3], X[4], X[2], dms, dt, js * du)
-        c = (_stage_cost(p, X[3], X[4], X[2], dms, dt, js * du, nsub)
+        xn, yn, pn, mid = _reduced_step(p, X[3], X[4], X[2], dms, dt, js * du, gains)
+        c = (_stage_cost(p, X[3], X[4], X[2], dms, dt, js * du, nsub, gains, None, reps)
              + np.array([ucost[j] for j in js])
              + values_at(Vnext, ks, xn, yn, pn))
         b = int(np.argmin(c))
@@ -591,29 +706,81 @@ def _edges_touched(lev: _Level, X: np.ndarray, tube_path=None, widths=None) -> l
     return out
 
 
+def _rollout(p: Problem, U: np.ndarray, dts: np.ndarray, h_max: float = 0.02,
+             with_cost: bool = False):
+    """n zoh control histories U (n, K) on stages dts (K,), integrated together on the full
+    model (RK4, steps <= h_max) with the running cost (eq. 3-17..3-19).
+
+    Returns (X_final (6, n), J (n,), clearance (n_obs + n_borders, K, n)): per stage, each
+    obstacle's closest approach minus its sigma, then each border's [m] (< 0: collision)."""
+    k = p.coef  # once, not per RK4 stage
+    n = U.shape[0]
+    X = np.repeat(p.X0.astype(float)[:, None], n, axis=1)
+    J = np.zeros(n)
+    nr = len(p.obstacles) + len(p.borders)
+    clear = np.full((nr, len(dts), n), np.inf)
+
+    def f(X, u):
+        V, r, psi, _x, _y, delta = X
+        lat = V + k.a1 * r
+        c, s = np.cos(psi), np.sin(psi)
+        return np.array([-k.a11 * V + k.a12 * r + k.b11 * delta,
+                         k.a21 * V + k.a22 * r + k.b21 * delta, r,
+                         k.U * c - lat * s, k.U * s + lat * c, u + 0 * V])
+
+    def L(X, u):
+        return running_cost(p, X, u) if with_cost else 0.0
+
+    def gaps(X):
+        out = [np.hypot(X[3] - rx, X[4] - ry) - sg for rx, ry, sg, _c in p.obstacles]
+        out += [_seg_dist(X[3], X[4], np.array([b[0:2], b[2:4]])) - b[4] for b in p.borders]
+        return np.array(out).reshape(nr, n)
+
+    for kk, dt in enumerate(dts):
+        sub = max(1, int(math.ceil(dt / h_max)))
+        h = dt / sub
+        u = U[:, kk]
+        La = L(X, u)
+        for _ in range(sub):
+            k1 = f(X, u)
+            X2 = X + 0.5 * h * k1
+            k2 = f(X2, u)
+            X3 = X + 0.5 * h * k2
+            k3 = f(X3, u)
+            X4 = X + h * k3
+            k4 = f(X4, u)
+            X = X + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            # the cost by the trapezoid rule on the steps (one potential evaluation per
+            # step; at h <= 0.1 s and sigma >= 1 m its error is far below the grid's)
+            Lb = L(X, u)
+            J += 0.5 * h * (La + Lb)
+            La = Lb
+            if nr:
+                clear[:, kk] = np.minimum(clear[:, kk], gaps(X))
+    return X, J, clear
+
+
 def _rollout_final(p: Problem, U: np.ndarray, dts: np.ndarray) -> np.ndarray:
     """Final states (6, n) of n zoh control histories U (n, K) with stage lengths dts (K,),
     integrated together (RK4, h <= 0.02 s)."""
-    X = np.repeat(p.X0.astype(float)[:, None], U.shape[0], axis=1)
-    for k, dt in enumerate(dts):
-        sub = max(1, int(math.ceil(dt / 0.02)))
-        h = dt / sub
-        u = U[:, k]
-        for _ in range(sub):
-            k1 = np.array(dynamics(p, X, u))
-            k2 = np.array(dynamics(p, X + 0.5 * h * k1, u))
-            k3 = np.array(dynamics(p, X + 0.5 * h * k2, u))
-            k4 = np.array(dynamics(p, X + h * k3, u))
-            X = X + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return X
+    return _rollout(p, U, dts, 0.02)[0]
 
 
-def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray):
-    """Minimum-norm correction of the zoh controls u (K,) on the stages t_s (K+1,) that zeroes
-    the final x, y, psi, delta errors on the full model (Gauss-Newton, hat-function basis).
+def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray, clearance: bool = True,
+            iterations: int = 12):
+    """Obstacle-aware minimum-norm correction of the zoh controls u (K,) on the stages t_s
+    (K+1,) that zeroes the final x, y, psi, delta errors on the full model.
 
-    Returns (u_new, report dict); u_new is None if it did not converge.
+    Gauss-Newton on a hat-function basis (``n_polish`` hats): each iteration integrates the
+    current controls and their nb perturbations in one vectorised rollout (RK4, h <= 0.02
+    s), then solves the small QP ``min |c + dc|^2`` subject to the linearised end errors = 0
+    and, on every stage where an obstacle or border is within 1 sigma of the clearance
+    margin (its sigma + 10 %), the linearised clearance >= that margin (SLSQP on the QP
+    only: no rollouts inside). Without obstacles near the path it is the plain
+    minimum-norm step. Returns (u_new, report dict); u_new is None if it did not converge.
     """
+    from scipy.optimize import minimize
+
     dts = np.diff(t_s)
     K = u.size
     nb = min(g.n_polish, K)
@@ -622,6 +789,8 @@ def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray):
     width = 1.0 / (nb - 1)
     B = np.clip(1.0 - np.abs(tm[None, :] - centers[:, None]) / width, 0.0, None)  # (nb, K)
     scale = np.array([1.0, 1.0, _ELL, _ELL])
+    sig = np.concatenate([p.obstacles[:, 2], p.borders[:, 4]])
+    margin = 0.1 * sig[:, None]  # clearance kept beyond sigma [m]
 
     def err(Xf):
         return (Xf[[3, 4, 2, 5]] - p.Xf[[3, 4, 2, 5], None]) * scale[:, None]
@@ -629,24 +798,58 @@ def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray):
     us = max(float(np.max(np.abs(u))), 1e-3)
     eps = 1e-3 * us
     c = np.zeros(nb)
-    e0 = None
-    for it in range(8):
+    e0, n_active = None, 0
+    for it in range(iterations):
         base = u + c @ B
         Ub = np.vstack([base[None, :], base[None, :] + eps * B])
-        Xf = _rollout_final(p, Ub, dts)
+        Xf, _J, cl = _rollout(p, Ub, dts, 0.02)
         E = err(Xf)
         e = E[:, 0]
         if e0 is None:
             e0 = e.copy()
-        if np.hypot(e[0], e[1]) < 1e-3 and abs(e[2]) < 1e-3 * _ELL and abs(e[3]) < 1e-4 * _ELL:
+        gap = cl[:, :, 0] - margin if sig.size and clearance else np.zeros((0, K))
+        if (np.hypot(e[0], e[1]) < 1e-3 and abs(e[2]) < 1e-3 * _ELL
+                and abs(e[3]) < 1e-4 * _ELL and np.all(gap >= -1e-3)):
             du = c @ B
             return base, {"end_error_before_m": float(np.hypot(e0[0], e0[1])),
                           "heading_error_before_deg": math.degrees(e0[2] / _ELL),
                           "max_correction_radps": float(np.max(np.abs(du))),
                           "rms_correction_radps": float(np.sqrt(np.mean(du ** 2))),
-                          "max_control_radps": us, "iterations": it}
+                          "max_control_radps": us, "iterations": it,
+                          "clearance_constraints_active": n_active,
+                          "min_clearance_beyond_sigma_m": float(cl[:, :, 0].min())
+                          if sig.size else None}
         Jm = (E[:, 1:] - E[:, :1]) / eps  # (4, nb)
-        c = c - np.linalg.lstsq(Jm, e, rcond=None)[0]
+        dc = -np.linalg.lstsq(Jm, e, rcond=None)[0]
+        act = (np.argwhere(gap < sig[:, None]) if sig.size and clearance
+               else np.zeros((0, 2), int))
+        if act.size:
+            Gc = gap[act[:, 0], act[:, 1]]
+            Gj = ((cl[act[:, 0], act[:, 1], 1:] - cl[act[:, 0], act[:, 1], :1]) / eps)
+            lin = Gc + Gj @ dc
+            if np.any(lin < 0.0):  # the plain step would cut into a margin: the QP
+                n_active = max(n_active, int(np.sum(lin < 0.0)))
+                qp = minimize(lambda d: float((c + d) @ (c + d)), dc,
+                              jac=lambda d: 2.0 * (c + d), method="SLSQP",
+                              constraints=[{"type": "eq", "fun": lambda d: e + Jm @ d,
+                                            "jac": lambda d: Jm},
+                                           {"type": "ineq", "fun": lambda d: Gc + Gj @ d,
+                                            "jac": lambda d: Gj}],
+                              options={"maxiter": 100, "ftol": 1e-12})
+                dc = qp.x
+        # backtracking on the merit |end error|^2 + 100 |margin violations|^2: the
+        # clearance is a minimum over each stage, so its linearisation holds only nearby
+        def merit(Ev, Gv):
+            return float(Ev @ Ev + 100.0 * np.sum(np.minimum(Gv, 0.0) ** 2))
+
+        m0 = merit(e, gap)
+        for _ls in range(6):
+            Xt, _Jt, clt = _rollout(p, (u + (c + dc) @ B)[None, :], dts, 0.02)
+            gt = clt[:, :, 0] - margin if gap.size else gap
+            if merit(err(Xt)[:, 0], gt) < m0:
+                break
+            dc = 0.5 * dc
+        c = c + dc
     return None, {"end_error_before_m": float(np.hypot(e0[0], e0[1])), "converged": False}
 
 
@@ -738,10 +941,27 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
     t_s, X, u, J_grid, sweeps, stats = result
     polish = None
     if g.polish:
-        u_new, polish = _polish(p, g, t_s, u)
+        # obstacle-aware (clearance constraints); kept only if every clearance stays >=
+        # sigma on the 0.02 s replay (else the DP's own path, reported)
+        # first the plain minimum-norm step (fast); if its path comes within sigma of a
+        # repulsor, the clearance-constrained one; if neither holds, the DP's own path
+        u_new, polish = _polish(p, g, t_s, u, clearance=False)
+        ok = False
         if u_new is not None:
+            cl = _rollout(p, u_new[None, :], np.diff(t_s), 0.02)[2]
+            ok = cl.size == 0 or cl.min() >= 0.0
+        if not ok and (len(p.obstacles) or len(p.borders)):
+            u_new, polish = _polish(p, g, t_s, u, clearance=True)
+            if u_new is not None:
+                cl = _rollout(p, u_new[None, :], np.diff(t_s), 0.02)[2]
+                ok = cl.min() >= 0.0
+        polish["constrained"] = bool(polish.get("clearance_constraints_active", 0)) or not ok
+        if ok:
             u = u_new
             X = None  # recomputed below on the full model
+        else:
+            polish["dropped"] = ("no correction within 12 iterations keeps every obstacle "
+                                 "and border clearance >= sigma: the DP's own path")
     if X is None:
         from .evaluate import evaluate
 
