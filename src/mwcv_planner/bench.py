@@ -265,4 +265,79 @@ def _bench_entry(ctx) -> dict:
     return out
 
 
-BENCHES = {"planner.thesis": _bench_entry}
+def _unseen(name, U, start, goal, tf, obstacles) -> dict:
+    return {"name": name, "speed": U, "start": dict(zip(("x", "y", "psi_deg"), start)),
+            "goal": dict(zip(("x", "y", "psi_deg"), goal)), "tf": tf,
+            "weights": {"Q_diag": [1.0, 1.0, 0.0, 0.0, 1.0e-2, 10.0], "R": 10.0},
+            "obstacles": [{"x": x, "y": y, "sigma": 2.0, "c": 1.0} for x, y in obstacles],
+            "repulsor_weight": 30.0, "attractor": {"weight": 1.0, "sigma": 30.0}}
+
+
+#: Issue 23's three kinds of scenario a user brings (shipped format, default vehicle, fixed
+#: tf), written from the issue's description: the DP grid was not sized on them.
+UNSEEN_SCENARIOS = {
+    "A_7.8mps_s_route": _unseen("A_7.8mps_s_route", 7.8, (0, 0, 0), (80, 30, 0), 12.0,
+                                [(40, 15)]),
+    "B_4mps_two_obstacles": _unseen("B_4mps_two_obstacles", 4.0, (0, 0, 0), (60, 40, 45),
+                                    21.0, [(20, 12), (42, 30)]),
+    "C_2.5mps_turn_three_obstacles": _unseen("C_2.5mps_turn_three_obstacles", 2.5, (0, 0, 0),
+                                             (40, 45, 90), 36.0, [(15, 2), (38, 18), (39, 32)]),
+}
+
+
+def run_dp_unseen(names=None, log=print) -> dict:
+    """DP (default grid) against the direct method on :data:`UNSEEN_SCENARIOS` and the
+    shipped two_obstacles_9kmh: J ratio, end error, clearance, grid, states, memory, time."""
+    from .core.errors import PlanningError
+    from .core.planner import plan
+    from .core.scenario import load_scenario, problem_from_dict
+
+    out = {}
+    cases = {k: problem_from_dict(v) for k, v in UNSEEN_SCENARIOS.items()}
+    cases["two_obstacles_9kmh"] = load_scenario("two_obstacles_9kmh")
+    for name, p in cases.items():
+        if names and name not in names:
+            continue
+        row: dict = {}
+        try:
+            ref = plan(p, "direct")
+            row.update(J_direct=ref.J, direct_time_s=ref.solve_time_s)
+        except PlanningError as exc:
+            row["direct_error"] = str(exc)
+        try:
+            r = plan(p, "dp")
+            g = r.diagnostics["grid"]
+            pol = g.get("polish") or {}
+            row.update(J_dp=r.J, dp_time_s=r.solve_time_s, end_error_m=r.position_error_m,
+                       min_obstacle_distance_m=r.min_obstacle_distance_m,
+                       grid=r.diagnostics["grid_description"],
+                       n_states_finest=g["n_states"], n_states_all_levels=g["n_states_total"],
+                       memory_mb_peak_level=g["memory_mb_peak_level"],
+                       end_error_before_polish_m=pol.get("end_error_before_m"),
+                       J_before_polish=(pol.get("improve") or {}).get("J_before"))
+            if "J_direct" in row:
+                row["J_dp_over_J_direct"] = r.J / row["J_direct"]
+        except PlanningError as exc:
+            row["dp_error"] = str(exc)
+        if log:
+            log(f"dp_unseen {name}: {row}")
+        out[name] = row
+    return out
+
+
+def _bench_dp_unseen(ctx) -> dict:
+    """`mwcv bench` entry: issue 23's acceptance (DP on scenarios not in the repo)."""
+    names = ["A_7.8mps_s_route"] if ctx.quick else None
+    res = run_dp_unseen(names, log=None)
+    out: dict = {"results": res}
+    ratios = [r["J_dp_over_J_direct"] for r in res.values() if "J_dp_over_J_direct" in r]
+    times = [r["dp_time_s"] for r in res.values() if "dp_time_s" in r]
+    if ratios:
+        out["J_dp_over_J_direct_max"] = float(max(ratios))
+    if times:
+        out["dp_time_max_s"] = float(max(times))
+    out["dp_failures"] = sum("dp_error" in r for r in res.values())
+    return out
+
+
+BENCHES = {"planner.thesis": _bench_entry, "planner.dp_unseen": _bench_dp_unseen}

@@ -57,17 +57,28 @@ Grid and model (decisions where the thesis is silent)
   quadratic penalty on the distance to the goal pose (a soft form of the final conditions of
   eq. 3-23 that a grid can represent). Fixed final time: ``N = tf / dt`` backward stages of
   eq. 5-13 with ``J_NN = h`` (values stored as float32 for the forward pass).
-* Values between nodes: trilinear interpolation in (x, y, psi).
+* Values between nodes: trilinear interpolation in (x, y, psi). The transitions are the
+  same at every stage, so each (steer node, control) pair's interpolation is precomputed
+  once per level as a sparse matrix (8 weights per row, float32) and one Bellman stage is
+  a compiled CSR product per pair plus a minimum (:func:`_matvec`); values are float32.
+  Profiled (cProfile, 7.8 m/s S-route, default grid): the per-cell numpy gathers and the
+  stage-cost construction took 41 of 53 s; with the sparse rows, the gains and heading
+  trigonometry computed once per level and each repulsor's Simpson samples only on the
+  cells within 6 sigma plus a stage of it, the same solve took 23 s (same path, same J).
 * Final conditions: the grid path ends within about a cell of the goal (the soft terminal
   cost). PMP and the direct method meet eq. 3-23 exactly, so the comparison would mix grid
   error with an easier end condition; the DP path is therefore **polished**
   (:func:`_polish`): a minimum-norm correction of the controls, spread over the path by
   ``n_polish`` hat functions, found by Gauss-Newton on the full model, that zeroes the final
-  x, y, psi and delta errors. Its size (and the end error before it) is reported, so the
-  DP's own result stays visible; ``DPGrid(polish=False)`` turns it off. Known limit: the
-  correction minimises the control change, not the cost, and does not see the obstacles;
-  a 1 m end error next to an obstacle near the goal can be corrected into its core (the
-  planner then reports ``collision``).
+  x, y, psi and delta errors. It is **obstacle-aware**: if the plain step's path comes
+  within an obstacle's or border's sigma, the correction is recomputed with the
+  linearised clearances (sigma + 10 %) as QP constraints at every iteration (with a
+  backtracking line search), and if no correction keeps every clearance the DP's own path
+  is returned (``polish.dropped`` says so; the end error is then the grid's). Its size (and
+  the end error before it) is reported, so the DP's own result stays visible;
+  ``DPGrid(polish=False)`` turns it off. An earlier variant minimised the full cost J by
+  SLSQP over the hat coefficients (rollouts inside the optimiser): 327 rollouts and 28 s
+  CPU on a 36 s horizon, and it did not converge; dropped.
 """
 from __future__ import annotations
 
@@ -767,7 +778,7 @@ def _rollout_final(p: Problem, U: np.ndarray, dts: np.ndarray) -> np.ndarray:
 
 
 def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray, clearance: bool = True,
-            iterations: int = 12):
+            iterations: int = 12, n_basis: int | None = None, h: float = 0.02):
     """Obstacle-aware minimum-norm correction of the zoh controls u (K,) on the stages t_s
     (K+1,) that zeroes the final x, y, psi, delta errors on the full model.
 
@@ -783,7 +794,7 @@ def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray, clearance: bo
 
     dts = np.diff(t_s)
     K = u.size
-    nb = min(g.n_polish, K)
+    nb = min(n_basis or g.n_polish, K)
     tm = 0.5 * (t_s[1:] + t_s[:-1]) / t_s[-1]
     centers = np.linspace(0.0, 1.0, nb)
     width = 1.0 / (nb - 1)
@@ -798,11 +809,11 @@ def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray, clearance: bo
     us = max(float(np.max(np.abs(u))), 1e-3)
     eps = 1e-3 * us
     c = np.zeros(nb)
-    e0, n_active = None, 0
+    e0, n_active, best = None, 0, None
     for it in range(iterations):
         base = u + c @ B
         Ub = np.vstack([base[None, :], base[None, :] + eps * B])
-        Xf, _J, cl = _rollout(p, Ub, dts, 0.02)
+        Xf, _J, cl = _rollout(p, Ub, dts, h)
         E = err(Xf)
         e = E[:, 0]
         if e0 is None:
@@ -819,6 +830,8 @@ def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray, clearance: bo
                           "clearance_constraints_active": n_active,
                           "min_clearance_beyond_sigma_m": float(cl[:, :, 0].min())
                           if sig.size else None}
+        if np.all(gap >= -1e-3) and (best is None or e @ e < best[0]):
+            best = (float(e @ e), c.copy(), e.copy(), it)
         Jm = (E[:, 1:] - E[:, :1]) / eps  # (4, nb)
         dc = -np.linalg.lstsq(Jm, e, rcond=None)[0]
         act = (np.argwhere(gap < sig[:, None]) if sig.size and clearance
@@ -844,13 +857,25 @@ def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray, clearance: bo
 
         m0 = merit(e, gap)
         for _ls in range(6):
-            Xt, _Jt, clt = _rollout(p, (u + (c + dc) @ B)[None, :], dts, 0.02)
+            Xt, _Jt, clt = _rollout(p, (u + (c + dc) @ B)[None, :], dts, h)
             gt = clt[:, :, 0] - margin if gap.size else gap
             if merit(err(Xt)[:, 0], gt) < m0:
                 break
             dc = 0.5 * dc
         c = c + dc
-    return None, {"end_error_before_m": float(np.hypot(e0[0], e0[1])), "converged": False}
+    rep = {"end_error_before_m": float(np.hypot(e0[0], e0[1])), "converged": False,
+           "clearance_constraints_active": n_active}
+    if best is not None:
+        # not to 1 mm, but clear of every margin and within 5 cm / 0.5 deg: kept (the
+        # planner's check is 0.2 m; the remaining error is reported)
+        _m, cb, eb, itb = best
+        rep.update(best_end_error_m=float(np.hypot(eb[0], eb[1])),
+                   best_heading_error_deg=math.degrees(eb[2] / _ELL), iterations=itb)
+        if np.hypot(eb[0], eb[1]) < 0.05 and abs(eb[2]) < math.radians(0.5) * _ELL \
+                and abs(eb[3]) < 0.01 * _ELL:
+            rep["converged"] = "to 5 cm / 0.5 deg"
+            return u + cb @ B, rep
+    return None, rep
 
 
 def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSolution:
@@ -951,7 +976,11 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
             cl = _rollout(p, u_new[None, :], np.diff(t_s), 0.02)[2]
             ok = cl.size == 0 or cl.min() >= 0.0
         if not ok and (len(p.obstacles) or len(p.borders)):
-            u_new, polish = _polish(p, g, t_s, u, clearance=True)
+            # twice the hats (room to turn after passing the obstacle), RK4 at 0.05 s in
+            # the iterations (stable to 0.14 s at the default vehicle's fastest mode),
+            # the clearance checked at 0.02 s below
+            u_new, polish = _polish(p, g, t_s, u, clearance=True, iterations=8,
+                                    n_basis=2 * g.n_polish, h=0.05)
             if u_new is not None:
                 cl = _rollout(p, u_new[None, :], np.diff(t_s), 0.02)[2]
                 ok = cl.min() >= 0.0
