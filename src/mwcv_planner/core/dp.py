@@ -90,7 +90,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import PlanningError
-from .model import NP, dynamics, potential, rk4_step, running_cost
+from .model import NP, potential, rk4_step, running_cost
 from .scenario import Problem
 
 _BIG = 1.0e12  # value of forbidden (off-grid) states
