@@ -235,6 +235,7 @@ class Counters:
     zaru: int = 0  # accepted zero-angular-rate updates
     heading_hold: int = 0
     standstill_vetoed: int = 0  # IMU looked still but speed or wheel commands said moving
+    pull_away: int = 0  # standstill ended by the raw specific force leaving its stop mean
     nhc: int = 0
     nhc_rejected: int = 0
     odom_speeds: int = 0  # forward-speed samples received
@@ -361,6 +362,7 @@ class LooseFusion:
         self._next_zupt_ns: int | None = None
         self._noise_win_ns = -(1 << 62)  # end of the last window the noise was estimated on
         self._hold_yaw: tuple[float, float] | None = None  # (yaw, var) when the stop began
+        self._stop_f: list | None = None  # [sum, count] of the raw specific force of this stop
         self._cmds: list = []  # (stamp_ns, moving) of the wheel commands, sorted
         self.last_standstill: Standstill | None = None
         self._dt_imu_s = 0.01
@@ -603,6 +605,7 @@ class LooseFusion:
         self.mode = Mode.INITIALIZING
         self._zupt_active = self._nhc_active = False
         self._hold_yaw = None
+        self._stop_f = None
         self._still_win.clear()
         self._T_acc, self._fn_acc, self._C_acc = 0.0, np.zeros(3), np.zeros((3, 3))
 
@@ -1174,6 +1177,7 @@ class LooseFusion:
         self._still_n, self._still_w_sum = 0, np.zeros(3)
         win = self._still_win
         still = False
+        end_stop = True  # a "moving" verdict ends the stop, unless the pull-away test said it
         if len(win) >= 5 and win[-1][0] - win[0][0] >= 0.8 * p.zupt_window_s * _NS:
             W = np.array([x[1] for x in win])
             Fw = np.array([x[2] for x in win])
@@ -1185,6 +1189,9 @@ class LooseFusion:
             if still and ((fast if odo is None else odo) or self._commanded_motion(stamp)):
                 self.counters.standstill_vetoed += 1
                 still = False
+            if still and not self._stop_unchanged(Fw, n_new):
+                self.counters.pull_away += 1
+                still = end_stop = False
         if still:  # zero velocity (at rest every point of the body has v = 0: no lever arm)
             r = self.update(*meas.zupt_model(nav, self.kf.n, p.zupt_std_mps), self._gate(3))
             still = r.accepted
@@ -1196,6 +1203,8 @@ class LooseFusion:
         self._zupt_active = still
         if not still:
             self._hold_yaw = None
+            if end_stop:
+                self._stop_f = None
             return
         nav = self.nav
         if n_new > 0:  # zero angular rate, on the samples since the last test (white noise)
@@ -1205,6 +1214,40 @@ class LooseFusion:
             self.counters.zaru += int(r.accepted)
         if p.zupt_heading_hold:
             self._heading_hold()
+
+    def _stop_unchanged(self, Fw: np.ndarray, n_new: int) -> bool:
+        """The pull-away test: False when the mean raw specific force of the last 0.2 s left
+        the mean of this stop so far (``Fw``: the detector's window, newest last).
+
+        The detector's own tests cannot see a car starting to move while the ZUPT is on: the
+        ZUPT holds the velocity at zero, so the filter explains the new forward specific force
+        ``a`` as a pitch error ``a / g`` and its attitude follows it (test 2 is relative to the
+        estimated attitude), and the speed guard stays shut. Seen on fresh 10-minute drives:
+        the pitch jumped by 1.2 deg when pulling away, 10 m along track in the next 10 s of an
+        outage. The raw specific force of a standing car is constant (vibration averages out
+        over 0.2 s: five periods of a 27 Hz engine; the 6-sigma tolerance is from the window's
+        own scatter: 5 sigma per axis), and pulling away at 0.3 m/s^2 changes it at once. The
+        reference is the running mean over the stop (the samples of every passed test), so it
+        needs no window of its own; a new stop (the IMU or the speed guard said moving) starts
+        a new mean."""
+        k = min(len(Fw), max(5, int(round(0.2 / max(self._dt_imu_s, 1e-4)))))
+        if self._stop_f is None:
+            self._stop_f = [Fw.sum(axis=0), len(Fw), 0]
+            return True
+        s, n, vetoes = self._stop_f
+        d = Fw[-k:].mean(axis=0) - s / n
+        sd = np.maximum(np.std(Fw, axis=0), 1e-3)
+        if float(np.max(np.abs(d) / sd)) * math.sqrt(k) > 5.0 and float(d @ d) > 0.02**2:
+            # moving: the reference stays (a slow pull-away fails again at the next test)
+            # unless the IMU has stood still for 2 s more: a stop whose first window held
+            # the end of the braking (a car pulling away at 0.3 m/s^2 passes the 0.5 m/s
+            # speed guard by then)
+            vetoes += 1
+            self._stop_f = [s, n, vetoes] if vetoes < 2.0 * self.p.zupt_rate_hz else None
+            return False
+        m = min(max(n_new, 0), len(Fw))
+        self._stop_f = [s + Fw[-m:].sum(axis=0), n + m, 0] if m else [s, n, 0]
+        return True
 
     def _heading_hold(self) -> None:
         """While still the yaw cannot change: hold its variance at the value it had when the
