@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from mwcv_localization.core import simulate as S
 from mwcv_localization.core.fusion import FusionOutput, LooseFusion
@@ -128,3 +129,43 @@ def test_a_non_finite_covariance_reinitialises_instead_of_crashing():
         assert np.all(np.isfinite(o.position_map_m)) and np.all(np.isfinite(o.pose_covariance))
     assert fu.nav is not None  # initialised again from the IMU and the fixes
     assert _horizontal_error(sim, outs[-1]) < 0.1
+
+
+def _tilted_recovery(roll_error_deg: float):
+    """A filter started from the truth of a standing car but with ``roll_error_deg`` of roll,
+    fed 1 s of IMU, then told to recover (as the divergence monitor would)."""
+    from mwcv_localization.core.fusion import GnssFix
+    from mwcv_localization.core.rotation import dcm_to_rpy, rpy_to_dcm
+
+    sim = _drive(dur=3.0)  # the car stands for 2 s
+    fu = LooseFusion(FusionParams())
+    nav = S.truth(sim.traj, 0.0)
+    r, p, y = dcm_to_rpy(nav.C_bn)
+    nav.C_bn = rpy_to_dcm(r + math.radians(roll_error_deg), p, y)
+    fu.initialize(0, nav, np.diag([1e-4] * 6 + [math.radians(1.0) ** 2] * 3 + [1e-4] * 3
+                                  + [1e-8] * 3))
+    _feed(fu, sim, t_to=1.0, hook=None)
+    tr = S.truth(sim.traj, fu.time_ns / NS)
+    fix = GnssFix(fu.time_ns, math.degrees(tr.lat_rad), math.degrees(tr.lon_rad), tr.h_m,
+                  np.diag([1e-4, 1e-4, 4e-4]))
+    roll_before = dcm_to_rpy(fu.nav.C_bn)[0]
+    fu.recover(fix, "test")
+    return (math.degrees(roll_before - dcm_to_rpy(tr.C_bn)[0]),
+            math.degrees(dcm_to_rpy(fu.nav.C_bn)[0] - dcm_to_rpy(tr.C_bn)[0]))
+
+
+def test_recovery_relevels_a_filter_that_lost_its_tilt():
+    """A 40 deg roll error (a filter run away in an outage ended at 56 deg on a fresh drive)
+    survives a recovery that keeps roll and pitch: every later recovery diverged again. The
+    accelerometers of the standing car give the roll to the size of the accelerometer bias
+    (turn-on sigma 0.15 m/s^2: 0.9 deg): at most 2 deg after the recovery."""
+    before, after = _tilted_recovery(40.0)
+    assert abs(before) > 30.0  # the ZUPT alone did not fix it in that second
+    assert abs(after) < 2.0, after
+
+
+def test_recovery_keeps_a_good_tilt():
+    """Within 3 sigma of the levelling (3 x level_init_std_deg = 6 deg) the filter's own roll
+    is kept as it was: a 1 deg error stays exactly 1 deg (the accelerometers would change it)."""
+    before, after = _tilted_recovery(1.0)
+    assert after == pytest.approx(before, abs=1e-9)

@@ -168,3 +168,10 @@ def drive_direction(w_b: np.ndarray, f_b: np.ndarray, C_bn: np.ndarray, speed_mp
         return 0
     v = max(votes, key=abs)
     return 1 if v > 0 else -1
+
+
+def level_rp(f_b: np.ndarray) -> tuple[float, float]:
+    """Roll and pitch [rad] (ZYX, ENU/FLU) of a body whose mean specific force is ``f_b``
+    (the reaction to gravity, the vehicle's own acceleration already removed)."""
+    roll = math.atan2(float(f_b[1]), float(f_b[2]))
+    return roll, math.atan2(-float(f_b[0]), math.hypot(float(f_b[1]), float(f_b[2])))

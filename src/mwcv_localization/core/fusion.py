@@ -91,7 +91,7 @@ from enum import IntEnum
 import numpy as np
 
 from . import earth
-from .alignment import FixTrack, drive_direction, wrap
+from .alignment import FixTrack, drive_direction, level_rp, wrap
 from .divergence import DivergenceMonitor
 from .eskf import ErrorStateKF, NonFiniteError, chi2_gate
 from .imu_noise import ImuNoise, SpikeScreen
@@ -889,6 +889,7 @@ class LooseFusion:
         else:
             P[VEL, VEL] = np.eye(3)
             sp, course, course_std = 0.0, 0.0, math.inf
+        self._relevel_on_recovery(tr[5] if tr is not None else 0.0, sp)
         yaw_var = math.radians(30.0) ** 2
         if sp >= p.heading_min_speed_mps and course_std < math.radians(30.0):
             reverse = v_body_x < -0.5 and (abs(wrap(yaw_old - course - math.pi)) < math.radians(45)
@@ -920,6 +921,34 @@ class LooseFusion:
         self._consecutive_rejects = 0
         self.monitor.reset(fix.stamp_ns)
         self._gnss_ok(fix.stamp_ns)
+
+    def _relevel_on_recovery(self, a_long: float, speed: float) -> None:
+        """Roll and pitch again from the accelerometers when the diverged filter's are far off.
+
+        Keeping roll and pitch through a recovery assumes the divergence came from the yaw,
+        velocity or biases. A filter run away in an outage can carry any tilt (a 30 deg initial
+        heading error on a fresh drive ended at 56 deg of roll): then every recovery diverged
+        again within 4 fixes (gravity leaking into the horizontal channels) and it never came
+        back. The mean specific force over the detector's window (the last ``zupt_window_s``),
+        minus the car's own acceleration (along track from the fix track, centripetal from the
+        speed and the yaw rate, as :meth:`_relevel_in_motion`), gives a tilt good to a few
+        degrees; it replaces the filter's only when they differ by more than 3 sigma of that
+        (``3 level_init_std_deg``): an ordinary recovery keeps the better, filtered tilt."""
+        win = self._still_win
+        if len(win) < 10:
+            return
+        nav = self.nav
+        f = np.mean([x[2] for x in win], axis=0) - nav.b_a_mps2
+        yaw_rate = float(np.mean([x[1][2] for x in win])) - float(nav.b_g_radps[2])
+        roll, pitch = level_rp(f - np.array([a_long, speed * yaw_rate, 0.0]))
+        r0, p0, y0 = dcm_to_rpy(nav.C_bn)
+        lim = 3.0 * math.radians(self.p.level_init_std_deg)
+        if abs(wrap(roll - r0)) > lim or abs(wrap(pitch - p0)) > lim:
+            nav.C_bn = rpy_to_dcm(roll, pitch, y0)
+            nav.b_a_mps2 = np.zeros(3)  # the old bias explained the old tilt
+            self._warn("relevelled", f"recovery: roll/pitch {math.degrees(r0):.1f}/"
+                       f"{math.degrees(p0):.1f} deg replaced by the accelerometers' "
+                       f"{math.degrees(roll):.1f}/{math.degrees(pitch):.1f} deg", count=False)
 
     def _inject(self, dx: np.ndarray) -> None:
         self.nav.inject(dx)
