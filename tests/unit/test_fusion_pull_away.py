@@ -71,3 +71,24 @@ def test_pull_away_does_not_tilt_the_filter():
     rms = math.sqrt(np.mean([d * d for d, _ in res]))
     assert rms < 0.45, res
     assert all(n >= 1 for _, n in res), res  # the pull-away test is what ended the ZUPT
+
+
+def test_moving_start_still_sees_stops_under_vibration():
+    """A recording that starts while driving has no standstill to measure the engine
+    vibration on, so the detector's scatter test (noise from the datasheet) failed at every
+    stop: no ZUPT, no zero-rate update, the in-motion alignment's gyro bias errors kept
+    (8.8 m in a 10 s outage over a stop on a fresh drive). A stop the fix track confirms (the
+    window means agreeing) must be used: ZUPTs at the first stop of a moving start."""
+    from mwcv_localization.testing.matrix import moving_start_s
+
+    cfg = DriveConfig(seed=SEEDS[0], duration_s=200.0, standstill_s=10.0)
+    cfg = cfg.with_(start_s=moving_start_s(cfg, after_s=15.0))
+    t_m = first_pull_away_s(cfg, after_s=cfg.start_s + 5.0)
+    drive = make_drive(cfg)
+    t_end = int(drive.stamp_ns(t_m))
+    msgs = [m for m in drive.messages() if m[1] <= t_end]  # up to the end of that stop
+    fu = make_fusion(FusionParams())
+    for _ in run_fusion(msgs, fu):
+        pass
+    assert fu.counters.zupt >= 10, fu.counters  # 10 Hz: at least 1 s of the stop
+    assert fu.counters.zaru >= 10, fu.counters

@@ -1212,7 +1212,7 @@ class LooseFusion:
             Fw = np.array([x[2] for x in win])
             st = self.standstill_test(W, Fw)
             self.last_standstill = st
-            still = st.imu_still
+            still = st.imu_still or self._gnss_confirms_still(stamp, W, Fw)
             odo = self._odom_motion(stamp)  # a fresh odometer speed replaces the speed guard
             fast = math.hypot(nav.v_enu_mps[0], nav.v_enu_mps[1]) > p.zupt_max_speed_mps
             if still and ((fast if odo is None else odo) or self._commanded_motion(stamp)):
@@ -1243,6 +1243,28 @@ class LooseFusion:
             self.counters.zaru += int(r.accepted)
         if p.zupt_heading_hold:
             self._heading_hold()
+
+    def _gnss_confirms_still(self, stamp: int, W: np.ndarray, Fw: np.ndarray) -> bool:
+        """A standstill the IMU's scatter test cannot see (engine vibration above the noise it
+        knows): the fix track says standing (fresh fixes over 2 s within their noise,
+        :meth:`~.alignment.FixTrack.motion`) and the vibration-proof window means agree (no
+        steady rotation, ``static_gyro_mean_radps``; specific force within
+        ``static_gravity_tol_mps2`` of gravity), as in the self-initialisation.
+
+        Without it a moving start never had a ZUPT under vibration: the in-situ noise is only
+        estimated at detected standstills, so every stop failed the scatter test (drive 604301:
+        no ZUPT/ZARU at a 5 s stop, gyro bias errors of 0.002 rad/s left, 8.8 m in a 10 s
+        outage). Once one stop is confirmed the noise estimate lets the IMU test see the next
+        ones alone, in outages too."""
+        fx = self.track.fixes
+        if not fx or stamp - fx[-1][0] > 1.5 * _NS or self.track.motion() is not True:
+            return False
+        wm = W.mean(axis=0) - self.nav.b_g_radps
+        fm = Fw.mean(axis=0)
+        p = self.p
+        return bool(math.sqrt(float(wm @ wm)) < p.static_gyro_mean_radps
+                    and abs(math.sqrt(float(fm @ fm)) - earth.G0_MPS2)
+                    < p.static_gravity_tol_mps2)
 
     def _stop_unchanged(self, Fw: np.ndarray, n_new: int) -> bool:
         """The pull-away test: False when the mean raw specific force of the last 0.2 s left
