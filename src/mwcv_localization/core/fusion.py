@@ -91,7 +91,7 @@ from enum import IntEnum
 import numpy as np
 
 from . import earth
-from .alignment import FixTrack, drive_direction, wrap
+from .alignment import FixTrack, drive_direction, level_rp, wrap
 from .divergence import DivergenceMonitor
 from .eskf import ErrorStateKF, NonFiniteError, chi2_gate
 from .imu_noise import ImuNoise, SpikeScreen
@@ -235,6 +235,7 @@ class Counters:
     zaru: int = 0  # accepted zero-angular-rate updates
     heading_hold: int = 0
     standstill_vetoed: int = 0  # IMU looked still but speed or wheel commands said moving
+    pull_away: int = 0  # standstill ended by the raw specific force leaving its stop mean
     nhc: int = 0
     nhc_rejected: int = 0
     odom_speeds: int = 0  # forward-speed samples received
@@ -361,6 +362,7 @@ class LooseFusion:
         self._next_zupt_ns: int | None = None
         self._noise_win_ns = -(1 << 62)  # end of the last window the noise was estimated on
         self._hold_yaw: tuple[float, float] | None = None  # (yaw, var) when the stop began
+        self._stop_f: list | None = None  # [sum, count] of the raw specific force of this stop
         self._cmds: list = []  # (stamp_ns, moving) of the wheel commands, sorted
         self.last_standstill: Standstill | None = None
         self._dt_imu_s = 0.01
@@ -603,6 +605,7 @@ class LooseFusion:
         self.mode = Mode.INITIALIZING
         self._zupt_active = self._nhc_active = False
         self._hold_yaw = None
+        self._stop_f = None
         self._still_win.clear()
         self._T_acc, self._fn_acc, self._C_acc = 0.0, np.zeros(3), np.zeros((3, 3))
 
@@ -886,6 +889,7 @@ class LooseFusion:
         else:
             P[VEL, VEL] = np.eye(3)
             sp, course, course_std = 0.0, 0.0, math.inf
+        self._relevel_on_recovery(tr[5] if tr is not None else 0.0, sp)
         yaw_var = math.radians(30.0) ** 2
         if sp >= p.heading_min_speed_mps and course_std < math.radians(30.0):
             reverse = v_body_x < -0.5 and (abs(wrap(yaw_old - course - math.pi)) < math.radians(45)
@@ -917,6 +921,34 @@ class LooseFusion:
         self._consecutive_rejects = 0
         self.monitor.reset(fix.stamp_ns)
         self._gnss_ok(fix.stamp_ns)
+
+    def _relevel_on_recovery(self, a_long: float, speed: float) -> None:
+        """Roll and pitch again from the accelerometers when the diverged filter's are far off.
+
+        Keeping roll and pitch through a recovery assumes the divergence came from the yaw,
+        velocity or biases. A filter run away in an outage can carry any tilt (a 30 deg initial
+        heading error on a fresh drive ended at 56 deg of roll): then every recovery diverged
+        again within 4 fixes (gravity leaking into the horizontal channels) and it never came
+        back. The mean specific force over the detector's window (the last ``zupt_window_s``),
+        minus the car's own acceleration (along track from the fix track, centripetal from the
+        speed and the yaw rate, as :meth:`_relevel_in_motion`), gives a tilt good to a few
+        degrees; it replaces the filter's only when they differ by more than 3 sigma of that
+        (``3 level_init_std_deg``): an ordinary recovery keeps the better, filtered tilt."""
+        win = self._still_win
+        if len(win) < 10:
+            return
+        nav = self.nav
+        f = np.mean([x[2] for x in win], axis=0) - nav.b_a_mps2
+        yaw_rate = float(np.mean([x[1][2] for x in win])) - float(nav.b_g_radps[2])
+        roll, pitch = level_rp(f - np.array([a_long, speed * yaw_rate, 0.0]))
+        r0, p0, y0 = dcm_to_rpy(nav.C_bn)
+        lim = 3.0 * math.radians(self.p.level_init_std_deg)
+        if abs(wrap(roll - r0)) > lim or abs(wrap(pitch - p0)) > lim:
+            nav.C_bn = rpy_to_dcm(roll, pitch, y0)
+            nav.b_a_mps2 = np.zeros(3)  # the old bias explained the old tilt
+            self._warn("relevelled", f"recovery: roll/pitch {math.degrees(r0):.1f}/"
+                       f"{math.degrees(p0):.1f} deg replaced by the accelerometers' "
+                       f"{math.degrees(roll):.1f}/{math.degrees(pitch):.1f} deg", count=False)
 
     def _inject(self, dx: np.ndarray) -> None:
         self.nav.inject(dx)
@@ -1174,17 +1206,21 @@ class LooseFusion:
         self._still_n, self._still_w_sum = 0, np.zeros(3)
         win = self._still_win
         still = False
+        end_stop = True  # a "moving" verdict ends the stop, unless the pull-away test said it
         if len(win) >= 5 and win[-1][0] - win[0][0] >= 0.8 * p.zupt_window_s * _NS:
             W = np.array([x[1] for x in win])
             Fw = np.array([x[2] for x in win])
             st = self.standstill_test(W, Fw)
             self.last_standstill = st
-            still = st.imu_still
+            still = st.imu_still or self._gnss_confirms_still(stamp, W, Fw)
             odo = self._odom_motion(stamp)  # a fresh odometer speed replaces the speed guard
             fast = math.hypot(nav.v_enu_mps[0], nav.v_enu_mps[1]) > p.zupt_max_speed_mps
             if still and ((fast if odo is None else odo) or self._commanded_motion(stamp)):
                 self.counters.standstill_vetoed += 1
                 still = False
+            if still and not self._stop_unchanged(Fw, n_new):
+                self.counters.pull_away += 1
+                still = end_stop = False
         if still:  # zero velocity (at rest every point of the body has v = 0: no lever arm)
             r = self.update(*meas.zupt_model(nav, self.kf.n, p.zupt_std_mps), self._gate(3))
             still = r.accepted
@@ -1196,6 +1232,8 @@ class LooseFusion:
         self._zupt_active = still
         if not still:
             self._hold_yaw = None
+            if end_stop:
+                self._stop_f = None
             return
         nav = self.nav
         if n_new > 0:  # zero angular rate, on the samples since the last test (white noise)
@@ -1205,6 +1243,62 @@ class LooseFusion:
             self.counters.zaru += int(r.accepted)
         if p.zupt_heading_hold:
             self._heading_hold()
+
+    def _gnss_confirms_still(self, stamp: int, W: np.ndarray, Fw: np.ndarray) -> bool:
+        """A standstill the IMU's scatter test cannot see (engine vibration above the noise it
+        knows): the fix track says standing (fresh fixes over 2 s within their noise,
+        :meth:`~.alignment.FixTrack.motion`) and the vibration-proof window means agree (no
+        steady rotation, ``static_gyro_mean_radps``; specific force within
+        ``static_gravity_tol_mps2`` of gravity), as in the self-initialisation.
+
+        Without it a moving start never had a ZUPT under vibration: the in-situ noise is only
+        estimated at detected standstills, so every stop failed the scatter test (drive 604301:
+        no ZUPT/ZARU at a 5 s stop, gyro bias errors of 0.002 rad/s left, 8.8 m in a 10 s
+        outage). Once one stop is confirmed the noise estimate lets the IMU test see the next
+        ones alone, in outages too."""
+        fx = self.track.fixes
+        if not fx or stamp - fx[-1][0] > 1.5 * _NS or self.track.motion() is not True:
+            return False
+        wm = W.mean(axis=0) - self.nav.b_g_radps
+        fm = Fw.mean(axis=0)
+        p = self.p
+        return bool(math.sqrt(float(wm @ wm)) < p.static_gyro_mean_radps
+                    and abs(math.sqrt(float(fm @ fm)) - earth.G0_MPS2)
+                    < p.static_gravity_tol_mps2)
+
+    def _stop_unchanged(self, Fw: np.ndarray, n_new: int) -> bool:
+        """The pull-away test: False when the mean raw specific force of the last 0.2 s left
+        the mean of this stop so far (``Fw``: the detector's window, newest last).
+
+        The detector's own tests cannot see a car starting to move while the ZUPT is on: the
+        ZUPT holds the velocity at zero, so the filter explains the new forward specific force
+        ``a`` as a pitch error ``a / g`` and its attitude follows it (test 2 is relative to the
+        estimated attitude), and the speed guard stays shut. Seen on fresh 10-minute drives:
+        the pitch jumped by 1.2 deg when pulling away, 10 m along track in the next 10 s of an
+        outage. The raw specific force of a standing car is constant (vibration averages out
+        over 0.2 s: five periods of a 27 Hz engine; the 6-sigma tolerance is from the window's
+        own scatter: 5 sigma per axis), and pulling away at 0.3 m/s^2 changes it at once. The
+        reference is the running mean over the stop (the samples of every passed test), so it
+        needs no window of its own; a new stop (the IMU or the speed guard said moving) starts
+        a new mean."""
+        k = min(len(Fw), max(5, int(round(0.2 / max(self._dt_imu_s, 1e-4)))))
+        if self._stop_f is None:
+            self._stop_f = [Fw.sum(axis=0), len(Fw), 0]
+            return True
+        s, n, vetoes = self._stop_f
+        d = Fw[-k:].mean(axis=0) - s / n
+        sd = np.maximum(np.std(Fw, axis=0), 1e-3)
+        if float(np.max(np.abs(d) / sd)) * math.sqrt(k) > 5.0 and float(d @ d) > 0.02**2:
+            # moving: the reference stays (a slow pull-away fails again at the next test)
+            # unless the IMU has stood still for 2 s more: a stop whose first window held
+            # the end of the braking (a car pulling away at 0.3 m/s^2 passes the 0.5 m/s
+            # speed guard by then)
+            vetoes += 1
+            self._stop_f = [s, n, vetoes] if vetoes < 2.0 * self.p.zupt_rate_hz else None
+            return False
+        m = min(max(n_new, 0), len(Fw))
+        self._stop_f = [s + Fw[-m:].sum(axis=0), n + m, 0] if m else [s, n, 0]
+        return True
 
     def _heading_hold(self) -> None:
         """While still the yaw cannot change: hold its variance at the value it had when the
