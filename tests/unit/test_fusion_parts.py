@@ -141,10 +141,15 @@ def test_drive_direction_from_the_imu(roll, pitch, sign, accel, seed):
     rng = np.random.default_rng(seed)
     C = rpy_to_dcm(roll, pitch, 1.0)
     g_b = C.T @ np.array([0.0, 0.0, 9.80665])
-    f = g_b + np.array([sign * accel, 0.0, 0.0]) + rng.normal(0, 0.13, (100, 3)) \
-        + rng.normal(0, 0.1, 3)
+    bias = rng.normal(0, 0.1, 3)
+    f = g_b + np.array([sign * accel, 0.0, 0.0]) + rng.normal(0, 0.13, (100, 3)) + bias
     w = rng.normal(0, 0.05, (100, 3))
-    assert drive_direction(w, f, C, 3.0, accel) == sign
+    got = drive_direction(w, f, C, 3.0, accel)
+    # never the wrong sign; undecided (0) is allowed only where the function's contract says so:
+    # the biased acceleration within its 0.3 m/s^2 threshold (+ 4 sigma of the 100-sample mean)
+    assert got in (sign, 0)
+    if abs(sign * accel + bias[0]) > 0.3 + 4 * 0.13 / 10:
+        assert got == sign, (accel, bias)
     assert drive_direction(w, g_b + rng.normal(0, 0.13, (100, 3)), C, 3.0, 0.0) == 0
 
 
