@@ -81,3 +81,42 @@ def test_latest_on_an_unwatched_topic_waits_for_a_message_and_raises_on_silence(
     g2, probe2 = _handle()
     probe2.watch("/z").add(1.0, "old")  # already there: latest() does not wait for a newer one
     assert g2.latest("/z") == "old"
+
+
+def test_domain_ids_are_leased_machine_wide(tmp_path, monkeypatch):
+    """Two processes (two suites side by side, same base) never get the same domain while they
+    hold it; a process keeps its newest LEASES_PER_PROCESS leases and gives the older back."""
+    import subprocess
+    import sys
+    import textwrap
+    from mwcv_bringup import testing as T
+    monkeypatch.setenv("MWCV_DOMAIN_LEASE_DIR", str(tmp_path))
+    monkeypatch.setenv("MWCV_TEST_DOMAIN_BASE", "2")
+    monkeypatch.setattr(T, "_leases", __import__("collections").OrderedDict())
+    other = subprocess.Popen([sys.executable, "-c", textwrap.dedent("""
+        import sys, time
+        from mwcv_bringup.testing import next_domain_id
+        print(" ".join(str(next_domain_id()) for _ in range(4)), flush=True)
+        sys.stdin.readline()  # hold the leases until told
+    """)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        env=dict(__import__("os").environ, MWCV_DOMAIN_LEASE_DIR=str(tmp_path), MWCV_TEST_DOMAIN_BASE="2"))
+    try:
+        theirs = {int(x) for x in other.stdout.readline().split()}
+        assert len(theirs) == 4
+        mine = [T.next_domain_id() for _ in range(6)]
+        assert not theirs & set(mine), (theirs, mine)
+        assert all(d in T.DOMAIN_RANGE for d in mine) and len(set(mine)) == 6
+        assert list(T._leases) == mine[-T.LEASES_PER_PROCESS:]  # the two oldest were given back
+    finally:
+        other.stdin.write("\n")
+        other.stdin.flush()
+        other.wait(timeout=30)
+    # the other process ended: its leases ended with it (each of its lock files can be taken)
+    import fcntl
+    import os
+    for dom in theirs:
+        fd = os.open(tmp_path / f"{dom}.lock", os.O_RDWR)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        finally:
+            os.close(fd)
