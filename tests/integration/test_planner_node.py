@@ -96,12 +96,21 @@ def test_second_goal_replans_and_a_stale_pose_stops_the_vehicle(mwcv_graph):
     second = g.wait_for("/plan", lambda m: math.dist(_xy(m)[-1], (12.0, -10.0)) < 0.1, timeout=60.0,
                         description="a path to the second goal")
     assert math.dist(_xy(first)[-1], (20.0, 8.0)) < 0.1 and _t(second) > _t(first)
-    # the second path starts where the vehicle was when the goal came, not at the origin (the
-    # goal takes well under 0.3 s to arrive: 0.5 m at 1.5 m/s)
+    # the second path starts where the vehicle was when the goal came, not at the origin: at a
+    # pose of the truth track (the planner's pose source here) between the goal's publication
+    # (less 0.5 s: an older pose would be stale) and the second plan's stamp, however late the
+    # goal arrived under load
     start = second.poses[0].pose.position
     odom = g.messages("/ground_truth/odom")
-    at_goal = min(odom, key=lambda m: abs(_t(m) - t_goal)).pose.pose.position
-    assert math.hypot(start.x, start.y) > 0.9 and math.hypot(start.x - at_goal.x, start.y - at_goal.y) < 0.5
+    window = [m.pose.pose.position for m in odom if t_goal - 0.5 <= _t(m) <= _t(second)]
+    assert window, "no truth pose between the goal and the second plan"
+    def seg(a, b) -> float:  # distance of the start to the track's segment a-b (the best-effort
+        dx, dy = b.x - a.x, b.y - a.y  # probe may have missed samples between a and b)
+        u = min(1.0, max(0.0, ((start.x - a.x) * dx + (start.y - a.y) * dy) / (dx * dx + dy * dy or 1.0)))
+        return math.hypot(start.x - a.x - u * dx, start.y - a.y - u * dy)
+
+    nearest = min([seg(a, b) for a, b in zip(window, window[1:])] or [seg(window[0], window[0])])
+    assert math.hypot(start.x, start.y) > 0.9 and nearest < 0.05, (start, nearest)
     # the references after the new plan follow the new path (pure pursuit from the pose then)
     ref = g.wait_for("/heading_ref", timeout=5.0)
     pose = min(odom + g.messages("/ground_truth/odom"), key=lambda m: abs(_t(m) - _t(ref)))
