@@ -64,7 +64,14 @@ def test_replay_through_the_fusion_node_agrees_with_offline_fuse(mwcv_graph, sho
         g.check_required()
         time.sleep(0.2)
     assert not g.alive("player"), "player did not finish the bag"
-    g.sleep(3.0, clock="wall")  # the node's end-of-input flush after flush_after_s (2 s) idle
+    # the node's end-of-input flush (after flush_after_s = 2 s without input): waited for on its
+    # own log line, not a fixed wall-clock sleep (the flush runs later on a loaded machine)
+    t0 = time.monotonic()
+    while "queue flushed" not in g.log("fusion") and time.monotonic() - t0 < 60.0:
+        g.check_required()
+        time.sleep(0.2)
+    assert "queue flushed" in g.log("fusion"), "the fusion never flushed its queue after the bag ended"
+    # (no wait for the recorder: /odometry/filtered is RELIABLE and g.stop() stops it last)
     g.stop()
     statuses = [m for *_x, m in read_messages(g.run_dir / "bag", ["/localization/status"])]
     status = statuses[-1] if statuses else None
