@@ -347,28 +347,9 @@ BENCHES = {"planner.thesis": _bench_entry, "planner.dp_unseen": _bench_dp_unseen
 
 # ---------------------------------------------------------------- issue 18: planner speed
 def _generated_scenarios(n: int) -> list[dict]:
-    """Scenario dicts nobody tuned the planner to (seeded): 1-3 obstacles on or next to the
-    straight line to a goal 45-75 m away, 2.5-8 m/s, the shipped weights (the generator of
-    tests/unit/test_planner_speed.py)."""
-    out = []
-    for seed in range(100, 100 + n):
-        rng = np.random.default_rng(seed)
-        k = int(rng.integers(1, 4))
-        U = float(rng.uniform(2.5, 8.0))
-        L, ang = rng.uniform(45, 75), rng.uniform(-0.6, 0.9)
-        gx, gy = L * math.cos(ang), L * math.sin(ang)
-        gpsi = math.degrees(2 * ang) if rng.random() < 0.5 else float(rng.uniform(-90, 90))
-        obs = []
-        for f in np.sort(rng.uniform(0.25, 0.8, k)):
-            sig = float(rng.uniform(1.5, 3.0))
-            off = float(rng.uniform(-1.0, 1.0)) * sig
-            obs.append(dict(x=float(f * gx - off * math.sin(ang)),
-                            y=float(f * gy + off * math.cos(ang)), sigma=sig, c=1.0))
-        out.append(dict(name=f"generated{seed}", speed=U, start=dict(x=0, y=0, psi_deg=0),
-                        goal=dict(x=float(gx), y=float(gy), psi_deg=float(gpsi)), tf="free",
-                        weights=dict(Q_diag=[1, 1, 0, 0, 1e-2, 10], R=10), obstacles=obs,
-                        repulsor_weight=30, attractor=dict(weight=1, sigma=30)))
-    return out
+    """Scenario dicts nobody tuned the planner to (seeds 100..): see :mod:`mwcv_planner.testing`."""
+    from .testing import generated_scenario
+    return [generated_scenario(seed) for seed in range(100, 100 + n)]
 
 
 def _bench_replan(ctx) -> dict:

@@ -3,7 +3,6 @@ global stage that picks the homotopy class, warm-started replans and the compile
 
 References are independent computations: the blind many-start solve (a full solve from every
 candidate guess), a freshly built NLP, a cold solve, the Python replay loop."""
-import math
 
 import numpy as np
 import pytest
@@ -12,29 +11,12 @@ from mwcv_planner.core import direct
 from mwcv_planner.core.evaluate import evaluate, evaluate_python
 from mwcv_planner.core.planner import plan
 from mwcv_planner.core.scenario import check_feasible, load_scenario, problem_from_dict
+from mwcv_planner.testing import generated_scenario
 
 
 def generated_problem(seed: int):
-    """A scenario nobody tuned the planner to: start (0, 0, 0), a goal 45-75 m away in a
-    random direction and heading, 1-3 obstacles (sigma 1.5-3 m) on or next to the straight
-    line, speed 2.5-8 m/s, the shipped weights without borders."""
-    rng = np.random.default_rng(seed)
-    n = int(rng.integers(1, 4))
-    U = float(rng.uniform(2.5, 8.0))
-    L, ang = rng.uniform(45, 75), rng.uniform(-0.6, 0.9)
-    gx, gy = L * math.cos(ang), L * math.sin(ang)
-    gpsi = math.degrees(2 * ang) if rng.random() < 0.5 else float(rng.uniform(-90, 90))
-    obs = []
-    for f in np.sort(rng.uniform(0.25, 0.8, n)):
-        sig = float(rng.uniform(1.5, 3.0))
-        off = float(rng.uniform(-1.0, 1.0)) * sig
-        obs.append(dict(x=float(f * gx - off * math.sin(ang)), y=float(f * gy + off * math.cos(ang)),
-                        sigma=sig, c=1.0))
-    p = problem_from_dict(dict(
-        name=f"generated{seed}", speed=U, start=dict(x=0, y=0, psi_deg=0),
-        goal=dict(x=float(gx), y=float(gy), psi_deg=float(gpsi)), tf="free",
-        weights=dict(Q_diag=[1, 1, 0, 0, 1e-2, 10], R=10), obstacles=obs, repulsor_weight=30,
-        attractor=dict(weight=1, sigma=30)))
+    """A scenario nobody tuned the planner to (:func:`mwcv_planner.testing.generated_scenario`)."""
+    p = problem_from_dict(generated_scenario(seed))
     check_feasible(p)
     return p
 
