@@ -109,15 +109,8 @@ def _bench(ns: argparse.Namespace) -> int:
     return bench_cmd(ns)
 
 
-def add_foxglove_args(p: argparse.ArgumentParser) -> None:
-    """``--foxglove [--foxglove-port N]`` (mwcv up, mwcv replay)."""
-    p.add_argument("--foxglove", action="store_true",
-                   help="start the Foxglove bridge (live view: ws://localhost:PORT, bound to 127.0.0.1)")
-    p.add_argument("--foxglove-port", type=int, default=8765, metavar="PORT",
-                   help="port of the Foxglove bridge (default %(default)s; 0: any free port, printed)")
-
-
 def build_parser() -> argparse.ArgumentParser:
+    from .foxglove_core import add_foxglove_args
     ap = argparse.ArgumentParser(prog="mwcv", description="MWCV node graph: run, record, replay, evaluate.")
     sub = ap.add_subparsers(dest="verb", metavar="VERB")
     sub.required = True

@@ -17,6 +17,7 @@ server (``foxglove-sdk``; the protocol is the SDK's, not written here) and rclpy
 """
 from __future__ import annotations
 
+import argparse
 import socket
 import time
 from dataclasses import dataclass
@@ -196,3 +197,11 @@ def announce(orch, timeout_s: float = 20.0) -> int | None:
     orch.say(f"foxglove: {url(spec.parameters['address'], port)} (Foxglove: Open connection > Foxglove "
              f"WebSocket; layout docs/foxglove/mwcv.json)")
     return port
+
+
+def add_foxglove_args(p: argparse.ArgumentParser) -> None:
+    """``--foxglove [--foxglove-port N]`` (mwcv up, mwcv replay)."""
+    p.add_argument("--foxglove", action="store_true",
+                   help="start the Foxglove bridge (live view: ws://localhost:PORT, bound to 127.0.0.1)")
+    p.add_argument("--foxglove-port", type=int, default=8765, metavar="PORT",
+                   help="port of the Foxglove bridge (default %(default)s; 0: any free port, printed)")

@@ -252,6 +252,6 @@ def register(sub) -> None:
     p.add_argument("--isolated", action="store_true")
     p.add_argument("--run-dir", default=None)
     p.add_argument("--quiet", action="store_true")
-    from .cli import add_foxglove_args
+    from .foxglove_core import add_foxglove_args
     add_foxglove_args(p)
     p.set_defaults(func=replay_cmd)
