@@ -153,7 +153,7 @@ def compare_to_pmp(res, ref) -> dict:
 
 def cmd_train_ann(args) -> int:
     """``mwcv train-ann``: training data in parallel, fit, write weights, check unseen starts."""
-    from .core import ann
+    from .core import ann, ann_train
     from .core.errors import PlanningError, ScenarioError
     from .core.planner import as_problem, plan
 
@@ -163,8 +163,8 @@ def cmd_train_ann(args) -> int:
             raise ScenarioError(f"--jobs = {args.jobs} is out of range [1, 64]")
         x0s = tuple(args.x0) if args.x0 else ann.TRAIN_X0
         y0s = tuple(args.y0) if args.y0 else ann.TRAIN_Y0
-        net, report = ann.train_from_scenario(p, x0s, y0s, seed=args.seed, jobs=args.jobs,
-                                              max_iter=args.max_iter)
+        net, report = ann_train.train_from_scenario(p, x0s, y0s, seed=args.seed, jobs=args.jobs,
+                                                    max_iter=args.max_iter)
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
