@@ -161,11 +161,16 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
             close = getattr(node, "close", None)
             if close is not None:
                 close()
-        # The executor lets go of the node's entities before they are destroyed: an
-        # EventsExecutor torn down after destroy_node() (its destructor ran when this frame was
-        # freed) called into an already destroyed QoS event handler and segfaulted at exit once in
-        # ~600 node runs (rclpy 7.1; upstream ros2/rclpy#1644 is the same family of crash).
+        # The executor lets go of the node before either is torn down (rclpy 7.1 EventsExecutor,
+        # segfaults at exit about once in 700 node runs on CI-like loads; upstream
+        # ros2/rclpy#1644 is the same family): its destructor after destroy_node() called into a
+        # destroyed QoS event handler, and destroy_node() after its shutdown() crashed in the
+        # wake() it sends the node's executor. So: the node leaves the executor (remove_node,
+        # and the node's weak reference is cleared: destroy_node wakes nobody), then the
+        # executor shuts down, then the node is destroyed.
         if ex is not None:
+            if node is not None:
+                node.executor = None
             ex.shutdown(timeout_sec=1.0)
             del ex
         if node is not None:
