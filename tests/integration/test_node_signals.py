@@ -62,17 +62,22 @@ def _finish(p, timeout: float = 60.0) -> tuple[int, str]:
     return p.returncode, out
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_during_construction_ends_the_node_with_exit_0_once_built(mwcv_domain, sig):
+def _signal_after(mwcv_domain, sig, line: str) -> tuple[int, str]:
+    """Start the slow node, send ``sig`` once it printed ``line``; its exit code and later output."""
     p = _start(mwcv_domain)
     try:
-        _wait_line(p, "building")
+        _wait_line(p, line)
         p.send_signal(sig)
-        code, out = _finish(p)
+        return _finish(p)
     finally:
         if p.poll() is None:
             p.kill()
             p.wait()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_during_construction_ends_the_node_with_exit_0_once_built(mwcv_domain, sig):
+    code, out = _signal_after(mwcv_domain, sig, "building")
     assert code == 0, out
     # the constructor ran to its end (nothing half-built is torn down), then the node closed at once
     assert "built" in out.split() and "closed" in out.split(), out
@@ -80,14 +85,6 @@ def test_a_signal_during_construction_ends_the_node_with_exit_0_once_built(mwcv_
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_spinning_ends_the_node_with_exit_0(mwcv_domain, sig):
-    p = _start(mwcv_domain)
-    try:
-        _wait_line(p, "built")
-        p.send_signal(sig)
-        code, out = _finish(p)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+    code, out = _signal_after(mwcv_domain, sig, "built")
     assert code == 0, out
     assert "closed" in out.split(), out
