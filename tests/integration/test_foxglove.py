@@ -222,8 +222,13 @@ def test_replay_streams_imu_at_the_bag_rate(tmp_path):
     # a contiguous run of the bag's IMU messages: in order, none lost or duplicated
     i0 = bag_stamps.index(stamps[0])
     assert stamps == bag_stamps[i0:i0 + len(stamps)]
-    # played at the bag rate: log times (wall clock, no --clock) advance as the stamps do
-    span_log = (got[-1][0] - got[0][0]) * 1e-9
+    # paced, not dumped: the bridge's log times (its wall-clock receive times, no --clock) never
+    # go back and span at least 0.8 of the stamps' span. Only the lower bound is asserted: a
+    # loaded machine can only stretch the span (the player's rate is measured by `mwcv bench`,
+    # not here), while a player that ignored the bag's timing would deliver 500 messages at once
+    log_ns = [t for t, _p, _t in got]
+    assert all(b >= a for a, b in zip(log_ns, log_ns[1:]))
+    span_log = (log_ns[-1] - log_ns[0]) * 1e-9
     span_bag = (stamps[-1] - stamps[0]) * 1e-9
     assert span_bag > 4.0
-    assert 0.8 < span_log / span_bag < 1.25, (span_log, span_bag)
+    assert span_log > 0.8 * span_bag, (span_log, span_bag)
