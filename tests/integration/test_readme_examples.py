@@ -1,4 +1,5 @@
-"""The README's example tests for the pytest plugin run as written (through pytester)."""
+"""The example tests for the pytest plugin in docs/testing.md (once the README's) run as written
+(through pytester)."""
 from __future__ import annotations
 
 import re
@@ -8,18 +9,19 @@ import pytest
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "docs" / "testing.md"  # "Writing integration tests: the `mwcv` pytest plugin"
 
 
 def _block(marker: str) -> str:
-    text = (ROOT / "README.md").read_text()
+    text = EXAMPLES.read_text()
     for block in re.findall(r"```python\n(.*?)```", text, flags=re.S):
         if marker in block:
             return block
-    raise AssertionError(f"no README python block with {marker!r}")
+    raise AssertionError(f"no python block with {marker!r} in {EXAMPLES.relative_to(ROOT)}")
 
 
 def test_readme_heading_loop_example_passes(pytester, monkeypatch):
-    """The first example (its second test needs a bag maker the README leaves to the reader)."""
+    """The first example (its second test needs a bag maker the page leaves to the reader)."""
     code = _block("PLANT_AND_CTRL = ")
     path = pytester.path / "test_readme_heading.py"
     path.write_text(code)
