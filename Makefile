@@ -31,7 +31,7 @@ test: env
 	if [ $$rc -eq 5 ]; then echo "error: pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
 bench: env
-	$(MWCV) bench --out bench/report.json --readme README.md
+	$(MWCV) bench --out bench/report.json --doc docs/benchmarks.md
 
 clean:
 	rm -rf build .pytest_cache runs

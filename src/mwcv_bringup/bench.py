@@ -127,21 +127,35 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def update_readme(report: dict[str, Any], readme: Path) -> None:
-    begin, end = "<!-- bench:begin -->", "<!-- bench:end -->"
-    text = readme.read_text()
-    if begin not in text:
-        return
-    a, b = text.index(begin) + len(begin), text.index(end)
-    readme.write_text(text[:a] + "\n" + markdown(report) + "\n" + text[b:])
+def update_doc(report: dict[str, Any], doc: Path, report_path: Path) -> None:
+    """Write the headline table (:mod:`mwcv_bringup.bench_table`) between the bench markers of
+    ``doc`` (docs/benchmarks.md), linking the full JSON report at ``report_path``."""
+    from .bench_table import markdown as headline_table, replace_between_markers
+    link = os.path.relpath(Path(report_path).resolve(), Path(doc).resolve().parent)
+    doc.write_text(replace_between_markers(doc.read_text(), headline_table(report, json_link=link)))
 
 
 def bench_cmd(ns: argparse.Namespace) -> int:
-    report = run_benches(ns.only, ns.quick, Path(ns.out))
+    """``mwcv bench``: run the benchmarks (or, with ``--from-json``, take a stored report), print
+    every figure, and write the headline table into ``--doc``."""
+    if ns.from_json:
+        path = Path(ns.from_json)
+        try:
+            report = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            print(f"error: cannot read the bench report {path}: {exc}", file=sys.stderr)
+            return 1
+    else:
+        path = Path(ns.out)
+        report = run_benches(ns.only, ns.quick, path)
     print(markdown(report))
-    if ns.readme:
-        update_readme(report, Path(ns.readme))
-    return 1 if report["errors"] else 0
+    if ns.doc:
+        try:
+            update_doc(report, Path(ns.doc), path)
+        except (OSError, ValueError) as exc:
+            print(f"error: cannot write the table into {ns.doc}: {exc}", file=sys.stderr)
+            return 1
+    return 1 if report.get("errors") and not ns.from_json else 0
 
 
 # ---------------------------------------------------------------------- graph-level benchmarks

@@ -171,7 +171,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="bench/report.json")
     p.add_argument("--only", nargs="*", default=None, help="benchmark name prefixes")
     p.add_argument("--quick", action="store_true", help="short runs (for testing the harness)")
-    p.add_argument("--readme", default=None, help="update the table between bench markers in this file")
+    p.add_argument("--doc", default=None, help="write the headline table between the bench markers of "
+                   "this file (make bench: docs/benchmarks.md)")
+    p.add_argument("--from-json", default=None, metavar="REPORT",
+                   help="run nothing: rebuild the output and --doc's table from a stored report")
     p.set_defaults(func=_bench)
 
     for mod in PLUGIN_MODULES:

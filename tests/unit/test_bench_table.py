@@ -1,0 +1,171 @@
+"""The headline benchmark table of docs/benchmarks.md (mwcv_bringup.bench_table): at most 25 rows,
+its columns, ratios computed from the report's figures (never its stored ratio_ keys), aims
+checked, and `mwcv bench --from-json` writing it between the markers."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mwcv_bringup import bench_table as bt
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _table_rows(md: str) -> list[list[str]]:
+    lines = [ln for ln in md.splitlines() if ln.startswith("|")]
+    return [[c.strip() for c in ln.strip("|").split("|")] for ln in lines]
+
+
+def _num(cell: str) -> float:
+    return float(cell.split()[0].rstrip("x"))
+
+
+def _report(values: dict[tuple[str, str], float], calibration_s: float = 2e-5) -> dict:
+    """A report with ``values[(bench, key)]``; ``a.b`` keys of fusion.sim_drive nested, as
+    that benchmark writes them, and every stored ratio_ key deliberately wrong."""
+    results: dict = {}
+    for (bench, key), v in values.items():
+        res = results.setdefault(bench, {})
+        if bench == "fusion.sim_drive" and "." in key:
+            head, rest = key.split(".", 1)
+            res.setdefault(head, {})[rest] = v
+        else:
+            res[key] = v
+        res[f"ratio_{key}"] = 999.0
+    return {"created": "2026-12-17T12:00:00+0000", "quick": False, "errors": {},
+            "machine": {"cpus": 2, "processor": "x86_64", "python": "3.11.7", "load_avg_1m": 1.0},
+            "calibration": {"seconds": calibration_s}, "results": results}
+
+
+def test_the_table_has_at_most_25_rows_and_its_columns():
+    rep = json.loads((ROOT / "bench" / "report.json").read_text())
+    rows = _table_rows(bt.markdown(rep))
+    assert rows[0] == list(bt.COLUMNS)
+    assert rows[0] == ["package: benchmark", "figure", "value", "same-run baseline", "ratio", "aim"]
+    body = rows[2:]
+    assert len(body) == len(bt.HEADLINES) <= 25
+    assert all(len(r) == len(bt.COLUMNS) for r in body)
+    # every package of the project has its headline
+    pkgs = {r[0].split(":")[0] for r in body}
+    assert pkgs == {"mwcv_sim", "mwcv_heading_ctrl", "mwcv_localization", "mwcv_planner", "mwcv_bringup"}
+
+
+def test_ratios_of_the_shipped_report_are_its_figures_over_their_baselines():
+    """Recomputed here from the JSON, by hand, for one row of each kind of baseline."""
+    rep = json.loads((ROOT / "bench" / "report.json").read_text())
+    R = rep["results"]
+    by_label = {r[1]: r for r in _table_rows(bt.markdown(rep))[2:]}
+    cal_us = rep["calibration"]["seconds"] * 1e6
+    expect = {
+        "PID bank step (Table 8-1)": R["control.cores"]["pid_step_us"] / cal_us,
+        "fusion core, CPU per IMU sample (car drive)":
+            R["fusion.core_step"]["cpu_seconds_per_imu_sample"] * 1e6 / cal_us,
+        "heading -> wheel command over DDS, p99": R["control.dds_latency"]["p99_ms"] / R["control.dds_latency"]["control_period_ms"],
+        "mission asked for 5x real time: reached": R["graph.mission_rtf"]["rtf_at_5x"] / 5.0,
+        "PMP solve, median of the same": R["planner.thesis"]["pmp_solve_time_median_s"]
+            / R["planner.thesis"]["dp_solve_time_median_s"],
+        "real walk, 3 satellites: switching fusion, RMS": R["fusion.tight"]["walk.3sat.switching.rms_m"]
+            / R["fusion.tight"]["walk.3sat.loose_raw.rms_m"],
+        "mission, CPU s per sim s, all nodes (EventsExecutor)": R["graph.mission_cpu"]["cpu_s_per_sim_s.total"]
+            / R["graph.mission_cpu"]["single.cpu_s_per_sim_s.total"],
+    }
+    for label, ratio in expect.items():
+        got = _num(by_label[label][4])
+        assert got == pytest.approx(ratio, rel=0.006), label  # three significant figures
+    # a figure without a baseline has no ratio; the aim is judged on the figure
+    assert by_label["same recording: horizontal RMS against its reference"][4] == "-"
+    assert by_label["heading -> wheel command over DDS, p99"][5].endswith("not met")  # 20.5 ms > 2 ms
+    # benchmarks added after this report still have their row, saying so
+    assert by_label["replan in the node (warm start), median"][2] == "not in this report"
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.data())
+def test_ratio_and_aim_follow_any_report(data):
+    """Generated figures and baselines: the ratio cell is value / baseline computed here, the
+    stored ratio_ keys (all 999) are never used, and the aim verdict follows the value."""
+    pos = st.floats(min_value=1e-3, max_value=1e3, allow_nan=False)
+    values: dict[tuple[str, str], float] = {}
+    for h in bt.HEADLINES:
+        values[(h.bench, h.key)] = data.draw(pos)
+        if isinstance(h.baseline, str) and h.baseline != "calibration":
+            values[(h.bench, h.baseline)] = data.draw(pos)
+    cal = data.draw(st.floats(min_value=1e-7, max_value=1e-4))
+    rows = _table_rows(bt.markdown(_report(values, cal)))[2:]
+    assert len(rows) == len(bt.HEADLINES)
+    for h, cells in zip(bt.HEADLINES, rows):
+        v = values[(h.bench, h.key)] * h.scale
+        if h.baseline is None:
+            base = None
+        elif h.baseline == "calibration":
+            base = cal * {"us": 1e6, "ms": 1e3, "s": 1.0}[h.unit]
+        elif isinstance(h.baseline, str):
+            base = values[(h.bench, h.baseline)] * h.scale
+        else:
+            base = float(h.baseline)
+        assert _num(cells[2]) == pytest.approx(v, rel=0.006, abs=6e-4), h.label  # 3 significant figures
+        if base is None:
+            assert cells[4] == "-"
+        else:
+            ratio = v / base
+            assert _num(cells[4]) == pytest.approx(ratio, rel=0.006, abs=6e-4), h.label
+            assert _num(cells[4]) != 999.0
+        if h.aim is not None:
+            op, limit, _src = h.aim
+            x = v / base if h.aim_on_ratio else v
+            met = x <= limit if op == "<=" else x >= limit
+            assert cells[5].endswith("**met**" if met else "not met"), (h.label, x, cells[5])
+
+
+def test_more_than_25_rows_is_refused():
+    many = bt.HEADLINES + bt.HEADLINES[:26 - len(bt.HEADLINES)]
+    assert len(many) == 26
+    with pytest.raises(ValueError, match="at most 25"):
+        bt.markdown(_report({}), headlines=many)
+
+
+def test_nan_and_missing_figures_are_dashes_not_numbers():
+    h = bt.HEADLINES[0]
+    rep = _report({(h.bench, h.key): math.nan})
+    cells = _table_rows(bt.markdown(rep))[2]
+    assert cells[2] == "-" and cells[4] == "-"
+
+
+def test_from_json_writes_the_table_between_the_markers_only(tmp_path):
+    from mwcv_bringup.cli import main
+    doc = tmp_path / "docs" / "benchmarks.md"
+    doc.parent.mkdir()
+    doc.write_text("# Benchmarks\n\nbefore\n\n<!-- bench:begin -->\nold table\n<!-- bench:end -->\n\nafter\n")
+    rep = tmp_path / "bench" / "report.json"
+    rep.parent.mkdir()
+    rep.write_text((ROOT / "bench" / "report.json").read_text())
+    assert main(["bench", "--from-json", str(rep), "--doc", str(doc)]) == 0
+    text = doc.read_text()
+    assert text.startswith("# Benchmarks\n\nbefore\n") and text.endswith("<!-- bench:end -->\n\nafter\n")
+    assert "old table" not in text
+    assert "[bench/report.json](../bench/report.json)" in text  # the link, relative to the doc
+    inner = text.split("<!-- bench:begin -->")[1].split("<!-- bench:end -->")[0]
+    assert len(_table_rows(inner)) == 2 + len(bt.HEADLINES)
+
+
+def test_from_json_errors_are_one_line(tmp_path, capsys):
+    from mwcv_bringup.cli import main
+    assert main(["bench", "--from-json", str(tmp_path / "nope.json")]) == 1
+    assert "cannot read the bench report" in capsys.readouterr().err
+    doc = tmp_path / "d.md"
+    doc.write_text("no markers here\n")
+    assert main(["bench", "--from-json", str(ROOT / "bench" / "report.json"), "--doc", str(doc)]) == 1
+    assert "bench:begin" in capsys.readouterr().err
+    assert doc.read_text() == "no markers here\n"
+
+
+def test_docs_benchmarks_holds_the_table_of_the_shipped_report():
+    """docs/benchmarks.md is what `mwcv bench --from-json bench/report.json` writes."""
+    rep = json.loads((ROOT / "bench" / "report.json").read_text())
+    text = (ROOT / "docs" / "benchmarks.md").read_text()
+    assert bt.markdown(rep) in text
