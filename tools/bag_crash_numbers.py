@@ -1,4 +1,4 @@
-"""Numbers for the README's bag section: cost of crash-safe chunks and what a recovery keeps.
+"""Numbers for docs/bags.md: cost of crash-safe chunks and what a recovery keeps.
 
     PYTHONPATH=src python tools/bag_crash_numbers.py [BAG]   (default bags/comma2k19_seg40)
 

@@ -1,4 +1,4 @@
-"""Figures of the fusion on the shipped car recording for the README (docs/img/fusion_*.png).
+"""Figures of the fusion on the shipped car recording for docs/fusion.md (docs/img/fusion_*.png).
 
     .venv/bin/python tools/fusion_figures.py [OUT_DIR]
 

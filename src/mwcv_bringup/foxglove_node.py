@@ -28,7 +28,7 @@ Decision (idle cost): under ``use_sim_time`` the bridge does not let rclpy's Tim
 ``/clock`` (100 Hz of sim time: a Python callback per message, the idle bridge's main cost); it
 reads the graph's ``use_sim_time``, turns its own off, and subscribes ``/clock`` (raw, the stamp
 read from the CDR bytes) only while it forwards at least one topic. The first subscription waits
-for the first ``/clock`` message, so no frame is logged at time 0. Measured: see the README
+for the first ``/clock`` message, so no frame is logged at time 0. Measured: see docs/foxglove.md
 ("A live view in Foxglove", ``mwcv bench --only graph.foxglove``).
 """
 from __future__ import annotations

@@ -7,7 +7,7 @@ fused loosely), tightly-coupled-only and the switching filter on the same seeded
   pseudorange case and with G27 withheld from 20 s on (three left), against the RTK reference.
 
 ``python -m mwcv_localization.bench_tight OUT_DIR [--quick]`` writes ``tight_*.png`` and
-``tight_metrics.json`` (the README figures: ``OUT_DIR = docs/img``); ``mwcv bench --only
+``tight_metrics.json`` (the docs/tight.md figures: ``OUT_DIR = docs/img``); ``mwcv bench --only
 fusion.tight`` runs the same into the bench work directory.
 """
 from __future__ import annotations

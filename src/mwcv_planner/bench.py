@@ -1,8 +1,8 @@
-"""Benchmark of the planner for the README / ``make bench``.
+"""Benchmark of the planner for docs/planner.md / ``make bench``.
 
 :func:`run_bench` plans the thesis scenarios with every method, writes PNG figures into a
 folder and returns a dict of the numbers; :func:`markdown_tables` turns that dict into the
-README tables. Command line::
+docs/planner.md tables. Command line::
 
     python -m mwcv_planner.bench OUT_DIR [--quick]
 
@@ -177,7 +177,7 @@ def run_bench(out_dir: str | Path, quick: bool = False, log=print) -> dict:
 
 
 def markdown_tables(res: dict) -> str:
-    """The README tables of a :func:`run_bench` result."""
+    """The docs/planner.md tables of a :func:`run_bench` result."""
     L = ["| scenario | method | J | solve time [s] | tf [s] | final error [m / deg] | "
          "closest obstacle [m] |", "|---|---|---|---|---|---|---|"]
     for name, rows in res["scenarios"].items():

@@ -105,7 +105,7 @@ def test_static_controller_leaves_the_predicted_steady_state_error():
 
 # Speed of one step of the four FLCs against the 10 ms period: a benchmark, not a test (a
 # wall-clock threshold fails on a loaded machine): `mwcv bench`, control.cores fuzzy_step_us and
-# fuzzy_share_of_period (README table).
+# fuzzy_share_of_period (bench/report.json).
 
 
 def _design_with(tmp_path, mutate):

@@ -4,7 +4,7 @@
 *largest* of
 
 1. the configured density (``gyro_noise_density`` / ``accel_noise_density``; the defaults are a
-   consumer-MEMS-in-a-car budget, README "IMU parameters from a datasheet"),
+   consumer-MEMS-in-a-car budget, docs/fusion.md "IMU parameters from a datasheet"),
 2. the density the ``sensor_msgs/Imu`` message states (:func:`density_from_covariance`), and
 3. the density measured while the vehicle stands (engine vibration: tens of times a datasheet's
    white noise), :meth:`ImuNoise.observe_standstill`.

@@ -26,7 +26,7 @@ NODE_NAME = "fusion"
 PARAMS: tuple[ParamSpec, ...] = (
     # --- IMU error model (thesis eq. 6-26 and the gyro equation below it)
     # defaults: a consumer MEMS IMU (ICM-426xx/456xx class) in a car, not its datasheet
-    # (fusion-robustness.md (c); README "IMU parameters from a datasheet")
+    # (fusion-robustness.md (c); docs/fusion.md "IMU parameters from a datasheet")
     ParamSpec("accel_noise_density", 3.0e-3, "m/s^2/sqrt(Hz)",
               "accelerometer white noise (velocity random walk)", 1e-6, 10.0),
     ParamSpec("gyro_noise_density", 1.0e-4, "rad/s/sqrt(Hz)",

@@ -1,7 +1,7 @@
 # IMU class: TDK ICM-426xx / ICM-456xx consumer MEMS in a car (the IMU of issue 15's unseen
 # drives; the walk recording's ICM-45686 is the same family). Use:
 #   mwcv fuse BAG --out OUT --params src/mwcv_localization/params/imu_icm456xx_car.yaml
-# These are the fusion defaults written out with their derivation (README "IMU parameters from
+# These are the fusion defaults written out with their derivation (docs/fusion.md "IMU parameters from
 # a datasheet"); copy this file and change the numbers for another IMU.
 fusion:
   ros__parameters:

@@ -369,7 +369,7 @@ def solve_global(p: Problem, N: int = 120, d: int = 3, max_obstacles: int = 4,
     class with the lowest coarse J (and any within :data:`CLASS_MARGIN` of it) is solved on the
     full grid, starting from its coarse solution.
 
-    Decision (measured, README planner section): the cost of a guess's own path
+    Decision (measured, docs/planner.md): the cost of a guess's own path
     (:func:`guess_cost`, microseconds) was tried first as the score: it ranks the classes of
     the shipped two-obstacle scenario wrongly (its "left" guess is 8 % cheaper, the optimum is
     on the right by 1 %), and on generated scenarios its best class was 18 % worse than the

@@ -5,7 +5,7 @@ steering commands to the heading angle::
 
     psi(s) = G_R1(s) u_R1 + G_R2(s) u_R2 + G_L1(s) u_L1 + G_L2(s) u_L2
 
-Decisions where the thesis is silent (see also README, "Plant assumptions"):
+Decisions where the thesis is silent (see also docs/sim.md, "The plant model"):
 
 * Output unit: degrees. The heading was measured with a CMPS11 compass, which reports degrees,
   and the controller gains of Table 8-1 only give sensible loops in degrees.

@@ -13,7 +13,7 @@
     tf_l2_den: [1.0, 0.5481, 0.2887]
     rate_hz: 200.0            # plant integration rate (exact ZOH steps) [Hz]
     publish_rate_hz: 100.0    # ground-truth and /clock publish rate, a divisor of rate_hz [Hz]
-    actuator_limit: 3.0       # |command| limit per wheel [plant input unit]; assumption, see README
+    actuator_limit: 3.0       # |command| limit per wheel [plant input unit]; assumption, see docs/sim.md
     speed_mps: 1.5            # initial forward speed; constant unless speed commands are on [m/s]
     speed_command_enabled: false   # follow the forward speed on cmd_vel (geometry_msgs/TwistStamped linear.x)
     max_accel_mps2: 0.5       # acceleration / braking limit towards the commanded speed [m/s^2]
