@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 pytestmark = pytest.mark.integration
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = next(p for p in Path(__file__).resolve().parents if (p / "pyproject.toml").exists())  # wherever the test lives
 EXAMPLES = ROOT / "docs" / "testing.md"  # "Writing integration tests: the `mwcv` pytest plugin"
 
 

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from mwcv_bringup import bench_table as bt
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = next(p for p in Path(__file__).resolve().parents if (p / "pyproject.toml").exists())  # wherever the test lives
 
 
 def _table_rows(md: str) -> list[list[str]]:
