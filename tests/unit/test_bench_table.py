@@ -36,7 +36,7 @@ def _report(values: dict[tuple[str, str], float], calibration_s: float = 2e-5) -
             res.setdefault(head, {})[rest] = v
         else:
             res[key] = v
-        res[f"ratio_{key}"] = 999.0
+        res[f"ratio_{key}"] = -12345.0  # outside every generated figure
     return {"created": "2026-12-17T12:00:00+0000", "quick": False, "errors": {},
             "machine": {"cpus": 2, "processor": "x86_64", "python": "3.11.7", "load_avg_1m": 1.0},
             "calibration": {"seconds": calibration_s}, "results": results}
@@ -88,7 +88,7 @@ def test_ratios_of_the_shipped_report_are_its_figures_over_their_baselines():
 @given(st.data())
 def test_ratio_and_aim_follow_any_report(data):
     """Generated figures and baselines: the ratio cell is value / baseline computed here, the
-    stored ratio_ keys (all 999) are never used, and the aim verdict follows the value."""
+    stored ratio_ keys (all -12345) are never used, and the aim verdict follows the value."""
     pos = st.floats(min_value=1e-3, max_value=1e3, allow_nan=False)
     values: dict[tuple[str, str], float] = {}
     for h in bt.HEADLINES:
@@ -114,7 +114,7 @@ def test_ratio_and_aim_follow_any_report(data):
         else:
             ratio = v / base
             assert _num(cells[4]) == pytest.approx(ratio, rel=0.006, abs=6e-4), h.label
-            assert _num(cells[4]) != 999.0
+            assert _num(cells[4]) > 0
         if h.aim is not None:
             op, limit, _src = h.aim
             x = v / base if h.aim_on_ratio else v
