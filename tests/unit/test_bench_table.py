@@ -168,4 +168,5 @@ def test_docs_benchmarks_holds_the_table_of_the_shipped_report():
     """docs/benchmarks.md is what `mwcv bench --from-json bench/report.json` writes."""
     rep = json.loads((ROOT / "bench" / "report.json").read_text())
     text = (ROOT / "docs" / "benchmarks.md").read_text()
-    assert bt.markdown(rep) in text
+    assert bt.markdown(rep) in text, ("docs/benchmarks.md is not the table of bench/report.json: run "
+                                      "`mwcv bench --from-json bench/report.json --doc docs/benchmarks.md`")
