@@ -109,7 +109,10 @@ def _bench(ns: argparse.Namespace) -> int:
     return bench_cmd(ns)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The whole parser; given the command line ``argv``, the ``record`` verb's options (whose
+    module imports rclpy, ~0.3 s) are added only when that verb is asked for (issue 18: a
+    `mwcv plan` needs no rclpy)."""
     from .foxglove_core import add_foxglove_args
     ap = argparse.ArgumentParser(prog="mwcv", description="MWCV node graph: run, record, replay, evaluate.")
     sub = ap.add_subparsers(dest="verb", metavar="VERB")
@@ -145,8 +148,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_node)
 
     p = sub.add_parser("record", help="record topics into a rosbag2 (MCAP) bag until Ctrl-C, like ros2 bag record")
-    from .recorder import register_args
-    register_args(p)
+    if not argv or argv[0] == "record":
+        from .recorder import register_args
+        register_args(p)
     p.set_defaults(func=_record)
 
     p = sub.add_parser("bag", help="bag tools")
@@ -190,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] in (["node"], ["record"]):  # a node process: SIGINT/SIGTERM stop it from here on, even mid-import
         from mwcv_msgs_py.signals import stop_flag
         stop_flag()
-    ap = build_parser()
+    ap = build_parser(argv)
     ns = ap.parse_args(argv)
     return int(ns.func(ns) or 0)
 

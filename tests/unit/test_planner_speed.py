@@ -67,10 +67,78 @@ def test_cached_nlp_gives_the_same_answer_as_a_fresh_build():
 
 def test_structure_mismatch_is_refused():
     a = load_scenario("two_obstacles_9kmh")
-    nlp = direct.get_nlp(direct.NlpKey.of(a, 40))
-    other = a.with_obstacles([(20, 1, 2, 2.0)])  # another exponent c: another structure
+    nlp = direct.get_nlp(direct.NlpKey.of(a, 40))  # 3 obstacle slots
+    other = a.with_obstacles([(20, 1, 2, 1.0), (30, 5, 2, 1.0), (40, 9, 2, 1.0), (45, 20, 2, 1.0)])
     with pytest.raises(ValueError, match="structure"):
         nlp.parameters(other, 30.0)
+    assert direct.NlpKey.of(other, 40).slots == 4  # its own NLP has a slot more
+
+
+def _collocation_cost(p, tr, w):
+    """The NLP's objective recomputed in numpy from the problem's own numbers (the numpy
+    running cost, not the NLP's symbolic parameters): the collocation quadrature of L."""
+    from mwcv_planner.core.model import running_cost
+
+    _tau, _C, _D, B = direct._collocation_coefficients(tr.d)
+    N, S = tr.N, direct.STATE_SCALE[:, None]
+    Xc = w[tr.nX:tr.nX + tr.nC].reshape(N * tr.d, 6).T * S
+    u = np.repeat(w[tr.nX + tr.nC:tr.nX + tr.nC + N] * direct.U_SCALE, tr.d)
+    h = w[-1] * tr.Tn / N
+    L = running_cost(p, Xc, u)
+    return float(np.sum(np.tile(B[1:], N) * h * L))
+
+
+@pytest.mark.parametrize("variant", ["shipped", "weights", "exponents", "fixed_tf", "borders_off"])
+def test_one_nlp_serves_every_scenario_with_its_own_numbers(variant):
+    """Weights, exponents c, borders and the final time are parameters (or bounds) of one NLP
+    per (N, slots): its objective at a point equals the numpy cost of that problem."""
+    a = load_scenario("two_obstacles_9kmh")
+    p = {"shipped": a,
+         "weights": problem_from_dict({**generated_scenario(3), "weights": dict(
+             Q_diag=[2.0, 0.5, 0.1, 0, 3e-2, 4.0], R=3.0), "repulsor_weight": 12.0,
+             "attractor": dict(weight=2.5, sigma=11.0)}),
+         "exponents": a.with_obstacles([(20.0, 1.6, 2.0, 2.5), (50.0, 20.0, 3.0, 1.5)]),
+         "fixed_tf": problem_from_dict({**generated_scenario(5), "tf": 31.0}),
+         "borders_off": problem_from_dict(generated_scenario(8))}[variant]
+    N = 40
+    tr = direct.Transcription(p, N)
+    assert tr.nlp is direct.get_nlp(direct.NlpKey.of(a, N))  # the same NLP for all of them
+    g = direct.candidate_guesses(p, N)[0]
+    w = tr.initial_point(g)
+    f = float(tr.solver.get_function("nlp_f")(w, tr.P))
+    assert f == pytest.approx(_collocation_cost(p, tr, w), rel=1e-10)
+    s = tr.solve(g)
+    if p.tf is not None:
+        assert s.T_s == pytest.approx(p.tf, abs=1e-12)
+    ev = evaluate(p, s.t_s, np.append(s.u, s.u[-1]), "zoh")
+    assert ev.position_error_m < 0.1 and ev.J == pytest.approx(s.J, rel=0.02)
+
+
+def test_compiled_nlp_equals_the_mx_one_and_is_reused(tmp_path, monkeypatch):
+    """The C-compiled NLP (compiled once into the cache, then loaded) solves exactly as the
+    MX one, for two scenarios of the structure; another process's load is a cache hit."""
+    monkeypatch.setenv("MWCV_CACHE_DIR", str(tmp_path))
+    p = load_scenario("one_obstacle_28kmh")
+    q = problem_from_dict(generated_scenario(6))
+    key = direct.NlpKey(N=20, tol=1e-9)
+    monkeypatch.setenv("MWCV_PLANNER_COMPILE", "0")
+    mx = direct.ParametricNlp(key)
+    monkeypatch.setenv("MWCV_PLANNER_COMPILE", "sync")
+    compiled = direct.ParametricNlp(key)
+    assert (mx.backend, compiled.backend) == ("mx", "compiled"), compiled.note
+    assert compiled.library.parent == tmp_path / "planner" and compiled.library.exists()
+    again = direct.ParametricNlp(key)  # what a second command does: load, no compile
+    assert again.backend == "compiled" and again.library == compiled.library
+    assert again.build_time_s < compiled.build_time_s
+    for prob in (p, q):
+        g = direct.candidate_guesses(prob, 20)[0]
+        sols = []
+        for nlp in (mx, again):
+            tr = direct.Transcription(prob, 20, T_guess=g.T_s, tol=1e-9)
+            tr.nlp, tr.solver = nlp, nlp.solver
+            sols.append(tr.solve(g))
+        assert sols[0].J == pytest.approx(sols[1].J, rel=1e-9)
+        np.testing.assert_allclose(sols[0].X, sols[1].X, atol=1e-6)
 
 
 def test_warm_started_replan_equals_a_cold_solve():

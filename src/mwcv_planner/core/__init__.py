@@ -12,10 +12,19 @@ Main entry points::
 (``.reason`` in not_converged / goal_not_reached / collision / infeasible / bad_method);
 malformed input raises :class:`ScenarioError` (a ValueError).
 """
-from .dp import DPGrid
 from .errors import PlanningError, ScenarioError
 from .planner import METHODS, PlanResult, plan
 from .scenario import STATE_NAMES, Problem, load_scenario, problem_from_dict, shipped_scenarios
 
 __all__ = ["DPGrid", "METHODS", "PlanResult", "PlanningError", "Problem", "STATE_NAMES",
            "ScenarioError", "load_scenario", "plan", "problem_from_dict", "shipped_scenarios"]
+
+
+def __getattr__(name):
+    # DPGrid on first use (PEP 562): core.dp imports scipy.sparse/spatial (~0.7 s), which a
+    # direct or pmp plan (`mwcv plan --method direct`, the node) never needs (issue 18)
+    if name == "DPGrid":
+        from .dp import DPGrid
+
+        return DPGrid
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -8,16 +8,23 @@ multipliers of the continuity constraints approximate the costates (:func:`costa
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
+import os
+import subprocess
+import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from .errors import PlanningError
 from .guesses import Guess, candidate_guesses
-from .model import CA, MIN_OBSTACLE_SLOTS, SymProblem, dynamics, problem_parameters, running_cost
+from .model import (CA, MIN_BORDER_SLOTS, MIN_OBSTACLE_SLOTS, SymProblem, dynamics,
+                    problem_parameters, running_cost)
 from .scenario import Problem
 
 #: Typical magnitudes of [V r psi x y delta] used to scale the NLP variables.
@@ -64,14 +71,11 @@ def _collocation_coefficients(d: int = 3):
     return tau, C, D, B
 
 
-_SymProblem = SymProblem
-
-
 def _interval_function(key: "NlpKey") -> ca.Function:
     """CasADi function of one collocation interval (scaled variables).
 
     (Xk_s, Xc_s (6 x d), u_s, h, P) -> (collocation residuals / S (6 x d), X_end / S, integral
-    of L), P the problem parameters of :class:`_SymProblem`.
+    of L), P the problem parameters of :class:`~.model.SymProblem`.
     """
     d = key.d
     _tau, C, D, B = _collocation_coefficients(d)
@@ -80,8 +84,8 @@ def _interval_function(key: "NlpKey") -> ca.Function:
     Xc_s = ca.SX.sym("Xc", 6, d)
     u_s = ca.SX.sym("u")
     h = ca.SX.sym("h")
-    P = ca.SX.sym("P", _SymProblem.size(key))
-    p = _SymProblem(key, P)
+    P = ca.SX.sym("P", SymProblem.size(key.slots, key.border_slots))
+    p = SymProblem(key.slots, key.border_slots, P)
     u = U_SCALE * u_s
     pts = [S * Xk_s] + [S * Xc_s[:, j] for j in range(d)]
     res, q = [], 0
@@ -117,25 +121,21 @@ def costates_from_duals(nu: np.ndarray, X: np.ndarray, u: np.ndarray, p: Problem
 
 @dataclass(frozen=True)
 class NlpKey:
-    """The structure of a parametric NLP: what a replan cannot change without a rebuild.
+    """The structure of a parametric NLP: what a problem cannot change without a rebuild.
 
-    Intervals N, collocation degree d, free or fixed final time, the exponent c of each
-    obstacle slot and border, and the cost weights (Q, R, W, W_A, sigma_A). The vehicle,
-    speed, start, goal, obstacle positions and sizes and the final time are parameters or
-    bounds of the NLP (the vehicle enters only through the speed-dependent coefficients of
-    eq. 3-11, which are parameters).
+    Intervals N, collocation degree d, obstacle and border slots (a problem may use fewer:
+    the others get weight 0), IPOPT's iteration limit and tolerance, and the backend
+    (``expand``: an SX NLP built in memory, see :class:`ParametricNlp`). Everything else is a
+    parameter or a bound of the NLP: the vehicle and the speed (the coefficients of eq. 3-11),
+    start, goal, final time (free or fixed: a bound on T), the weights Q, R, W, W_A, sigma_A,
+    the obstacles and borders with their exponents c. So one NLP per (N, slots) serves every
+    scenario, shipped or unseen (issue 18).
     """
 
     N: int
-    d: int
-    free: bool
-    obstacle_c: tuple
-    border_c: tuple
-    Q: tuple
-    R: float
-    W: float
-    W_A: float
-    sigma_A: float
+    d: int = 3
+    slots: int = MIN_OBSTACLE_SLOTS
+    border_slots: int = MIN_BORDER_SLOTS
     max_iter: int = 500
     tol: float = 1e-8
     expand: bool = False
@@ -143,37 +143,92 @@ class NlpKey:
     @staticmethod
     def of(p: Problem, N: int, d: int = 3, min_slots: int = MIN_OBSTACLE_SLOTS,
            max_iter: int = 500, tol: float = 1e-8, expand: bool = False) -> "NlpKey":
-        cs = tuple(float(c) for c in p.obstacles[:, 3])
-        cs = cs + (1.0,) * max(0, min_slots - len(cs))
-        return NlpKey(N=int(N), d=int(d), free=p.tf is None, obstacle_c=cs,
-                      border_c=tuple(float(b[5]) for b in p.borders),
-                      Q=tuple(float(q) for q in p.Q), R=float(p.R), W=float(p.W),
-                      W_A=float(p.W_A), sigma_A=float(p.sigma_A), max_iter=int(max_iter),
-                      tol=float(tol), expand=bool(expand))
+        return NlpKey(N=int(N), d=int(d), slots=max(min_slots, len(p.obstacles)),
+                      border_slots=max(MIN_BORDER_SLOTS, len(p.borders)),
+                      max_iter=int(max_iter), tol=float(tol), expand=bool(expand))
+
+    def structure(self) -> tuple:
+        """What the NLP's functions depend on (the compiled library's key): not the IPOPT
+        options, not the backend."""
+        return (self.N, self.d, self.slots, self.border_slots)
+
+
+def compile_mode() -> str:
+    """How :class:`ParametricNlp` gets a compiled NLP (``MWCV_PLANNER_COMPILE``):
+
+    * ``background`` (default): a structure not yet in :func:`cache_dir` is solved by the MX
+      backend this time while a detached, niced process compiles it for the next commands
+      (so no command, test or node start waits for gcc; every later one loads in ~10 ms);
+    * ``sync``: compile before the first solve (what `make` or a benchmark warm-up wants);
+    * ``0``: never (the MX backend, as before issue 18).
+    """
+    mode = os.environ.get("MWCV_PLANNER_COMPILE", "background")
+    if mode not in ("background", "sync", "0"):
+        raise ValueError(f"MWCV_PLANNER_COMPILE = {mode!r} must be background, sync or 0")
+    return mode
+
+
+def cache_dir() -> Path:
+    """Where compiled NLPs are kept: ``$MWCV_CACHE_DIR``, else ``$XDG_CACHE_HOME/mwcv``, else
+    ``~/.cache/mwcv`` (subfolder ``planner``)."""
+    root = os.environ.get("MWCV_CACHE_DIR")
+    if not root:
+        root = os.path.join(os.environ.get("XDG_CACHE_HOME") or
+                            os.path.join(os.path.expanduser("~"), ".cache"), "mwcv")
+    return Path(root) / "planner"
+
+
+def _formulation_hash(key: NlpKey) -> str:
+    """Hash of everything a compiled NLP depends on: its structure, the CasADi version, the
+    scaling and the source of the formulation (this module and :mod:`.model`), so an edit of
+    either compiles anew instead of loading a stale library."""
+    from . import model
+
+    h = hashlib.sha256(repr((key.structure(), ca.__version__, STATE_SCALE.tolist(),
+                             U_SCALE)).encode())
+    for path in (model.__file__, __file__):
+        h.update(Path(path).read_bytes())
+    return h.hexdigest()[:16]
+
+
+#: The functions IPOPT calls (CasADi's names): compiled into one library per structure.
+NLP_FUNCTIONS = ("nlp", "nlp_grad", "nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
+#: gcc flags of the compiled NLP. Measured (N = 120, 4 MB of C): -O0 3.6 s of CPU to compile,
+#: a 5-iteration solve 0.13-0.19 s of CPU; -O1 9-10 s to compile once, 0.12 s to solve
+#: (IPOPT's own work is then ~0.1 s of it); -O2 was not worth more compile time.
+CFLAGS = ("-O1", "-fPIC", "-shared")
 
 
 class ParametricNlp:
     """Direct collocation NLP of one problem structure (:class:`NlpKey`), built once and
-    solved for any start, goal, obstacles, speed and final time of that structure.
+    solved for any problem that fits it.
 
     Legendre collocation of degree 3 on N intervals with piecewise-constant u (an A-stable
     scheme: the lateral/yaw modes, up to -24 1/s at 2 m/s, would need RK4 steps < 0.1 s in a
     shooting method). Decision variables (scaled by :data:`STATE_SCALE`, :data:`U_SCALE`):
-    the states at the N + 1 nodes and at the 3 N collocation points, the N controls and, for
-    a free final time, T / T_n (T_n a parameter: the final-time scale). Constraints: the
-    collocation equations, continuity at the nodes, and the boundary conditions of eq. 3-23
-    (as bounds: they change per solve without a rebuild). Objective: the collocation
-    quadrature of L (eq. 3-19). Parameters: see :class:`_SymProblem`, plus T_n. CasADi SX
-    graph of one interval called through ``map`` from an MX NLP (CasADi differentiates one
-    interval, not N), ``nlpsol("ipopt")``, exact Hessian.
+    the states at the N + 1 nodes and at the 3 N collocation points, the N controls and
+    T / T_n (T_n a parameter: the final-time scale; a fixed final time is the bound T / T_n =
+    1). Constraints: the collocation equations, continuity at the nodes, and the boundary
+    conditions of eq. 3-23 (as bounds: they change per solve without a rebuild). Objective:
+    the collocation quadrature of L (eq. 3-19). Parameters: :class:`~.model.SymProblem`, plus
+    T_n. CasADi SX graph of one interval called through ``map`` from an MX NLP (CasADi
+    differentiates one interval, not N), ``nlpsol("ipopt")``, exact Hessian.
 
-    Decisions (measured on the loaded 2-core machine, CPU time of a 5-iteration solve of the
-    two-obstacle scenario): MX build 0.4-0.6 s, solve 0.37 s (0.22 s of it in the derivative
-    functions); ``key.expand`` (SX NLP): build 5-11 s, solve 0.15 s, what a node that builds
-    once and replans wants, not a one-shot ``mwcv plan``. CasADi C code generation of the MX
-    NLP: 4 MB of C, 35 s of gcc -O1, solve 0.13 s: no better than ``expand`` for the node and
-    far too slow to build per command, so it is not used. IPOPT itself (MUMPS) is then ~0.1 s
-    of the solve.
+    Backends (``backend`` attribute), measured on the 2-core machine (CPU time of a
+    5-iteration solve of the two-obstacle scenario at N = 120):
+
+    * ``compiled`` (default): the MX NLP's functions (:data:`NLP_FUNCTIONS`) C-code-generated
+      by CasADi and compiled by gcc (:data:`CFLAGS`) once per structure into
+      :func:`cache_dir`, keyed by :func:`_formulation_hash`; later builds (other processes,
+      other scenarios of the structure) load the library in ~10 ms. Solve 0.12 s. Compiling
+      costs the code generation (~1 s) and gcc (10-30 s of CPU at N = 120, a few at 30), once
+      per machine and structure, by default in a background process (:func:`compile_mode`)
+      while this process uses the MX backend; compiles take a file lock (one per structure).
+    * ``mx`` (no compiler, or ``MWCV_PLANNER_COMPILE=0``): build 0.2-0.5 s, solve 0.3-0.4 s
+      (0.22 s of it in CasADi's MX virtual machine).
+    * ``expand`` (``key.expand``): the SX NLP in memory: build 2.7 s (CasADi's symbolic
+      Hessian of 3000 variables), solve 0.12 s. Serialising it instead (``Function.save``)
+      was measured: 69 MB, 2 s to load: not used.
 
     Build one through :func:`get_nlp` (an LRU cache of the structures seen).
     """
@@ -181,48 +236,138 @@ class ParametricNlp:
     def __init__(self, key: NlpKey):
         self.key = key
         N, d = key.N, key.d
-        self.N, self.d, self.free = N, d, key.free
+        self.N, self.d, self.free = N, d, True
         self.tau = _collocation_coefficients(d)[0]
-        self.nP = _SymProblem.size(key)
+        self.nP = SymProblem.size(key.slots, key.border_slots)
+        self.nX, self.nC = 6 * (N + 1), 6 * d * N
+        self.nw = self.nX + self.nC + N + 1
         t0 = time.perf_counter()
+        base = {"print_level": 0, "sb": "yes", "max_iter": key.max_iter, "tol": key.tol}
+        self.options = {"print_time": False, "error_on_fail": False,
+                        "ipopt": dict(base, mu_strategy="adaptive")}
+        self.backend, self.note, self.library = "mx", "", None
+        mode = "0" if key.expand else compile_mode()
+        if mode != "0":
+            try:
+                lib = self.library_path()
+                if not lib.exists():
+                    if mode == "sync":
+                        self.compile()
+                    else:
+                        self.note = "compiling in the background"
+                        _spawn_compile(key)
+                if lib.exists():
+                    self.solver = ca.nlpsol("ocp", "ipopt", str(lib), self.options)
+                    self.backend, self.library, self.note = "compiled", lib, ""
+            except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+                self.note = f"not compiled ({type(exc).__name__}: {exc}); MX backend"
+        if self.backend != "compiled":
+            self.solver = self._build(expand=key.expand)
+            self.backend = "expand" if key.expand else "mx"
+        self.build_time_s = time.perf_counter() - t0
+
+    def _build(self, expand: bool) -> ca.Function:
+        key, N, d = self.key, self.N, self.d
         G = _interval_function(key).map("intervals", "serial", N, [3, 4], [])
         Xs = ca.MX.sym("Xs", 6, N + 1)
         Xc = ca.MX.sym("Xc", 6, d * N)
         Us = ca.MX.sym("Us", 1, N)
         P = ca.MX.sym("P", self.nP + 1)
-        Tn = P[self.nP]
-        if self.free:
-            Ts = ca.MX.sym("Ts")
-            T = Tn * Ts
-        else:
-            Ts = ca.MX(0, 1)
-            T = Tn
+        Ts = ca.MX.sym("Ts")
+        T = P[self.nP] * Ts
         res, Xend, q = G(Xs[:, :N], Xc, Us, T / N, P[:self.nP])
         cont = Xs[:, 1:] - Xend
         w = ca.vertcat(ca.vec(Xs), ca.vec(Xc), ca.vec(Us), Ts)
         g = ca.vertcat(ca.vec(cont), ca.vec(res))
-        nlp = {"f": ca.sum2(q), "x": w, "g": g, "p": P}
-        base = {"print_level": 0, "sb": "yes", "max_iter": key.max_iter, "tol": key.tol}
-        self.solver = ca.nlpsol("ocp", "ipopt", nlp, {
-            "print_time": False, "error_on_fail": False, "expand": key.expand,
-            "ipopt": dict(base, mu_strategy="adaptive")})
-        self.nX, self.nC, self.nw = 6 * (N + 1), 6 * d * N, int(w.shape[0])
-        self.build_time_s = time.perf_counter() - t0
+        assert int(w.shape[0]) == self.nw
+        return ca.nlpsol("ocp", "ipopt", {"f": ca.sum2(q), "x": w, "g": g, "p": P},
+                         dict(self.options, expand=expand))
+
+    def library_path(self) -> Path:
+        """The compiled library of this structure in :func:`cache_dir` (it may not exist)."""
+        k = self.key
+        return cache_dir() / (f"nlp-N{k.N}-d{k.d}-o{k.slots}-b{k.border_slots}-"
+                              f"{_formulation_hash(k)}.so")
+
+    def compile(self) -> Path:
+        """Generate and compile this structure's library into the cache unless it is there
+        (atomically, under a file lock: concurrent processes compile once). Returns its path."""
+        import fcntl
+
+        lib = self.library_path()
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        if lib.exists():
+            return lib
+        with open(lib.with_name(lib.name + ".lock"), "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if lib.exists():  # another process compiled it while this one waited
+                return lib
+            solver = self._build(expand=False)
+            with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
+                cg = ca.CodeGenerator("nlp.c", {"with_header": False})
+                cg.add(solver.oracle())
+                for name in NLP_FUNCTIONS[1:]:
+                    cg.add(solver.get_function(name))
+                cg.generate(tmp + os.sep)
+                out = Path(tmp) / lib.name
+                subprocess.run([os.environ.get("CC", "gcc"), *CFLAGS, str(Path(tmp) / "nlp.c"),
+                                "-o", str(out), "-lm"], check=True, capture_output=True,
+                               timeout=1800)
+                os.replace(out, lib)
+        return lib
 
     def parameters(self, p: Problem, Tn: float) -> np.ndarray:
-        """The parameter vector of problem ``p`` (checked against this structure)."""
-        key = NlpKey.of(p, self.N, self.d, min_slots=len(self.key.obstacle_c),
-                        max_iter=self.key.max_iter, tol=self.key.tol, expand=self.key.expand)
-        if key != self.key:
-            raise ValueError(f"problem '{p.name}' does not have this NLP's structure "
-                             f"({key} != {self.key})")
-        return np.append(problem_parameters(p, len(self.key.obstacle_c)), Tn)
+        """The parameter vector of problem ``p`` (ValueError when it does not fit the slots)."""
+        return np.append(problem_parameters(p, self.key.slots, self.key.border_slots), Tn)
+
+
+def compile_structure(N: int, d: int, slots: int, border_slots: int) -> Path:
+    """Compile one structure's NLP into the cache (the background process's entry)."""
+    key = NlpKey(N=N, d=d, slots=slots, border_slots=border_slots)
+    nlp = ParametricNlp.__new__(ParametricNlp)
+    nlp.key, nlp.N, nlp.d = key, N, d
+    nlp.nP = SymProblem.size(slots, border_slots)
+    nlp.nX, nlp.nC = 6 * (N + 1), 6 * d * N
+    nlp.nw = nlp.nX + nlp.nC + N + 1
+    nlp.options = {"print_time": False, "error_on_fail": False, "ipopt": {"print_level": 0}}
+    return nlp.compile()
+
+
+_SPAWNED: set = set()
+
+
+def _spawn_compile(key: NlpKey) -> None:
+    """Start a detached, niced process that compiles ``key``'s structure (unless one holds
+    its lock already: a compile under way)."""
+    import fcntl
+
+    if key.structure() in _SPAWNED:  # e.g. the same grid with another tolerance
+        return
+    _SPAWNED.add(key.structure())
+    probe = ParametricNlp.__new__(ParametricNlp)
+    probe.key = key
+    lib = probe.library_path()
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    with open(lib.with_name(lib.name + ".lock"), "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return  # being compiled
+        fcntl.flock(lock, fcntl.LOCK_UN)
+    src = str(Path(__file__).resolve().parents[2])  # the folder holding mwcv_planner
+    env = dict(os.environ, MWCV_PLANNER_COMPILE="sync",
+               PYTHONPATH=os.pathsep.join([src] + [v for v in [os.environ.get("PYTHONPATH")] if v]))
+    code = ("import os; os.nice(10); from mwcv_planner.core.direct import compile_structure; "
+            f"compile_structure({key.N}, {key.d}, {key.slots}, {key.border_slots})")
+    subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL,
+                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                     start_new_session=True, env=env)
 
 
 @functools.lru_cache(maxsize=8)
 def get_nlp(key: NlpKey) -> ParametricNlp:
-    """The parametric NLP of a structure, built on first use and kept (8 structures: a node
-    needs one, a benchmark one per speed class of weights; each holds ~10 MB)."""
+    """The parametric NLP of a structure, built (or loaded compiled) on first use and kept (8
+    structures: a command needs the full and the coarse grid, a node the same)."""
     return ParametricNlp(key)
 
 
@@ -266,6 +411,8 @@ class Transcription:
             # the path length U T cannot be shorter than the straight start-goal distance
             lbx[-1] = max(0.999 * dist / p.U, 1e-3) / self.Tn
             ubx[-1] = 20.0 * max(dist / p.U, 1.0) / self.Tn
+        else:  # a fixed final time: T / T_n = 1 (the NLP's T variable fixed by its bounds)
+            lbx[-1] = ubx[-1] = 1.0
         self.lbx, self.ubx = lbx, ubx
 
     def initial_point(self, guess: Guess) -> np.ndarray:
@@ -277,7 +424,7 @@ class Transcription:
         Xc0 = np.vstack([np.interp(tc, tk, guess.X[i]) for i in range(6)])
         w0 = np.concatenate([(guess.X / STATE_SCALE[:, None]).ravel(order="F"),
                              (Xc0 / STATE_SCALE[:, None]).ravel(order="F"),
-                             guess.u / U_SCALE] + ([[guess.T_s / self.Tn]] if self.free else []))
+                             guess.u / U_SCALE, [guess.T_s / self.Tn]])
         return np.clip(w0, self.lbx, self.ubx)
 
     def solve(self, guess: Guess) -> DirectSolution:
@@ -307,7 +454,7 @@ class Transcription:
         Xv = w[:self.nX].reshape(N + 1, 6).T * STATE_SCALE[:, None]
         off = self.nX + self.nC
         uv = w[off:off + N] * U_SCALE
-        Tv = float(w[-1] * self.Tn) if self.free else float(p.tf)
+        Tv = float(w[-1] * self.Tn)
         # multipliers of the scaled continuity Xs_k+1 - Xend_k / S = 0 -> of X_k+1 - Xend_k = 0
         nu = np.asarray(r["lam_g"]).ravel()[:6 * N].reshape(N, 6).T / STATE_SCALE[:, None]
         lam = costates_from_duals(nu, Xv, uv, p, Tv / N)

@@ -36,9 +36,19 @@ class _Ca:
 NP, CA = _Np(), _Ca()
 
 
-def _pow(q, c: float):
-    # exponent c of eq. 3-15 applied to the normalised squared distance; c == 1: a Gaussian
-    return q if c == 1.0 else q ** c
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float, np.floating, np.integer))
+
+
+def _pow(q, c):
+    # exponent c of eq. 3-15 applied to the normalised squared distance; c == 1: a Gaussian.
+    # A symbolic c (the parametric NLP, :class:`SymProblem`) is q^c of q + 1e-12: the second
+    # derivative c (c - 1) q^(c - 2) would be 0 * inf = NaN where q = 0 (a path through a
+    # centre, or an inactive slot parked at the goal the path ends on); the offset changes
+    # exp(-q^c / 2) by less than 1e-12.
+    if _is_number(c):
+        return q if c == 1.0 else q ** c
+    return (q + 1e-12) ** c
 
 
 def dynamics(p: Problem, X, u, xp=NP):
@@ -153,7 +163,7 @@ def potential(p: Problem, x, y, xp=NP):
     for seg in p.borders:
         q, _, _ = _segment_q(x, y, seg, xp)
         total = total + _slot_weight(seg, 6) * p.W * xp.exp(-0.5 * _pow(q, seg[5]))
-    if p.W_A > 0.0:
+    if not _is_number(p.W_A) or p.W_A > 0.0:  # a symbolic weight (parametric NLP): always
         ax, ay = p.goal_xy
         total = total + p.W_A * (1.0 - xp.exp(-((x - ax) ** 2 + (y - ay) ** 2)
                                                / (2.0 * p.sigma_A**2)))
@@ -197,7 +207,7 @@ def running_cost(p: Problem, X, u, xp=NP):
     """
     quad = 0.0
     for i in range(6):
-        if p.Q[i] != 0.0:
+        if not _is_number(p.Q[i]) or p.Q[i] != 0.0:  # symbolic weights (parametric NLP): all
             quad = quad + p.Q[i] * X[i] * X[i]
     return quad + p.R * u * u + potential(p, X[3], X[4], xp)
 
@@ -228,6 +238,11 @@ def rk4_step(p: Problem, X: np.ndarray, u: float, dt_s: float, substeps: int = 1
 #: Obstacle slots of a parametric function: at least this many (inactive ones have weight 0),
 #: so that one more or less obstacle (a replan) reuses the built function.
 MIN_OBSTACLE_SLOTS = 3
+#: Border slots likewise: the shipped scenarios have 3 (the bay around the goal) or none.
+MIN_BORDER_SLOTS = 3
+#: Weights of the parameter vector after the coefficients and the goal: Q (6), R, W, W_A,
+#: sigma_A.
+N_WEIGHTS = 10
 
 
 class SymCoef:
@@ -241,45 +256,57 @@ class SymCoef:
 
 
 class SymProblem:
-    """What :func:`~.model.dynamics` and :func:`~.model.running_cost` read of a Problem, with
-    the per-plan data as CasADi symbols: the coefficients (the speed), the goal (the attractor's
-    centre), the obstacles (padded slots with a 0/1 weight) and the borders. The weights and
-    exponents stay numbers (they are structural: ``key`` has them as attributes, obstacle_c,
-    border_c, Q, R, W, W_A, sigma_A, e.g. a :class:`.direct.NlpKey`)."""
+    """What :func:`~.model.dynamics` and :func:`~.model.running_cost` read of a Problem, all
+    of it as CasADi symbols: the coefficients (the speed and the vehicle), the goal (the
+    attractor's centre), the weights Q, R, W, W_A, sigma_A, the obstacles (``slots`` padded
+    slots: x, y, sigma, c and a 0/1 weight) and the borders (``border_slots``: x0, y0, x1, y1,
+    sigma, c and a 0/1 weight). So one function serves every scenario with at most that many
+    obstacles and borders (issue 18: unseen scenarios reuse the built, or compiled, NLP)."""
 
-    def __init__(self, key: "NlpKey", P):
+    def __init__(self, slots: int, border_slots: int, P):
         self.coef = SymCoef(P[:8])
         self.goal_xy = (P[8], P[9])
         o = 10
+        self.Q = [P[o + i] for i in range(6)]
+        self.R, self.W, self.W_A, self.sigma_A = P[o + 6], P[o + 7], P[o + 8], P[o + 9]
+        o += N_WEIGHTS
         self.obstacles = []
-        for c in key.obstacle_c:
-            self.obstacles.append([P[o], P[o + 1], P[o + 2], c, P[o + 3]])
-            o += 4
-        self.borders = []
-        for c in key.border_c:
-            self.borders.append([P[o], P[o + 1], P[o + 2], P[o + 3], P[o + 4], c])
+        for _ in range(slots):
+            self.obstacles.append([P[o], P[o + 1], P[o + 2], P[o + 3], P[o + 4]])
             o += 5
-        self.Q, self.R, self.W, self.W_A, self.sigma_A = (np.array(key.Q), key.R, key.W, key.W_A,
-                                                          key.sigma_A)
+        self.borders = []
+        for _ in range(border_slots):
+            self.borders.append([P[o + i] for i in range(7)])
+            o += 7
 
     @staticmethod
-    def size(key: "NlpKey") -> int:
-        return 10 + 4 * len(key.obstacle_c) + 5 * len(key.border_c)
+    def size(slots: int, border_slots: int) -> int:
+        return 10 + N_WEIGHTS + 5 * slots + 7 * border_slots
 
 
-def problem_parameters(p: Problem, slots: int) -> np.ndarray:
-    """The parameter vector of :class:`SymProblem` for problem ``p`` with ``slots`` obstacle
-    slots: coefficients of eq. 3-11, goal, obstacles (x, y, sigma, weight 1; inactive slots
-    weight 0, placed at the goal with a unit size: finite terms), borders (x0, y0, x1, y1,
-    sigma)."""
+def problem_parameters(p: Problem, slots: int, border_slots: int) -> np.ndarray:
+    """The parameter vector of :class:`SymProblem` for problem ``p``: coefficients of eq.
+    3-11, goal, weights, obstacles (x, y, sigma, c, weight 1; inactive slots weight 0, placed
+    at the goal with a unit size and c = 1: finite terms), borders (x0, y0, x1, y1, sigma, c,
+    weight 1; inactive ones a 1 m segment at the goal, weight 0). A problem without an
+    attractor (W_A = 0) gets sigma_A = 1 (its term is 0 times a finite number)."""
+    if len(p.obstacles) > slots or len(p.borders) > border_slots:
+        raise ValueError(f"problem '{p.name}' has {len(p.obstacles)} obstacles and "
+                         f"{len(p.borders)} borders, more than this NLP's {slots} and "
+                         f"{border_slots} slots (another structure)")
     k = p.coef
+    gx, gy = p.Xf[3], p.Xf[4]
     v = [k.U, k.a11, k.a12, k.a21, k.a22, k.b11, k.b21, k.a1, *p.goal_xy]
+    v += [float(q) for q in p.Q] + [p.R, p.W, p.W_A, p.sigma_A if p.W_A > 0.0 else 1.0]
     for i in range(slots):
         if i < len(p.obstacles):
-            rx, ry, sig, _c = p.obstacles[i]
-            v += [rx, ry, sig, 1.0]
+            rx, ry, sig, c = p.obstacles[i]
+            v += [rx, ry, sig, c, 1.0]
         else:
-            v += [p.Xf[3], p.Xf[4], 1.0, 0.0]
-    for b in p.borders:
-        v += list(b[:5])
+            v += [gx, gy, 1.0, 1.0, 0.0]
+    for i in range(border_slots):
+        if i < len(p.borders):
+            v += list(p.borders[i][:6]) + [1.0]
+        else:
+            v += [gx, gy, gx + 1.0, gy, 1.0, 1.0, 0.0]
     return np.array(v, dtype=float)
