@@ -53,7 +53,12 @@ def _rk4_function(p: Problem):
     ``(Z (7,), [u_a, u_mid, u_b, h]) -> Z'``, the same formulas as the numpy loop of
     :func:`evaluate_python` (built per problem in ~10 ms; called through ``mapaccum``, it
     replays a path ~50x faster than the Python loop: 0.85 s of CPU for a 36 s path with 0.01 s
-    steps, which was the largest part of ``mwcv plan --method direct``)."""
+    steps, which was the largest part of ``mwcv plan --method direct``).
+
+    Decision (issue 18, measured): the parametric form (the problem's numbers as inputs, one
+    function for all, as the NLP) replays 3.5x slower (0.11 s instead of 0.03 s for a 50 s
+    path): every padded obstacle and border slot is computed, with a general power q^c; a
+    replay is one evaluation, so the per-problem build pays."""
     import casadi as ca
 
     from .model import CA
@@ -75,24 +80,22 @@ def _rk4_function(p: Problem):
 
 def _fine_steps(t_s: np.ndarray, u: np.ndarray, hold: str, h_max_s: float):
     """Per fine RK4 step: [u_a, u_mid, u_b, h] (4, M), and the index of each sample's last
-    step (K - 1,)."""
-    cols, ends = [], []
-    for k in range(t_s.size - 1):
-        t0, t1 = t_s[k], t_s[k + 1]
-        n = max(1, int(math.ceil((t1 - t0) / h_max_s - 1e-9)))
-        h = (t1 - t0) / n
-        i = np.arange(n)
-        if hold == "zoh":
-            ua = um = ub = np.full(n, u[k])
-        else:
-            w = (i * h) / (t1 - t0)
-            du = u[k + 1] - u[k]
-            ua = u[k] + du * w
-            um = u[k] + du * (w + 0.5 * h / (t1 - t0))
-            ub = u[k] + du * (w + h / (t1 - t0))
-        cols.append(np.vstack([ua, um, ub, np.full(n, h)]))
-        ends.append(n)
-    return np.hstack(cols), np.cumsum(ends) - 1
+    step (K - 1,). The same steps as the loop of :func:`evaluate_python`, vectorised."""
+    dt = np.diff(t_s)
+    n = np.maximum(1, np.ceil(dt / h_max_s - 1e-9).astype(int))
+    h = dt / n
+    k = np.repeat(np.arange(dt.size), n)
+    i = np.arange(k.size) - np.repeat(np.cumsum(n) - n, n)  # step index within its interval
+    hk = h[k]
+    if hold == "zoh":
+        ua = um = ub = u[k]
+    else:
+        w = i * hk / dt[k]
+        du = u[k + 1] - u[k]
+        ua = u[k] + du * w
+        um = u[k] + du * (w + 0.5 * hk / dt[k])
+        ub = u[k] + du * (w + hk / dt[k])
+    return np.vstack([ua, um, ub, hk]), np.cumsum(n) - 1
 
 
 def _check_inputs(t_s, u, hold):
