@@ -34,6 +34,28 @@ def test_plan_direct_writes_json_and_plot(tmp_path, capsys):
     assert png.stat().st_size > 10_000
 
 
+def test_plan_direct_command_imports_no_ros_no_plotting_no_dp(tmp_path):
+    """`mwcv plan SCEN --method direct` (the whole `mwcv` entry point, a fresh process) plans
+    without importing rclpy, matplotlib or the DP's scipy.sparse/spatial (issue 18: their
+    imports were a third of the command's time); with --plot it does import matplotlib."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys; from mwcv_bringup.cli import main; rc = main(sys.argv[1:]); "
+            "heavy = sorted({m.split('.')[0] if not m.startswith('scipy') else '.'.join(m.split('.')[:2]) "
+            "for m in sys.modules} & {'rclpy', 'matplotlib', 'scipy.sparse', 'scipy.spatial'"
+            "}); print('HEAVY', rc, heavy)")
+    out = json_out = tmp_path / "r.json"
+    for extra, want in (([], []), (["--plot", str(tmp_path / "r.png")], ["matplotlib"])):
+        r = subprocess.run([sys.executable, "-c", code, "plan", "two_points_28kmh", "--method",
+                            "direct", "--path-rows", "0", "--json", str(out)] + extra,
+                           capture_output=True, text=True, env=dict(os.environ), timeout=300)
+        line = [ln for ln in r.stdout.splitlines() if ln.startswith("HEAVY")]
+        assert line == [f"HEAVY 0 {want}"], (r.stdout[-2000:], r.stderr[-2000:])
+    assert json.loads(json_out.read_text())["J"] > 0
+
+
 def test_plan_bad_inputs_exit_codes(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("speed: 2.5\n")
