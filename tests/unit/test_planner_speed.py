@@ -166,3 +166,18 @@ def test_compiled_replay_equals_the_python_loop(hold):
     assert a.J == pytest.approx(b.J, rel=1e-12)
     np.testing.assert_allclose(a.X, b.X, rtol=0, atol=1e-10)
     np.testing.assert_allclose(a.min_obstacle_distance_m, b.min_obstacle_distance_m, atol=1e-12)
+
+
+def test_cached_replay_follows_the_problem_it_is_given():
+    """The replay function is kept per problem numbers: a second problem that differs in one
+    obstacle, the speed or the start is replayed with its own numbers (the Python loop)."""
+    p = generated_problem(9)
+    t = np.linspace(0.0, 20.0, 41)
+    u = 0.01 * np.sin(t)
+    evaluate(p, t, u, "zoh")
+    x, y, s, c = p.obstacles[0]
+    for q in (p.with_obstacles([(x + 1.0, y, s, c)] + [tuple(o) for o in p.obstacles[1:]]),
+              p.with_speed(p.U + 1.0), p.with_start(1.0, -2.0, 0.2), p):
+        a, b = evaluate(q, t, u, "zoh"), evaluate_python(q, t, u, "zoh")
+        assert a.J == pytest.approx(b.J, rel=1e-12)
+        np.testing.assert_allclose(a.X, b.X, rtol=0, atol=1e-10)

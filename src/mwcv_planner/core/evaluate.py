@@ -5,6 +5,7 @@ running cost L (eq. 3-19) integrated alongside.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,6 +79,28 @@ def _rk4_function(p: Problem):
     return ca.Function("rk4", [Z, w], [Z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)])
 
 
+_REPLAYS: "OrderedDict[tuple, object]" = OrderedDict()
+
+
+def _replay_function(p: Problem, steps: int):
+    """``mapaccum`` of :func:`_rk4_function` over ``steps`` steps, kept for the last 8
+    (problem numbers, steps) seen: a replan of the node with the same obstacles and goal (a
+    pose drift) replays without rebuilding it (~14 ms of a ~110 ms replan). The key is every
+    number the function reads (:func:`~.model.problem_parameters`), not the start."""
+    from .model import problem_parameters
+
+    key = (len(p.obstacles), len(p.borders), steps,
+           problem_parameters(p, len(p.obstacles), len(p.borders)).tobytes())
+    f = _REPLAYS.get(key)
+    if f is None:
+        f = _REPLAYS[key] = _rk4_function(p).mapaccum("replay", steps)
+        while len(_REPLAYS) > 8:
+            _REPLAYS.popitem(last=False)
+    else:
+        _REPLAYS.move_to_end(key)
+    return f
+
+
 def _fine_steps(t_s: np.ndarray, u: np.ndarray, hold: str, h_max_s: float):
     """Per fine RK4 step: [u_a, u_mid, u_b, h] (4, M), and the index of each sample's last
     step (K - 1,). The same steps as the loop of :func:`evaluate_python`, vectorised."""
@@ -131,7 +154,7 @@ def evaluate(p: Problem, t_s: np.ndarray, u: np.ndarray, hold: str, h_max_s: flo
     t_s, u = _check_inputs(t_s, u, hold)
     W, ends = _fine_steps(t_s, u, hold, h_max_s)
     Z0 = np.concatenate([p.X0, [0.0]])
-    Zs = np.asarray(_rk4_function(p).mapaccum("replay", W.shape[1])(Z0, W))
+    Zs = np.asarray(_replay_function(p, W.shape[1])(Z0, W))
     X = np.hstack([Z0[:6, None], Zs[:6, ends]])
     F = np.hstack([Z0[3:5, None], Zs[3:5]])
     Z = Zs[:, -1]
