@@ -406,12 +406,16 @@ def dataclasses_replace_borders(p):
 
 
 def _bench_cli(ctx) -> dict:
-    """`mwcv bench` entry: wall time of the whole ``mwcv plan SCEN --method direct`` command
-    (a new process: imports, NLP build, global stage, replay, output) for every shipped
-    scenario and for generated ones of the same size, and ``--method pmp`` on the thesis
-    scenarios; the same-run baseline is the bare start-up of the command (``mwcv plan
-    --help``), and the user+system CPU of each command is reported next to its wall time (this
-    machine's load moves the wall time, not the CPU)."""
+    """`mwcv bench` entry: the whole ``mwcv plan SCEN --method M`` command (a new process:
+    imports, NLP load, global stage, replay, output) timed from outside, wall and user+system
+    CPU (this machine's load moves the wall time, not the CPU): ``direct`` on every shipped
+    scenario and on generated ones of the same size, ``pmp`` on the three 9 km/h thesis
+    scenarios and ``dp`` (``--no-compare``) on the first, timed the same way for the thesis
+    comparison (DP's solve times on all six are in ``planner.thesis``). The
+    compiled NLPs are built first (once per machine: ``compile_once_s``). Same-run baselines:
+    the bare start-up (``mwcv plan --help``) and the command on the MX backend
+    (``MWCV_PLANNER_COMPILE=0``, the uncompiled NLP). Optimality: each direct J against the
+    blind many-start reference (a full solve from every guess, up to 4 obstacles)."""
     import json
     import resource
     import shutil
@@ -419,6 +423,9 @@ def _bench_cli(ctx) -> dict:
 
     import yaml
 
+    from .core import direct
+    from .core.evaluate import evaluate
+    from .core.planner import as_problem
     from .core.scenario import shipped_scenarios
 
     exe = shutil.which("mwcv")
@@ -426,16 +433,16 @@ def _bench_cli(ctx) -> dict:
     work = Path(ctx.work_dir) / "planner_cli"
     work.mkdir(parents=True, exist_ok=True)
 
-    def run(args):
+    def run(args, **env):
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        out = subprocess.run(cmd0 + args, capture_output=True, text=True)
+        out = subprocess.run(cmd0 + args, capture_output=True, text=True,
+                             env=dict(os.environ, **env))
         wall = time.perf_counter() - t0
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
         return out, wall, cpu
 
-    _o, base_wall, base_cpu = run(["plan", "--help"])
     scen = {n: str(pth) for n, pth in sorted(shipped_scenarios().items())}
     gens = _generated_scenarios(2 if ctx.quick else 4)
     for d in gens:
@@ -444,23 +451,58 @@ def _bench_cli(ctx) -> dict:
         scen[d["name"]] = str(f)
     if ctx.quick:
         scen = dict(list(scen.items())[:2] + list(scen.items())[-2:])
+    # the compiled NLPs of the command's two grids (in the user's cache; a no-op when there)
+    t0 = time.perf_counter()
+    for path in scen.values():
+        for N in (120, max(direct.COARSE_MIN, 120 // direct.COARSE_FACTOR)):
+            k = direct.NlpKey.of(as_problem(path), N)
+            direct.compile_structure(k.N, k.d, k.slots, k.border_slots)
+    compile_s = time.perf_counter() - t0
+    run(["plan", "--help"])  # warm-up: the file cache
+    _o, base_wall, base_cpu = run(["plan", "--help"])
     rows = {}
+    pmp_dp = THESIS_SCENARIOS[:1] if ctx.quick else THESIS_SCENARIOS[:3]
+    dp_only = THESIS_SCENARIOS[:1]  # DP: 12-22 s of CPU per command (minutes of wall under load)
     for name, path in scen.items():
-        for method in ("direct",) + (("pmp",) if name in THESIS_SCENARIOS[:3] else ()):
+        methods = (("direct",) + (("pmp",) if name in pmp_dp else ())
+                   + (("dp",) if name in dp_only else ()))
+        for method in methods:
             j = work / f"{name}.{method}.json"
-            out, wall, cpu = run(["plan", path, "--method", method, "--json", str(j)])
+            out, wall, cpu = run(["plan", path, "--method", method, "--json", str(j),
+                                  "--path-rows", "0"] + (["--no-compare"] if method == "dp" else []))
             row = {"wall_s": wall, "cpu_s": cpu, "exit": out.returncode}
             if out.returncode == 0:
                 d = json.loads(j.read_text())
                 row.update(J=d["J"], solve_time_s=d["solve_time_s"])
+            if method == "direct":
+                p = as_problem(path)
+                ref, _ = direct.solve_multistart(p, N=120, max_obstacles=4)
+                row["J_reference"] = evaluate(p, ref.t_s, np.append(ref.u, ref.u[-1]), "zoh").J
+                row["J_over_reference"] = row.get("J", float("nan")) / row["J_reference"]
             rows[f"{name}:{method}"] = row
-    direct_walls = [r["wall_s"] for k, r in rows.items() if k.endswith(":direct")]
-    direct_cpus = [r["cpu_s"] for k, r in rows.items() if k.endswith(":direct")]
-    return {"startup_wall_s": base_wall, "startup_cpu_s": base_cpu,
-            "direct_wall_max_s": float(max(direct_walls)), "direct_cpu_max_s": float(max(direct_cpus)),
-            "direct_wall_median_s": float(np.median(direct_walls)),
-            "ratio_direct_wall_max_over_startup": float(max(direct_walls)) / base_wall,
-            "aim_wall_s": 2.0, "load_avg_1m": os.getloadavg()[0], "results": rows}
+    mx_name = "two_obstacles_9kmh" if "two_obstacles_9kmh" in scen else next(iter(scen))
+    _o, mx_wall, mx_cpu = run(["plan", scen[mx_name], "--method", "direct", "--path-rows", "0"],
+                              MWCV_PLANNER_COMPILE="0")
+    d_rows = {k: r for k, r in rows.items() if k.endswith(":direct")}
+    walls = [r["wall_s"] for r in d_rows.values()]
+    cpus = [r["cpu_s"] for r in d_rows.values()]
+    out = {"compile_once_s": compile_s, "startup_wall_s": base_wall, "startup_cpu_s": base_cpu,
+           "direct_wall_max_s": float(max(walls)), "direct_cpu_max_s": float(max(cpus)),
+           "direct_wall_median_s": float(np.median(walls)),
+           "direct_cpu_median_s": float(np.median(cpus)),
+           "ratio_direct_wall_max_over_startup": float(max(walls)) / base_wall,
+           "mx_backend_scenario": mx_name, "mx_backend_wall_s": mx_wall, "mx_backend_cpu_s": mx_cpu,
+           "ratio_mx_over_compiled_wall": mx_wall / rows[f"{mx_name}:direct"]["wall_s"],
+           "ratio_mx_over_compiled_cpu": mx_cpu / rows[f"{mx_name}:direct"]["cpu_s"],
+           "J_over_reference_max": float(max(r["J_over_reference"] for r in d_rows.values())),
+           "aim_wall_s": 2.0, "load_avg_1m": os.getloadavg()[0], "results": rows}
+    for method in ("pmp", "dp"):
+        m = [r for k, r in rows.items() if k.endswith(":" + method)]
+        if m:
+            out[f"{method}_wall_max_s"] = float(max(r["wall_s"] for r in m))
+            out[f"{method}_cpu_max_s"] = float(max(r["cpu_s"] for r in m))
+            out[f"{method}_solve_max_s"] = float(max(r.get("solve_time_s", np.nan) for r in m))
+    return out
 
 
 BENCHES["planner.replan"] = _bench_replan
