@@ -195,7 +195,7 @@ def _formulation_hash(key: NlpKey) -> str:
 NLP_FUNCTIONS = ("nlp", "nlp_grad", "nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
 #: gcc flags of the compiled NLP. Measured (N = 120, 4 MB of C): -O0 3.6 s of CPU to compile,
 #: a 5-iteration solve 0.13-0.19 s of CPU; -O1 9-10 s to compile once, 0.12 s to solve
-#: (IPOPT's own work is then ~0.1 s of it); -O2 was not worth more compile time.
+#: (IPOPT's own work is then ~0.08-0.1 s of it, so a higher level could gain little).
 CFLAGS = ("-O1", "-fPIC", "-shared")
 
 
@@ -294,10 +294,14 @@ class ParametricNlp:
         (atomically, under a file lock: concurrent processes compile once). Returns its path."""
         import fcntl
 
+        import shutil
+
         lib = self.library_path()
         lib.parent.mkdir(parents=True, exist_ok=True)
         if lib.exists():
             return lib
+        if shutil.which(_cc()) is None:
+            raise OSError(f"no C compiler {_cc()!r} on the PATH")
         with open(lib.with_name(lib.name + ".lock"), "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
             if lib.exists():  # another process compiled it while this one waited
@@ -310,7 +314,7 @@ class ParametricNlp:
                     cg.add(solver.get_function(name))
                 cg.generate(tmp + os.sep)
                 out = Path(tmp) / lib.name
-                subprocess.run([os.environ.get("CC", "gcc"), *CFLAGS, str(Path(tmp) / "nlp.c"),
+                subprocess.run([_cc(), *CFLAGS, str(Path(tmp) / "nlp.c"),
                                 "-o", str(out), "-lm"], check=True, capture_output=True,
                                timeout=1800)
                 os.replace(out, lib)
@@ -336,12 +340,18 @@ def compile_structure(N: int, d: int, slots: int, border_slots: int) -> Path:
 _SPAWNED: set = set()
 
 
+def _cc() -> str:
+    return os.environ.get("CC", "gcc")
+
+
 def _spawn_compile(key: NlpKey) -> None:
     """Start a detached, niced process that compiles ``key``'s structure (unless one holds
     its lock already: a compile under way)."""
     import fcntl
 
-    if key.structure() in _SPAWNED:  # e.g. the same grid with another tolerance
+    import shutil
+
+    if key.structure() in _SPAWNED or shutil.which(_cc()) is None:  # (no compiler: MX only)
         return
     _SPAWNED.add(key.structure())
     probe = ParametricNlp.__new__(ParametricNlp)

@@ -215,7 +215,7 @@ def plan(problem, method: str, *, nodes: int = 120, dp_grid=None, ann=None,
 
 
 def _plan_direct(p, nodes, tolerance, warm_start=None, expand=False):
-    from .direct import Transcription, shifted_guess, solve_global
+    from .direct import NlpKey, Transcription, get_nlp, shifted_guess, solve_global
 
     t0 = time.perf_counter()
     if warm_start is not None:
@@ -228,8 +228,10 @@ def _plan_direct(p, nodes, tolerance, warm_start=None, expand=False):
     else:
         best, tried = solve_global(p, N=nodes, expand=expand)
     elapsed = time.perf_counter() - t0
+    nlp = get_nlp(NlpKey.of(p, nodes, expand=expand))
     diag = {"J_nlp": best.J, "intervals": nodes, "best_guess": best.label,
-            "iterations": best.iterations, "guesses": tried, "warm_start": warm_start is not None}
+            "iterations": best.iterations, "guesses": tried, "warm_start": warm_start is not None,
+            "nlp_backend": nlp.backend + (f" ({nlp.note})" if nlp.note else "")}
     u = np.append(best.u, best.u[-1])
     return _finish(p, "direct", best.t_s, best.X, u, "zoh", elapsed, diag, tolerance)
 
