@@ -118,6 +118,7 @@ def test_compiled_nlp_equals_the_mx_one_and_is_reused(tmp_path, monkeypatch):
     """The C-compiled NLP (compiled once into the cache, then loaded) solves exactly as the
     MX one, for two scenarios of the structure; another process's load is a cache hit."""
     monkeypatch.setenv("MWCV_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("MWCV_PLANNER_OPT", "-O0")  # the same code, compiled in a third of the time
     p = load_scenario("one_obstacle_28kmh")
     q = problem_from_dict(generated_scenario(6))
     key = direct.NlpKey(N=20, tol=1e-9)

@@ -180,12 +180,12 @@ def cache_dir() -> Path:
 
 def _formulation_hash(key: NlpKey) -> str:
     """Hash of everything a compiled NLP depends on: its structure, the CasADi version, the
-    scaling and the source of the formulation (this module and :mod:`.model`), so an edit of
-    either compiles anew instead of loading a stale library."""
+    scaling, the compiler flags and the source of the formulation (this module and
+    :mod:`.model`), so an edit of either compiles anew instead of loading a stale library."""
     from . import model
 
     h = hashlib.sha256(repr((key.structure(), ca.__version__, STATE_SCALE.tolist(),
-                             U_SCALE)).encode())
+                             U_SCALE, _cflags())).encode())
     for path in (model.__file__, __file__):
         h.update(Path(path).read_bytes())
     return h.hexdigest()[:16]
@@ -197,6 +197,13 @@ NLP_FUNCTIONS = ("nlp", "nlp_grad", "nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g",
 #: a 5-iteration solve 0.13-0.19 s of CPU; -O1 9-10 s to compile once, 0.12 s to solve
 #: (IPOPT's own work is then ~0.08-0.1 s of it, so a higher level could gain little).
 CFLAGS = ("-O1", "-fPIC", "-shared")
+
+
+def _cflags() -> tuple:
+    """:data:`CFLAGS`, the optimisation level replaced by ``$MWCV_PLANNER_OPT`` when set (e.g.
+    ``-O0``: a third of the compile time for a ~1.3x slower solve; the tests use it)."""
+    opt = os.environ.get("MWCV_PLANNER_OPT")
+    return ((opt,) + CFLAGS[1:]) if opt else CFLAGS
 
 
 class ParametricNlp:
@@ -314,7 +321,7 @@ class ParametricNlp:
                     cg.add(solver.get_function(name))
                 cg.generate(tmp + os.sep)
                 out = Path(tmp) / lib.name
-                subprocess.run([_cc(), *CFLAGS, str(Path(tmp) / "nlp.c"),
+                subprocess.run([_cc(), *_cflags(), str(Path(tmp) / "nlp.c"),
                                 "-o", str(out), "-lm"], check=True, capture_output=True,
                                timeout=1800)
                 os.replace(out, lib)
