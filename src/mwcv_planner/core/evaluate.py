@@ -5,6 +5,7 @@ running cost L (eq. 3-19) integrated alongside.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,7 +54,12 @@ def _rk4_function(p: Problem):
     ``(Z (7,), [u_a, u_mid, u_b, h]) -> Z'``, the same formulas as the numpy loop of
     :func:`evaluate_python` (built per problem in ~10 ms; called through ``mapaccum``, it
     replays a path ~50x faster than the Python loop: 0.85 s of CPU for a 36 s path with 0.01 s
-    steps, which was the largest part of ``mwcv plan --method direct``)."""
+    steps, which was the largest part of ``mwcv plan --method direct``).
+
+    Decision (issue 18, measured): the parametric form (the problem's numbers as inputs, one
+    function for all, as the NLP) replays 3.5x slower (0.11 s instead of 0.03 s for a 50 s
+    path): every padded obstacle and border slot is computed, with a general power q^c; a
+    replay is one evaluation, so the per-problem build pays."""
     import casadi as ca
 
     from .model import CA
@@ -73,26 +79,46 @@ def _rk4_function(p: Problem):
     return ca.Function("rk4", [Z, w], [Z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)])
 
 
+_REPLAYS: "OrderedDict[tuple, object]" = OrderedDict()
+
+
+def _replay_function(p: Problem, steps: int):
+    """``mapaccum`` of :func:`_rk4_function` over ``steps`` steps, kept for the last 8
+    (problem numbers, steps) seen: a replan of the node with the same obstacles and goal (a
+    pose drift) replays without rebuilding it (~14 ms of a ~110 ms replan). The key is every
+    number the function reads (:func:`~.model.problem_parameters`), not the start."""
+    from .model import problem_parameters
+
+    key = (len(p.obstacles), len(p.borders), steps,
+           problem_parameters(p, len(p.obstacles), len(p.borders)).tobytes())
+    f = _REPLAYS.get(key)
+    if f is None:
+        f = _REPLAYS[key] = _rk4_function(p).mapaccum("replay", steps)
+        while len(_REPLAYS) > 8:
+            _REPLAYS.popitem(last=False)
+    else:
+        _REPLAYS.move_to_end(key)
+    return f
+
+
 def _fine_steps(t_s: np.ndarray, u: np.ndarray, hold: str, h_max_s: float):
     """Per fine RK4 step: [u_a, u_mid, u_b, h] (4, M), and the index of each sample's last
-    step (K - 1,)."""
-    cols, ends = [], []
-    for k in range(t_s.size - 1):
-        t0, t1 = t_s[k], t_s[k + 1]
-        n = max(1, int(math.ceil((t1 - t0) / h_max_s - 1e-9)))
-        h = (t1 - t0) / n
-        i = np.arange(n)
-        if hold == "zoh":
-            ua = um = ub = np.full(n, u[k])
-        else:
-            w = (i * h) / (t1 - t0)
-            du = u[k + 1] - u[k]
-            ua = u[k] + du * w
-            um = u[k] + du * (w + 0.5 * h / (t1 - t0))
-            ub = u[k] + du * (w + h / (t1 - t0))
-        cols.append(np.vstack([ua, um, ub, np.full(n, h)]))
-        ends.append(n)
-    return np.hstack(cols), np.cumsum(ends) - 1
+    step (K - 1,). The same steps as the loop of :func:`evaluate_python`, vectorised."""
+    dt = np.diff(t_s)
+    n = np.maximum(1, np.ceil(dt / h_max_s - 1e-9).astype(int))
+    h = dt / n
+    k = np.repeat(np.arange(dt.size), n)
+    i = np.arange(k.size) - np.repeat(np.cumsum(n) - n, n)  # step index within its interval
+    hk = h[k]
+    if hold == "zoh":
+        ua = um = ub = u[k]
+    else:
+        w = i * hk / dt[k]
+        du = u[k + 1] - u[k]
+        ua = u[k] + du * w
+        um = u[k] + du * (w + 0.5 * hk / dt[k])
+        ub = u[k] + du * (w + hk / dt[k])
+    return np.vstack([ua, um, ub, hk]), np.cumsum(n) - 1
 
 
 def _check_inputs(t_s, u, hold):
@@ -128,7 +154,7 @@ def evaluate(p: Problem, t_s: np.ndarray, u: np.ndarray, hold: str, h_max_s: flo
     t_s, u = _check_inputs(t_s, u, hold)
     W, ends = _fine_steps(t_s, u, hold, h_max_s)
     Z0 = np.concatenate([p.X0, [0.0]])
-    Zs = np.asarray(_rk4_function(p).mapaccum("replay", W.shape[1])(Z0, W))
+    Zs = np.asarray(_replay_function(p, W.shape[1])(Z0, W))
     X = np.hstack([Z0[:6, None], Zs[:6, ends]])
     F = np.hstack([Z0[3:5, None], Zs[3:5]])
     Z = Zs[:, -1]
