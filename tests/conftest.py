@@ -1,6 +1,14 @@
 """The project's own tests use the mwcv pytest plugin (mwcv_bringup.testing, loaded by its
 entry point) for graphs and domains, and pytester for the plugin's own tests."""
+import os
+
 import pytest
+
+# The planner compiles its NLP in a detached background process on a cache miss (mwcv_planner
+# core/direct.py). A test must stop every process it starts, and a gcc run per interval count
+# would load the suite's 2 cores: the suite (and every node it starts, through the environment)
+# solves uncompiled; test_planner_speed.py sets the mode itself to test the compiled path.
+os.environ.setdefault("MWCV_PLANNER_COMPILE", "0")
 
 pytest_plugins = ["pytester"]
 
