@@ -105,10 +105,11 @@ def test_dp_grows_a_grid_that_is_too_small(problem):
 
 
 def test_polish_off_keeps_grid_controls(problem):
-    """Without the polish the controls are whole steer-grid steps per stage and the DP's own
+    """Without the NLP refinement and the polish the controls are whole steer-grid steps per stage and the DP's own
     end error is reported; with it the end pose is met and the correction is small."""
     g = DPGrid.coarse()
     problem = replace(problem, tf=11.5, name="fixed")  # fixed tf: no value iteration
+    g = replace(g, refine_nlp=False)  # the polish is the fallback of the NLP refinement
     raw = solve_dp(problem, replace(g, polish=False))
     du = (raw.grid["delta_range_rad"][1] - raw.grid["delta_range_rad"][0]) / (
         raw.grid["shape_delta_x_y_psi"][0] - 1) / raw.grid["dt_s"]

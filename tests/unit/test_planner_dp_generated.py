@@ -1,52 +1,18 @@
-"""DP on generated scenarios it was not sized for (issue 23): seeded random starts, goals,
-1-3 obstacles, speeds 2.5-7.8 m/s, fixed horizons; the direct method is the reference.
+"""DP on scenarios it was not sized for (issue 23): seeded random starts, goals, 1-3
+obstacles, speeds 2.5-7.8 m/s, fixed horizons 11-16 s (:func:`mwcv_planner.testing.
+fixed_tf_scenario`); the direct method is the reference. And the thesis comparison on a
+shipped scenario (DP against PMP).
 
-The horizons are kept short (11-16 s) and the grid coarse so that each case takes seconds;
-the full acceptance scenarios (to 36 s, the default grid) are the bench entry
-``planner.dp_unseen`` (``mwcv bench --only planner.dp_unseen``)."""
-import math
-
+The horizons are kept short and the grid the default (4 m box + one 2 m tube, then the NLP
+refinement) so that each case takes seconds; the acceptance scenarios (to 36 s) are the
+bench entry ``planner.dp_unseen`` (``mwcv bench --only planner.dp_unseen``)."""
 import numpy as np
 import pytest
 
 from mwcv_planner.core.dp import DPGrid, solve_dp
-from mwcv_planner.core.errors import PlanningError
 from mwcv_planner.core.planner import plan
 from mwcv_planner.core.scenario import load_scenario, problem_from_dict
-
-WEIGHTS = {"Q_diag": [1.0, 1.0, 0.0, 0.0, 1.0e-2, 10.0], "R": 10.0}
-
-
-def random_scenario(seed: int, tf_range=(11.0, 16.0)) -> dict:
-    """A scenario of the shipped format nobody tuned the DP to: start at the origin with a
-    random heading, the goal at a random bearing and distance the horizon can cover with
-    85-95 % of its path length, a goal heading within 40 deg of the bearing, 1-3 obstacles
-    (sigma 1.5-2.5 m) near the straight line but at least 4 sigma from both ends."""
-    rng = np.random.default_rng(seed)
-    U = float(rng.uniform(2.5, 7.8))
-    tf = float(rng.uniform(*tf_range))
-    d = U * tf * float(rng.uniform(0.85, 0.95))
-    psi0 = float(rng.uniform(-30, 30))
-    bearing = psi0 + float(rng.uniform(-50, 50))
-    gx, gy = d * math.cos(math.radians(bearing)), d * math.sin(math.radians(bearing))
-    psif = bearing + float(rng.uniform(-40, 40))
-    obs = []
-    for _ in range(int(rng.integers(1, 4))):
-        for _try in range(50):
-            s = float(rng.uniform(1.5, 2.5))
-            t = float(rng.uniform(0.2, 0.8))
-            off = float(rng.uniform(-6, 6))
-            nx, ny = -gy / d, gx / d
-            ox, oy = t * gx + off * nx, t * gy + off * ny
-            if min(math.hypot(ox, oy), math.hypot(ox - gx, oy - gy)) >= 4 * s and all(
-                    math.hypot(ox - o["x"], oy - o["y"]) > 2 * (s + o["sigma"]) for o in obs):
-                obs.append({"x": ox, "y": oy, "sigma": s, "c": 1.0})
-                break
-    return {"name": f"generated_{seed}", "speed": U,
-            "start": {"x": 0.0, "y": 0.0, "psi_deg": psi0},
-            "goal": {"x": gx, "y": gy, "psi_deg": psif}, "tf": tf, "weights": WEIGHTS,
-            "obstacles": obs, "repulsor_weight": 30.0,
-            "attractor": {"weight": 1.0, "sigma": 30.0}}
+from mwcv_planner.testing import fixed_tf_scenario
 
 
 def _clear_of_obstacles(p, r):
@@ -56,35 +22,62 @@ def _clear_of_obstacles(p, r):
 
 @pytest.mark.parametrize("seed", [1, 3])
 def test_dp_holds_where_direct_solves(seed):
-    """Where the direct method solves a generated scenario, DP (coarse first level, one
-    tube level) solves it too: J within 5 % of the direct J, the end pose within 0.2 m,
-    clear of every obstacle's sigma."""
-    p = problem_from_dict(random_scenario(seed))
-    try:
-        ref = plan(p, "direct", nodes=60)
-    except PlanningError:
-        pytest.skip("the reference does not solve this draw")  # never seen for these seeds
-    r = plan(p, "dp", dp_grid=DPGrid(levels=2))
-    assert r.position_error_m <= 0.2
+    """Where the direct method solves a generated scenario (it does for these seeds: a
+    failure of the reference fails the test), DP solves it too: J at most 5 % above the
+    direct J (below is allowed: the DP is the global reference, the direct method a local
+    one; seed 1 measured 0.69), the end pose within 0.2 m, clear of every obstacle's sigma,
+    the fixed final time kept. Without the NLP refinement (``refine_nlp=False``: the DP path
+    with its minimum-norm polish) seeds 1 and 3 measured J_dp / J_direct = 1.115, 1.265."""
+    p = problem_from_dict(fixed_tf_scenario(seed))
+    ref = plan(p, "direct", nodes=60)
+    r = plan(p, "dp")
+    assert r.position_error_m <= 0.2 and abs(r.heading_error_deg) <= 1.0
+    assert r.tf_s == pytest.approx(p.tf, abs=1e-9)
     assert _clear_of_obstacles(p, r)
-    # the DP is the global reference: below the direct J is allowed (another local
-    # optimum of the direct method). NOT asserted yet (issue 23 open): J_dp <= 1.05 J_direct;
-    # at this grid (4 m box + one 2 m tube) seeds 1, 2, 3, 4 measured J_dp / J_direct = 1.11,
-    # 1.32, 1.27, 2.46 (the coarse pass picks a costly route the tube cannot leave)
+    assert r.J <= 1.05 * ref.J, (r.J, ref.J)
+    ref_info = r.diagnostics["grid"]["refine"]
+    assert ref_info["accepted"] and ref_info["J_dp_path"] > 0.0  # the DP path's J reported
 
 
 def test_cost_bound_shrinks_with_the_grid():
-    """The DP's own path (no polish) against the direct optimum on a shipped scenario at a
-    fixed horizon: the gap of the grid's cost estimate J_grid to J* shrinks from the coarse
-    box to one tube level (measured: 2.42, 0.58 and, with a second tube level, 0.23 of J*;
-    the grid's estimate includes its soft terminal penalty, so it converges slowly)."""
-    p = load_scenario("two_points_28kmh")
-    from dataclasses import replace
-
-    p = replace(p, tf=11.5, name="fixed")
+    """The DP's own cost estimate (the value function at the start, no polish, no NLP)
+    against the direct optimum on a generated scenario: its gap shrinks at each of two
+    refinements (a 6 m / 15 deg box, then tube levels at 3 m / 7.5 deg and 1.5 m / 3.75 deg;
+    measured J_grid / J* = 709, 3.20, 1.57 for seed 6 (the box's start value mixes in
+    forbidden cells), 11.6, 3.72, 2.02 for seed 1). A tube that did not refine, or a
+    refinement that lost the path, would not shrink it."""
+    p = problem_from_dict(fixed_tf_scenario(6))
     ref = plan(p, "direct", nodes=60).J
     gaps = []
-    for levels in (1, 2):
-        s = solve_dp(p, DPGrid(levels=levels, polish=False))
+    for levels in (1, 2, 3):
+        s = solve_dp(p, DPGrid(dxy_m=6.0, dpsi_deg=15.0, levels=levels, polish=False,
+                               refine_nlp=False))
+        assert s.grid["levels_used"] == levels
         gaps.append(abs(s.J_grid - ref) / ref)
-    assert gaps[1] < 0.5 * gaps[0], gaps
+    assert gaps[2] < gaps[1] < gaps[0], gaps
+    assert gaps[2] < 1.0, gaps
+
+
+def test_dp_against_pmp_on_a_shipped_scenario():
+    """The thesis comparison (ch.5) on shipped two_obstacles_9kmh (free final time, two
+    obstacles, the scenario where the old fixed grid took the costlier route north of the
+    first obstacle, J_dp / J_pmp = 1.047): J_dp / J_pmp <= 1.05, the end pose within 0.2 m,
+    clear of both obstacles, each passed on PMP's side. Measured 1.0001; without the NLP
+    refinement (the polished DP path) 1.079; refined from the tube level's path only, the
+    north route at 1.027 (hence the coarse level's path as a second seed)."""
+    p = load_scenario("two_obstacles_9kmh")
+    pmp = plan(p, "pmp")
+    r = plan(p, "dp")
+    assert r.J / pmp.J <= 1.05, (r.J, pmp.J)
+    assert r.position_error_m <= 0.2
+    assert _clear_of_obstacles(p, r)
+    # the same route as PMP: each obstacle on the same side of both paths
+    for ox, oy, _s, _c in p.obstacles:
+        assert _side(pmp.X, ox, oy) == _side(r.X, ox, oy)
+
+
+def _side(X, ox, oy):
+    """+1 if the obstacle at (ox, oy) is left of the path X (K, 6) where it passes closest."""
+    k = int(np.argmin(np.hypot(X[:, 3] - ox, X[:, 4] - oy)))
+    c, s = np.cos(X[k, 2]), np.sin(X[k, 2])
+    return int(np.sign(c * (oy - X[k, 4]) - s * (ox - X[k, 3])))

@@ -125,6 +125,8 @@ class DPGrid:
     max_grow : how many times one level may grow its grid when its path reaches an edge
     polish : correct the final controls to meet the goal pose exactly (see module doc)
     n_polish : hat functions of that correction
+    refine_nlp : the end-constrained local refinement of the DP path (see module doc)
+    nlp_intervals : collocation intervals of that refinement
     """
 
     dxy_m: float = 4.0
@@ -137,12 +139,14 @@ class DPGrid:
     step_cells: float = 2.0
     W_terminal: float = 10.0
     max_sweeps: int = 400
-    levels: int = 3
+    levels: int = 2
     tube_cells: float = 3.0
     max_grow: int = 4
     polish: bool = True
     n_polish: int = 8
     refine_delta_dt: bool = False
+    refine_nlp: bool = True
+    nlp_intervals: int = 120
 
     def __post_init__(self):
         for name, lo, hi in (("dxy_m", 0.05, 50.0), ("dpsi_deg", 0.1, 90.0),
@@ -154,7 +158,8 @@ class DPGrid:
             if not (math.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f"DPGrid.{name} = {v!r} is out of range [{lo:g}, {hi:g}]")
         for name, lo, hi in (("n_u", 1, 10), ("max_sweeps", 10, 100000), ("levels", 1, 5),
-                             ("max_grow", 0, 10), ("n_polish", 2, 50)):
+                             ("max_grow", 0, 10), ("n_polish", 2, 50),
+                             ("nlp_intervals", 20, 2000)):
             v = getattr(self, name)
             if not (isinstance(v, int) and lo <= v <= hi):
                 raise ValueError(f"DPGrid.{name} = {v!r} is out of range [{lo}, {hi}]")
@@ -172,7 +177,8 @@ class DPGrid:
         return (f"{self.dxy_m:g} m / {self.dpsi_deg:g} deg / {self.ddelta_rad:g} rad box"
                 + (f" + {self.levels - 1} tube level(s) to {self.dxy_m / fine:g} m / "
                    f"{self.dpsi_deg / fine:g} deg / {self.ddelta_rad / fd:g} rad"
-                   if self.levels > 1 else ""))
+                   if self.levels > 1 else "")
+                + (f", refined by a {self.nlp_intervals}-interval NLP" if self.refine_nlp else ""))
 
 
 @dataclass
@@ -878,6 +884,47 @@ def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray, clearance: bo
     return None, rep
 
 
+def _refine_nlp(p: Problem, g: DPGrid, t_s: np.ndarray, X: np.ndarray, u: np.ndarray):
+    """End-constrained local refinement of the DP path (X (6, K) on t_s (K,), zoh u (K,)):
+    the collocation NLP of eq. 3-13/3-19 with the final conditions of eq. 3-23 as
+    constraints and the repulsor fields in the cost (:class:`~.direct.Transcription`, the
+    NLP the direct method and the node's replan solve), started from the DP path (resampled
+    on ``nlp_intervals`` intervals, :func:`~.direct.shifted_guess` with no shift; a free tf
+    starts at the DP's final time). The DP chose the route (which side of each obstacle, when
+    to turn) globally on its grid; this finds the nearest local optimum of the continuous
+    problem, which meets the goal pose exactly (the grid's soft terminal cost cannot).
+
+    Returns (t_s, X, u (K,), report) or (None, None, None, report) if IPOPT did not
+    converge or the refined path comes within an obstacle's or border's sigma (then the
+    caller keeps the DP path)."""
+    from .direct import Transcription, shifted_guess
+    from .evaluate import evaluate
+
+    t0 = time.perf_counter()
+    rep = {"intervals": g.nlp_intervals}
+    N = g.nlp_intervals
+    try:
+        guess = shifted_guess(p, t_s, X, u[:t_s.size - 1], 0.0, N)
+        guess.label = "DP path"
+        sol = Transcription(p, N, T_guess=guess.T_s).solve(guess)
+    except PlanningError as exc:
+        rep.update(accepted=False, reason=str(exc), time_s=time.perf_counter() - t0)
+        return None, None, None, rep
+    un = np.append(sol.u, sol.u[-1])
+    ev = evaluate(p, sol.t_s, un, "zoh", h_max_s=0.02)
+    cl = _rollout(p, sol.u[None, :], np.diff(sol.t_s), 0.02)[2]
+    rep.update(J_nlp=sol.J, iterations=sol.iterations, tf_s=sol.T_s,
+               end_error_m=ev.position_error_m,
+               min_clearance_beyond_sigma_m=float(cl.min()) if cl.size else None,
+               time_s=time.perf_counter() - t0)
+    if ev.position_error_m > 0.1 or (cl.size and cl.min() < 0.0):
+        rep.update(accepted=False, reason="refined path ends off the goal or within a sigma")
+        return None, None, None, rep
+    rep["accepted"] = True
+    Xn = np.vstack([np.interp(sol.t_s, ev.t_s, ev.X[k]) for k in range(6)])
+    return sol.t_s, Xn, un, rep
+
+
 def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSolution:
     """Solve the planning problem by DP (see the module docstring) and run the forward pass.
 
@@ -924,7 +971,9 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
                             f"(last grid {levels[-1]['shape_delta_x_y_psi']}, edges "
                             f"{levels[-1]['edges']})")
     fine_level = 0
+    coarser = []  # (level, its result) of the levels below the finest: seeds of the refinement
     for lvl in range(1, g.levels):
+        prev_result = result
         f = 2.0 ** lvl
         h_xy, h_psi = g.dxy_m / f, math.radians(g.dpsi_deg) / f
         h_d = g.ddelta_rad / (f if g.refine_delta_dt else 1.0)
@@ -963,11 +1012,40 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
         if out is None:
             break  # keep the previous level's path (reported: fine_level < levels - 1)
         result, fine_level = out, lvl
+        coarser.append((lvl - 1, prev_result))
     t_s, X, u, J_grid, sweeps, stats = result
+    from .evaluate import evaluate
+
+    # the DP's own path (the forward pass on the full model): its figures stay reported
+    ev = evaluate(p, t_s, np.append(u, u[-1]), "zoh", h_max_s=0.02)
+    refine, refined = None, False
+    if g.refine_nlp:
+        # from the finest level's path and from every coarser level's: a tube level can
+        # move the path into another route (measured on two_obstacles_9kmh with 2 levels:
+        # the coarse path's route refines to J*, the tube's to 1.027 J*), so the cheapest
+        # refined path wins (each refinement 3-12 IPOPT iterations, 0.5-2 s at load 5)
+        seeds = [(fine_level, t_s, X, u)] + [(lv, r[0], r[1], r[2]) for lv, r in coarser]
+        tries, best = [], None
+        for lv, ts_, X_, u_ in seeds:
+            tr, Xr, ur, rep = _refine_nlp(p, g, ts_, X_, u_)
+            rep["seed_level"] = lv
+            tries.append(rep)
+            if tr is not None and (best is None or rep["J_nlp"] < best[3]["J_nlp"]):
+                best = (tr, Xr, ur, rep)
+        refine = {"J_dp_path": ev.J, "end_error_dp_path_m": ev.position_error_m,
+                  "tf_dp_path_s": float(t_s[-1]), "accepted": best is not None,
+                  "seeds": tries, "time_s": float(sum(r["time_s"] for r in tries))}
+        if best is not None:
+            t_s, X, u = best[:3]
+            u = u[:-1]
+            refined = True
+            refine.update(J_nlp=best[3]["J_nlp"], seed_level=best[3]["seed_level"],
+                          iterations=best[3]["iterations"])
     polish = None
-    if g.polish:
-        # obstacle-aware (clearance constraints); kept only if every clearance stays >=
-        # sigma on the 0.02 s replay (else the DP's own path, reported)
+    if g.polish and not refined:
+        # the fallback when the refinement is off or fails: obstacle-aware minimum-norm
+        # correction (clearance constraints); kept only if every clearance stays >= sigma
+        # on the 0.02 s replay (else the DP's own path, reported).
         # first the plain minimum-norm step (fast); if its path comes within sigma of a
         # repulsor, the clearance-constrained one; if neither holds, the DP's own path
         u_new, polish = _polish(p, g, t_s, u, clearance=False)
@@ -987,22 +1065,19 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
         polish["constrained"] = bool(polish.get("clearance_constraints_active", 0)) or not ok
         if ok:
             u = u_new
-            X = None  # recomputed below on the full model
+            evp = evaluate(p, t_s, np.append(u, u[-1]), "zoh", h_max_s=0.02)
+            X = np.vstack([np.interp(t_s, evp.t_s, evp.X[k]) for k in range(6)])
         else:
             polish["dropped"] = ("no correction within 12 iterations keeps every obstacle "
                                  "and border clearance >= sigma: the DP's own path")
-    if X is None:
-        from .evaluate import evaluate
-
-        ev = evaluate(p, t_s, np.append(u, u[-1]), "zoh", h_max_s=0.02)
-        X = np.vstack([np.interp(t_s, ev.t_s, ev.X[k]) for k in range(6)])
+    u = np.append(u, u[-1])
     elapsed = time.perf_counter() - t_start
     info = {**{k: v for k, v in stats.items()}, "settings": asdict(g),
             "description": g.describe(), "levels_used": fine_level + 1,
-            "levels": levels, "grows": grows, "polish": polish,
+            "levels": levels, "grows": grows, "polish": polish, "refine": refine,
             "n_states_total": int(sum(lv["n_states"] for lv in levels)),
             "memory_mb_peak_level": float(max(lv.get("memory_mb", 0.0) for lv in levels)),
             "time_s": elapsed}
-    return DPSolution(t_s=t_s, X=X, u=np.append(u, u[-1]), J_grid=J_grid,
+    return DPSolution(t_s=t_s, X=X, u=u, J_grid=J_grid,
                       sweeps=sweeps, solve_time_s=elapsed, grid=info)
 
