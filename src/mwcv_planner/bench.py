@@ -89,6 +89,11 @@ def run_bench(out_dir: str | Path, quick: bool = False, log=print) -> dict:
                 rows[method]["grid_description"] = r.diagnostics["grid_description"]
                 rows[method]["memory_mb"] = r.diagnostics["memory_mb"]
                 rows[method]["n_states_all_levels"] = r.diagnostics["n_states_all_levels"]
+                rf = r.diagnostics["grid"].get("refine") or {}
+                # the DP's own path (before the NLP refinement): the grid's precision
+                rows[method]["J_dp_path"] = rf.get("J_dp_path")
+                rows[method]["end_error_dp_path_m"] = rf.get("end_error_dp_path_m")
+                rows[method]["refine_time_s"] = rf.get("time_s")
             if method == "pmp":
                 rows[method]["hamiltonian_drift_rel"] = r.diagnostics["hamiltonian_drift_rel"]
             log(f"{name:22s} {method:6s} J = {r.J:9.3f}  t = {r.solve_time_s:6.2f} s  "
@@ -102,7 +107,11 @@ def run_bench(out_dir: str | Path, quick: bool = False, log=print) -> dict:
                 "pmp_time_saving": 1.0 - pm["solve_time_s"] / dp["solve_time_s"],
                 "dp_grid": dp["grid"], "dp_states": dp["n_states"],
                 "dp_grid_description": dp["grid_description"], "dp_memory_mb": dp["memory_mb"],
-                "dp_states_all_levels": dp["n_states_all_levels"]}
+                "dp_states_all_levels": dp["n_states_all_levels"],
+                "J_dp_path_over_J_pmp": (dp["J_dp_path"] / pm["J"] if dp.get("J_dp_path")
+                                         else None),
+                "dp_path_end_error_m": dp.get("end_error_dp_path_m"),
+                "dp_refine_time_s": dp.get("refine_time_s")}
             if "J" in rows.get("direct", {}):
                 res["dp_vs_pmp"][name]["J_direct_over_J_pmp"] = rows["direct"]["J"] / pm["J"]
         if runs:
@@ -190,11 +199,15 @@ def markdown_tables(res: dict) -> str:
                      f"{r['tf_s']:.2f} | {r['position_error_m']:.3f} / "
                      f"{r['heading_error_deg']:+.2f} | {obs} |")
     L += ["", f"DP against PMP ({res['thesis_claim']}):", "",
-          "| scenario | J_dp / J_pmp | J_direct / J_pmp | t_pmp / t_dp | PMP time saving | "
+          "| scenario | J_dp / J_pmp | DP path before the NLP: J / J_pmp, end error [m] | "
+          "J_direct / J_pmp | t_pmp / t_dp | PMP time saving | "
           "DP grid | finest level (delta, x, y, psi): active states | all levels' states | "
-          "DP memory [MB] |", "|---|---|---|---|---|---|---|---|---|"]
+          "DP memory [MB] |", "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in res["dp_vs_pmp"].items():
-        L.append(f"| {name} | {r['J_dp_over_J_pmp']:.4f} | {r.get('J_direct_over_J_pmp', math.nan):.5f} "
+        jp, ep = r.get("J_dp_path_over_J_pmp"), r.get("dp_path_end_error_m")
+        path = f"{jp:.4f}, {ep:.2f}" if jp is not None else "-"
+        L.append(f"| {name} | {r['J_dp_over_J_pmp']:.4f} | {path} "
+                 f"| {r.get('J_direct_over_J_pmp', math.nan):.5f} "
                  f"| {r['time_pmp_over_time_dp']:.3f} | {100 * r['pmp_time_saving']:.0f} % | "
                  f"{r.get('dp_grid_description', '-')} | {' x '.join(map(str, r['dp_grid']))}: "
                  f"{r['dp_states']} | {r.get('dp_states_all_levels', '-')} | "
@@ -286,16 +299,26 @@ UNSEEN_SCENARIOS = {
 }
 
 
+#: seeds of :func:`mwcv_planner.testing.fixed_tf_scenario` in the acceptance bench (the
+#: tests use 1, 3 and 6 at smaller grids)
+UNSEEN_GENERATED_SEEDS = (1, 2, 3, 4, 5, 6, 7, 8)
+
+
 def run_dp_unseen(names=None, log=print) -> dict:
-    """DP (default grid) against the direct method on :data:`UNSEEN_SCENARIOS` and the
-    shipped two_obstacles_9kmh: J ratio, end error, clearance, grid, states, memory, time."""
+    """DP (default grid) against the direct method on :data:`UNSEEN_SCENARIOS`, the
+    generated fixed-tf scenarios of :data:`UNSEEN_GENERATED_SEEDS` and the shipped
+    two_obstacles_9kmh: J ratio (final and the DP path's own), end error, clearance, grid,
+    states, memory, time (wall and CPU of this process) and the load average."""
     from .core.errors import PlanningError
     from .core.planner import plan
     from .core.scenario import load_scenario, problem_from_dict
+    from .testing import fixed_tf_scenario
 
     out = {}
     cases = {k: problem_from_dict(v) for k, v in UNSEEN_SCENARIOS.items()}
     cases["two_obstacles_9kmh"] = load_scenario("two_obstacles_9kmh")
+    for seed in UNSEEN_GENERATED_SEEDS:
+        cases[f"generated_{seed}"] = problem_from_dict(fixed_tf_scenario(seed))
     for name, p in cases.items():
         if names and name not in names:
             continue
@@ -306,18 +329,27 @@ def run_dp_unseen(names=None, log=print) -> dict:
         except PlanningError as exc:
             row["direct_error"] = str(exc)
         try:
+            c0 = time.process_time()
             r = plan(p, "dp")
             g = r.diagnostics["grid"]
             pol = g.get("polish") or {}
+            rf = g.get("refine") or {}
+            row.update(dp_cpu_s=time.process_time() - c0, load_avg_1m=os.getloadavg()[0],
+                       J_dp_path=rf.get("J_dp_path"),
+                       end_error_dp_path_m=rf.get("end_error_dp_path_m"),
+                       refine_accepted=rf.get("accepted"), refine_seed_level=rf.get("seed_level"),
+                       refine_time_s=rf.get("time_s"), collision_free=bool(all(
+                           d >= o[2] for d, o in zip(r.min_obstacle_distance_m, p.obstacles))))
             row.update(J_dp=r.J, dp_time_s=r.solve_time_s, end_error_m=r.position_error_m,
                        min_obstacle_distance_m=r.min_obstacle_distance_m,
                        grid=r.diagnostics["grid_description"],
                        n_states_finest=g["n_states"], n_states_all_levels=g["n_states_total"],
                        memory_mb_peak_level=g["memory_mb_peak_level"],
-                       end_error_before_polish_m=pol.get("end_error_before_m"),
-                       J_before_polish=(pol.get("improve") or {}).get("J_before"))
+                       end_error_before_polish_m=pol.get("end_error_before_m"))
             if "J_direct" in row:
                 row["J_dp_over_J_direct"] = r.J / row["J_direct"]
+                if row["J_dp_path"]:
+                    row["J_dp_path_over_J_direct"] = row["J_dp_path"] / row["J_direct"]
         except PlanningError as exc:
             row["dp_error"] = str(exc)
         if log:
@@ -337,8 +369,31 @@ def _bench_dp_unseen(ctx) -> dict:
         out["J_dp_over_J_direct_max"] = float(max(ratios))
     if times:
         out["dp_time_max_s"] = float(max(times))
+        out["dp_cpu_max_s"] = float(max(r["dp_cpu_s"] for r in res.values() if "dp_cpu_s" in r))
     out["dp_failures"] = sum("dp_error" in r for r in res.values())
+    out["acceptance_misses"] = sorted(
+        k for k, r in res.items() if "J_dp" not in r or r.get("J_dp_over_J_direct", 0) > 1.05
+        or r["end_error_m"] > 0.2 or not r["collision_free"])
+    out["table_markdown"] = dp_unseen_table(res)
     return out
+
+
+def dp_unseen_table(res: dict) -> str:
+    """The README table of a :func:`run_dp_unseen` result."""
+    L = ["| scenario | J_dp / J* | DP path before the NLP: J / J*, end error [m] | end error "
+         "[m] | clear | all levels' states | peak memory [MB] | DP wall / CPU [s] (load) |",
+         "|---|---|---|---|---|---|---|---|"]
+    for k, r in res.items():
+        if "J_dp" not in r:
+            L.append(f"| {k} | failed: {r.get('dp_error', r.get('direct_error'))} | | | | | | |")
+            continue
+        jp = r.get("J_dp_path_over_J_direct")
+        L.append(f"| {k} | {r.get('J_dp_over_J_direct', math.nan):.4f} | "
+                 + (f"{jp:.3f}, {r['end_error_dp_path_m']:.2f}" if jp else "-")
+                 + f" | {r['end_error_m']:.3f} | {'yes' if r['collision_free'] else 'NO'} | "
+                 f"{r['n_states_all_levels']} | {r['memory_mb_peak_level']:.0f} | "
+                 f"{r['dp_time_s']:.1f} / {r['dp_cpu_s']:.1f} ({r['load_avg_1m']:.1f}) |")
+    return "\n".join(L)
 
 
 

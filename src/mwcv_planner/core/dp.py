@@ -65,10 +65,25 @@ Grid and model (decisions where the thesis is silent)
   stage-cost construction took 41 of 53 s; with the sparse rows, the gains and heading
   trigonometry computed once per level and each repulsor's Simpson samples only on the
   cells within 6 sigma plus a stage of it, the same solve took 23 s (same path, same J).
-* Final conditions: the grid path ends within about a cell of the goal (the soft terminal
-  cost). PMP and the direct method meet eq. 3-23 exactly, so the comparison would mix grid
-  error with an easier end condition; the DP path is therefore **polished**
-  (:func:`_polish`): a minimum-norm correction of the controls, spread over the path by
+* Final conditions and the last stages (issue 23): the grid path ends within about a cell
+  of the goal (the soft terminal cost), 0.3-1.4 m measured, and its cost carries the grid's
+  interpolation error (J of the DP path 1.0-1.3 J* on the issue's and generated scenarios at
+  the default grid). PMP and the direct method meet eq. 3-23 exactly. The DP path is
+  therefore **refined** (:func:`_refine_nlp`, ``refine_nlp``): the collocation NLP of the
+  direct method (final pose as constraints, the repulsor fields in the cost, a free tf
+  free) started from the DP path, which converges in 3-12 IPOPT iterations (0.5-3 s) to the
+  local optimum of the route the DP chose; it is started from the finest level's path and
+  from every coarser level's (a tube level can drift into a costlier route:
+  two_obstacles_9kmh's tube path refines to 1.027 J*, its coarse path to J*) and the cheapest
+  refined path that ends within 0.1 m and keeps every sigma wins. The DP keeps its role of
+  the thesis: the global search over routes, which a local method cannot do (on a generated
+  scenario the direct method's guesses gave J* = 42.1 and the refined DP path 29.2). The
+  DP path's own J and end error are reported (``grid.refine``). Chosen over the other
+  ways to reach the goal (a boundary-value correction of the last stages, an iterated
+  tube, a 1-D search over tf): each of those leaves the grid's cost error in J (the
+  iterated tube only halves it per level at 2-3x the time), the refinement removes it for
+  the cost of one warm NLP solve. If it fails (IPOPT, or a sigma), the DP path is
+  **polished** (:func:`_polish`): a minimum-norm correction of the controls, spread over the path by
   ``n_polish`` hat functions, found by Gauss-Newton on the full model, that zeroes the final
   x, y, psi and delta errors. It is **obstacle-aware**: if the plain step's path comes
   within an obstacle's or border's sigma, the correction is recomputed with the
