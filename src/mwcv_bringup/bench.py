@@ -241,7 +241,7 @@ def _bench_cores(ctx: BenchContext) -> dict:
     control-rate hot path): ``<controller>_step_us`` with its ratio to the calibration unit, and
     ``<controller>_share_of_period`` = step cost / the 10 ms control period."""
     from mwcv_heading_ctrl.core import designs
-    from mwcv_sim.core.plant import HeadingPlant
+    from mwcv_msgs_py.plant_model import HeadingPlant
     plant = HeadingPlant(dt_s=0.005)
     u = [0.0, 0.0, 0.0, 0.0]
     t_plant = ctx.per_call_s(lambda: plant.step(u), 5000)

@@ -182,7 +182,17 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         m.register(sub)
+    # the heading-control verbs run over DDS through the launcher's runner (handed in, so that
+    # mwcv_heading_ctrl does not import mwcv_bringup)
+    for verb in ("ctrl-eval", "ctrl-report"):
+        if verb in sub.choices:
+            sub.choices[verb].set_defaults(run_dds=_run_ctrl_dds)
     return ap
+
+
+def _run_ctrl_dds(*args, **kwargs):
+    from .ctrl_dds import run_dds
+    return run_dds(*args, **kwargs)
 
 
 def main(argv: list[str] | None = None) -> int:

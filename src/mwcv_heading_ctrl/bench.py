@@ -16,7 +16,7 @@ import numpy as np
 
 
 def _bench_mpc_qp(ctx) -> dict:
-    from mwcv_sim.core.plant import HeadingPlant
+    from mwcv_msgs_py.plant_model import HeadingPlant
 
     from .core import designs, scenarios
     dt = 0.01

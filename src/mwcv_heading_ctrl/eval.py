@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import json
 import math
-import tempfile
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -74,7 +72,7 @@ def run_inprocess(controller: str, scenario: str, rate_hz: float = 100.0, limit:
     ``mpc``: the in-process run is not real time, so unless ``mpc_time_budget_s`` is given no
     solve counts as late (the figures are then deterministic; the node keeps its budget);
     ``info["fallbacks"]`` counts the failed solves."""
-    from .node import check_stability as _check
+    from .core.designs import check_stability as _check
     if controller == "mpc":
         options = {"mpc_time_budget_s": math.inf, **options}
     d = designs.build(controller, **options)
@@ -143,53 +141,14 @@ def series_from_npz(path: Path) -> dict[str, np.ndarray]:
     return {"t": t, "y": y, "r": truth[:, 4], "u": cmd[idx, 1:5], "status": cmd[:, 5], "cmd_t": cmd[:, 0]}
 
 
-def run_dds(controller: str, scenario: str, rate_hz: float = 100.0, limit: float | None = 3.0,
-            realtime_factor: float = 1.0, quantum_deg: float = 0.0, quantum_cmd: float = 0.0,
-            domain_id: int | None = None, run_dir: Path | None = None, echo: bool = False,
-            timeout_s: float | None = None, ctrl_params: dict | None = None,
-            scenario_params: dict | None = None) -> Result:
-    """Plant, heading_ctrl and ctrl_scenario as processes over DDS; metrics from the driver's record."""
-    import yaml
-    from mwcv_bringup.graph import load_graph
-    from mwcv_bringup.orchestrator import Orchestrator, pick_domain_id
-
-    sc = scenarios.get(scenario)
-    run_dir = Path(run_dir) if run_dir else Path(tempfile.mkdtemp(prefix=f"ctrl_eval_{controller}_{scenario}_"))
-    run_dir.mkdir(parents=True, exist_ok=True)
-    out = run_dir / "scenario.npz"
-    gpath = run_dir / "graph.yaml"
-    gpath.write_text(yaml.safe_dump(dds_graph(controller, scenario, rate_hz, limit, out, realtime_factor,
-                                              quantum_deg, quantum_cmd, ctrl_params, scenario_params),
-                                    sort_keys=False))
-    g = load_graph(gpath)
-    domain = pick_domain_id() if domain_id is None else int(domain_id)
-    orch = Orchestrator(g, run_dir / "run", domain, echo=echo, print_fn=None if echo else (lambda _s: None))
-    deadline = time.monotonic() + (timeout_s or 60.0 + 3.0 * sc.duration_s / realtime_factor)
-
-    def done(o) -> str:
-        if out.exists():
-            o.request_stop("scenario complete")
-        elif time.monotonic() > deadline:
-            o.failed = True
-            o.request_stop(f"timeout: scenario not complete after {timeout_s or 'the expected'} s")
-        return ""
-
-    try:
-        orch.start()
-        reason = orch.wait(duration_s=0.0, progress_period_s=0.2, progress=done)
-    finally:
-        exits = orch.shutdown()
-    if orch.failed or not out.exists():
-        tails = orch._log_tails(list(orch.procs))
-        raise RuntimeError(f"DDS run of {controller}/{scenario} failed: {reason}; exit codes {exits}{tails}")
-    s = series_from_npz(out)
-    keep = s["t"] <= sc.duration_s + 1e-9
-    m = metrics.compute(sc, s["t"][keep], s["r"][keep], s["y"][keep], s["u"][keep])
-    info = {"domain_id": domain, "run_dir": str(run_dir), "exit_codes": exits,
-            "heading_samples": int(keep.sum()), "commands": int(len(s["cmd_t"])),
-            "realtime_factor": realtime_factor}
-    return Result(controller, scenario, "dds", rate_hz, limit, None, m, s["t"][keep], s["r"][keep], s["y"][keep],
-                  s["u"][keep], info)
+def _dds_runner(ns):
+    """The over-DDS runner the launcher hands in (``mwcv_bringup.ctrl_dds.run_dds``, set by the
+    ``mwcv`` CLI): this package's evaluation does not import the launcher above it (issue 19)."""
+    run = getattr(ns, "run_dds", None)
+    if run is None:
+        raise RuntimeError("over-DDS runs are started through the `mwcv` command (mwcv_bringup), "
+                           "which hands in its runner")
+    return run
 
 
 # ---------------------------------------------------------------------------------------- output
@@ -314,7 +273,7 @@ def ctrl_eval(ns) -> int:
                                 results.append(run_inprocess(c, s, rate, lim, dl, ns.quantize_heading,
                                                              ns.quantize_command))
                         else:
-                            results.append(run_dds(c, s, rate, lim, ns.realtime_factor, ns.quantize_heading,
+                            results.append(_dds_runner(ns)(c, s, rate, lim, ns.realtime_factor, ns.quantize_heading,
                                                    ns.quantize_command, ns.domain,
                                                    Path(ns.run_dir) / f"{c}_{s}_{lim}" if ns.run_dir else None,
                                                    echo=ns.verbose))
@@ -352,7 +311,7 @@ def single_wheel_table() -> str:
 
     import control as ct
 
-    from mwcv_sim.core.plant import THESIS_TFS, WHEELS
+    from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS
 
     from .core import hinf
     warnings.filterwarnings("ignore", category=FutureWarning)
@@ -416,7 +375,7 @@ def bound(step_deg: float = 25.0, limit: float = 3.0) -> dict[str, Any]:
     time to an exact equilibrium, with the optimal trajectory (exact ZOH, 1 ms) for the plot."""
     from scipy import signal as _sig
 
-    from mwcv_sim.core.plant import PlantModel
+    from mwcv_msgs_py.plant_model import PlantModel
 
     from .core.min_time import min_settling_time
     r = min_settling_time(step_deg, limit)
@@ -534,7 +493,7 @@ def ctrl_report(ns) -> int:
             r_hz = 500.0 if c.startswith("hinf") else 100.0
             for dl in (0, 1):
                 pil.append(run_inprocess(c, "step25", r_hz, 3.0, dl))
-            pil.append(run_dds(c, "step25", r_hz, 3.0, ns.realtime_factor * (0.5 if r_hz > 100 else 1.0),
+            pil.append(_dds_runner(ns)(c, "step25", r_hz, 3.0, ns.realtime_factor * (0.5 if r_hz > 100 else 1.0),
                                run_dir=Path(ns.run_dir) / c if ns.run_dir else None))
         lines += ["", "## In-process vs over DDS (25 deg step, limit 3)", "", table(pil, markdown=True)]
         plot(pil, img / "ctrl_pil_step25.png", "25 deg step, limit 3: in-process (delay 0 / 1 sample) vs over DDS",

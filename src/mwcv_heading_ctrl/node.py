@@ -68,7 +68,7 @@ from rclpy.qos import qos_profile_sensor_data
 
 from mwcv_heading_ctrl.core import designs
 from mwcv_heading_ctrl.core.allocation import ALLOCATIONS
-from mwcv_heading_ctrl.core.designs import CONTROLLERS, DEFAULTS
+from mwcv_heading_ctrl.core.designs import CONTROLLERS, DEFAULTS, check_stability
 from mwcv_heading_ctrl.core.trigger import ReferenceBlend, steps_due
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.conv import quaternion_to_yaw, stamp_to_ns, wrap_pi
@@ -162,22 +162,6 @@ PARAMS = [
 ]
 
 _DESIGN_KEYS = [k for k in DEFAULTS]
-
-
-class UnstableLoopError(ValueError):
-    pass
-
-
-def check_stability(design: designs.Design, rate_hz: float, delay_steps: int) -> float:
-    """Largest stable sample time [s]; UnstableLoopError when 1/rate_hz is not below it."""
-    dt = 1.0 / rate_hz
-    dmax = design.max_stable_dt(delay_steps=delay_steps)
-    if dt >= dmax:
-        raise UnstableLoopError(
-            f"controller '{design.name}' at {rate_hz:g} Hz (dt {dt * 1e3:.2f} ms) gives an unstable loop on the "
-            f"ch.7 plant with {delay_steps} step(s) of delay; the largest stable sample time is "
-            f"{dmax * 1e3:.2f} ms (rate > {1.0 / dmax if dmax else math.inf:.1f} Hz)")
-    return dmax
 
 
 class HeadingCtrlNode(Node):

@@ -44,7 +44,7 @@ def _phase_stats(t, e, edges):
 
 
 def run_scenario(name: str, quick: bool = False, imu_rate_hz: float = 100.0) -> dict:
-    from .core import simulate_raw as SR
+    from .testing import simulate_raw as SR
     from .core.params import FusionParams
     from .core.tight import TightFusion
 

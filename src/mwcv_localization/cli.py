@@ -17,9 +17,26 @@ import argparse
 import sys
 
 
-def _import_cmd(args: argparse.Namespace) -> int:
-    from .importers import run_import
+def run_import(which: str, out, data_dir=None, quiet: bool = False):
+    """One of the importers (importers.py: walk, comma; importers_rinex.py: walk-raw, built on
+    importers.py) into the bag ``out``; the dispatch lives here so that importers.py does not
+    import the RINEX importer that imports it (issue 19)."""
+    from pathlib import Path
 
+    from .importers import default_data_dir, import_comma, import_walk
+    from .importers_rinex import import_walk_raw
+    from .progress import Progress
+
+    importers = {"walk": import_walk, "walk-raw": import_walk_raw, "comma": import_comma}
+    data = Path(data_dir) if data_dir else default_data_dir()
+    bar = None if quiet else Progress(f"import {which}", stream=sys.stderr)
+    rep = importers[which](data, Path(out), progress=bar.update if bar else None)
+    if bar:
+        bar.close()
+    return rep
+
+
+def _import_cmd(args: argparse.Namespace) -> int:
     try:
         rep = run_import(args.which, args.out, args.data_dir, quiet=args.quiet)
     except (FileNotFoundError, FileExistsError, ValueError) as exc:

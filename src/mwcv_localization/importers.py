@@ -63,7 +63,6 @@ import calendar
 import json
 import math
 import struct
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -404,28 +403,3 @@ def import_comma(data_dir: Path, out: Path, progress=None) -> ImportReport:
                 progress(n, len(items))
         counts = dict(bw.counts)
     return ImportReport(out, counts, notes)
-
-
-IMPORTERS = {"walk": import_walk, "comma": import_comma}
-
-
-def run_import(which: str, out: str | Path, data_dir: str | Path | None = None,
-               quiet: bool = False) -> ImportReport:
-    from .progress import Progress
-
-    data = Path(data_dir) if data_dir else default_data_dir()
-    bar = None if quiet else Progress(f"import {which}", stream=sys.stderr)
-    rep = IMPORTERS[which](data, Path(out), progress=bar.update if bar else None)
-    if bar:
-        bar.close()
-    return rep
-
-
-def _import_walk_raw(data_dir: Path, out: Path, progress=None) -> ImportReport:
-    """``mwcv import walk-raw`` (importers_rinex.py: RINEX -> /gnss/raw)."""
-    from .importers_rinex import import_walk_raw
-
-    return import_walk_raw(data_dir, out, progress)
-
-
-IMPORTERS["walk-raw"] = _import_walk_raw

@@ -53,7 +53,7 @@ from .core.raw import RawEpoch, RawMeasurement, UsableSat, solve_ls
 from .importers import (GPS_EPOCH_UNIX_S, NAVSAT_SERVICE_GPS, STATUS_GBAS, WALK_DIR,
                         WALK_IMU_ACCEL_VAR, WALK_IMU_GYRO_VAR, ImportReport, _rtklib_cov_enu,
                         read_walk_imu, walk_reference)
-from .rawconv import raw_epoch_msg
+from .msgconv import raw_epoch_msg
 
 _NS = 1_000_000_000
 RATE_SIGMA_MPS = 0.1

@@ -52,10 +52,10 @@ from mwcv_msgs_py.qos import profile
 
 from . import msgconv as M
 from .core.eskf import chi2_gate
+from .core.factory import make_fusion
 from .core.frames import OdomTracker, Pose, nav_at_map_pose
 from .core.fusion import FusionOutput, FusionStatus, LooseFusion, Mode
 from .core.rotation import quat_to_dcm, rpy_to_dcm
-from .offline import make_fusion
 from .core.predict import extrapolate
 from .core.params import PARAMS as CORE_PARAMS, FusionParams
 

@@ -25,27 +25,11 @@ from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter, bag_info, read_messages
 
 from . import msgconv as M
+from .core.factory import INPUT_TOPICS, RAW_INPUT_TOPICS, input_topics, make_fusion  # noqa: F401 (the tools' API)
 from .core.fusion import FusionOutput, FusionStatus, LooseFusion
 from .core.params import FusionParams
 from .progress import Progress
 
-INPUT_TOPICS = (C.IMU.name, C.GPS_FIX.name, C.GPS_VEL.name, C.COMPASS.name, C.VEHICLE_SPEED.name)
-RAW_INPUT_TOPICS = (C.IMU.name, C.COMPASS.name, C.GNSS_RAW.name,
-                    C.VEHICLE_SPEED.name)  # modes on /gnss/raw
-
-
-def make_fusion(params: FusionParams) -> LooseFusion:
-    """The core for ``params.mode``: LooseFusion on gps/fix for 'loose', else TightFusion on
-    the raw epochs (loose_raw, tight, switching; core/tight.py)."""
-    if params.mode == "loose":
-        return LooseFusion(params)
-    from .core.tight import TightFusion
-
-    return TightFusion(params)
-
-
-def input_topics(params: FusionParams) -> tuple[str, ...]:
-    return INPUT_TOPICS if params.mode == "loose" else RAW_INPUT_TOPICS
 _NS = 1_000_000_000
 
 

@@ -2,7 +2,7 @@
 
 The thesis's road test (Sec. 7.4) drove the scaled vehicle open loop, changing the heading
 continuously, and logged the four wheel commands and the CMPS11 heading. This module does the
-same on :class:`~mwcv_sim.core.plant.HeadingPlant` with a designed excitation and writes a
+same on :class:`~mwcv_msgs_py.plant_model.HeadingPlant` with a designed excitation and writes a
 rosbag2 (MCAP) bag through :class:`mwcv_msgs_py.bag.BagWriter`:
 
 * ``/wheel_cmd`` (every command interval, the value held until the next one),
@@ -33,7 +33,7 @@ import yaml
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter
 
-from .core.plant import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
+from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
 from .core.sensors import SENSOR_DEFAULTS, SensorSuite, truth_from_plant
 from .msgs import bag_types, odom_msg, sensor_messages, wheel_cmd_msg
 

@@ -1,4 +1,4 @@
-"""ROS node: the simulated ROMWCV heading plant (thin wrapper over mwcv_sim.core.plant).
+"""ROS node: the simulated ROMWCV heading plant (thin wrapper over mwcv_msgs_py.plant_model).
 
 Subscribes ``wheel_cmd`` (mwcv_msgs/WheelCommands) and, with ``speed_command_enabled``,
 ``cmd_vel`` (geometry_msgs/TwistStamped: linear.x is the forward-speed setpoint, reached at
@@ -38,7 +38,7 @@ from mwcv_msgs_py import health as H
 from mwcv_msgs_py.diagnostics import Updater
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
-from mwcv_sim.core.plant import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
+from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
 from mwcv_sim.core.sensors import SENSOR_PARAMS, SensorSuite, speed_msg, truth_from_plant
 from mwcv_sim.msgs import rclpy_types, sensor_messages
 

@@ -111,7 +111,7 @@ def test_exp_so3_batch_equals_scalar_including_tiny_angles():
 
 
 def test_plant_clip_nonfinite_to_zero_and_saturation_flag():
-    from mwcv_sim.core.plant import HeadingPlant
+    from mwcv_msgs_py.plant_model import HeadingPlant
 
     p = HeadingPlant(dt_s=0.005, actuator_limit=3.0)
     u, sat = p.clip([0.5, -4.0, np.nan, np.inf])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from mwcv_localization.core import simulate as S
+from mwcv_localization.testing import simulate as S
 from mwcv_localization.core.eskf import ErrorStateKF, chi2_gate
 from mwcv_localization.core.fusion import FusionOutput, LooseFusion
 from mwcv_localization.core.params import FusionParams

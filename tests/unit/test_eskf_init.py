@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from mwcv_localization.core import simulate as S
+from mwcv_localization.testing import simulate as S
 from mwcv_localization.core.fusion import FusionOutput, LooseFusion, Mode
 from mwcv_localization.core.params import FusionParams
 from mwcv_localization.core.rotation import dcm_to_rpy

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from mwcv_localization.core import simulate as S
+from mwcv_localization.testing import simulate as S
 from mwcv_localization.core.fusion import FusionOutput, LooseFusion
 from mwcv_localization.core.ins import POS, VEL
 from mwcv_localization.core.params import FusionParams

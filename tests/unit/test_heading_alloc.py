@@ -10,7 +10,7 @@ from mwcv_heading_ctrl.core import designs, metrics, scenarios
 from mwcv_heading_ctrl.core.allocation import AllocatedPid, AllocGains, allocate, allocation_vector
 from mwcv_heading_ctrl.core.analysis import closed_loop_matrix
 from mwcv_heading_ctrl.core.simulate import simulate
-from mwcv_sim.core.plant import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
+from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
 
 G = PlantModel().dc_gains()
 

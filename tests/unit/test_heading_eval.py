@@ -10,7 +10,7 @@ from scipy import optimize, signal
 from mwcv_bringup.cli import main
 from mwcv_heading_ctrl.core import metrics, scenarios
 from mwcv_heading_ctrl.core.simulate import simulate
-from mwcv_sim.core.plant import PlantModel
+from mwcv_msgs_py.plant_model import PlantModel
 
 
 def test_step_metrics_of_an_analytic_second_order_response():

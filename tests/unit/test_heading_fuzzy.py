@@ -13,7 +13,7 @@ from mwcv_heading_ctrl.core import designs, scenarios
 from mwcv_heading_ctrl.core.analysis import max_stable_dt
 from mwcv_heading_ctrl.core.fuzzy import FuzzyBank, FuzzyMaps, FuzzySet, load_design, membership
 from mwcv_heading_ctrl.core.simulate import simulate
-from mwcv_sim.core.plant import THESIS_TFS, WHEELS, PlantModel
+from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, PlantModel
 
 MAPS = FuzzyMaps(load_design())
 

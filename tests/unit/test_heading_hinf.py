@@ -9,7 +9,7 @@ from scipy import signal
 
 from mwcv_heading_ctrl.core import designs, hinf, lti
 from mwcv_heading_ctrl.core.analysis import closed_loop_matrix
-from mwcv_sim.core.plant import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
+from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
 
 warnings.filterwarnings("ignore", category=FutureWarning)
 

@@ -16,7 +16,7 @@ from mwcv_heading_ctrl.core import designs, metrics, scenarios
 from mwcv_heading_ctrl.core.mpc import MpcController, MpcWeights
 from mwcv_heading_ctrl.core.simulate import simulate
 from mwcv_heading_ctrl.eval import run_inprocess
-from mwcv_sim.core.plant import THESIS_TFS, PlantModel
+from mwcv_msgs_py.plant_model import THESIS_TFS, PlantModel
 
 DT = 0.01
 EXACT = MpcWeights(time_budget_s=math.inf, eps=1e-7, max_iter=20000)  # tight solves for comparisons
@@ -90,7 +90,7 @@ def test_commands_never_exceed_the_limit_or_the_rate(ref, limit, rate, noise):
     c = MpcController(w, DT, limit)
     rng = np.random.default_rng(1)
     meas, u_prev = 0.0, np.zeros(4)
-    from mwcv_sim.core.plant import HeadingPlant
+    from mwcv_msgs_py.plant_model import HeadingPlant
     plant = HeadingPlant(dt_s=DT, actuator_limit=math.inf)
     for k in range(80):
         u = c.step(ref if k > 5 else 0.0, plant.heading_deg + (rng.normal(0, 0.5) if noise else 0.0))

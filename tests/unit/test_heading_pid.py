@@ -6,7 +6,7 @@ from numpy.polynomial import polynomial as P
 
 from mwcv_heading_ctrl.core.analysis import closed_loop_matrix, max_stable_dt, spectral_radius
 from mwcv_heading_ctrl.core.pid import TABLE_8_1, PidBank, PidGains
-from mwcv_sim.core.plant import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
+from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
 
 KP, KI, KD = (np.array(TABLE_8_1[k]) for k in ("kp", "ki", "kd"))
 

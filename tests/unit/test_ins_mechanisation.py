@@ -1,6 +1,6 @@
 """Strapdown mechanisation (thesis eq. 6-12, 6-13) against an independent ECEF computation.
 
-The ideal IMU comes from :mod:`mwcv_localization.core.simulate`, which works in ECEF with a J2
+The ideal IMU comes from :mod:`mwcv_localization.testing.simulate`, which works in ECEF with a J2
 gravitation model plus the centrifugal term; the mechanisation works in the local-level ENU
 frame with WGS-84 normal gravity. The two gravity models agree to better than 1e-4 m/s^2
 (J4 and higher terms), so over T = 60 s position errors must stay below
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from mwcv_localization.core import earth, ins
-from mwcv_localization.core import simulate as S
+from mwcv_localization.testing import simulate as S
 from mwcv_localization.core.rotation import (dcm_to_quat, dcm_to_rpy, exp_so3, log_so3,
                                              quat_to_dcm, rpy_to_dcm)
 

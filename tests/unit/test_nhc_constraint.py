@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from mwcv_localization.core import simulate as S
+from mwcv_localization.testing import simulate as S
 from mwcv_localization.core.fusion import LooseFusion
 from mwcv_localization.core.ins import ATT, BA, BG, POS, VEL, NavState
 from mwcv_localization.core.params import FusionParams

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from mwcv_localization.core import simulate as S
+from mwcv_localization.testing import simulate as S
 from mwcv_localization.core.fusion import LooseFusion
 from mwcv_localization.core.ins import N_STATES, NavState
 from mwcv_localization.core.params import FusionParams
@@ -290,7 +290,7 @@ def test_odometer_speed_is_standstill_evidence_and_a_veto():
 
 # ---------------------------------------------------------------- simulated odometer
 def test_sim_odometer_reads_the_plant_speed_with_its_scale_error_and_noise():
-    from mwcv_sim.core.plant import HeadingPlant
+    from mwcv_msgs_py.plant_model import HeadingPlant
     from mwcv_sim.core.sensors import SensorSuite, speed_msg, truth_from_plant
     from mwcv_sim.msgs import bag_types
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy import integrate, signal
 
-from mwcv_sim.core.plant import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
+from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
 
 
 @pytest.mark.parametrize("wheel", WHEELS)

@@ -8,7 +8,7 @@ import yaml
 from mwcv_bringup.cli import main
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import bag_info, read_messages, typestore
-from mwcv_sim.core.plant import WHEELS, PlantModel
+from mwcv_msgs_py.plant_model import WHEELS, PlantModel
 
 
 def _raw(bag):

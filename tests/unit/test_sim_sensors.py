@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from mwcv_sim.core.plant import HeadingPlant
+from mwcv_msgs_py.plant_model import HeadingPlant
 from mwcv_sim.core.sensors import SENSOR_DEFAULTS, SensorSuite, truth_from_plant
 
 

@@ -11,7 +11,7 @@ import pytest
 import yaml
 from scipy import signal
 
-from mwcv_sim.core.plant import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
+from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
 from mwcv_sim.core.sysid import (Orders, d2c_zoh, fit_armax, fit_arx, fit_oe, fit_percent, identify,
                                  plant_yaml)
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mwcv_localization.core import simulate_raw as SR
+from mwcv_localization.testing import simulate_raw as SR
 from mwcv_localization.core.fusion import Mode
 from mwcv_localization.core.params import FusionParams
 from mwcv_localization.core.raw import RawEpoch, RawMeasurement
@@ -205,7 +205,7 @@ def test_offline_fuse_switching_records_the_mode_in_the_status_topic(tmp_path):
 
     from mwcv_localization import msgconv as M
     from mwcv_localization.offline import fuse_bag
-    from mwcv_localization.rawconv import raw_epoch_msg
+    from mwcv_localization.msgconv import raw_epoch_msg
 
     sc = SR.make_raw_scenario(SR.vehicle_route(), 60.0, seed=4, schedule_times_s=(0.0, 40.0),
                               schedule_counts=(8, 3), imu_rate_hz=IMU_HZ)

@@ -11,8 +11,8 @@ import pytest
 from scipy.linalg import expm
 
 from mwcv_localization.core import earth
-from mwcv_localization.core import simulate as S
-from mwcv_localization.core import simulate_raw as SR
+from mwcv_localization.testing import simulate as S
+from mwcv_localization.testing import simulate_raw as SR
 from mwcv_localization.core.fusion import Mode
 from mwcv_localization.core.gnss_kf import N_GPS, GpsKF, clock_psd, transition
 from mwcv_localization.core.ins import N_STATES

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from mwcv_localization.core import simulate as S
+from mwcv_localization.testing import simulate as S
 from mwcv_localization.core.eskf import chi2_gate
 from mwcv_localization.core.fusion import LooseFusion
 from mwcv_localization.core.params import FusionParams

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mwcv_sim.core.plant import PlantModel
+from mwcv_msgs_py.plant_model import PlantModel
 
 ALLOCATIONS = ("minmax", "pinv")
 

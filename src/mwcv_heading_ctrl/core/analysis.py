@@ -10,7 +10,7 @@ from typing import Callable
 
 import numpy as np
 
-from mwcv_sim.core.plant import PlantModel
+from mwcv_msgs_py.plant_model import PlantModel
 
 LinearBank = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
 

@@ -17,12 +17,13 @@ failed or late solve; :mod:`.mpc`).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
 
-from mwcv_sim.core.plant import PlantModel
+from mwcv_msgs_py.plant_model import PlantModel
 
 from . import hinf
 from .allocation import AllocatedPid, AllocGains
@@ -121,3 +122,19 @@ def build(name: str, **options) -> Design:
 
 def infinite_or(limit: float | None) -> float:
     return np.inf if limit is None or limit <= 0 or not np.isfinite(limit) else float(limit)
+
+
+class UnstableLoopError(ValueError):
+    pass
+
+
+def check_stability(design: Design, rate_hz: float, delay_steps: int) -> float:
+    """Largest stable sample time [s]; UnstableLoopError when 1/rate_hz is not below it."""
+    dt = 1.0 / rate_hz
+    dmax = design.max_stable_dt(delay_steps=delay_steps)
+    if dt >= dmax:
+        raise UnstableLoopError(
+            f"controller '{design.name}' at {rate_hz:g} Hz (dt {dt * 1e3:.2f} ms) gives an unstable loop on the "
+            f"ch.7 plant with {delay_steps} step(s) of delay; the largest stable sample time is "
+            f"{dmax * 1e3:.2f} ms (rate > {1.0 / dmax if dmax else math.inf:.1f} Hz)")
+    return dmax

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-WHEELS = ("r1", "r2", "l1", "l2")
+from mwcv_msgs_py.contract import WHEELS
 _KINDS = {"tri": 3, "trap": 4}
 
 

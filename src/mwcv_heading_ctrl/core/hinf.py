@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mwcv_sim.core.plant import THESIS_TFS, WHEELS
+from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS
 
 from .lti import SS, as_ss, residualize_fast
 

@@ -1,7 +1,7 @@
 """Model-predictive heading control at the actuator limit (beyond the thesis, issue 21).
 
 Linear MPC on the identified ch.7 MISO model (the four G_i as one 8-state ZOH model,
-:meth:`mwcv_sim.core.plant.PlantModel.discretize`), with the four wheel commands as the decision
+:meth:`mwcv_msgs_py.plant_model.PlantModel.discretize`), with the four wheel commands as the decision
 variables, the actuator limit as box constraints and an optional rate limit. Pieces:
 
 * **Observer** - a steady-state Kalman filter on the model augmented with an integrating
@@ -45,7 +45,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy import linalg
 
-from mwcv_sim.core.plant import PlantModel
+from mwcv_msgs_py.plant_model import PlantModel
 
 from .allocation import AllocatedPid, AllocGains, allocation_vector
 

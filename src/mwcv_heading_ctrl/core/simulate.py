@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mwcv_sim.core.plant import HeadingPlant, PlantModel
+from mwcv_msgs_py.plant_model import HeadingPlant, PlantModel
 
 from .scenarios import Scenario
 

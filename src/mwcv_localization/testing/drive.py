@@ -13,14 +13,14 @@
 * **Exact kinematics.** Speed and curvature are integrated on a 200 Hz grid into heading and
   ENU position; a cubic spline through the positions *is* the trajectory, with velocity and
   acceleration its exact derivatives, and the heading a spline with its derivative as yaw rate
-  (:class:`~..core.simulate.Trajectory`). The ideal IMU then comes from
-  :func:`~..core.simulate.ideal_imu` (ECEF, J2 gravity, Earth rate), independent of the
+  (:class:`~.simulate.Trajectory`). The ideal IMU then comes from
+  :func:`~.simulate.ideal_imu` (ECEF, J2 gravity, Earth rate), independent of the
   filter's mechanisation.
 * **The IMU** (:class:`ImuSpec`, defaults of the ICM-456xx class): datasheet white noise
   (ICM-45686: gyro 3.8 mdps/sqrt(Hz) = 6.6e-5 rad/s/sqrt(Hz), accel 70 ug/sqrt(Hz) = 6.9e-4
   m/s^2/sqrt(Hz)) and bias instability as first-order Gauss-Markov biases (assumed 10 deg/h and
   0.5 mg, tau 1000 s: the class figure, the datasheet gives none) through
-  :func:`~..core.simulate.corrupt_imu`; turn-on biases of the issue's size (0.003 rad/s z gyro,
+  :func:`~.simulate.corrupt_imu`; turn-on biases of the issue's size (0.003 rad/s z gyro,
   0.14 m/s^2 z accel; x/y 0.002 rad/s, 0.08 m/s^2) with random signs and magnitudes (x U(0.5,
   1.5)) and, with ``permute_axes``, randomly permuted axes; engine vibration (:class:`Vibration`);
   optional spikes. 100 Hz, jitter-free stamps, in ``base_link`` (FLU). The message covariances
@@ -47,7 +47,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..core import earth
-from ..core.simulate import ImuErrorModel, Trajectory, corrupt_imu, gnss_fixes, ideal_imu, \
+from .simulate import ImuErrorModel, Trajectory, corrupt_imu, gnss_fixes, ideal_imu, \
     truth_many
 
 _NS = 1_000_000_000

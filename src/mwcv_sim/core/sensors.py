@@ -234,7 +234,7 @@ class SensorSuite:
 
 
 def truth_from_plant(plant, t_s: float, prev_speed_mps: float | None = None) -> TruthState:
-    """TruthState of a :class:`~mwcv_sim.core.plant.HeadingPlant` after a step.
+    """TruthState of a :class:`~mwcv_msgs_py.plant_model.HeadingPlant` after a step.
 
     ``dU/dt`` is the speed change over the last step (the plant's speed is a parameter that
     only changes by steps, so it is zero except on the step after a change).

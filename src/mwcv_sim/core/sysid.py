@@ -3,7 +3,7 @@
 Thesis Sec. 7.3-7.5 fits ARX (eq. 7-3), ARMAX (eq. 7-4) and transfer-function (eq. 7-5/7-6)
 models with MATLAB's System Identification Toolbox, per wheel (SISO) and as MISO, reports the
 fit to unseen validation data (Tables 7-1..7-3) and publishes the continuous MISO TF model
-that :mod:`mwcv_sim.core.plant` simulates. This module is the Python replacement, written by
+that :mod:`mwcv_msgs_py.plant_model` simulates. This module is the Python replacement, written by
 hand (docs/sim.md: the PyPI candidates SIPPY/``sippy-unipi``, ``harold``, ``nfoursid`` and
 ``sysidentpy`` were checked and do not fit).
 

@@ -1,6 +1,6 @@
 """The simulator's truth state as the sensor emulators see it (from the planar plant).
 
-The plant (:mod:`mwcv_sim.core.plant`) moves ``base_link`` on the ``map`` plane at speed
+The plant (:mod:`mwcv_msgs_py.plant_model`) moves ``base_link`` on the ``map`` plane at speed
 ``U`` with yaw ``psi`` and yaw rate ``r``; its kinematics ``x' = U cos psi``,
 ``y' = U sin psi`` give the acceleration in the map ``a = U' [cos, sin] + U r [-sin, cos]``,
 i.e. ``[U', U r, 0]`` in the FLU body frame. ``z = 0`` (the map plane), no roll or pitch.

@@ -19,8 +19,9 @@ import numpy as np
 from mwcv_sim.core.geodesy import GpsEpoch
 from mwcv_sim.core.gnss import Almanac, GnssConfig, GnssEpochOutput, GnssReceiver
 
-from . import earth, simulate
-from .raw import RawEpoch, RawMeasurement
+from ..core import earth
+from . import simulate
+from ..core.raw import RawEpoch, RawMeasurement
 
 _NS = 1_000_000_000
 GPS_EPOCH_UNIX_S = 315964800  # 1980-01-06 in seconds since 1970 (no leap seconds: GPS scale)
@@ -151,7 +152,7 @@ def run_fusion(fusion, sc: RawScenario, epoch_filter=None) -> FusionRun:
 
     ``epoch_filter(k, epoch) -> RawEpoch | None`` may alter or drop raw epochs (outliers).
     """
-    from .fusion import FusionOutput
+    from ..core.fusion import FusionOutput
 
     rows = []
 

@@ -3,7 +3,7 @@
 Independent of the mechanisation on purpose: the IMU is generated in the Earth-centred
 Earth-fixed frame from the trajectory's analytic position, velocity and acceleration, with a
 J2 gravitation model plus the centrifugal term (not WGS-84 normal gravity), and the body rates
-from Euler-angle rates. The mechanisation (:mod:`.ins`) works in the local-level ENU frame with
+from Euler-angle rates. The mechanisation (:mod:`..core.ins`) works in the local-level ENU frame with
 normal gravity, so feeding it this IMU and comparing with :func:`truth` checks one against the
 other.
 
@@ -20,9 +20,9 @@ from typing import Callable
 
 import numpy as np
 
-from . import earth
-from .ins import NavState
-from .rotation import rpy_to_dcm
+from ..core import earth
+from ..core.ins import NavState
+from ..core.rotation import rpy_to_dcm
 
 Vec = Callable[[np.ndarray], np.ndarray]
 
@@ -378,7 +378,7 @@ def make_sim(traj: Trajectory, duration_s: float, rng: np.random.Generator,
 
 def nav_error(traj: Trajectory, t_s: float, nav: NavState, b_g=None, b_a=None) -> np.ndarray:
     """Error state ``truth - estimate`` (15,) in the filter's convention (see :mod:`.ins`)."""
-    from .rotation import log_so3
+    from ..core.rotation import log_so3
 
     tr = truth(traj, t_s)
     e = np.zeros(15)

@@ -1,5 +1,9 @@
 """The identified ROMWCV heading plant (thesis ch.7), as an exact discrete state-space model.
 
+Decision (issue 19): the identified vehicle model is a foundation module, not part of the
+simulator, because both the controllers' design (``mwcv_heading_ctrl.core``) and the simulator
+(``mwcv_sim``) are built on it; each imports it downward and neither imports the other.
+
 Thesis Sec. 7.5 identifies the scaled vehicle as a MISO model from the four front-wheel
 steering commands to the heading angle::
 
@@ -31,7 +35,7 @@ import math
 import numpy as np
 from scipy import signal
 
-WHEELS = ("r1", "r2", "l1", "l2")
+from .contract import WHEELS  # the wheel order of the message contract
 
 #: Thesis Sec. 7.5, TF models (numerator, denominator) in descending powers of s.
 THESIS_TFS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {

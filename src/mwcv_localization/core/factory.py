@@ -1,0 +1,27 @@
+"""The fusion core for a parameter set, and the topics it reads: one factory for the node, the
+offline ``mwcv fuse`` and the test benches (issue 19: the node no longer takes it from the
+offline tool)."""
+from __future__ import annotations
+
+from mwcv_msgs_py import contract as C
+
+from .fusion import LooseFusion
+from .params import FusionParams
+
+INPUT_TOPICS = (C.IMU.name, C.GPS_FIX.name, C.GPS_VEL.name, C.COMPASS.name, C.VEHICLE_SPEED.name)
+RAW_INPUT_TOPICS = (C.IMU.name, C.COMPASS.name, C.GNSS_RAW.name,
+                    C.VEHICLE_SPEED.name)  # modes on /gnss/raw
+
+
+def make_fusion(params: FusionParams) -> LooseFusion:
+    """The core for ``params.mode``: LooseFusion on gps/fix for 'loose', else TightFusion on
+    the raw epochs (loose_raw, tight, switching; core/tight.py)."""
+    if params.mode == "loose":
+        return LooseFusion(params)
+    from .tight import TightFusion  # imported on demand: the loose mode never needs the raw models
+
+    return TightFusion(params)
+
+
+def input_topics(params: FusionParams) -> tuple[str, ...]:
+    return INPUT_TOPICS if params.mode == "loose" else RAW_INPUT_TOPICS
