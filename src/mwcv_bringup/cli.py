@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-PLUGIN_MODULES = ("mwcv_bringup.replay", "mwcv_bringup.hosts", "mwcv_heading_ctrl.cli", "mwcv_sim.cli", "mwcv_localization.cli", "mwcv_planner.cli")
+PLUGIN_MODULES = ("mwcv_bringup.replay", "mwcv_bringup.placement", "mwcv_bringup.hosts_latency", "mwcv_heading_ctrl.cli", "mwcv_sim.cli", "mwcv_localization.cli", "mwcv_planner.cli")
 
 
 def _up(ns: argparse.Namespace) -> int:

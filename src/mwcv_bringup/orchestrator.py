@@ -15,7 +15,7 @@
 * isolation: ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` for every child,
   and a discovery profile (config/fastdds.xml) that makes late joiners match fast;
 * hosts: a graph with a hosts layout (``hosts: two_hosts``, ``mwcv up --hosts``) runs split over
-  network namespaces joined by a veth, DDS over UDP only (:mod:`mwcv_bringup.hosts`): each node
+  network namespaces joined by a veth, DDS over UDP only (:mod:`mwcv_bringup.placement`): each node
   is started with ``ip netns exec``, the monitor is created on the layout's orchestrator host,
   the namespaces are removed at shutdown;
 * no shared-memory file left behind: a process that exits cleanly removes its Fast DDS
@@ -43,6 +43,7 @@ from typing import Any, Callable
 import yaml
 
 from .graph import Graph, NodeSpec
+from .placement import placement_for
 from .probe import Probe
 
 _PR_SET_PDEATHSIG = 1
@@ -154,10 +155,8 @@ class Orchestrator:
         self.log_dir = self.run_dir / "logs"
         self.param_dir = self.run_dir / "params"
         self.env = ros_env(self.domain_id, self.log_dir / "ros")
-        from .hosts import hosts_for  # split over network namespaces (None: one host)
-        self.netns = hosts_for(graph)
-        if self.netns is not None:
-            self.env.update(self.netns.env())
+        self.placement = placement_for(graph)  # one host, or split over network namespaces
+        self.env.update(self.placement.env())
         self.env.update(extra_env or {})
         self.monitor: Probe | None = None
         self.stop_reason: str | None = None
@@ -186,16 +185,10 @@ class Orchestrator:
     def start(self) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.param_dir.mkdir(parents=True, exist_ok=True)
-        if self.netns is not None:
-            self.netns.up()
-            self.say(f"hosts ({self.netns.layout.name}): {self.netns.describe()}; DDS over UDP only")
-            with self.netns.monitor(self.env):  # on its host, with the graph's DDS settings
-                self.monitor = Probe(self.domain_id, self.graph.use_sim_time, name="mwcv_orchestrator")
-        else:
-            # the monitor runs in this process: give it the same isolation as the children
-            for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE"):
-                os.environ[k] = self.env[k]
-            os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        self.placement.up()
+        if self.placement.summary():
+            self.say(self.placement.summary())
+        with self.placement.monitor(self.env):  # on its host, with the graph's DDS settings
             self.monitor = Probe(self.domain_id, self.graph.use_sim_time, name="mwcv_orchestrator")
         for key in PROGRESS_KEYS:
             if key in self.graph.progress:
@@ -321,10 +314,7 @@ class Orchestrator:
         cmd += ["--params-file", str(self._param_file(spec))]
         for a, b in spec.remap.items():
             cmd += ["-r", f"{a}:={b}"]
-        if self.netns is not None:  # on its host: ip netns exec NAME (execs the node: same pid)
-            from .hosts import node_host
-            cmd = self.netns.prefix(node_host(self.netns, spec)) + cmd
-        return cmd
+        return self.placement.command_prefix(spec) + cmd
 
     def _spawn(self, p: Proc) -> None:
         p.log_path = self.log_dir / f"{p.spec.name}.log"
@@ -440,8 +430,7 @@ class Orchestrator:
         if self.monitor is not None:
             self.monitor.close()
             self.monitor = None
-        if self.netns is not None:
-            self.netns.down()
+        self.placement.down()
         if any(rc == -signal.SIGKILL for p in self.procs.values() for rc in p.exit_codes):
             self.say(f"shared memory: {clean_shm()}")
         return {n: p.exit_codes for n, p in self.procs.items()}

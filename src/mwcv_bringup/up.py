@@ -5,7 +5,7 @@ The run folder (``runs/<time>_<graph>/``) gets: ``bag/`` (rosbag2, MCAP), ``logs
 ``summary.txt`` and ``run.json`` (exit codes, stop reason).
 
 ``--hosts two_hosts`` runs the graph split over two network namespaces joined by a veth (DDS over
-UDP; :mod:`mwcv_bringup.hosts`, docs/two_hosts.md); needs root.
+UDP; :mod:`mwcv_bringup.placement`, docs/two_hosts.md); needs root.
 
 ``--foxglove [--foxglove-port 8765]`` adds the ``foxglove`` bridge node (live view in Foxglove,
 :mod:`mwcv_bringup.foxglove_node`) and prints its URL once it listens.
@@ -107,7 +107,7 @@ def up(ns: argparse.Namespace) -> int:
 
     if getattr(ns, "hosts", None):
         graph.hosts = str(Path(ns.hosts).resolve()) if Path(ns.hosts).is_file() else ns.hosts
-    from .hosts import HostsError
+    from .layout import HostsError
     try:
         orch = Orchestrator(graph, run_dir, domain, echo=not ns.quiet)
     except HostsError as exc:

@@ -1,7 +1,7 @@
 """The graph split over two "hosts" (issue 8): two network namespaces joined by a veth pair, the
 plant with its sensor emulators on "sim", fusion + heading controllers + a step reference (and
 the orchestrator's monitor, i.e. this test's probe) on "autonomy", real DDS over UDP across the
-link (layout ``two_hosts``, :mod:`mwcv_bringup.hosts`, docs/two_hosts.md).
+link (layout ``two_hosts``, :mod:`mwcv_bringup.placement`, docs/two_hosts.md).
 
 Asserted from the topics: the loop closes across the link (the plant's heading reaches the step
 reference, commanded from the other host on the fused pose), the fused position is within the
@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mwcv_bringup.placement import Netns
 from mwcv_msgs_py import contract as C
 
 from ._graphs import yaw_deg
@@ -69,8 +70,8 @@ def _shm_mappings(pid: int) -> list[str]:
 @pytest.mark.timeout(480)  # its waits: ready 60 s, a sim-time wait (wall guard 10 x 25 + 30 s), 15 s, shutdown
 def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
     g = mwcv_graph(split_graph(), ready_timeout=60.0)
-    net = g.orch.netns
-    assert net is not None and set(net.ns.values()) <= _netns_ids()
+    net = g.orch.placement
+    assert isinstance(net, Netns) and set(net.ns.values()) <= _netns_ids()
     names = set(net.ns.values())
     for t in (C.GROUND_TRUTH.name, C.ODOM_FILTERED.name, C.GPS_FIX.name, C.WHEEL_CMD.name):
         g.topic(t)

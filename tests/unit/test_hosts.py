@@ -1,4 +1,4 @@
-"""Hosts layouts and the network-namespace helper (mwcv_bringup.hosts): layout checks, the node ->
+"""Hosts layouts and the network-namespace helper (mwcv_bringup.layout, mwcv_bringup.placement): layout checks, the node ->
 host mapping, the command prefix and DDS environment the orchestrator gives a split graph, and
 (as root) creating/removing the namespaces idempotently."""
 from __future__ import annotations
@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mwcv_bringup import hosts as H
+from mwcv_bringup import layout as L
+from mwcv_bringup import placement as H
 from mwcv_bringup.graph import GraphError, load_graph
 
 PLANT = {"name": "plant", "node": "plant", "clock_source": True}
@@ -31,7 +32,7 @@ def _graph(tmp_path: Path, **extra):
 
 
 def test_shipped_layout_puts_the_plant_on_sim_and_the_rest_on_autonomy():
-    lay = H.load_layout("two_hosts")
+    lay = L.load_layout("two_hosts")
     assert lay.hosts == ["sim", "autonomy"] and lay.default == "autonomy" and lay.orchestrator == "autonomy"
     assert lay.host_of("plant") == "sim" and lay.host_of("fusion") == "autonomy" and lay.host_of("recorder") == "autonomy"
     assert lay.host_of("plant", explicit="autonomy") == "autonomy"  # a node's own host: wins
@@ -50,7 +51,7 @@ def test_shipped_layout_puts_the_plant_on_sim_and_the_rest_on_autonomy():
 ])
 def test_bad_layouts_are_errors(data, match):
     with pytest.raises(H.HostsError, match=match):
-        H.load_layout(data)
+        L.load_layout(data)
 
 
 def test_graph_keys_host_and_hosts(tmp_path):
@@ -64,24 +65,24 @@ def test_graph_keys_host_and_hosts(tmp_path):
 
 def test_hosts_for_checks_the_nodes_hosts(tmp_path, monkeypatch):
     monkeypatch.setattr(H, "netns_unavailable_reason", lambda: None)
-    assert H.hosts_for(_graph(tmp_path)) is None  # one host: nothing changes
+    assert isinstance(H.placement_for(_graph(tmp_path)), H.OneHost)  # one host: nothing changes
     with pytest.raises(H.HostsError, match="no hosts layout"):
-        H.hosts_for(_graph(tmp_path, ctrl_host="sim"))
+        H.placement_for(_graph(tmp_path, ctrl_host="sim"))
     with pytest.raises(H.HostsError, match="unknown host 'moon'"):
-        H.hosts_for(_graph(tmp_path, hosts="two_hosts", ctrl_host="moon"))
+        H.placement_for(_graph(tmp_path, hosts="two_hosts", ctrl_host="moon"))
     (tmp_path / "mine.yaml").write_text(yaml.safe_dump({"hosts": ["left", "right"], "default": "left"}))
-    net = H.hosts_for(_graph(tmp_path, hosts="mine.yaml", ctrl_host="right"))  # relative to the graph
+    net = H.placement_for(_graph(tmp_path, hosts="mine.yaml", ctrl_host="right"))  # relative to the graph
     assert net.hosts == ["left", "right"]
     monkeypatch.setattr(H, "netns_unavailable_reason", lambda: "needs root")
     with pytest.raises(H.HostsError, match="cannot be created here: needs root"):
-        H.hosts_for(_graph(tmp_path, hosts="two_hosts"))
+        H.placement_for(_graph(tmp_path, hosts="two_hosts"))
 
 
 def test_orchestrator_prefixes_commands_and_sets_udp_only_discovery(tmp_path, monkeypatch):
     monkeypatch.setattr(H, "netns_unavailable_reason", lambda: None)
     from mwcv_bringup.orchestrator import Orchestrator
     orch = Orchestrator(_graph(tmp_path, hosts="two_hosts"), tmp_path / "run", 7)
-    net = orch.netns
+    net = orch.placement
     (tmp_path / "run" / "params").mkdir(parents=True)
     plant, ctrl = orch.command(orch.graph.node("plant")), orch.command(orch.graph.node("heading_ctrl"))
     assert plant[:4] == ["ip", "netns", "exec", net.ns["sim"]] and plant[4] == sys.executable
@@ -93,12 +94,12 @@ def test_orchestrator_prefixes_commands_and_sets_udp_only_discovery(tmp_path, mo
     assert "ROS_STATIC_PEERS" not in orch.env
     # one-host graphs are untouched
     plain = Orchestrator(_graph(tmp_path), tmp_path / "run2", 7)
-    assert plain.netns is None and plain.env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == os.environ.get(
+    assert isinstance(plain.placement, H.OneHost) and plain.env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == os.environ.get(
         "MWCV_DISCOVERY_RANGE", "LOCALHOST")
 
 
 def test_static_peers_mode_lists_both_addresses():
-    env = H.ros_env_overrides(H.load_layout({"hosts": ["a", "b"], "discovery": "static_peers",
+    env = L.ros_env_overrides(L.load_layout({"hosts": ["a", "b"], "discovery": "static_peers",
                                              "subnet": "10.9.8.0/29"}))
     assert env["ROS_STATIC_PEERS"] == "10.9.8.1;10.9.8.2" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
 
@@ -107,11 +108,11 @@ def test_tags_are_unique_and_fit_interface_names():
     tags = {H.default_tag() for _ in range(5)}
     assert len(tags) == 5
     for t in tags:
-        net = H.Netns(H.load_layout("two_hosts"), tag=t)
+        net = H.Netns(L.load_layout("two_hosts"), tag=t)
         assert all(len(n) <= 15 for n in net.ifname.values())
         assert t.startswith(f"mw{os.getpid()}x")
     with pytest.raises(H.HostsError, match="tag"):
-        H.Netns(H.load_layout("two_hosts"), tag="a" * 15)
+        H.Netns(L.load_layout("two_hosts"), tag="a" * 15)
 
 
 def test_stale_namespaces_are_those_of_dead_processes(monkeypatch):
@@ -123,8 +124,8 @@ def test_stale_namespaces_are_those_of_dead_processes(monkeypatch):
 
 def test_namespaces_up_down_idempotent_and_link_counters(netns_capable):
     assert H.netns_unavailable_reason(try_create=True) is None  # the scratch namespace: made and removed
-    assert not [n for n in H.Netns(H.load_layout("two_hosts")).existing() if n.endswith("x99-probe")]
-    net = H.Netns(H.load_layout("two_hosts"))
+    assert not [n for n in H.Netns(L.load_layout("two_hosts")).existing() if n.endswith("x99-probe")]
+    net = H.Netns(L.load_layout("two_hosts"))
     try:
         net.up()
         net.up()  # again: completes/keeps, no error
@@ -155,7 +156,7 @@ def test_not_root_is_a_clear_error(monkeypatch):
     monkeypatch.setattr(H.shutil, "which", lambda _n: "/usr/sbin/ip")
     assert "needs root" in H.netns_unavailable_reason()
     with pytest.raises(H.HostsError, match="needs root"):
-        H.Netns(H.load_layout("two_hosts")).up()
+        H.Netns(L.load_layout("two_hosts")).up()
 
 
 def test_cli_up_reports_a_clear_error_when_not_possible(tmp_path, monkeypatch, capsys):
