@@ -59,7 +59,7 @@ from typing import Any, Iterable, Sequence
 
 from mwcv_msgs_py import contract as C
 
-NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as NS
 RELAY_PREFIX = "faults/in"  # producers publish /faults/in/<topic>; the relay republishes <topic>
 GNSS_TOPICS = (C.GPS_FIX.name, C.GPS_VEL.name, C.GNSS_RAW.name)
 TOPIC_KINDS = ("drop", "delay", "freeze", "nan", "spike")

@@ -23,6 +23,8 @@ import time
 
 import numpy as np
 
+from mwcv_msgs_py.units import NS_PER_S
+
 
 def _cpu_s(pid: int) -> float:
     f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
@@ -77,7 +79,7 @@ def _bench_foxglove(ctx) -> dict:
             m = Imu()
             while not stop.wait(0.01):
                 t = time.time_ns()
-                m.header.stamp.sec, m.header.stamp.nanosec = divmod(t, 1_000_000_000)
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(t, NS_PER_S)
                 ping.publish(m)
 
         c = FoxgloveClient(port)

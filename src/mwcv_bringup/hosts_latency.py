@@ -9,6 +9,8 @@ import subprocess
 import sys
 import time
 
+from mwcv_msgs_py.units import NS_PER_S, stamp_to_ns
+
 from .layout import load_layout, ros_env_overrides
 from .orchestrator import ros_env
 from .placement import Netns, netns_unavailable_reason
@@ -46,7 +48,7 @@ def _latency_role(role: str, seconds: float, rate_hz: float, executor: str) -> i
             if pub.get_subscription_count() == 0:
                 return
             t = time.time_ns()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, 1_000_000_000)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, NS_PER_S)
             msg.angular_velocity.x = float(sent[0])  # sequence number: loss = gaps
             pub.publish(msg)
             sent[0] += 1
@@ -56,8 +58,8 @@ def _latency_role(role: str, seconds: float, rate_hz: float, executor: str) -> i
             now = time.time_ns()
             if t_first[0] is None:
                 t_first[0] = now
-            if now - t_first[0] > 1_000_000_000:  # after the first second (discovery, warm-up)
-                lat.append(now - (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec))
+            if now - t_first[0] > NS_PER_S:  # after the first second (discovery, warm-up)
+                lat.append(now - stamp_to_ns(m.header.stamp))
                 seqs.append(int(m.angular_velocity.x))
         node.create_subscription(Imu, _LAT_TOPIC, on_msg, qos_profile_sensor_data)
     end = time.monotonic() + seconds

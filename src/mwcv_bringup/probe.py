@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from mwcv_msgs_py.contract import BY_NAME, CLOCK, QosClass
+from mwcv_msgs_py.units import stamp_to_ns
 
 
 def msg_class(type_name: str):
@@ -104,7 +105,7 @@ class Probe:
             time.sleep(0)  # let other threads take the lock
 
     def _on_clock(self, msg) -> None:
-        self.sim_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        self.sim_ns = stamp_to_ns(msg.clock)
 
     def now_s(self) -> float | None:
         """Sim time [s] from /clock under use_sim_time (None before the first), else wall time."""

@@ -41,6 +41,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter
 from mwcv_msgs_py.node_util import Param, declare_all, run
+from mwcv_msgs_py.units import NS_PER_S
 
 from .probe import msg_class
 
@@ -111,7 +112,7 @@ def to_rosbags_qos(q: QoSProfile):
 
     def dur(d) -> QosTime:
         ns = d.nanoseconds
-        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+        return QosTime(*divmod(ns, NS_PER_S))
 
     return Qos(QosHistory(int(q.history)), int(q.depth), QosReliability(int(q.reliability)),
                QosDurability(int(q.durability)), dur(q.deadline), dur(q.lifespan),

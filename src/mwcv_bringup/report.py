@@ -11,14 +11,11 @@ import numpy as np
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import bag_info, read_messages
+from mwcv_msgs_py.units import quaternion_to_yaw
 
 
 def _stamp(h) -> float:
     return h.stamp.sec + h.stamp.nanosec * 1e-9
-
-
-def _yaw(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
 def ref_in_map(ref_rows, map_yaw_rows, map_frame: str = C.FRAME_MAP) -> np.ndarray:
@@ -87,13 +84,13 @@ def load_heading_series(bag: Path) -> dict[str, np.ndarray]:
         if topic == C.HEADING_REF.name:
             ref_rows.append((_stamp(m.header), m.heading_rad, m.header.frame_id))
         elif topic == C.GROUND_TRUTH.name:
-            truth.append((_stamp(m.header), _yaw(m.pose.pose.orientation), m.pose.pose.position.x, m.pose.pose.position.y))
+            truth.append((_stamp(m.header), quaternion_to_yaw(m.pose.pose.orientation), m.pose.pose.position.x, m.pose.pose.position.y))
         elif topic == C.WHEEL_CMD.name:
             cmd.append((_stamp(m.header), m.r1, m.r2, m.l1, m.l2, m.status))
         elif topic == C.TF.name:
             for tr in m.transforms:
                 if tr.header.frame_id == C.FRAME_MAP and not tr.child_frame_id.startswith(C.TRUTH_PREFIX):
-                    map_yaw.setdefault(tr.child_frame_id, []).append((_stamp(tr.header), _yaw(tr.transform.rotation)))
+                    map_yaw.setdefault(tr.child_frame_id, []).append((_stamp(tr.header), quaternion_to_yaw(tr.transform.rotation)))
         else:
             from mwcv_msgs_py.health import level_of
             for st in m.status:
@@ -145,7 +142,7 @@ def load_mission_series(bag: Path) -> dict[str, Any]:
     for topic, _t, ns, m in read_messages(bag, [C.ODOM_FILTERED.name, C.LOC_STATUS.name, C.PLAN.name,
                                                 C.PLANNER_STATUS.name]):
         if topic == C.ODOM_FILTERED.name:
-            est.append((_stamp(m.header), m.pose.pose.position.x, m.pose.pose.position.y, _yaw(m.pose.pose.orientation)))
+            est.append((_stamp(m.header), m.pose.pose.position.x, m.pose.pose.position.y, quaternion_to_yaw(m.pose.pose.orientation)))
         elif topic == C.LOC_STATUS.name:
             modes.append((_stamp(m.header), m.mode, m.mode_name))
         elif topic == C.PLAN.name:

@@ -74,8 +74,8 @@ from mwcv_msgs_py.bag import BagWriter
 from . import msgconv as M
 from .core import earth
 
-_NS = 1_000_000_000
-GPS_EPOCH_UNIX_S = 315964800  # 1980-01-06 00:00:00 UTC in seconds since 1970
+from mwcv_msgs_py.units import NS_PER_S as _NS
+from mwcv_msgs_py.geodesy import GPS_EPOCH_UNIX_S  # noqa: E402
 LEAP_SECONDS_GPS_UTC = 18  # GPS - UTC since 2017-01-01 (both recordings are later)
 REPO_ROOT = Path(__file__).resolve().parents[2]
 WALK_DIR = "rtklibexplorer_walk_0827"

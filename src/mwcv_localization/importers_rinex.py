@@ -55,7 +55,7 @@ from .importers import (GPS_EPOCH_UNIX_S, NAVSAT_SERVICE_GPS, STATUS_GBAS, WALK_
                         read_walk_imu, walk_reference)
 from .msgconv import raw_epoch_msg
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 RATE_SIGMA_MPS = 0.1
 _GPS0 = np.datetime64("1980-01-06T00:00:00", "us")
 

@@ -12,15 +12,16 @@ import numpy as np
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import typestore
+from mwcv_msgs_py.units import stamp_to_ns
 
 from .core.fusion import FusionOutput, FusionStatus, LooseFusion, Mode
 from .core.raw import RawEpoch, RawMeasurement
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
 def stamp_ns(header) -> int:
-    return int(header.stamp.sec) * _NS + int(header.stamp.nanosec)
+    return stamp_to_ns(header.stamp)
 
 
 # ----------------------------------------------------------------------------- readers

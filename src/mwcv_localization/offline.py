@@ -30,7 +30,7 @@ from .core.fusion import FusionOutput, FusionStatus, LooseFusion
 from .core.params import FusionParams
 from .progress import Progress
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
 def parse_outage(text: str) -> tuple[float, float]:

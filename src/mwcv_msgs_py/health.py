@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
-_NS = 1_000_000_000
+from .units import NS_PER_S as _NS
 
 
 @dataclass

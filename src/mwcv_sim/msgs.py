@@ -33,7 +33,7 @@ from .core.gnss import GnssEpochOutput
 from .core.imu import ImuSample
 
 Types = Callable[[str], Any]
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 STATUS_NO_FIX, STATUS_FIX = -1, 0
 SERVICE_GPS = 1
 COV_UNKNOWN, COV_KNOWN = 0, 3

@@ -16,6 +16,7 @@ import numpy as np
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagError, read_messages
+from mwcv_msgs_py.units import quaternion_to_yaw, stamp_to_ns
 
 from .core.sysid import WHEEL_NAMES, Orders, identify, plant_yaml
 
@@ -24,7 +25,7 @@ CLI_KIND = {"tf": "oe", "arx": "arx", "armax": "armax"}
 
 
 def _stamp_ns(msg) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+    return stamp_to_ns(msg.header.stamp)
 
 
 def load_series(bag: str | Path, heading_topic: str = C.COMPASS.name):
@@ -40,7 +41,7 @@ def load_series(bag: str | Path, heading_topic: str = C.COMPASS.name):
         elif typ == "nav_msgs/msg/Odometry":
             q = msg.pose.pose.orientation
             th.append(_stamp_ns(msg) * 1e-9)
-            yaw.append(math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+            yaw.append(quaternion_to_yaw(q))
         else:
             raise ValueError(f"heading topic {heading_topic} has type {typ}; need "
                              "mwcv_msgs/msg/HeadingReference or nav_msgs/msg/Odometry")

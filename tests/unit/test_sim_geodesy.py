@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from mwcv_sim.core import geodesy as G
+from mwcv_msgs_py import geodesy as G
 
 A, INV_F = 6378137.0, 298.257223563
 B = A * (1 - 1 / INV_F)
@@ -61,13 +61,13 @@ def test_enu_rotation_rows_are_east_north_up():
 def test_normal_gravity_published_values_and_free_air_gradient():
     # WGS-84 (NIMA TR8350.2): equator and pole values; in between Somigliana's closed form
     # with the published k = 0.00193185265241 and e^2 = 0.00669437999013
-    assert math.isclose(G.normal_gravity_mps2(0.0, 0.0), 9.7803253359, abs_tol=1e-10)
-    assert math.isclose(G.normal_gravity_mps2(math.pi / 2, 0.0), 9.8321849378, abs_tol=1e-9)
+    assert math.isclose(G.normal_gravity(0.0, 0.0), 9.7803253359, abs_tol=1e-10)
+    assert math.isclose(G.normal_gravity(math.pi / 2, 0.0), 9.8321849378, abs_tol=1e-9)
     for lat in (0.3, math.pi / 4, 1.2):
         s2 = math.sin(lat) ** 2
         expect = 9.7803253359 * (1 + 0.00193185265241 * s2) / math.sqrt(1 - 0.00669437999013 * s2)
-        assert math.isclose(G.normal_gravity_mps2(lat, 0.0), expect, abs_tol=1e-9)
-    dg = G.normal_gravity_mps2(math.pi / 4, 1000.0) - G.normal_gravity_mps2(math.pi / 4, 0.0)
+        assert math.isclose(G.normal_gravity(lat, 0.0), expect, abs_tol=1e-9)
+    dg = G.normal_gravity(math.pi / 4, 1000.0) - G.normal_gravity(math.pi / 4, 0.0)
     assert -3.10e-3 < dg < -3.07e-3  # free-air gradient 0.3086 mGal/m
 
 

@@ -12,7 +12,7 @@ from scipy import stats
 from scipy.integrate import solve_ivp
 
 from mwcv_msgs_py.bag import typestore
-from mwcv_sim.core.geodesy import Datum, GpsEpoch, geodetic_to_ecef, rot_ecef_to_enu
+from mwcv_msgs_py.geodesy import Datum, GpsEpoch, geodetic_to_ecef, rot_ecef_to_enu
 from mwcv_sim.core.gnss import (Almanac, GnssConfig, GnssReceiver, ReceiverClock, VisibilitySchedule,
                                 sat_states, solve_kepler)
 from mwcv_sim.msgs import bag_types, fix_msg, raw_msg, vel_msg

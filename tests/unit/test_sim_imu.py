@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from mwcv_sim.core.geodesy import Datum
+from mwcv_msgs_py.geodesy import Datum
 from mwcv_sim.core.imu import GaussMarkov, ImuEmulator, ImuErrorModel, ideal_imu
 from mwcv_sim.core.truth import planar_truth
 

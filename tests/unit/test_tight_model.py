@@ -27,7 +27,7 @@ NOISE_FREE = dict(pr_sigma_m=0.0, pr_correlated_sigma_m=0.0, prr_sigma_mps=0.0)
 
 def _one_epoch(traj, t_s, lever_b=(0.0, 0.0, 0.0), **cfg):
     """A simulated receiver epoch for the antenna at ``lever_b`` of base_link at ``t_s``."""
-    from mwcv_sim.core.geodesy import GpsEpoch
+    from mwcv_msgs_py.geodesy import GpsEpoch
     from mwcv_sim.core.gnss import Almanac, GnssConfig, GnssReceiver
 
     nav = S.truth(traj, t_s)
@@ -140,8 +140,9 @@ def test_gnss_kf_transition_is_the_exact_discretisation():
 
 
 def test_least_squares_matches_the_simulated_receivers_solver():
-    """Our WLS (GPS KF initialisation) vs mwcv_sim's independent solver on the same data."""
-    from mwcv_sim.core.gnss import solve_position, solve_velocity
+    """Our WLS (GPS KF initialisation) hands the epoch to the shared solver as the simulated
+    receiver does (the solver itself: tests/unit/test_gnss_wls.py, against exact geometry)."""
+    from mwcv_msgs_py.gnss_wls import solve_position, solve_velocity
 
     traj = SR.vehicle_route()
     _, _, ep_sim, ep = _one_epoch(traj, 50.0)

@@ -31,7 +31,7 @@ import numpy as np
 
 from .ins import NavState
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
 def wrap(a: float) -> float:

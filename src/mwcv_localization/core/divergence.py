@@ -31,7 +31,7 @@ from collections import deque
 
 from .eskf import chi2_gate
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
 class DivergenceMonitor:

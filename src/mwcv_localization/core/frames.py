@@ -38,7 +38,7 @@ import numpy as np
 
 from .rotation import dcm_to_quat, exp_so3, orthonormalize, quat_to_dcm
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
 @dataclass(frozen=True)

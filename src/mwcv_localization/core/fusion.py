@@ -103,7 +103,7 @@ from .rotation import dcm_to_quat, dcm_to_rpy, exp_so3, rpy_to_dcm, skew
 
 LOG = logging.getLogger("mwcv_localization.fusion")
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 _KIND_IMU, _KIND_HEADING, _KIND_VEL, _KIND_FIX = 0, 1, 2, 3
 _KIND_ODOM = 5  # forward speed; after tight.py's _KIND_RAW = 4 (IMU first at equal stamps)
 

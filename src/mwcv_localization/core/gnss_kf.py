@@ -45,7 +45,7 @@ from .eskf import chi2_gate
 from .raw import (C_MPS, RawEpoch, RawWeights, UsableSat, predict_pseudorange,
                   predict_pseudorange_rate, solve_ls)
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 N_GPS = 8
 POS, VEL, CLK = slice(0, 3), slice(3, 6), slice(6, 8)
 REINIT_STD_M = 1000.0  # position sigma above which a >= 4-satellite epoch re-initialises

@@ -39,7 +39,8 @@ import numpy as np
 
 from . import earth
 
-C_MPS = 299792458.0  # speed of light (IS-GPS-200) [m/s]
+from mwcv_msgs_py.gnss_wls import solve_position, solve_velocity
+from mwcv_msgs_py.units import C_MPS  # speed of light (IS-GPS-200 uses the SI value) [m/s]
 SYSTEM_GPS = 0  # GnssMeasurement.SYSTEM_GPS
 
 
@@ -219,38 +220,17 @@ def solve_ls(sats: list[UsableSat], x0=None, max_iter: int = 20) -> LsSolution |
         return None
     S = np.array([s.m.sat_pos_ecef_m for s in sats], dtype=float)
     rho = np.array([s.m.pr_corrected_m for s in sats])
-    w = np.array([1.0 / s.sigma_pr_m**2 for s in sats])
-    x = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float).copy()
-    for _ in range(max_iter):
-        d = S - x[:3]
-        rn = np.linalg.norm(d, axis=1)
-        H = np.hstack([-d / rn[:, None], np.ones((len(rn), 1))])
-        N = H.T @ (w[:, None] * H)
-        if np.linalg.cond(N) > 1e12:
-            return None
-        dx = np.linalg.solve(N, H.T @ (w * (rho - rn - x[3])))
-        x += dx
-        if np.linalg.norm(dx) < 1e-4:
-            break
-    else:
+    pos = solve_position(S, rho, [s.sigma_pr_m for s in sats], x0, max_iter=max_iter, tol_m=1e-4,
+                         max_cond=1e12)
+    if pos is None:
         return None
-    d = S - x[:3]
-    rn = np.linalg.norm(d, axis=1)
-    u = d / rn[:, None]
-    H = np.hstack([-u, np.ones((len(rn), 1))])
-    P = np.linalg.inv(H.T @ (w[:, None] * H))
-    G = np.linalg.inv(H.T @ H)
-    sol = LsSolution(x[:3].copy(), float(x[3]), P, float(math.sqrt(np.trace(G[:3, :3]))),
-                     residuals_m=rho - rn - x[3])
+    sol = LsSolution(pos.r_ecef_m, pos.clock_bias_m, pos.cov_ecef_m2, pos.dop["pdop"],
+                     residuals_m=pos.residuals_m)
     rs = [k for k, s in enumerate(sats) if s.sigma_prr_mps is not None]
     if len(rs) >= 4:
-        V = np.array([sats[k].m.sat_vel_ecef_mps for k in rs], dtype=float)
-        y = np.array([sats[k].m.prr_corrected_mps for k in rs]) - np.sum(u[rs] * V, axis=1)
-        Hr = H[rs]
-        wr = np.array([1.0 / sats[k].sigma_prr_mps**2 for k in rs])
-        Nr = Hr.T @ (wr[:, None] * Hr)
-        if np.linalg.cond(Nr) < 1e12:
-            Pr = np.linalg.inv(Nr)
-            xr = Pr @ (Hr.T @ (wr * y))
-            sol.v_ecef_mps, sol.clock_drift_mps, sol.cov_vel_drift = xr[:3], float(xr[3]), Pr
+        vel = solve_velocity(S[rs], [sats[k].m.sat_vel_ecef_mps for k in rs], pos.r_ecef_m,
+                             [sats[k].m.prr_corrected_mps for k in rs], [sats[k].sigma_prr_mps for k in rs],
+                             max_cond=1e12)
+        if vel is not None:
+            sol.v_ecef_mps, sol.clock_drift_mps, sol.cov_vel_drift = vel.v_ecef_mps, vel.clock_drift_mps, vel.cov_ecef
     return sol

@@ -23,11 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-GM_GPS_M3PS2 = 3.986005e14  # IS-GPS-200 [m^3/s^2]
-OMEGA_E_GPS_RADPS = 7.2921151467e-5  # IS-GPS-200 [rad/s]
-C_MPS = 299792458.0
+# IS-GPS-200 values, one definition (mwcv_msgs_py.geodesy). This broadcast-ephemeris orbit model
+# stays separate from the simulator's almanac propagation (mwcv_sim.core.gnss) on purpose: the
+# estimator's tests on simulated data compare two independent implementations.
+from mwcv_msgs_py.geodesy import C_MPS, GM_GPS_M3PS2, OMEGA_E_GPS_RADPS  # noqa: E402
 F_REL = -4.442807633e-10  # relativistic clock constant [s/m^0.5]
-WEEK_S = 604800.0
+from mwcv_msgs_py.geodesy import SECONDS_PER_WEEK as WEEK_S  # noqa: E402
 L1_HZ, L2_HZ = 1575.42e6, 1227.60e6
 GAMMA_L1L2 = (L1_HZ / L2_HZ) ** 2
 

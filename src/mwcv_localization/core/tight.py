@@ -78,7 +78,7 @@ from .raw import (RawEpoch, RawMeasurement, RawWeights, UsableSat, predict_pseud
                   predict_pseudorange_rate)
 from .rotation import skew
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 _KIND_RAW = 4  # after LooseFusion's kinds 0..3 (IMU first at equal stamps)
 CLK_B, CLK_D = N_STATES, N_STATES + 1  # indices of the clock states (15, 16)
 N_TIGHT = N_STATES + 2

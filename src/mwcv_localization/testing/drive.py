@@ -50,7 +50,7 @@ from ..core import earth
 from .simulate import ImuErrorModel, Trajectory, corrupt_imu, gnss_fixes, ideal_imu, \
     truth_many
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 STATUS_GBAS_FIX = 2  # NavSatStatus.STATUS_GBAS_FIX: RTK (as the walk importer marks Q=1/2)
 SERVICE_GPS_GALILEO = 1 | 8
 COV_TYPE_DIAGONAL_KNOWN = 2

@@ -57,7 +57,7 @@ CASES: dict = {
     "reverse_mid": ({"reverse_after_s": 70.0}, {}),
 }
 RUNS = ("fixes", "outage_10s", "outage_30s")
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
 def moving_start_s(cfg: DriveConfig, after_s: float = 60.0, min_speed_mps: float = 3.0

@@ -16,15 +16,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mwcv_sim.core.geodesy import GpsEpoch
+from mwcv_msgs_py.geodesy import GPS_EPOCH_UNIX_S, GpsEpoch
+from mwcv_msgs_py.units import C_MPS
 from mwcv_sim.core.gnss import Almanac, GnssConfig, GnssEpochOutput, GnssReceiver
 
 from ..core import earth
 from . import simulate
 from ..core.raw import RawEpoch, RawMeasurement
 
-_NS = 1_000_000_000
-GPS_EPOCH_UNIX_S = 315964800  # 1980-01-06 in seconds since 1970 (no leap seconds: GPS scale)
+from mwcv_msgs_py.units import NS_PER_S as _NS
 DEFAULT_WEEK, DEFAULT_TOW_S = 1987, 585000.0  # the simulator's default start (10 satellites)
 
 
@@ -110,7 +110,7 @@ def make_raw_scenario(traj: simulate.Trajectory, duration_s: float, seed: int = 
         ep = rx.epoch(float(tk), r[k], v[k])
         outs.append(ep)
         epochs.append(raw_epoch_from_sim(t0_ns + int(round(tk * _NS)), ep))
-    c = 299792458.0
+    c = C_MPS
     return RawScenario(traj, t0_ns, t, wm, fm, tg, epochs,
                        np.array([o.clock_bias_s * c for o in outs]),
                        np.array([o.clock_drift_sps * c for o in outs]),

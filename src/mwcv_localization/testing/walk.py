@@ -31,7 +31,7 @@ import numpy as np
 
 from . import score as S
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
 def walk_inputs(data_dir: str | Path | None = None, fix_rate_hz: float = 1.0):

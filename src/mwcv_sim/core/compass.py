@@ -24,9 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def wrap_pi(a: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+from mwcv_msgs_py.units import wrap_pi  # noqa: E402,F401
 
 
 @dataclass(frozen=True)

@@ -49,8 +49,13 @@ from typing import Sequence
 import numpy as np
 import yaml
 
-from .geodesy import (C_MPS, GM_GPS_M3PS2, OMEGA_E_RADPS, GpsEpoch, ecef_to_geodetic,
-                      rot_ecef_to_enu)
+from mwcv_msgs_py.geodesy import (C_MPS, GM_GPS_M3PS2, OMEGA_E_GPS_RADPS, GpsEpoch, ecef_to_geodetic,
+                                  rot_ecef_to_enu)
+from mwcv_msgs_py.gnss_wls import PositionSolution, VelocitySolution, solve_position, solve_velocity  # noqa: F401
+
+# The almanac orbit propagation below is the simulator's own model, deliberately separate from
+# the estimator's broadcast-ephemeris one (mwcv_localization.core.satellite): the estimator's
+# tests on simulated data then compare two independent implementations, not one with itself.
 
 F_REL = -4.442807633e-10  # relativistic clock constant [s/m^0.5] (IS-GPS-200 20.3.3.3.3.1)
 DEFAULT_ALMANAC = Path(__file__).resolve().parent.parent / "data" / "almanac_gps.yaml"
@@ -178,8 +183,8 @@ def sat_states(alm: Almanac, t_k_s) -> SatStates:
     u = nu + alm.w  # argument of latitude
     r = A * den
     i = alm.i0
-    Om_dot = alm.omega_dot - OMEGA_E_RADPS
-    Om = alm.omega0 + Om_dot * tk - OMEGA_E_RADPS * alm.toa_s
+    Om_dot = alm.omega_dot - OMEGA_E_GPS_RADPS
+    Om = alm.omega0 + Om_dot * tk - OMEGA_E_GPS_RADPS * alm.toa_s
     su, cu, si, ci, sO, cO = np.sin(u), np.cos(u), np.sin(i), np.cos(i), np.sin(Om), np.cos(Om)
     xp, yp = r * cu, r * su
     x = xp * cO - yp * ci * sO
@@ -229,12 +234,12 @@ def geometry(alm: Almanac, t_rx_k_s: float, r_rx_ecef_m) -> Geometry:
     tau = np.full(len(alm), 0.075)
     for _ in range(4):
         st = sat_states(alm, t_rx_k_s - tau)
-        R = rot_z(OMEGA_E_RADPS * tau)
+        R = rot_z(OMEGA_E_GPS_RADPS * tau)
         pos = np.einsum("nij,nj->ni", R, st.pos_m)
         rng = np.linalg.norm(pos - r_rx, axis=1)
         tau = rng / C_MPS
     st = sat_states(alm, t_rx_k_s - tau)
-    R = rot_z(OMEGA_E_RADPS * tau)
+    R = rot_z(OMEGA_E_GPS_RADPS * tau)
     pos = np.einsum("nij,nj->ni", R, st.pos_m)
     vel = np.einsum("nij,nj->ni", R, st.vel_mps)
     los = pos - r_rx
@@ -338,113 +343,7 @@ class VisibilitySchedule:
         return c
 
 
-# ----------------------------------------------------------------------------- least squares
-@dataclass
-class PositionSolution:
-    """Receiver least-squares position + clock solution."""
-
-    r_ecef_m: np.ndarray  # (3,)
-    clock_bias_m: float  # c * dt_r [m]
-    cov_ecef_m2: np.ndarray  # (4, 4) over (x, y, z, c dt_r), from the measurement sigmas
-    cov_enu_m2: np.ndarray  # (3, 3) position covariance in ENU at the solution
-    dop: dict  # {"gdop", "pdop", "hdop", "vdop", "tdop"} (unweighted geometry)
-    iterations: int
-    residuals_m: np.ndarray  # (n,) post-fit
-
-    @property
-    def lla(self) -> tuple[float, float, float]:
-        lat, lon, h = ecef_to_geodetic(self.r_ecef_m)
-        return math.degrees(lat), math.degrees(lon), h
-
-
-@dataclass
-class VelocitySolution:
-    v_ecef_mps: np.ndarray  # (3,)
-    v_enu_mps: np.ndarray  # (3,)
-    clock_drift_mps: float  # c * ddt_r [m/s]
-    cov_enu_m2ps2: np.ndarray  # (3, 3)
-
-
-def _dop(H_enu: np.ndarray) -> dict:
-    Qd = np.linalg.inv(H_enu.T @ H_enu)
-    return {"gdop": float(math.sqrt(np.trace(Qd))), "pdop": float(math.sqrt(np.trace(Qd[:3, :3]))),
-            "hdop": float(math.sqrt(Qd[0, 0] + Qd[1, 1])), "vdop": float(math.sqrt(Qd[2, 2])),
-            "tdop": float(math.sqrt(Qd[3, 3]))}
-
-
-def solve_position(sat_pos_m: np.ndarray, pr_corrected_m: np.ndarray, sigma_m: np.ndarray,
-                   x0: np.ndarray | None = None, max_iter: int = 30, tol_m: float = 1e-4
-                   ) -> PositionSolution | None:
-    """Iterative weighted least squares for (x, y, z, c dt_r) from corrected pseudoranges.
-
-    ``pr_corrected = |s_i - r| + c dt_r`` (satellite clock, iono and tropo removed; ``s_i`` in
-    the receive-time ECEF frame). Gauss-Newton from ``x0`` (default the Earth's centre, which
-    converges for any GPS geometry). Returns None with fewer than 4 satellites, a singular
-    geometry, or no convergence.
-    """
-    S = np.asarray(sat_pos_m, dtype=float).reshape(-1, 3)
-    rho = np.asarray(pr_corrected_m, dtype=float).reshape(-1)
-    sig = np.asarray(sigma_m, dtype=float).reshape(-1)
-    if S.shape[0] < 4:
-        return None
-    Wd = 1.0 / sig ** 2
-    x = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float).copy()
-    it = 0
-    for it in range(1, max_iter + 1):
-        d = S - x[:3]
-        r = np.linalg.norm(d, axis=1)
-        H = np.hstack([-d / r[:, None], np.ones((len(r), 1))])
-        res = rho - (r + x[3])
-        N = H.T @ (Wd[:, None] * H)
-        try:
-            dx = np.linalg.solve(N, H.T @ (Wd * res))
-        except np.linalg.LinAlgError:
-            return None
-        x += dx
-        if np.linalg.norm(dx) < tol_m:
-            break
-    else:
-        return None
-    d = S - x[:3]
-    r = np.linalg.norm(d, axis=1)
-    u = d / r[:, None]
-    H = np.hstack([-u, np.ones((len(r), 1))])
-    N = H.T @ (Wd[:, None] * H)
-    if np.linalg.cond(N) > 1e14:
-        return None
-    P = np.linalg.inv(N)
-    lat, lon, _ = ecef_to_geodetic(x[:3])
-    R = rot_ecef_to_enu(lat, lon)
-    H_enu = np.hstack([-(R @ u.T).T, np.ones((len(r), 1))])
-    return PositionSolution(x[:3].copy(), float(x[3]), P, R @ P[:3, :3] @ R.T, _dop(H_enu), it,
-                            rho - (r + x[3]))
-
-
-def solve_velocity(sat_pos_m: np.ndarray, sat_vel_mps: np.ndarray, r_rx_ecef_m: np.ndarray,
-                   prr_corrected_mps: np.ndarray, sigma_mps: np.ndarray) -> VelocitySolution | None:
-    """Weighted least squares for (v, c ddt_r) from corrected pseudorange rates.
-
-    ``prr_corrected = u_i . (v_s,i - v) + c ddt_r`` with the unit line of sight ``u_i`` from the
-    receiver to the satellite (satellite clock drift removed). Linear: one solve.
-    """
-    S = np.asarray(sat_pos_m, dtype=float).reshape(-1, 3)
-    if S.shape[0] < 4:
-        return None
-    V = np.asarray(sat_vel_mps, dtype=float).reshape(-1, 3)
-    r = np.asarray(r_rx_ecef_m, dtype=float).reshape(3)
-    d = S - r
-    u = d / np.linalg.norm(d, axis=1)[:, None]
-    y = np.asarray(prr_corrected_mps, dtype=float) - np.sum(u * V, axis=1)
-    H = np.hstack([-u, np.ones((len(y), 1))])
-    Wd = 1.0 / np.asarray(sigma_mps, dtype=float) ** 2
-    N = H.T @ (Wd[:, None] * H)
-    if np.linalg.cond(N) > 1e14:
-        return None
-    P = np.linalg.inv(N)
-    x = P @ (H.T @ (Wd * y))
-    lat, lon, _ = ecef_to_geodetic(r)
-    R = rot_ecef_to_enu(lat, lon)
-    return VelocitySolution(x[:3], R @ x[:3], float(x[3]), R @ P[:3, :3] @ R.T)
+# the least squares and its DOP: mwcv_msgs_py.gnss_wls (one solver with the estimator's)
 
 
 # ----------------------------------------------------------------------------- the receiver

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geodesy import OMEGA_E_RADPS, Datum, ecef_to_geodetic, normal_gravity_mps2
+from mwcv_msgs_py.geodesy import OMEGA_E_GPS_RADPS, Datum, ecef_to_geodetic, normal_gravity
 from .truth import TruthState
 
 
@@ -121,9 +121,9 @@ def ideal_imu(truth: TruthState, datum: Datum) -> tuple[np.ndarray, np.ndarray]:
     lat, lon, h = ecef_to_geodetic(r_e)
     cl = math.cos(lat)
     up_e = np.array([cl * math.cos(lon), cl * math.sin(lon), math.sin(lat)])  # ellipsoid normal
-    g_e = -normal_gravity_mps2(lat, h) * up_e
-    w_ie = np.array([0.0, 0.0, OMEGA_E_RADPS])
-    cor = 2.0 * OMEGA_E_RADPS * np.array([-v_e[1], v_e[0], 0.0])  # 2 w_ie x v_e
+    g_e = -normal_gravity(lat, h) * up_e
+    w_ie = np.array([0.0, 0.0, OMEGA_E_GPS_RADPS])
+    cor = 2.0 * OMEGA_E_GPS_RADPS * np.array([-v_e[1], v_e[0], 0.0])  # 2 w_ie x v_e
     f_e = a_e + cor - g_e
     w_b = C_be.T @ w_ie + np.array([0.0, 0.0, truth.yaw_rate_radps])
     return w_b, C_be.T @ f_e

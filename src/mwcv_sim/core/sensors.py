@@ -24,8 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from mwcv_msgs_py.geodesy import Datum, GpsEpoch
+from mwcv_msgs_py.units import NS_PER_S
+
 from .compass import CompassEmulator, CompassModel
-from .geodesy import Datum, GpsEpoch
 from .gnss import Almanac, GnssConfig, GnssEpochOutput, GnssReceiver
 from .imu import ImuEmulator, ImuErrorModel, ImuSample
 from .truth import TruthState, planar_truth
@@ -157,8 +159,8 @@ def speed_msg(T, stamp_ns: int, s: SpeedSample):
     cov[0, 0] = max(s.sigma_mps**2, 1e-12)
     V = T("geometry_msgs/msg/Vector3")
     tw = T("geometry_msgs/msg/Twist")(linear=V(x=float(s.speed_mps), y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=0.0))
-    hdr = T("std_msgs/msg/Header")(stamp=T("builtin_interfaces/msg/Time")(sec=t // 1_000_000_000,
-                                                                            nanosec=t % 1_000_000_000),
+    hdr = T("std_msgs/msg/Header")(stamp=T("builtin_interfaces/msg/Time")(sec=t // NS_PER_S,
+                                                                            nanosec=t % NS_PER_S),
                                    frame_id=C.VEHICLE_SPEED.frame_id)
     return T("geometry_msgs/msg/TwistWithCovarianceStamped")(
         header=hdr, twist=T("geometry_msgs/msg/TwistWithCovariance")(twist=tw, covariance=cov.reshape(36)))
