@@ -127,14 +127,21 @@ class _Console:
     def _show(self) -> None:
         import json
 
-        from .player import progress_line
+        from tqdm import tqdm
+        bar = None
         while not self._stop.wait(0.1):
             try:
                 state = json.loads(self.progress.read_text())
             except (OSError, ValueError):
                 continue
-            sys.stdout.write("\r" + progress_line(state))
-            sys.stdout.flush()
+            if bar is None:  # the player's first state gives the bag's span
+                bar = tqdm(total=round((state["end_ns"] - state["start_ns"]) * 1e-9, 1), desc="replay",
+                           unit="s", bar_format="{desc} {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s bag "
+                           "[{elapsed}<{remaining}]{postfix}", file=sys.stdout)
+            bar.n = round(min(bar.total, (state["bag_time_ns"] - state["start_ns"]) * 1e-9), 1)
+            bar.set_postfix_str(f"{'PAUSED' if state['paused'] else 'RUNNING'} {state['rate']:.3g}x")
+        if bar is not None:
+            bar.close()
 
     def _read_keys(self) -> None:
         import select
@@ -156,7 +163,7 @@ class _Console:
             import termios
             termios.tcsetattr(sys.stdin.fileno(), termios.TCSADRAIN, self._old)
         if self.show:
-            sys.stdout.write("\n")
+            sys.stdout.flush()
 
 
 def replay_cmd(ns: argparse.Namespace) -> int:

@@ -25,14 +25,24 @@ def run_import(which: str, out, data_dir=None, quiet: bool = False):
 
     from .importers import default_data_dir, import_comma, import_walk
     from .importers_rinex import import_walk_raw
-    from .progress import Progress
+    from tqdm import tqdm
 
     importers = {"walk": import_walk, "walk-raw": import_walk_raw, "comma": import_comma}
     data = Path(data_dir) if data_dir else default_data_dir()
-    bar = None if quiet else Progress(f"import {which}", stream=sys.stderr)
-    rep = importers[which](data, Path(out), progress=bar.update if bar else None)
-    if bar:
-        bar.close()
+    # drawn on stderr only when it is a terminal (disable=None)
+    bar = None if quiet else tqdm(desc=f"import {which}", unit="msg", unit_scale=True, disable=None)
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        rep = importers[which](data, Path(out), progress=progress if bar is not None else None)
+        if bar is not None:
+            progress(bar.total or bar.n, bar.total or bar.n)
+    finally:
+        if bar is not None:
+            bar.close()
     return rep
 
 

@@ -18,6 +18,8 @@ from __future__ import annotations
 import json
 import sys
 import time
+
+from tqdm import tqdm
 from dataclasses import asdict
 from pathlib import Path
 
@@ -28,7 +30,6 @@ from . import msgconv as M
 from .core.factory import INPUT_TOPICS, RAW_INPUT_TOPICS, input_topics, make_fusion  # noqa: F401 (the tools' API)
 from .core.fusion import FusionOutput, FusionStatus, LooseFusion
 from .core.params import FusionParams
-from .progress import Progress
 
 from mwcv_msgs_py.units import NS_PER_S as _NS
 
@@ -153,7 +154,9 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
     fusion = make_fusion(params)
     dropped = thin.dropped
     n_out = {C.ODOM_FILTERED.name: 0, C.GPS_FILTERED.name: 0, C.LOC_STATUS.name: 0}
-    bar = Progress(f"fuse {Path(in_bag).name}") if progress else None
+    # tqdm draws on stderr only when it is a terminal (disable=None): no carriage returns in CI logs
+    bar = tqdm(total=total, desc=f"fuse {Path(in_bag).name}", unit="msg", unit_scale=True,
+               disable=None) if progress else None
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     t_first = t_last = None
@@ -181,7 +184,7 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
                 t_first = t_rx if t_first is None else t_first
                 t_last = t_rx
                 if bar is not None and n % 1000 == 0:
-                    bar.update(n, total)
+                    bar.update(n - bar.n)
                 yield topic, t_rx, msg
 
         write(run_fusion(inputs(), fusion, thin))
@@ -202,7 +205,7 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
         }
         bw.set_custom_data("mwcv_fuse", json.dumps(summary))
     if bar is not None:
-        bar.update(total, total)
+        bar.update(total - bar.n)
         bar.close()
     return summary
 

@@ -6,9 +6,8 @@ method ``ann``): making the data needs :func:`.planner.plan`, so here the import
 """
 from __future__ import annotations
 
-import sys
-
 import numpy as np
+from tqdm import tqdm
 
 from .ann import TRAIN_X0, TRAIN_Y0, Ann, train
 from .errors import PlanningError
@@ -33,15 +32,6 @@ def optimal_path(args) -> tuple[float, float, np.ndarray | None, str]:
     return x0, y0, S, "ok"
 
 
-def _progress(done: int, total: int, label: str, stream=sys.stderr) -> None:
-    width = 30
-    n = int(width * done / total)
-    stream.write(f"\r[{'#' * n}{'.' * (width - n)}] {done}/{total} {label:<24}")
-    if done == total:
-        stream.write("\n")
-    stream.flush()
-
-
 def training_data(p: Problem, starts, jobs: int = 2, dt_sample_s: float = 0.2,
                   progress: bool = True) -> tuple[np.ndarray, list[dict]]:
     """Optimal paths from each start point, in parallel over ``jobs`` processes.
@@ -53,20 +43,23 @@ def training_data(p: Problem, starts, jobs: int = 2, dt_sample_s: float = 0.2,
     """
     args = [(p, float(x0), float(y0), dt_sample_s) for x0, y0 in starts]
     out, report = [], []
+    # on stderr, and only when it is a terminal (disable=None): no carriage returns in CI logs
+    bar = tqdm(total=len(args), desc="optimal paths", unit="start", disable=None if progress else True)
     if jobs > 1:
         import multiprocessing as mp
 
         with mp.get_context("fork").Pool(processes=jobs) as pool:
             results = pool.imap(optimal_path, args)
-            for i, res in enumerate(results, 1):
+            for res in results:
                 out.append(res)
-                if progress:
-                    _progress(i, len(args), f"start ({res[0]:g}, {res[1]:g})")
+                bar.set_postfix_str(f"start ({res[0]:g}, {res[1]:g})", refresh=False)
+                bar.update()
     else:
-        for i, a in enumerate(args, 1):
+        for a in args:
             out.append(optimal_path(a))
-            if progress:
-                _progress(i, len(args), f"start ({a[1]:g}, {a[2]:g})")
+            bar.set_postfix_str(f"start ({a[1]:g}, {a[2]:g})", refresh=False)
+            bar.update()
+    bar.close()
     data = []
     for x0, y0, S, msg in out:
         report.append({"x0": x0, "y0": y0, "samples": 0 if S is None else int(len(S)),
