@@ -14,7 +14,7 @@ def netns_capable() -> None:
     checks and then fails inside the test. It runs once per session, when the first test that
     needs it starts, never at collection time: collecting (``pytest --collect-only``, ``-k`` on
     other tests) creates nothing."""
-    from mwcv_bringup.placement import netns_unavailable_reason
+    from mwcv_bringup.launch.placement import netns_unavailable_reason
     reason = netns_unavailable_reason(try_create=True)
     if reason is not None:
         pytest.skip(f"network namespaces unavailable: {reason}")

@@ -10,16 +10,16 @@ import argparse
 import importlib
 import sys
 
-PLUGIN_MODULES = ("mwcv_bringup.replay", "mwcv_bringup.placement", "mwcv_bringup.hosts_latency", "mwcv_heading_ctrl.cli", "mwcv_sim.cli", "mwcv_localization.cli", "mwcv_planner.cli")
+PLUGIN_MODULES = ("mwcv_bringup.launch.replay", "mwcv_bringup.launch.placement", "mwcv_bringup.bench.hosts_latency", "mwcv_heading_ctrl.cli", "mwcv_sim.cli", "mwcv_localization.cli", "mwcv_planner.cli")
 
 
 def _up(ns: argparse.Namespace) -> int:
-    from .up import up
+    from mwcv_bringup.launch.up import up
     return up(ns)
 
 
 def _node(ns: argparse.Namespace) -> int:
-    from .registry import resolve
+    from mwcv_bringup.registry import resolve
     try:
         main = resolve(ns.name)
     except KeyError as exc:
@@ -29,7 +29,7 @@ def _node(ns: argparse.Namespace) -> int:
 
 
 def _record(ns: argparse.Namespace) -> int:
-    from .recorder import record_cmd
+    from mwcv_bringup.nodes.recorder import record_cmd
     return record_cmd(ns)
 
 
@@ -105,12 +105,12 @@ def _bag_filter(ns: argparse.Namespace) -> int:
 
 
 def _bench(ns: argparse.Namespace) -> int:
-    from .bench import bench_cmd
+    from mwcv_bringup.bench import bench_cmd
     return bench_cmd(ns)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .foxglove_core import add_foxglove_args
+    from mwcv_bringup.nodes.foxglove_core import add_foxglove_args
     ap = argparse.ArgumentParser(prog="mwcv", description="MWCV node graph: run, record, replay, evaluate.")
     sub = ap.add_subparsers(dest="verb", metavar="VERB")
     sub.required = True
@@ -145,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_node)
 
     p = sub.add_parser("record", help="record topics into a rosbag2 (MCAP) bag until Ctrl-C, like ros2 bag record")
-    from .recorder import register_args
+    from mwcv_bringup.nodes.recorder import register_args
     register_args(p)
     p.set_defaults(func=_record)
 
@@ -191,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run_ctrl_dds(*args, **kwargs):
-    from .ctrl_dds import run_dds
+    from mwcv_bringup.bench.ctrl_dds import run_dds
     return run_dds(*args, **kwargs)
 
 

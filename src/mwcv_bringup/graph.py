@@ -22,7 +22,7 @@ A graph is a YAML file::
         host: sim               # run on this host of the graph's hosts layout (docs/two_hosts.md)
 
 A graph may also name a hosts layout (``hosts: two_hosts``, a file relative to the graph, or
-the layout inline): its nodes then run split over network namespaces (mwcv_bringup.placement).
+the layout inline): its nodes then run split over network namespaces (mwcv_bringup.launch.placement).
 
 A graph can build on another (like a launch file including one with arguments)::
 
@@ -42,7 +42,7 @@ from typing import Any, Callable
 
 import yaml
 
-from .registry import NODES
+from mwcv_bringup.registry import NODES
 
 NODE_KEYS = {"name", "node", "namespace", "params_files", "parameters", "remap", "clock_source",
              "required", "respawn", "respawn_delay_s", "max_respawns", "ready_topic", "args", "host"}
@@ -89,7 +89,7 @@ class Graph:
     record: list[str] = field(default_factory=list)
     progress: dict[str, str] = field(default_factory=dict)
     summary: dict[str, Any] = field(default_factory=dict)
-    hosts: str | dict | None = None  # hosts layout (mwcv_bringup.layout): split over network namespaces
+    hosts: str | dict | None = None  # hosts layout (mwcv_bringup.launch.layout): split over network namespaces
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:

@@ -8,12 +8,12 @@ NODES: dict[str, str] = {
     "heading_ctrl": "mwcv_heading_ctrl.node:main",
     "heading_reference": "mwcv_heading_ctrl.reference_node:main",
     "ctrl_scenario": "mwcv_heading_ctrl.scenario_node:main",
-    "recorder": "mwcv_bringup.recorder:main",
-    "player": "mwcv_bringup.player:main",
+    "recorder": "mwcv_bringup.nodes.recorder:main",
+    "player": "mwcv_bringup.nodes.player:main",
     "fusion": "mwcv_localization.node:main",
     "planner": "mwcv_planner.node:main",
-    "fault_injector": "mwcv_bringup.fault_node:main",
-    "foxglove": "mwcv_bringup.foxglove_node:main",
+    "fault_injector": "mwcv_bringup.nodes.fault_node:main",
+    "foxglove": "mwcv_bringup.nodes.foxglove_node:main",
 }
 
 

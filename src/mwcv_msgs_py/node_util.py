@@ -85,14 +85,14 @@ def declare_all(node: Node, table: Sequence[Param]) -> dict[str, Any]:
 #: Executors :func:`run` can spin a node with; ``MWCV_EXECUTOR`` (environment) picks one.
 #:
 #: Decision (issue 9): ``events`` (rclpy.experimental.EventsExecutor) is the default.
-#: ``python -m mwcv_bringup.bench_executor`` (``mwcv bench --only graph.executors``) runs a node
+#: ``python -m mwcv_bringup.bench.executor`` (``mwcv bench --only graph.executors``) runs a node
 #: of our pattern (use_sim_time, 100 Hz timer on /clock, 200 Hz IMU + 100 Hz odometry
 #: subscriptions) under each executor in turn; 2-core machine, 8 s windows x 3, medians:
 #: EventsExecutor 213 us of CPU per callback against 470 us (ratio 0.45), IMU->echo latency p50
 #: 1.0 ms against 3.3 ms and p99 5.3 against 30 ms, no loss (single lost 3 %), timer ticks 99.9 %
 #: of the /clock rate (single 93 %); parameter services and SIGINT (exit 0 in 0.2-0.3 s, driven
 #: by spin_once, see :func:`spin`) correct with both. MultiThreadedExecutor: 3.9x the CPU and
-#: 68 % loss: never the default. The mission graph (``python -m mwcv_bringup.scale executors``,
+#: 68 % loss: never the default. The mission graph (``python -m mwcv_bringup.bench.scale executors``,
 #: ``graph.mission_cpu``; 5 nodes with the recorder, 12 sim s windows, A B A B at load 6-8):
 #: 0.67 CPU s per sim s against 1.37 (ratio 0.49 pair by pair; recorder 0.23, heading_ctrl 0.51,
 #: plant 0.56, planner 0.58, fusion 0.70), and 0.985x real time reached against 0.92x.

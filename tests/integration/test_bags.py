@@ -129,7 +129,7 @@ def test_a_killed_recorder_keeps_what_was_stamped_before_the_last_second(mwcv_gr
 
 
 def test_up_recovers_the_run_bag_of_a_killed_recorder(tmp_path):
-    from mwcv_bringup.probe import Probe
+    from mwcv_bringup.nodes.probe import Probe
     from mwcv_bringup.testing import next_domain_id
     graph = tmp_path / "g.yaml"
     graph.write_text(yaml.safe_dump({"name": "up_kill", "duration_s": 0, "record": "all", "nodes": [_ref()]}))
@@ -252,7 +252,7 @@ def _passes(bag: Path) -> list[dict[int, tuple]]:
 
 
 def test_replay_loop_through_the_fusion_gives_three_equal_passes(mwcv_graph, tmp_path):
-    from mwcv_bringup.replay import build_replay_graph
+    from mwcv_bringup.launch.replay import build_replay_graph
     from mwcv_localization.core.params import load_params
     from mwcv_localization.offline import fuse_bag
     bag = tmp_path / "short"
@@ -320,7 +320,7 @@ def _run_bag(tmp_path: Path) -> Path:
 @pytest.mark.parametrize("ask_outputs", [False, True])
 def test_replaying_a_run_bag_with_clock_gives_one_clock_and_outputs_only_when_asked(mwcv_graph, tmp_path,
                                                                                  ask_outputs):
-    from mwcv_bringup.replay import FUSION_INPUTS, build_replay_graph
+    from mwcv_bringup.launch.replay import FUSION_INPUTS, build_replay_graph
     bag = _run_bag(tmp_path)
     info = bag_info(bag)
     topics = ([*FUSION_INPUTS, "/odometry/filtered"] if ask_outputs else None)
@@ -347,7 +347,7 @@ def test_replaying_a_run_bag_with_clock_gives_one_clock_and_outputs_only_when_as
 def test_replay_cli_loop_clock_start_offset_remap_and_a_quiet_progress(tmp_path):
     """`mwcv replay` options end to end (issue 22): --loop, --clock HZ, --start-offset,
     --playback-duration, --remap, --topics; not a terminal: no progress line."""
-    from mwcv_bringup.probe import Probe
+    from mwcv_bringup.nodes.probe import Probe
     from mwcv_bringup.testing import next_domain_id
     bag = tmp_path / "b"
     copy_bag(COMMA, bag, duration_s=6.0, topics=["/imu/data", "/gps/fix"])
@@ -394,7 +394,7 @@ def test_replay_start_paused_resumes_and_changes_rate_from_the_control_channel(t
     """--start-paused: nothing is played until 'toggle' (the word the keyboard's space sends);
     'faster' raises the rate by 10 %; the progress file shows the state in bag time."""
     import json
-    from mwcv_bringup.probe import Probe
+    from mwcv_bringup.nodes.probe import Probe
     from mwcv_bringup.testing import next_domain_id
     bag = tmp_path / "b"
     copy_bag(COMMA, bag, duration_s=4.0, topics=["/imu/data"])

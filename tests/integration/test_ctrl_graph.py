@@ -13,7 +13,7 @@ import pytest
 from mwcv_msgs.msg import WheelCommands
 
 from mwcv_bringup.testing import assert_run_exit_codes
-from mwcv_bringup.ctrl_dds import run_dds
+from mwcv_bringup.bench.ctrl_dds import run_dds
 from mwcv_heading_ctrl.eval import run_inprocess, series_from_npz
 
 pytestmark = pytest.mark.integration

@@ -1,5 +1,5 @@
 """The Foxglove bridge as a real process, seen by a real WebSocket client of the protocol
-(``websockets``; mwcv_bringup.foxglove_client): advertisements with schemas, CDR frames
+(``websockets``; mwcv_bringup.nodes.foxglove_client): advertisements with schemas, CDR frames
 decoded with rosbags into what a DDS subscriber sees, a goal published through the client and
 answered by the planner, DDS subscriptions only while a client subscribes; and ``mwcv replay
 --foxglove`` streaming a bag's IMU at the bag rate."""
@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 from rosbags.typesys import get_types_from_msg
 
-from mwcv_bringup.foxglove_client import FoxgloveClient
-from mwcv_bringup.foxglove_core import wait_port_file
+from mwcv_bringup.nodes.foxglove_client import FoxgloveClient
+from mwcv_bringup.nodes.foxglove_core import wait_port_file
 from mwcv_bringup.testing import next_domain_id
 from mwcv_msgs_py.bag import read_messages, typestore
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mwcv_bringup.replay import FUSION_INPUTS
+from mwcv_bringup.launch.replay import FUSION_INPUTS
 from mwcv_msgs_py.bag import copy_bag, read_messages
 
 pytestmark = pytest.mark.integration

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mwcv_bringup.report import heading_metrics, load_heading_series
+from mwcv_bringup.launch.report import heading_metrics, load_heading_series
 from mwcv_bringup.testing import assert_run_exit_codes
 from mwcv_msgs_py.bag import bag_info
 

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from mwcv_msgs.msg import LocalizationStatus
 
-from mwcv_bringup.report import ref_in_map
+from mwcv_bringup.launch.report import ref_in_map
 from mwcv_msgs_py.conv import quaternion_to_yaw
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]

@@ -30,9 +30,9 @@ import time
 
 import pytest
 
-import mwcv_bringup.orchestrator as orchestrator
+import mwcv_bringup.launch.orchestrator as orchestrator
 from mwcv_bringup.graph import Graph, NodeSpec
-from mwcv_bringup.orchestrator import Orchestrator
+from mwcv_bringup.launch.orchestrator import Orchestrator
 from mwcv_bringup.testing import next_domain_id
 
 pytestmark = pytest.mark.integration

@@ -1,7 +1,7 @@
 """The graph split over two "hosts" (issue 8): two network namespaces joined by a veth pair, the
 plant with its sensor emulators on "sim", fusion + heading controllers + a step reference (and
 the orchestrator's monitor, i.e. this test's probe) on "autonomy", real DDS over UDP across the
-link (layout ``two_hosts``, :mod:`mwcv_bringup.placement`, docs/two_hosts.md).
+link (layout ``two_hosts``, :mod:`mwcv_bringup.launch.placement`, docs/two_hosts.md).
 
 Asserted from the topics: the loop closes across the link (the plant's heading reaches the step
 reference, commanded from the other host on the fused pose), the fused position is within the
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mwcv_bringup.placement import Netns
+from mwcv_bringup.launch.placement import Netns
 from mwcv_msgs_py import contract as C
 
 from ._graphs import yaw_deg

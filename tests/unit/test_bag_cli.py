@@ -19,7 +19,7 @@ NAMES = st.lists(st.from_regex(r"/[a-z]{1,4}(/[a-z_]{1,4})?", fullmatch=True), m
 @given(names=NAMES, data=st.data())
 def test_topic_selection_is_list_or_regex_minus_exclusion(names, data):
     import re
-    from mwcv_bringup.player import select_topics
+    from mwcv_bringup.nodes.player import select_topics
     listed = data.draw(st.lists(st.sampled_from(names), unique=True))
     regex = data.draw(st.sampled_from(["", "^/a", "b", "_"]))
     exclude = data.draw(st.sampled_from(["", "^/b", "a$"]))
@@ -34,9 +34,9 @@ def test_topic_selection_is_list_or_regex_minus_exclusion(names, data):
 
 def test_adapted_qos_is_reliable_or_latched_only_when_every_publisher_is():
     from rclpy.qos import DurabilityPolicy as D, QoSProfile, ReliabilityPolicy as R
-    from mwcv_bringup.recorder import adapted_qos
-    from mwcv_bringup.player import qos_from_offered
-    from mwcv_bringup.recorder import to_rosbags_qos
+    from mwcv_bringup.nodes.recorder import adapted_qos
+    from mwcv_bringup.nodes.player import qos_from_offered
+    from mwcv_bringup.nodes.recorder import to_rosbags_qos
     rel_tl = QoSProfile(depth=1, reliability=R.RELIABLE, durability=D.TRANSIENT_LOCAL)
     be_vol = QoSProfile(depth=5, reliability=R.BEST_EFFORT, durability=D.VOLATILE)
     rel_vol = QoSProfile(depth=10, reliability=R.RELIABLE, durability=D.VOLATILE)
@@ -51,7 +51,7 @@ def test_adapted_qos_is_reliable_or_latched_only_when_every_publisher_is():
 
 def test_qos_overrides_in_rosbag2_format(tmp_path):
     from rclpy.qos import DurabilityPolicy as D, HistoryPolicy as H, ReliabilityPolicy as R
-    from mwcv_bringup.player import load_qos_overrides
+    from mwcv_bringup.nodes.player import load_qos_overrides
     f = tmp_path / "o.yaml"
     # the example of rosbag2's README (--qos-profile-overrides-path)
     f.write_text("/imu/data:\n  history: keep_all\n  reliability: reliable\n  durability: transient_local\n"

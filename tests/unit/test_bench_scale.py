@@ -20,7 +20,7 @@ def test_executor_kind_default_env_and_rejection(monkeypatch):
 
 
 def test_vehicles_graph_one_clock_unique_names_namespaces():
-    from mwcv_bringup.scale import vehicles_graph
+    from mwcv_bringup.bench.scale import vehicles_graph
 
     g = vehicles_graph(3)
     assert len(g.nodes) == 3 * len({n.node for n in g.nodes})
@@ -34,7 +34,7 @@ def test_vehicles_graph_one_clock_unique_names_namespaces():
 
 
 def test_proc_cpu_counts_this_process():
-    from mwcv_bringup.bench_executor import proc_cpu_s
+    from mwcv_bringup.bench.executor import proc_cpu_s
 
     import resource
 

@@ -62,7 +62,7 @@ def test_bench_harness_reports_ratios(tmp_path):
 
 def test_up_set_overrides_a_node_parameter_with_its_ros_type():
     from mwcv_bringup.graph import GraphError, load_graph
-    from mwcv_bringup.up import apply_override
+    from mwcv_bringup.launch.up import apply_override
     g = load_graph("mission")
     apply_override(g, "plant.gnss_pr_correlated_sigma_m=2")
     assert g.node("plant").parameters["gnss_pr_correlated_sigma_m"] == 2.0

@@ -1,4 +1,4 @@
-"""Fault injection core (mwcv_bringup.faults): the fault file, its errors, the per-message
+"""Fault injection core (mwcv_bringup.faults.plan): the fault file, its errors, the per-message
 decisions, the CDR stamp access and the wiring into a graph. No rclpy, no processes."""
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from mwcv_bringup import faults as F
+from mwcv_bringup.faults import plan as F
 from mwcv_bringup.graph import load_graph
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import typestore

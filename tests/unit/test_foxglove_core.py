@@ -1,4 +1,4 @@
-"""The Foxglove bridge's pure decisions (mwcv_bringup.foxglove_core): schemas, what a client may
+"""The Foxglove bridge's pure decisions (mwcv_bringup.nodes.foxglove_core): schemas, what a client may
 publish, the subscription QoS, lazy subscription counting, topic discovery changes."""
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from rosbags.typesys import get_types_from_msg
 
-from mwcv_bringup import foxglove_core as core
+from mwcv_bringup.nodes import foxglove_core as core
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import typestore
 

@@ -6,7 +6,7 @@ import json
 import re
 from pathlib import Path
 
-from mwcv_bringup import foxglove_layout as L
+from mwcv_bringup.nodes import foxglove_layout as L
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import typestore
 
@@ -50,7 +50,7 @@ def _check_path(path: str) -> None:
 
 def test_shipped_layout_is_the_generated_one():
     assert (ROOT / "docs/foxglove/mwcv.json").read_text() == L.layout_json(), \
-        "regenerate: python -m mwcv_bringup.foxglove_layout docs/foxglove/mwcv.json"
+        "regenerate: python -m mwcv_bringup.nodes.foxglove_layout docs/foxglove/mwcv.json"
 
 
 def test_layout_names_only_existing_topics_and_fields():

@@ -54,7 +54,7 @@ def test_unknown_registry_name_lists_known_ones():
     ("mwcv_sim.plant_node", "mwcv_sim/params/plant.yaml"),
     ("mwcv_heading_ctrl.node", "mwcv_heading_ctrl/params/heading_ctrl.yaml"),
     ("mwcv_planner.node", "mwcv_planner/params/planner.yaml"),
-    ("mwcv_bringup.foxglove_node", "mwcv_bringup/params/foxglove.yaml"),
+    ("mwcv_bringup.nodes.foxglove_node", "mwcv_bringup/params/foxglove.yaml"),
 ])
 def test_params_yaml_mirrors_the_node_table(module, yaml_path):
     """Every key of the shipped YAML is a declared parameter with the table's default."""

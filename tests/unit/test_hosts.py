@@ -1,4 +1,4 @@
-"""Hosts layouts and the network-namespace helper (mwcv_bringup.layout, mwcv_bringup.placement): layout checks, the node ->
+"""Hosts layouts and the network-namespace helper (mwcv_bringup.launch.layout, mwcv_bringup.launch.placement): layout checks, the node ->
 host mapping, the command prefix and DDS environment the orchestrator gives a split graph, and
 (as root) creating/removing the namespaces idempotently."""
 from __future__ import annotations
@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mwcv_bringup import layout as L
-from mwcv_bringup import placement as H
+from mwcv_bringup.launch import layout as L
+from mwcv_bringup.launch import placement as H
 from mwcv_bringup.graph import GraphError, load_graph
 
 PLANT = {"name": "plant", "node": "plant", "clock_source": True}
@@ -80,7 +80,7 @@ def test_hosts_for_checks_the_nodes_hosts(tmp_path, monkeypatch):
 
 def test_orchestrator_prefixes_commands_and_sets_udp_only_discovery(tmp_path, monkeypatch):
     monkeypatch.setattr(H, "netns_unavailable_reason", lambda: None)
-    from mwcv_bringup.orchestrator import Orchestrator
+    from mwcv_bringup.launch.orchestrator import Orchestrator
     orch = Orchestrator(_graph(tmp_path, hosts="two_hosts"), tmp_path / "run", 7)
     net = orch.placement
     (tmp_path / "run" / "params").mkdir(parents=True)

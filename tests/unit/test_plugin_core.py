@@ -6,7 +6,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from mwcv_bringup.probe import TopicLog
+from mwcv_bringup.nodes.probe import TopicLog
 from mwcv_bringup.testing import RCLPY_SIGINT_RACE, GraphHandle, GraphTestError, check_exit_codes
 
 RACE_LOG = ("# start 1: python -m mwcv_bringup.cli node plant\n[INFO] up\nTraceback (most recent call last):\n"

@@ -1,5 +1,5 @@
 """The run summary's command-smoothness figures (command_step_p999, command_jumps) and the
-reference turned from odom into map (mwcv_bringup.report), on generated series."""
+reference turned from odom into map (mwcv_bringup.launch.report), on generated series."""
 from __future__ import annotations
 
 import math
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mwcv_bringup.report import command_steps, ref_in_map
+from mwcv_bringup.launch.report import command_steps, ref_in_map
 
 
 def _cmd(u, status=None, dt=0.01):

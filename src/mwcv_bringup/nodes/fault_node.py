@@ -1,4 +1,4 @@
-"""ROS node ``fault_injector``: the relay of :mod:`mwcv_bringup.faults` (thin wrapper, no logic).
+"""ROS node ``fault_injector``: the relay of :mod:`mwcv_bringup.faults.plan` (thin wrapper, no logic).
 
 For every faulted contract topic ``T`` it subscribes ``/faults/in/T`` (the producer was
 remapped there by ``mwcv up --faults`` / the test plugin) as serialized bytes and republishes
@@ -24,8 +24,8 @@ from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
 
-from .faults import FaultPlan, apply_corruption, header_stamp_ns, relay_name, with_stamp
-from .probe import msg_class
+from mwcv_bringup.faults.plan import FaultPlan, apply_corruption, header_stamp_ns, relay_name, with_stamp
+from mwcv_bringup.nodes.probe import msg_class
 
 PARAMS = [
     Param("plan", "{\"seed\": 0, \"faults\": []}", "", "relayed faults as JSON (written by mwcv up --faults)",

@@ -8,7 +8,7 @@ namespace, so Fast DDS's SHM transport would carry the data past the veth and th
 would be a fiction. :func:`ros_env_overrides` gives the environment that does this
 (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``, and the
 UDP-only profile ``config/fastdds_udp.xml``). The placement on network namespaces is
-:mod:`mwcv_bringup.placement`; the latency benchmark :mod:`mwcv_bringup.hosts_latency`.
+:mod:`mwcv_bringup.launch.placement`; the latency benchmark :mod:`mwcv_bringup.bench.hosts_latency`.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .graph import read_yaml_file
+from mwcv_bringup.graph import read_yaml_file
 
 LAYOUT_KEYS = {"name", "description", "hosts", "default", "orchestrator", "nodes", "subnet", "discovery",
                "static_peers"}

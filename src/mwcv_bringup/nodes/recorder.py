@@ -43,7 +43,7 @@ from mwcv_msgs_py.bag import BagWriter
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.units import NS_PER_S
 
-from .probe import msg_class
+from mwcv_bringup.nodes.probe import msg_class
 
 PARAMS = [
     Param("topics", [""], "", "topics to record (absolute names); ['all'] = every topic on the graph", read_only=True),

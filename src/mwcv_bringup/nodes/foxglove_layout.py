@@ -1,6 +1,6 @@
 """The Foxglove layout of the project, ``docs/foxglove/mwcv.json``, built with the SDK's
 ``foxglove.layouts`` (the app's layout format, not written by hand):
-``python -m mwcv_bringup.foxglove_layout docs/foxglove/mwcv.json`` regenerates it (a unit test
+``python -m mwcv_bringup.nodes.foxglove_layout docs/foxglove/mwcv.json`` regenerates it (a unit test
 checks the shipped file is this output).
 
 Left: the 3D panel in ``map`` (planner markers, plan, estimated and true pose; with the TF tree,

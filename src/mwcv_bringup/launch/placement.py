@@ -3,7 +3,7 @@ on ``if self.netns is not None`` in four places).
 
 * :class:`OneHost` - every node on this machine's network, as a graph normally runs.
 * :class:`Netns` - a graph split over several "hosts" (the graph's ``hosts:`` layout,
-  :mod:`mwcv_bringup.layout`): Linux network namespaces joined by a veth pair, so that the
+  :mod:`mwcv_bringup.launch.layout`): Linux network namespaces joined by a veth pair, so that the
   split can be run and tested anywhere we are root::
 
     netns <tag>-sim                         netns <tag>-autonomy
@@ -39,7 +39,7 @@ import threading
 from pathlib import Path
 from typing import Iterator
 
-from .layout import HostsError, HostsLayout, load_layout, ros_env_overrides
+from mwcv_bringup.launch.layout import HostsError, HostsLayout, load_layout, ros_env_overrides
 
 CLONE_NEWNET = 0x40000000
 _IFNAME_MAX = 15  # IFNAMSIZ - 1

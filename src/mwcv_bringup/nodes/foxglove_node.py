@@ -2,7 +2,7 @@
 
 A Foxglove WebSocket server (the Foxglove SDK's, ``foxglove.start_server``: the protocol, the
 per-client queues and the binary framing are the SDK's) on ``address:port`` (127.0.0.1:8765 by
-default: this machine only). The decisions are in :mod:`mwcv_bringup.foxglove_core`; this node:
+default: this machine only). The decisions are in :mod:`mwcv_bringup.nodes.foxglove_core`; this node:
 
 * every ``discovery_period_s`` lists the graph's topics (all of them, not only the contract's)
   and advertises each as a channel with its full ``ros2msg`` schema, message encoding ``cdr``;
@@ -51,9 +51,9 @@ from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
 
-from . import foxglove_core as core
-from .faults import header_stamp_ns
-from .probe import msg_class
+from mwcv_bringup.nodes import foxglove_core as core
+from mwcv_bringup.faults.plan import header_stamp_ns
+from mwcv_bringup.nodes.probe import msg_class
 
 PARAMS = [
     Param("address", core.DEFAULT_ADDRESS, "", "interface the server binds (127.0.0.1: this machine only)",

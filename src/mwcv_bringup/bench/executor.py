@@ -16,7 +16,7 @@ Per executor (``single``, ``events``, ``multi``; interleaved, repeated, medians)
   follows /clock), ``tick_stamp_lag_ms`` (tick stamp behind the driver's sim time), the parameter
   service (``set_parameters`` answered and applied), and SIGINT (exit code, seconds to exit).
 
-Command line: ``python -m mwcv_bringup.bench_executor [--seconds 8] [--repeats 3]``.
+Command line: ``python -m mwcv_bringup.bench.executor [--seconds 8] [--repeats 3]``.
 """
 from __future__ import annotations
 
@@ -200,7 +200,7 @@ class _Driver:
 
 
 def measure_one(kind: str, driver: _Driver, env: dict, seconds: float, log_dir: Path) -> dict:
-    cmd = [sys.executable, "-m", "mwcv_bringup.bench_executor", "--target", "--ros-args",
+    cmd = [sys.executable, "-m", "mwcv_bringup.bench.executor", "--target", "--ros-args",
            "-p", "use_sim_time:=true"]
     e = dict(env)
     e["MWCV_EXECUTOR"] = kind
@@ -267,7 +267,7 @@ def measure_one(kind: str, driver: _Driver, env: dict, seconds: float, log_dir: 
 def compare(seconds: float = 8.0, repeats: int = 3, kinds=KINDS, work: Path | None = None,
             log=lambda s: None) -> dict:
     """Interleaved runs of every executor; medians and ratios against SingleThreadedExecutor."""
-    from .orchestrator import clean_shm, pick_domain_id, ros_env
+    from mwcv_bringup.launch.orchestrator import clean_shm, pick_domain_id, ros_env
 
     work = Path(work or Path("bench") / "work" / f"executors_{time.time_ns()}")
     work.mkdir(parents=True, exist_ok=True)
@@ -335,7 +335,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--target":
         return _target_main()
-    ap = argparse.ArgumentParser(prog="python -m mwcv_bringup.bench_executor", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m mwcv_bringup.bench.executor", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--repeats", type=int, default=3)

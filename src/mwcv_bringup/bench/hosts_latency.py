@@ -11,9 +11,9 @@ import time
 
 from mwcv_msgs_py.units import NS_PER_S, stamp_to_ns
 
-from .layout import load_layout, ros_env_overrides
-from .orchestrator import ros_env
-from .placement import Netns, netns_unavailable_reason
+from mwcv_bringup.launch.layout import load_layout, ros_env_overrides
+from mwcv_bringup.launch.orchestrator import ros_env
+from mwcv_bringup.launch.placement import Netns, netns_unavailable_reason
 
 
 _LAT_TOPIC = "/mwcv_hosts_latency"
@@ -96,7 +96,7 @@ def measure_latency(seconds: float = 10.0, rate_hz: float = 200.0, executor: str
     out = {}
     with net:
         for name, (pre_pub, pre_sub, env) in cases.items():
-            cmd = [sys.executable, "-m", "mwcv_bringup.hosts_latency", "_latency"]
+            cmd = [sys.executable, "-m", "mwcv_bringup.bench.hosts_latency", "_latency"]
             c0 = net.counters("autonomy")
             sub = subprocess.Popen([*pre_sub, *cmd, "sub", str(seconds + 2.0), str(rate_hz), executor], env=env,
                                    stdout=subprocess.PIPE, text=True)

@@ -1,7 +1,7 @@
 """The Foxglove bridge's decisions, pure Python (no rclpy): what to advertise, with which schema,
 which client may publish what, which QoS to subscribe with, when to (un)subscribe DDS.
 
-The node (:mod:`mwcv_bringup.foxglove_node`) only converts between the Foxglove SDK's WebSocket
+The node (:mod:`mwcv_bringup.nodes.foxglove_node`) only converts between the Foxglove SDK's WebSocket
 server (``foxglove-sdk``; the protocol is the SDK's, not written here) and rclpy.
 
 * Schemas: a channel's schema is the type's full ``ros2msg`` text, the main definition followed
@@ -177,7 +177,7 @@ def wait_port_file(path, timeout_s: float, alive=lambda: True) -> int | None:
 def bridge_node(port: int = DEFAULT_PORT, address: str = DEFAULT_ADDRESS, port_file=None):
     """The ``foxglove`` node of a graph (``mwcv up/replay --foxglove``): not required (the run
     goes on without the view), respawned after a crash; stopped first (added last)."""
-    from .graph import NodeSpec, resolve_path
+    from mwcv_bringup.graph import NodeSpec, resolve_path
     params = {"port": int(port), "address": str(address)}
     if port_file is not None:
         params["port_file"] = str(port_file)

@@ -13,8 +13,8 @@ from pathlib import Path
 from mwcv_heading_ctrl.core import metrics, scenarios
 from mwcv_heading_ctrl.eval import Result, dds_graph, series_from_npz
 
-from .graph import load_graph
-from .orchestrator import Orchestrator, pick_domain_id
+from mwcv_bringup.graph import load_graph
+from mwcv_bringup.launch.orchestrator import Orchestrator, pick_domain_id
 
 
 def run_dds(controller: str, scenario: str, rate_hz: float = 100.0, limit: float | None = 3.0,

@@ -45,7 +45,7 @@ from mwcv_msgs_py.conv import ns_to_stamp
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
 
-from .probe import msg_class
+from mwcv_bringup.nodes.probe import msg_class
 
 PARAMS = [
     Param("bag", "", "", "rosbag2 bag directory to play", read_only=True),

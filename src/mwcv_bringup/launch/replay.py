@@ -17,8 +17,8 @@ import threading
 import time
 from pathlib import Path
 
-from .graph import Graph, NodeSpec
-from .orchestrator import Orchestrator, pick_domain_id
+from mwcv_bringup.graph import Graph, NodeSpec
+from mwcv_bringup.launch.orchestrator import Orchestrator, pick_domain_id
 
 # every topic the fusion node subscribes (a bag plays those it has)
 FUSION_INPUTS = ("/imu/data", "/gps/fix", "/gps/vel", "/compass/heading", "/gnss/raw", "/vehicle/speed")
@@ -178,7 +178,7 @@ def replay_cmd(ns: argparse.Namespace) -> int:
         return 2
     run_dir = Path(ns.run_dir) if ns.run_dir else Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}_replay"
     if ns.qos_profile_overrides_path is not None:
-        from .player import load_qos_overrides
+        from mwcv_bringup.nodes.player import load_qos_overrides
         try:
             load_qos_overrides(ns.qos_profile_overrides_path)  # a bad file is an error before any node starts
         except ValueError as exc:
@@ -193,7 +193,7 @@ def replay_cmd(ns: argparse.Namespace) -> int:
                            qos_overrides=ns.qos_profile_overrides_path, progress_file=progress,
                            control_file=control)
     if getattr(ns, "foxglove", False):
-        from .foxglove_core import bridge_node
+        from mwcv_bringup.nodes.foxglove_core import bridge_node
         g.nodes.append(bridge_node(ns.foxglove_port, port_file=run_dir.resolve() / "foxglove.port"))
     domain = ns.domain if ns.domain is not None else (pick_domain_id() if ns.isolated
                                                        else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
@@ -210,7 +210,7 @@ def replay_cmd(ns: argparse.Namespace) -> int:
             orch.start()
             console = _Console(progress, control, show=not ns.quiet)
             if "foxglove" in orch.procs:
-                from .foxglove_core import announce
+                from mwcv_bringup.nodes.foxglove_core import announce
                 announce(orch)
             reason = run_until_player_done(orch)
         except (TimeoutError, RuntimeError) as exc:
@@ -259,6 +259,6 @@ def register(sub) -> None:
     p.add_argument("--isolated", action="store_true")
     p.add_argument("--run-dir", default=None)
     p.add_argument("--quiet", action="store_true")
-    from .foxglove_core import add_foxglove_args
+    from mwcv_bringup.nodes.foxglove_core import add_foxglove_args
     add_foxglove_args(p)
     p.set_defaults(func=replay_cmd)

@@ -452,7 +452,7 @@ def next_domain_id() -> int:
 
 
 def _build_graph(spec, tmp_path: Path, **overrides):
-    from .graph import load_graph
+    from mwcv_bringup.graph import load_graph
     if isinstance(spec, (list, tuple)):
         spec = {"name": "test_graph", "nodes": list(spec)}
     if isinstance(spec, dict):
@@ -481,11 +481,11 @@ def mwcv_graph(request, tmp_path_factory):
     ``record``: topics to record into ``<run>/bag`` (default: none). ``replay``: a bag played into
     the graph by the ``player`` node (its clock drives the graph when the graph uses sim time).
     ``rate``: sim speed of the clock source. ``faults``: a fault file (path, shipped name or dict
-    with its content, :mod:`mwcv_bringup.faults`): relayed topics, the plant's satellite schedule
+    with its content, :mod:`mwcv_bringup.faults.plan`): relayed topics, the plant's satellite schedule
     and the orchestrator's kill schedule, as ``mwcv up --faults``.
     """
-    from .graph import NodeSpec
-    from .orchestrator import Orchestrator
+    from mwcv_bringup.graph import NodeSpec
+    from mwcv_bringup.launch.orchestrator import Orchestrator
 
     handles: list[GraphHandle] = []
     request.node.stash[_HANDLES] = handles
@@ -511,7 +511,7 @@ def mwcv_graph(request, tmp_path_factory):
             g.node(name).remap.update(rm)
         kills = []
         if faults is not None:
-            from .faults import apply_to_graph, load as load_faults
+            from mwcv_bringup.faults.plan import apply_to_graph, load as load_faults
             kills = apply_to_graph(g, load_faults(faults, [n.name for n in g.nodes]))
         if record:
             g.record = list(record)

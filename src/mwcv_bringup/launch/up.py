@@ -5,12 +5,12 @@ The run folder (``runs/<time>_<graph>/``) gets: ``bag/`` (rosbag2, MCAP), ``logs
 ``summary.txt`` and ``run.json`` (exit codes, stop reason).
 
 ``--hosts two_hosts`` runs the graph split over two network namespaces joined by a veth (DDS over
-UDP; :mod:`mwcv_bringup.placement`, docs/two_hosts.md); needs root.
+UDP; :mod:`mwcv_bringup.launch.placement`, docs/two_hosts.md); needs root.
 
 ``--foxglove [--foxglove-port 8765]`` adds the ``foxglove`` bridge node (live view in Foxglove,
-:mod:`mwcv_bringup.foxglove_node`) and prints its URL once it listens.
+:mod:`mwcv_bringup.nodes.foxglove_node`) and prints its URL once it listens.
 
-``--faults FILE.yaml`` injects faults (:mod:`mwcv_bringup.faults`; examples in
+``--faults FILE.yaml`` injects faults (:mod:`mwcv_bringup.faults.plan`; examples in
 ``config/faults/``): the file is checked before any node starts and copied to ``faults.yaml``.
 """
 from __future__ import annotations
@@ -23,8 +23,8 @@ import sys
 import time
 from pathlib import Path
 
-from .graph import GraphError, NodeSpec, load_graph
-from .orchestrator import Orchestrator, pick_domain_id
+from mwcv_bringup.graph import GraphError, NodeSpec, load_graph
+from mwcv_bringup.launch.orchestrator import Orchestrator, pick_domain_id
 
 
 def apply_override(graph, item: str) -> None:
@@ -45,7 +45,7 @@ def apply_override(graph, item: str) -> None:
         raise GraphError(f"value is not YAML: {exc}") from None
     # ROS parameters are typed: 1 for a double parameter would make the node refuse to start
     import importlib
-    from .registry import NODES
+    from mwcv_bringup.registry import NODES
     table = {q.name: q for q in getattr(importlib.import_module(NODES[spec.node].split(":")[0]), "PARAMS", [])}
     if table and param not in table:
         raise GraphError(f"node '{node}' ({spec.node}) has no parameter '{param}'")
@@ -80,7 +80,7 @@ def up(ns: argparse.Namespace) -> int:
             return 2
     kills = []
     if getattr(ns, "faults", None):
-        from .faults import FaultError, apply_to_graph, load as load_faults
+        from mwcv_bringup.faults.plan import FaultError, apply_to_graph, load as load_faults
         try:
             plan = load_faults(ns.faults, [n.name for n in graph.nodes])
             kills = apply_to_graph(graph, plan)
@@ -96,7 +96,7 @@ def up(ns: argparse.Namespace) -> int:
         graph.nodes.append(NodeSpec(name="recorder", node="recorder", required=True,
                                     parameters={"topics": list(graph.record), "output": str(bag_dir.resolve())}))
     if getattr(ns, "foxglove", False):
-        from .foxglove_core import bridge_node
+        from mwcv_bringup.nodes.foxglove_core import bridge_node
         graph.nodes.append(bridge_node(ns.foxglove_port, port_file=run_dir.resolve() / "foxglove.port"))
     if ns.domain is not None:
         domain = ns.domain
@@ -107,7 +107,7 @@ def up(ns: argparse.Namespace) -> int:
 
     if getattr(ns, "hosts", None):
         graph.hosts = str(Path(ns.hosts).resolve()) if Path(ns.hosts).is_file() else ns.hosts
-    from .layout import HostsError
+    from mwcv_bringup.launch.layout import HostsError
     try:
         orch = Orchestrator(graph, run_dir, domain, echo=not ns.quiet)
     except HostsError as exc:
@@ -131,7 +131,7 @@ def up(ns: argparse.Namespace) -> int:
         try:
             orch.start()
             if "foxglove" in orch.procs:
-                from .foxglove_core import announce
+                from mwcv_bringup.nodes.foxglove_core import announce
                 announce(orch)
             reason = orch.wait()
         except (TimeoutError, RuntimeError) as exc:
@@ -153,7 +153,7 @@ def up(ns: argparse.Namespace) -> int:
         orch.say(f"nodes that did not exit cleanly: {bad}")
     if bag_dir.exists():
         from mwcv_msgs_py.bag import BagError, recover_bag, unfinished_files
-        from .report import write_report
+        from mwcv_bringup.launch.report import write_report
         if unfinished_files(bag_dir) or not (bag_dir / "metadata.yaml").exists():
             # the recorder died (SIGKILL, OOM): keep every chunk it wrote, as `mwcv bag recover` does
             try:

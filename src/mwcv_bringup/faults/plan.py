@@ -2,7 +2,7 @@
 
 Pure Python (no rclpy): ``mwcv up GRAPH --faults FILE.yaml`` and the test plugin
 (``mwcv_graph(..., faults=FILE_or_dict)``) parse the file here *before any node starts*, so a
-bad file fails with one line naming the key; the relay node (:mod:`mwcv_bringup.fault_node`)
+bad file fails with one line naming the key; the relay node (:mod:`mwcv_bringup.nodes.fault_node`)
 and the unit tests call the same decision functions.
 
 The fault file (examples with every key documented: ``mwcv_bringup/config/faults/*.yaml``)::
@@ -351,7 +351,7 @@ def load(path_or_data: str | Path | dict, node_names: Sequence[str] | None = Non
     """A fault file (path) or its content (dict) -> :class:`FaultPlan`."""
     if isinstance(path_or_data, dict):
         return parse(path_or_data, "<faults>", node_names)
-    from .graph import read_yaml_file
+    from mwcv_bringup.graph import read_yaml_file
     path, data = read_yaml_file(path_or_data, builtin_faults, FaultError, "fault file")
     return parse(data, str(path), node_names)
 
@@ -382,7 +382,7 @@ def apply_to_graph(graph, plan: FaultPlan, node_name: str = "fault_injector") ->
     * relayed topics -> producer remap ``topic:=faults/in/topic`` and one ``fault_injector`` node
       (first in start order, required: without it the faulted topics stop).
     """
-    from .graph import NodeSpec
+    from mwcv_bringup.graph import NodeSpec
 
     names = [n.name for n in graph.nodes]
     src = plan.source

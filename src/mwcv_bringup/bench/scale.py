@@ -31,7 +31,7 @@ Benchmarks for ``mwcv bench`` (``graph.*``); each starts real graphs with the or
   sees fused-heading gaps of 0.2 s when other jobs load it (1-2 % HOLD_STALE at load 7).
 
 Every figure comes with the load average of the machine before the run (other users share it).
-Command line: ``python -m mwcv_bringup.scale {mission,rtf,vehicles} [...]``.
+Command line: ``python -m mwcv_bringup.bench.scale {mission,rtf,vehicles} [...]``.
 """
 from __future__ import annotations
 
@@ -46,9 +46,9 @@ from typing import Any
 
 import numpy as np
 
-from .bench_executor import proc_cpu_s
-from .graph import Graph, NodeSpec, load_graph
-from .orchestrator import Orchestrator, pick_domain_id
+from mwcv_bringup.bench.executor import proc_cpu_s
+from mwcv_bringup.graph import Graph, NodeSpec, load_graph
+from mwcv_bringup.launch.orchestrator import Orchestrator, pick_domain_id
 
 WHEEL_CMD_TYPE = "mwcv_msgs/msg/WheelCommands"
 
@@ -317,7 +317,7 @@ BENCHES = {"graph.mission_cpu": _bench_mission_cpu, "graph.mission_rtf": _bench_
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m mwcv_bringup.scale", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m mwcv_bringup.bench.scale", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("what", choices=("mission", "executors", "rtf", "vehicles"))
     ap.add_argument("--rate", type=float, nargs="*")

@@ -67,6 +67,7 @@ def machine() -> dict[str, Any]:
 
 
 def collect() -> dict[str, Callable[[BenchContext], dict]]:
+    _more_benches()
     benches: dict[str, Callable] = {}
     for pkg in PACKAGES:
         try:
@@ -152,8 +153,8 @@ def _control_latency_ms(ctx: BenchContext, compute_on: str):
     from nav_msgs.msg import Odometry
 
     from mwcv_msgs_py.conv import yaw_to_quaternion
-    from .graph import load_graph
-    from .orchestrator import Orchestrator, pick_domain_id
+    from mwcv_bringup.graph import load_graph
+    from mwcv_bringup.launch.orchestrator import Orchestrator, pick_domain_id
 
     tmp = ctx.work_dir / f"latency_{compute_on}_{os.getpid()}"
     tmp.mkdir(parents=True, exist_ok=True)
@@ -214,8 +215,8 @@ def _bench_dds_control_latency(ctx: BenchContext) -> dict:
 
 def _bench_graph_realtime_factor(ctx: BenchContext) -> dict:
     """The default heading-loop graph under /clock as fast as it keeps up: asked 20x, measured."""
-    from .graph import load_graph
-    from .orchestrator import Orchestrator, pick_domain_id
+    from mwcv_bringup.graph import load_graph
+    from mwcv_bringup.launch.orchestrator import Orchestrator, pick_domain_id
     g = load_graph("heading_loop")
     asked = 20.0
     for n in g.nodes:
@@ -279,8 +280,8 @@ def replay_agreement(bag: Path, params: Path, rate: float, work: Path) -> dict:
     from mwcv_localization.core.params import load_params
     from mwcv_localization.offline import fuse_bag
     from mwcv_msgs_py.bag import read_messages
-    from .replay import FUSION_INPUTS, build_replay_graph, run_until_player_done
-    from .orchestrator import Orchestrator, pick_domain_id
+    from mwcv_bringup.launch.replay import FUSION_INPUTS, build_replay_graph, run_until_player_done
+    from mwcv_bringup.launch.orchestrator import Orchestrator, pick_domain_id
 
     def positions(b):
         return {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: (m.pose.pose.position.x, m.pose.pose.position.y)
@@ -313,7 +314,7 @@ def _bench_replay_dds(ctx: BenchContext) -> dict:
     increasing rates: the highest rate at which the live output equals the offline one
     (>= 99 % of the outputs, within 5 cm, no late measurement)."""
     from mwcv_msgs_py.bag import copy_bag
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     work = ctx.work_dir / f"replay_{time.time_ns()}"
     work.mkdir(parents=True, exist_ok=True)
     bag = work / "comma20"
@@ -336,11 +337,10 @@ def _bench_replay_dds(ctx: BenchContext) -> dict:
 BENCHES["fusion.replay_dds"] = _bench_replay_dds
 
 
-def _more_benches() -> None:  # issue 9: executors (bench_executor.py) and the graph at scale (scale.py)
-    from . import bench_executor, foxglove_bench, scale
+def _more_benches() -> None:  # issue 9: executors (executor.py) and the graph at scale (scale.py)
+    """Called by :func:`collect`, not at import: the modules of this package also run as scripts
+    (``python -m mwcv_bringup.bench.executor``), which an import from here would run twice."""
+    from mwcv_bringup.bench import executor as bench_executor, foxglove as foxglove_bench, scale
     BENCHES.update(bench_executor.BENCHES)
     BENCHES.update(scale.BENCHES)
     BENCHES.update(foxglove_bench.BENCHES)  # issue 17: the Foxglove bridge
-
-
-_more_benches()

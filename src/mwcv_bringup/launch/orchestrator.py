@@ -9,13 +9,13 @@
 * policy per node: ``required`` (its exit ends the run) and ``respawn`` (restarted after
   ``respawn_delay_s``, at most ``max_respawns`` times);
 * fault injection: ``kill_schedule`` sends a signal to a node once the graph's time (sim time
-  under use_sim_time) passes a given time (``mwcv up --faults``, :mod:`mwcv_bringup.faults`);
+  under use_sim_time) passes a given time (``mwcv up --faults``, :mod:`mwcv_bringup.faults.plan`);
 * ordered shutdown like ros2 launch: SIGINT, then SIGTERM after ``sigint_timeout_s``, then
   SIGKILL after ``sigterm_timeout_s``; the recorder is stopped last so the bag holds the end;
 * isolation: ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` for every child,
   and a discovery profile (config/fastdds.xml) that makes late joiners match fast;
 * hosts: a graph with a hosts layout (``hosts: two_hosts``, ``mwcv up --hosts``) runs split over
-  network namespaces joined by a veth, DDS over UDP only (:mod:`mwcv_bringup.placement`): each node
+  network namespaces joined by a veth, DDS over UDP only (:mod:`mwcv_bringup.launch.placement`): each node
   is started with ``ip netns exec``, the monitor is created on the layout's orchestrator host,
   the namespaces are removed at shutdown;
 * no shared-memory file left behind: a process that exits cleanly removes its Fast DDS
@@ -42,9 +42,9 @@ from typing import Any, Callable
 
 import yaml
 
-from .graph import Graph, NodeSpec
-from .placement import placement_for
-from .probe import Probe
+from mwcv_bringup.graph import Graph, NodeSpec
+from mwcv_bringup.launch.placement import placement_for
+from mwcv_bringup.nodes.probe import Probe
 
 _PR_SET_PDEATHSIG = 1
 
@@ -163,7 +163,7 @@ class Orchestrator:
         self.failed: bool = False
         self._stop_flag = threading.Event()
         self._t0 = time.monotonic()
-        # fault injection (mwcv_bringup.faults): (at_s of elapsed_s(), node, signal), sent once when due
+        # fault injection (mwcv_bringup.faults.plan): (at_s of elapsed_s(), node, signal), sent once when due
         self.kill_schedule: list[tuple[float, str, int]] = []
 
     # ------------------------------------------------------------------ lifecycle

@@ -4,7 +4,7 @@ The shipped heading loop (plant as the /clock source at its 2x, controllers, ref
 bridge on a free port, in two windows of the same run:
 
 * idle: no client; the bridge's CPU (utime + stime of its process, /proc) per sim second;
-* one client (:mod:`mwcv_bringup.foxglove_client`) subscribed to every advertised channel:
+* one client (:mod:`mwcv_bringup.nodes.foxglove_client`) subscribed to every advertised channel:
   the bridge's CPU per sim second again (``ratio_`` = client / idle), the graph's real-time
   factor in both windows (the loop must keep its asked rate with a client connected), and the
   latency through the bridge: this process publishes ``/bench/ping`` (sensor_msgs/Imu, 100 Hz,
@@ -34,12 +34,12 @@ def _cpu_s(pid: int) -> float:
 def _bench_foxglove(ctx) -> dict:
     from rclpy.qos import qos_profile_sensor_data
 
-    from .faults import header_stamp_ns
-    from .foxglove_client import FoxgloveClient
-    from .foxglove_core import bridge_node, wait_port_file
-    from .graph import load_graph
-    from .orchestrator import Orchestrator, pick_domain_id
-    from .probe import msg_class
+    from mwcv_bringup.faults.plan import header_stamp_ns
+    from mwcv_bringup.nodes.foxglove_client import FoxgloveClient
+    from mwcv_bringup.nodes.foxglove_core import bridge_node, wait_port_file
+    from mwcv_bringup.graph import load_graph
+    from mwcv_bringup.launch.orchestrator import Orchestrator, pick_domain_id
+    from mwcv_bringup.nodes.probe import msg_class
 
     window = 4.0 if ctx.quick else 15.0
     g = load_graph("heading_loop")
