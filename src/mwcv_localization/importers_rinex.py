@@ -27,7 +27,7 @@ Decisions (also in the bag's ``custom_data`` ``mwcv_import``):
   neglected: the common part goes into the receiver clock. Satellites without L2 get
   Klobuchar with RTKLIB's default coefficients. Measured: the single-point solution is
   4.7 m horizontal RMS against the RTK reference with the dual-frequency delays, 8.5 m with
-  the default Klobuchar model (``tests/unit/test_walk_raw.py``).
+  the default Klobuchar model (``tests/unit/localization/test_importers_rinex.py``).
 * **Troposphere.** Saastamoinen for a standard atmosphere at the receiver height (RTKLIB's
   ``tropmodel``, 70 % humidity).
 * **Time.** Header stamp = the RINEX epoch (receiver time tag, GPS scale ns since 1970). The

@@ -8,7 +8,7 @@ by the thesis for its own wheel alone (one SISO loop G_i C_i per wheel, eq. 9-6.
   9-10, 9-12). **Gap decision:** each weight set prints "W_t" twice; the first is the weight on
   T and the second (``= 1``) is the control weight W_u. Evidence: python-control's ``mixsyn``
   with (W_p, W_u = 1, W_t) reproduces the published single-wheel loops (fast closed-loop pole
-  within 1 %, T(jw) within 5 % below 100 rad/s: ``tests/unit/test_heading_hinf.py``).
+  within 1 %, T(jw) within 5 % below 100 rad/s: ``tests/unit/heading_ctrl/test_hinf.py``).
 * :func:`synthesize` - ``control.mixsyn`` (SLICOT via slycot) per wheel, gamma per channel.
 * :func:`reduced_channels` - the controllers with their very fast poles residualised
   (:func:`~mwcv_heading_ctrl.core.lti.residualize_fast`, default above 5 000 rad/s).

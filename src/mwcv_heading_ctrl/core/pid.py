@@ -13,14 +13,14 @@ Decision on eq. 8-1 (thesis-gaps): the thesis prints U = Kp(1 + 1/(Ki s) + Kd s)
 Table 8-1 values. Read literally (Ki as an integral *time*) the four loops acting together on the
 ch.7 plant are unstable (closed-loop poles at +0.30 rad/s); read as the parallel form
 Kp + Ki/s + Kd s (Ki, Kd as gains) they are stable. We use the parallel form; the check is
-``tests/unit/test_heading_pid.py::test_ideal_form_is_unstable_parallel_is_stable``.
+``tests/unit/heading_ctrl/test_pid.py::test_ideal_form_is_unstable_parallel_is_stable``.
 
 Implementation choices (beyond the thesis):
 
 * setpoint weights ``b`` (proportional) and ``c`` (derivative), defaults b = c = 1, chosen by
   measurement (docs/controllers.md, "2-DOF PID"): with the derivative on the measurement alone
   (c = 0) the unlimited 25 deg step settles in 6.0 s instead of 0.21 s (python-control gives the
-  same, ``tests/unit/test_heading_pid.py``): with c = 0 the reference enters only through the P and
+  same, ``tests/unit/heading_ctrl/test_pid.py``): with c = 0 the reference enters only through the P and
   I terms, while Table 8-1's derivative gains (R2: Kd -0.945 against Kp 0.08) are large; with the limit 3
   the two settle alike (1.12 vs 1.24 s at 100 Hz, 1 sample delay) and c = 1 rises faster (0.53 vs
   0.73 s). The price of c = 1 is a one-sample derivative kick on a reference *step* (clipped at the

@@ -206,7 +206,7 @@ def test_zupt_never_declares_a_standstill_on_the_highway_drive():
     from mwcv_localization.core.params import PARAMS_DIR, load_params
     from mwcv_localization.offline import GnssThinning, load_inputs, run_fusion
 
-    bag = Path(__file__).resolve().parents[2] / "bags" / "comma2k19_seg40"
+    bag = Path(__file__).resolve().parents[3] / "bags" / "comma2k19_seg40"
     t0, msgs = load_inputs(bag)
     fu = LooseFusion(load_params(PARAMS_DIR / "comma.yaml"))
     for _ in run_fusion(msgs, fu, GnssThinning(t0, [(20.0, 10.0)], 1.0)):

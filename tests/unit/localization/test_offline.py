@@ -25,7 +25,7 @@ from mwcv_msgs_py.bag import bag_info, read_messages
 from mwcv_localization.cli import register
 from mwcv_localization.core.params import PARAMS_DIR
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 COMMA = REPO / "bags" / "comma2k19_seg40"
 WALK = REPO / "bags" / "walk_0827"
 

@@ -10,7 +10,7 @@ from mwcv_bringup.nodes import foxglove_layout as L
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import typestore
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 # not (yet) contract topics: the diagnostics aggregate (issue "frames") and the scripts' outputs
 EXTRA = {"/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", L.ERROR_TOPIC: None, L.LIMIT_TOPIC: None}
 TOPIC_KEYS = {"value", "topicPath", "followTopic", "topicToRender", "poseTopic"}
