@@ -1,6 +1,6 @@
 """The test plugin's pure parts: its one exit-code policy at shutdown
 (mwcv_bringup.testing.check_exit_codes) and the handle's answers on watched and unwatched
-topics, with a stand-in probe (the same answers over DDS: tests/integration/test_plugin.py)."""
+topics, with a stand-in probe (the same answers over DDS: tests/integration/plugin/test_plugin.py)."""
 import signal
 from types import SimpleNamespace
 

@@ -20,7 +20,7 @@ from mwcv_bringup.launch.replay import FUSION_INPUTS
 from mwcv_msgs_py.bag import copy_bag, read_messages
 
 pytestmark = pytest.mark.integration
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 COMMA = ROOT / "bags" / "comma2k19_seg40"
 PARAMS = ROOT / "src" / "mwcv_localization" / "params" / "comma.yaml"
 

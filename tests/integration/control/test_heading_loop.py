@@ -18,7 +18,7 @@ from mwcv_bringup.launch.report import heading_metrics, load_heading_series
 from mwcv_bringup.testing import assert_run_exit_codes
 from mwcv_msgs_py.bag import bag_info
 
-from ._graphs import heading_loop, yaw_deg
+from .._graphs import heading_loop, yaw_deg
 
 pytestmark = pytest.mark.integration
 RECORD = ["/heading_ref", "/wheel_cmd", "/ground_truth/odom"]

@@ -23,7 +23,7 @@ import pytest
 from mwcv_bringup.launch.placement import Netns
 from mwcv_msgs_py import contract as C
 
-from ._graphs import yaw_deg
+from .._graphs import yaw_deg
 
 # netns_capable (tests/conftest.py) creates a scratch namespace when the test starts, not at
 # collection time, and skips with the reason where that fails

@@ -33,7 +33,7 @@ from mwcv_msgs_py.bag import (BagError, BagWriter, bag_info, copy_bag, read_mess
                               typestore, unfinished_files)
 
 pytestmark = pytest.mark.integration
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 COMMA = ROOT / "bags" / "comma2k19_seg40"
 COMMA_PARAMS = ROOT / "src" / "mwcv_localization" / "params" / "comma.yaml"
 

@@ -9,7 +9,7 @@ import pytest
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import read_messages
 
-from ._graphs import heading_loop
+from .._graphs import heading_loop
 
 pytestmark = pytest.mark.integration
 

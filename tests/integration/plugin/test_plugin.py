@@ -11,7 +11,7 @@ import pytest
 from mwcv_bringup.testing import GraphTestError
 from mwcv_msgs_py.bag import BagWriter, typestore
 
-from ._graphs import heading_loop, yaw_deg
+from .._graphs import heading_loop, yaw_deg
 
 pytestmark = pytest.mark.integration
 

@@ -22,10 +22,10 @@ from mwcv_bringup.nodes.foxglove_core import wait_port_file
 from mwcv_bringup.testing import next_domain_id
 from mwcv_msgs_py.bag import read_messages, typestore
 
-from ._graphs import heading_loop
+from .._graphs import heading_loop
 
 pytestmark = pytest.mark.integration
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def _graph(tmp_path: Path) -> dict:
