@@ -27,7 +27,7 @@ Decisions (also in the bag's ``custom_data`` ``mwcv_import``):
   neglected: the common part goes into the receiver clock. Satellites without L2 get
   Klobuchar with RTKLIB's default coefficients. Measured: the single-point solution is
   4.7 m horizontal RMS against the RTK reference with the dual-frequency delays, 8.5 m with
-  the default Klobuchar model (``tests/unit/test_walk_raw.py``).
+  the default Klobuchar model (``tests/unit/localization/test_importers_rinex.py``).
 * **Troposphere.** Saastamoinen for a standard atmosphere at the receiver height (RTKLIB's
   ``tropmodel``, 70 % humidity).
 * **Time.** Header stamp = the RINEX epoch (receiver time tag, GPS scale ns since 1970). The
@@ -53,9 +53,9 @@ from .core.raw import RawEpoch, RawMeasurement, UsableSat, solve_ls
 from .importers import (GPS_EPOCH_UNIX_S, NAVSAT_SERVICE_GPS, STATUS_GBAS, WALK_DIR,
                         WALK_IMU_ACCEL_VAR, WALK_IMU_GYRO_VAR, ImportReport, _rtklib_cov_enu,
                         read_walk_imu, walk_reference)
-from .rawconv import raw_epoch_msg
+from .msgconv import raw_epoch_msg
 
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 RATE_SIGMA_MPS = 0.1
 _GPS0 = np.datetime64("1980-01-06T00:00:00", "us")
 

@@ -18,6 +18,8 @@ from __future__ import annotations
 import json
 import sys
 import time
+
+from tqdm import tqdm
 from dataclasses import asdict
 from pathlib import Path
 
@@ -25,28 +27,11 @@ from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter, bag_info, read_messages
 
 from . import msgconv as M
+from .core.factory import INPUT_TOPICS, RAW_INPUT_TOPICS, input_topics, make_fusion  # noqa: F401 (the tools' API)
 from .core.fusion import FusionOutput, FusionStatus, LooseFusion
 from .core.params import FusionParams
-from .progress import Progress
 
-INPUT_TOPICS = (C.IMU.name, C.GPS_FIX.name, C.GPS_VEL.name, C.COMPASS.name, C.VEHICLE_SPEED.name)
-RAW_INPUT_TOPICS = (C.IMU.name, C.COMPASS.name, C.GNSS_RAW.name,
-                    C.VEHICLE_SPEED.name)  # modes on /gnss/raw
-
-
-def make_fusion(params: FusionParams) -> LooseFusion:
-    """The core for ``params.mode``: LooseFusion on gps/fix for 'loose', else TightFusion on
-    the raw epochs (loose_raw, tight, switching; core/tight.py)."""
-    if params.mode == "loose":
-        return LooseFusion(params)
-    from .core.tight import TightFusion
-
-    return TightFusion(params)
-
-
-def input_topics(params: FusionParams) -> tuple[str, ...]:
-    return INPUT_TOPICS if params.mode == "loose" else RAW_INPUT_TOPICS
-_NS = 1_000_000_000
+from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
 def parse_outage(text: str) -> tuple[float, float]:
@@ -169,7 +154,9 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
     fusion = make_fusion(params)
     dropped = thin.dropped
     n_out = {C.ODOM_FILTERED.name: 0, C.GPS_FILTERED.name: 0, C.LOC_STATUS.name: 0}
-    bar = Progress(f"fuse {Path(in_bag).name}") if progress else None
+    # tqdm draws on stderr only when it is a terminal (disable=None): no carriage returns in CI logs
+    bar = tqdm(total=total, desc=f"fuse {Path(in_bag).name}", unit="msg", unit_scale=True,
+               disable=None) if progress else None
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     t_first = t_last = None
@@ -197,7 +184,7 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
                 t_first = t_rx if t_first is None else t_first
                 t_last = t_rx
                 if bar is not None and n % 1000 == 0:
-                    bar.update(n, total)
+                    bar.update(n - bar.n)
                 yield topic, t_rx, msg
 
         write(run_fusion(inputs(), fusion, thin))
@@ -218,7 +205,7 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
         }
         bw.set_custom_data("mwcv_fuse", json.dumps(summary))
     if bar is not None:
-        bar.update(total, total)
+        bar.update(total - bar.n)
         bar.close()
     return summary
 

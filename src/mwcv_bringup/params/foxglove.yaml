@@ -1,4 +1,4 @@
-# Foxglove bridge node (mwcv_bringup.foxglove_node). Defaults live in foxglove_node.py (PARAMS).
+# Foxglove bridge node (mwcv_bringup.nodes.foxglove_node). Defaults live in foxglove_node.py (PARAMS).
 /**:
   ros__parameters:
     address: 127.0.0.1            # interface the WebSocket server binds (127.0.0.1: this machine only)
