@@ -177,10 +177,14 @@ def test_ideal_imu_integrated_independently_reproduces_the_truth(drive):
 
 
 def test_the_car_never_slips_sideways_and_yaw_rate_is_speed_times_curvature(drive):
-    v_b = np.einsum("nji,nj->ni", np.array([rpy_to_dcm(*x) for x in drive.truth_rpy_rad]),
-                    drive.truth_v_enu_mps)
-    assert np.max(np.abs(v_b[:, 1:])) < 1e-3
-    still = np.hypot(v_b[:, 0], v_b[:, 1]) < 1e-3
+    # the velocity over ground (the route's tangent plane) is horizontal and along the body's
+    # yaw: no slip on the road (the body pitches and rolls on its suspension, so its own y/z
+    # velocity is not zero: next test)
+    yaw = drive.traj.rpy(drive.t_s)[:, 2]
+    v = drive.traj.vel(drive.t_s)
+    assert np.max(np.abs(v[:, 2])) < 1e-3
+    assert np.max(np.abs(-v[:, 0] * np.sin(yaw) + v[:, 1] * np.cos(yaw))) < 1e-3
+    still = np.hypot(v[:, 0], v[:, 1]) < 1e-3
     yaw_rate = np.gradient(np.unwrap(drive.truth_rpy_rad[:, 2]), drive.t_s)
     assert np.max(np.abs(yaw_rate[still])) < 1e-3  # no turning on the spot
 
@@ -244,3 +248,26 @@ def test_written_bag_has_only_imu_and_fix_with_datasheet_covariances(tmp_path):
     ref = bag_info(paths["truth"])["topics"]
     assert ref[C.REFERENCE_FIX.name]["count"] == len(d.t_s)
     assert paths["npz"].is_file()
+
+
+def test_the_body_squats_dives_and_rolls_on_its_suspension(drive):
+    """pitch = -k_p a_long, roll = k_r a_lat (DriveConfig), from the truth's own velocity:
+    the body-frame vertical velocity is then v sin(pitch), what a real car's NHC row sees."""
+    cfg = drive.config
+    t = drive.t_s
+    v = drive.traj.vel(t)  # in the route's tangent plane (the truth's ENU turns with the Earth)
+    rpy = drive.traj.rpy(t)
+    yaw = np.unwrap(rpy[:, 2])
+    fwd = v[:, 0] * np.cos(yaw) + v[:, 1] * np.sin(yaw)  # signed speed
+    a_long = np.gradient(fwd, t)
+    a_lat = fwd * np.gradient(yaw, t)
+    k = slice(5, -5)
+    np.testing.assert_allclose(rpy[k, 1],
+                               -np.radians(cfg.suspension_pitch_deg_per_mps2) * a_long[k],
+                               atol=2e-4)
+    np.testing.assert_allclose(rpy[k, 0],
+                               np.radians(cfg.suspension_roll_deg_per_mps2) * a_lat[k], atol=2e-4)
+    assert np.max(np.abs(rpy[:, 1])) > np.radians(0.3)  # it does brake/accelerate
+    v_b = np.einsum("nji,nj->ni", np.array([rpy_to_dcm(*x) for x in rpy]), v)
+    np.testing.assert_allclose(v_b[:, 2], fwd * np.cos(rpy[:, 0])
+                               * np.sin(rpy[:, 1]), atol=1e-6)

@@ -168,3 +168,36 @@ def test_divergence_monitor_rules():
     for k in range(64, 83):  # over-confident but accepted (NIS/dof 5): within the cooldown
         assert m.add_fix(k * NS, 15.0, 3, True) is None
     assert any(m.add_fix(k * NS, 15.0, 3, True) for k in range(84, 90))
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), g_white=st.floats(1e-3, 1e-2), a_white=st.floats(3e-3, 3e-2),
+       hz=st.floats(20.0, 45.0))
+def test_in_motion_noise_is_the_white_part_under_car_motion_and_engine_harmonics(
+        seed, g_white, a_white, hz):
+    """``observe_motion`` estimates the density that integrates (white noise) while the car
+    turns and accelerates and an engine harmonic of the same variance is on top: the Hadamard
+    variance of 0.1 s means. A per-sample scatter (what the standstill estimate measures) would
+    count the manoeuvre and the harmonic in full."""
+    rng = np.random.default_rng(seed)
+    dt = 0.01
+    t = np.arange(0.0, 30.0, dt)
+    n = ImuNoise(1e-5, 1e-5)
+    motion_w = np.stack([0.05 * np.sin(0.7 * t), 0.03 * np.sin(1.3 * t + 1),
+                         0.3 * np.sin(0.25 * t)], axis=1)  # rad/s: turns, pitching
+    motion_f = np.stack([1.5 * np.sin(0.2 * t), 2.0 * np.sin(0.25 * t + 2),
+                         9.81 + 0.2 * np.sin(2.0 * t)], axis=1)  # m/s^2
+    sw, sa = g_white / math.sqrt(dt), a_white / math.sqrt(dt)  # per-sample sigma
+    harm = np.sin(2 * math.pi * hz * t + rng.uniform(0, 6.3))[:, None] * math.sqrt(2.0)
+    w = motion_w + sw * (rng.normal(size=(len(t), 3)) + harm)
+    f = motion_f + sa * (rng.normal(size=(len(t), 3)) + harm)
+    for k in range(0, len(t) - 50, 50):  # the detector's disjoint 0.5 s windows
+        n.observe_motion(w[k:k + 50], f[k:k + 50], dt)
+    # upper bound: what a harmonic of the white noise's variance can leave in 0.1 s means at
+    # worst (25 Hz: 2.5 periods per mean, alternating means: H <= 16 (0.2 s)^2 / 6 = 1.07
+    # times the white part's s^2 / 10, i.e. x1.44 in density) plus the estimate's scatter;
+    # a per-sample scatter would give > 5x (the manoeuvres)
+    assert 0.8 * g_white < n.motion[0] < 1.65 * g_white
+    assert 0.8 * a_white < n.motion[1] < 1.65 * a_white
+    assert n.gyro == n.motion[0] and n.accel == n.motion[1]  # above the parameters: used
+    assert n.scatter == (1e-5, 1e-5)  # never for the standstill detector's scatter test

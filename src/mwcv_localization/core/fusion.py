@@ -238,6 +238,8 @@ class Counters:
     pull_away: int = 0  # standstill ended by the raw specific force leaving its stop mean
     nhc: int = 0
     nhc_rejected: int = 0
+    nhc_vertical: int = 0  # accepted vertical NHC rows
+    nhc_vertical_rejected: int = 0
     odom_speeds: int = 0  # forward-speed samples received
     odom_invalid: int = 0
     odom: int = 0  # accepted forward-speed updates
@@ -304,7 +306,8 @@ class LooseFusion:
         # effective IMU noise densities (core/imu_noise.py): Qc is rebuilt when they change
         self.noise = ImuNoise(p.gyro_noise_density, p.accel_noise_density,
                               use_message=p.imu_noise_source == "max",
-                              use_standstill=p.imu_noise_source == "max")
+                              use_standstill=p.imu_noise_source == "max",
+                              use_motion=p.imu_noise_source == "max" and p.imu_noise_in_motion)
         self._qc_version = -1
         self._refresh_qc()
         self.screen = SpikeScreen(p.imu_spike_gyro_radps, p.imu_spike_accel_mps2)
@@ -356,6 +359,8 @@ class LooseFusion:
         self._odom_ok_ns: int | None = None  # stamp of the last accepted odometer update
         self._nhc_w_sum = np.zeros(3)  # raw gyro sum / count since the last NHC update
         self._nhc_n = 0
+        self._motion_win_ns = -(1 << 62)  # end of the last window of observe_motion
+        self._nhc_prev_v: tuple | None = None  # (stamp, v_enu) at the last vertical NHC row
         self._still_win: deque = deque()  # (t_ns, w_b, f_b) of the last zupt_window_s
         self._still_w_sum = np.zeros(3)  # raw gyro sum / count since the last rate update
         self._still_n = 0
@@ -937,8 +942,17 @@ class LooseFusion:
         win = self._still_win
         if len(win) < 10:
             return
+        # only in steady driving: the fix track's acceleration is that of ~1.5 s ago (two
+        # 1 Hz speed intervals), so in a pull-away it is off by jerk x lag (a fresh drive,
+        # recovering right after a 30 s outage at 2.5 m/s^2: 4.8 deg of pitch from the
+        # accelerometers, 5.3 deg wrong, instead of the filter's 1.5 deg, 1 deg wrong)
+        Fw = np.array([x[2] for x in win])
+        h = len(Fw) // 2
+        if abs(a_long) > 0.5 or float(np.max(np.abs(Fw[:h].mean(axis=0) - Fw[h:].mean(axis=0)))
+                                      ) > 0.3:
+            return
         nav = self.nav
-        f = np.mean([x[2] for x in win], axis=0) - nav.b_a_mps2
+        f = Fw.mean(axis=0) - nav.b_a_mps2
         yaw_rate = float(np.mean([x[1][2] for x in win])) - float(nav.b_g_radps[2])
         roll, pitch = level_rp(f - np.array([a_long, speed * yaw_rate, 0.0]))
         r0, p0, y0 = dcm_to_rpy(nav.C_bn)
@@ -1012,11 +1026,39 @@ class LooseFusion:
                 self.counters.nhc_rejected += int(not r.accepted)
                 if p.nhc_vertical:  # vertical row, after the lateral injection
                     y, H = self.nhc_measurement(w_mean)
-                    R = np.array([[p.nhc_vertical_std_mps**2]])
+                    R = np.array([[self._nhc_vertical_var(stamp)]])
                     if p.nhc_vertical_consider_along_track:
-                        self.consider_update(y[1:], H[1:], R, self._gate(1))
+                        r = self.consider_update(y[1:], H[1:], R, self._gate(1))
                     else:
-                        self.update(y[1:], H[1:], R, self._gate(1))
+                        r = self.update(y[1:], H[1:], R, self._gate(1))
+                    self.counters.nhc_vertical += int(r.accepted)
+                    self.counters.nhc_vertical_rejected += int(not r.accepted)
+
+    def _nhc_vertical_var(self, stamp: int) -> float:
+        """Variance of the vertical NHC row: ``nhc_vertical_std_mps^2 + (k a v)^2``.
+
+        A car's body pitches on its suspension with the longitudinal acceleration ``a``
+        (squat/dive, ``k = nhc_suspension_pitch_deg_per_mps2``: ~0.5 deg per m/s^2 measured on
+        the comma2k19 car against its reference orientation), so its vertical body velocity is
+        ``v sin(k a)``, not zero, while it accelerates or brakes. Decision (issue 15): the row is
+        an optimal update by default, because between stops it is the only measurement of
+        pitch in an outage (the engine vibration's broadband gyro part random-walks the pitch
+        by ~1 deg in 30 s, and every 0.1 deg of pitch is 0.017 m/s^2 of gravity along track:
+        53 m in one 30 s outage when the row was a consider update), and its sigma carries the
+        suspension term so that the squat of a pull-away or the dive of a braking does not
+        become a pitch error. ``a`` is the along-body-x change of the filter's velocity since
+        the last NHC update (the raw specific force would need the pitch it is to correct).
+        """
+        nav = self.nav
+        k = math.radians(self.p.nhc_suspension_pitch_deg_per_mps2)
+        prev, self._nhc_prev_v = self._nhc_prev_v, (stamp, nav.v_enu_mps.copy())
+        var = self.p.nhc_vertical_std_mps**2
+        if k <= 0.0 or prev is None or stamp <= prev[0] or stamp - prev[0] > 0.5 * _NS:
+            return var
+        x_b = nav.C_bn[:, 0]
+        a = float(x_b @ (nav.v_enu_mps - prev[1])) / ((stamp - prev[0]) / _NS)
+        v = float(x_b @ nav.v_enu_mps)
+        return var + (k * a * v) ** 2
 
     # ------------------------------------------------------------------ odometer
     def _on_odom(self, m: OdometerSpeed) -> None:
@@ -1177,8 +1219,9 @@ class LooseFusion:
         P = self.kf.P
         n = len(w_b)
         k2 = p.zupt_noise_scale**2
-        va = k2 * self.noise.accel**2 / self._dt_imu_s
-        vg = k2 * self.noise.gyro**2 / self._dt_imu_s
+        ng, na = self.noise.scatter
+        va = k2 * na**2 / self._dt_imu_s
+        vg = k2 * ng**2 / self._dt_imu_s
         fm = f_b.mean(axis=0)
         wm = w_b.mean(axis=0)
         t_var = float(((f_b - fm) ** 2).sum() / va + ((w_b - wm) ** 2).sum() / vg)
@@ -1212,6 +1255,9 @@ class LooseFusion:
             Fw = np.array([x[2] for x in win])
             st = self.standstill_test(W, Fw)
             self.last_standstill = st
+            if win[-1][0] - self._motion_win_ns >= p.zupt_window_s * _NS:
+                self._motion_win_ns = win[-1][0]  # disjoint windows: the in-motion noise
+                self.noise.observe_motion(W, Fw, self._dt_imu_s)
             still = st.imu_still or self._gnss_confirms_still(stamp, W, Fw)
             odo = self._odom_motion(stamp)  # a fresh odometer speed replaces the speed guard
             fast = math.hypot(nav.v_enu_mps[0], nav.v_enu_mps[1]) > p.zupt_max_speed_mps
@@ -1237,7 +1283,7 @@ class LooseFusion:
             return
         nav = self.nav
         if n_new > 0:  # zero angular rate, on the samples since the last test (white noise)
-            var = (p.zupt_noise_scale * self.noise.gyro)**2 / (n_new * self._dt_imu_s) \
+            var = (p.zupt_noise_scale * self.noise.scatter[0])**2 / (n_new * self._dt_imu_s) \
                 + p.zupt_rate_std_radps**2
             r = self.update(*meas.zaru_model(nav, self.kf.n, w_new, var), self._gate(3))
             self.counters.zaru += int(r.accepted)
@@ -1466,6 +1512,8 @@ class LooseFusion:
             st.static_n = len(w)
             st.static_t0_s, st.static_t1_s = st.buf[0][0], st.buf[-1][0]
             self._static_gyro_bias()
+        else:  # a moving start: the vibration from the samples' second differences
+            self.noise.observe_motion(w, f, self._dt_imu_s)
         st.levelled = True
         LOG.info("levelled (%s): roll %.2f deg, pitch %.2f deg", "static" if st.static else
                  "moving", *(math.degrees(a) for a in dcm_to_rpy(st.C_bn)[:2]))

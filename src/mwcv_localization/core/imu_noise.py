@@ -7,7 +7,11 @@
    consumer-MEMS-in-a-car budget, README "IMU parameters from a datasheet"),
 2. the density the ``sensor_msgs/Imu`` message states (:func:`density_from_covariance`), and
 3. the density measured while the vehicle stands (engine vibration: tens of times a datasheet's
-   white noise), :meth:`ImuNoise.observe_standstill`.
+   white noise), :meth:`ImuNoise.observe_standstill`, and
+4. the density measured while it moves, from the Hadamard variance of 0.1 s means
+   (:meth:`ImuNoise.observe_motion`): a moving start has no standstill, and a filter that
+   drove on the datasheet noise until the first stop had locked its x/y gyro biases 1e-3
+   rad/s off with a 1e-4 sigma in 20 s (heading-error drive of issue 15, 30 s outages 85 m).
 
 Decision: the largest, never the message alone. Drivers fill the covariance from the datasheet
 (white noise of a sensor on a bench); in a car the effective noise (vibration, scale factor,
@@ -72,23 +76,37 @@ class ImuNoise:
     """
 
     def __init__(self, gyro_density: float, accel_density: float, use_message: bool = True,
-                 use_standstill: bool = True) -> None:
+                 use_standstill: bool = True, use_motion: bool = True) -> None:
         self.cfg = (float(gyro_density), float(accel_density))
         self.msg = [0.0, 0.0]
         self.still = [0.0, 0.0]  # running mean of the standstill variances -> density
         self._still_var_sum = [0.0, 0.0]
         self._still_windows = 0
+        self.motion = [0.0, 0.0]  # running mean of the in-motion estimates -> density
+        self._motion_var_sum = [0.0, 0.0]
+        self._motion_windows = 0
         self.use_message = use_message
         self.use_standstill = use_standstill
+        self.use_motion = use_motion and use_standstill
         self.version = 0
         self.gyro, self.accel = self.cfg
         self._logged: set[str] = set()
         self._last_cov: tuple | None = None
         self._n_msg = 0
 
+    @property
+    def scatter(self) -> tuple[float, float]:
+        """Densities for tests on the per-sample scatter (the standstill detector, the ZARU's
+        window means): configured, message, standstill, never the in-motion estimate, which
+        measures only what integrates and on a real drive includes the body's own 1-5 Hz motion
+        (comma2k19: with it the detector's scatter test said "still" 408 times on the highway,
+        each vetoed by the speed guard)."""
+        return (max(self.cfg[0], self.msg[0], self.still[0]),
+                max(self.cfg[1], self.msg[1], self.still[1]))
+
     def _refresh(self) -> None:
-        g = max(self.cfg[0], self.msg[0], self.still[0])
-        a = max(self.cfg[1], self.msg[1], self.still[1])
+        g = max(self.cfg[0], self.msg[0], self.still[0], self.motion[0])
+        a = max(self.cfg[1], self.msg[1], self.still[1], self.motion[1])
         if g != self.gyro or a != self.accel:
             self.gyro, self.accel = g, a
             self.version += 1
@@ -134,6 +152,49 @@ class ImuNoise:
             self._log_once("still", "IMU noise at standstill (vibration): gyro %.2e rad/s/sqrt(Hz)"
                            ", accel %.2e m/s^2/sqrt(Hz), above the configured %.2e, %.2e: used",
                            self.still[0], self.still[1], *self.cfg)
+
+    def observe_motion(self, w_b: np.ndarray, f_b: np.ndarray, dt_s: float,
+                       tau_s: float = 0.1) -> None:
+        """A window of raw samples (N, 3) taken at any time, moving or not: the noise that
+        integrates into attitude and velocity, from the Hadamard variance of ``tau_s`` means,
+        ``H(tau) = E[(m[k+2] - 2 m[k+1] + m[k])^2] / 6``, density ``sqrt(H tau)`` (exact for
+        white noise: ``N^2 / tau``). A car's own motion adds nothing measurable (the second
+        difference removes constant angular and linear accelerations over 0.3 s), and engine
+        vibration at tens of Hz counts only by what is left of it in a 0.1 s mean (a 27 Hz
+        sinusoid: ~0.1 of its amplitude), as it should: a sinusoid integrates to a bounded
+        oscillation, not a random walk. Largest axis of the running means over the windows, like
+        :meth:`observe_standstill` (whose full per-sample scatter is larger and wins once the
+        vehicle has stood)."""
+        m = max(1, int(round(tau_s / dt_s))) if dt_s > 0.0 else 0
+        k = len(w_b) // m if m else 0
+        if not self.use_motion or k < 3:
+            return
+        tau = m * dt_s
+        hv = []
+        for x in (w_b, f_b):
+            mean = np.asarray(x[:k * m]).reshape(k, m, 3).mean(axis=1)
+            d2 = mean[2:] - 2.0 * mean[1:-1] + mean[:-2]
+            hv.append(np.mean(d2 * d2, axis=0) / 6.0)  # per axis
+        if not (np.all(np.isfinite(hv[0])) and np.all(np.isfinite(hv[1]))):
+            return
+        self._motion_windows += 1
+        n = self._motion_windows
+        self._motion_var_sum[0] = self._motion_var_sum[0] + hv[0]
+        self._motion_var_sum[1] = self._motion_var_sum[1] + hv[1]
+        # the largest axis of the running means (a window has only a few differences: the
+        # largest axis of each window would be biased up by ~40 %)
+        g = math.sqrt(float(np.max(self._motion_var_sum[0])) / n * tau)
+        a = math.sqrt(float(np.max(self._motion_var_sum[1])) / n * tau)
+        # rebuild Q (version) only on a change of more than 10 %: not on every window
+        if abs(g - self.motion[0]) > 0.1 * self.motion[0] or \
+                abs(a - self.motion[1]) > 0.1 * self.motion[1]:
+            self.motion = [g, a]
+            self._refresh()
+        if self.motion[0] > self.cfg[0] or self.motion[1] > self.cfg[1]:
+            self._log_once("motion", "IMU noise in motion (vibration, Hadamard variance at "
+                           "0.1 s): gyro %.2e rad/s/sqrt(Hz), accel %.2e m/s^2/sqrt(Hz), above "
+                           "the configured %.2e, %.2e: used", self.motion[0], self.motion[1],
+                           *self.cfg)
 
     def inflate(self, factor: float) -> None:
         """Scale both effective densities by ``factor`` (> 1): the fix innovations said the

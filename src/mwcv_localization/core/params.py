@@ -49,6 +49,10 @@ PARAMS: tuple[ParamSpec, ...] = (
               "noise densities used: max = the largest of the parameters, the Imu message "
               "covariances and the standstill estimate; parameter = the parameters only",
               read_only=True),
+    ParamSpec("imu_noise_in_motion", True, "",
+              "with imu_noise_source max: also the in-motion estimate (Hadamard variance of "
+              "0.1 s means) for the process noise; off where the body's own motion is not "
+              "smooth over 0.3 s (a windscreen mount)", read_only=True),
     ParamSpec("imu_spike_gyro_radps", 1.0, "rad/s",
               "a gyro axis jumping more than this from the last accepted sample is a spike "
               "(replaced by that sample, counted)", 0.01, 1e4),
@@ -172,9 +176,12 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("nhc_lateral_consider_along_track", False, "",
               "the lateral NHC row leaves the along-track channel uncorrected too (robust to "
               "model errors, loses what turns reveal of the along-track errors)"),
-    ParamSpec("nhc_vertical_consider_along_track", True, "",
+    ParamSpec("nhc_vertical_consider_along_track", False, "",
               "the vertical NHC row leaves forward velocity/position, pitch, x accelerometer "
               "and y gyro bias uncorrected (Schmidt consider states: suspension pitch)"),
+    ParamSpec("nhc_suspension_pitch_deg_per_mps2", 0.5, "deg/(m/s^2)",
+              "suspension pitch (squat/dive) per m/s^2 of longitudinal acceleration: the "
+              "vertical NHC row's sigma grows by this x acceleration x speed", 0.0, 10.0),
     ParamSpec("nhc_rate_hz", 10.0, "Hz", "rate of the non-holonomic updates", 0.1, 1000.0),
     ParamSpec("nhc_min_speed_mps", 1.0, "m/s", "apply the constraint only above this speed", 0.0,
               100.0),

@@ -31,6 +31,18 @@ fusion:
     # the white-noise sigma is inflated by sqrt(10 Hz x 1 s) ~ 3 to 1.0 m/s. (0.3 m/s: vertical
     # RMS with fixes 1.19 m instead of 1.06 m, 30 s outages 4.9 m instead of 4.1 m.)
     nhc_vertical_std_mps: 1.0                # [m/s]
+    # The vertical row as a consider update on this car (the default is the optimal update
+    # since issue 15's third pass): with the optimal gain and the default suspension term the
+    # 30 s outages without odometer are 23.1 m instead of 20.0 m (10 s: 1.61 / 1.23 m; with the
+    # odometer 2.90 / 2.88 m, same run; tmp script over evaluate.outage_study, README). The
+    # windscreen device's 4.1 deg mounting pitch is itself estimated, and its error is what an
+    # optimal row turns into pitch at highway speed.
+    nhc_vertical_consider_along_track: true
+    nhc_suspension_pitch_deg_per_mps2: 0.0   # the 1.0 m/s sigma above carries the suspension
+    # The in-motion noise estimate (core/imu_noise.py) reads this windscreen device's own
+    # 1-5 Hz motion as noise: with it the 1 Hz RMS is 0.67 m instead of 0.59 m (10 s outages
+    # 1.13 / 0.96 m; same run). The parameters (and standstill, message) only:
+    imu_noise_in_motion: false
     # The device's yaw in the car is not known (the reference camera frame is yawed ~0.8 deg;
     # this 60 s drive cannot calibrate it: the GNSS likelihood is flat within +-0.4 deg). With
     # the optimal lateral update a 0.8 deg yaw error changes the 30 s outage error from 29 to

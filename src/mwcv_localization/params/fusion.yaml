@@ -15,6 +15,7 @@ fusion:
     gyro_bias_init_std: 0.01                # initial gyro bias sigma when no static alignment was possible [rad/s] (range [1e-08, 1.0]), default 0.01
     imu_mounting_rpy_deg: [0.0, 0.0, 0.0]   # orientation of imu_link in base_link, ZYX roll pitch yaw (v_base = R v_imu) [deg], default [0.0, 0.0, 0.0]
     imu_noise_source: "max"                 # noise densities used: max = the largest of the parameters, the Imu message covariances and the standstill estimate; parameter = the parameters only, default "max"
+    imu_noise_in_motion: true                # with imu_noise_source max: also the in-motion estimate (Hadamard variance of 0.1 s means) for the process noise; off where the body's own motion is not smooth over 0.3 s (a windscreen mount), default true
     imu_spike_gyro_radps: 1.0               # a gyro axis jumping more than this from the last accepted sample is a spike (replaced by that sample, counted) [rad/s] (range [0.01, 10000.0]), default 1.0
     imu_spike_accel_mps2: 20.0              # same for the accelerometer [m/s^2] (range [0.1, 100000.0]), default 20.0
     imu_max_gap_s: 0.5                      # IMU intervals longer than this are counted as gaps (still integrated) [s] (range [0.001, 60.0]), default 0.5
@@ -72,7 +73,8 @@ fusion:
     nhc_vertical_std_mps: 0.1               # sigma of the vertical body velocity [m/s] (range [0.0001, 100.0]), default 0.1
     nhc_vertical: true                      # constrain the vertical body velocity too (off: lateral only), default true
     nhc_lateral_consider_along_track: false # the lateral NHC row leaves the along-track channel uncorrected too (robust to model errors, loses what turns reveal of the along-track errors), default false
-    nhc_vertical_consider_along_track: true # the vertical NHC row leaves forward velocity/position, pitch, x accelerometer and y gyro bias uncorrected (Schmidt consider states: suspension pitch), default true
+    nhc_vertical_consider_along_track: false # the vertical NHC row leaves forward velocity/position, pitch, x accelerometer and y gyro bias uncorrected (Schmidt consider states: suspension pitch), default false
+    nhc_suspension_pitch_deg_per_mps2: 0.5  # suspension pitch (squat/dive) per m/s^2 of longitudinal acceleration: the vertical NHC row's sigma grows by this x acceleration x speed [deg/(m/s^2)] (range [0.0, 10.0]), default 0.5
     nhc_rate_hz: 10.0                       # rate of the non-holonomic updates [Hz] (range [0.1, 1000.0]), default 10.0
     nhc_min_speed_mps: 1.0                  # apply the constraint only above this speed [m/s] (range [0.0, 100.0]), default 1.0
     nhc_point_m: [0.0, 0.0, 0.0]            # point without lateral/vertical velocity (rear-axle centre on the ground) in base_link, from the IMU (the filter's origin) [m], default [0.0, 0.0, 0.0]

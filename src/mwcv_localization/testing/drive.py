@@ -9,7 +9,12 @@
   standstill). The car never moves sideways: body yaw = course (course + 180 deg reversing) and
   yaw rate = signed speed x path curvature, so there is no turning on the spot. Speed and
   curvature change along raised-cosine (smoothstep) ramps, so the acceleration is continuous.
-  Flat road, roll = pitch = 0.
+  Flat road; the body pitches and rolls on its suspension (``suspension_pitch_deg_per_mps2``,
+  ``suspension_roll_deg_per_mps2``): squat/dive ``pitch = -k_p a_long`` (0.5 deg per m/s^2,
+  measured on the comma2k19 car against its reference orientation) and roll out of a turn
+  ``roll = k_r a_lat`` (0.4 deg per m/s^2, a saloon's 4 deg/g). So the body's vertical velocity
+  is ``-v sin(pitch)`` while the car accelerates or brakes, as on a real car: a filter that
+  takes "no vertical body velocity" as exact meets here what it meets on a real recording.
 * **Exact kinematics.** Speed and curvature are integrated on a 200 Hz grid into heading and
   ENU position; a cubic spline through the positions *is* the trajectory, with velocity and
   acceleration its exact derivatives, and the heading a spline with its derivative as yaw rate
@@ -120,6 +125,8 @@ class DriveConfig:
     reverse_speed_mps: float = 2.0
     reverse_after_s: float | None = None  # force the mid-drive reverse at this time (stop first)
     initial_heading_deg: float | None = None  # ENU yaw at the start; None: random
+    suspension_pitch_deg_per_mps2: float = 0.5  # squat/dive: pitch = -k a_long (module doc)
+    suspension_roll_deg_per_mps2: float = 0.4  # body roll out of a turn: roll = k a_lat
     imu_rate_hz: float = 100.0
     fix_rate_hz: float = 1.0
     fix_std_m: tuple = (0.01, 0.01, 0.02)  # ENU sigmas of the RTK fixes
@@ -259,9 +266,13 @@ def route_trajectory(cfg: DriveConfig, route: Route, grid_hz: float = 200.0) -> 
     """Integrate the route into an exact spline :class:`Trajectory` (module docstring)."""
     T = route.speed_knots[-1][0]
     tg = np.arange(0.0, T + 1e-9, 1.0 / grid_hz)
-    v, _ = _smooth_knots(route.speed_knots, tg)
+    v, a_long = _smooth_knots(route.speed_knots, tg)
     kap, _ = _smooth_knots(route.kappa_knots, tg)
     r = v * kap
+    # suspension (module docstring): body pitch/roll from the longitudinal/lateral acceleration
+    sr = CubicSpline(tg, math.radians(cfg.suspension_roll_deg_per_mps2) * v * r)
+    spt = CubicSpline(tg, -math.radians(cfg.suspension_pitch_deg_per_mps2) * a_long)
+    dsr, dspt = sr.derivative(1), spt.derivative(1)
     dt = np.diff(tg)
     yaw0 = math.radians(cfg.initial_heading_deg) if cfg.initial_heading_deg is not None else \
         float(np.random.default_rng([cfg.seed, 7]).uniform(-math.pi, math.pi))
@@ -273,11 +284,9 @@ def route_trajectory(cfg: DriveConfig, route: Route, grid_hz: float = 200.0) -> 
     sy = CubicSpline(tg, yaw)
     dsp, ddsp, dsy = sp.derivative(1), sp.derivative(2), sy.derivative(1)
 
-    def z3(t, yaw_like):
-        return np.stack([np.zeros_like(t), np.zeros_like(t), yaw_like], axis=1)
-
     return Trajectory(pos=lambda t: sp(t), vel=lambda t: dsp(t), acc=lambda t: ddsp(t),
-                      rpy=lambda t: z3(t, sy(t)), rpy_rate=lambda t: z3(t, dsy(t)),
+                      rpy=lambda t: np.stack([sr(t), spt(t), sy(t)], axis=1),
+                      rpy_rate=lambda t: np.stack([dsr(t), dspt(t), dsy(t)], axis=1),
                       datum_lat_rad=math.radians(cfg.lat_deg),
                       datum_lon_rad=math.radians(cfg.lon_deg), datum_h_m=cfg.h_m)
 
