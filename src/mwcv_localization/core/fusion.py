@@ -894,7 +894,10 @@ class LooseFusion:
         else:
             P[VEL, VEL] = np.eye(3)
             sp, course, course_std = 0.0, 0.0, math.inf
-        self._relevel_on_recovery(tr[5] if tr is not None else 0.0, sp)
+        # body-x acceleration and forward speed carry the driving direction (reversing: the
+        # fix track's speed grows while the body accelerates backwards)
+        d_sign = -1.0 if v_body_x < -0.5 else 1.0
+        self._relevel_on_recovery(d_sign * (tr[5] if tr is not None else 0.0), d_sign * sp)
         yaw_var = math.radians(30.0) ** 2
         if sp >= p.heading_min_speed_mps and course_std < math.radians(30.0):
             reverse = v_body_x < -0.5 and (abs(wrap(yaw_old - course - math.pi)) < math.radians(45)
@@ -928,6 +931,7 @@ class LooseFusion:
         self._gnss_ok(fix.stamp_ns)
 
     def _relevel_on_recovery(self, a_long: float, speed: float) -> None:
+        # a_long, speed: along body x, signed (negative when reversing)
         """Roll and pitch again from the accelerometers when the diverged filter's are far off.
 
         Keeping roll and pitch through a recovery assumes the divergence came from the yaw,
