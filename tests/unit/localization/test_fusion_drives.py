@@ -88,8 +88,10 @@ def _outage_cases():
         for kind in ("outage_10s", "outage_30s"):
             if case == "moving" and kind == "outage_30s":
                 continue  # its 150 s drive, cut to a moving start, has no room for 30 s
-            marks = [pytest.mark.xfail(reason="open: early 10 s outage (see _OPEN)",
-                                       strict=False)] if (case, kind) in _OPEN else []
+            # strict: the known failure is asserted to still fail, so a fix shows up as a
+            # failure here that asks for the mark to go (the bound itself is the acceptance's)
+            marks = [pytest.mark.xfail(reason="open (issue 15): early 10 s outage, see _OPEN",
+                                       strict=True)] if (case, kind) in _OPEN else []
             yield pytest.param(case, kind, marks=marks, id=f"{case}-{kind}")
 
 
