@@ -277,12 +277,10 @@ class PlannerNode(Node):
         # pure-pursuit reference, by 1-1.6 deg at once: a 1-2.5 unit kick of the wheel commands at
         # every fix. The correction is applied at most plan_correction_rate_* per second instead
         # (10 cm in 1 s: 0.07 deg per follow step); the plan still converges to map within ~1 s.
+        # Both limits hold at the vehicle, not at the odom origin (PathFollower.frame_towards).
         dt = 1.0 / self.p["follow_rate_hz"]
         vmax, wmax = self.p["plan_correction_rate_mps"] * dt, math.radians(self.p["plan_correction_rate_dps"]) * dt
-        d = math.hypot(dx, dy)
-        k = 1.0 if vmax <= 0.0 or d <= vmax else vmax / d
-        yaw_step = dyaw if wmax <= 0.0 else max(-wmax, min(wmax, dyaw))
-        f.set_frame(fx + k * dx, fy + k * dy, fyaw + yaw_step)
+        f.set_frame(*f.frame_towards(*inv, self.pose_local[:2], vmax, wmax))
         self.plan_conversions += 1
         return True
 

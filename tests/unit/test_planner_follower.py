@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from mwcv_planner.core.follower import PathFollower
 
@@ -111,3 +112,49 @@ def test_reference_is_continuous_along_a_coarse_path():
     path = np.column_stack([np.interp(dense, s, xy[:, 0]), np.interp(dense, s, xy[:, 1])])
     h = np.array([f.step(px, py + 0.3).heading_rad for px, py in path])
     assert np.max(np.abs(np.diff(h))) < math.radians(0.2)
+
+
+def _plan_point_in_pose_frame(frame, q):
+    """Where the plan point ``q`` (plan frame) lies in the pose's frame under ``frame`` (x, y, yaw)."""
+    x, y, yaw = frame
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    return np.array([c * q[0] - s_ * q[1] + x, s_ * q[0] + c * q[1] + y])
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.floats(-0.02, 0.02), st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(-40, 40), st.floats(-40, 40),
+       st.floats(-math.pi, math.pi))
+def test_a_rate_limited_correction_moves_the_plan_at_the_vehicle_by_the_limits_only(dyaw, dx, dy, px, py, yaw0):
+    """Issue 16: a correction of map -> odom, stepped towards with frame_towards, moves the plan
+    point under the vehicle by at most the shift limit and turns the plan by at most the turn limit,
+    however far the vehicle is from the frame's origin (interpolating the frame's own x, y, yaw
+    moved it by distance x yaw step: 2.4 cm at 27 m for 0.05 deg); repeated, it reaches the target
+    exactly. The motion is checked on plan points transformed independently of the method."""
+    xy = np.column_stack([np.linspace(0, 50, 51), np.zeros(51)])
+    f = PathFollower(xy, goal_yaw_rad=0.0, lookahead_m=4.0)
+    f.set_frame(1.0, -2.0, yaw0)
+    target = (1.0 + dx, -2.0 + dy, yaw0 + dyaw)
+    vmax, wmax = 0.005, math.radians(0.05)
+    p = np.array([px, py])  # the vehicle in the pose's frame
+    for _ in range(400):
+        old = f.frame
+        new = f.frame_towards(*target, p, vmax, wmax)
+        # the plan point under the vehicle, and one 4 m ahead of it along any direction
+        c, s_ = math.cos(old[2]), math.sin(old[2])
+        q = np.array([c * (p[0] - old[0]) + s_ * (p[1] - old[1]), -s_ * (p[0] - old[0]) + c * (p[1] - old[1])])
+        moved = np.hypot(*(_plan_point_in_pose_frame(new, q) - p))
+        assert moved <= vmax + 1e-9
+        turn = abs(math.remainder(new[2] - old[2], math.tau))
+        assert turn <= wmax + 1e-12
+        f.set_frame(*new)
+        if new == (float(target[0]), float(target[1]), float(target[2])):
+            break
+    else:
+        raise AssertionError(f"not at the target after 400 steps: {f.frame} vs {target}")
+
+
+def test_a_correction_within_the_limits_is_taken_at_once():
+    xy = np.column_stack([np.linspace(0, 50, 51), np.zeros(51)])
+    f = PathFollower(xy, goal_yaw_rad=0.0, lookahead_m=4.0)
+    assert f.frame_towards(0.001, -0.002, 1e-4, (27.0, -3.4), 0.005, math.radians(0.05)) == (0.001, -0.002, 1e-4)
+    assert f.frame_towards(3.0, 1.0, 0.5, (27.0, -3.4), 0.0, 0.0) == (3.0, 1.0, 0.5)  # no limits

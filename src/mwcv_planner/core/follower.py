@@ -75,6 +75,38 @@ class PathFollower:
         self.goal_yaw = self.goal_yaw_plan + yaw_rad
         self.frame = (float(x), float(y), float(yaw_rad))
 
+    def frame_towards(self, x: float, y: float, yaw_rad: float, about_xy, max_shift_m: float,
+                      max_turn_rad: float) -> tuple[float, float, float]:
+        """A frame on the way from the current one (:attr:`frame`) to ``(x, y, yaw_rad)``, the plan
+        moved at most ``max_shift_m`` and turned at most ``max_turn_rad`` *at the point* ``about_xy``
+        (the vehicle, in the pose's frame); the target itself when within both (0: no limit).
+
+        Decision (issue 16, measured in the mission): the correction used to be interpolated in the
+        frame's own (x, y, yaw), i.e. turned about the odom origin, 27 m from the vehicle there; a
+        0.05 deg yaw step then moved the path by 2.4 cm at the vehicle and its reference by 0.35 deg
+        at once, the largest command steps left after each fix. Rate-limited about the vehicle,
+        a yaw step turns the look-ahead direction by that step only."""
+        fx, fy, fyaw = self.frame
+        p = np.asarray(about_xy, dtype=float)
+        dyaw = math.remainder(yaw_rad - fyaw, math.tau)
+        # the correction as a rigid motion of the plan in the pose's frame: where the plan point
+        # now at p goes (old frame inverse, then the new frame)
+        c0, s0 = math.cos(fyaw), math.sin(fyaw)
+        q = np.array([c0 * (p[0] - fx) + s0 * (p[1] - fy), -s0 * (p[0] - fx) + c0 * (p[1] - fy)])
+        c1, s1 = math.cos(yaw_rad), math.sin(yaw_rad)
+        shift = np.array([c1 * q[0] - s1 * q[1] + x, s1 * q[0] + c1 * q[1] + y]) - p
+        d = float(np.hypot(*shift))
+        if (max_shift_m <= 0.0 or d <= max_shift_m) and (max_turn_rad <= 0.0 or abs(dyaw) <= max_turn_rad):
+            return float(x), float(y), float(yaw_rad)
+        if max_shift_m > 0.0 and d > max_shift_m:
+            shift = shift * (max_shift_m / d)
+        turn = dyaw if max_turn_rad <= 0.0 else max(-max_turn_rad, min(max_turn_rad, dyaw))
+        # the partial motion: turn about p, then shift; composed with the old frame
+        c, s_ = math.cos(turn), math.sin(turn)
+        r = np.array([fx, fy]) - p
+        t = np.array([c * r[0] - s_ * r[1], s_ * r[0] + c * r[1]]) + p + shift
+        return float(t[0]), float(t[1]), float(fyaw + turn)
+
     def _project(self, p: np.ndarray) -> float:
         """Arc length of ``p`` projected on the segments before and after vertex ``k``."""
         best_d, best_s = np.inf, float(self.s[self.k])
