@@ -69,6 +69,7 @@ from rclpy.qos import qos_profile_sensor_data
 from mwcv_heading_ctrl.core import designs
 from mwcv_heading_ctrl.core.allocation import ALLOCATIONS
 from mwcv_heading_ctrl.core.designs import CONTROLLERS, DEFAULTS
+from mwcv_heading_ctrl.core.predict import HeadingPredictor
 from mwcv_heading_ctrl.core.trigger import ReferenceBlend, steps_due
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.conv import quaternion_to_yaw, stamp_to_ns, wrap_pi
@@ -151,6 +152,16 @@ PARAMS = [
     # loaded 1x test_mission run with it lost tracking (undiagnosed), so it stays off (controllers.md)
     Param("meas_extrapolate_s", 0.0, "s", "carry the measured heading to the control instant with the odometry's "
           "yaw rate, for at most this long after its stamp (0: use it as received)", 0.0, 1.0),
+    # the watchdog's prediction through a short gap of the heading (issue 16/18; core/predict.py)
+    Param("predict_max_s", 0.15, "s", "event-driven: while no heading arrives, step on the last one carried with its "
+          "yaw rate for at most this long after its stamp (0: hold the last command until stale)", 0.0, 10.0,
+          read_only=True),
+    Param("predict_after_s", 0.025, "s", "event-driven: a heading this overdue (since the last step) starts the "
+          "prediction", 0.0, 10.0, read_only=True),
+    Param("predict_blend_s", 0.1, "s", "the prediction error found when the late heading arrives decays with this "
+          "time constant (0: taken at once)", 0.0, 10.0, read_only=True),
+    Param("predict_blend_max_deg", 3.0, "deg", "larger prediction errors are taken at once", 0.0, 180.0,
+          read_only=True),
     Param("diag_odom_hz", 0.0, "Hz", "expected odometry/local rate (0: only staleness is checked)", 0.0, 10000.0,
           read_only=True),
     Param("diag_rate_tolerance", 0.3, "", "relative band around the expected rate before WARN", 0.0, 0.99,
@@ -213,6 +224,12 @@ class HeadingCtrlNode(Node):
         self._yaw_ns = 0
         self._yaw_rate = 0.0
         self.meas_extrap_ns = int(p["meas_extrapolate_s"] * 1e9)
+        self.pred = HeadingPredictor(p["predict_blend_s"], math.radians(p["predict_blend_max_deg"]))
+        self.predict_max_ns = int(p["predict_max_s"] * 1e9)
+        self.predict_after_ns = int(p["predict_after_s"] * 1e9)
+        if self.event_driven and self.predict_max_ns >= self.stale_ns:
+            raise ValueError(f"parameter 'predict_max_s' ({p['predict_max_s']:g} s) must be below "
+                             f"'stale_timeout_s' ({p['stale_timeout_s']:g} s)")
         self._ref: float | None = None
         self._ref_rate = 0.0
         self._ref_ns = 0
@@ -237,6 +254,7 @@ class HeadingCtrlNode(Node):
         self.rate_ref = self.diag.rate(C.HEADING_REF.name, 0.0, stale_s=1e9)  # latched: presence only
         n = max(1, int(round(p["rate_hz"])))
         self.share_sat, self.share_stale, self.share_invalid = H.ShareMonitor(n), H.ShareMonitor(n), H.ShareMonitor(n)
+        self.share_pred = H.ShareMonitor(n)
         self.diag_sat, self.diag_stale = p["diag_saturated_warn"], p["diag_stale_warn"]
         self.diag.add("control", self._diag_control)
         if hasattr(self.bank, "fallbacks"):
@@ -275,11 +293,20 @@ class HeadingCtrlNode(Node):
         self._yaw_ns = stamp_to_ns(msg.header.stamp)
         wz = msg.twist.twist.angular.z  # base_link z: the yaw rate of a vehicle on level ground
         self._yaw_rate = wz if math.isfinite(wz) else 0.0
+        if math.isfinite(yaw):
+            self.pred.add(self._yaw_ns, self._yaw_unwrapped, self._yaw_rate,
+                          self._step_stamp_ns if self.event_driven else None)
+        else:
+            self.pred.reset()
         if self.event_driven:
             n = steps_due(self._yaw_ns, self._step_stamp_ns, self.dt_ns, max(1, self.stale_ns // self.dt_ns))
             if n:
                 self._step_stamp_ns = self._yaw_ns
-                self._control(n)
+                # the control instant is the heading's stamp (reference and heading at the same
+                # time: the reference at the arrival time moved the error by the reference's
+                # motion over the input delay), or meas_extrapolate_s later at most
+                now = self.get_clock().now().nanoseconds
+                self._control(n, self._yaw_ns + min(max(now - self._yaw_ns, 0), self.meas_extrap_ns))
 
     def _on_ref(self, msg: HeadingReference) -> None:
         self.rate_ref.tick(self.diag.now_ns())
@@ -311,10 +338,11 @@ class HeadingCtrlNode(Node):
             ref = ref + self._ref_rate * age * 1e-9
         return ref + self.blend.offset(now_ns) if blended else ref
 
-    def _ref_in_meas_frame(self) -> float | None:
-        """The reference as a yaw in the measurement's frame; None while the transform is unknown."""
+    def _ref_in_meas_frame(self, t_ns: int | None = None) -> float | None:
+        """The reference at ``t_ns`` (default now) as a yaw in the measurement's frame; None while
+        the transform is unknown."""
         rf, mf = self._ref_frame, self._meas_frame
-        ref = self._ref_own_frame(self.get_clock().now().nanoseconds)
+        ref = self._ref_own_frame(self.get_clock().now().nanoseconds if t_ns is None else t_ns)
         if not rf or rf == mf or rf != self.map_frame:
             return ref
         yaw = self._map_yaw.get(mf)
@@ -328,19 +356,45 @@ class HeadingCtrlNode(Node):
             fresh = (self._yaw is not None and self._ref is not None and now - self._yaw_ns <= self.stale_ns
                      and math.isfinite(self._yaw) and math.isfinite(self._ref))
             if fresh:
-                return  # the next heading computes the command
+                # the heading is overdue: step on its prediction (the loop keeps its rate through a
+                # gap of the fusion's output instead of holding the command and then stepping over
+                # the whole gap at once), at most predict_max_s after the last heading's stamp
+                last = self._step_stamp_ns
+                if (self.predict_max_ns and self._active and last is not None
+                        and self.predict_after_ns <= now - self._yaw_ns <= self.predict_max_ns):
+                    n = steps_due(now, last, self.dt_ns, max(1, self.stale_ns // self.dt_ns))
+                    if n:
+                        self._step_stamp_ns = last + n * self.dt_ns
+                        self._control(n, self._step_stamp_ns, predicted=True)
+                return  # otherwise the next heading computes the command
         self._control(1)
 
-    def _control(self, n_steps: int) -> None:
-        """Compute and publish one command; ``n_steps`` > 1: the controller first steps
-        ``n_steps - 1`` times on the previous inputs (headings missed since the last step)."""
+    def _inputs(self, ref: float, t_ns: int, predicted: bool) -> tuple[float, float]:
+        """(reference, heading) [deg] for the control instant ``t_ns``; thesis units, the reference
+        taken on the circle nearest the heading. The heading: event-driven, the sample at its stamp
+        or the watchdog's prediction through a gap (core/predict.py); with the timer, carried to now
+        for at most ``meas_extrapolate_s`` (on a loaded machine the odometry arrives in bursts
+        50-100 ms apart, and each burst kicked the D term)."""
+        horizon = self.predict_max_ns if predicted else self.meas_extrap_ns
+        meas = self.pred.at(t_ns, max(horizon, self.meas_extrap_ns))
+        meas_deg = math.degrees(meas)
+        ref_deg = meas_deg + math.degrees(wrap_pi(ref - (self._yaw + meas - self._yaw_unwrapped)))
+        if self.q_heading:
+            meas_deg = round(meas_deg / self.q_heading) * self.q_heading
+        return ref_deg, meas_deg
+
+    def _control(self, n_steps: int, t_ns: int | None = None, predicted: bool = False) -> None:
+        """Compute and publish one command for the control instant ``t_ns`` (default now: the timer);
+        ``n_steps`` > 1: the controller first steps ``n_steps - 1`` times on the previous inputs
+        (headings missed since the last step). ``predicted``: the watchdog's step through a gap."""
         now = self.get_clock().now().nanoseconds
+        t_eval = now if t_ns is None else t_ns
         out = WheelCommands()
         out.header.stamp = self.get_clock().now().to_msg()
         out.header.frame_id = C.FRAME_BASE
         out.controller = self.controller
         u = np.zeros(4)
-        ref = self._ref_in_meas_frame() if self._ref is not None else None
+        ref = self._ref_in_meas_frame(t_eval) if self._ref is not None else None
         no_tf = self._ref is not None and ref is None
         if self._yaw is not None and not (math.isfinite(self._yaw) and (self._ref is None or math.isfinite(self._ref))):
             out.status = WheelCommands.STATUS_INVALID_INPUT
@@ -358,18 +412,16 @@ class HeadingCtrlNode(Node):
                                        throttle_duration_sec=2.0)
             self._active = False
         else:
-            # thesis units (deg); the reference is taken on the circle nearest the measurement
-            # the heading carried from its stamp to now with the measured rate: on a loaded machine
-            # the odometry arrives in bursts 50-100 ms apart, and each burst kicked the D term
-            age_s = min(max(now - self._yaw_ns, 0), self.meas_extrap_ns) * 1e-9
-            ahead = self._yaw_rate * age_s
-            meas_deg = math.degrees(self._yaw_unwrapped + ahead)
-            ref_deg = meas_deg + math.degrees(wrap_pi(ref - self._yaw - ahead))
-            if self.q_heading:
-                meas_deg = round(meas_deg / self.q_heading) * self.q_heading
+            ref_deg, meas_deg = self._inputs(ref, t_eval, predicted)
             if not self._active:  # (re)start bumplessly from the command held so far
                 self.bank.reset_bumpless(self._u_last, ref_deg, meas_deg)
                 self._active = True
+            elif n_steps > 1 and predicted:
+                # the watchdog's periods since its last step, each on its own predicted inputs
+                for k in range(n_steps - 1, 0, -1):
+                    t_k = t_eval - k * self.dt_ns
+                    r_k = self._ref_in_meas_frame(t_k)
+                    self.bank.step(*self._inputs(ref if r_k is None else r_k, t_k, True))
             elif n_steps > 1 and self._last_inputs is not None:
                 # the elapsed periods without a heading, on the inputs held (what the timer did)
                 for _ in range(n_steps - 1):
@@ -386,6 +438,7 @@ class HeadingCtrlNode(Node):
         self.share_sat.add(out.status == WheelCommands.STATUS_SATURATED)
         self.share_stale.add(out.status == WheelCommands.STATUS_HOLD_STALE)
         self.share_invalid.add(out.status == WheelCommands.STATUS_INVALID_INPUT)
+        self.share_pred.add(predicted and out.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED))
         self.pub.publish(out)
 
     def _diag_control(self, st: H.Status, _now_ns: int) -> None:
@@ -394,6 +447,8 @@ class HeadingCtrlNode(Node):
         st.add("saturated_share", sat)
         st.add("hold_stale_share", stale)
         st.add("invalid_input_share", bad)
+        st.add("predicted_share", self.share_pred.share)  # watchdog steps on a predicted heading (gaps)
+        st.add("predictions_blended", self.pred.blended)
         if hasattr(self.bank, "fallbacks"):  # mpc: steps that used the alloc fallback command
             st.add("mpc_fallbacks", f"{self.bank.fallbacks} of {self.bank.steps}")
         if bad > 0.0:
