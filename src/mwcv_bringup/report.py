@@ -50,7 +50,8 @@ def command_steps(cmd: np.ndarray, ref: np.ndarray, jump: float = 0.5, ref_step_
     ``cmd`` rows ``(t, r1, r2, l1, l2, status)`` (sorted), ``ref`` rows ``(t, yaw_rad)``. A step is
     the largest change of the four commands between consecutive commands that both track (status
     OK or SATURATED: a HOLD_STALE/INVALID transition to zero is the safety behaviour, not a jump).
-    ``command_step_p999`` is the 99.9th percentile over all tracking steps; ``command_jumps``
+    ``command_step_p999`` is the 99.9th percentile over all tracking steps (``..._smooth_ref``: over
+    those while the reference is smooth); ``command_jumps``
     counts steps above ``jump`` while the reference is smooth: no change of it above
     ``ref_step_deg`` within the last ``settle_s`` (a reference step, e.g. the goal heading at the
     goal, legitimately moves the commands).
@@ -70,6 +71,10 @@ def command_steps(cmd: np.ndarray, ref: np.ndarray, jump: float = 0.5, ref_step_
         t_steps = ref[1:, 0][dr > ref_step_deg]
         for ts in t_steps:
             smooth &= ~((t >= ts) & (t <= ts + settle_s))
+    # the same percentile over the steps while the reference is smooth (issue 16's bound is about
+    # GNSS updates; the goal heading, a commanded 5-10 deg step, alone gives ~10 steps > 0.2)
+    if smooth.any():
+        res["command_step_p999_smooth_ref"] = float(np.quantile(du[smooth], 0.999))
     res.update(command_step_p999=float(np.quantile(du, 0.999)), command_step_max=float(du.max()),
                command_jumps=int(np.sum((du > jump) & smooth)), command_steps_counted=int(len(du)),
                command_steps_smooth_ref=int(smooth.sum()))

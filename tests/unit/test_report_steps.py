@@ -41,6 +41,13 @@ def test_steps_into_or_out_of_hold_stale_and_after_a_reference_step_are_not_jump
     ref = np.array([(0.0, 0.0), (7.95, 0.0), (8.0, math.radians(10.0))])
     r = command_steps(_cmd(u, status), ref)
     assert r["command_jumps"] == 1 and r["command_step_max"] == pytest.approx(2.0)
+    # the percentile over the smooth-reference steps leaves out the one after the reference step
+    u2 = np.zeros(3000)
+    u2[800:] = 3.0
+    ref2 = np.array([(0.0, 0.0), (7.95, 0.0), (8.0, math.radians(10.0))])
+    r2 = command_steps(_cmd(u2), ref2)
+    assert r2["command_step_p999"] == pytest.approx(np.quantile(np.abs(np.diff(u2)), 0.999))
+    assert r2["command_step_p999_smooth_ref"] == 0.0 and r2["command_step_max"] == pytest.approx(3.0)
 
 
 def test_reference_in_odom_is_turned_into_map_with_the_transform_at_its_stamp():
