@@ -44,7 +44,8 @@ def ref_in_map(ref_rows, map_yaw_rows, map_frame: str = C.FRAME_MAP) -> np.ndarr
 
 
 def command_steps(cmd: np.ndarray, ref: np.ndarray, jump: float = 0.5, ref_step_deg: float = 1.0,
-                  settle_s: float = 1.0) -> dict[str, Any]:
+                  settle_s: float = 1.0, input_stamps: np.ndarray | None = None, input_gap_s: float = 0.025,
+                  input_settle_s: float = 0.3) -> dict[str, Any]:
     """Per-step change of the wheel commands while tracking (issue 16).
 
     ``cmd`` rows ``(t, r1, r2, l1, l2, status)`` (sorted), ``ref`` rows ``(t, yaw_rad)``. A step is
@@ -55,6 +56,12 @@ def command_steps(cmd: np.ndarray, ref: np.ndarray, jump: float = 0.5, ref_step_
     counts steps above ``jump`` while the reference is smooth: no change of it above
     ``ref_step_deg`` within the last ``settle_s`` (a reference step, e.g. the goal heading at the
     goal, legitimately moves the commands).
+
+    With ``input_stamps`` (the controller's heading input, e.g. ``/odometry/local`` stamps) also the
+    figures over the smooth-reference steps while that input is on time: no stamp gap longer than
+    ``input_gap_s`` from the gap's start to ``input_settle_s`` after it (``command_jumps_input_on_time``,
+    ``command_step_p999_input_on_time``, ``command_steps_input_on_time``): what the controller
+    answers for when a loaded machine starves the fusion.
     """
     res: dict[str, Any] = {}
     if len(cmd) < 2:
@@ -75,6 +82,16 @@ def command_steps(cmd: np.ndarray, ref: np.ndarray, jump: float = 0.5, ref_step_
     # GNSS updates; the goal heading, a commanded 5-10 deg step, alone gives ~10 steps > 0.2)
     if smooth.any():
         res["command_step_p999_smooth_ref"] = float(np.quantile(du[smooth], 0.999))
+    if input_stamps is not None and len(input_stamps) > 1:
+        st = np.sort(np.asarray(input_stamps, dtype=float))
+        g = np.diff(st) > input_gap_s
+        on_time = smooth.copy()
+        for a, b in zip(st[:-1][g], st[1:][g]):
+            on_time &= ~((t >= a) & (t <= b + input_settle_s))
+        res.update(command_steps_input_on_time=int(on_time.sum()),
+                   command_jumps_input_on_time=int(np.sum((du > jump) & on_time)))
+        if on_time.any():
+            res["command_step_p999_input_on_time"] = float(np.quantile(du[on_time], 0.999))
     res.update(command_step_p999=float(np.quantile(du, 0.999)), command_step_max=float(du.max()),
                command_jumps=int(np.sum((du > jump) & smooth)), command_steps_counted=int(len(du)),
                command_steps_smooth_ref=int(smooth.sum()))
@@ -84,10 +101,11 @@ def command_steps(cmd: np.ndarray, ref: np.ndarray, jump: float = 0.5, ref_step_
 def load_heading_series(bag: Path) -> dict[str, np.ndarray]:
     """Arrays from a run bag: reference (yaw in map), truth heading/pose, wheel commands (header
     stamps, s); also ``diag``: the latest /diagnostics entry by name and each entry's worst level."""
-    ref_rows, truth, cmd, map_yaw = [], [], [], {}
+    ref_rows, truth, cmd, map_yaw, odom = [], [], [], {}, []
     diag_last: dict[str, Any] = {}
     diag_worst: dict[str, int] = {}
-    topics = [C.HEADING_REF.name, C.GROUND_TRUTH.name, C.WHEEL_CMD.name, C.TF.name, C.DIAGNOSTICS.name]
+    topics = [C.HEADING_REF.name, C.GROUND_TRUTH.name, C.WHEEL_CMD.name, C.TF.name, C.DIAGNOSTICS.name,
+              C.ODOM_LOCAL.name]
     for topic, _t, _ns, m in read_messages(bag, topics):
         if topic == C.HEADING_REF.name:
             ref_rows.append((_stamp(m.header), m.heading_rad, m.header.frame_id))
@@ -95,6 +113,8 @@ def load_heading_series(bag: Path) -> dict[str, np.ndarray]:
             truth.append((_stamp(m.header), _yaw(m.pose.pose.orientation), m.pose.pose.position.x, m.pose.pose.position.y))
         elif topic == C.WHEEL_CMD.name:
             cmd.append((_stamp(m.header), m.r1, m.r2, m.l1, m.l2, m.status))
+        elif topic == C.ODOM_LOCAL.name:
+            odom.append(_stamp(m.header))
         elif topic == C.TF.name:
             for tr in m.transforms:
                 if tr.header.frame_id == C.FRAME_MAP and not tr.child_frame_id.startswith(C.TRUTH_PREFIX):
@@ -111,6 +131,7 @@ def load_heading_series(bag: Path) -> dict[str, np.ndarray]:
         if len(out[k]):
             out[k] = out[k][np.argsort(out[k][:, 0], kind="stable")]
     out["diag"] = {"last": diag_last, "worst": diag_worst}
+    out["odom_stamps"] = np.sort(np.array(odom, dtype=float))
     return out
 
 
@@ -138,7 +159,7 @@ def heading_metrics(s: dict[str, np.ndarray], limit: float | None) -> dict[str, 
                 res["stale_fraction_while_tracking"] = float(np.mean(cmd[tracking, 5] == 2))
         if limit is not None:
             res["commands_within_limit"] = bool(np.max(np.abs(u)) <= limit + 1e-9)
-        res.update(command_steps(cmd, ref))
+        res.update(command_steps(cmd, ref, input_stamps=s.get("odom_stamps")))
     if len(tr):
         res["distance_travelled_m"] = float(np.sum(np.hypot(np.diff(tr[:, 2]), np.diff(tr[:, 3]))))
     return res

@@ -153,7 +153,10 @@ PARAMS = [
     Param("meas_extrapolate_s", 0.0, "s", "carry the measured heading to the control instant with the odometry's "
           "yaw rate, for at most this long after its stamp (0: use it as received)", 0.0, 1.0),
     # the watchdog's prediction through a short gap of the heading (issue 16/18; core/predict.py)
-    Param("predict_max_s", 0.15, "s", "event-driven: while no heading arrives, step on the last one carried with its "
+    # 0.05 s, not the 0.15 s of the fusion's longest stalls: at 1x under load 10 a 0.15 s constant-rate
+    # prediction of a loop ringing at +-50 deg/s made it ring on (34 command jumps while the input
+    # was on time; 0 with 0.05 s and without prediction, controllers.md)
+    Param("predict_max_s", 0.05, "s", "event-driven: while no heading arrives, step on the last one carried with its "
           "yaw rate for at most this long after its stamp (0: hold the last command until stale)", 0.0, 10.0,
           read_only=True),
     Param("predict_after_s", 0.025, "s", "event-driven: a heading this overdue (since the last step) starts the "

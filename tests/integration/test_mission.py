@@ -14,6 +14,15 @@ earlier runs:
 * tracking: the pure-pursuit reference changes by at most ~20 deg over several seconds; the
   controllers (alloc, 0.7 s rise time) follow within a few degrees. 5 deg RMS fails an open
   loop (reference reaches +-20 deg), a wrong sign (diverges) or a controller on stale input.
+* command smoothness (issue 16), the figures of ``summary.json`` (``mwcv_bringup.report.command_steps``):
+  while the reference is smooth and the fusion's ``/odometry/local`` arrives on time (no stamp
+  gap > 25 ms in the last 0.3 s), no control step changes a command by more than 0.5 units and the
+  99.9th percentile of the per-step change is at most 0.2 units. Restricted to an on-time input
+  because at 1x on a loaded 2-core machine the fusion falls to 36-56 % of its outputs (gaps up to
+  0.4 s, longer than any prediction can bridge; docs/controllers.md); what the controller answers
+  for is that GNSS corrections and late samples never step the commands. The previous version
+  (the plan re-converted about the odom origin, reference and heading at different instants)
+  fails it: 2 jumps and p99.9 0.38 on a 0.5x run at load 6.
 """
 from __future__ import annotations
 
@@ -23,7 +32,7 @@ import numpy as np
 import pytest
 from mwcv_msgs.msg import LocalizationStatus
 
-from mwcv_bringup.report import ref_in_map
+from mwcv_bringup.report import command_steps, ref_in_map
 from mwcv_msgs_py.conv import quaternion_to_yaw
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -55,8 +64,8 @@ def _finite(*values) -> bool:
 @pytest.mark.timeout(420)  # its waits: ready 90 s + goal 240 s + 3 s + the shutdown, so they report first
 def test_default_mission_reaches_the_goal_on_the_fused_pose(mwcv_graph):
     g = mwcv_graph("mission", rate=1.0, ready_timeout=90.0)
-    for topic in ("/ground_truth/odom", "/odometry/filtered", "/localization/status", "/heading_ref",
-                  "/wheel_cmd", "/cmd_vel", "/tf", "/plan"):
+    for topic in ("/ground_truth/odom", "/odometry/filtered", "/odometry/local", "/localization/status",
+                  "/heading_ref", "/wheel_cmd", "/cmd_vel", "/tf", "/plan"):
         g.topic(topic)
     g.wait_for("/planner/status", lambda s: s.message == "goal reached", timeout=240.0,
                         since_now=False, description="the planner reporting the goal reached")
@@ -127,6 +136,15 @@ def test_default_mission_reaches_the_goal_on_the_fused_pose(mwcv_graph):
     idx = np.searchsorted(rt, truth[follow, 0], side="right") - 1
     e = np.rad2deg((rv[idx] - truth[follow, 3] + np.pi) % (2 * np.pi) - np.pi)
     assert follow.sum() > 100 and math.sqrt(np.mean(e ** 2)) < TRACKING_RMS_DEG, math.sqrt(np.mean(e ** 2))
+
+    # commands smooth through GNSS updates while the heading input is on time (module docstring)
+    cmd = np.array([(_t(c), c.r1, c.r2, c.l1, c.l2, c.status) for c in cmds])
+    cmd = cmd[np.argsort(cmd[:, 0], kind="stable")]
+    odom_t = np.array([_t(m) for m in g.messages("/odometry/local")])
+    sm = command_steps(cmd, ref_map, input_stamps=odom_t)
+    assert sm["command_steps_input_on_time"] > 100, sm  # enough evidence (a starved run fails above)
+    assert sm["command_jumps_input_on_time"] == 0, sm
+    assert sm["command_step_p999_input_on_time"] <= 0.2, sm
 
     # modes: loosely coupled with 8 satellites, tightly coupled with 3, loosely coupled again
     st = [(_t(s), s.mode, s.satellites_visible) for s in g.messages("/localization/status")]

@@ -56,3 +56,19 @@ def test_reference_in_odom_is_turned_into_map_with_the_transform_at_its_stamp():
     out = ref_in_map(refs, map_yaw)
     # (0.1 s: no transform yet, left out); odom yaw + map -> odom yaw held from its stamp; map kept
     assert np.allclose(out, [[0.5, 0.11], [1.5, 0.25], [2.5, 0.3]])
+
+
+def test_input_on_time_figures_leave_out_the_steps_during_and_after_a_gap_of_the_input():
+    """A jump inside a gap of the heading input (and within 0.3 s after it) is the fusion's, not
+    counted on time; the same jump with the input on time is."""
+    u = np.zeros(2000)
+    u[500:] = 1.0    # at 5.0 s, inside the input's gap 4.9-5.05 s
+    u[1200:] = 0.0   # at 12.0 s, input on time
+    stamps = np.arange(0.0, 20.0, 0.01)
+    stamps = stamps[(stamps < 4.9) | (stamps > 5.05)]
+    r = command_steps(_cmd(u), np.zeros((0, 2)), input_stamps=stamps)
+    assert r["command_jumps"] == 2 and r["command_jumps_input_on_time"] == 1
+    # the steps from the last stamp before the gap to 0.3 s after the first one after it are left out
+    a, b = stamps[stamps < 5.0].max(), stamps[stamps > 5.0].min()
+    t = np.arange(1, 2000) * 0.01
+    assert r["command_steps_input_on_time"] == 1999 - np.sum((t >= a) & (t <= b + 0.3))

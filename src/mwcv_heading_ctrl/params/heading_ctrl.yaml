@@ -47,7 +47,7 @@
     ref_blend_max_deg: 3.0        # larger jumps are commanded steps, taken at once [deg]
     ref_extrapolate_s: 0.1        # carry the reference forward with its yaw_rate_radps this long at most, 0 = hold [s]
     meas_extrapolate_s: 0.0       # carry the measured heading to the control instant with its yaw rate, 0 = off [s]
-    predict_max_s: 0.15           # heading overdue: step on it carried with its yaw rate, this long at most, 0 = off [s]
+    predict_max_s: 0.05           # heading overdue: step on it carried with its yaw rate, this long at most, 0 = off [s]
     predict_after_s: 0.025        # ... once the heading is this old (a sample 1.5 periods late at 100 Hz) [s]
     predict_blend_s: 0.1          # the prediction error found when the late heading arrives decays with this [s]
     predict_blend_max_deg: 3.0    # larger prediction errors are taken at once [deg]
