@@ -18,7 +18,13 @@ a new heading arrives (decimated to ``rate_hz``; a missed message counts as held
 timer period; the timer at ``rate_hz`` is only the watchdog that publishes the safe command while
 the input is stale or missing. A heading that stalls and then arrives in a burst is stepped message
 by message (the timer version stepped once on the newest of the burst, a jump of several samples'
-heading change). ``compute_on: timer`` is the former behaviour (the latency benchmark's baseline).
+heading change). The control instant of a heading is its stamp: the reference is carried to it
+too, so a late heading does not shift the error by the reference's motion over the delay. While
+no heading arrives, from ``predict_after_s`` to ``predict_max_s`` after the last one's stamp, the
+watchdog steps each period on that heading carried with its yaw rate; the late sample's
+prediction error is then blended in over ``predict_blend_s`` instead of stepping the commands
+(:class:`~mwcv_heading_ctrl.core.predict.HeadingPredictor`). ``compute_on: timer`` is the former
+behaviour (the latency benchmark's baseline).
 A reference jump of at most ``ref_blend_max_deg`` (the follower's at each GNSS correction) is
 blended in over ``ref_blend_s`` (:class:`~mwcv_heading_ctrl.core.trigger.ReferenceBlend`).
 
