@@ -29,7 +29,10 @@ def _stamp(ns: int):
 @pytest.mark.timeout(180)
 def test_a_command_per_new_heading_and_the_timer_only_while_stale(mwcv_graph):
     g = mwcv_graph([{"name": "heading_ctrl", "node": "heading_ctrl", "ready_topic": "/wheel_cmd",
-                     "parameters": {"controller": "pid", "rate_hz": 100.0, "stale_timeout_s": 1.0}}],
+                     # predict_max_s 0: the watchdog's prediction through gaps (issue 16) would
+                     # step between these 40 ms headings (from 25 ms on); this test is the event path
+                     "parameters": {"controller": "pid", "rate_hz": 100.0, "stale_timeout_s": 1.0,
+                                    "predict_max_s": 0.0}}],
                    use_sim_time=False, ready_timeout=60.0)
     log = g.topic("/wheel_cmd")
     # no heading yet: the watchdog publishes the safe command at the control rate
