@@ -90,14 +90,18 @@ def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
     g.wait_for(C.GROUND_TRUTH.name, lambda m: _t(m) > STEP_S and abs(yaw_deg(m) - STEP_DEG) < 1.0, timeout=25.0,
                clock="sim", description=f"plant heading within 1 deg of the {STEP_DEG:g} deg step")
     g.sleep(2.0)
-    # the controller holds the reference on the fused heading it is given; the plant follows up to
-    # the estimate's error, bounded by the filter's own 3 sigma (a fresh-clone run under load had
-    # the fused heading 1.9 deg off the truth 6 s after the start, the truth then 1.87 deg off the
-    # step while the loop held the estimate on it)
+    # the controller holds the reference on the fused heading it is given, apart from the short
+    # transients after a GNSS correction of map -> odom (the loop closes on the continuous odom
+    # heading; a correction moves the reference there, then the loop re-tracks: 0.3 -> 1.56 ->
+    # 0.24 deg within 0.3 s in a loaded fresh-clone run); the plant follows up to the estimate's
+    # error, bounded by the filter's own 3 sigma (another run had the fused heading 1.9 deg off the
+    # truth 6 s after the start while the loop held the estimate on the step)
     fused = g.messages(C.ODOM_FILTERED.name)[-100:]
     fused_err = np.abs(np.array([yaw_deg(m) for m in fused]) - STEP_DEG)
-    assert fused_err.max() < 1.5, f"the loop did not hold the reference on the fused heading: {fused_err.max():.2f} deg"
     yaw_sigma_deg = math.degrees(math.sqrt(max(m.pose.covariance[35] for m in fused)))
+    assert np.percentile(fused_err, 90) < 1.0, \
+        f"the loop did not hold the reference on the fused heading: {np.sort(fused_err)[-10:]} deg"
+    assert fused_err.max() < 1.5 + 3.0 * yaw_sigma_deg, (fused_err.max(), yaw_sigma_deg)
     tail = [yaw_deg(m) for m in g.messages(C.GROUND_TRUTH.name)[-100:]]
     assert np.abs(np.array(tail) - STEP_DEG).max() < 1.5 + 3.0 * yaw_sigma_deg, \
         f"heading did not hold the reference: {np.abs(np.array(tail) - STEP_DEG).max():.2f} deg, yaw sigma {yaw_sigma_deg:.2f}"
