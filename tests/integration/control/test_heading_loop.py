@@ -50,9 +50,14 @@ def test_heading_settles_on_reference_within_limit(mwcv_graph):
     odom = g.messages("/ground_truth/odom")
     t_end = odom[-1].header.stamp.sec + odom[-1].header.stamp.nanosec * 1e-9
     tail = [yaw_deg(m) for m in odom if m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 > t_end - 2.0]
-    # the last 2 sim s by the plant's stamps (a count of messages would depend on what the best
-    # effort probe caught under load): at least half of their 200 arrived, all on the reference
-    assert len(tail) > 100 and np.abs(np.array(tail) - 10.0).max() < 0.5, "heading did not stay on the reference"
+    # the last 2 sim s by the plant's stamps. What the best-effort probe catches of their 200
+    # depends on the machine's load (35 in a fresh-clone run at load 15), so the evidence asked
+    # for is coverage: a sample in every 0.25 s of the window, every one on the reference
+    t_tail = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in odom
+              if m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 > t_end - 2.0]
+    bins = {min(7, int((t - (t_end - 2.0)) / 0.25)) for t in t_tail}
+    assert bins == set(range(8)), ("the probe caught too little of the last 2 s to judge", len(tail), sorted(bins))
+    assert np.abs(np.array(tail) - 10.0).max() < 0.5, "heading did not stay on the reference"
     # 100 Hz of sim time, from the plant's own stamps (the probe's receipt rate would depend on
     # the load): on the 10 ms grid, and mostly consecutive (the probe is best effort)
     st = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in g.messages("/ground_truth/odom")])

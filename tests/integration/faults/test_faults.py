@@ -258,8 +258,11 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     assert g.orch.procs["heading_ctrl"].exit_codes[0] == -signal.SIGKILL
     cmds_before_kill = [m for m in g.messages(C.WHEEL_CMD.name)]
     # the respawned controller gets the latched reference and the fused heading: commands flow again
-    g.wait_for(C.WHEEL_CMD.name, lambda m: m.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED),
-               timeout=30.0, description="a tracking command from the respawned controller")
+    # (stamped after the kill: under load the probe can still be taking the killed controller's
+    # last commands when the respawn is seen, and the respawn's imports take 6-12 s at load 15)
+    g.wait_for(C.WHEEL_CMD.name, lambda m: _ns(m) > kill_at * NS
+               and m.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED),
+               timeout=60.0, description="a tracking command from the respawned controller")
     g.sleep(1.0)
     # the respawned controller steps on the headings it gets (compute_on: odometry, the default:
     # one command per new heading, decimated to rate_hz), from the stamps (the probe's receipt
