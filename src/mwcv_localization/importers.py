@@ -71,7 +71,8 @@ import numpy as np
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter
 
-from . import msgconv as M
+from mwcv_msgs_py import codec
+from mwcv_msgs_py.codec import bag_types as _T
 from .core import earth
 
 from mwcv_msgs_py.units import NS_PER_S as _NS
@@ -81,8 +82,10 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 WALK_DIR = "rtklibexplorer_walk_0827"
 COMMA_DIR = "comma2k19_example_segment"
 COMMA_SPEED_EVERY = 4  # keep every 4th CAN speed sample (83 -> 21 Hz)
-NAVSAT_SERVICE_GPS, NAVSAT_SERVICE_GLONASS, NAVSAT_SERVICE_GALILEO = 1, 2, 8
-STATUS_FIX, STATUS_SBAS, STATUS_GBAS = 0, 1, 2
+# sensor_msgs/NavSatStatus values (one definition: mwcv_msgs_py.codec)
+NAVSAT_SERVICE_GPS, NAVSAT_SERVICE_GLONASS = codec.SERVICE_GPS, codec.SERVICE_GLONASS
+NAVSAT_SERVICE_GALILEO = codec.SERVICE_GALILEO
+STATUS_FIX, STATUS_SBAS, STATUS_GBAS = codec.STATUS_FIX, codec.STATUS_SBAS_FIX, codec.STATUS_GBAS_FIX
 # ICM-45686 data sheet (low-noise mode) white-noise densities, per axis, and the 100 Hz walk
 # samples' noise bandwidth (Nyquist): per-sample variance = density^2 x bandwidth (module doc)
 ICM45686_GYRO_DENSITY_RADPS = math.radians(0.0038)  # [rad/s/sqrt(Hz)]
@@ -269,23 +272,24 @@ def import_walk(data_dir: Path, out: Path, progress=None) -> ImportReport:
         svc = NAVSAT_SERVICE_GPS | NAVSAT_SERVICE_GALILEO
         for n, (t_ns, kind, k) in enumerate(items):
             if kind == 0:
-                bw.write(C.IMU.name, t_ns, M.imu_msg(t_ns, C.IMU.frame_id, w[k], a[k],
-                                                     WALK_IMU_GYRO_VAR, WALK_IMU_ACCEL_VAR))
+                bw.write(C.IMU.name, t_ns, codec.imu_msg(_T, t_ns, C.IMU.frame_id, w[k], a[k],
+                                                         WALK_IMU_GYRO_VAR, WALK_IMU_ACCEL_VAR))
             else:
                 q = int(pos["Q"][k])
                 status = {1: STATUS_GBAS, 2: STATUS_GBAS, 3: STATUS_SBAS, 4: STATUS_GBAS}.get(
                     q, STATUS_FIX)
                 cov = _rtklib_cov_enu(*(pos[x][k] for x in ("sdn", "sde", "sdu", "sdne", "sdeu",
                                                            "sdun")))
-                fix = M.navsatfix_msg(t_ns, C.GPS_FIX.frame_id, pos["lat"][k], pos["lon"][k],
-                                      h_ell[k], cov, 3, status, svc)
+                fix = codec.navsatfix_msg(_T, t_ns, C.GPS_FIX.frame_id, pos["lat"][k],
+                                          pos["lon"][k], h_ell[k], cov, 3, status, svc)
                 bw.write(C.GPS_FIX.name, t_ns, fix)
-                ref = M.navsatfix_msg(t_ns, C.REFERENCE_FIX.frame_id, pos["lat"][k],
-                                      pos["lon"][k], h_ell[k], cov, 3, status, svc)
+                ref = codec.navsatfix_msg(_T, t_ns, C.REFERENCE_FIX.frame_id, pos["lat"][k],
+                                          pos["lon"][k], h_ell[k], cov, 3, status, svc)
                 bw.write(C.REFERENCE_FIX.name, t_ns, ref)
                 v = (pos["ve"][k], pos["vn"][k], pos["vu"][k])
                 var = (pos["sdve"][k] ** 2, pos["sdvn"][k] ** 2, pos["sdvu"][k] ** 2)
-                bw.write(C.GPS_VEL.name, t_ns, M.twist_enu_msg(t_ns, C.GPS_VEL.frame_id, v, var))
+                bw.write(C.GPS_VEL.name, t_ns,
+                         codec.velocity_msg(_T, t_ns, C.GPS_VEL.frame_id, v, var))
             if progress is not None and n % 500 == 0:
                 progress(n, len(items))
         counts = dict(bw.counts)
@@ -381,23 +385,23 @@ def import_comma(data_dir: Path, out: Path, progress=None) -> ImportReport:
         svc = NAVSAT_SERVICE_GPS | NAVSAT_SERVICE_GLONASS
         for n, (t_ns, kind, k) in enumerate(items):
             if kind == 0:
-                bw.write(C.IMU.name, t_ns, M.imu_msg(t_ns, C.IMU.frame_id, gyr_flu[k],
-                                                     acc_flu[k], COMMA_IMU_VAR, COMMA_IMU_VAR))
+                bw.write(C.IMU.name, t_ns, codec.imu_msg(_T, t_ns, C.IMU.frame_id, gyr_flu[k],
+                                                         acc_flu[k], COMMA_IMU_VAR, COMMA_IMU_VAR))
             elif kind == 1:
                 lat, lon, alt, speed, _, bearing = g[k, 0], g[k, 1], g[k, 4], g[k, 2], g[k, 3], \
                     g[k, 5]
-                bw.write(C.GPS_FIX.name, t_ns, M.navsatfix_msg(
-                    t_ns, C.GPS_FIX.frame_id, lat, lon, alt, None, 0, STATUS_FIX, svc))
+                bw.write(C.GPS_FIX.name, t_ns, codec.navsatfix_msg(
+                    _T, t_ns, C.GPS_FIX.frame_id, lat, lon, alt, None, 0, STATUS_FIX, svc))
                 b = math.radians(bearing)
                 v = (speed * math.sin(b), speed * math.cos(b), 0.0)
-                bw.write(C.GPS_VEL.name, t_ns, M.twist_enu_msg(t_ns, C.GPS_VEL.frame_id, v,
-                                                               (0.0, 0.0, -1.0)))
+                bw.write(C.GPS_VEL.name, t_ns, codec.velocity_msg(_T, t_ns, C.GPS_VEL.frame_id, v,
+                                                                   (0.0, 0.0, -1.0)))
             elif kind == 3:
-                bw.write(C.VEHICLE_SPEED.name, t_ns, M.speed_msg(t_ns, C.VEHICLE_SPEED.frame_id,
-                                                                 spd[k], 0.0))
+                bw.write(C.VEHICLE_SPEED.name, t_ns, codec.speed_msg(
+                    _T, t_ns, C.VEHICLE_SPEED.frame_id, spd[k], 0.0))
             else:
-                bw.write(C.REFERENCE_FIX.name, t_ns, M.navsatfix_msg(
-                    t_ns, C.REFERENCE_FIX.frame_id, math.degrees(rlat[k]),
+                bw.write(C.REFERENCE_FIX.name, t_ns, codec.navsatfix_msg(
+                    _T, t_ns, C.REFERENCE_FIX.frame_id, math.degrees(rlat[k]),
                     math.degrees(rlon[k]), rh[k], None, 0, STATUS_GBAS, svc))
             if progress is not None and n % 500 == 0:
                 progress(n, len(items))

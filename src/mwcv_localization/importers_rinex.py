@@ -46,7 +46,8 @@ import numpy as np
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter
 
-from . import msgconv as M
+from mwcv_msgs_py import codec
+from mwcv_msgs_py.codec import bag_types as _T
 from .core import earth
 from .core import satellite as SAT
 from .core.raw import RawEpoch, RawMeasurement, UsableSat, solve_ls
@@ -195,16 +196,16 @@ def import_walk_raw(data_dir: Path, out: Path, progress=None,
         items.sort()
         for n, (t_ns, kind, k) in enumerate(items):
             if kind == 0:
-                bw.write(C.IMU.name, t_ns, M.imu_msg(t_ns, C.IMU.frame_id, w[k], a[k],
-                                                     WALK_IMU_GYRO_VAR, WALK_IMU_ACCEL_VAR))
+                bw.write(C.IMU.name, t_ns, codec.imu_msg(_T, t_ns, C.IMU.frame_id, w[k], a[k],
+                                                         WALK_IMU_GYRO_VAR, WALK_IMU_ACCEL_VAR))
             elif kind == 1:
                 bw.write(C.GNSS_RAW.name, t_ns, raw_epoch_msg(epochs[k]))
             else:
                 cov = _rtklib_cov_enu(*(pos[x][k] for x in ("sdn", "sde", "sdu", "sdne", "sdeu",
                                                            "sdun")))
-                bw.write(C.REFERENCE_FIX.name, t_ns, M.navsatfix_msg(
-                    t_ns, C.REFERENCE_FIX.frame_id, pos["lat"][k], pos["lon"][k], h_ell[k],
-                    cov, 3, STATUS_GBAS, NAVSAT_SERVICE_GPS))
+                bw.write(C.REFERENCE_FIX.name, t_ns, codec.navsatfix_msg(
+                    _T, t_ns, C.REFERENCE_FIX.frame_id, pos["lat"][k], pos["lon"][k],
+                    h_ell[k], cov, 3, STATUS_GBAS, NAVSAT_SERVICE_GPS))
             if progress is not None and n % 500 == 0:
                 progress(n, len(items))
         counts = dict(bw.counts)

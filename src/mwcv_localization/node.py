@@ -20,9 +20,9 @@ that control loops close on. Frame names are robot_localization's parameters (``
 pose, ``~/reset`` (std_srvs/Trigger) restarts its alignment; ``/diagnostics`` reports input
 rates, the filter's mode, NIS against its gate, covariance health and rejected/late counts.
 
-Outputs are built by the same functions as ``mwcv fuse`` (:mod:`mwcv_localization.msgconv`,
-rosbags objects) and published as their CDR bytes, so the offline and the live paths cannot
-drift apart.
+Outputs are built by the same functions as ``mwcv fuse`` (:mod:`mwcv_localization.msgconv` on
+the message codec :mod:`mwcv_msgs_py.codec`, rosbags objects) and published as their CDR bytes,
+so the offline and the live paths cannot drift apart.
 """
 from __future__ import annotations
 
@@ -45,7 +45,8 @@ from tf2_msgs.msg import TFMessage
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py import health as H
 from mwcv_msgs_py.bag import typestore
-from mwcv_msgs_py.conv import ns_to_stamp
+from mwcv_msgs_py import codec
+from mwcv_msgs_py.codec import rclpy_types, stamp_ns as header_ns
 from mwcv_msgs_py.diagnostics import Updater
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
@@ -143,7 +144,7 @@ class FusionNode(Node):
             self.create_subscription(GnssRawEpoch, C.GNSS_RAW.rel, lambda m: self._on(C.GNSS_RAW.name, m), qos_in)
         # wheel commands veto the standstill detector (non-zero steering = driven); optional input
         self.create_subscription(WheelCommands, C.WHEEL_CMD.rel,
-                                 lambda m: self.fusion.push_wheel_cmd(M.stamp_ns(m.header), (m.r1, m.r2, m.l1, m.l2)),
+                                 lambda m: self.fusion.push_wheel_cmd(header_ns(m.header), (m.r1, m.r2, m.l1, m.l2)),
                                  profile(C.WHEEL_CMD))
         # forward speed (wheel odometer), optional: used whenever a source publishes (odom_* params)
         self.create_subscription(TwistWithCovarianceStamped, C.VEHICLE_SPEED.rel,
@@ -194,7 +195,7 @@ class FusionNode(Node):
         self._rates[C.IMU.name].tick(self.diag.now_ns())
         if not self._on(C.IMU.name, msg):
             return
-        t = M.stamp_ns(msg.header)
+        t = header_ns(msg.header)
         if self.predict:
             w = msg.angular_velocity
             if math.isfinite(w.x) and math.isfinite(w.y) and math.isfinite(w.z):  # the core drops the others too
@@ -207,7 +208,7 @@ class FusionNode(Node):
         if mon is not None and topic != C.IMU.name:
             mon.tick(self.diag.now_ns())
         self._last_rx = time.monotonic()
-        t = M.stamp_ns(msg.header)
+        t = header_ns(msg.header)
         if self.jump_ns:
             last = self._newest_in.get(topic)
             if topic in self._stale:  # its first message since a reset: the old time base's tail?
@@ -364,7 +365,7 @@ class FusionNode(Node):
         P0[sel, :] = 0.0
         P0[:, sel] = 0.0
         P0[np.ix_(sel, sel)] = 0.5 * (cov + cov.T) + np.diag(np.maximum(floor - np.diag(cov), 0.0))
-        stamp = fus.time_ns if fus.time_ns is not None else M.stamp_ns(msg.header)
+        stamp = fus.time_ns if fus.time_ns is not None else header_ns(msg.header)
         fus.initialize(stamp, nav, P0)
         self.get_logger().info(f"set_pose: filter re-initialised at ({pp.x:.2f}, {pp.y:.2f}, {pp.z:.2f}) in "
                                f"{self.frames['map_frame']}")
@@ -421,7 +422,7 @@ def _transform(stamp_ns: int, parent: str, child: str, T: Pose) -> TransformStam
     # rclpy message (serialised in C at publish): 22 us of CPU against 39 us for a rosbags object
     # plus its Python CDR (measured with time.process_time, /tmp micro-benchmark, issue 16)
     m = TransformStamped()
-    m.header.stamp = ns_to_stamp(stamp_ns)
+    m.header.stamp = codec.stamp(rclpy_types, stamp_ns)
     m.header.frame_id = parent
     m.child_frame_id = child
     tr, rot = m.transform.translation, m.transform.rotation

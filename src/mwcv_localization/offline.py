@@ -23,6 +23,7 @@ from tqdm import tqdm
 from dataclasses import asdict
 from pathlib import Path
 
+from mwcv_msgs_py import codec
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter, bag_info, read_messages
 
@@ -69,7 +70,7 @@ class GnssThinning:
     def keep(self, topic: str, msg) -> bool:
         if topic not in (C.GPS_FIX.name, C.GPS_VEL.name):
             return True
-        ts = M.stamp_ns(msg.header)
+        ts = codec.stamp_ns(msg.header)
         if any(a <= ts < b for a, b in self.windows_ns):
             self.dropped["outage"] += 1
             return False

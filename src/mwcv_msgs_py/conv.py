@@ -1,30 +1,20 @@
-"""Conversions between core data (floats, numpy) and ROS messages, used by the node wrappers."""
+"""The codec's helpers bound to the rclpy message classes, for the node wrappers.
+
+One definition each in :mod:`mwcv_msgs_py.codec` (pure, for rclpy and rosbags alike) and
+:mod:`mwcv_msgs_py.units`; this module only binds them to :func:`codec.rclpy_types`.
+"""
 from __future__ import annotations
 
-import math
-
-import numpy as np
-from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Quaternion
-
-# the pure conventions (one definition, usable without rclpy): mwcv_msgs_py.units
+from . import codec
+from .codec import wheel_array  # noqa: F401
 from .units import NS_PER_S, quaternion_to_yaw, stamp_to_ns, wrap_pi  # noqa: F401
 
 
-def ns_to_stamp(t_ns: int) -> Time:
-    t_ns = int(t_ns)
-    return Time(sec=t_ns // NS_PER_S, nanosec=t_ns % NS_PER_S)
+def ns_to_stamp(t_ns: int):
+    """Integer nanoseconds -> rclpy ``builtin_interfaces/Time``."""
+    return codec.stamp(codec.rclpy_types, t_ns)
 
 
-def yaw_to_quaternion(yaw_rad: float, roll_rad: float = 0.0, pitch_rad: float = 0.0) -> Quaternion:
-    """ZYX (yaw-pitch-roll) Euler angles to a unit quaternion (x, y, z, w)."""
-    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
-    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
-    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
-    return Quaternion(x=sr * cp * cy - cr * sp * sy, y=cr * sp * cy + sr * cp * sy,
-                      z=cr * cp * sy - sr * sp * cy, w=cr * cp * cy + sr * sp * sy)
-
-
-def wheel_array(msg) -> np.ndarray:
-    """WheelCommands -> np.array([r1, r2, l1, l2])."""
-    return np.array([msg.r1, msg.r2, msg.l1, msg.l2], dtype=float)
+def yaw_to_quaternion(yaw_rad: float, roll_rad: float = 0.0, pitch_rad: float = 0.0):
+    """ZYX (yaw-pitch-roll) Euler angles -> rclpy ``geometry_msgs/Quaternion``."""
+    return codec.quaternion(codec.rclpy_types, codec.yaw_to_quaternion_xyzw(yaw_rad, roll_rad, pitch_rad))

@@ -32,10 +32,11 @@ import yaml
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter
+from mwcv_msgs_py.codec import bag_types
 
 from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
 from .core.sensors import SENSOR_DEFAULTS, SensorSuite, truth_from_plant
-from .msgs import bag_types, odom_msg, sensor_messages, wheel_cmd_msg
+from .msgs import odom_msg, sensor_messages, wheel_cmd_msg
 
 STREAM_EXCITATION = 10
 PLANT_KEYS = {"rate_hz", "actuator_limit", "speed_mps", "initial_x_m", "initial_y_m", "initial_yaw_rad",

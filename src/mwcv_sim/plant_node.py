@@ -33,14 +33,15 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from mwcv_msgs_py import contract as C
-from mwcv_msgs_py.conv import ns_to_stamp, stamp_to_ns, wheel_array, yaw_to_quaternion
+from mwcv_msgs_py import codec
+from mwcv_msgs_py.codec import rclpy_types, stamp_ns as header_ns, wheel_array
 from mwcv_msgs_py import health as H
 from mwcv_msgs_py.diagnostics import Updater
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
 from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
-from mwcv_sim.core.sensors import SENSOR_PARAMS, SensorSuite, speed_msg, truth_from_plant
-from mwcv_sim.msgs import rclpy_types, sensor_messages
+from mwcv_sim.core.sensors import SENSOR_PARAMS, SensorSuite, truth_from_plant
+from mwcv_sim.msgs import odom_msg, sensor_messages
 
 PARAMS = [
     *[Param(f"tf_{w}_num", list(THESIS_TFS[w][0]), "deg per command unit", f"G_{w.upper()} numerator, descending powers of s (thesis Sec. 7.5)", read_only=True) for w in WHEELS],
@@ -161,7 +162,7 @@ class PlantNode(Node):
             self.get_logger().warn("non-finite wheel command ignored", throttle_duration_sec=5.0)
             return
         self._u = u
-        self._u_stamp_ns = stamp_to_ns(msg.header.stamp)
+        self._u_stamp_ns = header_ns(msg.header)
         self.rate_cmd.tick(self.diag.now_ns())
 
     def _on_cmd_vel(self, msg: TwistStamped) -> None:
@@ -170,7 +171,7 @@ class PlantNode(Node):
             self.get_logger().warn("non-finite speed command ignored", throttle_duration_sec=5.0)
             return
         self._v_cmd = min(max(v, 0.0), self.max_speed)  # forward only: the heading model has no reverse
-        self._v_stamp_ns = stamp_to_ns(msg.header.stamp)
+        self._v_stamp_ns = header_ns(msg.header)
 
     def _now_ns(self) -> int:
         return self.sim_ns if self.publish_clock else self.get_clock().now().nanoseconds
@@ -197,25 +198,15 @@ class PlantNode(Node):
             self._prev_speed = self.plant.speed_mps
         if self.publish_clock:
             self.sim_ns += self.substeps * step_ns
-            self.pub_clock.publish(ClockMsg(clock=ns_to_stamp(self.sim_ns)))
+            self.pub_clock.publish(codec.clock_msg(rclpy_types, self.sim_ns))
         self._publish(self._now_ns())
         for stamp_ns, kind, data in outputs:
-            if kind == "odom":
-                self.sensor_pubs[C.VEHICLE_SPEED.name].publish(speed_msg(rclpy_types, stamp_ns, data))
-                continue
             for topic, msg in sensor_messages(rclpy_types, stamp_ns, kind, data):
                 self.sensor_pubs[topic].publish(msg)
 
     def _publish(self, now_ns: int) -> None:
-        m = Odometry()
-        m.header.stamp = ns_to_stamp(now_ns)
-        m.header.frame_id = C.FRAME_MAP
-        m.child_frame_id = self.truth_frame
-        m.pose.pose.position.x = float(self.plant.pos[0])
-        m.pose.pose.position.y = float(self.plant.pos[1])
-        m.pose.pose.orientation = yaw_to_quaternion(self.plant.yaw_rad)
-        m.twist.twist.linear.x = self.plant.speed_mps
-        m.twist.twist.angular.z = self.plant.yaw_rate_radps
+        m = odom_msg(rclpy_types, now_ns, self.plant.pos[0], self.plant.pos[1], self.plant.yaw_rad,
+                     self.plant.speed_mps, self.plant.yaw_rate_radps, self.truth_frame)
         self.pub_odom.publish(m)
         if self.pub_tf is not None:
             from geometry_msgs.msg import TransformStamped

@@ -41,7 +41,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagError, _open_reader
-from mwcv_msgs_py.conv import ns_to_stamp
+from mwcv_msgs_py.codec import clock_msg, rclpy_types
 from mwcv_msgs_py.node_util import Param, declare_all, run
 from mwcv_msgs_py.qos import profile
 
@@ -261,7 +261,7 @@ class PlayerNode(Node):
                 sys.stdout.flush()
 
     def _tick_clock(self) -> None:
-        self.pub_clock.publish(ClockMsg(clock=ns_to_stamp(self.bag_now_ns)))
+        self.pub_clock.publish(clock_msg(rclpy_types, self.bag_now_ns))
 
     # -- playback ------------------------------------------------------------------------------
     def _play(self) -> None:

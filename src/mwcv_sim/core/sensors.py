@@ -14,7 +14,7 @@ sensor_rate_hz``, so sample times are exact multiples of the sensor period in si
 The wheel odometer (``vehicle/speed``: forward speed with a scale error and white noise,
 :class:`OdometerEmulator`) is stepped by :meth:`SensorSuite.step_odometer`, beside
 :meth:`SensorSuite.step`, whose outputs (imu, compass, gnss) the offline tools map to their
-topics one to one; :func:`speed_msg` builds its message for the plant node.
+topics one to one; ``mwcv_sim.msgs`` builds their messages (``vehicle/speed`` as kind ``odom``).
 """
 from __future__ import annotations
 
@@ -25,7 +25,6 @@ from typing import Any
 import numpy as np
 
 from mwcv_msgs_py.geodesy import Datum, GpsEpoch
-from mwcv_msgs_py.units import NS_PER_S
 
 from .compass import CompassEmulator, CompassModel
 from .gnss import Almanac, GnssConfig, GnssEpochOutput, GnssReceiver
@@ -147,25 +146,6 @@ class OdometerEmulator:
         return SpeedSample(truth.t_s, v, self.sigma)
 
 
-def speed_msg(T, stamp_ns: int, s: SpeedSample):
-    """``vehicle/speed`` (geometry_msgs/TwistWithCovarianceStamped, base_link): linear.x with
-    variance sigma^2 (0 would mean unknown), every other axis not measured (-1), as the
-    importers write it. ``T``: a type resolver (``mwcv_sim.msgs.rclpy_types`` / ``bag_types``)."""
-    from mwcv_msgs_py import contract as C
-
-    t = int(stamp_ns)
-    cov = np.zeros((6, 6))
-    cov[range(6), range(6)] = -1.0
-    cov[0, 0] = max(s.sigma_mps**2, 1e-12)
-    V = T("geometry_msgs/msg/Vector3")
-    tw = T("geometry_msgs/msg/Twist")(linear=V(x=float(s.speed_mps), y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=0.0))
-    hdr = T("std_msgs/msg/Header")(stamp=T("builtin_interfaces/msg/Time")(sec=t // NS_PER_S,
-                                                                            nanosec=t % NS_PER_S),
-                                   frame_id=C.VEHICLE_SPEED.frame_id)
-    return T("geometry_msgs/msg/TwistWithCovarianceStamped")(
-        header=hdr, twist=T("geometry_msgs/msg/TwistWithCovariance")(twist=tw, covariance=cov.reshape(36)))
-
-
 class SensorSuite:
     """All enabled emulators, stepped once per plant step.
 
@@ -249,4 +229,4 @@ def truth_from_plant(plant, t_s: float, prev_speed_mps: float | None = None) -> 
 
 __all__ = ["SENSOR_PARAMS", "SENSOR_DEFAULTS", "SensorSuite", "CompassSample", "ImuSample",
            "GnssEpochOutput", "truth_from_plant", "sensor_period_steps", "gnss_config",
-           "OdometerEmulator", "SpeedSample", "speed_msg"]
+           "OdometerEmulator", "SpeedSample"]

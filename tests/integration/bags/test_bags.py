@@ -285,8 +285,7 @@ def _run_bag(tmp_path: Path) -> Path:
     1000 s ahead of the bag time and recorded fusion outputs marked by an impossible position."""
     src = tmp_path / "src"
     copy_bag(COMMA, src, duration_s=4.0, topics=["/imu/data", "/gps/fix", "/gps/vel"])
-    from mwcv_localization import msgconv as M
-    T = typestore().types
+    from mwcv_msgs_py import codec
     out = tmp_path / "run_bag"
     from mwcv_msgs_py.bag import _open_reader
     r = _open_reader(src)
@@ -300,18 +299,9 @@ def _run_bag(tmp_path: Path) -> Path:
             w.write_raw(c.topic, t, raw)
             if t - last_clock >= 50_000_000:
                 last_clock = t
-                w.write(C.CLOCK.name, t, T["rosgraph_msgs/msg/Clock"](clock=M.header(t + 1000 * 10**9, "").stamp))
-                odom = T["nav_msgs/msg/Odometry"](
-                    header=M.header(t, "map"), child_frame_id="recorded",
-                    pose=T["geometry_msgs/msg/PoseWithCovariance"](
-                        pose=T["geometry_msgs/msg/Pose"](
-                            position=T["geometry_msgs/msg/Point"](x=12345.0, y=0.0, z=0.0),
-                            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
-                        covariance=np.zeros(36)),
-                    twist=T["geometry_msgs/msg/TwistWithCovariance"](
-                        twist=T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
-                                                           angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)),
-                        covariance=np.zeros(36)))
+                w.write(C.CLOCK.name, t, codec.clock_msg(codec.bag_types, t + 1000 * 10**9))
+                odom = codec.odometry_msg(codec.bag_types, t, "map", "recorded", (12345.0, 0.0, 0.0),
+                                          (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
                 w.write(C.ODOM_FILTERED.name, t, odom)
     r.close()
     return out

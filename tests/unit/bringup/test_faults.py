@@ -24,8 +24,8 @@ def _plan(*entries, seed=0, nodes=None):
 
 
 def _imu_cdr(t_ns: int, wz: float = 0.1) -> bytes:
-    from mwcv_localization.msgconv import imu_msg
-    return bytes(typestore().serialize_cdr(imu_msg(t_ns, C.FRAME_IMU, (0.0, 0.0, wz), (0.0, 0.0, 9.8)), C.IMU.type))
+    from mwcv_msgs_py.codec import bag_types, imu_msg
+    return bytes(typestore().serialize_cdr(imu_msg(bag_types, t_ns, C.FRAME_IMU, (0.0, 0.0, wz), (0.0, 0.0, 9.8)), C.IMU.type))
 
 
 # ----------------------------------------------------------------------------- the files
@@ -164,14 +164,14 @@ def test_stamp_read_and_rewritten_in_the_cdr_bytes():
     m = typestore().deserialize_cdr(raw2, C.IMU.type)
     assert m.header.frame_id == C.FRAME_IMU and m.angular_velocity.z == 0.25  # payload untouched
     # the stamp offset holds for every faultable contract type (they all start with a Header)
-    from mwcv_localization.msgconv import navsatfix_msg
-    fix = bytes(typestore().serialize_cdr(navsatfix_msg(t, C.FRAME_GPS, 43.9, -78.9, 84.0), C.GPS_FIX.type))
+    from mwcv_msgs_py.codec import bag_types, navsatfix_msg
+    fix = bytes(typestore().serialize_cdr(navsatfix_msg(bag_types, t, C.FRAME_GPS, 43.9, -78.9, 84.0), C.GPS_FIX.type))
     assert F.header_stamp_ns(fix) == t
 
 
 def test_corruption_applies_to_message_objects():
-    from mwcv_localization.msgconv import imu_msg
-    m = imu_msg(0, C.FRAME_IMU, (0.0, 0.0, 0.1), (0.0, 0.0, 9.8))
+    from mwcv_msgs_py.codec import bag_types, imu_msg
+    m = imu_msg(bag_types, 0, C.FRAME_IMU, (0.0, 0.0, 0.1), (0.0, 0.0, 9.8))
     F.apply_corruption(m, [("angular_velocity.z", 2.0), ("linear_acceleration.x", math.nan)])
     assert m.angular_velocity.z == pytest.approx(2.1) and math.isnan(m.linear_acceleration.x)
     assert m.linear_acceleration.z == 9.8

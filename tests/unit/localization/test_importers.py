@@ -10,7 +10,7 @@ import pytest
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import bag_info, custom_data, read_messages
 from mwcv_localization import importers as I
-from mwcv_localization import msgconv as M
+from mwcv_msgs_py import codec
 from mwcv_localization.core import earth
 from mwcv_localization.core.params import PARAMS_DIR, load_params
 from mwcv_localization.core.rotation import rpy_to_dcm
@@ -63,7 +63,7 @@ def test_import_walk_counts_rates_and_time_scale(walk_bag):
     assert np.max(near) < 2e-6  # incl. the source's clock-drift scaling
     # GPS time scale: the first fix is 2025/08/28 17:30:39.749 GPST (.pos), 17:30:21.749 UTC
     t0, fix0 = _topic(walk_bag, C.GPS_FIX.name)[0]
-    assert t0 == M.stamp_ns(fix0.header)  # receive time = header stamp
+    assert t0 == codec.stamp_ns(fix0.header)  # receive time = header stamp
     assert (t0 / 1e9) % 86400 == pytest.approx(17 * 3600 + 30 * 60 + 39.749, abs=1e-6)
     assert "GPS time" in custom_data(walk_bag)["mwcv_import"]
 

@@ -78,7 +78,7 @@ def test_walk_raw_import_single_point_solution_against_rtk(walk_raw_bag):
     missing Sagnac rotation, relativistic clock term or satellite clock would be tens of m)."""
     from mwcv_msgs_py.bag import read_messages
 
-    from mwcv_localization.msgconv import raw_epoch_from_msg
+    from mwcv_localization.msgconv import raw_epoch_from_msg  # RawEpoch (the fusion core type)
 
     bag, rep = walk_raw_bag
     assert rep.counts["/gnss/raw"] == 536 and rep.counts["/reference/fix"] == 536

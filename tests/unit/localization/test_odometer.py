@@ -291,8 +291,9 @@ def test_odometer_speed_is_standstill_evidence_and_a_veto():
 # ---------------------------------------------------------------- simulated odometer
 def test_sim_odometer_reads_the_plant_speed_with_its_scale_error_and_noise():
     from mwcv_msgs_py.plant_model import HeadingPlant
-    from mwcv_sim.core.sensors import SensorSuite, speed_msg, truth_from_plant
-    from mwcv_sim.msgs import bag_types
+    from mwcv_msgs_py.codec import bag_types
+    from mwcv_sim.core.sensors import SensorSuite, truth_from_plant
+    from mwcv_sim.msgs import speed_msg
 
     plant = HeadingPlant(dt_s=0.005, speed_mps=1.5)
     suite = SensorSuite({"odom_scale_error": 0.02, "odom_noise_sigma_mps": 0.01,

@@ -70,16 +70,16 @@ def test_qos_overrides_in_rosbag2_format(tmp_path):
 
 
 def _bag(path, n=50):
-    from mwcv_localization import msgconv as M
+    from mwcv_msgs_py import codec
     with BagWriter(path, custom_data={"origin": "test"}) as w:
         w.add_topic(C.IMU.name, C.IMU.type)
         w.add_topic(C.GPS_FIX.name, C.GPS_FIX.type)
         for i in range(n):
             t = 5_000_000_000 + i * 100_000_000
-            w.write(C.IMU.name, t, M.imu_msg(t, "imu_link", (0, 0, 0.1), (0, 0, 9.8)))
+            w.write(C.IMU.name, t, codec.imu_msg(codec.bag_types, t, "imu_link", (0, 0, 0.1), (0, 0, 9.8)))
             if i % 10 == 0:
                 import numpy as np
-                w.write(C.GPS_FIX.name, t, M.navsatfix_msg(t, "gps_link", 43.0, -79.0, 100.0, np.eye(3), 2, 0, 1))
+                w.write(C.GPS_FIX.name, t, codec.navsatfix_msg(codec.bag_types, t, "gps_link", 43.0, -79.0, 100.0, np.eye(3), 2, 0, 1))
 
 
 def _mwcv(*args):

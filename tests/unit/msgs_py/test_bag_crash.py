@@ -20,14 +20,14 @@ TOPICS = [(C.IMU.name, C.IMU.type), (C.GPS_FIX.name, C.GPS_FIX.type), ("/some/ot
 
 
 def _msg(topic, i):
-    from mwcv_localization import msgconv as M
+    from mwcv_msgs_py import codec
     from mwcv_msgs_py.bag import typestore
     t = i * 10_000_000
     if topic == C.IMU.name:
-        return M.imu_msg(t, "imu_link", (0.01 * i, 0, 0.1), (0, 0, 9.8))
+        return codec.imu_msg(codec.bag_types, t, "imu_link", (0.01 * i, 0, 0.1), (0, 0, 9.8))
     if topic == C.GPS_FIX.name:
         import numpy as np
-        return M.navsatfix_msg(t, "gps_link", 43.0 + i * 1e-7, -79.0, 100.0 + i, np.eye(3), 2, 0, 1)
+        return codec.navsatfix_msg(codec.bag_types, t, "gps_link", 43.0 + i * 1e-7, -79.0, 100.0 + i, np.eye(3), 2, 0, 1)
     return typestore().types["std_msgs/msg/String"](data=f"message {i} " + "x" * (i % 37))
 
 

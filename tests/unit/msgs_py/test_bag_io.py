@@ -128,12 +128,12 @@ def test_bag_missing_truncated_and_corrupt_give_clear_errors(tmp_path):
     with pytest.raises(BagError, match="does not exist"):
         bag_info(tmp_path / "nope")
     bag = tmp_path / "b"
-    from mwcv_localization import msgconv as M
+    from mwcv_msgs_py import codec
 
     with BagWriter(bag) as w:
         w.add_topic(C.IMU.name, C.IMU.type)
         for i in range(2000):
-            w.write(C.IMU.name, i * 10_000_000, M.imu_msg(i * 10_000_000, "imu_link",
+            w.write(C.IMU.name, i * 10_000_000, codec.imu_msg(codec.bag_types, i * 10_000_000, "imu_link",
                                                           (0, 0, 0.1), (0, 0, 9.8)))
     assert bag_info(bag)["message_count"] == 2000
     mcap = next(bag.glob("*.mcap"))
@@ -153,12 +153,12 @@ def test_bag_is_readable_by_the_mcap_library(tmp_path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    from mwcv_localization import msgconv as M
+    from mwcv_msgs_py import codec
 
     bag = tmp_path / "b"
     with BagWriter(bag) as w:
         w.add_topic(C.GPS_FIX.name, C.GPS_FIX.type)
-        w.write(C.GPS_FIX.name, 7, M.navsatfix_msg(7, "gps_link", 43.9, -78.9, 100.5,
+        w.write(C.GPS_FIX.name, 7, codec.navsatfix_msg(codec.bag_types, 7, "gps_link", 43.9, -78.9, 100.5,
                                                    np.diag([1.0, 2.0, 3.0]), 3, 0, 1))
     with open(next(bag.glob("*.mcap")), "rb") as f:
         r = make_reader(f, decoder_factories=[DecoderFactory()])

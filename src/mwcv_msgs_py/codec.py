@@ -1,0 +1,319 @@
+"""The message codec of the contract topics: builders (plain values -> message) and readers
+(message -> plain values), one definition each, for rclpy and rosbags alike.
+
+Used by the plant node and the offline simulator (``mwcv_sim.plant_node``, ``mwcv_sim.msgs``),
+the importers, the fusion node and ``mwcv fuse`` (``mwcv_localization.msgconv``), the bag player
+and :mod:`mwcv_msgs_py.conv` (issue 19: before, header, Imu, NavSatFix, the velocity and raw-epoch
+builders stood twice and ``/vehicle/speed`` three times).
+
+Pure Python (no rclpy import; checked by the ``pure-cores`` import-linter contract): every
+builder takes a *types handle* ``T(name) -> message class`` first, :func:`rclpy_types` (the node
+wrappers: rclpy classes, imported on first use) or :func:`bag_types` (the offline tools:
+rosbags' classes of :func:`mwcv_msgs_py.bag.typestore`), then the stamp [ns], the frame id (the
+callers pass the contract's, ``mwcv_msgs_py.contract``), then the values in SI units. Every
+field is filled explicitly, so a node and a bag written without DDS carry the same bytes
+(tests/unit/msgs_py/test_codec.py serialises both with rosbags' CDR). The readers use attribute
+access only, so they read rclpy messages and rosbags' decoded objects alike.
+
+Covariance conventions (sensor_msgs / REP-145, as every publisher here writes them):
+
+* ``COV_NOT_PROVIDED`` (-1) in element 0 of a 3x3 covariance: the quantity is not provided
+  (an Imu without orientation; an Imu of unknown noise: its gyro/accel covariance).
+* On a diagonal element: that axis is not measured (``gps/vel``'s angular block, every axis of
+  ``vehicle/speed`` but linear.x). A variance of 0 means *unknown* (the reader's prior applies).
+* NavSatFix: ENU covariance [m^2] with ``position_covariance_type`` (``COV_TYPE_*``); without a
+  solution status ``STATUS_NO_FIX``, latitude/longitude/altitude 0, zero covariance of type
+  ``COV_TYPE_UNKNOWN`` (NaN-free, so an outage stays visible in the stream).
+"""
+from __future__ import annotations
+
+import importlib
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+from .units import NS_PER_S, stamp_to_ns
+
+#: ``T(name) -> message class`` for ``pkg/msg/Name``: :func:`rclpy_types` or :func:`bag_types`.
+Types = Callable[[str], Any]
+
+# sensor_msgs/NavSatStatus and NavSatFix constants
+STATUS_NO_FIX, STATUS_FIX, STATUS_SBAS_FIX, STATUS_GBAS_FIX = -1, 0, 1, 2
+SERVICE_GPS, SERVICE_GLONASS, SERVICE_COMPASS, SERVICE_GALILEO = 1, 2, 4, 8
+COV_TYPE_UNKNOWN, COV_TYPE_APPROXIMATED, COV_TYPE_DIAGONAL_KNOWN, COV_TYPE_KNOWN = 0, 1, 2, 3
+#: element 0 (or a diagonal element) of a covariance: not provided / that axis not measured
+COV_NOT_PROVIDED = -1.0
+
+
+@lru_cache(maxsize=None)
+def rclpy_types(name: str):
+    """'pkg/msg/Name' -> the rclpy message class (imported on first use, so this module stays
+    importable without a ROS installation)."""
+    pkg, _, cls = name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), cls)
+
+
+@lru_cache(maxsize=None)
+def bag_types(name: str):
+    """'pkg/msg/Name' -> the rosbags message class of :func:`mwcv_msgs_py.bag.typestore`."""
+    from .bag import typestore
+    return typestore().types[name]
+
+
+# ----------------------------------------------------------------------------- pure helpers
+def stamp_ns(header) -> int:
+    """``std_msgs/Header`` -> its stamp in integer nanoseconds."""
+    return stamp_to_ns(header.stamp)
+
+
+def yaw_to_quaternion_xyzw(yaw_rad: float, roll_rad: float = 0.0,
+                           pitch_rad: float = 0.0) -> tuple[float, float, float, float]:
+    """ZYX (yaw-pitch-roll) Euler angles to a unit quaternion (x, y, z, w). Yaw only (the
+    default) gives exactly ``(0, 0, sin(yaw/2), cos(yaw/2))``, with +0.0 in x and y."""
+    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
+    if roll_rad == 0.0 and pitch_rad == 0.0:
+        return 0.0, 0.0, sy, cy
+    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
+    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
+
+
+def _cov3(var) -> np.ndarray:
+    """Per-axis variances (scalar or 3) -> a flat 3x3 diagonal; None -> not provided."""
+    c = np.zeros(9)
+    if var is None:
+        c[0] = COV_NOT_PROVIDED
+    else:
+        c[[0, 4, 8]] = var
+    return c
+
+
+# ----------------------------------------------------------------------------- builders
+def stamp(T: Types, t_ns: int):
+    """``builtin_interfaces/Time`` of integer nanoseconds (floor division: negative stamps keep
+    ``0 <= nanosec < 1e9``)."""
+    t = int(t_ns)
+    return T("builtin_interfaces/msg/Time")(sec=t // NS_PER_S, nanosec=t % NS_PER_S)
+
+
+def header(T: Types, t_ns: int, frame_id: str):
+    return T("std_msgs/msg/Header")(stamp=stamp(T, t_ns), frame_id=frame_id)
+
+
+def vector3(T: Types, v):
+    return T("geometry_msgs/msg/Vector3")(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def quaternion(T: Types, q_xyzw):
+    return T("geometry_msgs/msg/Quaternion")(x=float(q_xyzw[0]), y=float(q_xyzw[1]),
+                                             z=float(q_xyzw[2]), w=float(q_xyzw[3]))
+
+
+def clock_msg(T: Types, t_ns: int):
+    """``rosgraph_msgs/Clock``."""
+    return T("rosgraph_msgs/msg/Clock")(clock=stamp(T, t_ns))
+
+
+def imu_msg(T: Types, t_ns: int, frame_id: str, omega_radps, accel_mps2, gyro_var=None,
+            accel_var=None):
+    """``sensor_msgs/Imu`` (``imu/data``): angular velocity [rad/s] and specific force incl.
+    gravity [m/s^2]; no orientation (identity with ``orientation_covariance[0] = -1``).
+
+    ``gyro_var``/``accel_var``: per-axis white-noise variances (scalar or 3) on the diagonal, or
+    None for "not provided" (covariance[0] = -1, REP-145)."""
+    return T("sensor_msgs/msg/Imu")(
+        header=header(T, t_ns, frame_id), orientation=quaternion(T, (0.0, 0.0, 0.0, 1.0)),
+        orientation_covariance=_cov3(None), angular_velocity=vector3(T, omega_radps),
+        angular_velocity_covariance=_cov3(gyro_var), linear_acceleration=vector3(T, accel_mps2),
+        linear_acceleration_covariance=_cov3(accel_var))
+
+
+def navsatfix_msg(T: Types, t_ns: int, frame_id: str, lat_deg: float, lon_deg: float,
+                  alt_m: float, cov_enu_m2=None, cov_type: int = COV_TYPE_UNKNOWN,
+                  status: int = STATUS_FIX, service: int = SERVICE_GPS):
+    """``sensor_msgs/NavSatFix``: degrees, ellipsoidal altitude [m]; ``cov_enu_m2`` (3x3, ENU
+    m^2) of ``cov_type``, or None: zeros (give ``COV_TYPE_UNKNOWN`` with it)."""
+    c = np.zeros(9) if cov_enu_m2 is None else np.array(cov_enu_m2, dtype=float).reshape(9)
+    return T("sensor_msgs/msg/NavSatFix")(
+        header=header(T, t_ns, frame_id),
+        status=T("sensor_msgs/msg/NavSatStatus")(status=int(status), service=int(service)),
+        latitude=float(lat_deg), longitude=float(lon_deg), altitude=float(alt_m),
+        position_covariance=c, position_covariance_type=int(cov_type))
+
+
+def no_fix_msg(T: Types, t_ns: int, frame_id: str, service: int = SERVICE_GPS):
+    """The NavSatFix of an epoch without a solution (see the module's conventions)."""
+    return navsatfix_msg(T, t_ns, frame_id, 0.0, 0.0, 0.0, None, COV_TYPE_UNKNOWN, STATUS_NO_FIX,
+                         service)
+
+
+def _twist_cov_stamped(T: Types, t_ns: int, frame_id: str, linear, cov6: np.ndarray):
+    tw = T("geometry_msgs/msg/Twist")(linear=vector3(T, linear), angular=vector3(T, (0.0, 0.0, 0.0)))
+    return T("geometry_msgs/msg/TwistWithCovarianceStamped")(
+        header=header(T, t_ns, frame_id),
+        twist=T("geometry_msgs/msg/TwistWithCovariance")(twist=tw, covariance=cov6.reshape(36)))
+
+
+def velocity_msg(T: Types, t_ns: int, frame_id: str, v_enu_mps, cov_enu):
+    """``geometry_msgs/TwistWithCovarianceStamped`` of an ENU velocity (``gps/vel``), linear part.
+
+    ``cov_enu``: a 3x3 covariance [m^2/s^2], or per-axis variances (scalar or 3) on the
+    diagonal (0 = unknown, < 0 = axis not measured). The angular block is marked not measured
+    (-1 on its diagonal)."""
+    cov = np.zeros((6, 6))
+    c = np.asarray(cov_enu, dtype=float)
+    if c.ndim == 2:
+        cov[:3, :3] = c
+    else:
+        cov[[0, 1, 2], [0, 1, 2]] = c
+    cov[[3, 4, 5], [3, 4, 5]] = COV_NOT_PROVIDED
+    return _twist_cov_stamped(T, t_ns, frame_id, v_enu_mps, cov)
+
+
+def speed_msg(T: Types, t_ns: int, frame_id: str, speed_mps: float, var: float = 0.0):
+    """``geometry_msgs/TwistWithCovarianceStamped`` of a forward speed (``vehicle/speed``, in
+    base_link): linear.x [m/s] with variance ``var`` (0 = unknown); every other axis is marked
+    not measured (-1 on its diagonal), as on ``gps/vel``."""
+    cov = np.zeros((6, 6))
+    cov[range(6), range(6)] = COV_NOT_PROVIDED
+    cov[0, 0] = var
+    return _twist_cov_stamped(T, t_ns, frame_id, (speed_mps, 0.0, 0.0), cov)
+
+
+def heading_msg(T: Types, t_ns: int, frame_id: str, heading_rad: float, yaw_rate_radps: float = 0.0):
+    """``mwcv_msgs/HeadingReference`` (``compass/heading``, ``heading_ref``): ENU yaw [rad] in the
+    header frame, and a yaw rate [rad/s] (0 = none)."""
+    return T("mwcv_msgs/msg/HeadingReference")(header=header(T, t_ns, frame_id),
+                                               heading_rad=float(heading_rad),
+                                               yaw_rate_radps=float(yaw_rate_radps))
+
+
+@dataclass(frozen=True)
+class GnssMeasurementValues:
+    """The fields of one ``mwcv_msgs/GnssMeasurement`` as plain values (names as in the .msg)."""
+
+    system: int
+    svid: int
+    pseudorange_m: float
+    pseudorange_sigma_m: float
+    pseudorange_rate_mps: float
+    pseudorange_rate_sigma_mps: float
+    cn0_dbhz: float
+    sat_position_ecef_m: np.ndarray
+    sat_velocity_ecef_mps: np.ndarray
+    sat_clock_bias_s: float
+    sat_clock_drift_sps: float
+    iono_delay_m: float = 0.0
+    tropo_delay_m: float = 0.0
+
+
+def raw_epoch_msg(T: Types, t_ns: int, frame_id: str, gps_week: int, gps_tow_s: float,
+                  measurements: Iterable[GnssMeasurementValues]):
+    """``mwcv_msgs/GnssRawEpoch`` (``gnss/raw``): one GnssMeasurement per satellite, in the
+    order given (the simulator sorts by PRN); stamp = receive time."""
+    M = T("mwcv_msgs/msg/GnssMeasurement")
+    meas = [M(system=int(m.system), svid=int(m.svid), pseudorange_m=float(m.pseudorange_m),
+              pseudorange_sigma_m=float(m.pseudorange_sigma_m),
+              pseudorange_rate_mps=float(m.pseudorange_rate_mps),
+              pseudorange_rate_sigma_mps=float(m.pseudorange_rate_sigma_mps),
+              cn0_dbhz=float(m.cn0_dbhz),
+              sat_position_ecef_m=np.array(m.sat_position_ecef_m, dtype=float),
+              sat_velocity_ecef_mps=np.array(m.sat_velocity_ecef_mps, dtype=float),
+              sat_clock_bias_s=float(m.sat_clock_bias_s),
+              sat_clock_drift_sps=float(m.sat_clock_drift_sps),
+              iono_delay_m=float(m.iono_delay_m), tropo_delay_m=float(m.tropo_delay_m))
+            for m in measurements]
+    return T("mwcv_msgs/msg/GnssRawEpoch")(header=header(T, t_ns, frame_id), gps_week=int(gps_week),
+                                           gps_tow_s=float(gps_tow_s), measurements=meas)
+
+
+def odometry_msg(T: Types, t_ns: int, frame_id: str, child_frame_id: str, position_m, q_xyzw,
+                 velocity_mps, angular_velocity_radps, pose_cov=None, twist_cov=None):
+    """``nav_msgs/Odometry``: pose of ``child_frame_id`` in ``frame_id``, twist in
+    ``child_frame_id``; covariances 6x6 (None: zeros, i.e. unknown)."""
+    pose = T("geometry_msgs/msg/Pose")(
+        position=T("geometry_msgs/msg/Point")(x=float(position_m[0]), y=float(position_m[1]),
+                                             z=float(position_m[2])),
+        orientation=quaternion(T, q_xyzw))
+    tw = T("geometry_msgs/msg/Twist")(linear=vector3(T, velocity_mps),
+                                      angular=vector3(T, angular_velocity_radps))
+    pc = np.zeros(36) if pose_cov is None else np.array(pose_cov, dtype=float).reshape(36)
+    tc = np.zeros(36) if twist_cov is None else np.array(twist_cov, dtype=float).reshape(36)
+    return T("nav_msgs/msg/Odometry")(
+        header=header(T, t_ns, frame_id), child_frame_id=child_frame_id,
+        pose=T("geometry_msgs/msg/PoseWithCovariance")(pose=pose, covariance=pc),
+        twist=T("geometry_msgs/msg/TwistWithCovariance")(twist=tw, covariance=tc))
+
+
+def wheel_cmd_msg(T: Types, t_ns: int, frame_id: str, u, status: int = 0, controller: str = ""):
+    """``mwcv_msgs/WheelCommands``: ``u`` in the wheel order of ``contract.WHEELS`` (r1 r2 l1 l2)."""
+    return T("mwcv_msgs/msg/WheelCommands")(header=header(T, t_ns, frame_id), r1=float(u[0]),
+                                            r2=float(u[1]), l1=float(u[2]), l2=float(u[3]),
+                                            status=int(status), controller=controller)
+
+
+# ----------------------------------------------------------------------------- readers
+def imu_from_msg(msg) -> tuple[int, np.ndarray, np.ndarray]:
+    """sensor_msgs/Imu -> (stamp_ns, angular velocity [rad/s], specific force [m/s^2])."""
+    w, a = msg.angular_velocity, msg.linear_acceleration
+    return stamp_ns(msg.header), np.array([w.x, w.y, w.z]), np.array([a.x, a.y, a.z])
+
+
+def fix_from_msg(msg) -> dict:
+    """sensor_msgs/NavSatFix -> dict(stamp_ns, lat_deg, lon_deg, alt_m, cov_enu_m2 (3x3),
+    cov_type, status) (the keyword arguments of the fusion's ``push_fix``)."""
+    return dict(stamp_ns=stamp_ns(msg.header), lat_deg=float(msg.latitude),
+                lon_deg=float(msg.longitude), alt_m=float(msg.altitude),
+                cov_enu_m2=np.asarray(msg.position_covariance, dtype=float).reshape(3, 3),
+                cov_type=int(msg.position_covariance_type), status=int(msg.status.status))
+
+
+def vel_from_msg(msg) -> tuple[int, np.ndarray, np.ndarray]:
+    """geometry_msgs/TwistWithCovarianceStamped (ENU) -> (stamp_ns, v [m/s], 3x3 covariance);
+    a negative variance marks an axis that is not measured, zero an unknown variance."""
+    lin = msg.twist.twist.linear
+    cov = np.asarray(msg.twist.covariance, dtype=float).reshape(6, 6)[:3, :3]
+    return stamp_ns(msg.header), np.array([lin.x, lin.y, lin.z]), cov
+
+
+def speed_from_msg(msg) -> tuple[int, float, float]:
+    """``vehicle/speed`` -> (stamp_ns, forward speed linear.x [m/s], its variance; 0 = unknown).
+    The other axes are not read."""
+    return (stamp_ns(msg.header), float(msg.twist.twist.linear.x),
+            float(msg.twist.covariance[0]))
+
+
+def heading_from_msg(msg) -> tuple[int, float, float]:
+    """HeadingReference -> (stamp_ns, heading [rad], yaw rate [rad/s])."""
+    return stamp_ns(msg.header), float(msg.heading_rad), float(msg.yaw_rate_radps)
+
+
+def raw_epoch_from_msg(msg) -> tuple[int, int, float, list[GnssMeasurementValues]]:
+    """GnssRawEpoch -> (stamp_ns, gps_week, gps_tow_s, measurements)."""
+    ms = [GnssMeasurementValues(int(m.system), int(m.svid), float(m.pseudorange_m),
+                                float(m.pseudorange_sigma_m), float(m.pseudorange_rate_mps),
+                                float(m.pseudorange_rate_sigma_mps), float(m.cn0_dbhz),
+                                np.array(m.sat_position_ecef_m, dtype=float),
+                                np.array(m.sat_velocity_ecef_mps, dtype=float),
+                                float(m.sat_clock_bias_s), float(m.sat_clock_drift_sps),
+                                float(m.iono_delay_m), float(m.tropo_delay_m))
+          for m in msg.measurements]
+    return stamp_ns(msg.header), int(msg.gps_week), float(msg.gps_tow_s), ms
+
+
+def wheel_array(msg) -> np.ndarray:
+    """WheelCommands -> np.array([r1, r2, l1, l2])."""
+    return np.array([msg.r1, msg.r2, msg.l1, msg.l2], dtype=float)
+
+
+def odometry_from_msg(msg) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """nav_msgs/Odometry -> (stamp_ns, position [m], quaternion xyzw, velocity [m/s], angular
+    velocity [rad/s])."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    v, w = msg.twist.twist.linear, msg.twist.twist.angular
+    return (stamp_ns(msg.header), np.array([p.x, p.y, p.z]), np.array([q.x, q.y, q.z, q.w]),
+            np.array([v.x, v.y, v.z]), np.array([w.x, w.y, w.z]))
