@@ -10,6 +10,8 @@ import argparse
 import importlib
 import sys
 
+from mwcv_msgs_py.cli_util import fail
+
 PLUGIN_MODULES = ("mwcv_bringup.launch.replay", "mwcv_bringup.launch.placement", "mwcv_bringup.bench.hosts_latency", "mwcv_heading_ctrl.cli", "mwcv_sim.cli", "mwcv_localization.cli", "mwcv_planner.cli")
 
 
@@ -23,8 +25,7 @@ def _node(ns: argparse.Namespace) -> int:
     try:
         main = resolve(ns.name)
     except KeyError as exc:
-        print(f"error: {exc.args[0]}", file=sys.stderr)
-        return 2
+        return fail(exc.args[0])
     return int(main([f"mwcv-{ns.name}", *ns.ros_args]) or 0)
 
 
@@ -39,8 +40,7 @@ def _bag_info(ns: argparse.Namespace) -> int:
     try:
         info = bag_info(ns.bag)
     except BagError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return fail(exc, 1)
     if ns.json:
         print(json.dumps(info, indent=2))
         return 0
@@ -77,8 +77,7 @@ def _bag_recover(ns: argparse.Namespace) -> int:
     try:
         rep = recover_bag(ns.bag)
     except BagError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return fail(exc, 1)
     if not rep["changed"]:
         print(f"{ns.bag}: already complete ({rep['message_count']} messages), nothing to recover")
         return 0
@@ -98,8 +97,7 @@ def _bag_filter(ns: argparse.Namespace) -> int:
     try:
         n = filter_bag(ns.input, ns.output, topics=ns.topics, start_s=ns.start, end_s=ns.end)
     except (BagError, FileExistsError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return fail(exc, 1)
     print(f"{ns.output}: {n} messages")
     return 0
 

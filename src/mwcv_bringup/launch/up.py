@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from mwcv_msgs_py.cli_util import fail
+
 from mwcv_bringup.graph import GraphError, NodeSpec, load_graph
 from mwcv_bringup.launch.orchestrator import Orchestrator, pick_domain_id
 
@@ -61,14 +63,12 @@ def up(ns: argparse.Namespace) -> int:
     try:
         graph = load_graph(ns.config)
     except GraphError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(exc)
     if ns.duration is not None:
         graph.duration_s = ns.duration
     if ns.rate is not None:
         if ns.rate <= 0:
-            print("error: --rate must be > 0", file=sys.stderr)
-            return 2
+            return fail("--rate must be > 0")
         for n in graph.nodes:
             if n.clock_source:
                 n.parameters["realtime_factor"] = float(ns.rate)
@@ -76,8 +76,7 @@ def up(ns: argparse.Namespace) -> int:
         try:
             apply_override(graph, item)
         except (GraphError, KeyError) as exc:
-            print(f"error: --set {item}: {exc}", file=sys.stderr)
-            return 2
+            return fail(f"--set {item}: {exc}")
     kills = []
     if getattr(ns, "faults", None):
         from mwcv_bringup.faults.plan import FaultError, apply_to_graph, load as load_faults
@@ -85,12 +84,10 @@ def up(ns: argparse.Namespace) -> int:
             plan = load_faults(ns.faults, [n.name for n in graph.nodes])
             kills = apply_to_graph(graph, plan)
         except FaultError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+            return fail(exc)
     run_dir = Path(ns.run_dir) if ns.run_dir else Path(ns.runs_dir) / f"{time.strftime('%Y%m%d-%H%M%S')}_{graph.name}"
     if run_dir.exists() and any(run_dir.iterdir()):
-        print(f"error: run folder {run_dir} exists and is not empty", file=sys.stderr)
-        return 2
+        return fail(f"run folder {run_dir} exists and is not empty")
     bag_dir = run_dir / "bag"
     if graph.record and not ns.no_record:
         graph.nodes.append(NodeSpec(name="recorder", node="recorder", required=True,
@@ -111,8 +108,7 @@ def up(ns: argparse.Namespace) -> int:
     try:
         orch = Orchestrator(graph, run_dir, domain, echo=not ns.quiet)
     except HostsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(exc)
     if getattr(ns, "faults", None):
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "faults.yaml").write_text(Path(plan.source).read_text())
