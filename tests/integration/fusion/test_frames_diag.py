@@ -139,21 +139,33 @@ def _pump(stop: threading.Event, fn, period_s: float) -> threading.Thread:
     return th
 
 
+def _one_node_fed_by_the_probe(mwcv_graph, graph_name: str, node: str, params_file: str, topic):
+    """A wall-clock graph of ``node`` alone (its shipped parameters), its diagnostics watched and
+    the probe publishing its input ``topic`` (a contract Topic): (graph, publisher)."""
+    g = mwcv_graph({"name": graph_name, "nodes": [
+        {"name": node, "node": node, "params_files": [params_file], "required": True}]}, use_sim_time=False)
+    g.diagnostics()
+    pub = g.probe.publisher(topic.name, topic.type)
+    assert g.probe.wait_subscribers(topic.name, 1, 60.0)
+    return g, pub
+
+
+def _stamped_now(g, m, frame_id: str):
+    """``m`` with its header stamped now (the probe's clock) in ``frame_id``."""
+    m.header.stamp = g.probe.node.get_clock().now().to_msg()
+    m.header.frame_id = frame_id
+    return m
+
+
 def test_stopped_imu_turns_the_fusion_diagnostic_error_within_2_s(mwcv_graph):
     """Wall-clock graph of the fusion alone; the test is its IMU (100 Hz), then stops."""
     from sensor_msgs.msg import Imu
 
-    g = mwcv_graph({"name": "diag_imu", "nodes": [
-        {"name": "fusion", "node": "fusion", "params_files": ["pkg://mwcv_localization/params/fusion.yaml"],
-         "required": True}]}, use_sim_time=False)
-    g.diagnostics()
-    pub = g.probe.publisher(C.IMU.name, C.IMU.type)
-    assert g.probe.wait_subscribers(C.IMU.name, 1, 60.0)
+    g, pub = _one_node_fed_by_the_probe(mwcv_graph, "diag_imu", "fusion",
+                                        "pkg://mwcv_localization/params/fusion.yaml", C.IMU)
 
     def imu() -> None:
-        m = Imu()
-        m.header.stamp = g.probe.node.get_clock().now().to_msg()
-        m.header.frame_id = C.FRAME_IMU
+        m = _stamped_now(g, Imu(), C.FRAME_IMU)
         m.linear_acceleration.z = 9.81
         pub.publish(m)
 
@@ -186,17 +198,11 @@ def test_saturated_controller_warns(mwcv_graph):
     from nav_msgs.msg import Odometry
     from mwcv_msgs.msg import HeadingReference
 
-    g = mwcv_graph({"name": "diag_ctrl", "nodes": [
-        {"name": "heading_ctrl", "node": "heading_ctrl", "params_files": ["pkg://mwcv_heading_ctrl/params/heading_ctrl.yaml"],
-         "required": True}]}, use_sim_time=False)
-    g.diagnostics()
-    pub = g.probe.publisher(C.ODOM_LOCAL.name, C.ODOM_LOCAL.type)
-    assert g.probe.wait_subscribers(C.ODOM_LOCAL.name, 1, 60.0)
+    g, pub = _one_node_fed_by_the_probe(mwcv_graph, "diag_ctrl", "heading_ctrl",
+                                        "pkg://mwcv_heading_ctrl/params/heading_ctrl.yaml", C.ODOM_LOCAL)
 
     def odom() -> None:
-        m = Odometry()
-        m.header.stamp = g.probe.node.get_clock().now().to_msg()
-        m.header.frame_id = C.FRAME_ODOM
+        m = _stamped_now(g, Odometry(), C.FRAME_ODOM)
         m.pose.pose.orientation.w = 1.0
         pub.publish(m)
 
@@ -204,9 +210,7 @@ def test_saturated_controller_warns(mwcv_graph):
     th = _pump(stop, odom, 0.02)
     try:
         g.wait_for_diagnostic("heading_ctrl: control", WARN, timeout=10.0, message="holding")  # no reference yet
-        ref = HeadingReference()
-        ref.header.stamp = g.probe.node.get_clock().now().to_msg()
-        ref.header.frame_id = C.FRAME_ODOM
+        ref = _stamped_now(g, HeadingReference(), C.FRAME_ODOM)
         ref.heading_rad = math.pi / 2
         g.publish(C.HEADING_REF.name, ref)
         st = g.wait_for_diagnostic("heading_ctrl: control", WARN, timeout=10.0, message="saturated")
@@ -238,9 +242,7 @@ def test_goal_published_volatile_is_planned(mwcv_graph):
     while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
         time.sleep(0.05)
     assert pub.get_subscription_count() >= 1, "the planner has no subscription a VOLATILE publisher matches"
-    m = PoseStamped()
-    m.header.stamp = g.probe.node.get_clock().now().to_msg()
-    m.header.frame_id = C.FRAME_MAP
+    m = _stamped_now(g, PoseStamped(), C.FRAME_MAP)
     m.pose.position.x, m.pose.position.y = 15.0, 5.0
     m.pose.orientation.w = 1.0
     pub.publish(m)

@@ -43,12 +43,18 @@ def _errors(nav, tr):
     return dr, dv, phi
 
 
-def test_ins_stationary_stays_put_60s():
-    traj = S.stationary()
+def _assert_followed(traj):
+    """Mechanise ``traj``'s ideal IMU for T_S and check the position and velocity bounds of the
+    module doc; returns the attitude error [rad] and the truth at the end."""
     nav, tr = _run(traj)
     dr, dv, phi = _errors(nav, tr)
     assert np.linalg.norm(dr) < POS_BOUND_M
     assert np.linalg.norm(dv) < VEL_BOUND_MPS
+    return phi, tr
+
+
+def test_ins_stationary_stays_put_60s():
+    phi, _ = _assert_followed(S.stationary())
     assert np.linalg.norm(phi) < 1e-6  # the Earth rate is compensated exactly
 
 
@@ -63,22 +69,14 @@ def test_ins_stationary_without_earth_rate_compensation_drifts():
 
 
 def test_ins_circle_is_followed():
-    traj = S.circle(radius_m=50.0, speed_mps=10.0)
-    nav, tr = _run(traj)
-    dr, dv, phi = _errors(nav, tr)
-    assert np.linalg.norm(dr) < POS_BOUND_M
-    assert np.linalg.norm(dv) < VEL_BOUND_MPS
+    phi, tr = _assert_followed(S.circle(radius_m=50.0, speed_mps=10.0))
     assert abs(phi[2]) < 1e-5
     # it really went round: ~1.9 laps, heading = course
     assert math.hypot(*tr.v_enu_mps[:2]) == pytest.approx(10.0, rel=1e-6)
 
 
 def test_ins_figure_eight_is_followed():
-    traj = S.figure_eight()
-    nav, tr = _run(traj)
-    dr, dv, _ = _errors(nav, tr)
-    assert np.linalg.norm(dr) < POS_BOUND_M
-    assert np.linalg.norm(dv) < VEL_BOUND_MPS
+    _assert_followed(S.figure_eight())
 
 
 def test_earth_geodetic_ecef_round_trip_and_enu():
