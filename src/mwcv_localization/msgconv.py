@@ -77,22 +77,18 @@ def status_msg(st: FusionStatus):
 
 # ------------------------------------------------------- mwcv_msgs/msg/GnssRawEpoch <-> RawEpoch
 def raw_epoch_from_msg(msg) -> RawEpoch:
-    """GnssRawEpoch (rclpy or rosbags) -> RawEpoch (stamp = header stamp = receive time)."""
+    """GnssRawEpoch (rclpy or rosbags) -> RawEpoch (stamp = header stamp = receive time).
+    ``RawMeasurement``'s fields are the message's, in its order (codec.GNSS_MEASUREMENT_FIELDS)."""
     t, week, tow, ms = codec.raw_epoch_from_msg(msg)
-    return RawEpoch(t, [RawMeasurement(m.system, m.svid, m.pseudorange_m, m.pseudorange_sigma_m,
-                                       m.pseudorange_rate_mps, m.pseudorange_rate_sigma_mps,
-                                       m.cn0_dbhz, m.sat_position_ecef_m, m.sat_velocity_ecef_mps,
-                                       m.sat_clock_bias_s, m.sat_clock_drift_sps, m.iono_delay_m,
-                                       m.tropo_delay_m) for m in ms], week, tow)
+    return RawEpoch(t, [RawMeasurement(*m) for m in ms], week, tow)
 
 
 def raw_epoch_msg(ep: RawEpoch, frame_id: str = C.GNSS_RAW.frame_id):
     """RawEpoch -> rosbags ``mwcv_msgs/msg/GnssRawEpoch``."""
-    ms = [codec.GnssMeasurementValues(m.system, m.svid, m.pseudorange_m, m.pseudorange_sigma_m,
-                                      m.pseudorange_rate_mps, m.pseudorange_rate_sigma_mps,
-                                      m.cn0_dbhz, m.sat_pos_ecef_m, m.sat_vel_ecef_mps,
-                                      m.sat_clock_bias_s, m.sat_clock_drift_sps, m.iono_delay_m,
-                                      m.tropo_delay_m) for m in ep.measurements]
+    ms = [(m.system, m.svid, m.pseudorange_m, m.pseudorange_sigma_m, m.pseudorange_rate_mps,
+           m.pseudorange_rate_sigma_mps, m.cn0_dbhz, m.sat_pos_ecef_m, m.sat_vel_ecef_mps,
+           m.sat_clock_bias_s, m.sat_clock_drift_sps, m.iono_delay_m, m.tropo_delay_m)
+          for m in ep.measurements]  # in codec.GNSS_MEASUREMENT_FIELDS order
     return codec.raw_epoch_msg(bag_types, ep.stamp_ns, frame_id, ep.gps_week, ep.gps_tow_s, ms)
 
 

@@ -29,9 +29,8 @@ from __future__ import annotations
 
 import importlib
 import math
-from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Callable, Iterable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -192,40 +191,29 @@ def heading_msg(T: Types, t_ns: int, frame_id: str, heading_rad: float, yaw_rate
                                                yaw_rate_radps=float(yaw_rate_radps))
 
 
-@dataclass(frozen=True)
-class GnssMeasurementValues:
-    """The fields of one ``mwcv_msgs/GnssMeasurement`` as plain values (names as in the .msg)."""
-
-    system: int
-    svid: int
-    pseudorange_m: float
-    pseudorange_sigma_m: float
-    pseudorange_rate_mps: float
-    pseudorange_rate_sigma_mps: float
-    cn0_dbhz: float
-    sat_position_ecef_m: np.ndarray
-    sat_velocity_ecef_mps: np.ndarray
-    sat_clock_bias_s: float
-    sat_clock_drift_sps: float
-    iono_delay_m: float = 0.0
-    tropo_delay_m: float = 0.0
+#: The fields of one ``mwcv_msgs/GnssMeasurement`` in the .msg's order: a measurement is passed
+#: to :func:`raw_epoch_msg` and returned by :func:`raw_epoch_from_msg` as a tuple in this order
+#: (the simulator's ``GnssObservation`` and the estimator's ``RawMeasurement`` map onto it).
+GNSS_MEASUREMENT_FIELDS = ("system", "svid", "pseudorange_m", "pseudorange_sigma_m", "pseudorange_rate_mps",
+                           "pseudorange_rate_sigma_mps", "cn0_dbhz", "sat_position_ecef_m",
+                           "sat_velocity_ecef_mps", "sat_clock_bias_s", "sat_clock_drift_sps", "iono_delay_m",
+                           "tropo_delay_m")
+_INT_FIELDS = ("system", "svid")
+_VECTOR_FIELDS = ("sat_position_ecef_m", "sat_velocity_ecef_mps")
 
 
-def raw_epoch_msg(T: Types, t_ns: int, frame_id: str, gps_week: int, gps_tow_s: float,
-                  measurements: Iterable[GnssMeasurementValues]):
-    """``mwcv_msgs/GnssRawEpoch`` (``gnss/raw``): one GnssMeasurement per satellite, in the
-    order given (the simulator sorts by PRN); stamp = receive time."""
+def _gnss_field(name: str, v):
+    if name in _INT_FIELDS:
+        return int(v)
+    return np.array(v, dtype=float) if name in _VECTOR_FIELDS else float(v)
+
+
+def raw_epoch_msg(T: Types, t_ns: int, frame_id: str, gps_week: int, gps_tow_s: float, measurements):
+    """``mwcv_msgs/GnssRawEpoch`` (``gnss/raw``): one GnssMeasurement per satellite (a tuple in
+    :data:`GNSS_MEASUREMENT_FIELDS` order), in the order given (the simulator sorts by PRN);
+    stamp = receive time."""
     M = T("mwcv_msgs/msg/GnssMeasurement")
-    meas = [M(system=int(m.system), svid=int(m.svid), pseudorange_m=float(m.pseudorange_m),
-              pseudorange_sigma_m=float(m.pseudorange_sigma_m),
-              pseudorange_rate_mps=float(m.pseudorange_rate_mps),
-              pseudorange_rate_sigma_mps=float(m.pseudorange_rate_sigma_mps),
-              cn0_dbhz=float(m.cn0_dbhz),
-              sat_position_ecef_m=np.array(m.sat_position_ecef_m, dtype=float),
-              sat_velocity_ecef_mps=np.array(m.sat_velocity_ecef_mps, dtype=float),
-              sat_clock_bias_s=float(m.sat_clock_bias_s),
-              sat_clock_drift_sps=float(m.sat_clock_drift_sps),
-              iono_delay_m=float(m.iono_delay_m), tropo_delay_m=float(m.tropo_delay_m))
+    meas = [M(**{f: _gnss_field(f, v) for f, v in zip(GNSS_MEASUREMENT_FIELDS, m, strict=True)})
             for m in measurements]
     return T("mwcv_msgs/msg/GnssRawEpoch")(header=header(T, t_ns, frame_id), gps_week=int(gps_week),
                                            gps_tow_s=float(gps_tow_s), measurements=meas)
@@ -292,16 +280,10 @@ def heading_from_msg(msg) -> tuple[int, float, float]:
     return stamp_ns(msg.header), float(msg.heading_rad), float(msg.yaw_rate_radps)
 
 
-def raw_epoch_from_msg(msg) -> tuple[int, int, float, list[GnssMeasurementValues]]:
-    """GnssRawEpoch -> (stamp_ns, gps_week, gps_tow_s, measurements)."""
-    ms = [GnssMeasurementValues(int(m.system), int(m.svid), float(m.pseudorange_m),
-                                float(m.pseudorange_sigma_m), float(m.pseudorange_rate_mps),
-                                float(m.pseudorange_rate_sigma_mps), float(m.cn0_dbhz),
-                                np.array(m.sat_position_ecef_m, dtype=float),
-                                np.array(m.sat_velocity_ecef_mps, dtype=float),
-                                float(m.sat_clock_bias_s), float(m.sat_clock_drift_sps),
-                                float(m.iono_delay_m), float(m.tropo_delay_m))
-          for m in msg.measurements]
+def raw_epoch_from_msg(msg) -> tuple[int, int, float, list[tuple]]:
+    """GnssRawEpoch -> (stamp_ns, gps_week, gps_tow_s, measurements as tuples in
+    :data:`GNSS_MEASUREMENT_FIELDS` order)."""
+    ms = [tuple(_gnss_field(f, getattr(m, f)) for f in GNSS_MEASUREMENT_FIELDS) for m in msg.measurements]
     return stamp_ns(msg.header), int(msg.gps_week), float(msg.gps_tow_s), ms
 
 

@@ -62,11 +62,10 @@ def vel_msg(T: Types, stamp_ns: int, ep: GnssEpochOutput):
 
 
 def raw_msg(T: Types, stamp_ns: int, ep: GnssEpochOutput):
-    meas = [codec.GnssMeasurementValues(
-        0, o.prn, o.pseudorange_m, o.pseudorange_sigma_m, o.pseudorange_rate_mps,
-        o.pseudorange_rate_sigma_mps, o.cn0_dbhz, o.sat_position_ecef_m, o.sat_velocity_ecef_mps,
-        o.sat_clock_bias_s, o.sat_clock_drift_sps, o.iono_delay_m, o.tropo_delay_m)
-        for o in ep.observations]
+    meas = [(0, o.prn, o.pseudorange_m, o.pseudorange_sigma_m, o.pseudorange_rate_mps,  # GPS (system 0)
+             o.pseudorange_rate_sigma_mps, o.cn0_dbhz, o.sat_position_ecef_m, o.sat_velocity_ecef_mps,
+             o.sat_clock_bias_s, o.sat_clock_drift_sps, o.iono_delay_m, o.tropo_delay_m)
+            for o in ep.observations]  # in codec.GNSS_MEASUREMENT_FIELDS order
     return codec.raw_epoch_msg(T, stamp_ns, C.GNSS_RAW.frame_id, ep.gps_week, ep.gps_tow_s, meas)
 
 

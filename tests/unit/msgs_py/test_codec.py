@@ -137,9 +137,8 @@ def test_heading_and_wheel_commands_round_trip():
 
 
 def test_raw_epoch_round_trip():
-    ms = [codec.GnssMeasurementValues(0, 27, 2.1e7 + k, 3.0, -450.5 + k, 0.1, 42.0 + k,
-                                      np.array([1.5e7, -2.0e7, 5.0e6 + k]), np.array([100.0, -200.0, 3.0 + k]),
-                                      1e-5 * k, -1e-10, 2.5, 3.5) for k in range(3)]
+    ms = [(0, 27, 2.1e7 + k, 3.0, -450.5 + k, 0.1, 42.0 + k, np.array([1.5e7, -2.0e7, 5.0e6 + k]),
+           np.array([100.0, -200.0, 3.0 + k]), 1e-5 * k, -1e-10, 2.5, 3.5) for k in range(3)]
     M = H["mwcv_msgs/msg/GnssMeasurement"]
     hand = H["mwcv_msgs/msg/GnssRawEpoch"](header=_hdr(T0, "gps_link"), gps_week=2384, gps_tow_s=345600.25,
                                            measurements=[M(
@@ -152,8 +151,8 @@ def test_raw_epoch_round_trip():
         t, week, tow, back = codec.raw_epoch_from_msg(m)
         assert (t, week, tow, len(back)) == (T0, 2384, 345600.25, 3)
         for a, b in zip(back, ms):
-            for f in a.__dataclass_fields__:
-                assert np.array_equal(getattr(a, f), getattr(b, f)), f
+            assert len(a) == len(codec.GNSS_MEASUREMENT_FIELDS) == 13
+            assert all(np.array_equal(x, y) for x, y in zip(a, b)), (a, b)
 
 
 def test_odometry_and_clock_round_trip():
