@@ -93,11 +93,8 @@ def raw_epoch_msg(ep: RawEpoch, frame_id: str = C.GNSS_RAW.frame_id):
 
 
 # --------------------------------------------- the codec's builders bound to the rosbags types
-# (no definition of their own: the test benches in testing/, bench*.py, evaluate.py and a few
-# tests call them by these names; new code calls mwcv_msgs_py.codec with codec.bag_types)
+# (no definition of their own: the test benches in testing/ and two fusion tests call them by
+# these names, and stamp_ns above; new code calls mwcv_msgs_py.codec with codec.bag_types)
 imu_msg = partial(codec.imu_msg, bag_types)
 navsatfix_msg = partial(codec.navsatfix_msg, bag_types)
-twist_enu_msg = partial(codec.velocity_msg, bag_types)
-speed_msg = partial(codec.speed_msg, bag_types)
-header = partial(codec.header, bag_types)
 
