@@ -54,7 +54,7 @@ from mwcv_msgs_py.qos import profile
 from . import msgconv as M
 from .core.eskf import chi2_gate
 from .core.factory import make_fusion
-from .core.frames import OdomTracker, Pose, nav_at_map_pose
+from .core.frames import ContinuousPrediction, OdomTracker, Pose, nav_at_map_pose
 from .core.fusion import FusionOutput, FusionStatus, LooseFusion, Mode
 from .core.rotation import quat_to_dcm, rpy_to_dcm
 from .core.predict import extrapolate
@@ -89,6 +89,13 @@ PARAMS = [*CORE_PARAMS] + [
     Param("gps_frame", C.FRAME_GPS, "", "GNSS antenna frame on /tf_static (offset lever_arm_m)", read_only=True),
     Param("odom_max_gap_s", 1.0, "s", "outputs further apart than this are not dead-reckoned over (odom holds)",
           0.01, 60.0, read_only=True),
+    # with predict_to_newest_imu: the published odom track is dead-reckoned output to output and
+    # pulled towards the prediction at most this fast (core/frames.py ContinuousPrediction):
+    # 0.05 m/s is 3 % of the mission's 1.5 m/s; 0.01 rad/s is 0.6 deg/s
+    Param("odom_pull_mps", 0.05, "m/s", "predicted odom track: largest speed of its pull towards the prediction",
+          1e-4, 10.0, read_only=True),
+    Param("odom_pull_radps", 0.01, "rad/s", "predicted odom track: largest turn rate of its pull towards the "
+          "prediction", 1e-5, 1.0, read_only=True),
     # /diagnostics (mwcv_msgs_py.health): expected input rates, tolerance, staleness
     Param("diag_imu_hz", 100.0, "Hz", "expected imu/data rate", 0.0, 10000.0, read_only=True),
     Param("diag_gnss_hz", 1.0, "Hz", "expected gps/fix (loose) or gnss/raw (raw modes) rate", 0.0, 100.0,
@@ -162,6 +169,7 @@ class FusionNode(Node):
         self.tf_map_odom = p["world_frame"] == p["map_frame"]
         self.publish_tf = p["publish_tf"]
         self.odom = OdomTracker(p["odom_max_gap_s"])
+        self.odom_pub = ContinuousPrediction(p["odom_max_gap_s"], p["odom_pull_mps"], p["odom_pull_radps"])
         self._tf_last_ns: int | None = None
         self.pub_local = self.create_publisher(Odometry, C.ODOM_LOCAL.rel, profile(C.ODOM_LOCAL))
         if self.publish_tf:
@@ -278,8 +286,9 @@ class FusionNode(Node):
         for item in items:
             if isinstance(item, FusionOutput):
                 odom = predicted[id(item)]
-                self._publish_frames(item, odom, last_of_stamp[id(item)])
-                if last_of_stamp[id(item)]:
+                # (a prediction not newer than the last one published is not published: the
+                # outputs' time never goes back)
+                if self._publish_frames(item, odom, last_of_stamp[id(item)]):
                     msg = M.odometry_msg(odom, f["map_frame"], f["base_link_frame"])
                     self.pub_odom.publish(bytes(self.ts.serialize_cdr(msg, C.ODOM_FILTERED.type)))
                 fix = M.filtered_fix_msg(item, f["base_link_frame"])
@@ -294,16 +303,26 @@ class FusionNode(Node):
 
 
     # ------------------------------------------------------------------ frames (REP-105)
-    def _publish_frames(self, item: FusionOutput, odom: FusionOutput, publish: bool) -> None:
+    def _publish_frames(self, item: FusionOutput, odom: FusionOutput, publish: bool) -> bool:
         """odom track from the filter's own output ``item``; the published (maybe predicted)
-        pose ``odom`` goes out in odom with the same map -> odom, so the TF composition is
-        exactly odometry/filtered at its stamp."""
+        pose ``odom`` goes out in odom, and map -> odom at its stamp is the fused pose times the
+        published odom pose's inverse, so the TF composition is exactly odometry/filtered.
+        Returns whether ``odom`` was published (a prediction not newer than the last is not)."""
         T_map_base = Pose.from_quat(item.position_map_m, item.orientation_map_xyzw)
-        T_map_odom, _ = self.odom.update(item.stamp_ns, T_map_base, item.velocity_body_mps,
-                                         item.angular_velocity_body_radps)
+        restarts = self.odom.restarts
+        T_map_odom, T_odom_base = self.odom.update(item.stamp_ns, T_map_base, item.velocity_body_mps,
+                                                   item.angular_velocity_body_radps)
+        if self.odom.restarts != restarts:
+            self.odom_pub.reset()  # time went back: the published track starts again too
         if not publish:
-            return
-        T_odom_base = self.odom.odom_pose(Pose.from_quat(odom.position_map_m, odom.orientation_map_xyzw))
+            return False
+        if self.predict:  # the prediction in odom, its track kept continuous (core/frames.py)
+            T_pred = Pose.from_quat(odom.position_map_m, odom.orientation_map_xyzw)
+            T_odom_base = self.odom_pub.step(odom.stamp_ns, self.odom.odom_pose(T_pred), odom.velocity_body_mps,
+                                             odom.angular_velocity_body_radps)
+            if T_odom_base is None:
+                return False
+            T_map_odom = T_pred * T_odom_base.inverse()
         f = self.frames
         local = M.odometry_msg(odom, f["odom_frame"], f["base_link_frame"])
         q = T_odom_base.quat_xyzw
@@ -312,11 +331,12 @@ class FusionNode(Node):
         pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = q
         self.pub_local.publish(bytes(self.ts.serialize_cdr(local, C.ODOM_LOCAL.type)))
         if not self.publish_tf or (self._tf_last_ns is not None and odom.stamp_ns == self._tf_last_ns):
-            return  # one transform per stamp (tf2 warns about repeated data)
+            return True  # one transform per stamp (tf2 warns about repeated data)
         self._tf_last_ns = odom.stamp_ns
         tfs = [_transform(odom.stamp_ns, f["map_frame"], f["odom_frame"], T_map_odom)] if self.tf_map_odom else []
         tfs.append(_transform(odom.stamp_ns, f["odom_frame"], f["base_link_frame"], T_odom_base))
         self.pub_tf.publish(TFMessage(transforms=tfs))
+        return True
 
     def _static_tf(self) -> TFMessage:
         f = self.frames

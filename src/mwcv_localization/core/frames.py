@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rotation import dcm_to_quat, exp_so3, orthonormalize, quat_to_dcm
+from .rotation import dcm_to_quat, exp_so3, log_so3, orthonormalize, quat_to_dcm
 
 from mwcv_msgs_py.units import NS_PER_S as _NS
 
@@ -147,6 +147,65 @@ class OdomTracker:
         if self.T_map_odom is None:
             raise RuntimeError("OdomTracker.odom_pose before the first update")
         return self.T_map_odom.inverse() * T_map_base
+
+
+class ContinuousPrediction:
+    """The published low-latency ``odom -> base_link`` (the filter's output carried forward over
+    the newest IMU samples, ``predict_to_newest_imu``) kept continuous.
+
+    The prediction is the odom pose at the filter's time times the body motion since then, held at
+    the filter's body velocity: when an update changes that velocity by dv, the predicted pose
+    moves by dv x the prediction horizon (0.1 s idle; up to the 0.5 s cap when a loaded machine
+    lets the IMU run ahead of the filter: 2-10 mm at each GNSS update in the frames test, where
+    one 10 ms step of the vehicle is 15 mm). Decision: dead-reckon the *published* track itself
+    from the published velocities and rates (:func:`body_increment`, output to output) and pull
+    it towards the prediction by at most ``pull_mps`` / ``pull_radps`` (the most the track's
+    speed and turn rate may differ from the filter's): a difference above ``reset_m`` /
+    ``reset_rad`` (a re-initialisation, a gap) is taken at once, counted in ``resets``. Stamps
+    not newer than the last published one give ``None`` (nothing to publish: the track's time
+    never goes back). Pure: numpy only.
+    """
+
+    def __init__(self, max_gap_s: float = 1.0, pull_mps: float = 0.05, pull_radps: float = 0.01,
+                 reset_m: float = 1.0, reset_rad: float = 0.2) -> None:
+        for name, v in (("max_gap_s", max_gap_s), ("pull_mps", pull_mps), ("pull_radps", pull_radps),
+                        ("reset_m", reset_m), ("reset_rad", reset_rad)):
+            if not v > 0.0:
+                raise ValueError(f"{name} must be > 0, got {v}")
+        self.max_gap_ns = int(max_gap_s * _NS)
+        self.pull_mps, self.pull_radps = float(pull_mps), float(pull_radps)
+        self.reset_m, self.reset_rad = float(reset_m), float(reset_rad)
+        self.resets = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Take the next prediction as it is (after a time jump or a filter restart)."""
+        self._last: tuple[int, Pose, np.ndarray, np.ndarray] | None = None  # stamp, pose, v_b, w_b
+
+    def step(self, stamp_ns: int, T_target: Pose, v_body_mps, w_body_radps) -> Pose | None:
+        """The odom pose to publish at ``stamp_ns`` for the prediction ``T_target`` (in odom)."""
+        v = np.asarray(v_body_mps, dtype=float)
+        w = np.asarray(w_body_radps, dtype=float)
+        stamp_ns = int(stamp_ns)
+        last = self._last
+        if last is not None and stamp_ns <= last[0]:
+            return None
+        T = T_target
+        if last is not None and stamp_ns - last[0] <= self.max_gap_ns:
+            dt = (stamp_ns - last[0]) / _NS
+            T_dr = last[1] * body_increment(last[2], last[3], v, w, dt)
+            E = T_dr.inverse() * T_target  # the prediction in the dead-reckoned body axes
+            e_p, e_r = E.p, log_so3(E.R)
+            n_p, n_r = float(np.linalg.norm(e_p)), float(np.linalg.norm(e_r))
+            if n_p > self.reset_m or n_r > self.reset_rad:
+                self.resets += 1
+            else:
+                a_p = 1.0 if n_p <= self.pull_mps * dt else self.pull_mps * dt / n_p
+                a_r = 1.0 if n_r <= self.pull_radps * dt else self.pull_radps * dt / n_r
+                T = T_dr * Pose(exp_so3(a_r * e_r), a_p * e_p)
+                T = Pose(orthonormalize(T.R), T.p)
+        self._last = (stamp_ns, T, v, w)
+        return T
 
 
 def nav_at_map_pose(datum_rad: tuple[float, float, float], p_map_m, C_bm, like=None):

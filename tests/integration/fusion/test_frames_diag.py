@@ -103,8 +103,10 @@ def test_tf_composes_to_the_fused_pose_and_odom_never_jumps(mwcv_graph):
             assert np.abs(lo.p - ob.p).max() < 1e-9 and local[s].header.frame_id == C.FRAME_ODOM
     # the odom track: between consecutive outputs at most what the vehicle covers in that time
     # (speed from the truth, +5 % for the filter's velocity error) + 5 mm: the published pose is
-    # carried 0.1 s ahead with the filter's velocity (predict_to_newest_imu), which a GNSS
-    # velocity update changes by a few cm/s
+    # carried ahead to the newest IMU sample (predict_to_newest_imu) and its track dead-reckoned
+    # output to output, pulled towards the prediction at most odom_pull_mps (0.05 m/s: 0.5 mm per
+    # 10 ms). Before that pull, a GNSS velocity update moved the prediction by dv x horizon: 7-25 mm
+    # at load 15-20, where the horizon grows to 0.3-0.5 s (core/frames.py ContinuousPrediction)
     v_max = max(m.twist.twist.linear.x for m in g.messages(C.GROUND_TRUTH.name))
     slack = 5e-3
 

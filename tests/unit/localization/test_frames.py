@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mwcv_localization.core.frames import OdomTracker, Pose, body_increment, yaw_pose
+from mwcv_localization.core.frames import ContinuousPrediction, OdomTracker, Pose, body_increment, yaw_pose
 from mwcv_localization.core.rotation import exp_so3, rpy_to_dcm
 
 NS = 1_000_000_000
@@ -135,3 +135,51 @@ def test_set_pose_state_gives_that_pose_back_from_the_filter():
         assert np.allclose(out.velocity_body_mps, like.C_bn.T @ like.v_enu_mps, atol=1e-9)
     with pytest.raises(ValueError, match="finite"):
         nav_at_map_pose(datum, (math.nan, 0.0, 0.0), np.eye(3))
+
+
+def _circle(t: float, v: float = 1.5, r: float = 0.2) -> Pose:
+    """Planar pose on a circle (speed v, yaw rate r) at time t: an independent closed form."""
+    psi = r * t
+    return yaw_pose(v / r * math.sin(psi), v / r * (1.0 - math.cos(psi)), psi)
+
+
+def test_continuous_prediction_follows_an_exact_prediction_and_bounds_a_jump():
+    """A prediction that jumps (a velocity update times the prediction horizon) moves the
+    published track by at most the body motion plus the pull; the track then joins the
+    prediction; a prediction without jumps is published as it is."""
+    v, r, dt, pull = 1.5, 0.2, 0.01, 0.05
+    cp = ContinuousPrediction(max_gap_s=1.0, pull_mps=pull, pull_radps=0.01)
+    jump = np.array([0.02, 0.0, 0.0])  # 0.1 m/s x 0.2 s of horizon, along the track
+    out = []
+    for k in range(200):
+        t = k * dt
+        T = _circle(t, v, r)
+        if k >= 100:  # from the update on, the prediction is 2 cm ahead (in its own axes)
+            T = T * Pose(np.eye(3), jump)
+        P = cp.step(int(round(t * 1e9)), T, [v, 0.0, 0.0], [0.0, 0.0, r])
+        out.append((T, P))
+    for T, P in out[:100]:  # no jump: published = prediction (the trapezoid is exact on a circle
+        assert np.abs(P.p - T.p).max() < 1e-9 and abs(P.yaw - T.yaw) < 1e-9  # at a constant rate)
+    steps = [np.linalg.norm(b[1].p - a[1].p) for a, b in zip(out, out[1:])]
+    assert max(steps) <= v * dt + pull * dt + 1e-9, max(steps)  # never more than motion + pull
+    assert np.linalg.norm(out[100][1].p - out[100][0].p) > 0.019  # the jump was not taken at once
+    k_join = 100 + int(np.ceil(0.02 / (pull * dt))) + 1  # 0.4 s at 0.05 m/s
+    assert all(np.linalg.norm(P.p - T.p) < 1e-6 for T, P in out[k_join:]), k_join
+    assert cp.resets == 0
+
+
+def test_continuous_prediction_pulls_the_heading_at_its_rate_and_takes_a_reset():
+    cp = ContinuousPrediction(pull_radps=0.01, reset_m=1.0, reset_rad=0.2)
+    dt = 0.01
+    assert cp.step(0, yaw_pose(0, 0, 0.0), [0, 0, 0], [0, 0, 0]) is not None
+    P = cp.step(10_000_000, yaw_pose(0, 0, math.radians(1.0)), [0, 0, 0], [0, 0, 0])
+    assert abs(P.yaw - 0.01 * dt) < 1e-12  # a 1 deg correction: 0.1 mrad per 10 ms step
+    assert cp.step(10_000_000, yaw_pose(0, 0, 0.0), [0, 0, 0], [0, 0, 0]) is None  # not newer
+    assert cp.step(5_000_000, yaw_pose(0, 0, 0.0), [0, 0, 0], [0, 0, 0]) is None  # older
+    P = cp.step(20_000_000, yaw_pose(3.0, 0, 0.0), [0, 0, 0], [0, 0, 0])  # re-initialised 3 m away
+    assert np.allclose(P.p, [3.0, 0.0, 0.0]) and cp.resets == 1
+    cp.reset()
+    P = cp.step(1_000_000, yaw_pose(0.5, 0, 0.3), [0, 0, 0], [0, 0, 0])  # after a reset: as it is
+    assert np.allclose(P.p, [0.5, 0, 0]) and abs(P.yaw - 0.3) < 1e-12
+    with pytest.raises(ValueError, match="pull_mps"):
+        ContinuousPrediction(pull_mps=0.0)
