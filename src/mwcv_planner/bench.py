@@ -304,30 +304,69 @@ UNSEEN_SCENARIOS = {
 UNSEEN_GENERATED_SEEDS = (1, 2, 3, 4, 5, 6, 7, 8)
 
 
-def run_dp_unseen(names=None, log=print) -> dict:
+#: issue 23, third pass: fresh seeds of :func:`mwcv_planner.testing.fixed_tf_scenario` with
+#: 11-36 s horizons (:data:`FRESH_TF_RANGE`), first used to check the obstacle-side classes
+#: (nobody tuned the DP to them; the tests use none of them)
+FRESH_SEEDS = tuple(range(401, 413))
+FRESH_TF_RANGE = (11.0, 36.0)
+#: intervals of the multi-start reference J* of the fresh scenarios (twice the DP
+#: refinement's: the reference is the finer solve)
+REFERENCE_INTERVALS = 240
+
+
+def _multistart_reference(p, row: dict) -> None:
+    """J* of a scenario: the best of the blind multi-start of the direct method
+    (:func:`~.core.direct.solve_multistart`, every guess, :data:`REFERENCE_INTERVALS`) and
+    the default direct plan, both on the common evaluator (zoh replay)."""
+    from .core.direct import solve_multistart
+    from .core.errors import PlanningError
+    from .core.evaluate import evaluate
+
+    c0 = time.process_time()
+    try:
+        s, _tried = solve_multistart(p, N=REFERENCE_INTERVALS)
+        ev = evaluate(p, s.t_s, np.append(s.u, s.u[-1]), "zoh")
+        row.update(J_multistart=ev.J, multistart_guess=s.label)
+        row["J_direct"] = min(ev.J, row.get("J_direct", math.inf))
+    except PlanningError as exc:
+        row["multistart_error"] = str(exc)
+    row["reference_cpu_s"] = time.process_time() - c0
+
+
+def run_dp_unseen(names=None, log=print, fresh: bool = False) -> dict:
     """DP (default grid) against the direct method on :data:`UNSEEN_SCENARIOS`, the
     generated fixed-tf scenarios of :data:`UNSEEN_GENERATED_SEEDS` and the shipped
     two_obstacles_9kmh: J ratio (final and the DP path's own), end error, clearance, grid,
-    states, memory, time (wall and CPU of this process) and the load average."""
+    states, memory, time (wall and CPU of this process) and the load average.
+
+    ``fresh``: instead, the scenarios of :data:`FRESH_SEEDS` (``fresh_<seed>``, horizons
+    :data:`FRESH_TF_RANGE`) against J* = the best of the multi-start reference
+    (:func:`_multistart_reference`) and the direct plan (``J_direct`` is then that best)."""
     from .core.errors import PlanningError
     from .core.planner import plan
     from .core.scenario import load_scenario, problem_from_dict
     from .testing import fixed_tf_scenario
 
     out = {}
-    cases = {k: problem_from_dict(v) for k, v in UNSEEN_SCENARIOS.items()}
-    cases["two_obstacles_9kmh"] = load_scenario("two_obstacles_9kmh")
-    for seed in UNSEEN_GENERATED_SEEDS:
-        cases[f"generated_{seed}"] = problem_from_dict(fixed_tf_scenario(seed))
+    if fresh:
+        cases = {f"fresh_{s}": problem_from_dict(fixed_tf_scenario(s, tf_range=FRESH_TF_RANGE))
+                 for s in FRESH_SEEDS}
+    else:
+        cases = {k: problem_from_dict(v) for k, v in UNSEEN_SCENARIOS.items()}
+        cases["two_obstacles_9kmh"] = load_scenario("two_obstacles_9kmh")
+        for seed in UNSEEN_GENERATED_SEEDS:
+            cases[f"generated_{seed}"] = problem_from_dict(fixed_tf_scenario(seed))
     for name, p in cases.items():
         if names and name not in names:
             continue
-        row: dict = {}
+        row: dict = {"speed_mps": p.U, "tf_s": p.tf, "obstacles": len(p.obstacles)}
         try:
             ref = plan(p, "direct")
             row.update(J_direct=ref.J, direct_time_s=ref.solve_time_s)
         except PlanningError as exc:
             row["direct_error"] = str(exc)
+        if fresh:
+            _multistart_reference(p, row)
         try:
             c0 = time.process_time()
             r = plan(p, "dp")
@@ -338,6 +377,8 @@ def run_dp_unseen(names=None, log=print) -> dict:
                        J_dp_path=rf.get("J_dp_path"),
                        end_error_dp_path_m=rf.get("end_error_dp_path_m"),
                        refine_accepted=rf.get("accepted"), refine_seed_level=rf.get("seed_level"),
+                       refine_seed_class=rf.get("seed_class"),
+                       classes=[c for c in (g.get("classes") or {}).get("passes", [])],
                        refine_time_s=rf.get("time_s"), collision_free=bool(all(
                            d >= o[2] for d, o in zip(r.min_obstacle_distance_m, p.obstacles))))
             row.update(J_dp=r.J, dp_time_s=r.solve_time_s, end_error_m=r.position_error_m,
@@ -358,11 +399,11 @@ def run_dp_unseen(names=None, log=print) -> dict:
     return out
 
 
-def _bench_dp_unseen(ctx) -> dict:
+def _bench_dp_unseen(ctx, fresh: bool = False) -> dict:
     """`mwcv bench` entry: issue 23's acceptance (DP on scenarios not in the repo)."""
-    names = ["A_7.8mps_s_route"] if ctx.quick else None
-    res = run_dp_unseen(names, log=None)
-    out: dict = {"results": res}
+    names = ([f"fresh_{FRESH_SEEDS[0]}"] if fresh else ["A_7.8mps_s_route"]) if ctx.quick else None
+    res = run_dp_unseen(names, log=None, fresh=fresh)
+    out: dict = {"results": res, "load_avg_1m_end": os.getloadavg()[0]}
     ratios = [r["J_dp_over_J_direct"] for r in res.values() if "J_dp_over_J_direct" in r]
     times = [r["dp_time_s"] for r in res.values() if "dp_time_s" in r]
     if ratios:
@@ -380,24 +421,38 @@ def _bench_dp_unseen(ctx) -> dict:
 
 def dp_unseen_table(res: dict) -> str:
     """The README table of a :func:`run_dp_unseen` result."""
-    L = ["| scenario | J_dp / J* | DP path before the NLP: J / J*, end error [m] | end error "
-         "[m] | clear | all levels' states | peak memory [MB] | DP wall / CPU [s] (load) |",
-         "|---|---|---|---|---|---|---|---|"]
+    L = ["| scenario | U [m/s], tf [s], obstacles | J_dp / J* | DP path before the NLP: J / "
+         "J*, end error [m] | end error [m] | clear | route from | all levels' states | peak "
+         "memory [MB] | DP wall / CPU [s] (load) |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
     for k, r in res.items():
+        tf = r.get("tf_s")
+        sc = (f"{r['speed_mps']:.2f}, {'free' if tf is None else f'{tf:.1f}'}, {r['obstacles']}"
+              if "speed_mps" in r else "-")
         if "J_dp" not in r:
-            L.append(f"| {k} | failed: {r.get('dp_error', r.get('direct_error'))} | | | | | | |")
+            L.append(f"| {k} | {sc} | failed: {r.get('dp_error', r.get('direct_error'))} "
+                     "| | | | | | | |")
             continue
         jp = r.get("J_dp_path_over_J_direct")
-        L.append(f"| {k} | {r.get('J_dp_over_J_direct', math.nan):.4f} | "
+        cls = r.get("refine_seed_class") or "-"
+        cls = cls.replace("best path with ", "").replace(" on the other side", " flipped")
+        L.append(f"| {k} | {sc} | {r.get('J_dp_over_J_direct', math.nan):.4f} | "
                  + (f"{jp:.3f}, {r['end_error_dp_path_m']:.2f}" if jp else "-")
                  + f" | {r['end_error_m']:.3f} | {'yes' if r['collision_free'] else 'NO'} | "
-                 f"{r['n_states_all_levels']} | {r['memory_mb_peak_level']:.0f} | "
+                 f"{cls} | {r['n_states_all_levels']} | {r['memory_mb_peak_level']:.0f} | "
                  f"{r['dp_time_s']:.1f} / {r['dp_cpu_s']:.1f} ({r['load_avg_1m']:.1f}) |")
     return "\n".join(L)
 
 
 
-BENCHES = {"planner.thesis": _bench_entry, "planner.dp_unseen": _bench_dp_unseen}
+def _bench_dp_fresh(ctx) -> dict:
+    """`mwcv bench` entry: issue 23's acceptance on :data:`FRESH_SEEDS` (11-36 s horizons)
+    against the multi-start reference J* (its CPU is in each row, ``reference_cpu_s``)."""
+    return _bench_dp_unseen(ctx, fresh=True)
+
+
+BENCHES = {"planner.thesis": _bench_entry, "planner.dp_unseen": _bench_dp_unseen,
+           "planner.dp_fresh": _bench_dp_fresh}
 
 
 # ---------------------------------------------------------------- issue 18: planner speed

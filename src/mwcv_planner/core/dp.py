@@ -31,6 +31,30 @@ Grid and model (decisions where the thesis is silent)
   coarse pass; the tube levels make it precise. A free final time is solved by value
   iteration on the first level only; the tube levels fix the horizon at that level's final
   time (J is stationary in tf at the optimum, so this costs second order).
+* Routes (issue 23, generated scenario 4): the obstacle field has a local optimum per side
+  of each obstacle, and a coarse grid's cost estimate can rank them wrongly (the 4 m box's
+  J_grid was 273 for paths whose real cost is 24-62: trilinear interpolation of a convex
+  value function overestimates it at every stage), so the DP must not commit to the side
+  its best path takes. :func:`_other_classes` keeps the DP's best path of **other
+  obstacle-side classes**: for each obstacle the best path passes, the coarse recursion is
+  run again with a barrier, the half-line from the obstacle's centre through the best
+  path's closest point, that no step may cross (its transitions cost ``_BIG``; the same
+  transitions otherwise, cached, so a pass costs one backward recursion, 0.1-0.5 s); that
+  gives the best grid path passing that obstacle on the other side, the others free. The
+  distinct classes (each obstacle's side, by the parity of crossings of the opposite
+  half-line) are ranked by J_grid and the best ``classes - 1`` of them join the refinement
+  below as seeds; the costs are compared only after the refinement (the grid's are not
+  comparable). This is still DP: the global search over routes is the grid's, the NLP is
+  the documented local polish of each DP solution. Not taken (not tried): a k-best
+  traceback of one value function (near-optimal paths of one value function are mostly
+  the best path shifted by a cell, in its class; the class is what has to differ) and a
+  homotopy-augmented state (2^n_obstacles copies of the grid). The
+  refinement of a path that hugs an obstacle (the coarse paths pass at ~1 sigma) can slip
+  through the obstacle into the neighbouring class (measured on generated scenario 4: both
+  other-class seeds refined to the DP's own class at 44.6 instead of J* = 23.8), hence the
+  **continuation** (``nlp_inflate``): each seed is refined first with every obstacle's sigma
+  x1.5, then with the real sigma from there (both seeds then reached J*, 5-9 + 3 IPOPT
+  iterations; the DP's own class refined to 54.8 instead of 61.9 that way).
 * A path that reaches the edge of its grid (x, y box, psi or delta range, the tube, or the
   control range on more than one stage) is a grid problem, not infeasibility: that level is
   recomputed on a grown grid (margin, psi margin, delta range, tube width or n_u x1.5, up
@@ -82,7 +106,11 @@ Grid and model (decisions where the thesis is silent)
   ways to reach the goal (a boundary-value correction of the last stages, an iterated
   tube, a 1-D search over tf): each of those leaves the grid's cost error in J (the
   iterated tube only halves it per level at 2-3x the time), the refinement removes it for
-  the cost of one warm NLP solve. If it fails (IPOPT, or a sigma), the DP path is
+  the cost of one warm NLP solve. The winner is solved once more on intervals of at most
+  ``nlp_max_interval_s`` = 0.15 s (``nlp_intervals`` doubled: 240 beyond an 18 s horizon)
+  from its 120-interval solution: the zoh control's discretisation costs O(h^2), measured
+  on fresh seed 402 (32.7 s): J = 224.75, 219.77, 218.38 on 120, 240, 480 intervals, PMP
+  217.94; 2-3 IPOPT iterations. If it fails (IPOPT, or a sigma), the DP path is
   **polished** (:func:`_polish`): a minimum-norm correction of the controls, spread over the path by
   ``n_polish`` hat functions, found by Gauss-Newton on the full model, that zeroes the final
   x, y, psi and delta errors. It is **obstacle-aware**: if the plain step's path comes
@@ -142,6 +170,13 @@ class DPGrid:
     n_polish : hat functions of that correction
     refine_nlp : the end-constrained local refinement of the DP path (see module doc)
     nlp_intervals : collocation intervals of that refinement
+    classes : obstacle-side classes refined: the DP's best path's and up to ``classes - 1``
+        others, each the DP's best path with one obstacle passed on the other side (see
+        the module doc, "Routes"); 1 = the best path's only
+    nlp_inflate : the obstacles' sigma factor of the continuation step of the refinement
+        (1 = none; see the module doc, "Routes")
+    nlp_max_interval_s : the winner's final refinement uses intervals of at most this [s]
+        (``nlp_intervals`` doubled as needed, see the module doc, "Final conditions")
     """
 
     dxy_m: float = 4.0
@@ -162,19 +197,23 @@ class DPGrid:
     refine_delta_dt: bool = False
     refine_nlp: bool = True
     nlp_intervals: int = 120
+    classes: int = 3
+    nlp_inflate: float = 1.5
+    nlp_max_interval_s: float = 0.15
 
     def __post_init__(self):
         for name, lo, hi in (("dxy_m", 0.05, 50.0), ("dpsi_deg", 0.1, 90.0),
                              ("ddelta_rad", 1e-3, 0.5), ("delta_max_rad", 1e-3, 1.0),
                              ("margin_m", 0.0, 500.0), ("psi_margin_deg", 0.0, 180.0),
                              ("step_cells", 0.25, 10.0), ("W_terminal", 1e-6, 1e9),
-                             ("tube_cells", 1.0, 50.0)):
+                             ("tube_cells", 1.0, 50.0), ("nlp_inflate", 1.0, 4.0),
+                             ("nlp_max_interval_s", 1e-3, 10.0)):
             v = getattr(self, name)
             if not (math.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f"DPGrid.{name} = {v!r} is out of range [{lo:g}, {hi:g}]")
         for name, lo, hi in (("n_u", 1, 10), ("max_sweeps", 10, 100000), ("levels", 1, 5),
                              ("max_grow", 0, 10), ("n_polish", 2, 50),
-                             ("nlp_intervals", 20, 2000)):
+                             ("nlp_intervals", 20, 2000), ("classes", 1, 8)):
             v = getattr(self, name)
             if not (isinstance(v, int) and lo <= v <= hi):
                 raise ValueError(f"DPGrid.{name} = {v!r} is out of range [{lo}, {hi}]")
@@ -193,7 +232,10 @@ class DPGrid:
                 + (f" + {self.levels - 1} tube level(s) to {self.dxy_m / fine:g} m / "
                    f"{self.dpsi_deg / fine:g} deg / {self.ddelta_rad / fd:g} rad"
                    if self.levels > 1 else "")
-                + (f", refined by a {self.nlp_intervals}-interval NLP" if self.refine_nlp else ""))
+                + (f", {self.classes} obstacle-side classes" if self.refine_nlp
+                   and self.classes > 1 else "")
+                + (f", refined by a {self.nlp_intervals}-interval NLP (intervals <= "
+                   f"{self.nlp_max_interval_s:g} s for the winner)" if self.refine_nlp else ""))
 
 
 @dataclass
@@ -239,6 +281,7 @@ class _Level:
         self.index[flat] = np.arange(self.n, dtype=np.int32)
         ix, iy, ip = np.unravel_index(flat, (x.size, y.size, psi.size))
         self.X, self.Y, self.P = x[ix], y[iy], psi[ip]
+        self.ip = ip.astype(np.int32)  # heading node of each cell (:func:`_stage_cost_level`)
 
     @property
     def n_states(self) -> int:
@@ -538,6 +581,71 @@ def _stage_cost(p: Problem, x, y, psi, dm, dt, u, n_sub, gains=None, trig=None, 
     return total
 
 
+def _next_cells(p: Problem, lev: _Level, dm: float, dt: float, u: float, gains):
+    """The reduced model's step from every cell of the level (:func:`_reduced_step`): the
+    displacement depends only on the heading node, so it is computed per node and gathered."""
+    z = np.zeros(lev.psi.size)
+    dx, dy, pn, _mid = _reduced_step(p, z, z, lev.psi, dm, dt, u, gains)
+    return lev.X + dx[lev.ip], lev.Y + dy[lev.ip], pn[lev.ip]
+
+
+def _stage_cost_level(p: Problem, lev: _Level, dm: float, dt: float, u: float, n_sub: int,
+                      gains, reps) -> np.ndarray:
+    """:func:`_stage_cost` on every cell of the level for one (mean steer, steer rate) pair.
+
+    The same sums, computed faster (profiled: the stage costs were 55 % of a DP solve): a
+    point at a fraction of the reduced model's step is the cell's position plus a
+    displacement that depends only on the cell's heading node, so the displacements are
+    computed once per node (a few dozen trigonometric evaluations instead of one per cell)
+    and gathered; the V, r, delta terms are one number per pair; zero weights are skipped.
+    """
+    gV, gr, cV, cr, _a1 = gains
+    r, V = gr * dm + cr * u, gV * dm + cV * u
+    Q = p.Q
+    L = float(Q[0] * V**2 + Q[1] * r**2 + Q[5] * dm**2)
+    ip, X, Y = lev.ip, lev.X, lev.Y
+    zero = np.zeros(lev.psi.size)
+
+    def disp(frac):
+        """(dx, dy, psi) per heading node at ``frac`` of the step."""
+        if frac == 0.0:
+            return zero, zero, lev.psi
+        return _reduced_step(p, zero, zero, lev.psi, dm, dt * frac, u, gains)[:3]
+
+    n_s = int(math.ceil(p.U * dt / (0.5 * p.sigma_A))) if p.W_A > 0 else 2
+    n_s = max(2, n_s + n_s % 2)
+    smooth = np.zeros(lev.n)
+    ax, ay = p.goal_xy
+    for k in range(n_s + 1):
+        wk = 1.0 if k in (0, n_s) else (4.0 if k % 2 else 2.0)
+        dx, dy, ps = disp(k / n_s)
+        node = Q[2] * ps**2  # the heading term per node
+        xs, ys = X + dx[ip], Y + dy[ip]
+        term = node[ip] if Q[2] != 0.0 else 0.0
+        if Q[3] != 0.0:
+            term = term + Q[3] * xs**2
+        if Q[4] != 0.0:
+            term = term + Q[4] * ys**2
+        if p.W_A > 0.0:  # the attractor (model.potential without repulsors)
+            term = term + p.W_A * (1.0 - np.exp(-((xs - ax) ** 2 + (ys - ay) ** 2)
+                                                / (2.0 * p.sigma_A**2)))
+        smooth += wk * term
+    total = dt * (L + smooth / (3.0 * n_s))
+    reach_step = p.U * dt * 1.05 + 1e-9
+    samples = [disp(k / n_sub)[:2] for k in range(n_sub + 1)] if reps else []
+    for q, P, reach in reps:
+        near = np.flatnonzero(_seg_dist(X, Y, P) <= reach + reach_step)
+        if near.size == 0:
+            continue
+        xn, yn, ipn = X[near], Y[near], ip[near]
+        acc = np.zeros(near.size)
+        for k, (dx, dy) in enumerate(samples):
+            wk = 1.0 if k in (0, n_sub) else (4.0 if k % 2 else 2.0)
+            acc += wk * potential(q, xn + dx[ipn], yn + dy[ipn], NP)
+        total[near] += dt * acc / (3.0 * n_sub)
+    return total
+
+
 def _terminal(p: Problem, g: DPGrid, x, y, psi, delta):
     """Terminal cost h (eq. 5-3/5-10): quadratic in the goal-pose error."""
     return g.W_terminal * ((x - p.Xf[3]) ** 2 + (y - p.Xf[4]) ** 2
@@ -552,13 +660,76 @@ class _Failed(Exception):
         self.edges = set(edges)
 
 
+def _crosses(x0, y0, x1, y1, rays) -> np.ndarray:
+    """Whether the straight steps (x0, y0) -> (x1, y1) cross any of the half-lines ``rays``
+    ((ox, oy, dx, dy): from (ox, oy) along the unit vector (dx, dy)); a step that starts or
+    ends on a ray counts as on its left (one side includes the line), so a path that only
+    touches it does not cross it twice."""
+    out = np.zeros(np.broadcast(x0, y0, x1, y1).shape, dtype=bool)
+    for ox, oy, dx, dy in rays:
+        s0 = dx * (y0 - oy) - dy * (x0 - ox)
+        s1 = dx * (y1 - oy) - dy * (x1 - ox)
+        sw = (s0 < 0.0) != (s1 < 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(sw, s0 / np.where(sw, s0 - s1, 1.0), 0.0)
+        a = (x0 - ox) * dx + (y0 - oy) * dy + t * ((x1 - x0) * dx + (y1 - y0) * dy)
+        out |= sw & (a >= 0.0)
+    return out
+
+
+def _transitions(p: Problem, lev: _Level, dt: float, n_u: int) -> dict:
+    """The level's transitions per (steer node i, control j): the step from delta_i to
+    delta_i+j at steer rate u_j (the mean steer and the lag correction both depend on the
+    pair), as the interpolation rows of the next state and the stage cost (float32)."""
+    t0 = time.perf_counter()
+    nd = lev.delta.size
+    du = (lev.delta[1] - lev.delta[0]) / dt
+    shifts = range(-n_u, n_u + 1)
+    ucost = {j: dt * p.R * (j * du) ** 2 for j in shifts}
+    trans, nbytes = {}, 0
+    nsub = _n_sub(p, dt)
+    gains, reps = _gains(p), _repulsors(p)
+    for i in range(nd):
+        for j in shifts:
+            k = i + j
+            if 0 <= k < nd:
+                dm = 0.5 * (lev.delta[i] + lev.delta[k])
+                xn, yn, pn = _next_cells(p, lev, dm, dt, j * du, gains)
+                idx, w = lev.corners8(xn, yn, pn)
+                c = (_stage_cost_level(p, lev, dm, dt, j * du, nsub, gains, reps)
+                     + ucost[j]).astype(np.float32)
+                trans[i, j] = (idx, w, c)
+                nbytes += idx.nbytes + w.nbytes + c.nbytes
+    return {"key": (id(lev), dt, n_u), "trans": trans, "nbytes": nbytes, "du": du,
+            "ucost": ucost, "nsub": nsub, "gains": gains, "reps": reps,
+            "time_s": time.perf_counter() - t0}
+
+
+def _barred(p: Problem, lev: _Level, tr: dict, dt: float, rays) -> dict:
+    """The transitions ``tr`` with every step that crosses one of ``rays`` forbidden (its
+    stage cost ``_BIG``): the value function of the paths that pass each ray's obstacle on
+    the other side (see :func:`_other_classes`). The step is the chord of the reduced
+    model's step (a stage is at most a few cells long, the obstacle's sigma wider)."""
+    out = {}
+    for (i, j), (idx, w, c) in tr["trans"].items():
+        dm = 0.5 * (lev.delta[i] + lev.delta[i + j])
+        xn, yn, _pn = _next_cells(p, lev, dm, dt, j * tr["du"], tr["gains"])
+        out[i, j] = (idx, w, np.where(_crosses(lev.X, lev.Y, xn, yn, rays),
+                                      np.float32(_BIG), c))
+    return out
+
+
 def _solve_level(p: Problem, g: DPGrid, lev: _Level, dt_nominal: float, tol: float,
-                 n_u: int, T: float | None = None, tau: float | None = None):
+                 n_u: int, T: float | None = None, tau: float | None = None,
+                 cache: dict | None = None, rays=()):
     """Backward recursion (eq. 5-13) and forward pass on one level.
 
     ``T``: horizon (default: the problem's tf; None = free final time). ``tau``: on a tube
     level, stage k computes only the cells whose nearest previous-level point is within
-    ``tau`` seconds of t_k (a tube in time as well as in space).
+    ``tau`` seconds of t_k (a tube in time as well as in space). ``cache``: a dict that keeps
+    the level's transitions (:func:`_transitions`) for another pass on the same level.
+    ``rays``: half-lines no step may cross (:func:`_barred`; the backward and the forward
+    pass both).
     Returns (t_s, X (6, K), u (K-1,), J_grid, sweeps, stats); raises :class:`_Failed`.
     """
     t0 = time.perf_counter()
@@ -569,30 +740,23 @@ def _solve_level(p: Problem, g: DPGrid, lev: _Level, dt_nominal: float, tol: flo
     if not free:
         N = max(1, int(round(T / dt)))
         dt = T / N  # whole number of stages in the fixed final time
-    dd = lev.delta[1] - lev.delta[0]
     nd = lev.delta.size
-    du = dd / dt
     shifts = range(-n_u, n_u + 1)
-    ucost = {j: dt * p.R * (j * du) ** 2 for j in shifts}
-    # transitions per (steer node i, control j): the step from delta_i to delta_i+j at
-    # steer rate u_j (the mean steer and the lag correction both depend on the pair)
-    trans, nbytes = {}, 0
-    nsub = _n_sub(p, dt)
-    gains, reps = _gains(p), _repulsors(p)
-    trig = (np.cos(lev.P), np.sin(lev.P))
-    for i in range(nd):
-        for j in shifts:
-            k = i + j
-            if 0 <= k < nd:
-                dm = 0.5 * (lev.delta[i] + lev.delta[k])
-                xn, yn, pn, _mid = _reduced_step(p, lev.X, lev.Y, lev.P, dm, dt, j * du,
-                                                 gains, trig)
-                idx, w = lev.corners8(xn, yn, pn)
-                c = (_stage_cost(p, lev.X, lev.Y, lev.P, dm, dt, j * du, nsub, gains, trig,
-                                 reps) + ucost[j]).astype(np.float32)
-                trans[i, j] = (idx, w, c)
-                nbytes += idx.nbytes + w.nbytes + c.nbytes
-    del trig
+    if cache is not None and cache.get("key") == (id(lev), dt, n_u):
+        tr = cache
+        t_trans = 0.0
+    else:
+        tr = _transitions(p, lev, dt, n_u)
+        t_trans = tr["time_s"]
+        if cache is not None:
+            cache.clear()
+            cache.update(tr)
+    du, ucost, nsub, gains, reps = (tr[k] for k in ("du", "ucost", "nsub", "gains", "reps"))
+    nbytes = tr["nbytes"]
+    tb = time.perf_counter()
+    trans = _barred(p, lev, tr, dt, rays) if rays else tr["trans"]
+    t1 = time.perf_counter()
+    t_trans += t1 - tb
     # values in float32: J is 1e1..1e3 and the forbidden value 1e12 (float32 keeps 7 digits,
     # far below the grid's own error; halves the memory and the traffic of the gathers)
     H = np.full((nd, lev.n + 1), _BIG, dtype=np.float32)
@@ -643,7 +807,8 @@ def _solve_level(p: Problem, g: DPGrid, lev: _Level, dt_nominal: float, tol: flo
         sweeps = N
         stage_value = lambda k: values[k]  # noqa: E731
         nbytes += sum(v.nbytes for v in values) + 2 * H.nbytes
-    t_back = time.perf_counter() - t0
+    t_back = time.perf_counter() - t1
+    t2 = time.perf_counter()
 
     # forward pass on the full model
     i = int(np.argmin(np.abs(lev.delta - p.X0[5])))
@@ -671,6 +836,8 @@ def _solve_level(p: Problem, g: DPGrid, lev: _Level, dt_nominal: float, tol: flo
         c = (_stage_cost(p, X[3], X[4], X[2], dms, dt, js * du, nsub, gains, None, reps)
              + np.array([ucost[j] for j in js])
              + values_at(Vnext, ks, xn, yn, pn))
+        if rays:
+            c = np.where(_crosses(X[3], X[4], xn, yn, rays), _BIG, c)
         b = int(np.argmin(c))
         best_j, best_c = int(js[b]), float(c[b])
         if free:
@@ -710,7 +877,8 @@ def _solve_level(p: Problem, g: DPGrid, lev: _Level, dt_nominal: float, tol: flo
              # the control range binds (more than one stage at the largest step) and can grow
              "u_saturated": bool(np.sum(np.abs(js_used) >= n_u) >= 2 and n_u < _NU_MAX),
              "J_grid": V_start, "memory_mb": nbytes / 2**20,
-             "backward_time_s": t_back, "time_s": time.perf_counter() - t0}
+             "transitions_time_s": t_trans, "backward_time_s": t_back,
+             "forward_time_s": time.perf_counter() - t2, "time_s": time.perf_counter() - t0}
     return np.array(ts), np.array(Xs).T, np.array(us), V_start, sweeps, stats
 
 
@@ -736,6 +904,85 @@ def _edges_touched(lev: _Level, X: np.ndarray, tube_path=None, widths=None) -> l
     if X[5].min() < lev.delta[0] + 0.5 * hd or X[5].max() > lev.delta[-1] - 0.5 * hd:
         out.append("delta")
     return out
+
+
+def _obstacle_rays(p: Problem, X: np.ndarray, h: float) -> list[tuple[int, float, tuple]]:
+    """For every obstacle the path X (6, K) passes: (index, closest distance [m], the ray from
+    its centre through the path's closest point), closest first. Not for an obstacle that a
+    path of the horizon's length cannot come within 3 sigma of (as :func:`_coarse_level`),
+    that the path is closest to at one of its ends (it does not pass it), or whose line
+    through that point comes within a cell ``h`` of the start or the goal (its two sides
+    are not then two routes)."""
+    S, G = p.X0[3:5], p.Xf[3:5]
+    L = p.U * p.tf if p.tf is not None else None
+    P = X[3:5].T
+    A, AB = P[:-1], np.diff(P, axis=0)
+    out = []
+    for i, (ox, oy, sig, _c) in enumerate(p.obstacles):
+        O = np.array([ox, oy])
+        if L is not None and np.hypot(*(O - S)) + np.hypot(*(O - G)) > L + 6 * sig:
+            continue
+        t = np.clip(np.einsum("kj,kj->k", O - A, AB) / np.maximum(
+            np.einsum("kj,kj->k", AB, AB), 1e-12), 0.0, 1.0)
+        Q = A + t[:, None] * AB
+        dist = np.hypot(*(Q - O).T)
+        k = int(np.argmin(dist))
+        if (k == 0 and t[k] <= 0.0) or (k == len(A) - 1 and t[k] >= 1.0):
+            continue
+        v = Q[k] - O
+        if np.hypot(*v) < 1e-6:  # through the centre: the side is the path's normal
+            v = np.array([-AB[k, 1], AB[k, 0]])
+        v = v / np.hypot(*v)
+        if min(abs(v[0] * (E[1] - oy) - v[1] * (E[0] - ox)) for E in (S, G)) < h:
+            continue
+        out.append((i, float(dist[k]), (float(ox), float(oy), float(v[0]), float(v[1]))))
+    return sorted(out, key=lambda r: r[1])
+
+
+def _class_of(X: np.ndarray, rays) -> tuple[int, ...]:
+    """The path X's (6, K) class against the rays of :func:`_obstacle_rays`: per obstacle, the
+    parity of its crossings of the opposite ray (0: the obstacle passed on the side of the
+    path the rays were drawn from, 1: on the other side)."""
+    x, y = X[3], X[4]
+    return tuple(int(np.sum(_crosses(x[:-1], y[:-1], x[1:], y[1:], [(ox, oy, -dx, -dy)]))
+                     % 2) for _i, _d, (ox, oy, dx, dy) in rays)
+
+
+def _other_classes(p: Problem, g: DPGrid, lev: _Level, best, dt_nominal: float, tol: float,
+                   n_u: int, cache: dict):
+    """The DP's best path of each other obstacle-side class on the coarse level (see the
+    module docstring, "Routes"): for each obstacle the best path passes, the recursion
+    again with the ray from that obstacle through the best path's side barred (the other
+    obstacles free), on the level's cached transitions. Returns (the distinct classes'
+    results, ranked by their J_grid, at most ``classes - 1``; the report)."""
+    t0 = time.perf_counter()
+    h = float(lev.x[1] - lev.x[0])
+    rays = _obstacle_rays(p, best[1], h)
+    seen = {_class_of(best[1], rays)}
+    found, rep = [], []
+    for i, dist, ray in rays:
+        row = {"obstacle": i, "best_path_distance_m": dist}
+        rep.append(row)
+        try:
+            out = _solve_level(p, g, lev, dt_nominal, tol, n_u, cache=cache, rays=[ray])
+        except (_Failed, PlanningError) as exc:
+            row["result"] = f"no path on the other side: {exc}"
+            continue
+        cls = _class_of(out[1], rays)
+        row.update(J_grid=out[3], sides=list(cls), time_s=out[5]["time_s"])
+        if cls in seen:
+            row["result"] = "a class found already"
+            continue
+        seen.add(cls)
+        row["result"] = "new class"
+        found.append((out[3], i, out, row))
+    found.sort(key=lambda f: f[0])
+    for _J, _i, _out, row in found[g.classes - 1:]:
+        row["result"] = f"new class, not refined (classes = {g.classes})"
+    return ([(i, out) for _J, i, out, _row in found[:g.classes - 1]],
+            {"rays": [{"obstacle": i, "best_path_distance_m": d, "ray": list(r)}
+                      for i, d, r in rays],
+             "passes": rep, "time_s": time.perf_counter() - t0})
 
 
 def _rollout(p: Problem, U: np.ndarray, dts: np.ndarray, h_max: float = 0.02,
@@ -899,7 +1146,18 @@ def _polish(p: Problem, g: DPGrid, t_s: np.ndarray, u: np.ndarray, clearance: bo
     return None, rep
 
 
-def _refine_nlp(p: Problem, g: DPGrid, t_s: np.ndarray, X: np.ndarray, u: np.ndarray):
+def _final_intervals(g: DPGrid, T: float) -> int:
+    """Intervals of the final refinement on a horizon T [s]: ``nlp_intervals`` doubled until
+    an interval is at most ``nlp_max_interval_s`` (powers of two: few NLP structures to
+    compile, :class:`~.direct.ParametricNlp`), at most 8x."""
+    N = g.nlp_intervals
+    while T / N > g.nlp_max_interval_s and N < 8 * g.nlp_intervals:
+        N *= 2
+    return N
+
+
+def _refine_nlp(p: Problem, g: DPGrid, t_s: np.ndarray, X: np.ndarray, u: np.ndarray,
+                inflate: float = 1.0, intervals: int | None = None):
     """End-constrained local refinement of the DP path (X (6, K) on t_s (K,), zoh u (K,)):
     the collocation NLP of eq. 3-13/3-19 with the final conditions of eq. 3-23 as
     constraints and the repulsor fields in the cost (:class:`~.direct.Transcription`, the
@@ -909,6 +1167,11 @@ def _refine_nlp(p: Problem, g: DPGrid, t_s: np.ndarray, X: np.ndarray, u: np.nda
     to turn) globally on its grid; this finds the nearest local optimum of the continuous
     problem, which meets the goal pose exactly (the grid's soft terminal cost cannot).
 
+    ``inflate > 1``: first the same NLP with every obstacle's sigma times ``inflate``, then
+    the problem's own from that solution (a continuation: see the module docstring,
+    "Routes"; if the inflated solve fails, the plain one). ``intervals``: instead of
+    ``nlp_intervals`` (the final solve on a long horizon, :func:`_final_intervals`).
+
     Returns (t_s, X, u (K,), report) or (None, None, None, report) if IPOPT did not
     converge or the refined path comes within an obstacle's or border's sigma (then the
     caller keeps the DP path)."""
@@ -916,8 +1179,19 @@ def _refine_nlp(p: Problem, g: DPGrid, t_s: np.ndarray, X: np.ndarray, u: np.nda
     from .evaluate import evaluate
 
     t0 = time.perf_counter()
-    rep = {"intervals": g.nlp_intervals}
-    N = g.nlp_intervals
+    N = intervals or g.nlp_intervals
+    rep = {"intervals": N}
+    if inflate > 1.0 and len(p.obstacles):
+        obs = p.obstacles.copy()
+        obs[:, 2] *= inflate
+        q = replace(p, obstacles=obs)
+        try:
+            guess = shifted_guess(q, t_s, X, u[:t_s.size - 1], 0.0, N)
+            sol = Transcription(q, N, T_guess=guess.T_s).solve(guess)
+            t_s, X, u = sol.t_s, sol.X, sol.u
+            rep.update(inflate=inflate, J_inflated=sol.J, iterations_inflated=sol.iterations)
+        except PlanningError as exc:
+            rep.update(inflate=inflate, inflated=f"failed ({exc}): the plain refinement")
     try:
         guess = shifted_guess(p, t_s, X, u[:t_s.size - 1], 0.0, N)
         guess.label = "DP path"
@@ -955,10 +1229,12 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
     margin, psi_margin, dmax = g.margin_m, math.radians(g.psi_margin_deg), g.delta_max_rad
     n_u = g.n_u
     result = None
+    cache0 = {}  # the coarse level's transitions, reused by the other classes' passes
     for attempt in range(g.max_grow + 1):
         lev = _coarse_level(p, g, margin, psi_margin, dmax)
         try:
-            out = _solve_level(p, g, lev, g.step_cells * g.dxy_m / p.U, tol, n_u)
+            out = _solve_level(p, g, lev, g.step_cells * g.dxy_m / p.U, tol, n_u,
+                               cache=cache0)
             edges = _edges_touched(lev, out[1]) + (["u"] if out[5]["u_saturated"] else [])
         except _Failed as exc:
             out, edges = None, sorted(exc.edges)
@@ -985,6 +1261,13 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
                             + f"even after growing the grid {g.max_grow} times "
                             f"(last grid {levels[-1]['shape_delta_x_y_psi']}, edges "
                             f"{levels[-1]['edges']})")
+    # the other obstacle-side classes (on the coarse level, before its transitions are
+    # freed): only worth their passes when the NLP refinement can compare them
+    alts, classes = [], None
+    if g.refine_nlp and g.classes > 1 and len(p.obstacles):
+        alts, classes = _other_classes(p, g, lev, result, g.step_cells * g.dxy_m / p.U, tol,
+                                       n_u, cache0)
+    cache0.clear()
     fine_level = 0
     coarser = []  # (level, its result) of the levels below the finest: seeds of the refinement
     for lvl in range(1, g.levels):
@@ -1039,11 +1322,19 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
         # move the path into another route (measured on two_obstacles_9kmh with 2 levels:
         # the coarse path's route refines to J*, the tube's to 1.027 J*), so the cheapest
         # refined path wins (each refinement 3-12 IPOPT iterations, 0.5-2 s at load 5)
-        seeds = [(fine_level, t_s, X, u)] + [(lv, r[0], r[1], r[2]) for lv, r in coarser]
+        # the other classes' seeds by the continuation (they hug the obstacle they were
+        # forced around; measured: refined plainly, both of generated_4's slipped back into
+        # the best path's class); the best path's as before (its continuation was tried on
+        # 4 scenarios: never cheaper, once 48 % dearer, fresh seed 402)
+        seeds = ([(fine_level, None, t_s, X, u, 1.0)]
+                 + [(lv, None, r[0], r[1], r[2], 1.0) for lv, r in coarser]
+                 + [(0, i, r[0], r[1], r[2], g.nlp_inflate) for i, r in alts])
         tries, best = [], None
-        for lv, ts_, X_, u_ in seeds:
-            tr, Xr, ur, rep = _refine_nlp(p, g, ts_, X_, u_)
+        for lv, flipped, ts_, X_, u_, f_inf in seeds:
+            tr, Xr, ur, rep = _refine_nlp(p, g, ts_, X_, u_, f_inf)
             rep["seed_level"] = lv
+            rep["seed_class"] = ("the DP's best path" if flipped is None else
+                                 f"best path with obstacles[{flipped}] on the other side")
             tries.append(rep)
             if tr is not None and (best is None or rep["J_nlp"] < best[3]["J_nlp"]):
                 best = (tr, Xr, ur, rep)
@@ -1055,7 +1346,19 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
             u = u[:-1]
             refined = True
             refine.update(J_nlp=best[3]["J_nlp"], seed_level=best[3]["seed_level"],
+                          seed_class=best[3]["seed_class"],
                           iterations=best[3]["iterations"])
+            # the winner once more on intervals of at most nlp_max_interval_s (the
+            # route is chosen; this is the zoh discretisation's error, see the docstring)
+            Nf = _final_intervals(g, float(t_s[-1]))
+            if Nf > g.nlp_intervals:
+                tr, Xr, ur, rep = _refine_nlp(p, g, t_s, X, np.append(u, u[-1]),
+                                              intervals=Nf)
+                refine["final"] = rep
+                refine["time_s"] += rep["time_s"]
+                if tr is not None and rep["J_nlp"] <= best[3]["J_nlp"] * (1.0 + 1e-6):
+                    t_s, X, u = tr, Xr, ur[:-1]
+                    refine.update(J_nlp=rep["J_nlp"], intervals=Nf)
     polish = None
     if g.polish and not refined:
         # the fallback when the refinement is off or fails: obstacle-aware minimum-norm
@@ -1089,7 +1392,8 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
     elapsed = time.perf_counter() - t_start
     info = {**{k: v for k, v in stats.items()}, "settings": asdict(g),
             "description": g.describe(), "levels_used": fine_level + 1,
-            "levels": levels, "grows": grows, "polish": polish, "refine": refine,
+            "levels": levels, "grows": grows, "classes": classes, "polish": polish,
+            "refine": refine,
             "n_states_total": int(sum(lv["n_states"] for lv in levels)),
             "memory_mb_peak_level": float(max(lv.get("memory_mb", 0.0) for lv in levels)),
             "time_s": elapsed}
