@@ -175,6 +175,9 @@ class DPGrid:
         the module doc, "Routes"); 1 = the best path's only
     nlp_inflate : the obstacles' sigma factor of the continuation step of the refinement
         (1 = none; see the module doc, "Routes")
+    nlp_class_max_iter : IPOPT's iteration limit for the other classes' seeds (each of their
+        two solves; measured: they converge in 5-13, one that did not took 47 s wall at
+        load 16 to a path at 33x J*, fresh seed 408)
     nlp_max_interval_s : the winner's final refinement uses intervals of at most this [s]
         (``nlp_intervals`` doubled as needed, see the module doc, "Final conditions")
     """
@@ -200,6 +203,7 @@ class DPGrid:
     classes: int = 3
     nlp_inflate: float = 1.5
     nlp_max_interval_s: float = 0.15
+    nlp_class_max_iter: int = 60
 
     def __post_init__(self):
         for name, lo, hi in (("dxy_m", 0.05, 50.0), ("dpsi_deg", 0.1, 90.0),
@@ -213,7 +217,8 @@ class DPGrid:
                 raise ValueError(f"DPGrid.{name} = {v!r} is out of range [{lo:g}, {hi:g}]")
         for name, lo, hi in (("n_u", 1, 10), ("max_sweeps", 10, 100000), ("levels", 1, 5),
                              ("max_grow", 0, 10), ("n_polish", 2, 50),
-                             ("nlp_intervals", 20, 2000), ("classes", 1, 8)):
+                             ("nlp_intervals", 20, 2000), ("classes", 1, 8),
+                             ("nlp_class_max_iter", 5, 3000)):
             v = getattr(self, name)
             if not (isinstance(v, int) and lo <= v <= hi):
                 raise ValueError(f"DPGrid.{name} = {v!r} is out of range [{lo}, {hi}]")
@@ -1157,7 +1162,8 @@ def _final_intervals(g: DPGrid, T: float) -> int:
 
 
 def _refine_nlp(p: Problem, g: DPGrid, t_s: np.ndarray, X: np.ndarray, u: np.ndarray,
-                inflate: float = 1.0, intervals: int | None = None):
+                inflate: float = 1.0, intervals: int | None = None,
+                max_iter: int = 500):
     """End-constrained local refinement of the DP path (X (6, K) on t_s (K,), zoh u (K,)):
     the collocation NLP of eq. 3-13/3-19 with the final conditions of eq. 3-23 as
     constraints and the repulsor fields in the cost (:class:`~.direct.Transcription`, the
@@ -1171,6 +1177,8 @@ def _refine_nlp(p: Problem, g: DPGrid, t_s: np.ndarray, X: np.ndarray, u: np.nda
     the problem's own from that solution (a continuation: see the module docstring,
     "Routes"; if the inflated solve fails, the plain one). ``intervals``: instead of
     ``nlp_intervals`` (the final solve on a long horizon, :func:`_final_intervals`).
+    ``max_iter``: IPOPT's iteration limit of each solve (the other classes' seeds:
+    ``nlp_class_max_iter``).
 
     Returns (t_s, X, u (K,), report) or (None, None, None, report) if IPOPT did not
     converge or the refined path comes within an obstacle's or border's sigma (then the
@@ -1187,7 +1195,7 @@ def _refine_nlp(p: Problem, g: DPGrid, t_s: np.ndarray, X: np.ndarray, u: np.nda
         q = replace(p, obstacles=obs)
         try:
             guess = shifted_guess(q, t_s, X, u[:t_s.size - 1], 0.0, N)
-            sol = Transcription(q, N, T_guess=guess.T_s).solve(guess)
+            sol = Transcription(q, N, T_guess=guess.T_s, max_iter=max_iter).solve(guess)
             t_s, X, u = sol.t_s, sol.X, sol.u
             rep.update(inflate=inflate, J_inflated=sol.J, iterations_inflated=sol.iterations)
         except PlanningError as exc:
@@ -1195,7 +1203,7 @@ def _refine_nlp(p: Problem, g: DPGrid, t_s: np.ndarray, X: np.ndarray, u: np.nda
     try:
         guess = shifted_guess(p, t_s, X, u[:t_s.size - 1], 0.0, N)
         guess.label = "DP path"
-        sol = Transcription(p, N, T_guess=guess.T_s).solve(guess)
+        sol = Transcription(p, N, T_guess=guess.T_s, max_iter=max_iter).solve(guess)
     except PlanningError as exc:
         rep.update(accepted=False, reason=str(exc), time_s=time.perf_counter() - t0)
         return None, None, None, rep
@@ -1331,7 +1339,8 @@ def solve_dp(p: Problem, grid: DPGrid | None = None, tol: float = 1e-6) -> DPSol
                  + [(0, i, r[0], r[1], r[2], g.nlp_inflate) for i, r in alts])
         tries, best = [], None
         for lv, flipped, ts_, X_, u_, f_inf in seeds:
-            tr, Xr, ur, rep = _refine_nlp(p, g, ts_, X_, u_, f_inf)
+            tr, Xr, ur, rep = _refine_nlp(p, g, ts_, X_, u_, f_inf, max_iter=(
+                500 if flipped is None else g.nlp_class_max_iter))
             rep["seed_level"] = lv
             rep["seed_class"] = ("the DP's best path" if flipped is None else
                                  f"best path with obstacles[{flipped}] on the other side")

@@ -21,10 +21,12 @@ def _side(X, ox, oy):
 def test_dp_does_not_commit_to_the_coarse_grids_side():
     """Generated scenario 4 (7.5 m/s, 96 m in 13.6 s, two obstacles near the straight line):
     the 4 m coarse box ranks the route south of both obstacles first (its J_grid is 5x the
-    paths' real cost, too coarse to rank the two routes), the optimum (the direct method's, J* = 23.84,
-    the same as its blind multi-start's) goes north of both. The DP must find the optimum's
-    route: J_dp <= 1.05 J*, each obstacle on J*'s side, the end pose within 0.2 m. Before the
-    obstacle-side classes the DP returned the southern route at J_dp / J* = 1.87."""
+    paths' real cost, too coarse to rank the two routes), the optimum (the direct method's,
+    J* = 23.84, the same as its blind multi-start's) goes north of both. The DP must find the
+    optimum's route: J_dp <= 1.05 J*, each obstacle on J*'s side, the end pose within 0.2 m.
+    Before the obstacle-side classes the DP returned the southern route at J_dp / J* = 1.87
+    (this test failed so); with the classes but without the continuation (``nlp_inflate=1``)
+    both other-class seeds refined back into that class (44.6, 1.87 J*)."""
     p = problem_from_dict(fixed_tf_scenario(4))
     ref = plan(p, "direct")
     r = plan(p, "dp")
@@ -75,9 +77,9 @@ def test_a_class_pass_goes_around_the_other_side():
     import mwcv_planner.core.dp as dp
     orig = dp._refine_nlp
 
-    def spy(p_, g_, t, X, u, inflate=1.0, intervals=None):
+    def spy(p_, g_, t, X, u, *args, **kw):
         seen[len(seen)] = X
-        return orig(p_, g_, t, X, u, inflate, intervals)
+        return orig(p_, g_, t, X, u, *args, **kw)
 
     dp._refine_nlp = spy
     try:
