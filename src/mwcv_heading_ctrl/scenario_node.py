@@ -5,7 +5,10 @@ Stands between the simulated plant and the controller, where a sensor would be: 
 disturbance d(t) and measurement noise added to the yaw; publishes the scenario's reference on
 ``heading_ref`` (relative to the initial yaw) at ``rate_hz``; records truth, disturbance, noise
 and the ``wheel_cmd`` it sees, and writes them to ``output`` (npz) when the scenario is over (and
-on shutdown, if it ended early).
+on shutdown, if it ended early). ``ref`` in the npz holds the references as published (scenario
+time of each message, value [deg]): on a loaded machine the timer fires late, so a step reaches
+the controller a tick or more after the scenario's nominal step time (measured: 30-75 ms at 1x
+real time beside other tests), which a twin must be given to be comparable.
 
 The scenario clock starts (t = 0) at the first tick after both a heading and a wheel command
 have been seen, i.e. once plant and controller are talking; before that the heading passes
@@ -68,6 +71,7 @@ class ScenarioNode(Node):
         self._written = False
         self.rows: list[tuple[float, ...]] = []  # t, heading_deg (rel. initial), d, n, r
         self.cmds: list[tuple[float, ...]] = []  # t, r1, r2, l1, l2, status, fallback (mpc: 1 = alloc's)
+        self.refs: list[tuple[float, float]] = []  # t, r [deg] as published
         self.pub_odom = self.create_publisher(Odometry, C.ODOM_LOCAL.rel, profile(C.ODOM_LOCAL))
         self.pub_ref = self.create_publisher(HeadingReference, C.HEADING_REF.rel, profile(C.HEADING_REF))
         self.create_subscription(Odometry, C.GROUND_TRUTH.rel, self._on_truth, qos_profile_sensor_data)
@@ -130,8 +134,10 @@ class ScenarioNode(Node):
         m = HeadingReference()
         m.header.stamp = self.get_clock().now().to_msg()
         m.header.frame_id = C.FRAME_MAP
-        m.heading_rad = float(self.yaw0 + math.radians(float(self.sc.reference_deg(t))))
+        r = float(self.sc.reference_deg(t))
+        m.heading_rad = float(self.yaw0 + math.radians(r))
         self.pub_ref.publish(m)
+        self.refs.append((t, r))
 
     def write(self) -> None:
         if self.output is None:
@@ -140,6 +146,7 @@ class ScenarioNode(Node):
         self.output.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.output.with_suffix(".tmp.npz")
         np.savez(tmp, truth=np.array(self.rows).reshape(-1, 5), cmd=np.array(self.cmds).reshape(-1, 7),
+                 ref=np.array(self.refs).reshape(-1, 2),
                  scenario=self.sc.name, complete=bool(self.rows and self.rows[-1][0] >= self.sc.duration_s))
         tmp.replace(self.output)
         self._written = True

@@ -44,15 +44,40 @@ def test_controller_tracks_a_feasible_reference_like_its_inprocess_twin(controll
 
 def test_mpc_node_falls_back_to_alloc_on_late_solves_and_flags_them(mwcv_domain, tmp_path):
     """A time budget no solve can meet: every command is alloc's, flagged (controller
-    'mpc:fallback'), and the loop still tracks like the alloc twin (one sample of delay)."""
-    dds = run_dds("mpc", "step10", 100.0, 3.0, realtime_factor=1.0, domain_id=mwcv_domain, run_dir=tmp_path,
-                  timeout_s=90.0, ctrl_params={"mpc_time_budget_s": 1e-6})
+    'mpc:fallback'), and the loop still tracks like the alloc twin (one sample of delay), closer
+    than two more samples of delay would move it.
+
+    Load-proofing (issue 22, from the run data of loaded runs at 1x real time, where this failed
+    with RMS 0.36-0.76 deg): two timing effects of the harness, not of the controller, moved the
+    response off the twin: (1) the scenario node's timer published the step 30-75 ms late (a
+    pure shift: 0.28 deg RMS from 30 ms, 0.025 deg after shifting the twin by it); (2) the
+    commands reached the plant (a recorder's receipt times) 1-3 samples later than the twin's one sample (the node doing a
+    failed QP and alloc per step, starved, while the plant kept real time: overshoot 6-17 %
+    against the twin's none). So the twin is given the step when it was really published (the
+    scenario's ``ref`` record), and the run goes at a quarter of real time, where the node has
+    40 ms of wall time per 10 ms sample (as the 500 Hz runs above)."""
+    dds = run_dds("mpc", "step10", 100.0, 3.0, realtime_factor=0.25, domain_id=mwcv_domain, run_dir=tmp_path,
+                  timeout_s=150.0, ctrl_params={"mpc_time_budget_s": 1e-6})
     with np.load(tmp_path / "scenario.npz") as z:
-        cmd = z["cmd"]
+        cmd, ref = z["cmd"], z["ref"]
     active = np.isin(cmd[:, 5], [WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED])
     assert active.sum() > 300 and np.all(cmd[active, 6] == 1.0)
+    # the step as published: the first reference message with the step in it
+    stepped = ref[:, 1] > 5.0
+    assert stepped.any() and not stepped[0], "the scenario never published the step"
+    late = float(ref[np.argmax(stepped), 0]) - 0.5  # step10 steps at 0.5 s
     twin = run_inprocess("alloc", "step10", 100.0, 3.0, delay_steps=1)
-    assert np.sqrt(np.mean((dds.y - np.interp(dds.t, twin.t, twin.y)) ** 2)) < 0.5
+    y_twin = np.interp(dds.t - late, twin.t, twin.y)
+    rms = np.sqrt(np.mean((dds.y - y_twin) ** 2))
+    # the bound from the design: what two more samples of transport delay move the alloc loop by
+    # (0.19 deg; mpc's own loop is 0.41 deg from the twin, pid's 0.34: a fallback that is not
+    # alloc's fails here, the flag check aside)
+    slow = run_inprocess("alloc", "step10", 100.0, 3.0, delay_steps=3)
+    bound = np.sqrt(np.mean((slow.y - twin.y) ** 2))
+    assert rms < bound, (f"RMS {rms:.3f} deg against the alloc twin, more than two samples of delay "
+                         f"({bound:.3f}); step published {late * 1e3:.0f} ms late")
+    last = dds.t > dds.t[-1] - 1.0
+    assert abs(np.mean(dds.y[last]) - 10.0) < 0.5  # alloc's integrator: no steady-state error
     assert dds.metrics["max_abs_u"] <= 3.0 + 1e-9
     assert "fallback(s) to alloc" in (tmp_path / "run" / "logs" / "heading_ctrl.log").read_text(errors="replace")
 

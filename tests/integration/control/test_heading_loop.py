@@ -46,13 +46,21 @@ def test_heading_settles_on_reference_within_limit(mwcv_graph):
     g.publish_heading_ref(deg=10.0)
     g.wait_for("/ground_truth/odom", lambda m: abs(yaw_deg(m) - 10.0) < 0.5, timeout=10.0, clock="sim",
                description="heading within 0.5 deg of 10 deg")
-    g.sleep(3.0)
-    odom = g.messages("/ground_truth/odom")
-    t_end = odom[-1].header.stamp.sec + odom[-1].header.stamp.nanosec * 1e-9
-    tail = [yaw_deg(m) for m in odom if m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 > t_end - 2.0]
-    # the last 2 sim s by the plant's stamps (a count of messages would depend on what the best
-    # effort probe caught under load): at least half of their 200 arrived, all on the reference
-    assert len(tail) > 100 and np.abs(np.array(tail) - 10.0).max() < 0.5, "heading did not stay on the reference"
+    # held: every heading stamped from 1 sim s after the settling on stays within 0.5 deg. Waited
+    # on evidence: until the best-effort probe has caught 101 such headings (at least 1 sim s of
+    # the plant's 100 Hz; a fixed 3 s window caught only 64 of its 200 in a run beside three other
+    # integration tests at load 21), at most 30 sim s
+    def stamp(m):
+        return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+    t_hold = g.now() + 1.0
+    for _ in range(60):
+        tail = [yaw_deg(m) for m in g.messages("/ground_truth/odom") if stamp(m) > t_hold]
+        if len(tail) > 100:
+            break
+        g.sleep(0.5)
+    assert len(tail) > 100, f"the probe caught only {len(tail)} headings in 30 sim s"
+    assert np.abs(np.array(tail) - 10.0).max() < 0.5, "heading did not stay on the reference"
     # 100 Hz of sim time, from the plant's own stamps (the probe's receipt rate would depend on
     # the load): on the 10 ms grid, and mostly consecutive (the probe is best effort)
     st = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in g.messages("/ground_truth/odom")])
