@@ -21,12 +21,17 @@ by message (the timer version stepped once on the newest of the burst, a jump of
 heading change). The control instant of a heading is its stamp: the reference is carried to it
 too, so a late heading does not shift the error by the reference's motion over the delay. While
 no heading arrives, from ``predict_after_s`` to ``predict_max_s`` after the last one's stamp, the
-watchdog steps each period on that heading carried with its yaw rate; the late sample's
-prediction error is then blended in over ``predict_blend_s`` instead of stepping the commands
-(:class:`~mwcv_heading_ctrl.core.predict.HeadingPredictor`). ``compute_on: timer`` is the former
+watchdog steps each period on that heading carried with the ch.7 plant model driven by the
+commands this node published (``predict_model``; else with its yaw rate), so the loop stays closed
+on the model through a gap of the fusion's output; the late sample's prediction error is then
+blended in over ``predict_blend_s``, at most ``predict_blend_rate_degps``, instead of stepping
+the commands (:class:`~mwcv_heading_ctrl.core.predict.HeadingPredictor`). A heading after
+missed ones steps the missed periods on itself carried back with the model (not on the held
+inputs, which stepped the commands by two periods' worth at once). ``compute_on: timer`` is the former
 behaviour (the latency benchmark's baseline).
-A reference jump of at most ``ref_blend_max_deg`` (the follower's at each GNSS correction) is
-blended in over ``ref_blend_s`` (:class:`~mwcv_heading_ctrl.core.trigger.ReferenceBlend`).
+A reference jump of at most ``ref_blend_max_deg`` (the follower's at each GNSS correction; in the
+mission also its goal heading) is blended in over ``ref_blend_s``, at most ``ref_blend_rate_degps``
+(:class:`~mwcv_heading_ctrl.core.trigger.ReferenceBlend`).
 
 Frames: the reference's yaw is in its header frame. The follower publishes it in the
 measurement's frame (``odom``); a reference in ``map_frame`` (a user, the step-profile
@@ -75,7 +80,7 @@ from rclpy.qos import qos_profile_sensor_data
 from mwcv_heading_ctrl.core import designs
 from mwcv_heading_ctrl.core.allocation import ALLOCATIONS
 from mwcv_heading_ctrl.core.designs import CONTROLLERS, DEFAULTS, check_stability
-from mwcv_heading_ctrl.core.predict import HeadingPredictor
+from mwcv_heading_ctrl.core.predict import CommandModel, HeadingPredictor
 from mwcv_heading_ctrl.core.trigger import ReferenceBlend, steps_due
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.conv import quaternion_to_yaw, stamp_to_ns, wrap_pi
@@ -149,6 +154,8 @@ PARAMS = [
           "(0: taken at once)", 0.0, 10.0, read_only=True),
     Param("ref_blend_max_deg", 3.0, "deg", "larger reference jumps are commanded steps, taken at once", 0.0, 180.0,
           read_only=True),
+    Param("ref_blend_rate_degps", 8.0, "deg/s", "a blended jump decays no faster than this (alloc: 0.09 units per "
+          "10 ms step at 8 deg/s)", 1e-3, 1e6, read_only=True),
     Param("ref_extrapolate_s", 0.1, "s", "carry the reference forward with its yaw_rate_radps for at most this long "
           "after its stamp (0: hold it)", 0.0, 10.0),
     # off by default: the odometry's yaw rate is one IMU sample's (2-5 deg/s of sample-to-sample
@@ -158,17 +165,24 @@ PARAMS = [
     # loaded 1x test_mission run with it lost tracking (undiagnosed), so it stays off (controllers.md)
     Param("meas_extrapolate_s", 0.0, "s", "carry the measured heading to the control instant with the odometry's "
           "yaw rate, for at most this long after its stamp (0: use it as received)", 0.0, 1.0),
-    # the watchdog's prediction through a short gap of the heading (issue 16/18; core/predict.py)
-    # 0.05 s, not the 0.15 s of the fusion's longest stalls: at 1x under load 10 a 0.15 s constant-rate
-    # prediction of a loop ringing at +-50 deg/s made it ring on (34 command jumps while the input
-    # was on time; 0 with 0.05 s and without prediction, controllers.md)
-    Param("predict_max_s", 0.05, "s", "event-driven: while no heading arrives, step on the last one carried with its "
-          "yaw rate for at most this long after its stamp (0: hold the last command until stale)", 0.0, 10.0,
+    # the watchdog's prediction through a gap of the heading (issue 16/18; core/predict.py). With the
+    # plant model (default) through gaps up to 0.15 s: the loop stays closed on the model in the gap.
+    # The constant-rate prediction (predict_model: false) only to 0.05 s: at 1x under load 10 a
+    # 0.15 s constant-rate prediction of a loop ringing at +-50 deg/s made it ring on (34 command
+    # jumps while the input was on time; 0 with 0.05 s and without prediction, controllers.md)
+    Param("predict_max_s", 0.15, "s", "event-driven: while no heading arrives, step on the last one carried "
+          "(predict_model) for at most this long after its stamp (0: hold the last command until stale)", 0.0, 10.0,
           read_only=True),
-    Param("predict_after_s", 0.025, "s", "event-driven: a heading this overdue (since the last step) starts the "
+    # 15 ms: the next heading half a period late; with the model the prediction is as good as a sample
+    # over a period (the constant-rate one was started only 1.5 periods late, at 25 ms)
+    Param("predict_after_s", 0.015, "s", "event-driven: a heading this overdue (since the last step) starts the "
           "prediction", 0.0, 10.0, read_only=True),
+    Param("predict_model", True, "", "carry the heading through a gap with the ch.7 plant model driven by the "
+          "commands published (false: with the odometry's yaw rate)", read_only=True),
     Param("predict_blend_s", 0.1, "s", "the prediction error found when the late heading arrives decays with this "
           "time constant (0: taken at once)", 0.0, 10.0, read_only=True),
+    Param("predict_blend_rate_degps", 4.0, "deg/s", "... but never faster than this (alloc: 0.046 units per 10 ms "
+          "step at 4 deg/s)", 1e-3, 1e6, read_only=True),
     Param("predict_blend_max_deg", 3.0, "deg", "larger prediction errors are taken at once", 0.0, 180.0,
           read_only=True),
     Param("diag_odom_hz", 0.0, "Hz", "expected odometry/local rate (0: only staleness is checked)", 0.0, 10000.0,
@@ -198,7 +212,8 @@ class HeadingCtrlNode(Node):
         self.dt_ns = int(round(self.dt_s * 1e9))
         self._step_stamp_ns: int | None = None  # stamp of the last heading stepped (event-driven)
         self._last_inputs: tuple[float, float] | None = None  # (ref_deg, meas_deg) of the last step
-        self.blend = ReferenceBlend(p["ref_blend_s"], math.radians(p["ref_blend_max_deg"]))
+        self.blend = ReferenceBlend(p["ref_blend_s"], math.radians(p["ref_blend_max_deg"]),
+                                    math.radians(p["ref_blend_rate_degps"]))
         design = designs.build(p["controller"], **{k: p[k] for k in _DESIGN_KEYS})
         dmax = check_stability(design, p["rate_hz"], p["assumed_delay_steps"])
         self.bank = design.make(self.dt_s, p["actuator_limit"])
@@ -217,7 +232,10 @@ class HeadingCtrlNode(Node):
         self._yaw_ns = 0
         self._yaw_rate = 0.0
         self.meas_extrap_ns = int(p["meas_extrapolate_s"] * 1e9)
-        self.pred = HeadingPredictor(p["predict_blend_s"], math.radians(p["predict_blend_max_deg"]))
+        # the model the prediction carries the heading with through a gap: the commands as published
+        self.cmd_model = CommandModel(limit=p["actuator_limit"]) if p["predict_model"] else None
+        self.pred = HeadingPredictor(p["predict_blend_s"], math.radians(p["predict_blend_max_deg"]), self.cmd_model,
+                                     math.radians(p["predict_blend_rate_degps"]))
         self.predict_max_ns = int(p["predict_max_s"] * 1e9)
         self.predict_after_ns = int(p["predict_after_s"] * 1e9)
         if self.event_driven and self.predict_max_ns >= self.stale_ns:
@@ -409,8 +427,11 @@ class HeadingCtrlNode(Node):
             if not self._active:  # (re)start bumplessly from the command held so far
                 self.bank.reset_bumpless(self._u_last, ref_deg, meas_deg)
                 self._active = True
-            elif n_steps > 1 and predicted:
-                # the watchdog's periods since its last step, each on its own predicted inputs
+            elif n_steps > 1 and (predicted or self.cmd_model is not None):
+                # the watchdog's periods since its last step, each on its own predicted inputs; with
+                # the model also the periods of headings missed before this one (carried back from
+                # it: the held inputs made the first command after a lost output step by two
+                # periods' worth at once)
                 for k in range(n_steps - 1, 0, -1):
                     t_k = t_eval - k * self.dt_ns
                     r_k = self._ref_in_meas_frame(t_k)
@@ -428,6 +449,8 @@ class HeadingCtrlNode(Node):
                 out.controller = f"{self.controller}:fallback"
         self._u_last = u
         out.r1, out.r2, out.l1, out.l2 = (float(v) for v in u)
+        if self.cmd_model is not None:  # from now on the plant applies it
+            self.cmd_model.command(self.get_clock().now().nanoseconds, u)
         self.share_sat.add(out.status == WheelCommands.STATUS_SATURATED)
         self.share_stale.add(out.status == WheelCommands.STATUS_HOLD_STALE)
         self.share_invalid.add(out.status == WheelCommands.STATUS_INVALID_INPUT)

@@ -55,7 +55,9 @@ nodes:
     # (Table 8-1 PIDs: 17.8 ms), which the fused heading's latency and noise need
     # a fused-heading dropout of up to 0.5 s holds the last steering (zero steering turns the
     # type-0 ch.7 model back to its initial heading); longer ones zero it (node docstring)
-    parameters: {controller: alloc, stale_hold_last_s: 0.5}
+    # the goal heading (a 2-8 deg jump of the follower's reference at the goal) blended in at
+    # ref_blend_rate_degps instead of taken at once: one 3.1-unit command step otherwise (issue 16)
+    parameters: {controller: alloc, stale_hold_last_s: 0.5, ref_blend_max_deg: 10.0}
     required: false
     respawn: true
     ready_topic: /wheel_cmd

@@ -45,21 +45,31 @@ class ReferenceBlend:
     ``on_new(before, after, t_ns)``: ``before`` is the reference the controller used up to now (as
     extrapolated to ``t_ns``), ``after`` the new one at ``t_ns`` [rad]; ``offset(t_ns)`` is added to
     the new reference afterwards: ``before - after`` at ``t_ns``, decaying with ``tau_s``.
-    ``tau_s`` = 0 switches the blending off.
+    ``tau_s`` = 0 switches the blending off. ``max_rate`` [rad/s] bounds how fast the offset decays
+    (issue 16): the exponential's initial slope is ``jump / tau``, so a 7.5 deg jump (the follower's
+    goal heading) blended with 0.2 s moved the reference 0.37 deg in the first 10 ms step, 0.43
+    units of alloc's commands; limited to 8 deg/s it moves at most 0.08 deg (0.09 units) per step.
+    The offset is the larger in magnitude of the exponential and the linear decay at ``max_rate``,
+    whose slope is bounded by ``max_rate`` (the exponential takes over where it is the slower).
     """
 
-    def __init__(self, tau_s: float, max_jump_rad: float) -> None:
+    def __init__(self, tau_s: float, max_jump_rad: float, max_rate: float = math.inf) -> None:
         if not (tau_s >= 0.0 and math.isfinite(tau_s)):
             raise ValueError(f"reference blend time constant must be >= 0 and finite, got {tau_s}")
+        if not max_rate > 0.0:
+            raise ValueError(f"reference blend rate limit must be > 0 (inf for none), got {max_rate}")
         self.tau_ns = tau_s * 1e9
         self.max_jump = max_jump_rad
+        self.max_rate_ns = max_rate * 1e-9
         self._off0 = 0.0
         self._t0 = 0
 
     def offset(self, t_ns: int) -> float:
         if not self._off0 or not self.tau_ns:
             return 0.0
-        return self._off0 * math.exp(-max(t_ns - self._t0, 0) / self.tau_ns)
+        dt = max(t_ns - self._t0, 0)
+        mag = max(abs(self._off0) * math.exp(-dt / self.tau_ns), abs(self._off0) - self.max_rate_ns * dt)
+        return math.copysign(mag, self._off0)
 
     def on_new(self, before: float | None, after: float, t_ns: int) -> None:
         jump = 0.0 if before is None or not self.tau_ns else math.remainder(before - after, math.tau)

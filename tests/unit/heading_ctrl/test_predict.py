@@ -120,3 +120,119 @@ def test_through_a_gap_of_the_input_the_heading_used_moves_like_the_heading(w, a
         jump = np.max(np.abs(np.diff(held)))
         moved = abs(truth((gap_at + gap) * DT) - truth((gap_at - 1) * DT))
         assert jump >= moved - 1e-12  # the failure the prediction removes
+
+
+# ------------------------------------------------------------------ the model-based prediction (issue 16)
+def test_the_command_model_is_the_plant_under_irregular_publish_instants():
+    """CommandModel's heading against an independent continuous simulation (scipy's lsim of the
+    ch.7 transfer functions, zero-order hold) of the same commands switching at irregular instants."""
+    from scipy import signal
+
+    from mwcv_heading_ctrl.core.predict import CommandModel
+    from mwcv_msgs_py.plant_model import THESIS_TFS
+    from mwcv_msgs_py.contract import WHEELS
+
+    rng = np.random.default_rng(3)
+    switches = np.cumsum(rng.integers(20, 400, 40)) * 100_000  # 2-40 ms apart, on lsim's 0.1 ms grid [ns]
+    cmds = rng.uniform(-3.0, 3.0, (len(switches), 4))
+    m = CommandModel(history_s=10.0)
+    for t, u in zip(switches, cmds):
+        m.command(int(t), u)
+    grid = np.arange(switches[0], switches[-1] + 30_000_000, 100_000)  # 0.1 ms
+    idx = np.searchsorted(switches, grid, side="right") - 1
+    u_grid = cmds[idx]
+    tt = (grid - grid[0]) * 1e-9
+    psi = np.zeros(len(grid))
+    for j, w in enumerate(WHEELS):
+        num, den = THESIS_TFS[w]
+        _, y, _ = signal.lsim(signal.lti(num, den), u_grid[:, j], tt, interp=False)
+        psi += y
+    probe = rng.integers(0, len(grid), 200)
+    got = np.array([m.psi(int(grid[i])) for i in probe])
+    assert np.max(np.abs(got - psi[probe])) < 1e-6
+
+
+def _loop(gap_from: int, gap_len: int, model: bool, n: int = 250, ref_deg: float = 10.0):
+    """alloc on the ch.7 plant at 100 Hz with the node's event/watchdog logic: headings k*DT arrive
+    on time except ``gap_len`` lost ones from ``gap_from``, through which the watchdog steps on the
+    prediction; each command is published (and applied by the plant) at its step instant."""
+    from mwcv_heading_ctrl.core import designs
+    from mwcv_heading_ctrl.core.predict import CommandModel
+    from mwcv_msgs_py.plant_model import HeadingPlant
+
+    bank = designs.build("alloc").make(0.01, 3.0)
+    plant = HeadingPlant(dt_s=0.01, actuator_limit=3.0)
+    cm = CommandModel(limit=3.0) if model else None
+    p = HeadingPredictor(0.1, math.radians(3.0), cm, math.radians(4.0))
+    last, used, us = None, [], []
+    for k in range(n):
+        t = k * DT
+        if not gap_from <= k < gap_from + gap_len:
+            p.add(t, math.radians(plant.heading_deg), plant.yaw_rate_radps, last)
+            meas = p.at(t, 0)
+        else:
+            meas = p.at(t, H)
+        last = t
+        u = bank.step(ref_deg, math.degrees(meas))
+        if cm is not None:
+            cm.command(t, u)
+        used.append(math.degrees(meas)), us.append(u)
+        plant.step(u)
+    return np.array(used), np.array(us)
+
+
+@pytest.mark.parametrize("gap_from", [8, 16, 25])
+def test_through_a_gap_the_model_keeps_the_loop_the_nominal_loop(gap_from):
+    """A gap of 14 lost headings (140 ms, the fusion's stalls under load) while the loop moves: with
+    the model the watchdog's steps see the true heading and command what the gap-free loop commands
+    (model = plant here); the constant-rate prediction (open loop: the commands of the gap do not
+    move the heading it sees) does not, and its commands step by more than the nominal loop's
+    (up to the full 6 units of a limit-to-limit swing: the ringing seen at 1x under load)."""
+    ref_used, ref_u = _loop(10_000, 0, True)
+    used, u = _loop(gap_from, 14, True)
+    assert np.max(np.abs(used - ref_used)) < 1e-9 and np.max(np.abs(u - ref_u)) < 1e-9
+    _, u_rate = _loop(gap_from, 14, False)
+    assert np.max(np.abs(u_rate - ref_u)) > 0.5
+    late = slice(gap_from, None)
+    assert np.abs(np.diff(u_rate[late], axis=0)).max() > np.abs(np.diff(ref_u[late], axis=0)).max() + 0.05
+
+
+@settings(max_examples=60, deadline=None)
+@given(off=st.floats(-3.0, 3.0).filter(lambda v: abs(v) > 1e-6), tau=st.floats(0.01, 1.0), rate=st.floats(0.5, 50.0))
+def test_the_blend_back_never_moves_faster_than_its_rate_limit(off, tau, rate):
+    """The offset of a late sample's prediction error decays at most ``max_blend_rate`` per second
+    (checked on a 1 ms grid) and still reaches zero: exponentially once that is slower."""
+    p = HeadingPredictor(tau, math.radians(5.0), None, math.radians(rate))
+    p.add(0, 0.0, 0.0, None)
+    p.at(50_000_000, H)
+    p.add(10_000_000, -math.radians(off), 0.0, 50_000_000)  # prediction error: off deg
+    ts = np.arange(50_000_000, 50_000_000 + int(10 * 1e9 * max(tau, abs(off) / rate)), 1_000_000)
+    o = np.array([p.offset(int(t)) for t in ts])
+    assert o[0] == pytest.approx(math.radians(off))
+    assert np.all(np.abs(np.diff(o)) <= math.radians(rate) * 1e-3 * (1 + 1e-9))
+    assert abs(o[-1]) < 1e-3 * abs(o[0])
+
+
+def test_with_the_model_a_sample_is_carried_back_to_the_missed_instants_before_it():
+    """A heading lost, the next one on time: the node steps the missed period on the new sample
+    carried back with the model (the held inputs stepped two periods' worth at once): with model =
+    plant that is the true heading of the missed instant."""
+    from mwcv_heading_ctrl.core.predict import CommandModel
+    from mwcv_msgs_py.plant_model import HeadingPlant
+
+    plant = HeadingPlant(dt_s=0.01, actuator_limit=3.0)
+    cm = CommandModel(limit=3.0)
+    p = HeadingPredictor(0.1, math.radians(3.0), cm, math.radians(4.0))
+    rng = np.random.default_rng(1)
+    truth = []
+    for k in range(30):
+        u = rng.uniform(-3.0, 3.0, 4)
+        truth.append(math.radians(plant.heading_deg))
+        cm.command(k * DT, u)
+        plant.step(u)
+    p.add(29 * DT, truth[29], 0.0, 27 * DT)
+    for j in (28, 27, 20):
+        assert p.at(j * DT, H) == pytest.approx(truth[j], abs=1e-12)
+    without = HeadingPredictor(0.1, math.radians(3.0))
+    without.add(29 * DT, truth[29], 0.0, 27 * DT)
+    assert without.at(28 * DT, H) == truth[29]  # the constant-rate one holds the sample

@@ -81,3 +81,23 @@ def test_a_large_jump_is_a_commanded_step_and_the_circle_is_respected():
     assert off.offset(0) == 0.0
     with pytest.raises(ValueError, match="time constant"):
         ReferenceBlend(-1.0, 1.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(jump=st.floats(-10.0, 10.0).filter(lambda v: abs(v) > 1e-6), tau=st.floats(0.01, 1.0),
+       rate=st.floats(0.5, 50.0))
+def test_a_blended_jump_never_moves_the_reference_faster_than_the_rate_limit(jump, tau, rate):
+    """issue 16: the exponential's first step is jump * dt / tau (a 7.5 deg goal-heading jump: 0.37
+    deg per 10 ms); with the rate limit the offset changes by at most rate * dt per step (1 ms grid),
+    starts continuous and still decays to zero."""
+    b = ReferenceBlend(tau, math.radians(10.0), math.radians(rate))
+    b.on_new(math.radians(jump), 0.0, 0)
+    ts = np.arange(0, int(10 * 1e9 * max(tau, abs(jump) / rate)), 1_000_000)
+    o = np.array([b.offset(int(t)) for t in ts])
+    assert o[0] == pytest.approx(math.radians(jump))
+    assert np.all(np.abs(np.diff(o)) <= math.radians(rate) * 1e-3 * (1 + 1e-9))
+    assert abs(o[-1]) < 1e-3 * abs(o[0])
+    fast = ReferenceBlend(tau, math.radians(10.0))  # without the limit: the exponential's slope
+    fast.on_new(math.radians(jump), 0.0, 0)
+    if abs(jump) / tau > 1.1 * rate:
+        assert abs(fast.offset(0) - fast.offset(1_000_000)) > math.radians(rate) * 1e-3
