@@ -18,9 +18,12 @@ earlier runs:
   while the reference is smooth and the fusion's ``/odometry/local`` arrives on time (no stamp
   gap > 25 ms in the last 0.3 s), no control step changes a command by more than 0.5 units and the
   99.9th percentile of the per-step change is at most 0.2 units. Restricted to an on-time input
-  because at 1x on a loaded 2-core machine the fusion falls to 36-56 % of its outputs (gaps up to
-  0.4 s, longer than any prediction can bridge; docs/controllers.md); what the controller answers
-  for is that GNSS corrections and late samples never step the commands. The previous version
+  because at 1x on a loaded 2-core machine the fusion falls to 36-62 % of its outputs (gaps up to
+  0.4 s, beyond the controller's stale timeout; docs/controllers.md); what the controller answers
+  for is that GNSS corrections and late samples never step the commands. Over every step the
+  bounds hold at 0.5x (three of three loaded runs with the model-based prediction: p99.9 0.09 /
+  0.12 / 0.17, no jump) but not at 1x under load 18-20 (p99.9 0.48, 3 jumps after 0.2-0.4 s
+  fusion gaps), so asserting them here would assert the fusion's CPU share on the test machine. The previous version
   (the plan re-converted about the odom origin, reference and heading at different instants)
   fails it: 2 jumps and p99.9 0.38 on a 0.5x run at load 6.
 """
