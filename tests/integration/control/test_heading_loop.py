@@ -46,17 +46,20 @@ def test_heading_settles_on_reference_within_limit(mwcv_graph):
     g.publish_heading_ref(deg=10.0)
     g.wait_for("/ground_truth/odom", lambda m: abs(yaw_deg(m) - 10.0) < 0.5, timeout=10.0, clock="sim",
                description="heading within 0.5 deg of 10 deg")
-    g.sleep(3.0)
-    odom = g.messages("/ground_truth/odom")
-    t_end = odom[-1].header.stamp.sec + odom[-1].header.stamp.nanosec * 1e-9
-    tail = [yaw_deg(m) for m in odom if m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 > t_end - 2.0]
-    # the last 2 sim s by the plant's stamps. What the best-effort probe catches of their 200
-    # depends on the machine's load (35 in a fresh-clone run at load 15), so the evidence asked
-    # for is coverage: a sample in every 0.25 s of the window, every one on the reference
-    t_tail = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in odom
-              if m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 > t_end - 2.0]
-    bins = {min(7, int((t - (t_end - 2.0)) / 0.25)) for t in t_tail}
-    assert bins == set(range(8)), ("the probe caught too little of the last 2 s to judge", len(tail), sorted(bins))
+    # held: every heading stamped from 1 sim s after the settling on stays within 0.5 deg. Waited
+    # on evidence: until the best-effort probe has caught 101 such headings (at least 1 sim s of
+    # the plant's 100 Hz; a fixed 3 s window caught only 64 of its 200 in a run beside three other
+    # integration tests at load 21), at most 30 sim s
+    def stamp(m):
+        return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+    t_hold = g.now() + 1.0
+    for _ in range(60):
+        tail = [yaw_deg(m) for m in g.messages("/ground_truth/odom") if stamp(m) > t_hold]
+        if len(tail) > 100:
+            break
+        g.sleep(0.5)
+    assert len(tail) > 100, f"the probe caught only {len(tail)} headings in 30 sim s"
     assert np.abs(np.array(tail) - 10.0).max() < 0.5, "heading did not stay on the reference"
     # 100 Hz of sim time, from the plant's own stamps (the probe's receipt rate would depend on
     # the load): on the 10 ms grid, and mostly consecutive (the probe is best effort)
