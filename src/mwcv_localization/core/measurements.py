@@ -4,9 +4,14 @@ Each takes the nominal state (:class:`~.ins.NavState`), the filter dimension ``n
 states: odometer scale, receiver clock) and the measurement, and returns the innovation
 ``y = z - h(x_hat)``, the design matrix ``H`` w.r.t. the error state of :mod:`.ins` (true minus
 estimated, ``C_true = exp([phi x]) C``) and the noise ``R``. No filter state is read or
-changed: :class:`~.fusion.LooseFusion` decides when to apply them, gates and injects. The
-derivations are in each docstring; the tests check them against numerical differentiation
-(test_nhc_constraint, test_odometer) and closed-loop behaviour.
+changed: the fusion core (:mod:`.fusion`, :mod:`.standstill`, :mod:`.constraints`) decides
+when to apply them, gates and injects. The derivations are in each docstring;
+tests/unit/localization/test_measurements.py checks every ``H`` against numerical
+differentiation of its ``h(x)`` through :meth:`~.ins.NavState.inject` (the error convention
+itself), and the ``R`` conventions.
+
+Also here, the conventions every GNSS row shares: the NavSatFix covariance rules
+(:func:`fix_covariance`) and the floored gate noise (:func:`gate_floor`).
 """
 from __future__ import annotations
 
@@ -17,6 +22,55 @@ import numpy as np
 from . import earth
 from .ins import ATT, BG, POS, VEL, NavState
 from .rotation import skew
+
+
+def mahalanobis(r: np.ndarray, S: np.ndarray) -> float:
+    """``r^T S^-1 r`` (inf when ``S`` is not positive definite)."""
+    try:
+        w = np.linalg.solve(np.linalg.cholesky(S), r)
+    except np.linalg.LinAlgError:
+        return math.inf
+    return float(w @ w)
+
+
+def fix_covariance(cov, cov_type, default_std_h_m: float, default_std_v_m: float,
+                   min_std_m: float) -> np.ndarray | None:
+    """The ENU covariance [m^2] a fix is fused with (NavSatFix semantics), None if unusable.
+
+    ``None``, all zeros or ``cov_type == 0`` (unknown) -> the defaults; ``cov_type == 2``
+    (diagonal known) -> only the diagonal counts; non-finite or a negative diagonal -> None.
+    Each axis is floored at ``min_std_m``; a matrix that is still not positive definite keeps
+    its diagonal only.
+    """
+    default = np.diag([default_std_h_m**2, default_std_h_m**2, default_std_v_m**2])
+    if cov is None or cov_type == 0:
+        C = default
+    else:
+        C = np.asarray(cov, dtype=float).reshape(3, 3)
+        if not np.all(np.isfinite(C)) or np.any(np.diag(C) < 0):
+            return None
+        if not np.any(C):
+            C = default
+        elif cov_type == 2:  # COVARIANCE_TYPE_DIAGONAL_KNOWN: only the diagonal counts
+            C = np.diag(np.diag(C))
+    C = 0.5 * (C + C.T)
+    lo2 = min_std_m**2
+    C = C + np.diag(np.maximum(lo2 - np.diag(C), 0.0))
+    try:
+        np.linalg.cholesky(C)
+    except np.linalg.LinAlgError:
+        C = np.diag(np.diag(C))
+    return C
+
+
+def gate_floor(R: np.ndarray, std: float) -> np.ndarray:
+    """``R`` with its diagonal raised to ``std^2``, for the gate test only (b1 of
+    fusion-robustness.md): a centimetre fix cannot lock out a filter a decimetre off."""
+    lo = std * std
+    d = np.diag(R)
+    if np.all(d >= lo):
+        return R
+    return R + np.diag(np.maximum(lo - d, 0.0))
 
 
 def fix_model(nav: NavState, lever_b: np.ndarray, n: int, lat_deg: float, lon_deg: float,
@@ -113,3 +167,37 @@ def zaru_model(nav: NavState, n: int, w_mean: np.ndarray, var: float):
     H[:, ATT] = CT @ skew(w_ie)
     H[:, BG] = np.eye(3)
     return w_mean - nav.b_g_radps - CT @ w_ie, H, np.eye(3) * var
+
+
+def yaw_jacobian(C_bn: np.ndarray) -> tuple[float, np.ndarray]:
+    """Yaw of ``base_link`` (ZYX, ENU) and its derivative w.r.t. the attitude error phi.
+
+    ``yaw = atan2(C_10, C_00)``; with ``C <- exp([phi x]) C`` the first column ``c``
+    changes by ``phi x c``, so ``d yaw = phi_u - C_20 (C_00 phi_e + C_10 phi_n) /
+    (C_00^2 + C_10^2)``.
+    """
+    C = C_bn
+    h2 = C[0, 0] ** 2 + C[1, 0] ** 2
+    return (math.atan2(C[1, 0], C[0, 0]),
+            np.array([-C[2, 0] * C[0, 0] / h2, -C[2, 0] * C[1, 0] / h2, 1.0]))
+
+
+def heading_hold_model(nav: NavState, n: int, yaw0: float, var0: float, P_att: np.ndarray):
+    """Heading hold at a standstill: the yaw stays at ``yaw0``, the one it had when the stop
+    began, with its variance held at ``var0`` (that stop-start variance).
+
+    The stored yaw is itself an estimate whose error is correlated with the present one, so an
+    ordinary "yaw = stored" update would shrink the yaw variance below ``var0``
+    (overconfidence). With the prior yaw variance ``p = h P_att h^T`` the row uses
+    ``R = p p0 / (p - p0)``: the posterior variance is exactly ``p0`` and the estimate moves by
+    ``(p - p0) / p`` of the change. ``y = wrap(yaw0 - yaw)``, ``H = h`` (:func:`yaw_jacobian`)
+    on the attitude. Returns None when ``p`` has not grown above ``p0`` (nothing to hold).
+    """
+    yaw, h = yaw_jacobian(nav.C_bn)
+    var = float(h @ P_att @ h)
+    if not var > var0 * (1.0 + 1e-9):
+        return None
+    H = np.zeros((1, n))
+    H[0, ATT] = h
+    y = (yaw0 - yaw + math.pi) % (2.0 * math.pi) - math.pi
+    return np.array([y]), H, np.array([[var * var0 / (var - var0)]])

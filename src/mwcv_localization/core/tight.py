@@ -1,13 +1,16 @@
 """Tightly coupled GPS/INS fusion and the automatic loose/tight switching (thesis ch.6).
 
-:class:`TightFusion` extends :class:`~.fusion.LooseFusion` (same queue, mechanisation,
-self-initialisation, constraints and outputs) with raw GNSS epochs
-(``mwcv_msgs/msg/GnssRawEpoch``, :meth:`TightFusion.push_raw_epoch`) and three couplings,
-chosen by the parameter ``mode``:
+:class:`TightFusion` is the same :class:`~.fusion.FusionCore` as
+:class:`~.fusion.LooseFusion` (same queue, mechanisation, self-initialisation, constraints,
+recovery and outputs) composed with a different GNSS coupling, :class:`TightGnss`
+(:class:`~.gnss_loose.GnssCoupling`: raw epochs, ``mwcv_msgs/msg/GnssRawEpoch``,
+:meth:`TightFusion.push_raw_epoch`; the receiver clock as an appended
+:class:`~.navfilter.StateBlock`, :class:`ClockState`), with three couplings chosen by the
+parameter ``mode``:
 
 * ``loose_raw`` - thesis Fig. 6-1 (a): the 8-state GPS KF (:mod:`.gnss_kf`, Sec. 6.3.1)
   turns every epoch into an enhanced position/velocity solution; the credible ones are fused
-  as GNSS fixes/velocities (the 15-state loose update of :class:`LooseFusion`).
+  as GNSS fixes/velocities (the loose update, :class:`~.gnss_loose.LooseGnss`).
 * ``tight`` - thesis Fig. 6-1 (b): the error state gets the receiver clock offset and drift
   (17 states: eq. 6-11 + ``[b, d]``, ``b = c dt_r`` [m], ``d = c ddt_r`` [m/s]) and every
   usable satellite's pseudorange and pseudorange rate updates it directly (:mod:`.raw`).
@@ -19,7 +22,7 @@ Decisions (the thesis gives no details; thesis-gaps.md, ch.6):
 * **Clock states.** ``b_dot = d + w_b``, ``d_dot = w_d`` (Brown & Hwang Sec. 9.3, Allan
   coefficients ``clock_h0``, ``clock_h_2``), block-diagonal to the INS error model, so the
   15-state ``Phi``/``Qd`` of :mod:`.ins` are extended by the exact 2x2 clock blocks (the
-  nominal ``b`` is propagated with ``d``). The clock states are always carried (also in the
+  nominal ``b`` is propagated with ``d``; :class:`ClockState`). The clock states are always carried (also in the
   loose couplings); while loose they are slaved to the GPS KF's clock (value, variance, no
   cross-covariance) after every loose update, so a switch to tight starts from a clock that
   is consistent with the pseudoranges: no reset, no jump.
@@ -57,34 +60,38 @@ Decisions (the thesis gives no details; thesis-gaps.md, ch.6):
   update was accepted for ``gnss_timeout_s``, ``INITIALIZING`` before the first fix; switches
   are logged in :attr:`TightFusion.switch_log`.
 * **Initialisation** uses the GPS KF's first credible solution as the fix/velocity of
-  :class:`LooseFusion`'s self-initialisation (all modes): the tight filter starts once one
+  :mod:`.initialisation` (all modes): the tight filter starts once one
   epoch with >= 4 satellites was seen. ``gps/fix`` and ``gps/vel`` pushed into a
   :class:`TightFusion` are ignored (counted): the raw epochs are the only GNSS source.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from . import earth
-from .eskf import ErrorStateKF, chi2_gate
-from .fusion import GnssFix, GnssVelocity, LooseFusion, Mode
+from . import measurements as meas
+from .eskf import chi2_gate
+from .fusion import FusionCore
 from .gnss_kf import GpsKF, GpsSolution, clock_qd
+from .gnss_loose import GnssCoupling, LooseGnss
 from .ins import ATT, BG, N_STATES, POS, VEL, NavState
+from .navfilter import StateBlock
 from .params import FusionParams
+from .queue import KIND_RAW
 from .raw import (RawEpoch, RawMeasurement, RawWeights, UsableSat, predict_pseudorange,
                   predict_pseudorange_rate)
 from .rotation import skew
+from .types import FusionStatus, GnssFix, GnssVelocity, Mode
 
-from mwcv_msgs_py.units import NS_PER_S as _NS
-_KIND_RAW = 4  # after LooseFusion's kinds 0..3 (IMU first at equal stamps)
+from mwcv_msgs_py.units import C_MPS, NS_PER_S as _NS
+
 CLK_B, CLK_D = N_STATES, N_STATES + 1  # indices of the clock states (15, 16)
 N_TIGHT = N_STATES + 2
 CLOCK = slice(N_STATES, N_TIGHT)
 RAW_MODES = ("loose_raw", "tight", "switching")
-_CLOCK_UNKNOWN_VAR = (1e-3 * 299792458.0) ** 2  # +-1 ms when nothing better is known
+_CLOCK_UNKNOWN_VAR = (1e-3 * C_MPS) ** 2  # +-1 ms when nothing better is known
 
 
 def parse_svids(text: str) -> tuple[set[int], float]:
@@ -104,32 +111,25 @@ def parse_svids(text: str) -> tuple[set[int], float]:
     return out, after_s
 
 
-class ClockAugmentedKF(ErrorStateKF):
-    """:class:`ErrorStateKF` with the two clock states appended (17 states).
+class ClockState(StateBlock):
+    """The receiver clock ``[b, d]`` appended to the INS error state (states 15, 16):
+    ``Phi = [[1, T], [0, 1]]``, ``Qd`` from the Allan coefficients (:func:`~.gnss_kf.clock_qd`),
+    the nominal ``b`` propagated with ``d``; the nominal values live in ``gnss.clk``."""
 
-    :class:`LooseFusion` propagates with the 15x15 INS ``Phi``/``Qd``; this class extends them
-    with the exact clock blocks over :attr:`pending_T` (set by :class:`TightFusion` before
-    each propagation).
-    """
+    size = 2
 
-    def __init__(self, P0: np.ndarray, h0: float, h_2: float) -> None:
-        super().__init__(P0)
+    def __init__(self, gnss: "TightGnss", h0: float, h_2: float) -> None:
+        self.gnss = gnss
         self.h0, self.h_2 = h0, h_2
-        self.pending_T = 0.0
 
-    def predict(self, Phi: np.ndarray, Qd: np.ndarray) -> None:
-        m = Phi.shape[0]
-        if m == self.n:
-            super().predict(Phi, Qd)
-            return
-        T = self.pending_T
-        P = np.eye(self.n)
-        Q = np.zeros((self.n, self.n))
-        P[:m, :m] = Phi
-        Q[:m, :m] = Qd
-        P[CLK_B, CLK_D] = T
-        Q[CLOCK, CLOCK] = clock_qd(self.h0, self.h_2, T)
-        super().predict(P, Q)
+    def transition(self, T: float):
+        return np.array([[1.0, T], [0.0, 1.0]]), clock_qd(self.h0, self.h_2, T)
+
+    def propagate_nominal(self, T: float) -> None:
+        self.gnss.clk[0] += self.gnss.clk[1] * T
+
+    def inject(self, dx: np.ndarray) -> None:
+        self.gnss.clk = self.gnss.clk + dx
 
 
 class CouplingSwitch:
@@ -197,32 +197,15 @@ class Residual:
     elevation_rad: float
 
 
-class TightFusion(LooseFusion):
-    """17-state tightly coupled GPS/INS filter with the loose/tight switching of thesis ch.6.
+class TightGnss(GnssCoupling):
+    """Raw GNSS epochs: the GPS KF, the loose/tight coupling and its switch, the clock states
+    and the per-satellite updates (module docstring). Its loose epochs go through a
+    :class:`~.gnss_loose.LooseGnss` (``self.loose``) of the same core."""
 
-    Parameters
-    ----------
-    params : FusionParams
-        ``mode`` must be one of ``loose_raw``, ``tight``, ``switching``; the ``raw_*``,
-        ``clock_*``, ``gpskf_*`` and ``switch_*`` parameters configure this class.
+    kinds = (KIND_RAW,)
 
-    Examples
-    --------
-    Per raw epoch (``stamp_ns`` = receive time; measurements as in ``GnssMeasurement.msg``)::
-
-        fusion = TightFusion(FusionParams(mode="switching"))
-        fusion.push_imu(t_ns, omega, accel)
-        fusion.push_raw_epoch(RawEpoch(t_ns, [RawMeasurement(...), ...]))
-        for item in fusion.process_until(now_ns): ...
-    """
-
-    def __init__(self, params: FusionParams | None = None) -> None:
-        params = params if params is not None else FusionParams(mode="switching")
-        if params.mode not in RAW_MODES:
-            raise ValueError(f"TightFusion needs mode in {RAW_MODES}, got {params.mode!r} "
-                             "(mode 'loose' is LooseFusion on gps/fix)")
-        super().__init__(params)
-        p = self.p
+    def __init__(self, p: FusionParams) -> None:
+        self.p = p
         self.coupling_mode = p.mode
 
         def weights() -> RawWeights:
@@ -239,17 +222,23 @@ class TightFusion(LooseFusion):
                                      p.switch_up_epochs, start)
         self.coupling = start
         self.clk = np.zeros(2)  # nominal [b, d]
+        self.clock = ClockState(self, p.clock_h0, p.clock_h_2)
         self.raw_counters = RawCounters()
         self.switch_log: list[tuple] = []  # (stamp, from, to, n_usable, reason)
         self.last_residuals: list[Residual] = []
         self.last_gps: GpsSolution | None = None
-        self._sat_gate = chi2_gate(p.raw_gate_probability, 1)
-        self._sats_visible = 0
-        self._n_usable = 0
+        self.sat_gate = chi2_gate(p.raw_gate_probability, 1)
+        self.sats_visible = 0
+        self.n_usable = 0
         self._epoch_nis = 0.0
         self._tight_rejects = 0
         self._exclude, self._exclude_after_s = parse_svids(p.raw_exclude_svids)
         self._first_raw_ns: int | None = None
+        self.loose = LooseGnss()
+
+    def attach(self, core) -> None:
+        super().attach(core)
+        self.loose.attach(core)
 
     # ------------------------------------------------------------------ input side
     def push_raw_epoch(self, epoch: RawEpoch) -> None:
@@ -264,65 +253,38 @@ class TightFusion(LooseFusion):
                              epoch.gps_week, epoch.gps_tow_s)
         if not epoch.measurements:
             self.raw_counters.epochs_invalid += 1
-        self._push(int(epoch.stamp_ns), _KIND_RAW, epoch)
+        self.core.push(int(epoch.stamp_ns), KIND_RAW, epoch)
 
-    def push_fix(self, *args, **kwargs) -> None:  # noqa: D102 (see class docstring)
+    def refuse(self, what: str) -> bool:
+        """gps/fix and gps/vel are not used: the raw epochs are the only GNSS source."""
         self.raw_counters.fix_ignored += 1
-        self._warn("fix_ignored", "gps/fix ignored: the raw epochs are the GNSS source in mode "
-                   f"{self.coupling_mode}", count=False)
+        if what == "fix":
+            self.core.warn("fix_ignored", "gps/fix ignored: the raw epochs are the GNSS source "
+                           f"in mode {self.coupling_mode}", count=False)
+        return True
 
-    def push_velocity(self, *args, **kwargs) -> None:  # noqa: D102
-        self.raw_counters.fix_ignored += 1
-
-    def _on_extra(self, kind: int, stamp: int, payload) -> None:
-        if kind == _KIND_RAW:
-            self._on_raw(payload)
+    def on_measurement(self, kind: int, stamp: int, payload) -> None:
+        if kind == KIND_RAW:
+            self.on_raw(payload)
         else:
-            super()._on_extra(kind, stamp, payload)
+            super().on_measurement(kind, stamp, payload)
 
     # ------------------------------------------------------------------ state extension
-    def _augment(self, clock=None, cov=None) -> None:
-        """Append the clock states to the 15-state filter LooseFusion created."""
-        P15 = self.kf.P
-        P = np.zeros((N_TIGHT, N_TIGHT))
-        P[:N_STATES, :N_STATES] = P15
+    def on_start(self, clock=None, cov=None, from_gps: bool = True) -> None:
+        """Append the clock states to the 15-state filter the core started: the GPS KF's
+        clock when there is one (``from_gps``), else ``clock``/``cov`` (default unknown,
+        +-1 ms)."""
+        g = self.last_gps
+        if from_gps and g is not None:
+            clock, cov = g.clock_m, g.cov_clock
         if clock is None:
             clock, cov = np.zeros(2), np.diag([_CLOCK_UNKNOWN_VAR, 1e4])
-        P[CLOCK, CLOCK] = cov
-        self.kf = ClockAugmentedKF(P, self.p.clock_h0, self.p.clock_h_2)
+        self.core.filter.add_block(self.clock, cov)
         self.clk = np.asarray(clock, dtype=float).copy()
 
-    def _finish_init(self, stamp: int, yaw: float, yaw_std: float, v_enu, v_var) -> None:
-        super()._finish_init(stamp, yaw, yaw_std, v_enu, v_var)
-        g = self.last_gps
-        if g is not None:
-            self._augment(g.clock_m, g.cov_clock)
-        else:
-            self._augment()
-
-    def initialize(self, stamp_ns: int, nav: NavState, P0: np.ndarray, clock_m=None,
-                   clock_cov=None) -> None:
-        """Known start (tests, simulation): INS state, its 15x15 ``P0``, optional clock
-        ``[b, d]`` [m, m/s] and its 2x2 covariance (default: unknown, +-1 ms)."""
-        super().initialize(stamp_ns, nav, P0[:N_STATES, :N_STATES])
-        if clock_m is not None and clock_cov is None:
-            clock_cov = np.diag([1.0, 0.01])
-        self._augment(clock_m, clock_cov)
-
-    def _propagate_cov(self) -> None:
-        T = self._T_acc
-        if T > 0.0 and isinstance(self.kf, ClockAugmentedKF):
-            self.kf.pending_T = T
-            self.clk[0] += self.clk[1] * T
-        super()._propagate_cov()
-
-    def _inject(self, dx: np.ndarray) -> None:
-        super()._inject(dx)
-        if dx.shape[0] == N_TIGHT:
-            self.clk = self.clk + dx[CLOCK]
-
     # ------------------------------------------------------------------ raw epochs
-    def _on_raw(self, ep: RawEpoch) -> None:
+    def on_raw(self, ep: RawEpoch) -> None:
+        core = self.core
         rc = self.raw_counters
         rc.epochs += 1
         g = self.gkf.step(ep)
@@ -330,22 +292,22 @@ class TightFusion(LooseFusion):
             self.last_gps = g
         else:
             g = None
-        self._sats_visible = sum(1 for m in ep.measurements if m.system == 0)
-        if self.nav is None:
+        self.sats_visible = sum(1 for m in ep.measurements if m.system == 0)
+        if core.nav is None:
             if g is not None and g.credible:
                 vel, fix = self._gnss_from_gps(g)
-                self._on_vel(vel)  # same order as LooseFusion's queue: velocity, then fix
-                self._on_fix(fix)
+                self.loose.on_velocity(vel)  # same order as the queue: velocity, then fix
+                self.loose.on_fix(fix)
             return
-        if ep.stamp_ns < self._t_ns:
+        if ep.stamp_ns < core.time_ns:
             rc.late += 1
-            self._warn("late", "raw GNSS epoch older than the filter time dropped")
+            core.warn("late", "raw GNSS epoch older than the filter time dropped")
             return
-        self._advance_to(ep.stamp_ns)
-        r_a, v_a, la, lv = self._antenna()
-        nav = self.nav
+        core.advance_to(ep.stamp_ns)
+        r_a, v_a, la, lv = self.antenna()
+        nav = core.nav
         sats = self.weights.select(ep, r_a, nav.lat_rad, nav.lon_rad)
-        self._n_usable = len(sats)
+        self.n_usable = len(sats)
         if self.coupling_mode == "loose_raw":
             coupling = Mode.LOOSE
             loose_ok = g is not None and g.credible
@@ -370,8 +332,8 @@ class TightFusion(LooseFusion):
         if coupling == Mode.LOOSE:
             if loose_ok:
                 vel, fix = self._gnss_from_gps(g)
-                self._on_vel(vel)
-                self._on_fix(fix)
+                self.loose.on_velocity(vel)
+                self.loose.on_fix(fix)
                 self._slave_clock(g)
                 rc.loose_epochs += 1
             else:
@@ -383,18 +345,19 @@ class TightFusion(LooseFusion):
                 rc.no_update_epochs += 1
         rc.ignored = dict(self.weights.ignored)
 
-    def _antenna(self):
+    def antenna(self):
         """Antenna ECEF position and velocity; lever arm ``C l`` and ``C (omega x l)`` (ENU)."""
-        nav = self.nav
+        core = self.core
+        nav = core.nav
         C_ne = earth.rot_ecef_to_enu(nav.lat_rad, nav.lon_rad).T
-        la = nav.C_bn @ self.lever_b
-        lv = nav.C_bn @ np.cross(self._w_last - nav.b_g_radps, self.lever_b)
+        la = nav.C_bn @ core.lever_b
+        lv = nav.C_bn @ np.cross(core.w_last - nav.b_g_radps, core.lever_b)
         r = earth.geodetic_to_ecef(nav.lat_rad, nav.lon_rad, nav.h_m) + C_ne @ la
         v = C_ne @ (nav.v_enu_mps + lv)
         return r, v, la, lv
 
     def _gnss_from_gps(self, g: GpsSolution) -> tuple[GnssVelocity, GnssFix]:
-        cov = self._fix_covariance(g.cov_enu_m2, 3)
+        cov = self.core.fix_covariance(g.cov_enu_m2, 3)
         lo = self.p.vel_min_std_mps**2
         var = np.maximum(np.diag(g.cov_v_enu), lo)
         return (GnssVelocity(g.stamp_ns, g.v_enu_mps.copy(), np.arange(3), var),
@@ -402,26 +365,31 @@ class TightFusion(LooseFusion):
 
     def _consistent(self, g: GpsSolution) -> bool:
         """GPS KF fix against the INS-predicted antenna position: NIS below the fix gate."""
-        y, H = self._fix_model(g.lat_deg, g.lon_deg, g.alt_m)
-        _, nis = self.kf.innovation(y, H, self._fix_covariance(g.cov_enu_m2, 3))
-        return nis <= self._gate(3)
+        core = self.core
+        R = core.fix_covariance(g.cov_enu_m2, 3)
+        y, H, R = meas.fix_model(core.nav, core.lever_b, core.kf.n, g.lat_deg, g.lon_deg,
+                                 g.alt_m, R)
+        _, nis = core.kf.innovation(y, H, R)
+        return nis <= chi2_gate(self.p.gate_probability, 3)
 
     def _slave_clock(self, g: GpsSolution) -> None:
-        P = self.kf.P.copy()
+        kf = self.core.kf
+        P = kf.P.copy()
         P[CLOCK, :] = 0.0
         P[:, CLOCK] = 0.0
         P[CLOCK, CLOCK] = g.cov_clock
-        self.kf.P = P
+        kf.P = P
         self.clk = g.clock_m.copy()
 
     # ------------------------------------------------------------------ tight update
     def residuals(self, sats: list[UsableSat]) -> tuple[list[Residual], list[Residual]]:
         """Pseudorange and rate innovations and design rows at the current nominal state."""
-        nav = self.nav
-        n = self.kf.n
+        core = self.core
+        nav = core.nav
+        n = core.kf.n
         C_en = earth.rot_ecef_to_enu(nav.lat_rad, nav.lon_rad)
-        r_a, v_a, la, lv = self._antenna()
-        S_la, S_lv, S_l = skew(la), skew(lv), skew(self.lever_b)
+        r_a, v_a, la, lv = self.antenna()
+        S_la, S_lv, S_l = skew(la), skew(lv), skew(core.lever_b)
         pr, prr = [], []
         for s in sats:
             m = s.m
@@ -450,11 +418,12 @@ class TightFusion(LooseFusion):
     def _sequential(self, rows: list[Residual], dx: np.ndarray, key: str):
         """Gated sequential scalar updates accumulating into ``dx``; accepted rows."""
         rc = self.raw_counters
+        kf = self.core.kf
         acc = []
         for r in rows:
             H = r.H.reshape(1, -1)
             y = np.array([r.y - float(r.H @ dx)])
-            res = self.kf.update(y, H, np.array([[r.R]]), self._sat_gate)
+            res = kf.update(y, H, np.array([[r.R]]), self.sat_gate)
             if res.accepted:
                 dx += res.dx
                 acc.append(r)
@@ -474,25 +443,27 @@ class TightFusion(LooseFusion):
         if not np.all(np.abs(y - med) < 5.0 * sig + (5.0 if idx == CLK_B else 0.5)):
             return False
         self.clk[idx - N_STATES] += med
-        P = self.kf.P.copy()
+        kf = self.core.kf
+        P = kf.P.copy()
         P[idx, :] = 0.0
         P[:, idx] = 0.0
         P[idx, idx] = 4.0 * float(np.max(sig)) ** 2
-        self.kf.P = P
+        kf.P = P
         self.raw_counters.clock_reanchor += 1
-        self._warn("clock_reanchor", f"receiver clock {'offset' if idx == CLK_B else 'drift'} "
-                   f"re-anchored by {med:.1f} (all satellites agreed on a jump)", count=False)
+        self.core.warn("clock_reanchor", f"receiver clock {'offset' if idx == CLK_B else 'drift'} "
+                       f"re-anchored by {med:.1f} (all satellites agreed on a jump)", count=False)
         return True
 
     def _tight_update(self, stamp: int, sats: list[UsableSat]) -> bool:
         """Per-satellite pseudorange and rate updates of one epoch; True if any accepted."""
+        core = self.core
         if not sats:
             self.last_residuals = []
             return False
-        self._propagate_cov()
+        core.filter.propagate_cov()
         self._epoch_nis = 0.0
         pr, prr = self.residuals(sats)
-        dx = np.zeros(self.kf.n)
+        dx = np.zeros(core.kf.n)
         acc = self._sequential(pr, dx, "pr")  # rejected rows change neither P nor dx
         if not acc and len(pr) >= 2 and self._common_jump(pr, CLK_B):
             pr, prr = self.residuals(sats)  # at the re-anchored clock
@@ -513,11 +484,11 @@ class TightFusion(LooseFusion):
             self._tight_rejects = 0
         if not acc and not acc_r:
             return False
-        self._inject(dx)
-        self._last_nis_dof = len(acc) + len(acc_r)
-        self._last_nis = self._epoch_nis
-        self._sats_used = len(acc)
-        self._gnss_ok(stamp)
+        core.filter.inject(dx)
+        core.last_nis_dof = len(acc) + len(acc_r)
+        core.last_nis = self._epoch_nis
+        core.sats_used = len(acc)
+        core.gnss_ok(stamp)
         return True
 
     def _inflate(self, pr: list[Residual]) -> None:
@@ -525,30 +496,28 @@ class TightFusion(LooseFusion):
         clock jump): the INS drifted beyond its covariance (e.g. a long outage). Like the loose
         re-anchoring, stop trusting the prediction: the position variance grows by the largest
         squared residual, so the next epoch's satellites pass the gate and pull it back."""
+        core = self.core
         y2 = max(r.y * r.y for r in pr)
-        P = self.kf.P.copy()
+        P = core.kf.P.copy()
         P[POS, POS] += np.eye(3) * y2
         P[CLK_B, CLK_B] += y2
-        self.kf.P = P
-        self.counters.reanchor += 1
+        core.kf.P = P
+        core.counters.reanchor += 1
         self._tight_rejects = 0
-        self._warn("tight_inflate", f"{self.p.gate_max_consecutive} tight epochs rejected in a "
-                   f"row: position variance inflated by {y2:.0f} m^2", count=False)
+        core.warn("tight_inflate", f"{self.p.gate_max_consecutive} tight epochs rejected in a "
+                  f"row: position variance inflated by {y2:.0f} m^2", count=False)
 
     # ------------------------------------------------------------------ outputs
-    def _update_mode(self) -> None:
-        super()._update_mode()
-        if self.mode == Mode.LOOSE and self.coupling == Mode.TIGHT:
-            self.mode = Mode.TIGHT
+    def mode(self, base: Mode) -> Mode:
+        return Mode.TIGHT if base == Mode.LOOSE and self.coupling == Mode.TIGHT else base
 
-    def status(self):
-        st = super().status()
+    def decorate_status(self, st: FusionStatus) -> FusionStatus:
         rc = self.raw_counters
-        st.satellites_visible = self._sats_visible
+        st.satellites_visible = self.sats_visible
         st.updates_accepted += rc.pr_accepted + rc.prr_accepted
         st.updates_rejected += rc.pr_rejected + rc.prr_rejected
         st.message = (f"{self.coupling_mode}: coupling {self.coupling.name}, "
-                      f"{self._n_usable} usable satellites; " + st.message)
+                      f"{self.n_usable} usable satellites; " + st.message)
         return st
 
     def raw_summary(self) -> dict:
@@ -558,5 +527,64 @@ class TightFusion(LooseFusion):
         return d
 
 
-__all__ = ["TightFusion", "CouplingSwitch", "ClockAugmentedKF", "RawCounters", "Residual",
-           "RawEpoch", "RawMeasurement", "RAW_MODES", "N_TIGHT", "CLK_B", "CLK_D"]
+class TightFusion(FusionCore):
+    """17-state tightly coupled GPS/INS filter with the loose/tight switching of thesis ch.6:
+    the :class:`~.fusion.FusionCore` composed with :class:`TightGnss` (``self.gnss``).
+
+    Parameters
+    ----------
+    params : FusionParams
+        ``mode`` must be one of ``loose_raw``, ``tight``, ``switching``; the ``raw_*``,
+        ``clock_*``, ``gpskf_*`` and ``switch_*`` parameters configure this class.
+
+    Examples
+    --------
+    Per raw epoch (``stamp_ns`` = receive time; measurements as in ``GnssMeasurement.msg``)::
+
+        fusion = TightFusion(FusionParams(mode="switching"))
+        fusion.push_imu(t_ns, omega, accel)
+        fusion.push_raw_epoch(RawEpoch(t_ns, [RawMeasurement(...), ...]))
+        for item in fusion.process_until(now_ns): ...
+    """
+
+    def __init__(self, params: FusionParams | None = None) -> None:
+        params = params if params is not None else FusionParams(mode="switching")
+        if params.mode not in RAW_MODES:
+            raise ValueError(f"TightFusion needs mode in {RAW_MODES}, got {params.mode!r} "
+                             "(mode 'loose' is LooseFusion on gps/fix)")
+        super().__init__(params, TightGnss(params))
+
+    def push_raw_epoch(self, epoch: RawEpoch) -> None:
+        """Queue a raw GNSS epoch (stamp = receive time, GPS time scale ns)."""
+        self.gnss.push_raw_epoch(epoch)
+
+    def initialize(self, stamp_ns: int, nav: NavState, P0: np.ndarray, clock_m=None,
+                   clock_cov=None) -> None:
+        """Known start (tests, simulation): INS state, its 15x15 ``P0``, optional clock
+        ``[b, d]`` [m, m/s] and its 2x2 covariance (default: unknown, +-1 ms)."""
+        if clock_m is not None and clock_cov is None:
+            clock_cov = np.diag([1.0, 0.01])
+        super().initialize(stamp_ns, nav, P0[:N_STATES, :N_STATES], clock=clock_m,
+                           cov=clock_cov, from_gps=False)
+
+    # the coupling's state, for the tools and tests
+    clk = property(lambda self: self.gnss.clk,
+                   lambda self, v: setattr(self.gnss, "clk", np.asarray(v, dtype=float)))
+    raw_counters = property(lambda self: self.gnss.raw_counters)
+    switch_log = property(lambda self: self.gnss.switch_log)
+    coupling = property(lambda self: self.gnss.coupling)
+    coupling_mode = property(lambda self: self.gnss.coupling_mode)
+    weights = property(lambda self: self.gnss.weights)
+    last_residuals = property(lambda self: self.gnss.last_residuals)
+    last_gps = property(lambda self: self.gnss.last_gps)
+
+    def residuals(self, sats: list[UsableSat]) -> tuple[list[Residual], list[Residual]]:
+        """:meth:`TightGnss.residuals`."""
+        return self.gnss.residuals(sats)
+
+    def raw_summary(self) -> dict:
+        return self.gnss.raw_summary()
+
+
+__all__ = ["TightFusion", "TightGnss", "ClockState", "CouplingSwitch", "RawCounters",
+           "Residual", "RawEpoch", "RawMeasurement", "RAW_MODES", "N_TIGHT", "CLK_B", "CLK_D"]

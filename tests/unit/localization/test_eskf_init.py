@@ -60,7 +60,7 @@ def test_init_static_alignment_then_heading_from_course():
     # static levelling: roll/pitch to accelerometer-bias / g, gyro bias to ~noise / sqrt(T)
     # plus the horizontal Earth rate that cannot be separated without a heading (5.3e-5 rad/s)
     bg_true = sim.b_g_radps[500]
-    assert np.all(np.abs(fu._init.b_g - bg_true) < 5.3e-5 + 5 * 1e-4 / math.sqrt(5.0))
+    assert np.all(np.abs(fu.init.state.b_g - bg_true) < 5.3e-5 + 5 * 1e-4 / math.sqrt(5.0))
     outs = feed(fu, sim)
     assert fu.mode == Mode.LOOSE
     first = outs[0]
@@ -99,7 +99,7 @@ def test_init_in_motion_from_the_start():
                      vel_std_mps=0.1)
     fu = LooseFusion(_params(heading_min_speed_mps=2.0))
     outs = feed(fu, sim)
-    assert not fu._init.static
+    assert not fu.init.state.static
     assert outs and outs[0].stamp_ns / NS < 3.0
     e = _error_of_output(traj, outs[0])
     assert abs(e["roll"]) < math.radians(2.0) and abs(e["pitch"]) < math.radians(2.0)

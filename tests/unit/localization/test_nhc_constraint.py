@@ -55,7 +55,7 @@ def test_nhc_model_matches_the_definition_to_second_order(seed):
     lever = np.array([-1.4, 0.2, -0.6])
     fu = _random_filter(rng, nhc_enabled=True, nhc_point_m=lever.tolist())
     w_meas = rng.normal(0, 0.3, 3)
-    fu._w_last = w_meas
+    fu.w_last = w_meas
     y, H = fu.nhc_measurement()
     assert H.shape == (2, 15) and y.shape == (2,)
     assert np.allclose(-y, _lateral_vertical_true(fu.nav, w_meas, lever), atol=1e-12)
@@ -76,7 +76,7 @@ def test_nhc_lateral_only_has_one_row_and_lever_term_on_the_gyro_bias():
     rng = np.random.default_rng(3)
     fu = _random_filter(rng, nhc_enabled=True, nhc_vertical=False, nhc_point_m=[-2.0, 0, 0])
     fu.nav.v_enu_mps = np.zeros(3)
-    fu._w_last = fu.nav.b_g_radps + np.array([0.0, 0.0, 0.1])  # yaw rate 0.1 rad/s, at rest
+    fu.w_last = fu.nav.b_g_radps + np.array([0.0, 0.0, 0.1])  # yaw rate 0.1 rad/s, at rest
     y, H = fu.nhc_measurement()
     assert H.shape == (1, 15)
     # the rear axle 2 m behind the IMU, turning at 0.1 rad/s (Earth rate aside), moves sideways
@@ -96,7 +96,7 @@ def test_nhc_consider_update_leaves_the_along_track_channel_alone():
     C = fu.nav.C_bn
     fu.nav.v_enu_mps = C @ np.array([8.0, 0.05, 0.03])  # near the constraint: passes the gate
     P = fu.P.copy()
-    fu._w_last = fu.nav.b_g_radps.copy()
+    fu.w_last = fu.nav.b_g_radps.copy()
     y, H = fu.nhc_measurement()
     R = np.diag([0.1**2, 0.3**2])
     # directions of the along-track channel in the error state

@@ -56,11 +56,11 @@ def test_odometer_model_matches_finite_differences_of_the_definition(seed):
     rng = np.random.default_rng(seed)
     lever = np.array([-1.3, 0.4, -0.8])
     fu = _random_filter(rng, odom_point_m=lever.tolist())
-    fu._add_scale_state()
+    fu.odometer.add_scale_state()
     fu.odom_scale = 0.013
     assert fu.kf.n == N_STATES + 1 and fu._sf == N_STATES
     w_meas = rng.normal(0, 0.3, 3)
-    fu._w_last = w_meas
+    fu.w_last = w_meas
     z = 11.7
     y, H, v_x = fu.odom_measurement(z)
     h0 = _speed_true(fu.nav, fu.odom_scale, w_meas, lever)
@@ -231,9 +231,9 @@ def test_odometer_stale_or_late_speeds_are_ignored():
     fu.push_imu(t_ns + NS // 100, sim.omega_radps[-1], sim.accel_mps2[-1])
     fu.process_until(t_ns + NS // 100)
     assert fu.counters.odom == n_ok and fu.counters.late == late + 1
-    last = fu._odom_last[0]
-    assert fu._odom_motion(last + NS // 10) is True  # 10 m/s, fresh
-    assert fu._odom_motion(last + NS) is None  # 1 s old: stale (odom_timeout_s 0.5 s)
+    last = fu.odometer.last[0]
+    assert fu.odometer.motion(last + NS // 10) is True  # 10 m/s, fresh
+    assert fu.odometer.motion(last + NS) is None  # 1 s old: stale (odom_timeout_s 0.5 s)
     t = t_ns
     for _ in range(100):  # 1 s of IMU without the odometer
         t += NS // 100
@@ -245,7 +245,7 @@ def test_odometer_stale_or_late_speeds_are_ignored():
     assert fu.counters.odom_invalid == 2
     off = LooseFusion(_params(odom_enabled=False))
     off.push_speed(0, 1.0)
-    assert off.counters.odom_speeds == 1 and not off._queue
+    assert off.counters.odom_speeds == 1 and not off.queue
 
 
 def test_odometer_speed_is_standstill_evidence_and_a_veto():

@@ -182,7 +182,7 @@ def test_receiver_clock_jump_is_reanchored_once_and_the_pseudoranges_stay_in_use
 
 def _patched_ungated():
     f = TightFusion(FusionParams(mode="tight"))
-    f._sat_gate = math.inf  # no per-satellite outlier rejection
+    f.gnss.sat_gate = math.inf  # no per-satellite outlier rejection
     return f
 
 

@@ -48,7 +48,7 @@ def _tight_at_truth(traj, t_s, lever_b, ep, w_eb):
     f.initialize(10**18, nav, np.eye(N_STATES) * 0.01,
                  clock_m=[ep.clock_bias_s * C, ep.clock_drift_sps * C])
     # the gyro sample the lever-arm velocity uses: omega_ib = omega_eb + C^T omega_ie
-    f._w_last = w_eb + nav.C_bn.T @ earth.earth_rate_enu(nav.lat_rad)
+    f.w_last = w_eb + nav.C_bn.T @ earth.earth_rate_enu(nav.lat_rad)
     return f
 
 
@@ -62,7 +62,7 @@ def test_raw_residuals_vanish_at_the_truth_against_the_simulators_geometry():
     lever = (0.6, -0.3, 1.2)
     nav, w_eb, ep_sim, ep = _one_epoch(traj, 37.0, lever, **NOISE_FREE)
     f = _tight_at_truth(traj, 37.0, lever, ep_sim, w_eb)
-    sats = f.weights.select(ep, *f._antenna()[:1], nav.lat_rad, nav.lon_rad)
+    sats = f.weights.select(ep, *f.gnss.antenna()[:1], nav.lat_rad, nav.lon_rad)
     assert len(sats) >= 7
     pr, prr = f.residuals(sats)
     assert max(abs(r.y) for r in pr) < 1e-3
@@ -80,7 +80,7 @@ def test_tight_design_rows_match_numerical_derivatives():
     _, w_eb, ep_sim, ep = _one_epoch(traj, 20.0, lever)
     f = _tight_at_truth(traj, 20.0, lever, ep_sim, w_eb)
     nav0, clk0 = f.nav.copy(), f.clk.copy()
-    sats = f.weights.select(ep, f._antenna()[0], nav0.lat_rad, nav0.lon_rad)
+    sats = f.weights.select(ep, f.gnss.antenna()[0], nav0.lat_rad, nav0.lon_rad)
     pr0, prr0 = f.residuals(sats)
     eps = {0: 1.0, 1: 1.0, 2: 1.0, 3: 0.1, 4: 0.1, 5: 0.1, 6: 1e-3, 7: 1e-3, 8: 1e-3,
            12: 1e-4, 13: 1e-4, 14: 1e-4, CLK_B: 1.0, CLK_D: 0.1}
@@ -203,7 +203,7 @@ def test_tight_clock_states_converge_to_the_simulated_truth(white_scenario):
             f.push_imu(stamp, sc.omega_radps[k], sc.accel_mps2[k])
         else:
             f.push_raw_epoch(sc.epochs[k])
-        f.process_until(stamp + f._latency_ns)  # process everything up to this stamp
+        f.process_until(stamp + f.latency_ns)  # process everything up to this stamp
         if kind == 1 and f.kf is not None and f.kf.n == N_TIGHT and sc.gnss_t_s[k] > 30.0:
             P = f.kf.P
             errs.append((f.clk[0] - sc.clock_bias_m[k], f.clk[1] - sc.clock_drift_mps[k],

@@ -155,11 +155,11 @@ def test_zupt_wheel_commands_veto_the_standstill_and_stale_ones_are_ignored():
     fu = LooseFusion(_params())
     fu.initialize(0, S.truth(traj, 0.0), P0_STILL)
     fu.push_wheel_cmd(int(1.0 * NS), [1.0, 0.0, 0.0, 0.0])
-    assert fu._commanded_motion(int(1.2 * NS)) is True
-    assert fu._commanded_motion(int(1.6 * NS)) is None
-    assert fu._commanded_motion(int(0.9 * NS)) is None
+    assert fu.wheel_cmds.moving(int(1.2 * NS)) is True
+    assert fu.wheel_cmds.moving(int(1.6 * NS)) is None
+    assert fu.wheel_cmds.moving(int(0.9 * NS)) is None
     fu.push_wheel_cmd(int(0.5 * NS), [0.0, 0.0, 0.0, 0.0])  # out of order: sorted in
-    assert fu._commanded_motion(int(0.9 * NS)) is False
+    assert fu.wheel_cmds.moving(int(0.9 * NS)) is False
 
 
 def test_zupt_detector_tests_see_a_slow_turn_and_a_gentle_acceleration():
@@ -174,7 +174,7 @@ def test_zupt_detector_tests_see_a_slow_turn_and_a_gentle_acceleration():
                  1e-12])
     nav = S.truth(traj, 0.0)
     fu.initialize(0, nav, P)
-    fu._dt_imu_s = 0.01
+    fu.dt_imu_s = 0.01
     m = S.ImuErrorModel()
     w0, f0 = S.ideal_imu(traj, np.zeros(1))
     n = 50

@@ -1,0 +1,228 @@
+"""Ground-vehicle constraints in motion and the wheel odometer (module docstring of
+:mod:`.fusion`, 'Constraints' and 'Odometer'). No rclpy.
+
+* :class:`NonHolonomic`: above ``nhc_min_speed_mps``, at ``nhc_rate_hz``, zero lateral
+  velocity of ``nhc_point_m`` (optimal update, or with ``nhc_lateral_consider_along_track`` a
+  consider update) and zero vertical velocity (:meth:`NonHolonomic.vertical_var`).
+* :class:`Odometer`: the forward speed of ``odom_point_m`` with its scale error as an appended
+  state (:class:`ScaleState`) in mode ``loose``.
+
+Both use the pure rows of :mod:`.measurements` and update through the
+:class:`~.navfilter.NavFilter`.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+from . import measurements as meas
+from .eskf import chi2_gate
+from .navfilter import NavFilter, StateBlock
+from .params import FusionParams
+from .types import Counters, OdometerSpeed
+
+from mwcv_msgs_py.units import NS_PER_S as _NS
+
+
+class NonHolonomic:
+    """The non-holonomic constraint rows (module docstring)."""
+
+    def __init__(self, params: FusionParams, nf: NavFilter, counters: Counters) -> None:
+        self.p = params
+        self.nf = nf
+        self.counters = counters
+        self.point_b = np.asarray(params.nhc_point_m, dtype=float)
+        self.active = False
+        self._w_sum = np.zeros(3)  # raw gyro sum / count since the last NHC update
+        self._n = 0
+        self._next_ns: int | None = None
+        self._prev_v: tuple | None = None  # (stamp, v_enu) at the last vertical NHC row
+
+    def add_rate(self, w_b) -> None:
+        self._w_sum += w_b
+        self._n += 1
+
+    def measurement(self, w_raw) -> tuple[np.ndarray, np.ndarray]:
+        """Innovation and design matrix: rows lateral (y) and, with ``nhc_vertical``,
+        vertical (z) (:func:`~.measurements.nhc_model`)."""
+        return meas.nhc_model(self.nf.nav, self.point_b, self.nf.kf.n, w_raw,
+                              self.p.nhc_vertical)
+
+    def step(self, stamp: int, standstill: bool) -> None:
+        """After an IMU step (not at a standstill: the ZUPT says more)."""
+        p = self.p
+        nf = self.nf
+        if not p.nhc_enabled or standstill:
+            self.active = False
+            return
+        if self._next_ns is not None and stamp < self._next_ns:
+            return
+        self._next_ns = stamp + int(_NS / p.nhc_rate_hz)
+        w_mean = self._w_sum / max(self._n, 1)
+        self._w_sum, self._n = np.zeros(3), 0
+        v = nf.nav.v_enu_mps
+        self.active = math.hypot(v[0], v[1]) >= p.nhc_min_speed_mps
+        if not self.active:
+            return
+        gate = chi2_gate(p.gate_probability, 1)
+        y, H = self.measurement(w_mean)  # lateral row: the optimal (Kalman) update by default
+        up = nf.consider_update if p.nhc_lateral_consider_along_track else nf.update
+        r = up(y[:1], H[:1], np.array([[p.nhc_std_mps**2]]), gate)
+        self.counters.nhc += int(r.accepted)
+        self.counters.nhc_rejected += int(not r.accepted)
+        if p.nhc_vertical:  # vertical row, after the lateral injection
+            y, H = self.measurement(w_mean)
+            R = np.array([[self.vertical_var(stamp)]])
+            if p.nhc_vertical_consider_along_track:
+                r = nf.consider_update(y[1:], H[1:], R, gate)
+            else:
+                r = nf.update(y[1:], H[1:], R, gate)
+            self.counters.nhc_vertical += int(r.accepted)
+            self.counters.nhc_vertical_rejected += int(not r.accepted)
+
+    def vertical_var(self, stamp: int) -> float:
+        """Variance of the vertical NHC row: ``nhc_vertical_std_mps^2 + (k a v)^2``.
+
+        A car's body pitches on its suspension with the longitudinal acceleration ``a``
+        (squat/dive, ``k = nhc_suspension_pitch_deg_per_mps2``: ~0.5 deg per m/s^2 measured on
+        the comma2k19 car against its reference orientation), so its vertical body velocity is
+        ``v sin(k a)``, not zero, while it accelerates or brakes. Decision (issue 15): the row is
+        an optimal update by default, because between stops it is the only measurement of
+        pitch in an outage (the engine vibration's broadband gyro part random-walks the pitch
+        by ~1 deg in 30 s, and every 0.1 deg of pitch is 0.017 m/s^2 of gravity along track:
+        53 m in one 30 s outage when the row was a consider update), and its sigma carries the
+        suspension term so that the squat of a pull-away or the dive of a braking does not
+        become a pitch error. ``a`` is the along-body-x change of the filter's velocity since
+        the last NHC update (the raw specific force would need the pitch it is to correct).
+        """
+        nav = self.nf.nav
+        k = math.radians(self.p.nhc_suspension_pitch_deg_per_mps2)
+        prev, self._prev_v = self._prev_v, (stamp, nav.v_enu_mps.copy())
+        var = self.p.nhc_vertical_std_mps**2
+        if k <= 0.0 or prev is None or stamp <= prev[0] or stamp - prev[0] > 0.5 * _NS:
+            return var
+        x_b = nav.C_bn[:, 0]
+        a = float(x_b @ (nav.v_enu_mps - prev[1])) / ((stamp - prev[0]) / _NS)
+        v = float(x_b @ nav.v_enu_mps)
+        return var + (k * a * v) ** 2
+
+
+class ScaleState(StateBlock):
+    """The odometer scale error ``s`` (measured = (1 + s) true): a random walk of
+    ``odom_scale_rw`` per sqrt(s); along track (the consider update leaves it alone)."""
+
+    size = 1
+    along_track = True
+
+    def __init__(self, odometer: "Odometer", rw: float) -> None:
+        self.odometer = odometer
+        self.rw = rw
+
+    def transition(self, T: float):
+        return None, np.array([[self.rw**2 * T]])
+
+    def inject(self, dx: np.ndarray) -> None:
+        self.odometer.scale += float(dx[0])
+
+
+class Odometer:
+    """Forward-speed updates (module docstring of :mod:`.fusion`, 'Odometer').
+
+    ``advance_to(stamp)``: the core's, bringing the filter to a measurement's stamp."""
+
+    def __init__(self, params: FusionParams, nf: NavFilter, counters: Counters, warn: Callable,
+                 advance_to: Callable) -> None:
+        self.p = params
+        self.nf = nf
+        self.counters = counters
+        self._warn = warn
+        self._advance_to = advance_to
+        self.point_b = np.asarray(params.odom_point_m, dtype=float)
+        self.scale = 0.0  # estimate of the odometer scale error s (measured = (1+s) true)
+        self._block = ScaleState(self, params.odom_scale_rw)
+        self._next_ns: int | None = None
+        self._w_sum = np.zeros(3)  # raw gyro sum / count since the last odometer update
+        self._n = 0
+        self.last: tuple[int, float] | None = None  # (stamp, speed) last processed
+        self.ok_ns: int | None = None  # stamp of the last accepted odometer update
+
+    @property
+    def index(self) -> int | None:
+        """Index of the scale-factor state (None: not in the filter)."""
+        return self._block.index if self._block in self.nf.blocks else None
+
+    def add_rate(self, w_b) -> None:
+        self._w_sum += w_b  # mean rate for the odometer's omega x l (like the NHC's)
+        self._n += 1
+
+    def motion(self, stamp: int) -> bool | None:
+        """The odometer at ``stamp`` says moving (True, above ``odom_still_mps``) / stopped
+        (False); None without a sample younger than ``odom_timeout_s`` (stale or absent)."""
+        o = self.last
+        if o is None or stamp - o[0] > self.p.odom_timeout_s * _NS or o[0] > stamp:
+            return None
+        return abs(o[1]) > self.p.odom_still_mps
+
+    def active(self, t_ns: int | None) -> bool:
+        """An update was accepted within ``odom_timeout_s`` of ``t_ns``."""
+        return self.ok_ns is not None and t_ns is not None and \
+            t_ns - self.ok_ns <= self.p.odom_timeout_s * _NS
+
+    def add_scale_state(self) -> None:
+        """Append the odometer scale factor (prior ``odom_scale_std``, uncorrelated)."""
+        self.nf.add_block(self._block, np.array([[max(self.p.odom_scale_std, 1e-6) ** 2]]))
+        self.scale = 0.0
+
+    def measurement(self, speed_mps: float, w_raw) -> tuple[np.ndarray, np.ndarray, float]:
+        """Innovation, design matrix and predicted true forward speed
+        (:func:`~.measurements.odom_model`)."""
+        return meas.odom_model(self.nf.nav, self.point_b, self.nf.kf.n, w_raw, self.scale,
+                               self.index, speed_mps)
+
+    def on_speed(self, m: OdometerSpeed, t_ns: int | None, w_last) -> None:
+        """One forward speed from the queue (``t_ns``: the filter time, None before it runs).
+
+        Decimated to ``odom_rate_hz`` on a fixed time grid (the first sample of each period;
+        the white-noise sigma of one sample stays honest, averaging would shift its time).
+        Applied at the sample's stamp, gated at ``gate_probability`` (1 dof); a rejected sample
+        changes nothing. In mode loose the scale-factor state is appended on the first update.
+        """
+        p = self.p
+        nf = self.nf
+        if nf.nav is not None and m.stamp_ns < t_ns:
+            self._warn("late", "forward speed older than the filter time dropped")
+            return
+        self.last = (m.stamp_ns, m.speed_mps)
+        if nf.nav is None:
+            return
+        period = int(round(_NS / p.odom_rate_hz))
+        if self._next_ns is not None and m.stamp_ns < self._next_ns:
+            return
+        self._next_ns = (m.stamp_ns // period + 1) * period
+        self._advance_to(m.stamp_ns)
+        if self.index is None and p.odom_scale_state and p.mode == "loose":
+            self.add_scale_state()
+        w_mean = self._w_sum / self._n if self._n else None
+        self._w_sum, self._n = np.zeros(3), 0
+        y, H, v_fwd = self.measurement(m.speed_mps, w_last if w_mean is None else w_mean)
+        R = m.var
+        if self.index is None:  # the scale error as noise (raw modes, or odom_scale_state off)
+            R += (p.odom_scale_std * v_fwd) ** 2
+        gate = chi2_gate(p.gate_probability, 1)
+        if p.odom_consider_vertical:
+            res = nf.consider_update(y, H, np.array([[R]]), gate, channel="vertical")
+        else:
+            res = nf.update(y, H, np.array([[R]]), gate)
+        c = self.counters
+        if res.accepted:
+            c.odom += 1
+            self.ok_ns = m.stamp_ns
+        else:
+            c.odom_rejected += 1
+            self._warn("odom_rejected", f"forward speed {m.speed_mps:.2f} m/s rejected by the gate "
+                       f"(NIS {res.nis:.1f})", count=False)
+
+
+__all__ = ["NonHolonomic", "Odometer", "ScaleState"]

@@ -1,0 +1,231 @@
+"""The navigation filter the fusion core composes: the nominal INS state, its error-state KF
+and the states appended to it (issue 15 item 6). No rclpy.
+
+:class:`NavFilter` owns :class:`~.ins.NavState` (``nav``) and :class:`~.eskf.ErrorStateKF`
+(``kf``) and does what every measurement part needs: mechanise (:meth:`NavFilter.propagate`),
+propagate the covariance (:meth:`NavFilter.propagate_cov`), update and inject
+(:meth:`NavFilter.update`, :meth:`NavFilter.consider_update`, :meth:`NavFilter.inject`).
+
+* **Covariance rate** (decision, :mod:`.fusion` 'Covariance rate'). The mechanisation runs at
+  the IMU rate; the covariance is propagated every ``cov_period_s`` (and right before every
+  update) with ``F`` from the mean specific force and attitude over the period:
+  ``Phi = I + F T + (F T)^2 / 2`` and the matching ``Qd`` (:func:`~.ins.discretize`). The
+  bias estimates decay as their Gauss-Markov means over the same ``T``.
+* **Appended states** (:class:`StateBlock`): the error state is the 15-state layout of
+  :mod:`.ins` plus blocks a part appends (the odometer scale, :mod:`.constraints`; the
+  receiver clock, :mod:`.tight`). A block gives its own ``Phi``/``Qd`` over ``T`` (placed on
+  its diagonal block, uncorrelated with the INS errors in ``F``), propagates its nominal
+  value, and takes its slice of every injected ``dx``; ``along_track`` blocks are left alone
+  by the along-track consider update.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .eskf import ErrorStateKF, NonFiniteError, UpdateResult
+from .imu_noise import ImuNoise
+from .ins import ATT, BA, BG, POS, VEL, NavState, discretize, error_dynamics, \
+    mechanize, process_noise, reorthonormalize
+from .params import FusionParams
+from .rotation import skew
+from .types import Counters
+
+
+class StateBlock:
+    """Error states appended after the 15 INS states (subclass per kind).
+
+    ``index`` is set by :meth:`NavFilter.add_block`; ``size`` rows; ``along_track``: the
+    along-track consider update must not correct it."""
+
+    size = 1
+    along_track = False
+    index: int = -1
+
+    @property
+    def slice(self) -> slice:
+        return slice(self.index, self.index + self.size)
+
+    def transition(self, T: float) -> tuple[np.ndarray | None, np.ndarray]:
+        """``(Phi, Qd)`` of the block over ``T`` (``Phi`` None: identity)."""
+        raise NotImplementedError
+
+    def propagate_nominal(self, T: float) -> None:
+        """Advance the block's nominal value over ``T`` (before the covariance)."""
+
+    def inject(self, dx: np.ndarray) -> None:
+        """Add the block's slice of an error-state estimate to its nominal value."""
+
+
+class NavFilter:
+    """Nominal state + error-state KF + appended blocks (module docstring)."""
+
+    def __init__(self, params: FusionParams, noise: ImuNoise, counters: Counters) -> None:
+        self.p = params
+        self.noise = noise
+        self.counters = counters  # cov_repair is counted here
+        self.nav: NavState | None = None
+        self.kf: ErrorStateKF | None = None
+        self.blocks: list[StateBlock] = []
+        self._qc_version = -1
+        self.Qc = None
+        self.refresh_qc()
+        self._T_acc = 0.0
+        self._fn_acc = np.zeros(3)
+        self._C_acc = np.zeros((3, 3))
+        self._steps = 0
+
+    # ------------------------------------------------------------------ life cycle
+    def start(self, nav: NavState, P0: np.ndarray) -> None:
+        """A new 15-state filter at ``nav`` (the blocks are appended again when used)."""
+        self.nav = nav
+        self.kf = ErrorStateKF(P0)
+        self.blocks = []
+
+    def drop(self) -> None:
+        """No filter (it failed): the next self-initialisation starts a new one."""
+        self.nav = None
+        self.kf = None
+        self.blocks = []
+        self._T_acc, self._fn_acc, self._C_acc = 0.0, np.zeros(3), np.zeros((3, 3))
+
+    def add_block(self, block: StateBlock, P_block: np.ndarray) -> None:
+        """Append ``block`` with the prior covariance ``P_block`` (uncorrelated)."""
+        n = self.kf.n
+        P = np.zeros((n + block.size, n + block.size))
+        P[:n, :n] = self.kf.P
+        P[n:, n:] = P_block
+        self.kf = ErrorStateKF(P)
+        block.index = n
+        self.blocks.append(block)
+
+    def refresh_qc(self) -> None:
+        """Continuous process noise from the effective densities (:class:`ImuNoise`)."""
+        if self._qc_version != self.noise.version:
+            p = self.p
+            self.Qc = process_noise(self.noise.accel, self.noise.gyro, p.accel_bias_std,
+                                    p.accel_bias_tau_s, p.gyro_bias_std, p.gyro_bias_tau_s)
+            self._qc_version = self.noise.version
+
+    # ------------------------------------------------------------------ prediction
+    def propagate(self, dt: float, w_raw, f_raw) -> None:
+        """Mechanise over ``dt`` with raw (biased) mean rates; sub-steps for long intervals;
+        the covariance every ``cov_period_s``."""
+        nav = self.nav
+        p = self.p
+        n = 1 if dt <= 0.05 else int(math.ceil(dt / 0.02))
+        h = dt / n
+        for _ in range(n):
+            f_n = mechanize(nav, w_raw - nav.b_g_radps, f_raw - nav.b_a_mps2, h)
+            self._T_acc += h
+            self._fn_acc += f_n * h
+            self._C_acc += nav.C_bn * h
+            self._steps += 1
+            if self._steps % 128 == 0:
+                nav.C_bn = reorthonormalize(nav.C_bn)
+            if self._T_acc >= p.cov_period_s:
+                self.propagate_cov()
+
+    def propagate_cov(self) -> None:
+        """Bring the covariance to the nominal state's time (module docstring)."""
+        T = self._T_acc
+        if T <= 0.0:
+            return
+        for b in self.blocks:
+            b.propagate_nominal(T)
+        nav = self.nav
+        if not math.isfinite(nav.lat_rad + nav.lon_rad + nav.h_m + float(nav.v_enu_mps.sum())
+                             + float(nav.C_bn.sum())):
+            raise NonFiniteError("navigation state became non-finite")
+        self.refresh_qc()
+        p = self.p
+        F = error_dynamics(nav, self._fn_acc / T, self._C_acc / T, p.accel_bias_tau_s,
+                           p.gyro_bias_tau_s)
+        Phi, Qd = discretize(F, self.Qc, T)
+        if self.blocks:
+            n, m = self.kf.n, Phi.shape[0]
+            Phi_n, Qd_n = np.eye(n), np.zeros((n, n))
+            Phi_n[:m, :m], Qd_n[:m, :m] = Phi, Qd
+            for b in self.blocks:
+                Pb, Qb = b.transition(T)
+                if Pb is not None:
+                    Phi_n[b.slice, b.slice] = Pb
+                Qd_n[b.slice, b.slice] = Qb
+            Phi, Qd = Phi_n, Qd_n
+        self.kf.predict(Phi, Qd)
+        if not math.isfinite(float(self.kf.P.sum())):
+            raise NonFiniteError("error covariance became non-finite")
+        # Gauss-Markov mean decay of the bias estimates over T (consistent with F_baba, F_bgbg)
+        nav.b_a_mps2 = nav.b_a_mps2 * math.exp(-T / p.accel_bias_tau_s)
+        nav.b_g_radps = nav.b_g_radps * math.exp(-T / p.gyro_bias_tau_s)
+        self._T_acc = 0.0
+        self._fn_acc = np.zeros(3)
+        self._C_acc = np.zeros((3, 3))
+
+    # ------------------------------------------------------------------ updates
+    def inject(self, dx: np.ndarray) -> None:
+        """Closed loop: ``dx`` into the nominal state and the blocks, then the reset Jacobian
+        ``G = I + [dphi/2 x]`` on the attitude block; a repaired ``P`` is counted."""
+        self.nav.inject(dx)
+        for b in self.blocks:
+            b.inject(dx[b.slice])
+        G = np.eye(self.kf.n)
+        G[ATT, ATT] += 0.5 * skew(dx[ATT])
+        self.kf.reset_jacobian(G)
+        if not self.kf.check_and_repair():
+            self.counters.cov_repair += 1
+
+    def update(self, y, H, R, gate: float = math.inf, R_gate=None) -> UpdateResult:
+        """Gated error-state update at the nominal state's time; injected when accepted."""
+        self.propagate_cov()
+        res = self.kf.update(y, H, R, gate, R_gate=R_gate)
+        if res.accepted:
+            self.inject(res.dx)
+        return res
+
+    def consider_update(self, y, H, R, gate: float = math.inf, channel: str = "along_track"
+                        ) -> UpdateResult:
+        """Update that leaves one channel alone (Schmidt "consider" states,
+        :meth:`~.eskf.ErrorStateKF.consider_update`); used for the vertical NHC row and, with
+        ``odom_consider_vertical``, the odometer row.
+
+        The along-track channel is the forward position and velocity (body x), the pitch (body
+        y attitude), the x accelerometer bias and the y gyro bias. A car's vertical body
+        velocity is not zero but follows its suspension pitch, which is proportional to the
+        longitudinal acceleration (squat and dive; measured on the comma2k19 drive against its
+        reference orientation: ~0.5 deg per m/s^2, 0.1-0.3 m/s at highway speed). An optimal
+        update turns that violation into pitch, i.e. into a forward acceleration error
+        ``g dtheta``, exactly the channel an outage cannot observe; it doubled the 30 s outage
+        error there. This update removes those components from the optimal gain ``K`` (body x
+        from the position and velocity rows, body y from the attitude rows, the two bias
+        rows, ``along_track`` blocks such as the odometer scale) and keeps the covariance exact
+        for that gain with the Joseph form ``P = (I - K H) P (I - K H)^T + K R K^T``; the
+        vertical row then corrects the vertical velocity (and altitude), not the pitch.
+
+        ``channel="vertical"`` leaves the vertical channel alone instead: up position and
+        velocity, pitch, the y gyro bias and the z accelerometer bias.
+        """
+        self.propagate_cov()
+        C = self.nav.C_bn
+        M = np.eye(self.kf.n)  # the gain projection (ErrorStateKF.consider_update)
+        M[ATT, ATT] = np.eye(3) - np.outer(C[:, 1], C[:, 1])
+        M[BG.start + 1, BG.start + 1] = 0.0
+        if channel == "vertical":
+            M[POS.start + 2, POS.start + 2] = M[VEL.start + 2, VEL.start + 2] = 0.0  # ENU up
+            M[BA.start + 2, BA.start + 2] = 0.0
+        else:
+            Px = np.eye(3) - np.outer(C[:, 0], C[:, 0])
+            M[POS, POS] = Px
+            M[VEL, VEL] = Px
+            M[BA.start, BA.start] = 0.0
+            for b in self.blocks:
+                if b.along_track:
+                    M[b.slice, b.slice] = 0.0
+        res = self.kf.consider_update(y, H, R, M, gate)
+        if res.accepted:
+            self.inject(res.dx)
+        return res
+
+
+__all__ = ["NavFilter", "StateBlock"]

@@ -1,0 +1,90 @@
+"""What the fusion core publishes, as pure functions of its state (no rclpy): the map datum,
+the fused output (:class:`~.types.FusionOutput`: pose and twist with covariances in the
+frames of ``nav_msgs/Odometry``, the geodetic fix) and the output/status schedule."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import earth
+from .ins import BG, POS, VEL, NavState
+from .rotation import dcm_to_quat
+from .types import FusionOutput, Mode
+
+from mwcv_msgs_py.units import NS_PER_S as _NS
+
+
+class Datum:
+    """The map frame: ENU at a geodetic point (rad, rad, m)."""
+
+    def __init__(self, lat: float, lon: float, h: float) -> None:
+        self.lla = (lat, lon, h)
+        self.C_e_map = earth.rot_ecef_to_enu(lat, lon)
+        self.r0_e = earth.geodetic_to_ecef(lat, lon, h)
+
+
+def fused_output(stamp_ns: int, nav: NavState, P: np.ndarray, datum: Datum, w_raw: np.ndarray,
+                 gyro_density: float, dt_imu_s: float, mode: Mode) -> FusionOutput:
+    """The fused state: ``base_link`` in map (ENU at the datum), velocity in map and body axes,
+    the bias- and Earth-rate-corrected body rate ``omega_nb^b`` (from the raw rate ``w_raw``),
+    the 6x6 pose covariance (map x y z, rotation about map X Y Z), the twist covariance
+    (body axes: velocity, then gyro bias uncertainty plus the white noise of one IMU sample).
+    """
+    C_ne = earth.rot_ecef_to_enu(nav.lat_rad, nav.lon_rad).T
+    C_nm = datum.C_e_map @ C_ne  # local ENU -> map ENU (nearly identity)
+    r_e = earth.geodetic_to_ecef(nav.lat_rad, nav.lon_rad, nav.h_m)
+    pos = datum.C_e_map @ (r_e - datum.r0_e)
+    C_bm = C_nm @ nav.C_bn
+    Rm = np.zeros((6, 6))
+    Rm[:3, :3] = C_nm
+    Rm[3:, 3:] = C_nm
+    sel = np.r_[0:3, 6:9]
+    pose_cov = Rm @ P[np.ix_(sel, sel)] @ Rm.T
+    w_b = w_raw - nav.b_g_radps
+    w_in = earth.earth_rate_enu(nav.lat_rad) + earth.transport_rate_enu(nav.lat_rad, nav.h_m,
+                                                                        nav.v_enu_mps)
+    w_nb = w_b - nav.C_bn.T @ w_in
+    twist_cov = np.zeros((6, 6))
+    twist_cov[:3, :3] = nav.C_bn.T @ P[VEL, VEL] @ nav.C_bn
+    twist_cov[3:, 3:] = P[BG, BG] + np.eye(3) * gyro_density**2 / dt_imu_s
+    return FusionOutput(
+        stamp_ns=stamp_ns, position_map_m=pos, orientation_map_xyzw=dcm_to_quat(C_bm),
+        velocity_map_mps=C_nm @ nav.v_enu_mps, velocity_body_mps=nav.C_bn.T @ nav.v_enu_mps,
+        angular_velocity_body_radps=w_nb, pose_covariance=0.5 * (pose_cov + pose_cov.T),
+        twist_covariance=twist_cov, lat_deg=math.degrees(nav.lat_rad),
+        lon_deg=math.degrees(nav.lon_rad), alt_m=nav.h_m,
+        position_covariance_enu_m2=P[POS, POS].copy(), mode=mode)
+
+
+def finite_output(o: FusionOutput) -> bool:
+    """Every published number finite (never publish NaN, issue 22)."""
+    return math.isfinite(float(o.position_map_m.sum()) + float(o.pose_covariance.sum())
+                         + float(o.velocity_map_mps.sum()) + sum(o.orientation_map_xyzw))
+
+
+class Schedule:
+    """Outputs at ``output_rate_hz`` and statuses at ``status_rate_hz`` on fixed time grids:
+    :meth:`due` says which are due at an IMU stamp."""
+
+    def __init__(self, output_rate_hz: float, status_rate_hz: float) -> None:
+        self._out_period_ns = int(round(_NS / output_rate_hz))
+        self._status_period_ns = int(round(_NS / status_rate_hz))
+        self._next_out_ns: int | None = None
+        self._next_status_ns: int | None = None
+
+    def due(self, stamp: int) -> tuple[bool, bool]:
+        """(output due, status due) at ``stamp``; each grid advances past ``stamp``."""
+        if self._next_out_ns is None:
+            self._next_out_ns = (stamp // self._out_period_ns) * self._out_period_ns
+            self._next_status_ns = (stamp // self._status_period_ns) * self._status_period_ns
+        out = stamp >= self._next_out_ns
+        if out:
+            self._next_out_ns = (stamp // self._out_period_ns + 1) * self._out_period_ns
+        status = stamp >= self._next_status_ns
+        if status:
+            self._next_status_ns = (stamp // self._status_period_ns + 1) * self._status_period_ns
+        return out, status
+
+
+__all__ = ["Datum", "fused_output", "finite_output", "Schedule"]

@@ -1,0 +1,290 @@
+"""Standstill detection and the zero-velocity constraints of the fusion core (module
+docstring of :mod:`.fusion`, 'Constraints'). No rclpy.
+
+:class:`StandstillDetector` keeps the last ``zupt_window_s`` of raw IMU samples and, at
+``zupt_rate_hz``, decides standstill (:meth:`StandstillDetector.test`: chi-square tests with
+thresholds from the noise densities; or the fix track confirming a vibrating standstill),
+vetoed by the filter's speed, a fresh odometer speed and non-zero wheel commands
+(:class:`WheelCommands`), and ended by the pull-away test. At a standstill it applies a
+zero-velocity update, a zero-angular-rate update (gyro bias) and the heading hold
+(:mod:`.measurements`: ``zupt_model``, ``zaru_model``, ``heading_hold_model``) through the
+:class:`~.navfilter.NavFilter`.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+from collections import deque
+from typing import Callable
+
+import numpy as np
+
+from . import earth
+from . import measurements as meas
+from .alignment import FixTrack
+from .eskf import chi2_gate
+from .imu_noise import ImuNoise
+from .ins import ATT, BA, BG
+from .navfilter import NavFilter
+from .params import FusionParams
+from .rotation import skew
+from .types import Counters, Standstill
+
+from mwcv_msgs_py.units import NS_PER_S as _NS
+
+
+class WheelCommands:
+    """The vehicle's wheel commands (``/wheel_cmd``), looked up by stamp (not queued: they
+    update no state, so they may arrive in any order relative to the IMU)."""
+
+    def __init__(self, deadband: float, timeout_s: float) -> None:
+        self.deadband = deadband
+        self.timeout_ns = timeout_s * _NS
+        self._cmds: list = []  # (stamp_ns, moving), sorted
+
+    def push(self, stamp_ns: int, c: np.ndarray) -> None:
+        item = (int(stamp_ns), bool(np.max(np.abs(c)) > self.deadband))
+        if not self._cmds or item[0] >= self._cmds[-1][0]:
+            self._cmds.append(item)
+        else:
+            bisect.insort(self._cmds, item)
+        if len(self._cmds) > 256:
+            del self._cmds[:128]
+
+    def moving(self, stamp: int) -> bool | None:
+        """The latest command at ``stamp`` says moving (True) / zero (False); None when there
+        is none younger than ``zupt_cmd_timeout_s``."""
+        k = bisect.bisect_right(self._cmds, (stamp, True)) - 1
+        if k < 0 or stamp - self._cmds[k][0] > self.timeout_ns:
+            return None
+        return self._cmds[k][1]
+
+
+class StandstillDetector:
+    """The standstill detector and its ZUPT / ZARU / heading-hold updates.
+
+    ``odom_motion(stamp)`` and ``commanded_motion(stamp)``: what a fresh odometer speed and
+    the wheel commands say (None: nothing fresh).
+    """
+
+    def __init__(self, params: FusionParams, nf: NavFilter, noise: ImuNoise, track: FixTrack,
+                 counters: Counters, odom_motion: Callable, commanded_motion: Callable) -> None:
+        self.p = params
+        self.nf = nf
+        self.noise = noise
+        self.track = track
+        self.counters = counters
+        self._odom_motion = odom_motion
+        self._commanded_motion = commanded_motion
+        self.window: deque = deque()  # (t_ns, w_b, f_b) of the last zupt_window_s
+        self.active = False  # the last test applied a ZUPT
+        self.last: Standstill | None = None
+        self.dt_imu_s = 0.01
+        self._w_sum = np.zeros(3)  # raw gyro sum / count since the last rate update
+        self._n = 0
+        self._next_ns: int | None = None
+        self._motion_win_ns = -(1 << 62)  # end of the last window of observe_motion
+        self._noise_win_ns = -(1 << 62)  # end of the last window the noise was estimated on
+        self._hold_yaw: tuple[float, float] | None = None  # (yaw, var) when the stop began
+        self._stop_f: list | None = None  # [sum, count, vetoes] of the raw specific force
+
+    def reset(self) -> None:
+        """The filter was dropped: no stop in progress."""
+        self.active = False
+        self._hold_yaw = None
+        self._stop_f = None
+        self.window.clear()
+
+    def end_hold(self) -> None:
+        """A recovery re-set the yaw: a heading hold in progress starts again."""
+        self._hold_yaw = None
+
+    def _gate(self, dof: int) -> float:
+        return chi2_gate(self.p.gate_probability, dof)
+
+    def step(self, stamp: int, w_b, f_b, dt_imu_s: float) -> None:
+        """After an IMU step: add the sample, test at ``zupt_rate_hz``."""
+        p = self.p
+        self.dt_imu_s = dt_imu_s
+        win = self.window
+        win.append((stamp, w_b, f_b))
+        span_ns = int(p.zupt_window_s * _NS)
+        while stamp - win[0][0] > span_ns:
+            win.popleft()
+        self._w_sum += w_b
+        self._n += 1
+        if self._next_ns is None or stamp >= self._next_ns:
+            self._next_ns = stamp + int(_NS / p.zupt_rate_hz)
+            self._test_and_update(stamp)
+
+    def test(self, w_b: np.ndarray, f_b: np.ndarray) -> Standstill:
+        """IMU-only standstill detector on a window of raw samples (N, 3) in ``base_link``.
+
+        Three chi-square tests, each passed by a vehicle at rest with probability
+        ``zupt_detect_probability``, all from the noise densities (per-sample variance
+        ``(k d)^2 / dt`` with ``k = zupt_noise_scale``, ``d`` the density, ``dt`` the IMU
+        interval) and the filter's own uncertainty:
+
+        1. scatter: ``sum |f_i - f_mean|^2 / s_a^2 + sum |w_i - w_mean|^2 / s_g^2`` with
+           ``6 (N - 1)`` degrees of freedom (the variance test of Skog et al. 2010's GLRT):
+           vibration, steps, manoeuvres;
+        2. mean specific force against gravity seen in the estimated attitude,
+           ``r = f_mean - b_a - C^T [0, 0, gamma]``, ``S = H_f P H_f^T + s_a^2 / N``
+           (``H_f``: ``C^T [g x]`` on the attitude, ``I`` on the accelerometer bias), 3 dof:
+           a steady acceleration or braking, which the scatter test cannot see;
+        3. mean rate against bias plus Earth rate, ``r = w_mean - b_g - C^T omega_ie^n``,
+           ``S = P_bg + s_g^2 / N``, 3 dof: a steady slow turn.
+
+        A vehicle moving at constant velocity in a straight line is indistinguishable from one
+        at rest for any IMU test: that case is left to the speed guard (``zupt_max_speed_mps``),
+        the ZUPT's own innovation gate and the wheel commands (:class:`WheelCommands`).
+        """
+        p = self.p
+        nav = self.nf.nav
+        P = self.nf.kf.P
+        nk = self.nf.kf.n
+        n = len(w_b)
+        k2 = p.zupt_noise_scale**2
+        ng, na = self.noise.scatter
+        va = k2 * na**2 / self.dt_imu_s
+        vg = k2 * ng**2 / self.dt_imu_s
+        fm = f_b.mean(axis=0)
+        wm = w_b.mean(axis=0)
+        t_var = float(((f_b - fm) ** 2).sum() / va + ((w_b - wm) ** 2).sum() / vg)
+        CT = nav.C_bn.T
+        g_up = np.array([0.0, 0.0, earth.normal_gravity(nav.lat_rad, nav.h_m)])
+        w_ie = earth.earth_rate_enu(nav.lat_rad)
+        H = np.zeros((3, nk))
+        H[:, ATT] = CT @ skew(g_up)
+        H[:, BA] = np.eye(3)
+        t_f = meas.mahalanobis(fm - nav.b_a_mps2 - CT @ g_up, H @ P @ H.T + np.eye(3) * va / n)
+        H = np.zeros((3, nk))
+        H[:, ATT] = CT @ skew(w_ie)
+        H[:, BG] = np.eye(3)
+        t_w = meas.mahalanobis(wm - nav.b_g_radps - CT @ w_ie, H @ P @ H.T + np.eye(3) * vg / n)
+        prob = p.zupt_detect_probability
+        g_var, g3 = chi2_gate(prob, 6 * (n - 1)), chi2_gate(prob, 3)
+        return Standstill(t_var < g_var and t_f < g3 and t_w < g3, t_var, g_var, t_f, g3, t_w,
+                          g3, n)
+
+    def _test_and_update(self, stamp: int) -> None:
+        """Detector at ``zupt_rate_hz``; at a standstill: ZUPT, ZARU and the heading hold."""
+        p = self.p
+        nf = self.nf
+        nav = nf.nav
+        n_new, w_new = self._n, self._w_sum / max(self._n, 1)
+        self._n, self._w_sum = 0, np.zeros(3)
+        win = self.window
+        still = False
+        end_stop = True  # a "moving" verdict ends the stop, unless the pull-away test said it
+        if len(win) >= 5 and win[-1][0] - win[0][0] >= 0.8 * p.zupt_window_s * _NS:
+            W = np.array([x[1] for x in win])
+            Fw = np.array([x[2] for x in win])
+            st = self.test(W, Fw)
+            self.last = st
+            if win[-1][0] - self._motion_win_ns >= p.zupt_window_s * _NS:
+                self._motion_win_ns = win[-1][0]  # disjoint windows: the in-motion noise
+                self.noise.observe_motion(W, Fw, self.dt_imu_s)
+            still = st.imu_still or self._gnss_confirms_still(stamp, W, Fw)
+            odo = self._odom_motion(stamp)  # a fresh odometer speed replaces the speed guard
+            fast = math.hypot(nav.v_enu_mps[0], nav.v_enu_mps[1]) > p.zupt_max_speed_mps
+            if still and ((fast if odo is None else odo) or self._commanded_motion(stamp)):
+                self.counters.standstill_vetoed += 1
+                still = False
+            if still and not self._stop_unchanged(Fw, n_new):
+                self.counters.pull_away += 1
+                still = end_stop = False
+        if still:  # zero velocity (at rest every point of the body has v = 0: no lever arm)
+            r = nf.update(*meas.zupt_model(nav, nf.kf.n, p.zupt_std_mps), self._gate(3))
+            still = r.accepted
+            if still and win[-1][0] - self._noise_win_ns >= p.zupt_window_s * _NS:
+                self._noise_win_ns = win[-1][0]  # disjoint windows: the in-situ noise
+                self.noise.observe_standstill(W, Fw, self.dt_imu_s)
+            self.counters.zupt += int(r.accepted)
+            self.counters.zupt_rejected += int(not r.accepted)
+        self.active = still
+        if not still:
+            self._hold_yaw = None
+            if end_stop:
+                self._stop_f = None
+            return
+        nav = nf.nav
+        if n_new > 0:  # zero angular rate, on the samples since the last test (white noise)
+            var = (p.zupt_noise_scale * self.noise.scatter[0])**2 / (n_new * self.dt_imu_s) \
+                + p.zupt_rate_std_radps**2
+            r = nf.update(*meas.zaru_model(nav, nf.kf.n, w_new, var), self._gate(3))
+            self.counters.zaru += int(r.accepted)
+        if p.zupt_heading_hold:
+            self._heading_hold()
+
+    def _gnss_confirms_still(self, stamp: int, W: np.ndarray, Fw: np.ndarray) -> bool:
+        """A standstill the IMU's scatter test cannot see (engine vibration above the noise it
+        knows): the fix track says standing (fresh fixes over 2 s within their noise,
+        :meth:`~.alignment.FixTrack.motion`) and the vibration-proof window means agree (no
+        steady rotation, ``static_gyro_mean_radps``; specific force within
+        ``static_gravity_tol_mps2`` of gravity), as in the self-initialisation.
+
+        Without it a moving start never had a ZUPT under vibration: the in-situ noise is only
+        estimated at detected standstills, so every stop failed the scatter test (drive 604301:
+        no ZUPT/ZARU at a 5 s stop, gyro bias errors of 0.002 rad/s left, 8.8 m in a 10 s
+        outage). Once one stop is confirmed the noise estimate lets the IMU test see the next
+        ones alone, in outages too."""
+        fx = self.track.fixes
+        if not fx or stamp - fx[-1][0] > 1.5 * _NS or self.track.motion() is not True:
+            return False
+        wm = W.mean(axis=0) - self.nf.nav.b_g_radps
+        fm = Fw.mean(axis=0)
+        p = self.p
+        return bool(math.sqrt(float(wm @ wm)) < p.static_gyro_mean_radps
+                    and abs(math.sqrt(float(fm @ fm)) - earth.G0_MPS2)
+                    < p.static_gravity_tol_mps2)
+
+    def _stop_unchanged(self, Fw: np.ndarray, n_new: int) -> bool:
+        """The pull-away test: False when the mean raw specific force of the last 0.2 s left
+        the mean of this stop so far (``Fw``: the detector's window, newest last).
+
+        The detector's own tests cannot see a car starting to move while the ZUPT is on: the
+        ZUPT holds the velocity at zero, so the filter explains the new forward specific force
+        ``a`` as a pitch error ``a / g`` and its attitude follows it (test 2 is relative to the
+        estimated attitude), and the speed guard stays shut. Seen on fresh 10-minute drives:
+        the pitch jumped by 1.2 deg when pulling away, 10 m along track in the next 10 s of an
+        outage. The raw specific force of a standing car is constant (vibration averages out
+        over 0.2 s: five periods of a 27 Hz engine; the 6-sigma tolerance is from the window's
+        own scatter: 5 sigma per axis), and pulling away at 0.3 m/s^2 changes it at once. The
+        reference is the running mean over the stop (the samples of every passed test), so it
+        needs no window of its own; a new stop (the IMU or the speed guard said moving) starts
+        a new mean."""
+        k = min(len(Fw), max(5, int(round(0.2 / max(self.dt_imu_s, 1e-4)))))
+        if self._stop_f is None:
+            self._stop_f = [Fw.sum(axis=0), len(Fw), 0]
+            return True
+        s, n, vetoes = self._stop_f
+        d = Fw[-k:].mean(axis=0) - s / n
+        sd = np.maximum(np.std(Fw, axis=0), 1e-3)
+        if float(np.max(np.abs(d) / sd)) * math.sqrt(k) > 5.0 and float(d @ d) > 0.02**2:
+            # moving: the reference stays (a slow pull-away fails again at the next test)
+            # unless the IMU has stood still for 2 s more: a stop whose first window held
+            # the end of the braking (a car pulling away at 0.3 m/s^2 passes the 0.5 m/s
+            # speed guard by then)
+            vetoes += 1
+            self._stop_f = [s, n, vetoes] if vetoes < 2.0 * self.p.zupt_rate_hz else None
+            return False
+        m = min(max(n_new, 0), len(Fw))
+        self._stop_f = [s + Fw[-m:].sum(axis=0), n + m, 0] if m else [s, n, 0]
+        return True
+
+    def _heading_hold(self) -> None:
+        """While still the yaw cannot change: hold its variance at the value it had when the
+        stop began (:func:`~.measurements.heading_hold_model`)."""
+        nf = self.nf
+        if self._hold_yaw is None:
+            yaw, h = meas.yaw_jacobian(nf.nav.C_bn)
+            self._hold_yaw = (yaw, float(h @ nf.kf.P[ATT, ATT] @ h))
+            return
+        row = meas.heading_hold_model(nf.nav, nf.kf.n, *self._hold_yaw, nf.kf.P[ATT, ATT])
+        if row is not None:
+            r = nf.update(*row)
+            self.counters.heading_hold += int(r.accepted)
+
+
+__all__ = ["StandstillDetector", "WheelCommands"]
