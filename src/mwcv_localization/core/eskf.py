@@ -92,6 +92,12 @@ class ErrorStateKF:
     def innovation(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, float]:
         """Innovation covariance ``S = H P H^T + R`` and NIS ``y^T S^-1 y`` (no state change)."""
         S = H @ self._kf.P @ H.T + R
+        if S.shape == (1, 1):  # scalar rows (NHC, odometer, satellites): the same arithmetic
+            s = float(S[0, 0])  # as the Cholesky path below, without its per-call overhead
+            if not s > 0.0:  # LAPACK's potrf refuses s <= 0 and NaN alike
+                return S, math.inf
+            w = float(np.asarray(y, dtype=float).reshape(-1)[0]) / math.sqrt(s)
+            return S, w * w
         try:
             L = np.linalg.cholesky(S)
             w = np.linalg.solve(L, y)

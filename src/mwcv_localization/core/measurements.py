@@ -21,7 +21,7 @@ import numpy as np
 
 from . import earth
 from .ins import ATT, BG, POS, VEL, NavState
-from .rotation import skew
+from .rotation import cross3, skew
 
 
 def mahalanobis(r: np.ndarray, S: np.ndarray) -> float:
@@ -96,7 +96,7 @@ def gnss_velocity_model(nav: NavState, lever_b: np.ndarray, n: int, w_raw: np.nd
     ``dv - [C (omega x l) x] phi + C [l x] dbg``.
     """
     w_b = w_raw - nav.b_g_radps
-    lv = np.cross(w_b, lever_b)
+    lv = cross3(w_b, lever_b)
     v_ant = nav.v_enu_mps + nav.C_bn @ lv
     H = np.zeros((3, n))
     H[:, VEL] = np.eye(3)
@@ -114,7 +114,7 @@ def body_point_velocity(nav: NavState, point_b: np.ndarray, w_raw: np.ndarray):
     """
     CT = nav.C_bn.T
     w_eb = w_raw - nav.b_g_radps - CT @ earth.earth_rate_enu(nav.lat_rad)
-    v_l = CT @ nav.v_enu_mps + np.cross(w_eb, point_b)
+    v_l = CT @ nav.v_enu_mps + cross3(w_eb, point_b)
     return v_l, CT, CT @ skew(nav.v_enu_mps), skew(point_b)
 
 

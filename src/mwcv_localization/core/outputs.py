@@ -15,6 +15,9 @@ from .types import FusionOutput, Mode
 from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
+_POSE_ROWS = np.ix_(np.r_[0:3, 6:9], np.r_[0:3, 6:9])  # position and attitude blocks of P
+
+
 class Datum:
     """The map frame: ENU at a geodetic point (rad, rad, m)."""
 
@@ -39,8 +42,7 @@ def fused_output(stamp_ns: int, nav: NavState, P: np.ndarray, datum: Datum, w_ra
     Rm = np.zeros((6, 6))
     Rm[:3, :3] = C_nm
     Rm[3:, 3:] = C_nm
-    sel = np.r_[0:3, 6:9]
-    pose_cov = Rm @ P[np.ix_(sel, sel)] @ Rm.T
+    pose_cov = Rm @ P[_POSE_ROWS] @ Rm.T
     w_b = w_raw - nav.b_g_radps
     w_in = earth.earth_rate_enu(nav.lat_rad) + earth.transport_rate_enu(nav.lat_rad, nav.h_m,
                                                                         nav.v_enu_mps)

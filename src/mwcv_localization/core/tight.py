@@ -82,7 +82,7 @@ from .params import FusionParams
 from .queue import KIND_RAW
 from .raw import (RawEpoch, RawMeasurement, RawWeights, UsableSat, predict_pseudorange,
                   predict_pseudorange_rate)
-from .rotation import skew
+from .rotation import cross3, skew
 from .types import FusionStatus, GnssFix, GnssVelocity, Mode
 
 from mwcv_msgs_py.units import C_MPS, NS_PER_S as _NS
@@ -351,7 +351,7 @@ class TightGnss(GnssCoupling):
         nav = core.nav
         C_ne = earth.rot_ecef_to_enu(nav.lat_rad, nav.lon_rad).T
         la = nav.C_bn @ core.lever_b
-        lv = nav.C_bn @ np.cross(core.w_last - nav.b_g_radps, core.lever_b)
+        lv = nav.C_bn @ cross3(core.w_last - nav.b_g_radps, core.lever_b)
         r = earth.geodetic_to_ecef(nav.lat_rad, nav.lon_rad, nav.h_m) + C_ne @ la
         v = C_ne @ (nav.v_enu_mps + lv)
         return r, v, la, lv

@@ -2,6 +2,8 @@
 consistency of the whole loosely coupled filter on simulated data (NEES within chi-square)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy.stats import chi2
@@ -133,3 +135,25 @@ def test_eskf_nees_within_chi2():
     nis = sum(r[1].nis_fix_sum for r in runs) / sum(r[1].nis_fix_dof_sum for r in runs)
     assert 0.8 < nis < 1.2
     assert all(r[1].fix_rejected <= 2 for r in runs)  # 1e-4 gate: ~0.004 false rejections/run
+
+
+def test_scalar_innovation_is_the_cholesky_nis_and_refuses_non_positive_s():
+    """The 1x1 fast path of ErrorStateKF.innovation (NHC, odometer, satellite rows) gives the
+    NIS the general path gives (``y^T S^-1 y`` through a Cholesky factor, here a 2-row
+    measurement with an uncorrelated second row that adds exactly zero), and inf when
+    ``S`` is not positive (0, negative, NaN), as LAPACK's Cholesky refuses it."""
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(15, 15))
+    kf = ErrorStateKF(A @ A.T + np.eye(15))
+    for _ in range(50):
+        h = rng.normal(size=(1, 15))
+        y, r = rng.normal(size=1) * 3.0, rng.uniform(0.01, 2.0)
+        S, nis = kf.innovation(y, h, np.array([[r]]))
+        assert S.shape == (1, 1)
+        assert nis == pytest.approx(float(y[0] ** 2 / (h @ kf.P @ h.T + r)[0, 0]), rel=1e-12)
+        H2 = np.vstack([h, np.zeros((1, 15))])  # general path: 2 rows, the second y = 0
+        _, nis2 = kf.innovation(np.array([y[0], 0.0]), H2, np.diag([r, 1.0]))
+        assert nis == pytest.approx(nis2, rel=1e-12)
+    kf0 = ErrorStateKF(np.eye(2))
+    for r in (-1.0, -2.0, float("nan")):  # S = 1 + r <= 0, or NaN
+        assert kf0.innovation(np.array([1.0]), np.array([[1.0, 0.0]]), np.array([[r]]))[1] == math.inf
