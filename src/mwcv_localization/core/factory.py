@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from mwcv_msgs_py import contract as C
 
-from .fusion import LooseFusion
+from .fusion import FusionCore, LooseFusion
 from .params import FusionParams
 
 INPUT_TOPICS = (C.IMU.name, C.GPS_FIX.name, C.GPS_VEL.name, C.COMPASS.name, C.VEHICLE_SPEED.name)
@@ -13,7 +13,7 @@ RAW_INPUT_TOPICS = (C.IMU.name, C.COMPASS.name, C.GNSS_RAW.name,
                     C.VEHICLE_SPEED.name)  # modes on /gnss/raw
 
 
-def make_fusion(params: FusionParams) -> LooseFusion:
+def make_fusion(params: FusionParams) -> FusionCore:
     """The core for ``params.mode``: LooseFusion on gps/fix for 'loose', else TightFusion on
     the raw epochs (loose_raw, tight, switching; core/tight.py)."""
     if params.mode == "loose":

@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .fusion import FusionOutput
+from .types import FusionOutput
 from .rotation import dcm_to_quat, exp_so3
 
 
