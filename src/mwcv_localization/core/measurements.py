@@ -10,7 +10,8 @@ tests/unit/localization/test_measurements.py checks every ``H`` against numerica
 differentiation of its ``h(x)`` through :meth:`~.ins.NavState.inject` (the error convention
 itself), and the ``R`` conventions.
 
-Also here, the conventions every GNSS row shares: the NavSatFix covariance rules
+The tight filter's pseudorange and rate rows are here too (:func:`raw_rows`). Also here,
+the conventions every GNSS row shares: the NavSatFix covariance rules
 (:func:`fix_covariance`) and the floored gate noise (:func:`gate_floor`).
 """
 from __future__ import annotations
@@ -21,7 +22,9 @@ import numpy as np
 
 from . import earth
 from .ins import ATT, BG, POS, VEL, NavState
+from .raw import UsableSat, predict_pseudorange, predict_pseudorange_rate
 from .rotation import cross3, skew
+from .types import Residual
 
 
 def mahalanobis(r: np.ndarray, S: np.ndarray) -> float:
@@ -201,3 +204,57 @@ def heading_hold_model(nav: NavState, n: int, yaw0: float, var0: float, P_att: n
     H[0, ATT] = h
     y = (yaw0 - yaw + math.pi) % (2.0 * math.pi) - math.pi
     return np.array([y]), H, np.array([[var * var0 / (var - var0)]])
+
+
+def gnss_antenna(nav: NavState, lever_b: np.ndarray, w_raw: np.ndarray):
+    """Antenna ECEF position and velocity, and the lever-arm terms ``C l`` and
+    ``C (omega x l)`` (ENU), ``omega = w_raw - b_g``: ``(r_e, v_e, la, lv)``."""
+    C_ne = earth.rot_ecef_to_enu(nav.lat_rad, nav.lon_rad).T
+    la = nav.C_bn @ lever_b
+    lv = nav.C_bn @ cross3(w_raw - nav.b_g_radps, lever_b)
+    r = earth.geodetic_to_ecef(nav.lat_rad, nav.lon_rad, nav.h_m) + C_ne @ la
+    v = C_ne @ (nav.v_enu_mps + lv)
+    return r, v, la, lv
+
+
+def raw_rows(nav: NavState, lever_b: np.ndarray, n: int, w_raw: np.ndarray, clk,
+             clk_b: int, clk_d: int, sats: list[UsableSat]
+             ) -> tuple[list[Residual], list[Residual]]:
+    """Pseudorange and pseudorange-rate rows of the tight update (:mod:`.tight`), the clock
+    ``clk = [b, d]`` at error-state indices ``clk_b``, ``clk_d``.
+
+    Antenna ``r_a = r + C l``, ``v_a = v + C (omega x l)`` (:func:`gnss_antenna`); residuals
+    ``P_c - (|s - r_a| + b)`` and ``Pdot_c - (u . (v_s - v_a) + d)``; rows
+    ``[-u^T, 0, u^T [C l x], 0, 0, 1, 0]`` and
+    ``[g^T, -u^T, u^T [C (omega x l) x] - g^T [C l x], 0, -u^T C [l x], 0, 1]`` with ``u``
+    the ENU unit line of sight and ``g`` the gradient of the rate with respect to position
+    (:func:`.raw.predict_pseudorange_rate`); ``R`` the satellite's weighted sigma squared.
+    Checked against numerical derivatives in test_tight_model.
+    """
+    C_en = earth.rot_ecef_to_enu(nav.lat_rad, nav.lon_rad)
+    r_a, v_a, la, lv = gnss_antenna(nav, lever_b, w_raw)
+    S_la, S_lv, S_l = skew(la), skew(lv), skew(lever_b)
+    pr, prr = [], []
+    for s in sats:
+        m = s.m
+        rho, u = predict_pseudorange(m.sat_pos_ecef_m, r_a, clk[0])
+        ue = C_en @ u
+        H = np.zeros(n)
+        H[POS] = -ue
+        H[ATT] = ue @ S_la
+        H[clk_b] = 1.0
+        pr.append(Residual(m.svid, "pr", m.pr_corrected_m - rho, H, s.sigma_pr_m**2,
+                           s.elevation_rad))
+        if s.sigma_prr_mps is not None:
+            rate, grad = predict_pseudorange_rate(m.sat_pos_ecef_m, m.sat_vel_ecef_mps, r_a,
+                                                  v_a, clk[1])
+            ge = C_en @ grad
+            Hr = np.zeros(n)
+            Hr[POS] = ge
+            Hr[VEL] = -ue
+            Hr[ATT] = ue @ S_lv - ge @ S_la
+            Hr[BG] = -(ue @ nav.C_bn @ S_l)
+            Hr[clk_d] = 1.0
+            prr.append(Residual(m.svid, "prr", m.prr_corrected_mps - rate, Hr,
+                                s.sigma_prr_mps**2, s.elevation_rad))
+    return pr, prr

@@ -32,7 +32,7 @@ Decisions (the thesis gives no details; thesis-gaps.md, ch.6):
   ``C_true = exp([phi x]) C``): pseudorange ``[-u^T, 0, u^T [C l x], 0, 0, 1, 0]``; rate
   ``[g^T, -u^T, u^T [C (omega x l) x] - g^T [C l x], 0, -u^T C [l x], 0, 1]`` with ``u`` the
   ENU unit line of sight and ``g`` the gradient of the rate with respect to position
-  (:func:`.raw.predict_pseudorange_rate`).
+  (:func:`.raw.predict_pseudorange_rate`); the rows are :func:`.measurements.raw_rows`.
 * **Updates and outlier rejection.** One linearisation per epoch; sequential scalar updates
   (highest elevation first; identical to the batch update for uncorrelated noise), each gated
   on its own NIS at ``raw_gate_probability`` (chi-square, 1 dof): a bad satellite is dropped
@@ -70,20 +70,17 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from . import earth
 from . import measurements as meas
 from .eskf import chi2_gate
 from .fusion import FusionCore
 from .gnss_kf import GpsKF, GpsSolution, clock_qd
 from .gnss_loose import GnssCoupling, LooseGnss
-from .ins import ATT, BG, N_STATES, POS, VEL, NavState
+from .ins import N_STATES, POS, NavState
 from .navfilter import StateBlock
 from .params import FusionParams
 from .queue import KIND_RAW
-from .raw import (RawEpoch, RawMeasurement, RawWeights, UsableSat, predict_pseudorange,
-                  predict_pseudorange_rate)
-from .rotation import cross3, skew
-from .types import FusionStatus, GnssFix, GnssVelocity, Mode
+from .raw import RawEpoch, RawMeasurement, RawWeights, UsableSat
+from .types import FusionStatus, GnssFix, GnssVelocity, Mode, Residual
 
 from mwcv_msgs_py.units import C_MPS, NS_PER_S as _NS
 
@@ -183,18 +180,6 @@ class RawCounters:
     nis_sum: float = 0.0
     nis_dof: int = 0
     ignored: dict = field(default_factory=dict)
-
-
-@dataclass
-class Residual:
-    """One satellite's innovation in a tight epoch (for tests and diagnostics)."""
-
-    svid: int
-    kind: str  # "pr" or "prr"
-    y: float
-    H: np.ndarray
-    R: float
-    elevation_rad: float
 
 
 class TightGnss(GnssCoupling):
@@ -346,15 +331,10 @@ class TightGnss(GnssCoupling):
         rc.ignored = dict(self.weights.ignored)
 
     def antenna(self):
-        """Antenna ECEF position and velocity; lever arm ``C l`` and ``C (omega x l)`` (ENU)."""
+        """Antenna ECEF position and velocity; lever arm ``C l`` and ``C (omega x l)`` (ENU)
+        (:func:`~.measurements.gnss_antenna`)."""
         core = self.core
-        nav = core.nav
-        C_ne = earth.rot_ecef_to_enu(nav.lat_rad, nav.lon_rad).T
-        la = nav.C_bn @ core.lever_b
-        lv = nav.C_bn @ cross3(core.w_last - nav.b_g_radps, core.lever_b)
-        r = earth.geodetic_to_ecef(nav.lat_rad, nav.lon_rad, nav.h_m) + C_ne @ la
-        v = C_ne @ (nav.v_enu_mps + lv)
-        return r, v, la, lv
+        return meas.gnss_antenna(core.nav, core.lever_b, core.w_last)
 
     def _gnss_from_gps(self, g: GpsSolution) -> tuple[GnssVelocity, GnssFix]:
         cov = self.core.fix_covariance(g.cov_enu_m2, 3)
@@ -383,37 +363,11 @@ class TightGnss(GnssCoupling):
 
     # ------------------------------------------------------------------ tight update
     def residuals(self, sats: list[UsableSat]) -> tuple[list[Residual], list[Residual]]:
-        """Pseudorange and rate innovations and design rows at the current nominal state."""
+        """Pseudorange and rate innovations and design rows at the current nominal state
+        (:func:`~.measurements.raw_rows`)."""
         core = self.core
-        nav = core.nav
-        n = core.kf.n
-        C_en = earth.rot_ecef_to_enu(nav.lat_rad, nav.lon_rad)
-        r_a, v_a, la, lv = self.antenna()
-        S_la, S_lv, S_l = skew(la), skew(lv), skew(core.lever_b)
-        pr, prr = [], []
-        for s in sats:
-            m = s.m
-            rho, u = predict_pseudorange(m.sat_pos_ecef_m, r_a, self.clk[0])
-            ue = C_en @ u
-            H = np.zeros(n)
-            H[POS] = -ue
-            H[ATT] = ue @ S_la
-            H[CLK_B] = 1.0
-            pr.append(Residual(m.svid, "pr", m.pr_corrected_m - rho, H, s.sigma_pr_m**2,
-                               s.elevation_rad))
-            if s.sigma_prr_mps is not None:
-                rate, grad = predict_pseudorange_rate(m.sat_pos_ecef_m, m.sat_vel_ecef_mps, r_a,
-                                                      v_a, self.clk[1])
-                ge = C_en @ grad
-                Hr = np.zeros(n)
-                Hr[POS] = ge
-                Hr[VEL] = -ue
-                Hr[ATT] = ue @ S_lv - ge @ S_la
-                Hr[BG] = -(ue @ nav.C_bn @ S_l)
-                Hr[CLK_D] = 1.0
-                prr.append(Residual(m.svid, "prr", m.prr_corrected_mps - rate, Hr,
-                                    s.sigma_prr_mps**2, s.elevation_rad))
-        return pr, prr
+        return meas.raw_rows(core.nav, core.lever_b, core.kf.n, core.w_last, self.clk, CLK_B,
+                             CLK_D, sats)
 
     def _sequential(self, rows: list[Residual], dx: np.ndarray, key: str):
         """Gated sequential scalar updates accumulating into ``dx``; accepted rows."""

@@ -178,3 +178,15 @@ class InitState:
     f_ref: np.ndarray | None = None  # mean specific force of the levelling window (static)
     wait_t0_s: float | None = None  # start of the levelling's wait for GNSS standstill evidence
     noise_t_s: float = -math.inf  # last standstill noise observation
+
+
+@dataclass
+class Residual:
+    """One satellite's innovation in a tight epoch (for tests and diagnostics)."""
+
+    svid: int
+    kind: str  # "pr" or "prr"
+    y: float
+    H: np.ndarray
+    R: float
+    elevation_rad: float
