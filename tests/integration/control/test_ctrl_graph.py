@@ -25,14 +25,22 @@ RATES = {"pid": 100.0, "fuzzy": 100.0, "alloc": 100.0, "hinf_published": 500.0, 
 def test_controller_tracks_a_feasible_reference_like_its_inprocess_twin(controller, mwcv_domain, tmp_path):
     rate = RATES[controller]
     # 500 Hz over DDS in Python on a shared 2-core machine: a quarter of real time keeps up even
-    # when the other test worker loads the second core (half real time lost commands under load)
-    rtf = 0.25 if rate > 100 else 1.0
+    # when the other test worker loads the second core (half real time lost commands under load);
+    # so does mpc's QP per 10 ms step (at 1x it was 1.89 deg off its twin in a fresh-clone run at
+    # load 18-20: the node starved, as in the fallback test below)
+    rtf = 0.25 if rate > 100 or controller == "mpc" else 1.0
     dds = run_dds(controller, "step10", rate, 3.0, realtime_factor=rtf, domain_id=mwcv_domain,
-                  run_dir=tmp_path, timeout_s=120.0)
+                  run_dir=tmp_path, timeout_s=150.0)
     assert_run_exit_codes(dds.info["exit_codes"], tmp_path / "run")
-    # the processes over DDS behave like the cores with one sample of transport delay
+    # the processes over DDS behave like the cores with one sample of transport delay, the twin
+    # given the step when the scenario really published it (its timer is late under load)
+    with np.load(tmp_path / "scenario.npz") as z:
+        ref = z["ref"]
+    stepped = ref[:, 1] > 5.0
+    assert stepped.any() and not stepped[0], "the scenario never published the step"
+    late = float(ref[np.argmax(stepped), 0]) - 0.5  # step10 steps at 0.5 s
     twin = run_inprocess(controller, "step10", rate, 3.0, delay_steps=1)
-    y_twin = np.interp(dds.t, twin.t, twin.y)
+    y_twin = np.interp(dds.t - late, twin.t, twin.y)
     assert np.sqrt(np.mean((dds.y - y_twin) ** 2)) < 0.5
     last = dds.t > dds.t[-1] - 1.0
     assert abs(np.mean(dds.y[last]) - np.mean(twin.y[twin.t > twin.t[-1] - 1.0])) < 0.3
