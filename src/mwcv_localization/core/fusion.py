@@ -1052,6 +1052,12 @@ class LooseFusion:
         suspension term so that the squat of a pull-away or the dive of a braking does not
         become a pitch error. ``a`` is the along-body-x change of the filter's velocity since
         the last NHC update (the raw specific force would need the pitch it is to correct).
+
+        The term is x ``2 tau f`` (``tau = nhc_suspension_corr_s``, ``f = nhc_rate_hz``; at
+        least 1): the squat lasts as long as the acceleration, so the rows see one error, not
+        independent ones (a Gauss-Markov error of time constant ``tau`` weighs as white noise
+        of variance x ``2 tau f`` at rate ``f``). Counted as white, a 3 s pull-away tilted the
+        pitch by 1 deg in outages (issue 15, the early 10 s outages of test_fusion_drives).
         """
         nav = self.nav
         k = math.radians(self.p.nhc_suspension_pitch_deg_per_mps2)
@@ -1062,7 +1068,8 @@ class LooseFusion:
         x_b = nav.C_bn[:, 0]
         a = float(x_b @ (nav.v_enu_mps - prev[1])) / ((stamp - prev[0]) / _NS)
         v = float(x_b @ nav.v_enu_mps)
-        return var + (k * a * v) ** 2
+        n_c = max(1.0, 2.0 * self.p.nhc_suspension_corr_s * self.p.nhc_rate_hz)
+        return var + n_c * (k * a * v) ** 2
 
     # ------------------------------------------------------------------ odometer
     def _on_odom(self, m: OdometerSpeed) -> None:

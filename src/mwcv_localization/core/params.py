@@ -182,6 +182,12 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("nhc_suspension_pitch_deg_per_mps2", 0.5, "deg/(m/s^2)",
               "suspension pitch (squat/dive) per m/s^2 of longitudinal acceleration: the "
               "vertical NHC row's sigma grows by this x acceleration x speed", 0.0, 10.0),
+    # 1 s (issue 15): the squat lasts as long as the acceleration of a speed change (2-6 s in
+    # town) and a car's pitch mode (~1-1.5 Hz, damped) smooths it over about a second, so 1 s
+    # is the short end; the variance term is x 2 tau f (fusion.LooseFusion._nhc_vertical_var)
+    ParamSpec("nhc_suspension_corr_s", 1.0, "s",
+              "correlation time of the suspension term of the vertical NHC row: its variance "
+              "is x 2 x this x nhc_rate_hz (at least x1; 0 = white)", 0.0, 60.0),
     ParamSpec("nhc_rate_hz", 10.0, "Hz", "rate of the non-holonomic updates", 0.1, 1000.0),
     ParamSpec("nhc_min_speed_mps", 1.0, "m/s", "apply the constraint only above this speed", 0.0,
               100.0),

@@ -75,6 +75,7 @@ fusion:
     nhc_lateral_consider_along_track: false # the lateral NHC row leaves the along-track channel uncorrected too (robust to model errors, loses what turns reveal of the along-track errors), default false
     nhc_vertical_consider_along_track: false # the vertical NHC row leaves forward velocity/position, pitch, x accelerometer and y gyro bias uncorrected (Schmidt consider states: suspension pitch), default false
     nhc_suspension_pitch_deg_per_mps2: 0.5  # suspension pitch (squat/dive) per m/s^2 of longitudinal acceleration: the vertical NHC row's sigma grows by this x acceleration x speed [deg/(m/s^2)] (range [0.0, 10.0]), default 0.5
+    nhc_suspension_corr_s: 1.0              # correlation time of the suspension term of the vertical NHC row: its variance is x 2 x this x nhc_rate_hz (at least x1; 0 = white) [s] (range [0.0, 60.0]), default 1.0
     nhc_rate_hz: 10.0                       # rate of the non-holonomic updates [Hz] (range [0.1, 1000.0]), default 10.0
     nhc_min_speed_mps: 1.0                  # apply the constraint only above this speed [m/s] (range [0.0, 100.0]), default 1.0
     nhc_point_m: [0.0, 0.0, 0.0]            # point without lateral/vertical velocity (rear-axle centre on the ground) in base_link, from the IMU (the filter's origin) [m], default [0.0, 0.0, 0.0]
