@@ -175,3 +175,29 @@ def level_rp(f_b: np.ndarray) -> tuple[float, float]:
     (the reaction to gravity, the vehicle's own acceleration already removed)."""
     roll = math.atan2(float(f_b[1]), float(f_b[2]))
     return roll, math.atan2(-float(f_b[0]), math.hypot(float(f_b[1]), float(f_b[2])))
+
+
+def level_in_motion(w_b: np.ndarray, f_b: np.ndarray, speed_mps: float, accel_mps2: float,
+                    b_g: np.ndarray | None = None) -> tuple[float, float, int]:
+    """Roll, pitch [rad] and driving direction (+1, -1, 0 as :func:`drive_direction`) of a car
+    levelled while it moves, from a window of raw IMU samples (N, 3) and the fix track's speed
+    and its rate of change (:meth:`FixTrack.course`).
+
+    A window levelled on its mean specific force alone holds the car's own acceleration as
+    tilt, ``atan(a / g)``: a recording that starts in a 2.85 m/s^2 pull-away (issue 15's
+    moving start) was levelled at 16.5 deg of pitch, and with that tilt the direction test saw
+    the car backing up: yaw 180 deg off, three recoveries and an unconverged y gyro bias in the
+    first outage. So the direction is decided first against an untilted body (a car's tilt on
+    a road is a few degrees, ``g sin`` of it below the 0.3 m/s^2 the test needs), then the
+    tilt is levelled on the mean specific force minus the car's acceleration in the body,
+    ``[d a, d v omega_z, 0]`` with ``d`` the direction (forward when undecided), as
+    :meth:`~.fusion.LooseFusion._relevel_in_motion` does with a GNSS velocity. The fix
+    track's acceleration is that of about half a second before the window's middle, so in a
+    changing acceleration a jerk of 1 m/s^3 leaves ~3 deg: within what the filter's
+    ``level_init_std_deg`` and its first fixes resolve, unlike 16 deg."""
+    sign = drive_direction(w_b, f_b, np.eye(3), speed_mps, accel_mps2)
+    d = -1.0 if sign < 0 else 1.0
+    wz = float(np.mean(w_b[:, 2])) - (float(b_g[2]) if b_g is not None else 0.0)
+    roll, pitch = level_rp(f_b.mean(axis=0) - np.array([d * accel_mps2, d * speed_mps * wz,
+                                                        0.0]))
+    return roll, pitch, sign

@@ -91,7 +91,7 @@ from enum import IntEnum
 import numpy as np
 
 from . import earth
-from .alignment import FixTrack, drive_direction, level_rp, wrap
+from .alignment import FixTrack, drive_direction, level_in_motion, level_rp, wrap
 from .divergence import DivergenceMonitor
 from .eskf import ErrorStateKF, NonFiniteError, chi2_gate
 from .imu_noise import ImuNoise, SpikeScreen
@@ -1556,7 +1556,12 @@ class LooseFusion:
             v, v_var, course, course_std, speed, acc = tr
             w = np.array([b[1] for b in st.buf])
             f = np.array([b[2] for b in st.buf])
-            if drive_direction(w, f, st.C_bn, speed, acc) < 0:  # backing out: body = course + pi
+            if st.static:
+                sign = drive_direction(w, f, st.C_bn, speed, acc)
+            else:  # levelled while moving: that tilt holds the car's acceleration (a / g)
+                roll, pitch, sign = level_in_motion(w, f, speed, acc, st.b_g)
+                st.C_bn = rpy_to_dcm(roll, pitch, dcm_to_rpy(st.C_bn)[2])
+            if sign < 0:  # backing out: body = course + pi
                 course = wrap(course + math.pi)
                 LOG.info("initial heading: the IMU says reversing (course + 180 deg)")
             self._finish_init(fix.stamp_ns, course, course_std, v, v_var)
