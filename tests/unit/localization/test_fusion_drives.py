@@ -76,23 +76,20 @@ def test_drive_converges_and_holds_the_rtk_track(case):
     assert all(v.values()), (case, v, _summary(r))
 
 
-#: measured on this file's seed with the third-pass core (fusion3): the first 10 s outage
-#: starts 40 s after the car first moves, before the biases of these two cases have converged
-#: (heading30: one outage, 5.71 m; gyro_z_bias: 2.43 and 4.29 m, RMS 3.49 m). On the 10-minute
-#: drives of base seed 5821 both cases pass (README "Third pass"). Open: not a bound to loosen.
-_OPEN = {("heading30", "outage_10s"), ("gyro_z_bias", "outage_10s")}
-
-
 def _outage_cases():
     for case in X.CASES:
         for kind in ("outage_10s", "outage_30s"):
             if case == "moving" and kind == "outage_30s":
                 continue  # its 150 s drive, cut to a moving start, has no room for 30 s
-            # strict: the known failure is asserted to still fail, so a fix shows up as a
-            # failure here that asks for the mark to go (the bound itself is the acceptance's)
-            marks = [pytest.mark.xfail(reason="open (issue 15): early 10 s outage, see _OPEN",
-                                       strict=True)] if (case, kind) in _OPEN else []
-            yield pytest.param(case, kind, marks=marks, id=f"{case}-{kind}")
+            yield pytest.param(case, kind, id=f"{case}-{kind}")
+
+
+# The first 10 s outage starts 40 s after the car first moves. Until issue 15's fusion5 branch
+# those of heading30 (5.71 m) and gyro_z_bias (2.43 and 4.29 m, RMS 3.49 m) failed here, as
+# strict xfails: not the biases or the heading (within their sigmas at the outage start) but
+# the pull-aways inside them, whose suspension squat the 10 Hz vertical NHC rows counted as
+# white noise (1 deg of pitch, 0.5 m/s along track; LooseFusion._nhc_vertical_var). The marks
+# went when they passed (XPASS(strict)); the bounds are the acceptance's, unchanged.
 
 
 @pytest.mark.parametrize("case,kind", list(_outage_cases()))

@@ -6,7 +6,7 @@ detector's tests relative to the estimated attitude keep passing and the speed g
 shut. Under engine vibration (the detector's thresholds come from the in-situ noise) this
 took up to 1.7 deg of pitch at a mid-drive pull-away, and 10 m along track in the next 10 s
 of an outage on a fresh 10-minute drive. Here: simulated urban drives (:mod:`.drive`, engine
-vibration, default parameters, ``mwcv fuse``'s feeding) up to a few seconds after their first
+vibration, default parameters, ``mwcv fuse``'s feeding) up to 8.5 s after their first
 pull-away from a stop of at least 3 s after 40 s, with the fixes withheld from 1 s before it.
 
 Bound: what the INS itself does to the pitch in the 2.5 s between half a second before the
@@ -19,6 +19,7 @@ RMS before, 0.17 today).
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -46,31 +47,66 @@ def first_pull_away_s(cfg: DriveConfig, after_s: float = 30.0, stop_s: float = 3
     raise AssertionError(f"seed {cfg.seed}: no stop of {stop_s} s after {after_s} s")
 
 
-def pitch_change_at_pull_away(seed: int) -> tuple[float, int]:
+#: seconds after the pull-away at which the squat test (below) samples the errors
+SQUAT_AT_S = (2.0, 4.0, 6.0, 8.0)
+
+
+@functools.lru_cache(maxsize=None)
+def pull_away_errors(seed: int) -> tuple[dict, int]:
+    """Pitch error [deg] and along-track velocity error [m/s] (filter minus truth) at 0.5 s
+    before the first pull-away and at :data:`SQUAT_AT_S` after it, fixes withheld from 1 s
+    before it; and the pull-away count."""
     cfg = DriveConfig(seed=seed, duration_s=200.0, standstill_s=10.0)
     t_m = first_pull_away_s(cfg, after_s=40.0)
     drive = make_drive(cfg)
-    t_end = int(drive.stamp_ns(t_m + 3.0))
-    msgs = [m for m in drive.messages() if m[1] <= t_end]  # the drive up to 3 s after it
+    t_end = int(drive.stamp_ns(t_m + max(SQUAT_AT_S) + 0.5))
+    msgs = [m for m in drive.messages() if m[1] <= t_end]  # the drive up to 8.5 s after it
     thin = GnssThinning(msgs[0][1], [(t_m - 1.0 - float(drive.t_s[0]), 30.0)])
     fu = make_fusion(FusionParams())
     err = {}
     for o in run_fusion(msgs, fu, thin):
         if isinstance(o, FusionOutput):
             t = (o.stamp_ns - cfg.t0_ns) / 1e9
-            for key, at in (("before", t_m - 0.5), ("after", t_m + 2.0)):
-                if key not in err and t >= at:
+            for at in (-0.5,) + SQUAT_AT_S:
+                if at not in err and t >= t_m + at:
                     k = int(np.searchsorted(drive.t_s, t))
                     pitch = dcm_to_rpy(quat_to_dcm(*o.orientation_map_xyzw))[1]
-                    err[key] = math.degrees(pitch - drive.truth_rpy_rad[k, 1])
-    return err["after"] - err["before"], fu.counters.pull_away
+                    v = drive.truth_v_enu_mps[k, :2]
+                    u = v / max(float(np.hypot(*v)), 1e-9)
+                    err[at] = (math.degrees(pitch - drive.truth_rpy_rad[k, 1]),
+                               float(o.velocity_map_mps[:2] @ u - np.hypot(*v)))
+    return err, fu.counters.pull_away
 
 
 def test_pull_away_does_not_tilt_the_filter():
-    res = [pitch_change_at_pull_away(s) for s in SEEDS]
+    res = [(e[2.0][0] - e[-0.5][0], n) for e, n in map(pull_away_errors, SEEDS)]
     rms = math.sqrt(np.mean([d * d for d, _ in res]))
     assert rms < 0.45, res
     assert all(n >= 1 for _, n in res), res  # the pull-away test is what ended the ZUPT
+
+
+def test_pull_away_squat_does_not_tilt_the_filter_in_an_outage():
+    """Pulling away, the body squats on its suspension (the simulated car: 0.5 deg of nose-up
+    pitch per m/s^2), so its vertical body velocity is ``-v sin(k a)``, not the zero the
+    vertical NHC row asserts, for as long as the car accelerates. Counted as white noise, the
+    10 Hz rows pulled the pitch towards the velocity by up to 0.9 deg and left 0.5 m/s along
+    track on these drives (the early 10 s outages of test_fusion_drives failed by it): the
+    squat is one correlated error (``nhc_suspension_corr_s``).
+
+    Bounds: what the free INS does in the 8.5 s from half a second before the pull-away, the
+    random walk of the vibration's broadband pitch-axis gyro part (0.0027 rad/sqrt(s), module
+    docstring): 0.45 deg of pitch and ``g q T^1.5 / sqrt(3)`` = 0.38 m/s along track (1
+    sigma); RMS over the drives of the largest pitch change at 2, 4, 6 and 8 s and of the
+    velocity error at 8 s. Measured: 0.86 deg and 0.47 m/s with the rows counted as white
+    (``nhc_suspension_corr_s`` 0), 0.22 deg and 0.04 m/s with the default."""
+    pitch, vel = [], []
+    for e, _ in map(pull_away_errors, SEEDS):
+        pitch.append(max(abs(e[t][0] - e[-0.5][0]) for t in SQUAT_AT_S))
+        vel.append(e[SQUAT_AT_S[-1]][1])
+    q = 0.0027  # rad/sqrt(s)
+    T = SQUAT_AT_S[-1] + 0.5
+    assert math.sqrt(np.mean(np.square(pitch))) < math.degrees(q * math.sqrt(T)), pitch
+    assert math.sqrt(np.mean(np.square(vel))) < 9.81 * q * T**1.5 / math.sqrt(3.0), vel
 
 
 def test_moving_start_still_sees_stops_under_vibration():
