@@ -194,7 +194,9 @@ def level_in_motion(w_b: np.ndarray, f_b: np.ndarray, speed_mps: float, accel_mp
     :meth:`~.fusion.LooseFusion._relevel_in_motion` does with a GNSS velocity. The fix
     track's acceleration is that of about half a second before the window's middle, so in a
     changing acceleration a jerk of 1 m/s^3 leaves ~3 deg: within what the filter's
-    ``level_init_std_deg`` and its first fixes resolve, unlike 16 deg."""
+    ``level_init_std_deg`` and its first fixes resolve, unlike 16 deg. For a wheeled vehicle
+    only (the caller uses it with the NHC on): the body x axis must be the direction of travel,
+    which a hand-held device on a pedestrian (the walk recording) is not."""
     sign = drive_direction(w_b, f_b, np.eye(3), speed_mps, accel_mps2)
     d = -1.0 if sign < 0 else 1.0
     wz = float(np.mean(w_b[:, 2])) - (float(b_g[2]) if b_g is not None else 0.0)

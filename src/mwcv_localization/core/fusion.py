@@ -1556,9 +1556,9 @@ class LooseFusion:
             v, v_var, course, course_std, speed, acc = tr
             w = np.array([b[1] for b in st.buf])
             f = np.array([b[2] for b in st.buf])
-            if st.static:
+            if st.static or not self.p.nhc_enabled:  # no NHC: body x need not be the track
                 sign = drive_direction(w, f, st.C_bn, speed, acc)
-            else:  # levelled while moving: that tilt holds the car's acceleration (a / g)
+            else:  # a car levelled while moving: that tilt holds its acceleration (a / g)
                 roll, pitch, sign = level_in_motion(w, f, speed, acc, st.b_g)
                 st.C_bn = rpy_to_dcm(roll, pitch, dcm_to_rpy(st.C_bn)[2])
             if sign < 0:  # backing out: body = course + pi

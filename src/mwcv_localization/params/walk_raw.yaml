@@ -9,3 +9,5 @@ fusion:
     # without; with RTK fixes at 4 Hz it costs centimetres instead).
     nhc_enabled: true
     zupt_enabled: true
+    nhc_suspension_corr_s: 0.0   # a pedestrian's gait is no squat lasting through an acceleration: the
+                                 # vertical row's suspension term stays white, as measured here
