@@ -23,6 +23,7 @@ import functools
 import math
 
 import numpy as np
+import pytest
 
 from mwcv_localization.core.fusion import FusionOutput
 from mwcv_localization.core.params import FusionParams
@@ -128,3 +129,41 @@ def test_moving_start_still_sees_stops_under_vibration():
         pass
     assert fu.counters.zupt >= 10, fu.counters  # 10 Hz: at least 1 s of the stop
     assert fu.counters.zaru >= 10, fu.counters
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+def test_a_start_in_a_pull_away_is_levelled_without_the_cars_acceleration(direction):
+    """A recording that begins while the car pulls away at 2.85 m/s^2 (issue 15's moving start:
+    levelled on the mean specific force alone at 16.5 deg of pitch, and with that tilt taken
+    for reversing). :func:`~.alignment.level_in_motion` on samples built independently from a
+    tilted body (roll 1, pitch 2 deg on a grade), the fix track's speed 6 m/s growing at 2.85
+    m/s^2 and a 0.1 rad/s turn, driving forward or backing up: roll and pitch within 3 sigma
+    of the window means' vibration noise (specific force, and the yaw rate x speed of the
+    centripetal term: 0.54 deg), the direction right; the tilt of the
+    acceleration-blind levelling is off by atan(a / g), and with it the direction test sees no
+    acceleration at all (levelled on an earlier window of a harder acceleration, as on that
+    drive: reversing)."""
+    from mwcv_localization.core.alignment import drive_direction, level_in_motion, level_rp
+    from mwcv_localization.core.rotation import rpy_to_dcm
+
+    rng = np.random.default_rng(11)
+    g, a, v, wz = 9.80665, 2.85, 6.0, 0.1
+    roll, pitch, yaw = math.radians(1.0), math.radians(2.0), 0.7
+    C = rpy_to_dcm(roll, pitch, yaw)  # body -> ENU
+    # the car's acceleration: along its body x (backing up: speed grows backwards) and
+    # centripetal v_x omega_z, both horizontal; f = C^T (a_n - g_n)
+    h = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    left = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+    a_n = direction * a * h + direction * v * wz * left
+    f_b = C.T @ (a_n + np.array([0.0, 0.0, g]))
+    n = 100
+    f = f_b + rng.normal(0.0, 0.13, (n, 3))  # engine vibration at its issue level
+    w = np.array([0.0, 0.0, wz]) + rng.normal(0.0, 0.05, (n, 3))
+    r_est, p_est, sign = level_in_motion(w, f, v, a)
+    assert sign == direction
+    tol = 3.0 * math.hypot(0.13, v * 0.05) / math.sqrt(n) / g
+    assert abs(r_est - roll) < tol and abs(p_est - pitch) < tol, \
+        (math.degrees(r_est), math.degrees(p_est), math.degrees(tol))
+    r0, p0 = level_rp(f.mean(axis=0))  # the acceleration-blind levelling
+    assert abs(math.degrees(p0 - pitch)) > 15.0
+    assert drive_direction(w, f, rpy_to_dcm(r0, p0, 0.0), v, a) != direction
