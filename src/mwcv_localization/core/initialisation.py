@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from . import earth
-from .alignment import FixTrack, drive_direction, wrap
+from .alignment import FixTrack, drive_direction, level_in_motion, wrap
 from .imu_noise import ImuNoise
 from .ins import BA, BG, N_STATES, POS, VEL, NavState
 from .params import FusionParams
@@ -265,7 +265,12 @@ class SelfInitialiser:
         v, v_var, course, course_std, speed, acc = tr
         w = np.array([b[1] for b in st.buf])
         f = np.array([b[2] for b in st.buf])
-        if drive_direction(w, f, st.C_bn, speed, acc) < 0:  # backing out: body = course + pi
+        if st.static or not self.p.nhc_enabled:  # no NHC: body x need not be the track
+            sign = drive_direction(w, f, st.C_bn, speed, acc)
+        else:  # a car levelled while moving: that tilt holds its acceleration (a / g)
+            roll, pitch, sign = level_in_motion(w, f, speed, acc, st.b_g)
+            st.C_bn = rpy_to_dcm(roll, pitch, dcm_to_rpy(st.C_bn)[2])
+        if sign < 0:  # backing out: body = course + pi
             course = wrap(course + math.pi)
             LOG.info("initial heading: the IMU says reversing (course + 180 deg)")
         return self.finish(fix.stamp_ns, course, course_std, v, v_var)
