@@ -56,7 +56,7 @@ nodes:
     # a fused-heading dropout of up to 0.5 s holds the last steering (zero steering turns the
     # type-0 ch.7 model back to its initial heading); longer ones zero it (node docstring)
     # the goal heading (a 2-8 deg jump of the follower's reference at the goal) blended in at
-    # ref_blend_rate_degps instead of taken at once: one 3.1-unit command step otherwise (issue 16)
+    # ref_blend_s instead of taken at once: one 3.1-unit command step otherwise (issue 16)
     parameters: {controller: alloc, stale_hold_last_s: 0.5, ref_blend_max_deg: 10.0}
     required: false
     respawn: true
