@@ -91,10 +91,13 @@ PARAMS = [*CORE_PARAMS] + [
           0.01, 60.0, read_only=True),
     # with predict_to_newest_imu: the published odom track is dead-reckoned output to output and
     # pulled towards the prediction at most this fast (core/frames.py ContinuousPrediction):
-    # 0.05 m/s is 3 % of the mission's 1.5 m/s; 0.01 rad/s is 0.6 deg/s
+    # 0.05 m/s is 3 % of the mission's 1.5 m/s. The turn rate's pull 1 rad/s (0.6 deg per 10 ms):
+    # the track's attitude follows the prediction (whose rotation in odom is the gyro's, continuous);
+    # with 0.01 rad/s the track dead-reckoned on the output's rate, 0.1-0.5 s old under load, fell
+    # 8-9 deg behind a step turn and map -> odom moved with it (test_two_hosts, fresh-clone runs)
     Param("odom_pull_mps", 0.05, "m/s", "predicted odom track: largest speed of its pull towards the prediction",
           1e-4, 10.0, read_only=True),
-    Param("odom_pull_radps", 0.01, "rad/s", "predicted odom track: largest turn rate of its pull towards the "
+    Param("odom_pull_radps", 1.0, "rad/s", "predicted odom track: largest turn rate of its pull towards the "
           "prediction", 1e-5, 1.0, read_only=True),
     # /diagnostics (mwcv_msgs_py.health): expected input rates, tolerance, staleness
     Param("diag_imu_hz", 100.0, "Hz", "expected imu/data rate", 0.0, 10000.0, read_only=True),
