@@ -34,6 +34,7 @@ class TopicLog:
     keep: int
     decoded: bool = True
     lazy_type: Any = None  # lazy log: items hold raw CDR, latest() deserializes into this class
+    qos: Any = None  # the subscription's QoSProfile when the caller chose it (watch(qos=...))
     count: int = 0
     items: collections.deque = field(default_factory=collections.deque)
     cond: threading.Condition = field(default_factory=threading.Condition)
@@ -141,15 +142,20 @@ class Probe:
                           durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
     def watch(self, topic: str, type_name: str | None = None, decode: bool = True, keep: int = 100_000,
-              lazy: bool = False) -> TopicLog:
+              lazy: bool = False, qos=None) -> TopicLog:
         """Start collecting ``topic`` (idempotent). ``decode=False`` counts raw messages only;
         ``lazy=True`` keeps the raw CDR of the last ``keep`` and decodes only what ``latest()``
-        returns (a 100 Hz topic watched for a 1 Hz progress line costs no deserialisation)."""
+        returns (a 100 Hz topic watched for a 1 Hz progress line costs no deserialisation).
+        ``qos``: the subscription's QoSProfile instead of :meth:`_sub_qos` (the test plugin's
+        deep and RELIABLE watches); a watched topic asked for with another ``qos`` is
+        subscribed again, its log (count, messages) kept."""
         with self._lock:
             old = self.logs.get(topic)
             if old is not None:
-                if (decode and not lazy) and (not old.decoded or old.lazy_type is not None):
-                    # upgrade a counting or lazy subscription to a decoding one
+                requalify = qos is not None and (old.qos is None or (old.qos.reliability, old.qos.depth)
+                                                 != (qos.reliability, qos.depth))
+                if requalify or ((decode and not lazy) and (not old.decoded or old.lazy_type is not None)):
+                    # upgrade a counting or lazy subscription to a decoding one (or to the asked QoS)
                     self.node.destroy_subscription(self._subs.pop(topic))
                 else:
                     old.keep = max(old.keep, keep if decode else 1)
@@ -157,9 +163,11 @@ class Probe:
             tname = self._type_of(topic, type_name)
             lazy = lazy and decode
             log = TopicLog(topic, tname, keep if decode else 1, decoded=decode,
-                           lazy_type=msg_class(tname) if lazy else None)
+                           lazy_type=msg_class(tname) if lazy else None, qos=qos)
             if old is not None:
                 log.count = old.count
+                if old.decoded and old.lazy_type is None and log.decoded and log.lazy_type is None:
+                    log.items.extend(old.stamped())  # same kind of log, another QoS: history kept
                 if old.lazy_type is not None and log.decoded and log.lazy_type is None:
                     # a lazy log upgraded: what it kept (raw) is decoded, so latest() stays valid
                     from rclpy.serialization import deserialize_message
@@ -169,7 +177,7 @@ class Probe:
             def cb(msg, _log=log) -> None:
                 _log.add(self._recv_time(), msg if decode else None)
 
-            self._subs[topic] = self.node.create_subscription(msg_class(tname), topic, cb, self._sub_qos(topic),
+            self._subs[topic] = self.node.create_subscription(msg_class(tname), topic, cb, qos or self._sub_qos(topic),
                                                               raw=lazy or not decode)
             return log
 

@@ -67,6 +67,7 @@ class GraphHandle:
         self.run_dir = orch.run_dir
         self._stopped = False
         self._watched: set[str] = set()  # topics the test asked for (history since then)
+        self._reliable: set[str] = set()  # ... of them watched RELIABLE (topic(reliable=True))
 
     # ------------------------------------------------------------------ time
     @property
@@ -104,9 +105,40 @@ class GraphHandle:
     # ``latest()`` on such a topic starts watching and waits for its first message: "the latest
     # value" then means the value now, which is what a test asking for it wants.
 
-    def topic(self, name: str, type: str | None = None):
-        """Start collecting ``name`` (idempotent); returns its log (count, messages(), latest())."""
-        log = self.probe.watch(name, type)
+    # Decision (issue 22, third pass): what a test watches is subscribed deep (KEEP_LAST
+    # WATCH_DEPTH; the probe's own readiness subscriptions keep 50): the probe is one Python
+    # thread in the test process, and on a loaded machine it is not scheduled for a second or
+    # more, during which a 50-deep reader of a 100 Hz stream overwrote what it had not taken
+    # yet (counts of what "the probe caught" were what load broke in fresh-clone runs). The
+    # DDS reader's own thread keeps receiving meanwhile; the depth only has to hold the backlog.
+    # ``reliable=True`` (a topic whose publishers are RELIABLE: /wheel_cmd, /odometry/*, ...)
+    # also has lost samples repaired: an assertion about every message needs it.
+    WATCH_DEPTH = 2000  # 20 s of a 100 Hz stream
+    RELIABLE_DEPTH = 20_000
+
+    def topic(self, name: str, type: str | None = None, *, reliable: bool | None = None):
+        """Start collecting ``name`` (idempotent); returns its log (count, messages(), latest()).
+
+        ``reliable=True`` subscribes RELIABLE (publishers of ``name`` must be RELIABLE: the
+        contract's RELIABLE class; a best-effort publisher would never match), so every message
+        published after the match is caught; once asked for, later calls keep it."""
+        from mwcv_msgs_py.contract import BY_NAME, QosClass
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        t = BY_NAME.get(name)
+        if reliable is None:
+            reliable = name in self._reliable
+        if reliable and t is not None and t.qos in (QosClass.SENSOR, QosClass.CLOCK):
+            raise GraphTestError(f"topic('{name}', reliable=True): {name} is published BEST_EFFORT "
+                                 f"({t.qos.value}), a RELIABLE subscription would never match")
+        if t is not None and t.qos == QosClass.LATCHED:
+            qos = None  # the probe's TRANSIENT_LOCAL subscription (depth 50: latched topics are sparse)
+        else:
+            qos = QoSProfile(depth=self.RELIABLE_DEPTH if reliable else self.WATCH_DEPTH,
+                             history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
+        if reliable:
+            self._reliable.add(name)
+        log = self.probe.watch(name, type, qos=qos)
         self._watched.add(name)
         return log
 
