@@ -8,7 +8,8 @@ decoded-corrupted-republished (NaN / spike), or held for a delay (released by a 
 node's clock, i.e. sim time under ``use_sim_time``). Parameter ``plan``: the relayed part of the
 fault plan as JSON (:meth:`FaultPlan.relay_json`). It logs the first message each fault hits
 and, at shutdown, per topic how many messages came in, passed, were dropped, frozen,
-corrupted or delayed.
+corrupted or delayed, and per fault kind on how many it was active and how many it hit
+(``nan active 401, nan hit 83``).
 """
 from __future__ import annotations
 
@@ -75,6 +76,13 @@ class FaultInjectorNode(Node):
         stamp = header_stamp_ns(raw)
         d = tf.decide(stamp - self.t0_ns, self.rng)
         counts["in"] += 1
+        # per fault kind: messages it was active on and messages it acted on (the tests check the
+        # configured probabilities on these, whatever a best-effort observer caught)
+        for f in tf.faults:
+            if f.active(stamp - self.t0_ns):
+                counts[f"{f.kind} active"] += 1
+                if f.index in d.faults:
+                    counts[f"{f.kind} hit"] += 1
         if d.passthrough:
             state["last"] = raw
             pub.publish(raw)

@@ -94,8 +94,26 @@ def _assert_stopped(g, killed: str | None = None) -> dict:
 
 
 def _watch(g, *topics):
+    """Watch ``topics``: the contract's RELIABLE ones with a RELIABLE subscription (every message
+    caught, whatever the load), the sensor streams deep and best effort (the plugin's)."""
     for t in topics:
-        g.topic(t)
+        g.topic(t, reliable=C.BY_NAME[t].qos == C.QosClass.RELIABLE)
+
+
+def _relay_counts(g, topic: str) -> dict[str, int]:
+    """The relay's own counts for ``topic`` (its shutdown line, after g.stop()): "in", "passed",
+    "dropped", "frozen", "corrupted", "delayed" and per fault kind "<kind> active" (messages it
+    was active on) and "<kind> hit" (messages it acted on). Exact, unlike a best-effort probe."""
+    lines = [ln for ln in g.log("fault_injector").splitlines() if ln.startswith(f"fault_injector: {topic}: ")]
+    assert lines, f"no relay counts for {topic} in the fault_injector log"
+    return {k: int(v) for k, v in re.findall(r"([a-z][a-z ]*?) (\d+)(?:, |$)", lines[-1].split(": ", 2)[2])}
+
+
+def _min_binomial_n(p: float, k_sigma: float = 5.0) -> int:
+    """Smallest sample for which the k-sigma band of a Binomial(n, p) count excludes both 0 and
+    2 p n (k sqrt(n p (1-p)) < p n): below it a check of the share at p cannot tell p from a
+    fault that never acts or acts twice as often."""
+    return math.floor(k_sigma ** 2 * (1 - p) / p) + 1
 
 
 def _horizontal_errors(g):
@@ -123,10 +141,15 @@ def test_imu_nan_and_spikes_never_reach_an_output(mwcv_graph):
     raw_fix = g.topic("/faults/in/gps/fix", C.GPS_FIX.type)  # the plant's output before the relay
     g.publish_heading_ref(deg=10.0)
     g.sleep(t1 + 2.0 - g.now())
-    # the relay did corrupt what the fusion node received, at the configured rates (binomial, 5 sigma)
-    imu = [m for m in g.messages(C.IMU.name) if t0 <= _t(m) <= t1]  # what the probe caught (best effort)
+    # what the consumers saw: the probe's catch (best effort, deep) is a sample of the relay's
+    # output that DDS took without looking at the values, so its NaN and spike shares are the
+    # relay's rates (binomial, 5 sigma) whatever share of the stream it caught; the sample only
+    # has to be large enough for the NaN check to mean something (_min_binomial_n: a relay that
+    # never corrupts, or twice as often, fails it). The rates themselves on the relay's own
+    # exact counts below.
+    imu = [m for m in g.messages(C.IMU.name) if t0 <= _t(m) <= t1]
     n, n_sent = len(imu), round(100 * (t1 - t0)) + 1  # plant imu_rate_hz 100, stamps on the 10 ms grid
-    assert n > 0.5 * n_sent
+    assert _min_binomial_n(p_nan) <= n <= n_sent, (n, n_sent)
     nan = sum(not all(math.isfinite(v) for v in _floats(m.angular_velocity)) for m in imu)
     assert abs(nan - p_nan * n) < 5 * math.sqrt(n * p_nan * (1 - p_nan)), (nan, n)
     # a spike: |gyro x| >= mag - (true roll rate + noise, far below 1 rad/s)
@@ -135,10 +158,11 @@ def test_imu_nan_and_spikes_never_reach_an_output(mwcv_graph):
     assert abs(spikes - p * n) < 5 * math.sqrt(n * p * (1 - p)), (spikes, n)
     assert all(all(math.isfinite(v) for v in _floats(m.angular_velocity)) for m in g.messages(C.IMU.name)
                if not t0 <= _t(m) <= t1)
-    # the fusion core counted the NaN samples it dropped (all it was sent: binomial, 5 sigma) ...
-    st = g.latest(C.LOC_STATUS.name)
+    # the fusion core's count of the NaN samples it dropped (checked against the relay's below);
+    # a status stamped after the window (and its latency) has them all
+    st = g.wait_for(C.LOC_STATUS.name, lambda s: _t(s) > t1 + 0.5, timeout=30.0, since_now=False,
+                    description=f"a status stamped after {t1 + 0.5:g} s")
     dropped = int(re.search(r"imu_invalid=(\d+)", st.message).group(1))
-    assert abs(dropped - p_nan * n_sent) < 5 * math.sqrt(n_sent * p_nan * (1 - p_nan)), st.message
     # ... and not a single NaN or Inf on any output topic, during or after the faults
     for topic in OUTPUTS:
         msgs = g.messages(topic)
@@ -165,6 +189,24 @@ def test_imu_nan_and_spikes_never_reach_an_output(mwcv_graph):
     assert float(np.median([held[k] for k in inside])) <= delay + delay / 2, held
     assert outside and float(np.median([held[k] for k in outside])) < delay / 2, held
     _assert_stopped(g)
+    # the relay's own counts (exact): it saw the window's samples (its 50-deep input may lose a
+    # few under load, never more than the plant made) and hit them at the configured rates
+    # (binomial, 5 sigma; P(no spike at all in 400 samples at 5 %) = 1e-9)
+    rc = _relay_counts(g, C.IMU.name)
+    assert max(n, _min_binomial_n(p_nan)) <= rc["nan active"] <= n_sent and rc["spike active"] == rc["nan active"], rc
+    na = rc["nan active"]
+    assert abs(rc["nan hit"] - p_nan * na) < 5 * math.sqrt(na * p_nan * (1 - p_nan)), rc
+    assert 0 < rc.get("spike hit", 0) and abs(rc["spike hit"] - p_spike * na) < 5 * math.sqrt(na * p_spike * (1 - p_spike)), rc
+    # the fusion dropped every NaN sample it got and counted it, and nothing else: at most what the
+    # relay sent (a fusion that also counted spikes or repeats goes above it: 20 % of what it got
+    # are NaN, the spikes add 4 %), and the NaN share of what reached it: the fusion's subscription
+    # (best effort, 5 deep) loses samples under load as the probe does, without looking at them,
+    # so dropped / nan hit is its reception share; more than half, as the former 5 sigma band
+    # around p n_sent asked (a fusion that never counts, or counts once, fails it). Its own
+    # reception per window is not reported, so this lower bound still leans on the fusion
+    # receiving half of its IMU stream
+    assert 0.5 * rc["nan hit"] < dropped <= rc["nan hit"], (st.message, rc)
+    print(f"\nIMU window: probe caught {n} of {n_sent} ({nan} NaN, {spikes} spikes); relay {rc}; fusion dropped {dropped}")
 
 
 # ----------------------------------------------------------------------------- GNSS outage
@@ -263,7 +305,14 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     g.wait_for(C.WHEEL_CMD.name, lambda m: _ns(m) > kill_at * NS
                and m.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED),
                timeout=60.0, description="a tracking command from the respawned controller")
-    g.sleep(1.0)
+    # then until N_AFTER of its commands are in (the probe is RELIABLE: each one is caught; how
+    # soon they come is the loaded machine's business, not a window's)
+    n_after = 20
+
+    def enough(_m) -> bool:
+        return sum(_ns(c) > kill_at * NS for c in g.messages(C.WHEEL_CMD.name)) >= n_after
+    g.wait_for(C.WHEEL_CMD.name, enough, timeout=60.0, since_now=False,
+               description=f"{n_after} commands stamped after the kill")
     # the respawned controller steps on the headings it gets (compute_on: odometry, the default:
     # one command per new heading, decimated to rate_hz), from the stamps (the probe's receipt
     # rate would depend on the load): never faster than rate_hz over the span, and as often as
@@ -271,7 +320,7 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     # odometry/local stamps the same probe saw meanwhile (both best effort; under load the fusion
     # itself publishes at 46-79 Hz of its 100, so a fixed 10 ms would test the fusion's load)
     st = np.array([_ns(m) for m in g.messages(C.WHEEL_CMD.name) if _ns(m) > kill_at * NS])
-    assert len(st) >= 10 and np.all(np.diff(st) >= 0), len(st)
+    assert len(st) >= n_after and np.all(np.diff(st) >= 0), len(st)
     od = np.unique([_ns(m) for m in g.messages(C.ODOM_LOCAL.name) if st[0] <= _ns(m) <= st[-1]])
     dt_ns = 10_000_000  # small_graph's heading_ctrl rate_hz: 100
     # (+0.2 s: commands are stamped on arrival, and a late burst of headings compresses them)
@@ -281,21 +330,33 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     _assert_stopped(g, killed="heading_ctrl")
 
     # what the controllers received: nothing stamped inside either window; in the frozen one, copies
-    # of the last message before it instead (the fusion output is 100 Hz; the count of copies
-    # depends on how many outputs the fusion managed under the machine's load: at least half)
+    # of the last message before it instead: one per fusion output the relay got in the window
+    # (the relay's own "frozen" count; how many outputs the fusion managed is the load's), and
+    # the RELIABLE probe caught them (all of them, short of a writer's 10-deep history being
+    # overrun: at least one, never more than the relay made)
     odom = g.messages(C.ODOM_LOCAL.name)
     for a, b in (fz, dr):
         assert not [m for m in odom if a * NS <= _ns(m) <= b * NS], (a, b)
     s_frozen = max(_ns(m) for m in odom if _ns(m) < fz[0] * NS)
     copies = [m for m in odom if _ns(m) == s_frozen]
-    assert len(copies) > 0.5 * 100 * (fz[1] - fz[0]), len(copies)
+    rc = _relay_counts(g, C.ODOM_LOCAL.name)
+    assert rc.get("frozen", 0) == rc["freeze hit"] >= 1 and rc["drop hit"] >= 1, rc
+    # the original (+ a twin: the fusion can publish one stamp twice) and at least one copy
+    assert 2 <= len(copies) <= rc["frozen"] + 2, (len(copies), rc)
+    print(f"\nfrozen: {len(copies)} copies caught, relay {rc}; {len(st)} commands after the kill")
     assert len({(m.pose.pose.position.x, m.pose.pose.orientation.z) for m in copies}) <= 2  # one message (+ a twin)
     # frozen (same message, same stamp) and dropped input: stale after stale_timeout_s -> exactly
     # zero commands with status HOLD_STALE for the rest of the window (whatever the transport lag:
-    # nothing newer than the window's start exists before its end); tracking before and after
+    # nothing newer than the window's start exists before its end); tracking before and after.
+    # "The rest of the window": the watchdog publishes on its timer, and the RELIABLE probe
+    # caught each command, so commands stamped in both halves of the stale part (a controller
+    # that goes silent on stale input, or sends one zero and stops, fails; how many per second
+    # the loaded controller managed is a benchmark's figure)
     for (a, b) in (fz, dr):
         inside = [m for m in cmds_before_kill if a + STALE_S + 0.05 < _t(m) <= b]
-        assert len(inside) > 0.5 * 100 * (b - a - STALE_S - 0.05), (a, len(inside))  # 100 Hz, probe best effort
+        mid = (a + STALE_S + 0.05 + b) / 2
+        assert any(_t(m) <= mid for m in inside) and any(_t(m) > mid for m in inside), \
+            (a, b, [round(_t(m), 3) for m in inside][:20])
         assert all(m.status == WheelCommands.STATUS_HOLD_STALE for m in inside), {m.status for m in inside}
         assert all((m.r1, m.r2, m.l1, m.l2) == (0.0, 0.0, 0.0, 0.0) for m in inside)
         # tracking before the window and again after it (bumpless restart from the zero command)
