@@ -433,6 +433,9 @@ class FusionNode(Node):
             st.merge(H.WARN, f"horizontal sigma {s.horizontal_std_m:.2f} m above {self.diag_max_hstd:g} m")
         st.add("updates_accepted", s.updates_accepted)
         st.add("updates_rejected", s.updates_rejected)
+        # what reached the node (the replay test explains any output it lacks against the offline
+        # run by the IMU samples that did not arrive: best effort loses some on a loaded machine)
+        st.add("imu_received", self._rates[C.IMU.name].count)
         c = getattr(self.fusion, "counters", None)
         if c is not None:
             st.add("late_dropped", getattr(c, "late", 0))

@@ -142,6 +142,23 @@ class GraphHandle:
         self._watched.add(name)
         return log
 
+    def wait_matched(self, name: str, publishers: int = 1, timeout: float = 60.0) -> None:
+        """Wait (wall ``timeout``) until the test's subscription of ``name`` (watched first, with
+        :meth:`topic`) has matched ``publishers`` publishers: DDS's own count, not the graph's
+        view (a publisher the graph shows matches a new subscriber seconds later under load, and
+        a RELIABLE VOLATILE subscription gets nothing published before its match). Evidence to
+        start a stimulus on (e.g. a paused player) when every output has to be caught."""
+        if name not in self._watched:
+            raise GraphTestError(f"wait_matched('{name}'): call g.topic('{name}') first")
+        sub = self.probe._subs[name]
+        t0 = time.monotonic()
+        while sub.get_publisher_count() < publishers:
+            self.check_required()
+            if time.monotonic() - t0 > timeout:
+                raise GraphTestError(f"{name}: {sub.get_publisher_count()} publisher(s) matched within "
+                                     f"{timeout:g} s, expected {publishers}")
+            time.sleep(0.02)
+
     def _history(self, name: str, what: str, type: str | None):
         if name not in self._watched:
             raise GraphTestError(
