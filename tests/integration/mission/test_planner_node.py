@@ -13,6 +13,7 @@ pytestmark = pytest.mark.integration
 LOOKAHEAD_M = 3.0  # planner.yaml
 ODOM_TIMEOUT_S = 1.0  # planner.yaml
 FOLLOW_RATE_HZ = 20.0  # planner.yaml
+SPEED_MPS = 1.5  # the planner's speed_mps in GRAPH below
 
 
 def _t(msg) -> float:
@@ -85,24 +86,30 @@ def test_second_goal_replans_and_a_stale_pose_stops_the_vehicle(mwcv_graph):
                                                  "compass_enabled": False, "gnss_enabled": False}),
                                 GRAPH["nodes"][1]]}
     g = mwcv_graph(graph)
-    for t in ("/plan", "/heading_ref", "/cmd_vel", "/ground_truth/odom"):
+    for t in ("/plan", "/heading_ref", "/ground_truth/odom"):
         g.topic(t)
+    g.topic("/cmd_vel", reliable=True)  # every speed command (the assertion below is about all of them)
     g.publish_goal(20.0, 8.0, math.radians(20.0))
     first = g.wait_for("/plan", lambda m: len(m.poses) > 10, timeout=60.0, since_now=False, description="a first path")
-    g.wait_for("/ground_truth/odom", lambda m: m.twist.twist.linear.x > 1.0, timeout=20.0,
-               description="the vehicle driving the first plan (> 1 m/s: 1 m done at 0.5 m/s^2)")
-    t_goal = time.time()  # the plant's stamps are on the wall clock here (no /clock)
+    # far enough along the first plan that any pose the planner may still call fresh when the
+    # second goal comes (at most ODOM_TIMEOUT_S old, at most SPEED_MPS) is away from the origin
+    away_m = 0.9 + SPEED_MPS * ODOM_TIMEOUT_S
+    g.wait_for("/ground_truth/odom", lambda m: math.hypot(m.pose.pose.position.x, m.pose.pose.position.y) > away_m,
+               timeout=30.0, description=f"the vehicle {away_m:g} m along the first plan")
+    # the goal's own stamp (the probe's clock; the plant's stamps are on the same wall clock here,
+    # no /clock): the planner takes it later, with a pose at most ODOM_TIMEOUT_S older than then
+    t_goal = g.probe.node.get_clock().now().nanoseconds * 1e-9
     g.publish_goal(12.0, -10.0, math.radians(-60.0))  # south-east: the other side of the first path
     second = g.wait_for("/plan", lambda m: math.dist(_xy(m)[-1], (12.0, -10.0)) < 0.1, timeout=60.0,
                         description="a path to the second goal")
     assert math.dist(_xy(first)[-1], (20.0, 8.0)) < 0.1 and _t(second) > _t(first)
     # the second path starts where the vehicle was when the goal came, not at the origin: at a
-    # pose of the truth track (the planner's pose source here) between the goal's publication
-    # (less 0.5 s: an older pose would be stale) and the second plan's stamp, however late the
-    # goal arrived under load
+    # pose of the truth track (the planner's pose source here) the planner could hold fresh then,
+    # stamped from ODOM_TIMEOUT_S before the goal's publication to the second plan's stamp,
+    # however late the goal arrived under load
     start = second.poses[0].pose.position
     odom = g.messages("/ground_truth/odom")
-    window = [m.pose.pose.position for m in odom if t_goal - 0.5 <= _t(m) <= _t(second)]
+    window = [m.pose.pose.position for m in odom if t_goal - ODOM_TIMEOUT_S <= _t(m) <= _t(second)]
     assert window, "no truth pose between the goal and the second plan"
     def seg(a, b) -> float:  # distance of the start to the track's segment a-b (the best-effort
         dx, dy = b.x - a.x, b.y - a.y  # probe may have missed samples between a and b)
@@ -111,24 +118,36 @@ def test_second_goal_replans_and_a_stale_pose_stops_the_vehicle(mwcv_graph):
 
     nearest = min([seg(a, b) for a, b in zip(window, window[1:])] or [seg(window[0], window[0])])
     assert math.hypot(start.x, start.y) > 0.9 and nearest < 0.05, (start, nearest)
-    # the references after the new plan follow the new path (pure pursuit from the pose then)
-    ref = g.wait_for("/heading_ref", timeout=5.0)
-    pose = min(odom + g.messages("/ground_truth/odom"), key=lambda m: abs(_t(m) - _t(ref)))
-    expected = _pursuit_heading(second, (pose.pose.pose.position.x, pose.pose.pose.position.y), LOOKAHEAD_M)
-    err = math.remainder(ref.heading_rad - expected, 2 * math.pi)
-    assert abs(err) < math.radians(10.0), (math.degrees(ref.heading_rad), math.degrees(expected))
+    # the references after the new plan follow the new path: pure pursuit from the pose the
+    # planner held then, one of the truth poses stamped in the ODOM_TIMEOUT_S before the
+    # reference (which one depends on how far behind the loaded planner is); a reference on the
+    # old path or a mirrored one is tens of degrees off every one of them
+    ref = g.wait_for("/heading_ref", lambda m: _t(m) > _t(second), timeout=30.0,
+                     description="a heading reference after the second plan")
+    cands = [m for m in odom + g.messages("/ground_truth/odom") if _t(ref) - ODOM_TIMEOUT_S <= _t(m) <= _t(ref)]
+    assert cands, "no truth pose in the reference's freshness window"
+    errs = [math.remainder(ref.heading_rad - _pursuit_heading(second, (m.pose.pose.position.x, m.pose.pose.position.y),
+                                                              LOOKAHEAD_M), 2 * math.pi) for m in cands]
+    assert min(abs(e) for e in errs) < math.radians(2.0), (math.degrees(ref.heading_rad), [math.degrees(e) for e in errs][-5:])
 
-    # the pose goes stale: the last pose's stamp + odom_timeout_s is when following must stop
-    t_kill = time.time()
+    # the pose goes stale: no pose is stamped after the plant is dead, so from then on plus
+    # odom_timeout_s (and one follow period for the timer's phase) every speed command is zero
+    # and no heading reference is published
+    t_last_seen = max(_t(m) for m in g.messages("/ground_truth/odom"))
     g.kill("plant")
-    g.wait_for("/cmd_vel", lambda m: _t(m) > t_kill + ODOM_TIMEOUT_S + 1.0, timeout=10.0,
-               description="speed commands stamped a second past the pose timeout")
-    t_last = max(_t(m) for m in g.messages("/ground_truth/odom"))
-    late = t_last + ODOM_TIMEOUT_S + 1.0 / FOLLOW_RATE_HZ  # one follow period for the timer's phase
+    deadline = time.monotonic() + 30.0
+    while g.alive("plant") and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert not g.alive("plant"), "the plant survived SIGKILL"
+    t_dead = g.probe.node.get_clock().now().nanoseconds * 1e-9  # no pose can carry a later stamp
+    late = t_dead + ODOM_TIMEOUT_S + 1.0 / FOLLOW_RATE_HZ
+    n_after = 10  # speed commands after that, however long the loaded planner takes to send them
+    g.wait_for("/cmd_vel", lambda _m: sum(_t(c) > late for c in g.messages("/cmd_vel")) >= n_after, timeout=60.0,
+               since_now=False, description=f"{n_after} speed commands stamped past the pose timeout")
     vels = [m for m in g.messages("/cmd_vel") if _t(m) > late]
-    assert len(vels) >= FOLLOW_RATE_HZ * 0.5 and all(m.twist.linear.x == 0.0 for m in vels), \
+    assert len(vels) >= n_after and all(m.twist.linear.x == 0.0 for m in vels), \
         [m.twist.linear.x for m in vels][:10]
-    assert any(m.twist.linear.x > 0.5 for m in g.messages("/cmd_vel") if _t(m) < t_last)  # it was driving
+    assert any(m.twist.linear.x > 0.5 for m in g.messages("/cmd_vel") if _t(m) < t_last_seen)  # it was driving
     assert not [m for m in g.messages("/heading_ref") if _t(m) > late], "heading references on a stale pose"
     g.assert_exit_codes(killed={"plant": signal.SIGKILL})
 
