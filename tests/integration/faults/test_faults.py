@@ -144,14 +144,16 @@ def test_imu_nan_and_spikes_never_reach_an_output(mwcv_graph):
     # what the consumers saw: the probe's catch (best effort, deep) is a sample of the relay's
     # output that DDS took without looking at the values, so its NaN and spike shares are the
     # relay's rates (binomial, 5 sigma) whatever share of the stream it caught; the sample only
-    # has to be large enough for the NaN check to mean something (_min_binomial_n: a relay that
-    # never corrupts, or twice as often, fails it). The rates themselves on the relay's own
-    # exact counts below.
+    # has to show that the wire carries NaN (n_wire). The rates themselves, with the power of
+    # every sample of the window, on the relay's own exact counts below.
     imu = [m for m in g.messages(C.IMU.name) if t0 <= _t(m) <= t1]
     n, n_sent = len(imu), round(100 * (t1 - t0)) + 1  # plant imu_rate_hz 100, stamps on the 10 ms grid
-    assert _min_binomial_n(p_nan) <= n <= n_sent, (n, n_sent)
+    # (the probe caught 197 and 111 of 401 at load 18 and 24, however deep its reader: the loss
+    # is in the transport; n_wire: a wire without NaN shows in such a sample, P < 1e-6)
+    n_wire = math.ceil(math.log(1e-6) / math.log(1 - p_nan))
+    assert n_wire <= n <= n_sent, (n, n_wire, n_sent)
     nan = sum(not all(math.isfinite(v) for v in _floats(m.angular_velocity)) for m in imu)
-    assert abs(nan - p_nan * n) < 5 * math.sqrt(n * p_nan * (1 - p_nan)), (nan, n)
+    assert nan > 0 and abs(nan - p_nan * n) < 5 * math.sqrt(n * p_nan * (1 - p_nan)), (nan, n)
     # a spike: |gyro x| >= mag - (true roll rate + noise, far below 1 rad/s)
     spikes = sum(math.isfinite(m.angular_velocity.x) and abs(m.angular_velocity.x) > mag - 1.0 for m in imu)
     p = p_spike * (1 - p_nan)
@@ -246,7 +248,10 @@ def test_estimation_error_bounded_through_a_gnss_outage_and_recovering(mwcv_grap
               + 0.5 * SPEED * 3 * GYRO_BIAS_SIGMA * tau ** 2)
     # outputs all through the window (their number depends on the load: the low-latency output
     # carries each filter output to the newest IMU sample, several may share a stamp)
-    assert len(inside) > 20 and inside[0, 0] < t0 + 1.0 and inside[-1, 0] > t1 - 1.0, inside[[0, -1], 0]
+    seen = [_t(m) for m in g.messages(C.ODOM_FILTERED.name) if t0 <= _t(m) <= t1]
+    truth = [_t(m) for m in g.messages(C.GROUND_TRUTH.name) if t0 <= _t(m) <= t1]
+    assert len(inside) > 20 and inside[0, 0] < t0 + 1.0 and inside[-1, 0] > t1 - 1.0, \
+        (inside[[0, -1], 0], len(seen), seen[:1] + seen[-1:], len(truth), truth[:1] + truth[-1:])
     assert np.diff(inside[:, 0]).max() < 2.0
     worst = np.argmax(inside[:, 1] - growth)
     assert np.all(inside[:, 1] <= e_start + growth + 0.1), \
@@ -265,7 +270,10 @@ def test_estimation_error_bounded_through_a_gnss_outage_and_recovering(mwcv_grap
                                                             m.pose.pose.position.y - tr[0].pose.pose.position.y) < bound_gnss
     m = g.wait_for(C.ODOM_FILTERED.name, recovered, timeout=recover_s, clock="sim",
                    description=f"horizontal error back below {bound_gnss:.2f} m")
-    g.sleep(2.0)
+    # 2 s of outputs after it: waited for on their stamps (a loaded fusion publishes behind the
+    # clock, so a 2 s sleep left fewer than the 40 outputs of 2 s at 20 Hz to check)
+    g.wait_for(C.ODOM_FILTERED.name, lambda o: _t(o) > _t(m) + 2.0, timeout=30.0, since_now=False,
+               description=f"a fused output stamped after {_t(m) + 2.0:.2f} s")
     e = _horizontal_errors(g)
     after = e[e[:, 0] > _t(m)]
     assert len(after) > 20 and after[:, 1].max() < bound_gnss
@@ -305,14 +313,17 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     g.wait_for(C.WHEEL_CMD.name, lambda m: _ns(m) > kill_at * NS
                and m.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED),
                timeout=60.0, description="a tracking command from the respawned controller")
-    # then until N_AFTER of its commands are in (the probe is RELIABLE: each one is caught; how
-    # soon they come is the loaded machine's business, not a window's)
-    n_after = 20
+    # then until n_after of its commands, stamped over at least span_s, are in (the probe is
+    # RELIABLE: each one is caught; how soon they come is the loaded machine's business, not a
+    # window's; the span, for the headings it stepped on: 20 commands alone came within 40 ms
+    # of stamps at load 16-24, over 4 headings)
+    n_after, span_s = 20, 1.0
 
     def enough(_m) -> bool:
-        return sum(_ns(c) > kill_at * NS for c in g.messages(C.WHEEL_CMD.name)) >= n_after
+        after = [_ns(c) for c in g.messages(C.WHEEL_CMD.name) if _ns(c) > kill_at * NS]
+        return len(after) >= n_after and max(after) - min(after) >= span_s * NS
     g.wait_for(C.WHEEL_CMD.name, enough, timeout=60.0, since_now=False,
-               description=f"{n_after} commands stamped after the kill")
+               description=f"{n_after} commands stamped over {span_s:g} s after the kill")
     # the respawned controller steps on the headings it gets (compute_on: odometry, the default:
     # one command per new heading, decimated to rate_hz), from the stamps (the probe's receipt
     # rate would depend on the load): never faster than rate_hz over the span, and as often as
@@ -323,8 +334,13 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     assert len(st) >= n_after and np.all(np.diff(st) >= 0), len(st)
     od = np.unique([_ns(m) for m in g.messages(C.ODOM_LOCAL.name) if st[0] <= _ns(m) <= st[-1]])
     dt_ns = 10_000_000  # small_graph's heading_ctrl rate_hz: 100
-    # (+0.2 s: commands are stamped on arrival, and a late burst of headings compresses them)
-    assert len(st) <= (st[-1] - st[0] + 200_000_000) / dt_ns + 1, (len(st), (st[-1] - st[0]) / dt_ns)
+    # the rate bound is the event path's (tracking commands: status OK/SATURATED; the watchdog's
+    # HOLD_STALE commands come on its own timer, and under load both can share a /clock instant:
+    # 501 commands in 4.3 s at load 18, counted by the RELIABLE probe). (+0.2 s: commands are
+    # stamped on arrival, and a late burst of headings compresses them)
+    tr = np.array([_ns(m) for m in g.messages(C.WHEEL_CMD.name) if _ns(m) > kill_at * NS
+                   and m.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED)])
+    assert len(tr) >= 1 and len(tr) <= (tr[-1] - tr[0] + 200_000_000) / dt_ns + 1, (len(tr), (tr[-1] - tr[0]) / dt_ns)
     assert len(od) >= 5 and np.median(np.diff(st)) <= np.median(np.diff(od)) + dt_ns, \
         (np.median(np.diff(st)), np.median(np.diff(od)))
     _assert_stopped(g, killed="heading_ctrl")
@@ -359,10 +375,18 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
             (a, b, [round(_t(m), 3) for m in inside][:20])
         assert all(m.status == WheelCommands.STATUS_HOLD_STALE for m in inside), {m.status for m in inside}
         assert all((m.r1, m.r2, m.l1, m.l2) == (0.0, 0.0, 0.0, 0.0) for m in inside)
-        # tracking before the window and again after it (bumpless restart from the zero command)
+        # tracking before the window and again after it (bumpless restart from the zero command),
+        # wherever the heading reached the controllers fresh: an odometry/local the probe (beside
+        # the controller, behind the same relay) received at most half of stale_timeout_s after
+        # its stamp. On a loaded machine the fusion falls further behind than that for seconds
+        # (load 18-24: 2 s after the freeze with every command HOLD_STALE, correctly), and there
+        # a stale hold is the right answer, not a missed restart
+        recv = [(t_rx, _t(m)) for t_rx, m in g.topic(C.ODOM_LOCAL.name).stamped()]
         for lo, hi in ((a - 1.9, a), (b, b + 1.9)):
+            fresh = [ts for t_rx, ts in recv if lo < t_rx < hi - 0.1 and ts > lo and t_rx - ts <= STALE_S / 2]
             statuses = {m.status for m in cmds_before_kill if lo < _t(m) < hi}
-            assert statuses & {WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED}, (lo, hi, statuses)
+            assert not fresh or statuses & {WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED}, \
+                (lo, hi, statuses, len(fresh))
 
 
 # ----------------------------------------------------------------------------- required node death
