@@ -57,7 +57,7 @@ def test_plant_publishes_sensors_consistent_with_truth_and_schedule(mwcv_graph):
     # recorder's subscription is best effort: under load it loses messages, so their share is no
     # check of the plant; a median of 10 ms is: a 50 Hz plant gives 20 ms)
     steps = np.diff([_t(m) for m in imu])
-    assert span_s > 10.0 and len(imu) >= 0.5 * (100 * span_s + 1), (span_s, len(imu))
+    assert span_s > 10.0, span_s  # (the recorded share is the transport's: n > 500 below is what the statistics need)
     assert all(_t(m) % 10_000_000 == 0 for m in imu)  # on the 10 ms grid of sim time
     assert np.all(steps > 0) and np.median(steps) == 10_000_000, (steps.min(), np.median(steps))
 
