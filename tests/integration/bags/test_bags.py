@@ -272,7 +272,10 @@ def test_replay_loop_through_the_fusion_gives_three_equal_passes(mwcv_graph, tmp
     assert len(passes) == 3
     for k, p in enumerate(passes):
         common = set(p) & set(ref)
-        assert len(common) >= 0.9 * len(ref), f"pass {k + 1}: {len(common)} of {len(ref)} offline outputs"
+        # pass 1 from its first recorded output: under load the recorder matches /odometry/filtered
+        # seconds after the fusion starts publishing (RELIABLE: everything from the match on)
+        want = [s for s in ref if k > 0 or s >= min(p)]
+        assert len(common) >= 0.9 * len(want), f"pass {k + 1}: {len(common)} of {len(want)} offline outputs"
         d = max(math.dist(p[s], ref[s]) for s in common)
         assert d < 0.05, f"pass {k + 1} differs from the offline fuse by {d:.3f} m"
     for k in (1, 2):
