@@ -109,10 +109,12 @@ class GraphHandle:
     # WATCH_DEPTH; the probe's own readiness subscriptions keep 50): the probe is one Python
     # thread in the test process, and on a loaded machine it is not scheduled for a second or
     # more, during which a 50-deep reader of a 100 Hz stream overwrote what it had not taken
-    # yet (counts of what "the probe caught" were what load broke in fresh-clone runs). The
-    # DDS reader's own thread keeps receiving meanwhile; the depth only has to hold the backlog.
+    # yet (counts of what "the probe caught" were what load broke in fresh-clone runs). Depth
+    # is not all: at load 18-24 the probe still caught 111-197 of 401 IMU samples (lost in the
+    # transport), so a best-effort catch is a sample, never a count to assert on.
     # ``reliable=True`` (a topic whose publishers are RELIABLE: /wheel_cmd, /odometry/*, ...)
-    # also has lost samples repaired: an assertion about every message needs it.
+    # has lost samples repaired from the writer's history (KEEP_LAST 10: a reader starved past
+    # that can still miss some): what an assertion about every message needs.
     WATCH_DEPTH = 2000  # 20 s of a 100 Hz stream
     RELIABLE_DEPTH = 20_000
 
