@@ -67,6 +67,7 @@ class GraphHandle:
         self.run_dir = orch.run_dir
         self._stopped = False
         self._watched: set[str] = set()  # topics the test asked for (history since then)
+        self._reliable: set[str] = set()  # ... of them watched RELIABLE (topic(reliable=True))
 
     # ------------------------------------------------------------------ time
     @property
@@ -104,11 +105,61 @@ class GraphHandle:
     # ``latest()`` on such a topic starts watching and waits for its first message: "the latest
     # value" then means the value now, which is what a test asking for it wants.
 
-    def topic(self, name: str, type: str | None = None):
-        """Start collecting ``name`` (idempotent); returns its log (count, messages(), latest())."""
-        log = self.probe.watch(name, type)
+    # Decision (issue 22, third pass): what a test watches is subscribed deep (KEEP_LAST
+    # WATCH_DEPTH; the probe's own readiness subscriptions keep 50): the probe is one Python
+    # thread in the test process, and on a loaded machine it is not scheduled for a second or
+    # more, during which a 50-deep reader of a 100 Hz stream overwrote what it had not taken
+    # yet (counts of what "the probe caught" were what load broke in fresh-clone runs). Depth
+    # is not all: at load 18-24 the probe still caught 111-197 of 401 IMU samples (lost in the
+    # transport), so a best-effort catch is a sample, never a count to assert on.
+    # ``reliable=True`` (a topic whose publishers are RELIABLE: /wheel_cmd, /odometry/*, ...)
+    # has lost samples repaired from the writer's history (KEEP_LAST 10: a reader starved past
+    # that can still miss some): what an assertion about every message needs.
+    WATCH_DEPTH = 2000  # 20 s of a 100 Hz stream
+    RELIABLE_DEPTH = 20_000
+
+    def topic(self, name: str, type: str | None = None, *, reliable: bool | None = None):
+        """Start collecting ``name`` (idempotent); returns its log (count, messages(), latest()).
+
+        ``reliable=True`` subscribes RELIABLE (publishers of ``name`` must be RELIABLE: the
+        contract's RELIABLE class; a best-effort publisher would never match), so every message
+        published after the match is caught; once asked for, later calls keep it."""
+        from mwcv_msgs_py.contract import BY_NAME, QosClass
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        t = BY_NAME.get(name)
+        if reliable is None:
+            reliable = name in self._reliable
+        if reliable and t is not None and t.qos in (QosClass.SENSOR, QosClass.CLOCK):
+            raise GraphTestError(f"topic('{name}', reliable=True): {name} is published BEST_EFFORT "
+                                 f"({t.qos.value}), a RELIABLE subscription would never match")
+        if t is not None and t.qos == QosClass.LATCHED:
+            qos = None  # the probe's TRANSIENT_LOCAL subscription (depth 50: latched topics are sparse)
+        else:
+            qos = QoSProfile(depth=self.RELIABLE_DEPTH if reliable else self.WATCH_DEPTH,
+                             history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
+        if reliable:
+            self._reliable.add(name)
+        log = self.probe.watch(name, type, qos=qos)
         self._watched.add(name)
         return log
+
+    def wait_matched(self, name: str, publishers: int = 1, timeout: float = 60.0) -> None:
+        """Wait (wall ``timeout``) until the test's subscription of ``name`` (watched first, with
+        :meth:`topic`) has matched ``publishers`` publishers: DDS's own count, not the graph's
+        view (a publisher the graph shows matches a new subscriber seconds later under load, and
+        a RELIABLE VOLATILE subscription gets nothing published before its match). Evidence to
+        start a stimulus on (e.g. a paused player) when every output has to be caught."""
+        if name not in self._watched:
+            raise GraphTestError(f"wait_matched('{name}'): call g.topic('{name}') first")
+        sub = self.probe._subs[name]
+        t0 = time.monotonic()
+        while sub.get_publisher_count() < publishers:
+            self.check_required()
+            if time.monotonic() - t0 > timeout:
+                raise GraphTestError(f"{name}: {sub.get_publisher_count()} publisher(s) matched within "
+                                     f"{timeout:g} s, expected {publishers}")
+            time.sleep(0.02)
 
     def _history(self, name: str, what: str, type: str | None):
         if name not in self._watched:

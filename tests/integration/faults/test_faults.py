@@ -94,8 +94,26 @@ def _assert_stopped(g, killed: str | None = None) -> dict:
 
 
 def _watch(g, *topics):
+    """Watch ``topics``: the contract's RELIABLE ones with a RELIABLE subscription (every message
+    caught, whatever the load), the sensor streams deep and best effort (the plugin's)."""
     for t in topics:
-        g.topic(t)
+        g.topic(t, reliable=C.BY_NAME[t].qos == C.QosClass.RELIABLE)
+
+
+def _relay_counts(g, topic: str) -> dict[str, int]:
+    """The relay's own counts for ``topic`` (its shutdown line, after g.stop()): "in", "passed",
+    "dropped", "frozen", "corrupted", "delayed" and per fault kind "<kind> active" (messages it
+    was active on) and "<kind> hit" (messages it acted on). Exact, unlike a best-effort probe."""
+    lines = [ln for ln in g.log("fault_injector").splitlines() if ln.startswith(f"fault_injector: {topic}: ")]
+    assert lines, f"no relay counts for {topic} in the fault_injector log"
+    return {k: int(v) for k, v in re.findall(r"([a-z][a-z ]*?) (\d+)(?:, |$)", lines[-1].split(": ", 2)[2])}
+
+
+def _min_binomial_n(p: float, k_sigma: float = 5.0) -> int:
+    """Smallest sample for which the k-sigma band of a Binomial(n, p) count excludes both 0 and
+    2 p n (k sqrt(n p (1-p)) < p n): below it a check of the share at p cannot tell p from a
+    fault that never acts or acts twice as often."""
+    return math.floor(k_sigma ** 2 * (1 - p) / p) + 1
 
 
 def _horizontal_errors(g):
@@ -123,22 +141,30 @@ def test_imu_nan_and_spikes_never_reach_an_output(mwcv_graph):
     raw_fix = g.topic("/faults/in/gps/fix", C.GPS_FIX.type)  # the plant's output before the relay
     g.publish_heading_ref(deg=10.0)
     g.sleep(t1 + 2.0 - g.now())
-    # the relay did corrupt what the fusion node received, at the configured rates (binomial, 5 sigma)
-    imu = [m for m in g.messages(C.IMU.name) if t0 <= _t(m) <= t1]  # what the probe caught (best effort)
+    # what the consumers saw: the probe's catch (best effort, deep) is a sample of the relay's
+    # output that DDS took without looking at the values, so its NaN and spike shares are the
+    # relay's rates (binomial, 5 sigma) whatever share of the stream it caught; the sample only
+    # has to show that the wire carries NaN (n_wire). The rates themselves, with the power of
+    # every sample of the window, on the relay's own exact counts below.
+    imu = [m for m in g.messages(C.IMU.name) if t0 <= _t(m) <= t1]
     n, n_sent = len(imu), round(100 * (t1 - t0)) + 1  # plant imu_rate_hz 100, stamps on the 10 ms grid
-    assert n > 0.5 * n_sent
+    # (the probe caught 197 and 111 of 401 at load 18 and 24, however deep its reader: the loss
+    # is in the transport; n_wire: a wire without NaN shows in such a sample, P < 1e-6)
+    n_wire = math.ceil(math.log(1e-6) / math.log(1 - p_nan))
+    assert n_wire <= n <= n_sent, (n, n_wire, n_sent)
     nan = sum(not all(math.isfinite(v) for v in _floats(m.angular_velocity)) for m in imu)
-    assert abs(nan - p_nan * n) < 5 * math.sqrt(n * p_nan * (1 - p_nan)), (nan, n)
+    assert nan > 0 and abs(nan - p_nan * n) < 5 * math.sqrt(n * p_nan * (1 - p_nan)), (nan, n)
     # a spike: |gyro x| >= mag - (true roll rate + noise, far below 1 rad/s)
     spikes = sum(math.isfinite(m.angular_velocity.x) and abs(m.angular_velocity.x) > mag - 1.0 for m in imu)
     p = p_spike * (1 - p_nan)
     assert abs(spikes - p * n) < 5 * math.sqrt(n * p * (1 - p)), (spikes, n)
     assert all(all(math.isfinite(v) for v in _floats(m.angular_velocity)) for m in g.messages(C.IMU.name)
                if not t0 <= _t(m) <= t1)
-    # the fusion core counted the NaN samples it dropped (all it was sent: binomial, 5 sigma) ...
-    st = g.latest(C.LOC_STATUS.name)
+    # the fusion core's count of the NaN samples it dropped (checked against the relay's below);
+    # a status stamped after the window (and its latency) has them all
+    st = g.wait_for(C.LOC_STATUS.name, lambda s: _t(s) > t1 + 0.5, timeout=30.0, since_now=False,
+                    description=f"a status stamped after {t1 + 0.5:g} s")
     dropped = int(re.search(r"imu_invalid=(\d+)", st.message).group(1))
-    assert abs(dropped - p_nan * n_sent) < 5 * math.sqrt(n_sent * p_nan * (1 - p_nan)), st.message
     # ... and not a single NaN or Inf on any output topic, during or after the faults
     for topic in OUTPUTS:
         msgs = g.messages(topic)
@@ -165,6 +191,24 @@ def test_imu_nan_and_spikes_never_reach_an_output(mwcv_graph):
     assert float(np.median([held[k] for k in inside])) <= delay + delay / 2, held
     assert outside and float(np.median([held[k] for k in outside])) < delay / 2, held
     _assert_stopped(g)
+    # the relay's own counts (exact): it saw the window's samples (its 50-deep input may lose a
+    # few under load, never more than the plant made) and hit them at the configured rates
+    # (binomial, 5 sigma; P(no spike at all in 400 samples at 5 %) = 1e-9)
+    rc = _relay_counts(g, C.IMU.name)
+    assert max(n, _min_binomial_n(p_nan)) <= rc["nan active"] <= n_sent and rc["spike active"] == rc["nan active"], rc
+    na = rc["nan active"]
+    assert abs(rc["nan hit"] - p_nan * na) < 5 * math.sqrt(na * p_nan * (1 - p_nan)), rc
+    assert 0 < rc.get("spike hit", 0) and abs(rc["spike hit"] - p_spike * na) < 5 * math.sqrt(na * p_spike * (1 - p_spike)), rc
+    # the fusion dropped every NaN sample it got and counted it, and nothing else: at most what the
+    # relay sent (a fusion that also counted spikes or repeats goes above it: 20 % of what it got
+    # are NaN, the spikes add 4 %), and the NaN share of what reached it: the fusion's subscription
+    # (best effort, 5 deep) loses samples under load as the probe does, without looking at them,
+    # so dropped / nan hit is its reception share; more than half, as the former 5 sigma band
+    # around p n_sent asked (a fusion that never counts, or counts once, fails it). Its own
+    # reception per window is not reported, so this lower bound still leans on the fusion
+    # receiving half of its IMU stream
+    assert 0.5 * rc["nan hit"] < dropped <= rc["nan hit"], (st.message, rc)
+    print(f"\nIMU window: probe caught {n} of {n_sent} ({nan} NaN, {spikes} spikes); relay {rc}; fusion dropped {dropped}")
 
 
 # ----------------------------------------------------------------------------- GNSS outage
@@ -204,7 +248,10 @@ def test_estimation_error_bounded_through_a_gnss_outage_and_recovering(mwcv_grap
               + 0.5 * SPEED * 3 * GYRO_BIAS_SIGMA * tau ** 2)
     # outputs all through the window (their number depends on the load: the low-latency output
     # carries each filter output to the newest IMU sample, several may share a stamp)
-    assert len(inside) > 20 and inside[0, 0] < t0 + 1.0 and inside[-1, 0] > t1 - 1.0, inside[[0, -1], 0]
+    seen = [_t(m) for m in g.messages(C.ODOM_FILTERED.name) if t0 <= _t(m) <= t1]
+    truth = [_t(m) for m in g.messages(C.GROUND_TRUTH.name) if t0 <= _t(m) <= t1]
+    assert len(inside) > 20 and inside[0, 0] < t0 + 1.0 and inside[-1, 0] > t1 - 1.0, \
+        (inside[[0, -1], 0], len(seen), seen[:1] + seen[-1:], len(truth), truth[:1] + truth[-1:])
     assert np.diff(inside[:, 0]).max() < 2.0
     worst = np.argmax(inside[:, 1] - growth)
     assert np.all(inside[:, 1] <= e_start + growth + 0.1), \
@@ -223,7 +270,10 @@ def test_estimation_error_bounded_through_a_gnss_outage_and_recovering(mwcv_grap
                                                             m.pose.pose.position.y - tr[0].pose.pose.position.y) < bound_gnss
     m = g.wait_for(C.ODOM_FILTERED.name, recovered, timeout=recover_s, clock="sim",
                    description=f"horizontal error back below {bound_gnss:.2f} m")
-    g.sleep(2.0)
+    # 2 s of outputs after it: waited for on their stamps (a loaded fusion publishes behind the
+    # clock, so a 2 s sleep left fewer than the 40 outputs of 2 s at 20 Hz to check)
+    g.wait_for(C.ODOM_FILTERED.name, lambda o: _t(o) > _t(m) + 2.0, timeout=30.0, since_now=False,
+               description=f"a fused output stamped after {_t(m) + 2.0:.2f} s")
     e = _horizontal_errors(g)
     after = e[e[:, 0] > _t(m)]
     assert len(after) > 20 and after[:, 1].max() < bound_gnss
@@ -263,7 +313,17 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     g.wait_for(C.WHEEL_CMD.name, lambda m: _ns(m) > kill_at * NS
                and m.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED),
                timeout=60.0, description="a tracking command from the respawned controller")
-    g.sleep(1.0)
+    # then until n_after of its commands, stamped over at least span_s, are in (the probe is
+    # RELIABLE: each one is caught; how soon they come is the loaded machine's business, not a
+    # window's; the span, for the headings it stepped on: 20 commands alone came within 40 ms
+    # of stamps at load 16-24, over 4 headings)
+    n_after, span_s = 20, 1.0
+
+    def enough(_m) -> bool:
+        after = [_ns(c) for c in g.messages(C.WHEEL_CMD.name) if _ns(c) > kill_at * NS]
+        return len(after) >= n_after and max(after) - min(after) >= span_s * NS
+    g.wait_for(C.WHEEL_CMD.name, enough, timeout=60.0, since_now=False,
+               description=f"{n_after} commands stamped over {span_s:g} s after the kill")
     # the respawned controller steps on the headings it gets (compute_on: odometry, the default:
     # one command per new heading, decimated to rate_hz), from the stamps (the probe's receipt
     # rate would depend on the load): never faster than rate_hz over the span, and as often as
@@ -271,37 +331,62 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
     # odometry/local stamps the same probe saw meanwhile (both best effort; under load the fusion
     # itself publishes at 46-79 Hz of its 100, so a fixed 10 ms would test the fusion's load)
     st = np.array([_ns(m) for m in g.messages(C.WHEEL_CMD.name) if _ns(m) > kill_at * NS])
-    assert len(st) >= 10 and np.all(np.diff(st) >= 0), len(st)
+    assert len(st) >= n_after and np.all(np.diff(st) >= 0), len(st)
     od = np.unique([_ns(m) for m in g.messages(C.ODOM_LOCAL.name) if st[0] <= _ns(m) <= st[-1]])
     dt_ns = 10_000_000  # small_graph's heading_ctrl rate_hz: 100
-    # (+0.2 s: commands are stamped on arrival, and a late burst of headings compresses them)
-    assert len(st) <= (st[-1] - st[0] + 200_000_000) / dt_ns + 1, (len(st), (st[-1] - st[0]) / dt_ns)
+    # the rate bound is the event path's (tracking commands: status OK/SATURATED; the watchdog's
+    # HOLD_STALE commands come on its own timer, and under load both can share a /clock instant:
+    # 501 commands in 4.3 s at load 18, counted by the RELIABLE probe). (+0.2 s: commands are
+    # stamped on arrival, and a late burst of headings compresses them)
+    tr = np.array([_ns(m) for m in g.messages(C.WHEEL_CMD.name) if _ns(m) > kill_at * NS
+                   and m.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED)])
+    assert len(tr) >= 1 and len(tr) <= (tr[-1] - tr[0] + 200_000_000) / dt_ns + 1, (len(tr), (tr[-1] - tr[0]) / dt_ns)
     assert len(od) >= 5 and np.median(np.diff(st)) <= np.median(np.diff(od)) + dt_ns, \
         (np.median(np.diff(st)), np.median(np.diff(od)))
     _assert_stopped(g, killed="heading_ctrl")
 
     # what the controllers received: nothing stamped inside either window; in the frozen one, copies
-    # of the last message before it instead (the fusion output is 100 Hz; the count of copies
-    # depends on how many outputs the fusion managed under the machine's load: at least half)
+    # of the last message before it instead: one per fusion output the relay got in the window
+    # (the relay's own "frozen" count; how many outputs the fusion managed is the load's), and
+    # the RELIABLE probe caught them (all of them, short of a writer's 10-deep history being
+    # overrun: at least one, never more than the relay made)
     odom = g.messages(C.ODOM_LOCAL.name)
     for a, b in (fz, dr):
         assert not [m for m in odom if a * NS <= _ns(m) <= b * NS], (a, b)
     s_frozen = max(_ns(m) for m in odom if _ns(m) < fz[0] * NS)
     copies = [m for m in odom if _ns(m) == s_frozen]
-    assert len(copies) > 0.5 * 100 * (fz[1] - fz[0]), len(copies)
+    rc = _relay_counts(g, C.ODOM_LOCAL.name)
+    assert rc.get("frozen", 0) == rc["freeze hit"] >= 1 and rc["drop hit"] >= 1, rc
+    # the original (+ a twin: the fusion can publish one stamp twice) and at least one copy
+    assert 2 <= len(copies) <= rc["frozen"] + 2, (len(copies), rc)
+    print(f"\nfrozen: {len(copies)} copies caught, relay {rc}; {len(st)} commands after the kill")
     assert len({(m.pose.pose.position.x, m.pose.pose.orientation.z) for m in copies}) <= 2  # one message (+ a twin)
     # frozen (same message, same stamp) and dropped input: stale after stale_timeout_s -> exactly
     # zero commands with status HOLD_STALE for the rest of the window (whatever the transport lag:
-    # nothing newer than the window's start exists before its end); tracking before and after
+    # nothing newer than the window's start exists before its end); tracking before and after.
+    # "The rest of the window": the watchdog publishes on its timer, and the RELIABLE probe
+    # caught each command, so commands stamped in both halves of the stale part (a controller
+    # that goes silent on stale input, or sends one zero and stops, fails; how many per second
+    # the loaded controller managed is a benchmark's figure)
     for (a, b) in (fz, dr):
         inside = [m for m in cmds_before_kill if a + STALE_S + 0.05 < _t(m) <= b]
-        assert len(inside) > 0.5 * 100 * (b - a - STALE_S - 0.05), (a, len(inside))  # 100 Hz, probe best effort
+        mid = (a + STALE_S + 0.05 + b) / 2
+        assert any(_t(m) <= mid for m in inside) and any(_t(m) > mid for m in inside), \
+            (a, b, [round(_t(m), 3) for m in inside][:20])
         assert all(m.status == WheelCommands.STATUS_HOLD_STALE for m in inside), {m.status for m in inside}
         assert all((m.r1, m.r2, m.l1, m.l2) == (0.0, 0.0, 0.0, 0.0) for m in inside)
-        # tracking before the window and again after it (bumpless restart from the zero command)
+        # tracking before the window and again after it (bumpless restart from the zero command),
+        # wherever the heading reached the controllers fresh: an odometry/local the probe (beside
+        # the controller, behind the same relay) received at most half of stale_timeout_s after
+        # its stamp. On a loaded machine the fusion falls further behind than that for seconds
+        # (load 18-24: 2 s after the freeze with every command HOLD_STALE, correctly), and there
+        # a stale hold is the right answer, not a missed restart
+        recv = [(t_rx, _t(m)) for t_rx, m in g.topic(C.ODOM_LOCAL.name).stamped()]
         for lo, hi in ((a - 1.9, a), (b, b + 1.9)):
+            fresh = [ts for t_rx, ts in recv if lo < t_rx < hi - 0.1 and ts > lo and t_rx - ts <= STALE_S / 2]
             statuses = {m.status for m in cmds_before_kill if lo < _t(m) < hi}
-            assert statuses & {WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED}, (lo, hi, statuses)
+            assert not fresh or statuses & {WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED}, \
+                (lo, hi, statuses, len(fresh))
 
 
 # ----------------------------------------------------------------------------- required node death
