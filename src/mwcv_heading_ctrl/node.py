@@ -81,7 +81,7 @@ from mwcv_heading_ctrl.core import designs
 from mwcv_heading_ctrl.core.allocation import ALLOCATIONS
 from mwcv_heading_ctrl.core.designs import CONTROLLERS, DEFAULTS, check_stability
 from mwcv_heading_ctrl.core.predict import CommandModel, HeadingPredictor
-from mwcv_heading_ctrl.core.trigger import ReferenceBlend, steps_due
+from mwcv_heading_ctrl.core.trigger import ReferenceBlend, periods_elapsed, steps_due
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.conv import quaternion_to_yaw, stamp_to_ns, wrap_pi
 from mwcv_msgs_py import health as H
@@ -378,7 +378,7 @@ class HeadingCtrlNode(Node):
                 last = self._step_stamp_ns
                 if (self.predict_max_ns and self._active and last is not None
                         and self.predict_after_ns <= now - self._yaw_ns <= self.predict_max_ns):
-                    n = steps_due(now, last, self.dt_ns, max(1, self.stale_ns // self.dt_ns))
+                    n = periods_elapsed(now, last, self.dt_ns, max(1, self.stale_ns // self.dt_ns))
                     if n:
                         self._step_stamp_ns = last + n * self.dt_ns
                         self._control(n, self._step_stamp_ns, predicted=True)
@@ -406,7 +406,7 @@ class HeadingCtrlNode(Node):
         now = self.get_clock().now().nanoseconds
         t_eval = now if t_ns is None else t_ns
         out = WheelCommands()
-        out.header.stamp = self.get_clock().now().to_msg()
+        out.header.stamp.sec, out.header.stamp.nanosec = divmod(now, 1_000_000_000)
         out.header.frame_id = C.FRAME_BASE
         out.controller = self.controller
         u = np.zeros(4)
@@ -454,13 +454,16 @@ class HeadingCtrlNode(Node):
                 out.controller = f"{self.controller}:fallback"
         self._u_last = u
         out.r1, out.r2, out.l1, out.l2 = (float(v) for v in u)
-        if self.cmd_model is not None:  # from now on the plant applies it
-            self.cmd_model.command(self.get_clock().now().nanoseconds, u)
+        # published first, the bookkeeping after (issue 18 aim 3: the model's update and the
+        # diagnostics' shares took 0.1-0.3 ms of the heading -> command path, measured in-process)
+        t_pub = self.get_clock().now().nanoseconds
+        self.pub.publish(out)
+        if self.cmd_model is not None:  # from its publish instant on the plant applies it
+            self.cmd_model.command(t_pub, u)
         self.share_sat.add(out.status == WheelCommands.STATUS_SATURATED)
         self.share_stale.add(out.status == WheelCommands.STATUS_HOLD_STALE)
         self.share_invalid.add(out.status == WheelCommands.STATUS_INVALID_INPUT)
         self.share_pred.add(predicted and out.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED))
-        self.pub.publish(out)
 
     def _diag_control(self, st: H.Status, _now_ns: int) -> None:
         sat, stale, bad = self.share_sat.share, self.share_stale.share, self.share_invalid.share

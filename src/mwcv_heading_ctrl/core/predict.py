@@ -69,11 +69,25 @@ class CommandModel:
         aug = np.zeros((n + m, n + m))
         aug[:n, :n], aug[:n, n:] = A, B
 
-        @lru_cache(maxsize=4096)
-        def phi_gamma(h_us: int) -> tuple[np.ndarray, np.ndarray]:
+        @lru_cache(maxsize=None)
+        def exact(h_us: int) -> tuple[np.ndarray, np.ndarray]:
             e = expm(aug * (h_us * 1e-6))
             return e[:n, :n], e[:n, n:]
-        self._pg = phi_gamma  # keyed by the interval in microseconds (intervals repeat: 10 ms, 20 ms)
+
+        def phi_gamma(h_us: int) -> tuple[np.ndarray, np.ndarray]:
+            # the interval split into whole milliseconds and the microseconds left, each from a
+            # cache that fills once (x(a + b) = Phi(b) x(a) + Gamma(b) u: Phi(a + b) = Phi(b) Phi(a),
+            # Gamma(a + b) = Phi(b) Gamma(a) + Gamma(b), exact to rounding). Keyed by the whole
+            # microsecond interval the cache missed almost always (publish intervals scatter by
+            # microseconds): one expm per call, 0.2-0.3 ms of the 0.65 ms the node took from a
+            # heading to its command (issue 18 aim 3, docs/controllers.md)
+            q, r = divmod(h_us, 1000)
+            if not r or not q:
+                return exact(h_us)
+            pq, gq = exact(q * 1000)
+            pr, gr = exact(r)
+            return pr @ pq, pr @ gq + gr
+        self._pg, self._pg_exact = phi_gamma, exact
         self._t: list[int] = []  # switch instants [ns]
         self._x: list[np.ndarray] = []  # state right after each switch
         self._u: list[np.ndarray] = []  # command held from each switch
@@ -84,7 +98,10 @@ class CommandModel:
         return phi @ self._x[k] + gam @ self._u[k]
 
     def command(self, t_ns: int, u) -> None:
-        u = np.clip(np.nan_to_num(np.asarray(u, dtype=float).reshape(4)), -self.limit, self.limit)
+        u = np.asarray(u, dtype=float).reshape(4)
+        if not np.isfinite(u).all():
+            u = np.nan_to_num(u)
+        u = np.clip(u, -self.limit, self.limit)
         if not self._t:
             self._t, self._x, self._u = [t_ns], [np.zeros(self._A.shape[0])], [u]
             return

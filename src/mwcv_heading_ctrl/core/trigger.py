@@ -39,6 +39,20 @@ def steps_due(stamp_ns: int, last_ns: int | None, dt_ns: int, max_steps: int) ->
     return int(min(max(1, round(gap / dt_ns)), max(1, max_steps)))
 
 
+def periods_elapsed(now_ns: int, last_ns: int, dt_ns: int, max_steps: int) -> int:
+    """Whole control periods from the last step at ``last_ns`` to ``now_ns``: the steps the watchdog
+    takes on a prediction, so that its last step instant ``last_ns + n dt`` is never after now.
+
+    Not :func:`steps_due`, which rounds (a heading 1.6 periods after the last is worth two steps,
+    its stamp being the sample instant): the watchdog rounding a gap of 1.6 periods stepped to
+    0.4 periods in the future, and the headings stamped before that instant, arriving next, were
+    only stored (0 steps), so their commands waited for the next watchdog tick. Measured: with the
+    prediction starting at 15 ms that moved the event-driven p50 from heading to command to the
+    timer-driven one (5.1 against 5.1 ms, ``control.dds_latency`` at load 10-13).
+    """
+    return int(min(max(now_ns - last_ns, 0) // dt_ns, max(1, max_steps)))
+
+
 class ReferenceBlend:
     """An additive offset that makes a small reference jump continuous and lets it decay.
 

@@ -152,6 +152,34 @@ def test_the_command_model_is_the_plant_under_irregular_publish_instants():
     assert np.max(np.abs(got - psi[probe])) < 1e-6
 
 
+def test_the_command_model_composes_any_interval_exactly_from_a_bounded_cache():
+    """Intervals scattered by microseconds (publish instants under load): the state advanced over
+    each equals the matrix exponential of the whole interval (1e-12), while the expm cache stays
+    bounded by the millisecond and microsecond parts (issue 18 aim 3: keyed by the whole interval
+    it missed on almost every call)."""
+    from scipy.linalg import expm
+
+    from mwcv_heading_ctrl.core.predict import CommandModel
+    from mwcv_msgs_py.plant_model import PlantModel
+
+    A, B, _ = PlantModel().state_space()
+    n, m = A.shape[0], B.shape[1]
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n], aug[:n, n:] = A, B
+    cm = CommandModel()
+    rng = np.random.default_rng(11)
+    h_us = np.concatenate([rng.integers(1, 400_000, 300), rng.integers(9_000, 31_000, 3000)])
+    for h in h_us[:300]:
+        phi, gam = cm._pg(int(h))
+        e = expm(aug * (h * 1e-6))
+        assert np.max(np.abs(phi - e[:n, :n])) < 1e-12 and np.max(np.abs(gam - e[:n, n:])) < 1e-12, h
+    for h in h_us[300:]:
+        cm._pg(int(h))
+    # expm calls: at most one per whole millisecond (<= 400) and per microsecond remainder (< 1000)
+    # of the 3300 intervals (the cache keyed by the interval held ~3000 of them)
+    assert cm._pg_exact.cache_info().currsize < 1400
+
+
 def _loop(gap_from: int, gap_len: int, model: bool, n: int = 250, ref_deg: float = 10.0):
     """alloc on the ch.7 plant at 100 Hz with the node's event/watchdog logic: headings k*DT arrive
     on time except ``gap_len`` lost ones from ``gap_from``, through which the watchdog steps on the

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mwcv_heading_ctrl.core.trigger import ReferenceBlend, steps_due
+from mwcv_heading_ctrl.core.trigger import ReferenceBlend, periods_elapsed, steps_due
 
 DT = 10_000_000  # 100 Hz
 
@@ -48,6 +48,52 @@ def test_a_faster_source_is_decimated_and_long_gaps_are_capped():
     assert len(steps) == 100 and set(steps) == {1}
     assert steps_due(2_000_000_000, 0, DT, max_steps=20) == 20
     assert steps_due(5, 10, DT, 20) == 0  # an older stamp
+
+
+def _event_and_watchdog(arrivals_ns, phase_ns: int, watchdog_steps, after_ns: int = 15_000_000,
+                        max_ns: int = 150_000_000):
+    """The node's two paths (node.py ``_on_odom`` / ``_tick``): heading k stamped k*DT arrives at
+    ``arrivals_ns[k]``; the watchdog ticks every DT at ``phase_ns`` and, once the newest heading is
+    ``after_ns`` old, steps ``watchdog_steps(now, last)`` periods on its prediction. Returns, per
+    heading, whether it was computed on arrival, and the watchdog's step instants with their tick."""
+    events = sorted([(int(a), 1, k) for k, a in enumerate(arrivals_ns)]
+                    + [(int(t), 0, -1) for t in range(phase_ns, int(max(arrivals_ns)) + DT, DT)])
+    last, newest, on_arrival, ahead = None, None, [False] * len(arrivals_ns), []
+    for now, kind, k in events:
+        if kind == 1:
+            newest = k * DT
+            if steps_due(newest, last, DT, 20):
+                last, on_arrival[k] = newest, True
+        elif last is not None and after_ns <= now - newest <= max_ns:
+            n = watchdog_steps(now, last)
+            if n:
+                last += n * DT
+                ahead.append((last, now))
+    return np.array(on_arrival), ahead
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), late_share=st.floats(0.05, 0.5), phase=st.integers(0, DT - 1))
+def test_the_watchdog_never_steps_into_the_future_and_on_time_headings_are_computed_on_arrival(seed, late_share,
+                                                                                               phase):
+    """Headings at 100 Hz, a share of them 5-9 ms late (a loaded probe or fusion), the watchdog at
+    any phase: its steps stay at or before the tick (periods_elapsed), and every heading except
+    those right after a watchdog step is computed on arrival. Rounding the watchdog's periods
+    (steps_due) steps up to half a period ahead and then drops on-time headings: the latency
+    benchmark's event p50 equalled the timer's."""
+    rng = np.random.default_rng(seed)
+    n = 400
+    delay = 1_000_000 + np.where(rng.random(n) < late_share, rng.integers(5_000_000, 9_000_000, n), 0)
+    arrivals = np.maximum.accumulate(np.arange(n) * DT + delay)  # in order, as DDS delivers them
+    on_arrival, ahead = _event_and_watchdog(arrivals, phase, lambda now, last: periods_elapsed(now, last, DT, 20))
+    assert all(step <= tick for step, tick in ahead)
+    after_watchdog = {k for k in range(n) for step, _tick in ahead if (k - 1) * DT < step <= k * DT + DT // 4}
+    missed = [k for k in range(1, n) if not on_arrival[k] and k not in after_watchdog]
+    assert not missed, missed[:10]
+    # the rounding it replaces: ahead of the tick and more headings only stored
+    on_r, ahead_r = _event_and_watchdog(arrivals, phase, lambda now, last: steps_due(now, last, DT, 20))
+    if any(step > tick for step, tick in ahead_r):
+        assert on_r.sum() < on_arrival.sum()
 
 
 @settings(max_examples=100, deadline=None)
