@@ -154,7 +154,7 @@ PARAMS = [
           "(0: taken at once)", 0.0, 10.0, read_only=True),
     Param("ref_blend_max_deg", 3.0, "deg", "larger reference jumps are commanded steps, taken at once", 0.0, 180.0,
           read_only=True),
-    Param("ref_blend_rate_degps", 1e6, "deg/s", "a blended jump decays no faster than this (alloc: 0.09 units per "
+    Param("ref_blend_rate_degps", 8.0, "deg/s", "a blended jump decays no faster than this (alloc: 0.09 units per "
           "10 ms step at 8 deg/s)", 1e-3, 1e6, read_only=True),
     Param("ref_extrapolate_s", 0.1, "s", "carry the reference forward with its yaw_rate_radps for at most this long "
           "after its stamp (0: hold it)", 0.0, 10.0),
@@ -165,28 +165,29 @@ PARAMS = [
     # loaded 1x test_mission run with it lost tracking (undiagnosed), so it stays off (controllers.md)
     Param("meas_extrapolate_s", 0.0, "s", "carry the measured heading to the control instant with the odometry's "
           "yaw rate, for at most this long after its stamp (0: use it as received)", 0.0, 1.0),
-    # the watchdog's prediction through a gap of the heading (issue 16/18; core/predict.py). With the
-    # plant model through gaps up to 0.15 s (predict_model: true, predict_max_s 0.15, predict_after_s
-    # 0.015, blend rates 4 and 8 deg/s) the loop stays closed on the model in the gap and the 0.5x
-    # mission met p99.9 <= 0.2 on every step; NOT the default: with those settings the loop across
-    # two network namespaces (test_two_hosts, UDP) held the fused heading 1.6 and 8.0 deg off the
-    # step in two fresh-clone runs (it held within 1 deg before): undiagnosed, so the defaults are
-    # the previous ones (constant-rate prediction to 0.05 s, blends unlimited; controllers.md)
-    # The constant-rate prediction (predict_model: false) only to 0.05 s: at 1x under load 10 a
-    # 0.15 s constant-rate prediction of a loop ringing at +-50 deg/s made it ring on (34 command
-    # jumps while the input was on time; 0 with 0.05 s and without prediction, controllers.md)
-    Param("predict_max_s", 0.05, "s", "event-driven: while no heading arrives, step on the last one carried "
+    # the watchdog's prediction through a gap of the heading (issue 16/18; core/predict.py): the plant
+    # model through gaps up to 0.15 s (predict_model: true, predict_max_s 0.15, predict_after_s 0.015,
+    # blend rates 4 and 8 deg/s). The 0.5x mission met p99.9 <= 0.2 on every step with it (3/3);
+    # opt-in for a session after two test_two_hosts failures, which were the fusion's odom attitude
+    # pull (fixed in da8fbf5) and, in ctrl5's re-test, a fusion output > 0.2 s behind under load:
+    # the same with the previous settings (1/4 then, 3/11 with these). Through gaps of 50-100 ms
+    # at 1x under load the previous constant-rate 50 ms prediction stepped the commands (30 jumps
+    # > 0.5 in a run at load 11-14 counting steps within 0.3 s of gaps up to 0.1 s; these: 1-2):
+    # so these are the defaults again (controllers.md). predict_model false: the constant-rate
+    # prediction, at most 0.05 s (0.15 s of it made a ringing loop ring on: 34 jumps at load 10)
+    Param("predict_max_s", 0.15, "s", "event-driven: while no heading arrives, step on the last one carried "
           "(predict_model) for at most this long after its stamp (0: hold the last command until stale)", 0.0, 10.0,
           read_only=True),
     # 15 ms: the next heading half a period late; with the model the prediction is as good as a sample
-    # over a period (the constant-rate one was started only 1.5 periods late, at 25 ms)
-    Param("predict_after_s", 0.025, "s", "event-driven: a heading this overdue (since the last step) starts the "
+    # over a period (the constant-rate one was started only 1.5 periods late, at 25 ms). The watchdog
+    # steps whole elapsed periods only (core/trigger.periods_elapsed), never into the future
+    Param("predict_after_s", 0.015, "s", "event-driven: a heading this overdue (since the last step) starts the "
           "prediction", 0.0, 10.0, read_only=True),
-    Param("predict_model", False, "", "carry the heading through a gap with the ch.7 plant model driven by the "
+    Param("predict_model", True, "", "carry the heading through a gap with the ch.7 plant model driven by the "
           "commands published (false: with the odometry's yaw rate)", read_only=True),
     Param("predict_blend_s", 0.1, "s", "the prediction error found when the late heading arrives decays with this "
           "time constant (0: taken at once)", 0.0, 10.0, read_only=True),
-    Param("predict_blend_rate_degps", 1e6, "deg/s", "... but never faster than this (alloc: 0.046 units per 10 ms "
+    Param("predict_blend_rate_degps", 4.0, "deg/s", "... but never faster than this (alloc: 0.046 units per 10 ms "
           "step at 4 deg/s)", 1e-3, 1e6, read_only=True),
     Param("predict_blend_max_deg", 3.0, "deg", "larger prediction errors are taken at once", 0.0, 180.0,
           read_only=True),
