@@ -20,12 +20,15 @@ earlier runs:
   99.9th percentile of the per-step change is at most 0.2 units. Restricted to an on-time input
   because at 1x on a loaded 2-core machine the fusion falls to 36-62 % of its outputs (gaps up to
   0.4 s, beyond the controller's stale timeout; docs/controllers.md); what the controller answers
-  for is that GNSS corrections and late samples never step the commands. Over every step the
-  bounds hold at 0.5x (three of three loaded runs with the model-based prediction: p99.9 0.09 /
-  0.12 / 0.17, no jump) but not at 1x under load 18-20 (p99.9 0.48, 3 jumps after 0.2-0.4 s
-  fusion gaps), so asserting them here would assert the fusion's CPU share on the test machine. The previous version
-  (the plan re-converted about the odom origin, reference and heading at different instants)
-  fails it: 2 jumps and p99.9 0.38 on a 0.5x run at load 6.
+  for is that GNSS corrections and late samples never step the commands. How much of a run is on
+  time depends on the load, so the evidence is waited for (``_smoothness_evidence``: 300 such
+  steps and 10 GNSS fixes followed by them; the vehicle holds the goal heading through further
+  corrections meanwhile) instead of a fixed count (``> 100`` failed in fresh-clone runs at load
+  8-20). A controller closing its loop on ``/odometry/filtered`` (the pose that steps at every
+  fix) fails it; so does the previous version (the plan re-converted about the odom origin,
+  reference and heading at different instants: 2 jumps and p99.9 0.38 on a 0.5x run at load 6).
+  Over every step the bounds hold at 0.5x, not at 1x under load (docs/controllers.md), so
+  asserting them here would assert the fusion's CPU share on the test machine.
 """
 from __future__ import annotations
 
@@ -47,6 +50,47 @@ ESTIMATION_MAX_M = 3.0
 ESTIMATION_RMS_M = 1.5
 TRACKING_RMS_DEG = 5.0
 SATS_DROP_S, SATS_BACK_S = 25.0, 40.0  # plant gnss_schedule_times_s
+# smoothness evidence (_smoothness_evidence): 300 steps make the p99.9 the 99.7th percentile at
+# worst (not the maximum of 100, which the jump count already asserts); 5 fixes, each followed by
+# at least 5 on-time steps in the window in which a GNSS correction reaches the commands (the
+# follower's reference moves 0.15-0.25 s after a fix, docs/controllers.md). At load 11-14 (a run
+# with 4 % of its 0.55 s windows free of a 25 ms gap) the drive gave 294 steps and 5 such fixes,
+# 60 s at the goal 703 and 10
+EVIDENCE_STEPS, EVIDENCE_FIXES, FIX_WINDOW_S = 300, 5, (0.1, 0.4)
+EVIDENCE_WAIT_S = 90.0  # sim s at the goal at most
+
+
+def _smoothness_evidence(g) -> tuple[str | None, dict]:
+    """(what is missing or None, the ``command_steps`` figures) from the run's records so far.
+
+    Evidence for the smoothness checks: EVIDENCE_STEPS control steps while the reference is smooth
+    and ``/odometry/local`` on time, and EVIDENCE_FIXES GNSS fixes followed by at least 5 such steps
+    in FIX_WINDOW_S (where a controller that steps its commands at a GNSS update shows it).
+    How much of a run is on time depends on the machine's load (fresh-clone runs at load 8-20
+    had fewer than 100 such steps in the drive), so the test waits at the goal until it is there.
+    """
+    cmd = np.array([(_t(c), c.r1, c.r2, c.l1, c.l2, c.status) for c in g.messages("/wheel_cmd")]).reshape(-1, 6)
+    cmd = cmd[np.argsort(cmd[:, 0], kind="stable")]
+    refs = [(_t(r), r.heading_rad, r.header.frame_id) for r in g.messages("/heading_ref")]
+    map_yaw = {}
+    for arr in g.messages("/tf"):
+        for tr in arr.transforms:
+            if tr.header.frame_id == "map":
+                map_yaw.setdefault(tr.child_frame_id, []).append((_t(tr), quaternion_to_yaw(tr.transform.rotation)))
+    ref_map = ref_in_map(refs, map_yaw)
+    odom_t = np.array([_t(m) for m in g.messages("/odometry/local")])
+    sm = command_steps(cmd, ref_map, input_stamps=odom_t)
+    n_steps = sm.get("command_steps_input_on_time", 0)
+    fixes = 0
+    for tf in sorted({_t(f) for f in g.messages("/gps/fix")}):
+        w = cmd[(cmd[:, 0] >= tf + FIX_WINDOW_S[0]) & (cmd[:, 0] <= tf + FIX_WINDOW_S[1])]
+        if len(w) > 1 and command_steps(w, ref_map, input_stamps=odom_t).get("command_steps_input_on_time", 0) >= 5:
+            fixes += 1
+    sm["fixes_with_on_time_steps"] = fixes
+    if n_steps < EVIDENCE_STEPS or fixes < EVIDENCE_FIXES:
+        return (f"{n_steps} on-time steps (need {EVIDENCE_STEPS}), {fixes} GNSS fixes followed by on-time "
+                f"steps (need {EVIDENCE_FIXES})"), sm
+    return None, sm
 
 
 def _segment_distance(a, b, p) -> float:
@@ -64,15 +108,21 @@ def _finite(*values) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-@pytest.mark.timeout(420)  # its waits: ready 90 s + goal 240 s + 3 s + the shutdown, so they report first
+@pytest.mark.timeout(600)  # its waits: ready 90 s + goal 240 s + 3 s + evidence 90 s (x 2 wall) + the shutdown
 def test_default_mission_reaches_the_goal_on_the_fused_pose(mwcv_graph):
     g = mwcv_graph("mission", rate=1.0, ready_timeout=90.0)
     for topic in ("/ground_truth/odom", "/odometry/filtered", "/odometry/local", "/localization/status",
-                  "/heading_ref", "/wheel_cmd", "/cmd_vel", "/tf", "/plan"):
+                  "/heading_ref", "/wheel_cmd", "/cmd_vel", "/tf", "/plan", "/gps/fix"):
         g.topic(topic)
     g.wait_for("/planner/status", lambda s: s.message == "goal reached", timeout=240.0,
                         since_now=False, description="the planner reporting the goal reached")
     g.sleep(3.0)  # the vehicle brakes to a stop
+    g.check_required()
+    # at the goal the controller holds the goal heading through further GNSS corrections: wait
+    # there until the run holds enough on-time evidence for the smoothness checks (see below)
+    t_wait_end = g.now() + EVIDENCE_WAIT_S
+    while (ev := _smoothness_evidence(g))[0] is not None and g.now() < t_wait_end:
+        g.sleep(2.0)
     g.check_required()
 
     truth = np.array([(_t(m), m.pose.pose.position.x, m.pose.pose.position.y,
@@ -140,12 +190,10 @@ def test_default_mission_reaches_the_goal_on_the_fused_pose(mwcv_graph):
     e = np.rad2deg((rv[idx] - truth[follow, 3] + np.pi) % (2 * np.pi) - np.pi)
     assert follow.sum() > 100 and math.sqrt(np.mean(e ** 2)) < TRACKING_RMS_DEG, math.sqrt(np.mean(e ** 2))
 
-    # commands smooth through GNSS updates while the heading input is on time (module docstring)
-    cmd = np.array([(_t(c), c.r1, c.r2, c.l1, c.l2, c.status) for c in cmds])
-    cmd = cmd[np.argsort(cmd[:, 0], kind="stable")]
-    odom_t = np.array([_t(m) for m in g.messages("/odometry/local")])
-    sm = command_steps(cmd, ref_map, input_stamps=odom_t)
-    assert sm["command_steps_input_on_time"] > 100, sm  # enough evidence (a starved run fails above)
+    # commands smooth through GNSS updates while the heading input is on time (module docstring),
+    # over the drive and the hold at the goal, once the evidence is there
+    missing, sm = _smoothness_evidence(g)
+    assert missing is None, f"not enough on-time evidence after {EVIDENCE_WAIT_S:g} s at the goal: {missing}"
     assert sm["command_jumps_input_on_time"] == 0, sm
     assert sm["command_step_p999_input_on_time"] <= 0.2, sm
 
