@@ -6,6 +6,11 @@ the 35 deg sinusoid: p50 / p99 / max of the wall time (what the node's time budg
 against), the same of the thread's CPU time (insensitive to other processes taking the core,
 which matters on a shared machine), OSQP's own run time, the fraction of the 10 ms period,
 iterations, and how many steps the node's default budget would have sent to the fallback.
+
+``control.node_path``: the heading node's own share of heading -> command (issue 18 aim 3): the
+node built in a child process with its defaults, its odometry callback called with a fresh
+heading every 10 ms, timed from the call to its ``publish`` (wall and thread CPU), no DDS in
+between; ``control.dds_latency`` (mwcv_bringup) is the same path over DDS with both executors.
 """
 from __future__ import annotations
 
@@ -55,4 +60,63 @@ def _bench_mpc_qp(ctx) -> dict:
     return out
 
 
-BENCHES = {"control.mpc_qp": _bench_mpc_qp}
+def node_path_main(n: int, controller: str = "pid") -> None:
+    """Child process of ``control.node_path``: prints the JSON of the timings."""
+    import json
+
+    import rclpy
+    from mwcv_msgs.msg import HeadingReference
+    from nav_msgs.msg import Odometry
+
+    from mwcv_msgs_py.conv import yaw_to_quaternion
+
+    from .node import HeadingCtrlNode
+    rclpy.init(args=["bench", "--ros-args", "-p", f"controller:={controller}"])
+    node = HeadingCtrlNode()
+    t_pub: list[int] = []
+    publish = node.pub.publish
+
+    def timed_publish(msg):
+        t_pub.append(time.perf_counter_ns())
+        publish(msg)
+    node.pub.publish = timed_publish
+    ref = HeadingReference()
+    ref.heading_rad = 0.1
+    node._on_ref(ref)
+    wall, cpu = [], []
+    for k in range(n + 50):
+        m = Odometry()
+        m.header.stamp = node.get_clock().now().to_msg()
+        m.pose.pose.orientation = yaw_to_quaternion(0.001 * (k % 50))
+        before = len(t_pub)
+        t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+        node._on_odom(m)
+        c1 = time.thread_time_ns()
+        if k >= 50 and len(t_pub) > before:  # the first 50: warm-up (caches, the model's history)
+            wall.append((t_pub[before] - t0) * 1e-6)
+            cpu.append((c1 - c0) * 1e-6)
+        time.sleep(0.01)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    print(json.dumps({"wall": wall, "cpu": cpu}))
+
+
+def _bench_node_path(ctx) -> dict:
+    import json
+    import subprocess
+    import sys
+    n = 200 if ctx.quick else 1500
+    r = subprocess.run([sys.executable, "-c", f"from mwcv_heading_ctrl.bench import node_path_main; node_path_main({n})"],
+                       capture_output=True, text=True, timeout=120)
+    if r.returncode:
+        raise RuntimeError(f"control.node_path child failed: {r.stderr[-500:]}")
+    d = json.loads(r.stdout.strip().splitlines()[-1])
+    wall, cpu = np.array(d["wall"]), np.array(d["cpu"])
+    out = {"samples": int(wall.size), "to_publish_p50_ms": float(np.percentile(wall, 50)),
+           "to_publish_p99_ms": float(np.percentile(wall, 99)), "cpu_p50_ms": float(np.percentile(cpu, 50)),
+           "cpu_p99_ms": float(np.percentile(cpu, 99))}
+    out["ratio_to_publish_p50_ms"] = out["to_publish_p50_ms"] / 2.0  # against issue 18's 2 ms aim
+    return out
+
+
+BENCHES = {"control.mpc_qp": _bench_mpc_qp, "control.node_path": _bench_node_path}
