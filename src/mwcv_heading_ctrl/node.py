@@ -170,7 +170,7 @@ PARAMS = [
     # blend rates 4 and 8 deg/s). The 0.5x mission met p99.9 <= 0.2 on every step with it (3/3);
     # opt-in for a session after two test_two_hosts failures, which were the fusion's odom attitude
     # pull (fixed in da8fbf5) and, in ctrl5's re-test, a fusion output > 0.2 s behind under load:
-    # the same with the previous settings (1/4 then, 3/11 with these). Through gaps of 50-100 ms
+    # the same with the previous settings (3 of 7 runs failed; these 6 of 17). Through 50-100 ms gaps
     # at 1x under load the previous constant-rate 50 ms prediction stepped the commands (30 jumps
     # > 0.5 in a run at load 11-14 counting steps within 0.3 s of gaps up to 0.1 s; these: 1-2):
     # so these are the defaults again (controllers.md). predict_model false: the constant-rate
