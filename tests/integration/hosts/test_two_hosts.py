@@ -44,7 +44,12 @@ def split_graph() -> dict:
          "required": True, "ready_topic": "/localization/status", "host": "autonomy"},
         {"name": "heading_ctrl", "node": "heading_ctrl",
          "params_files": ["pkg://mwcv_heading_ctrl/params/heading_ctrl.yaml"],
-         "parameters": {"controller": "alloc"}, "required": True, "ready_topic": "/wheel_cmd"},  # default host
+         # the controller as the mission configures it (mission.yaml): a stale fused heading holds
+         # the last command 0.5 s before zero. With zero at once, a loaded machine's 0.2-1.1 s
+         # fusion output gaps (measured in failing runs' bags, load 3.5-16) made the plant turn
+         # back 3-6 deg off the step: the test is about the loop across the veth, not that gap
+         "parameters": {"controller": "alloc", "stale_hold_last_s": 0.5},
+         "required": True, "ready_topic": "/wheel_cmd"},  # default host
         {"name": "heading_reference", "node": "heading_reference",
          "parameters": {"step_times_s": [0.0, STEP_S], "step_values_deg": [0.0, STEP_DEG]},
          "required": True, "ready_topic": "/heading_ref"},
