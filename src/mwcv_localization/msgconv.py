@@ -45,7 +45,46 @@ def feed(fusion: LooseFusion, topic: str, msg) -> bool:
     return True
 
 
+def feed_cdr(fusion: LooseFusion, topic: str, msgtype: str, raw) -> bool:
+    """:func:`feed` from the message's CDR bytes (``mwcv fuse``'s hot path, issue 18): the 100 Hz
+    Imu and the fixes are read straight from the bytes (:func:`mwcv_msgs_py.codec.imu_from_cdr`,
+    the same values as rosbags' decoding; tests/unit/msgs_py/test_codec.py), any other topic or
+    a big-endian message is decoded by rosbags and fed as a message."""
+    if raw[1] == 1:  # CDR little-endian (what every x86/ARM writer produces)
+        if topic == C.IMU.name and msgtype == C.IMU.type:
+            t, w, f, gyro_cov, accel_cov = codec.imu_from_cdr(raw)
+            fusion.push_imu(t, w, f, gyro_cov, accel_cov)
+            return True
+        if topic == C.GPS_FIX.name and msgtype == C.GPS_FIX.type:
+            fusion.push_fix(**codec.fix_from_cdr(raw))
+            return True
+    return feed(fusion, topic, _typestore().deserialize_cdr(raw, msgtype))
+
+
+def _typestore():
+    from mwcv_msgs_py.bag import typestore
+
+    return typestore()
+
+
 # ----------------------------------------------------------------------------- outputs
+def odometry_cdr(out: FusionOutput, frame_id: str = C.FRAME_MAP,
+                 child_frame_id: str = C.FRAME_BASE) -> bytes:
+    """The CDR bytes of :func:`odometry_msg` (:func:`mwcv_msgs_py.codec.odometry_cdr`, byte for
+    byte rosbags' serialisation of it; ``mwcv fuse`` writes these)."""
+    return codec.odometry_cdr(out.stamp_ns, frame_id, child_frame_id, out.position_map_m,
+                              out.orientation_map_xyzw, out.velocity_body_mps,
+                              out.angular_velocity_body_radps, out.pose_covariance,
+                              out.twist_covariance)
+
+
+def filtered_fix_cdr(out: FusionOutput, frame_id: str = C.GPS_FILTERED.frame_id) -> bytes:
+    """The CDR bytes of :func:`filtered_fix_msg` (:func:`mwcv_msgs_py.codec.navsatfix_cdr`)."""
+    status = codec.STATUS_NO_FIX if out.mode == Mode.INITIALIZING else codec.STATUS_FIX
+    return codec.navsatfix_cdr(out.stamp_ns, frame_id, out.lat_deg, out.lon_deg, out.alt_m,
+                               out.position_covariance_enu_m2, codec.COV_TYPE_KNOWN, status)
+
+
 def odometry_msg(out: FusionOutput, frame_id: str = C.FRAME_MAP, child_frame_id: str = C.FRAME_BASE):
     """nav_msgs/Odometry: pose of base_link in map (ENU at the datum), twist in base_link."""
     return codec.odometry_msg(bag_types, out.stamp_ns, frame_id, child_frame_id, out.position_map_m,

@@ -70,7 +70,10 @@ class GnssThinning:
     def keep(self, topic: str, msg) -> bool:
         if topic not in (C.GPS_FIX.name, C.GPS_VEL.name):
             return True
-        ts = codec.stamp_ns(msg.header)
+        return self.keep_stamp(topic, codec.stamp_ns(msg.header))
+
+    def keep_stamp(self, topic: str, ts: int) -> bool:
+        """:meth:`keep` of a /gps/fix or /gps/vel message stamped ``ts`` [ns]."""
         if any(a <= ts < b for a, b in self.windows_ns):
             self.dropped["outage"] += 1
             return False
@@ -91,6 +94,20 @@ def run_fusion(messages, fusion: LooseFusion, thinning: GnssThinning | None = No
         if thinning is not None and not thinning.keep(topic, msg):
             continue
         M.feed(fusion, topic, msg)
+        yield from fusion.process_until(t_rx)
+    yield from fusion.flush()
+
+
+def run_fusion_cdr(messages, fusion: LooseFusion, thinning: GnssThinning | None = None):
+    """:func:`run_fusion` of ``(topic, msgtype, t_rx_ns, cdr_bytes)`` (``read_messages(...,
+    decode=False)``): the messages are read from their bytes (:func:`.msgconv.feed_cdr`), the
+    same inputs, the same outputs, without rosbags' message objects (issue 18)."""
+    gnss = (C.GPS_FIX.name, C.GPS_VEL.name)
+    for topic, msgtype, t_rx, raw in messages:
+        if thinning is not None and topic in gnss and \
+                not thinning.keep_stamp(topic, codec.stamp_from_cdr(raw)):
+            continue
+        M.feed_cdr(fusion, topic, msgtype, raw)
         yield from fusion.process_until(t_rx)
     yield from fusion.flush()
 
@@ -167,9 +184,9 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
 
         def write(items) -> None:
             for it in items:
-                if isinstance(it, FusionOutput):
-                    bw.write(C.ODOM_FILTERED.name, it.stamp_ns, M.odometry_msg(it))
-                    bw.write(C.GPS_FILTERED.name, it.stamp_ns, M.filtered_fix_msg(it))
+                if isinstance(it, FusionOutput):  # the 20 Hz outputs as CDR bytes (issue 18)
+                    bw.write_raw(C.ODOM_FILTERED.name, it.stamp_ns, M.odometry_cdr(it))
+                    bw.write_raw(C.GPS_FILTERED.name, it.stamp_ns, M.filtered_fix_cdr(it))
                     n_out[C.ODOM_FILTERED.name] += 1
                     n_out[C.GPS_FILTERED.name] += 1
                 elif isinstance(it, FusionStatus):
@@ -180,15 +197,15 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
 
         def inputs():
             nonlocal n, t_first, t_last
-            for topic, _type, t_rx, msg in read_messages(in_bag, topics):
+            for topic, msgtype, t_rx, raw in read_messages(in_bag, topics, decode=False):
                 n += 1
                 t_first = t_rx if t_first is None else t_first
                 t_last = t_rx
                 if bar is not None and n % 1000 == 0:
                     bar.update(n - bar.n)
-                yield topic, t_rx, msg
+                yield topic, msgtype, t_rx, raw
 
-        write(run_fusion(inputs(), fusion, thin))
+        write(run_fusion_cdr(inputs(), fusion, thin))
         wall = time.perf_counter() - wall0
         cpu = time.process_time() - cpu0
         span = (t_last - t_first) / 1e9 if t_first is not None else 0.0

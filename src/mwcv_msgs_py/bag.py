@@ -540,9 +540,11 @@ def recover_bag(path: str | Path, fsync: bool = True) -> dict:
     return report
 
 
-def read_messages(path: str | Path, topics: Sequence[str] | None = None
+def read_messages(path: str | Path, topics: Sequence[str] | None = None, decode: bool = True
                   ) -> Iterator[tuple[str, str, int, Any]]:
-    """Yield ``(topic, type, t_ns, decoded_msg)`` in receive-time order.
+    """Yield ``(topic, type, t_ns, decoded_msg)`` in receive-time order (``decode=False``: the
+    message's CDR bytes instead, for readers of their own such as ``mwcv fuse``'s,
+    :func:`mwcv_msgs_py.codec.imu_from_cdr`).
 
     Raises
     ------
@@ -556,7 +558,8 @@ def read_messages(path: str | Path, topics: Sequence[str] | None = None
             return
         try:
             for conn, t_ns, raw in reader.messages(connections=conns):
-                yield conn.topic, conn.msgtype, t_ns, reader.deserialize(raw, conn.msgtype)
+                yield conn.topic, conn.msgtype, t_ns, (reader.deserialize(raw, conn.msgtype)
+                                                       if decode else raw)
         except BagError:
             raise
         except Exception as exc:

@@ -299,3 +299,97 @@ def odometry_from_msg(msg) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.
     v, w = msg.twist.twist.linear, msg.twist.twist.angular
     return (stamp_ns(msg.header), np.array([p.x, p.y, p.z]), np.array([q.x, q.y, q.z, q.w]),
             np.array([v.x, v.y, v.z]), np.array([w.x, w.y, w.z]))
+
+
+# ------------------------------------------------------------ direct CDR (the offline hot path)
+# ``mwcv fuse`` reads 100 Hz sensor_msgs/Imu and writes 20 Hz nav_msgs/Odometry + NavSatFix; rosbags'
+# generic (de)serialiser and its message objects cost ~40 % of the whole run there (issue 18,
+# docs/fusion.md). These read and write the same CDR bytes (little-endian XCDR1, the layout rosbags
+# and rclpy use; tests/unit/msgs_py/test_codec.py compares them byte for byte with rosbags' own)
+# straight from/into plain values, with fixed struct layouts after the variable-length frame id.
+import struct as _struct
+
+_CDR_LE = b"\x00\x01\x00\x00"  # encapsulation: CDR little-endian, no options
+_U32 = _struct.Struct("<I")
+_STAMP = _struct.Struct("<iI")
+_STAMP_BE = _struct.Struct(">iI")
+_IMU_TAIL = _struct.Struct("<37d")  # orientation 4, its cov 9, omega 3, cov 9, accel 3, cov 9
+_FIX_TAIL = _struct.Struct("<3d9dB")  # lat, lon, alt, covariance 9, covariance type
+_ODOM_TAIL = _struct.Struct("<85d")  # pose 7, covariance 36, twist 6, covariance 36
+
+
+def _pad8(pos: int) -> int:
+    """Padding to the next multiple of 8 of a payload offset (CDR aligns on the payload start,
+    after the 4-byte encapsulation header)."""
+    return -pos % 8
+
+
+def _cdr_string(s: str) -> bytes:
+    b = s.encode() + b"\x00"
+    return _U32.pack(len(b)) + b
+
+
+def _cdr_header(t_ns: int, frame_id: str) -> bytes:
+    t = int(t_ns)
+    return _STAMP.pack(t // NS_PER_S, t % NS_PER_S) + _cdr_string(frame_id)
+
+
+def _header_from_cdr(raw) -> tuple[int, str, int]:
+    """(stamp_ns, frame_id, payload offset after it) of a CDR message starting with a Header."""
+    sec, nsec = _STAMP.unpack_from(raw, 4)
+    n = _U32.unpack_from(raw, 12)[0]
+    frame = bytes(raw[16:16 + n - 1]).decode()
+    return sec * NS_PER_S + nsec, frame, 12 + n  # payload offsets (raw offset - 4)
+
+
+def stamp_from_cdr(raw) -> int:
+    """The header stamp [ns] of a CDR message that starts with a std_msgs/Header (either byte
+    order; the other readers here take little-endian CDR only)."""
+    sec, nsec = (_STAMP if raw[1] == 1 else _STAMP_BE).unpack_from(raw, 4)
+    return sec * NS_PER_S + nsec
+
+
+def imu_from_cdr(raw) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """CDR bytes of sensor_msgs/Imu -> (stamp_ns, angular velocity, specific force, gyro
+    covariance (9), accel covariance (9)): :func:`imu_from_msg` and the two covariance fields,
+    without building a message object."""
+    t, _, pos = _header_from_cdr(raw)
+    d = _IMU_TAIL.unpack_from(raw, 4 + pos + _pad8(pos))
+    return (t, np.array(d[13:16]), np.array(d[25:28]), np.array(d[16:25]), np.array(d[28:37]))
+
+
+def fix_from_cdr(raw) -> dict:
+    """CDR bytes of sensor_msgs/NavSatFix -> :func:`fix_from_msg`'s dict."""
+    t, _, pos = _header_from_cdr(raw)
+    status = _struct.unpack_from("<b", raw, 4 + pos)[0]  # NavSatStatus: int8 status, uint16 service
+    pos += 1
+    pos += -pos % 2 + 2
+    d = _FIX_TAIL.unpack_from(raw, 4 + pos + _pad8(pos))
+    return dict(stamp_ns=t, lat_deg=d[0], lon_deg=d[1], alt_m=d[2],
+                cov_enu_m2=np.array(d[3:12]).reshape(3, 3), cov_type=d[12], status=status)
+
+
+def odometry_cdr(t_ns: int, frame_id: str, child_frame_id: str, position_m, q_xyzw, velocity_mps,
+                 angular_velocity_radps, pose_cov, twist_cov) -> bytes:
+    """The CDR bytes of :func:`odometry_msg` (the same fields, covariances 6x6 given)."""
+    head = _cdr_header(t_ns, frame_id)
+    head += bytes(-len(head) % 4) + _cdr_string(child_frame_id)  # its length field: 4-aligned
+    vals = (*np.asarray(position_m, dtype=float).tolist(), *(float(q) for q in q_xyzw),
+            *np.asarray(pose_cov, dtype=float).reshape(36).tolist(),
+            *np.asarray(velocity_mps, dtype=float).tolist(),
+            *np.asarray(angular_velocity_radps, dtype=float).tolist(),
+            *np.asarray(twist_cov, dtype=float).reshape(36).tolist())
+    return _CDR_LE + head + bytes(_pad8(len(head))) + _ODOM_TAIL.pack(*vals)
+
+
+def navsatfix_cdr(t_ns: int, frame_id: str, lat_deg: float, lon_deg: float, alt_m: float,
+                  cov_enu_m2, cov_type: int, status: int = STATUS_FIX,
+                  service: int = SERVICE_GPS) -> bytes:
+    """The CDR bytes of :func:`navsatfix_msg` (covariance 3x3 given)."""
+    head = _cdr_header(t_ns, frame_id)
+    pos = len(head)
+    st = _struct.pack("<b", int(status)) + bytes(-(pos + 1) % 2) + _struct.pack("<H", int(service))
+    pos += len(st)
+    return (_CDR_LE + head + st + bytes(_pad8(pos))
+            + _FIX_TAIL.pack(float(lat_deg), float(lon_deg), float(alt_m),
+                             *np.asarray(cov_enu_m2, dtype=float).reshape(9).tolist(), int(cov_type)))
