@@ -5,10 +5,13 @@ after every update the estimate ``dx`` is handed back to be injected into the no
 and the error state is reset to zero, so it is always zero between updates and only the
 covariance ``P`` propagates.
 
-The linear-algebra steps are filterpy's ``KalmanFilter`` (predict ``P = Phi P Phi^T + Q``,
-update with the Joseph form ``P = (I-KH) P (I-KH)^T + K R K^T``), wrapped here behind a small
-API so that no other module depends on filterpy's internals (it went years without a
-release). The state dimension is a parameter, so the tightly coupled follow-up can append
+The linear-algebra steps are those of filterpy's ``KalmanFilter`` (predict
+``P = Phi P Phi^T + Q``, update with the Joseph form ``P = (I-KH) P (I-KH)^T + K R K^T``),
+behind a small API so that no other module depends on a filter library. Decision (issue 18):
+they are written out here, the same numpy calls in the same order, so the results are
+bit-identical to filterpy's (tests/unit/localization/test_fusion_fast.py runs both), without
+its per-call bookkeeping (copies of the prior and posterior, ``deepcopy`` of ``z``, a state
+vector that is always zero in closed loop): that was half the cost of an update. The state dimension is a parameter, so the tightly coupled follow-up can append
 states (receiver clock offset/drift) without touching this class; updates take any
 ``(y, H, R)``, so position, velocity, pseudorange, zero-velocity and non-holonomic constraints
 all go through :meth:`ErrorStateKF.update`.
@@ -20,7 +23,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from scipy.stats import chi2
 
 
@@ -46,7 +48,7 @@ class UpdateResult:
 
 
 class ErrorStateKF:
-    """Closed-loop error-state KF around filterpy's ``KalmanFilter``.
+    """Closed-loop error-state KF (filterpy's ``KalmanFilter`` arithmetic, module docstring).
 
     Parameters
     ----------
@@ -66,32 +68,30 @@ class ErrorStateKF:
         if P0.ndim != 2 or P0.shape[0] != P0.shape[1]:
             raise ValueError(f"P0 must be square, got shape {P0.shape}")
         self.n = P0.shape[0]
-        self._kf = KalmanFilter(dim_x=self.n, dim_z=1)
-        self._kf.x = np.zeros((self.n, 1))
-        self._kf.P = 0.5 * (P0 + P0.T)
+        self._P = 0.5 * (P0 + P0.T)
+        self._I = np.eye(self.n)
         self.repairs = 0  # times P had to be repaired (not symmetric positive definite)
 
     @property
     def P(self) -> np.ndarray:
-        return self._kf.P
+        return self._P
 
     @P.setter
     def P(self, value: np.ndarray) -> None:
         value = np.asarray(value, dtype=float)
         if value.shape != (self.n, self.n):
             raise ValueError(f"P must be {self.n}x{self.n}, got {value.shape}")
-        self._kf.P = 0.5 * (value + value.T)
+        self._P = 0.5 * (value + value.T)
 
     def predict(self, Phi: np.ndarray, Qd: np.ndarray) -> None:
-        """Covariance propagation, thesis eq. 6-8: ``P <- Phi P Phi^T + Qd``."""
-        self._kf.predict(F=Phi, Q=Qd)
-        self._kf.x[:] = 0.0  # closed loop: the propagated error estimate stays zero
-        P = self._kf.P
-        self._kf.P = 0.5 * (P + P.T)
+        """Covariance propagation, thesis eq. 6-8: ``P <- Phi P Phi^T + Qd`` (the error
+        estimate stays zero in closed loop, so only ``P`` propagates)."""
+        P = np.dot(np.dot(Phi, self._P), Phi.T) + Qd  # filterpy's predict (alpha = 1)
+        self._P = 0.5 * (P + P.T)
 
     def innovation(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, float]:
         """Innovation covariance ``S = H P H^T + R`` and NIS ``y^T S^-1 y`` (no state change)."""
-        S = H @ self._kf.P @ H.T + R
+        S = H @ self._P @ H.T + R
         if S.shape == (1, 1):  # scalar rows (NHC, odometer, satellites): the same arithmetic
             s = float(S[0, 0])  # as the Cholesky path below, without its per-call overhead
             if not s > 0.0:  # LAPACK's potrf refuses s <= 0 and NaN alike
@@ -142,10 +142,13 @@ class ErrorStateKF:
         nis_gate = nis if R_gate is None else self.innovation(y, H, np.asarray(R_gate))[1]
         if not nis_gate <= gate:
             return UpdateResult(False, nis, m, None)
-        self._kf.x[:] = 0.0
-        self._kf.update(y.reshape(m, 1), R=R, H=H)
-        dx = self._kf.x[:, 0].copy()
-        self._kf.x[:] = 0.0
+        # filterpy's KalmanFilter.update at x = 0 (innovation z - H x = y), call for call
+        P = self._P
+        PHT = np.dot(P, H.T)
+        K = np.dot(PHT, np.linalg.inv(np.dot(H, PHT) + R))
+        dx = np.dot(K, y.reshape(m, 1))[:, 0]
+        I_KH = self._I - np.dot(K, H)
+        self._P = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
         self.check_and_repair()
         return UpdateResult(True, nis, m, dx)
 
@@ -161,7 +164,7 @@ class ErrorStateKF:
         S, nis = self.innovation(y, H, R)
         if not nis <= gate:
             return UpdateResult(False, nis, len(y), None)
-        P = self._kf.P
+        P = self._P
         K = M @ (P @ H.T @ np.linalg.inv(S))
         A = np.eye(self.n) - K @ H
         self.P = A @ P @ A.T + K @ R @ K.T
@@ -170,7 +173,7 @@ class ErrorStateKF:
 
     def reset_jacobian(self, G: np.ndarray) -> None:
         """Covariance of the reset error after injection: ``P <- G P G^T``."""
-        self.P = G @ self._kf.P @ G.T
+        self.P = G @ self._P @ G.T
 
     def check_and_repair(self, min_eig: float = 1e-15) -> bool:
         """Keep ``P`` symmetric positive definite; returns False when it had to be repaired.
@@ -179,16 +182,16 @@ class ErrorStateKF:
         ``min_eig`` times the largest one (counted in :attr:`repairs`). NaN/Inf cannot be
         repaired and raise ``FloatingPointError``.
         """
-        P = 0.5 * (self._kf.P + self._kf.P.T)
+        P = 0.5 * (self._P + self._P.T)
         if not np.all(np.isfinite(P)):
             raise NonFiniteError("error covariance became non-finite")
         try:
             np.linalg.cholesky(P)
-            self._kf.P = P
+            self._P = P
             return True
         except np.linalg.LinAlgError:
             w, V = np.linalg.eigh(P)
             w = np.maximum(w, min_eig * max(float(w.max()), 1e-30))
-            self._kf.P = (V * w) @ V.T
+            self._P = (V * w) @ V.T
             self.repairs += 1
             return False

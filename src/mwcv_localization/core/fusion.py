@@ -136,10 +136,14 @@ class FusionCore:
         See :mod:`.params`; defaults are those of ``params/fusion.yaml``.
     gnss : GnssCoupling
         The GNSS update (default: :class:`~.gnss_loose.LooseGnss`).
+    reference : bool
+        Run the straightforward numpy mechanisation instead of the float one
+        (:meth:`~.navfilter.NavFilter.propagate`; the same outputs to rounding, issue 18): the
+        slow path tests/unit/localization/test_fusion_fast.py compares against.
     """
 
-    def __init__(self, params: FusionParams | None = None, gnss: GnssCoupling | None = None
-                 ) -> None:
+    def __init__(self, params: FusionParams | None = None, gnss: GnssCoupling | None = None,
+                 reference: bool = False) -> None:
         self.p = params if params is not None else FusionParams()
         p = self.p
         self.R_mount = rpy_to_dcm(*(math.radians(a) for a in p.imu_mounting_rpy_deg))
@@ -154,7 +158,7 @@ class FusionCore:
                               use_standstill=p.imu_noise_source == "max",
                               use_motion=p.imu_noise_source == "max" and p.imu_noise_in_motion)
         self.counters = Counters()
-        self.filter = NavFilter(p, self.noise, self.counters)
+        self.filter = NavFilter(p, self.noise, self.counters, reference=reference)
         self.screen = SpikeScreen(p.imu_spike_gyro_radps, p.imu_spike_accel_mps2)
         self.monitor = DivergenceMonitor(p.nis_window_s, p.nis_alarm_probability,
                                          p.nis_min_count, p.reject_timeout_s,
@@ -621,8 +625,8 @@ class LooseFusion(FusionCore):
         See :mod:`.params`; defaults are those of ``params/fusion.yaml``.
     """
 
-    def __init__(self, params: FusionParams | None = None) -> None:
-        super().__init__(params, LooseGnss())
+    def __init__(self, params: FusionParams | None = None, reference: bool = False) -> None:
+        super().__init__(params, LooseGnss(), reference=reference)
 
 
 __all__ = ["FusionCore", "LooseFusion", "Mode", "GnssFix", "GnssVelocity", "OdometerSpeed",

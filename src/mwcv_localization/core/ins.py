@@ -181,6 +181,75 @@ def mechanize(nav: NavState, omega_b_radps, f_b_mps2, dt_s: float) -> np.ndarray
     return f_n
 
 
+def mechanize_floats(nav: NavState, C0: list, w: tuple, f: tuple, dt_s: float
+                     ) -> tuple[list, tuple]:
+    """:func:`mechanize` on plain Python floats (the IMU-rate hot path, issue 18): the same
+    equations term by term, without a numpy call per 3-vector (each costs ~1 us of overhead,
+    the float arithmetic ~50 ns).
+
+    ``C0``: ``nav.C_bn`` as 9 floats, row-major; ``w``, ``f``: the bias-corrected mean rate and
+    specific force (3 floats each). Updates ``nav``'s position and velocity in place and
+    returns ``(C1, f_n)``: the new attitude as 9 floats (the caller stores it) and the
+    specific force in ENU. The sums run in another order than numpy's 3x3 products, so the
+    results differ from :func:`mechanize` by rounding (1e-16 relative a step;
+    tests/unit/localization/test_fusion_fast.py bounds what that does to a whole drive).
+    """
+    lat, h = nav.lat_rad, nav.h_m
+    ve, vn, vu = nav.v_enu_mps.tolist()
+    sl, cl = math.sin(lat), math.cos(lat)
+    den = 1.0 - earth.E2 * sl * sl
+    R_N = earth.A_M / math.sqrt(den)
+    R_M = R_N * (1.0 - earth.E2) / den
+    RMh, RNh = R_M + h, R_N + h
+    we = earth.OMEGA_E_RADPS
+    wie_n, wie_u = we * cl, we * sl
+    wen_e, wen_n, wen_u = -vn / RMh, ve / RNh, ve * sl / (cl * RNh)
+    t0, t1, t2 = dt_s * wen_e, dt_s * (wie_n + wen_n), dt_s * (wie_u + wen_u)
+    # body increment exp([omega dt x]) (Rodrigues, as rotation.exp_so3)
+    a0, a1, a2 = w[0] * dt_s, w[1] * dt_s, w[2] * dt_s
+    a_2 = a0 * a0 + a1 * a1 + a2 * a2
+    if a_2 < 1e-16:
+        s, c = 1.0, 0.5
+    else:
+        a = math.sqrt(a_2)
+        s = math.sin(a) / a
+        c = (1.0 - math.cos(a)) / a_2
+    c01, c02, c12 = c * a0 * a1, c * a0 * a2, c * a1 * a2
+    s0, s1, s2 = s * a0, s * a1, s * a2
+    e00, e01, e02 = 1.0 - c * (a1 * a1 + a2 * a2), c01 - s2, c02 + s1
+    e10, e11, e12 = c01 + s2, 1.0 - c * (a0 * a0 + a2 * a2), c12 - s0
+    e20, e21, e22 = c02 - s1, c12 + s0, 1.0 - c * (a0 * a0 + a1 * a1)
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = C0
+    # B = C0 E
+    b00 = m00 * e00 + m01 * e10 + m02 * e20
+    b01 = m00 * e01 + m01 * e11 + m02 * e21
+    b02 = m00 * e02 + m01 * e12 + m02 * e22
+    b10 = m10 * e00 + m11 * e10 + m12 * e20
+    b11 = m10 * e01 + m11 * e11 + m12 * e21
+    b12 = m10 * e02 + m11 * e12 + m12 * e22
+    b20 = m20 * e00 + m21 * e10 + m22 * e20
+    b21 = m20 * e01 + m21 * e11 + m22 * e21
+    b22 = m20 * e02 + m21 * e12 + m22 * e22
+    # C1 = (I - [theta x]) B, rows [1, t2, -t1], [-t2, 1, t0], [t1, -t0, 1]
+    C1 = [b00 + t2 * b10 - t1 * b20, b01 + t2 * b11 - t1 * b21, b02 + t2 * b12 - t1 * b22,
+          -t2 * b00 + b10 + t0 * b20, -t2 * b01 + b11 + t0 * b21, -t2 * b02 + b12 + t0 * b22,
+          t1 * b00 - t0 * b10 + b20, t1 * b01 - t0 * b11 + b21, t1 * b02 - t0 * b12 + b22]
+    f0, f1, f2 = f
+    fe = 0.5 * ((m00 + C1[0]) * f0 + (m01 + C1[1]) * f1 + (m02 + C1[2]) * f2)
+    fn = 0.5 * ((m10 + C1[3]) * f0 + (m11 + C1[4]) * f1 + (m12 + C1[5]) * f2)
+    fu = 0.5 * ((m20 + C1[6]) * f0 + (m21 + C1[7]) * f1 + (m22 + C1[8]) * f2)
+    g = earth.normal_gravity(lat, h)
+    ax, ay, az = wen_e, 2.0 * wie_n + wen_n, 2.0 * wie_u + wen_u
+    ve1 = ve + (fe - (ay * vu - az * vn)) * dt_s
+    vn1 = vn + (fn - (az * ve - ax * vu)) * dt_s
+    vu1 = vu + (fu - (ax * vn - ay * ve) - g) * dt_s
+    nav.h_m = h + 0.5 * (vu + vu1) * dt_s
+    nav.lat_rad = lat + 0.5 * (vn + vn1) / RMh * dt_s
+    nav.lon_rad = nav.lon_rad + 0.5 * (ve + ve1) / (RNh * cl) * dt_s
+    nav.v_enu_mps = np.array((ve1, vn1, vu1))
+    return C1, (fe, fn, fu)
+
+
 def reorthonormalize(C) -> np.ndarray:
     """One step of ``C <- C + 0.5 (I - C C^T) C``: removes first-order drift from SO(3)."""
     return C + 0.5 * (_I3 - C @ C.T) @ C

@@ -27,7 +27,7 @@ import numpy as np
 from .eskf import ErrorStateKF, NonFiniteError, UpdateResult
 from .imu_noise import ImuNoise
 from .ins import ATT, BA, BG, POS, VEL, NavState, discretize, error_dynamics, \
-    mechanize, process_noise, reorthonormalize
+    mechanize, mechanize_floats, process_noise, reorthonormalize
 from .params import FusionParams
 from .rotation import skew
 from .types import Counters
@@ -61,8 +61,10 @@ class StateBlock:
 class NavFilter:
     """Nominal state + error-state KF + appended blocks (module docstring)."""
 
-    def __init__(self, params: FusionParams, noise: ImuNoise, counters: Counters) -> None:
+    def __init__(self, params: FusionParams, noise: ImuNoise, counters: Counters,
+                 reference: bool = False) -> None:
         self.p = params
+        self.reference = reference  # True: the numpy mechanisation (propagate docstring)
         self.noise = noise
         self.counters = counters  # cov_repair is counted here
         self.nav: NavState | None = None
@@ -111,7 +113,15 @@ class NavFilter:
     # ------------------------------------------------------------------ prediction
     def propagate(self, dt: float, w_raw, f_raw) -> None:
         """Mechanise over ``dt`` with raw (biased) mean rates; sub-steps for long intervals;
-        the covariance every ``cov_period_s``."""
+        the covariance every ``cov_period_s``.
+
+        Decision (issue 18): the mechanisation runs on Python floats
+        (:func:`~.ins.mechanize_floats`, its accumulators too); ``reference=True`` keeps the
+        straightforward numpy one (:func:`~.ins.mechanize`), against which
+        tests/unit/localization/test_fusion_fast.py bounds the difference on a whole drive."""
+        if not self.reference:
+            self._propagate_floats(dt, w_raw, f_raw)
+            return
         nav = self.nav
         p = self.p
         n = 1 if dt <= 0.05 else int(math.ceil(dt / 0.02))
@@ -127,6 +137,39 @@ class NavFilter:
             if self._T_acc >= p.cov_period_s:
                 self.propagate_cov()
 
+    def _propagate_floats(self, dt: float, w_raw, f_raw) -> None:
+        """:meth:`propagate` on floats (the same steps, accumulators as lists of floats)."""
+        nav = self.nav
+        p = self.p
+        n = 1 if dt <= 0.05 else int(math.ceil(dt / 0.02))
+        h = dt / n
+        w0, w1, w2 = w_raw.tolist() if isinstance(w_raw, np.ndarray) else w_raw
+        f0, f1, f2 = f_raw.tolist() if isinstance(f_raw, np.ndarray) else f_raw
+        if isinstance(self._fn_acc, np.ndarray):  # after a propagate_cov or a reset
+            self._fn_acc = self._fn_acc.tolist()
+            self._C_acc = self._C_acc.ravel().tolist()
+        fa, Ca = self._fn_acc, self._C_acc
+        for _ in range(n):
+            bg0, bg1, bg2 = nav.b_g_radps.tolist()
+            ba0, ba1, ba2 = nav.b_a_mps2.tolist()
+            C0 = nav.C_bn.ravel().tolist()
+            C1, f_n = mechanize_floats(nav, C0, (w0 - bg0, w1 - bg1, w2 - bg2),
+                                       (f0 - ba0, f1 - ba1, f2 - ba2), h)
+            nav.C_bn = np.array(C1).reshape(3, 3)
+            self._T_acc += h
+            fa[0] += f_n[0] * h
+            fa[1] += f_n[1] * h
+            fa[2] += f_n[2] * h
+            for i in range(9):
+                Ca[i] += C1[i] * h
+            self._steps += 1
+            if self._steps % 128 == 0:
+                nav.C_bn = reorthonormalize(nav.C_bn)
+            if self._T_acc >= p.cov_period_s:
+                self.propagate_cov()  # resets the accumulators (numpy zeros)
+                self._fn_acc, self._C_acc = [0.0, 0.0, 0.0], [0.0] * 9
+                fa, Ca = self._fn_acc, self._C_acc
+
     def propagate_cov(self) -> None:
         """Bring the covariance to the nominal state's time (module docstring)."""
         T = self._T_acc
@@ -140,8 +183,9 @@ class NavFilter:
             raise NonFiniteError("navigation state became non-finite")
         self.refresh_qc()
         p = self.p
-        F = error_dynamics(nav, self._fn_acc / T, self._C_acc / T, p.accel_bias_tau_s,
-                           p.gyro_bias_tau_s)
+        fn_acc = np.asarray(self._fn_acc)  # lists of floats on the fast path
+        C_acc = np.asarray(self._C_acc).reshape(3, 3)
+        F = error_dynamics(nav, fn_acc / T, C_acc / T, p.accel_bias_tau_s, p.gyro_bias_tau_s)
         Phi, Qd = discretize(F, self.Qc, T)
         if self.blocks:
             n, m = self.kf.n, Phi.shape[0]
