@@ -26,6 +26,15 @@ from .types import Counters, OdometerSpeed
 from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
+def add_rate(acc: list, w) -> None:
+    """``acc += w`` for a running sum of 3 floats (the NHC's, the odometer's, the standstill
+    detector's mean rates)."""
+    a, b, c = w
+    acc[0] += a
+    acc[1] += b
+    acc[2] += c
+
+
 class NonHolonomic:
     """The non-holonomic constraint rows (module docstring)."""
 
@@ -35,13 +44,15 @@ class NonHolonomic:
         self.counters = counters
         self.point_b = np.asarray(params.nhc_point_m, dtype=float)
         self.active = False
-        self._w_sum = np.zeros(3)  # raw gyro sum / count since the last NHC update
+        self._w_sum = [0.0, 0.0, 0.0]  # raw gyro sum / count since the last NHC update
         self._n = 0
         self._next_ns: int | None = None
         self._prev_v: tuple | None = None  # (stamp, v_enu) at the last vertical NHC row
 
     def add_rate(self, w_b) -> None:
-        self._w_sum += w_b
+        """One raw rate sample (3 floats): summed on floats, the same additions as numpy's
+        (issue 18: a numpy ``+=`` per sample and consumer cost more than the sum)."""
+        add_rate(self._w_sum, w_b)
         self._n += 1
 
     def measurement(self, w_raw) -> tuple[np.ndarray, np.ndarray]:
@@ -60,8 +71,8 @@ class NonHolonomic:
         if self._next_ns is not None and stamp < self._next_ns:
             return
         self._next_ns = stamp + int(_NS / p.nhc_rate_hz)
-        w_mean = self._w_sum / max(self._n, 1)
-        self._w_sum, self._n = np.zeros(3), 0
+        w_mean = np.array(self._w_sum) / max(self._n, 1)
+        self._w_sum, self._n = [0.0, 0.0, 0.0], 0
         v = nf.nav.v_enu_mps
         self.active = math.hypot(v[0], v[1]) >= p.nhc_min_speed_mps
         if not self.active:
@@ -150,7 +161,7 @@ class Odometer:
         self.scale = 0.0  # estimate of the odometer scale error s (measured = (1+s) true)
         self._block = ScaleState(self, params.odom_scale_rw)
         self._next_ns: int | None = None
-        self._w_sum = np.zeros(3)  # raw gyro sum / count since the last odometer update
+        self._w_sum = [0.0, 0.0, 0.0]  # raw gyro sum / count since the last odometer update
         self._n = 0
         self.last: tuple[int, float] | None = None  # (stamp, speed) last processed
         self.ok_ns: int | None = None  # stamp of the last accepted odometer update
@@ -161,7 +172,7 @@ class Odometer:
         return self._block.index if self._block in self.nf.blocks else None
 
     def add_rate(self, w_b) -> None:
-        self._w_sum += w_b  # mean rate for the odometer's omega x l (like the NHC's)
+        add_rate(self._w_sum, w_b)  # mean rate for the odometer's omega x l (like the NHC's)
         self._n += 1
 
     def motion(self, stamp: int) -> bool | None:
@@ -211,8 +222,8 @@ class Odometer:
         self._advance_to(m.stamp_ns)
         if self.index is None and p.odom_scale_state and p.mode == "loose":
             self.add_scale_state()
-        w_mean = self._w_sum / self._n if self._n else None
-        self._w_sum, self._n = np.zeros(3), 0
+        w_mean = np.array(self._w_sum) / self._n if self._n else None
+        self._w_sum, self._n = [0.0, 0.0, 0.0], 0
         y, H, v_fwd = self.measurement(m.speed_mps, w_last if w_mean is None else w_mean)
         R = m.var
         if self.index is None:  # the scale error as noise (raw modes, or odom_scale_state off)

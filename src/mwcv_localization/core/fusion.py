@@ -387,26 +387,38 @@ class FusionCore:
                              self.dt_imu_s)
         else:
             dt = (stamp - self._t_ns) / _NS
+            # the trapezoid means on floats (the same two roundings as numpy's per element)
+            wl, fl = w_b.tolist(), f_b.tolist()
             if dt > 0.0:
-                self.filter.propagate(dt, 0.5 * (self.w_last + w_b), 0.5 * (self._f_last + f_b))
+                if self.filter.reference:
+                    self.filter.propagate(dt, 0.5 * (self.w_last + w_b),
+                                          0.5 * (self._f_last + f_b))
+                else:
+                    w0, w1, w2 = self.w_last.tolist()
+                    f0, f1, f2 = self._f_last.tolist()
+                    self.filter.propagate(dt, (0.5 * (w0 + wl[0]), 0.5 * (w1 + wl[1]),
+                                               0.5 * (w2 + wl[2])),
+                                          (0.5 * (f0 + fl[0]), 0.5 * (f1 + fl[1]),
+                                           0.5 * (f2 + fl[2])))
             self._t_ns = stamp
-            self._constraints(stamp, w_b, f_b)
+            self._constraints(stamp, w_b, f_b, wl)
         self.w_last, self._f_last = w_b, f_b
         self._last_imu_ns = stamp
         if self._t_ns is None:
             self._t_ns = stamp
         self._emit(stamp, out)
 
-    def _constraints(self, stamp: int, w_b, f_b) -> None:
-        """Ground-vehicle constraints after an IMU step (module docstring, 'Constraints')."""
+    def _constraints(self, stamp: int, w_b, f_b, w_list) -> None:
+        """Ground-vehicle constraints after an IMU step (module docstring, 'Constraints');
+        ``w_list``: ``w_b`` as 3 floats (the rate sums)."""
         p = self.p
         if p.zupt_enabled:
-            self.standstill.step(stamp, w_b, f_b, self.dt_imu_s)
+            self.standstill.step(stamp, w_b, f_b, self.dt_imu_s, w_list)
         else:
             self.standstill.active = False
         if p.nhc_enabled:
-            self.nhc.add_rate(w_b)
-        self.odometer.add_rate(w_b)
+            self.nhc.add_rate(w_list)
+        self.odometer.add_rate(w_list)
         self.nhc.step(stamp, self.standstill.active)
 
     def advance_to(self, stamp: int) -> bool:

@@ -27,6 +27,16 @@ class Datum:
         self.r0_e = earth.geodetic_to_ecef(lat, lon, h)
 
 
+def _ecef(lat: float, lon: float, h: float) -> np.ndarray:
+    """:func:`~.earth.geodetic_to_ecef` of one point on floats (its broadcasting numpy version
+    costs ~20 us a call; the same operations in the same order)."""
+    s = math.sin(lat)
+    R_N = earth.A_M / math.sqrt(1.0 - earth.E2 * s * s)
+    c = math.cos(lat)
+    return np.array(((R_N + h) * c * math.cos(lon), (R_N + h) * c * math.sin(lon),
+                     (R_N * (1.0 - earth.E2) + h) * s))
+
+
 def fused_output(stamp_ns: int, nav: NavState, P: np.ndarray, datum: Datum, w_raw: np.ndarray,
                  gyro_density: float, dt_imu_s: float, mode: Mode) -> FusionOutput:
     """The fused state: ``base_link`` in map (ENU at the datum), velocity in map and body axes,
@@ -36,7 +46,7 @@ def fused_output(stamp_ns: int, nav: NavState, P: np.ndarray, datum: Datum, w_ra
     """
     C_ne = earth.rot_ecef_to_enu(nav.lat_rad, nav.lon_rad).T
     C_nm = datum.C_e_map @ C_ne  # local ENU -> map ENU (nearly identity)
-    r_e = earth.geodetic_to_ecef(nav.lat_rad, nav.lon_rad, nav.h_m)
+    r_e = _ecef(nav.lat_rad, nav.lon_rad, nav.h_m)
     pos = datum.C_e_map @ (r_e - datum.r0_e)
     C_bm = C_nm @ nav.C_bn
     Rm = np.zeros((6, 6))

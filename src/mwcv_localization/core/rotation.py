@@ -85,24 +85,26 @@ def dcm_to_rpy(C) -> tuple[float, float, float]:
 
 def dcm_to_quat(C) -> tuple[float, float, float, float]:
     """Unit quaternion ``(x, y, z, w)`` (w >= 0) of a rotation matrix (Shepperd's method)."""
-    m = np.asarray(C, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    # on Python floats (the 20 Hz output path; numpy scalars cost ~10x per operation and give
+    # the same IEEE results)
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(C, dtype=float).tolist()
+    tr = m00 + m11 + m22
     if tr > 0.0:
         s = 2.0 * math.sqrt(1.0 + tr)
-        w, x = 0.25 * s, (m[2, 1] - m[1, 2]) / s
-        y, z = (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        w, x = (m[2, 1] - m[1, 2]) / s, 0.25 * s
-        y, z = (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        w, x = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s
-        y, z = 0.25 * s, (m[1, 2] + m[2, 1]) / s
+        w, x = 0.25 * s, (m21 - m12) / s
+        y, z = (m02 - m20) / s, (m10 - m01) / s
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        w, x = (m21 - m12) / s, 0.25 * s
+        y, z = (m01 + m10) / s, (m02 + m20) / s
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        w, x = (m02 - m20) / s, (m01 + m10) / s
+        y, z = 0.25 * s, (m12 + m21) / s
     else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        w, x = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s
-        y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        w, x = (m10 - m01) / s, (m02 + m20) / s
+        y, z = (m12 + m21) / s, 0.25 * s
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     n = math.sqrt(w * w + x * x + y * y + z * z)

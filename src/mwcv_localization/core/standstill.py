@@ -22,6 +22,7 @@ import numpy as np
 from . import earth
 from . import measurements as meas
 from .alignment import FixTrack
+from .constraints import add_rate
 from .eskf import chi2_gate
 from .imu_noise import ImuNoise
 from .ins import ATT, BA, BG
@@ -80,7 +81,7 @@ class StandstillDetector:
         self.active = False  # the last test applied a ZUPT
         self.last: Standstill | None = None
         self.dt_imu_s = 0.01
-        self._w_sum = np.zeros(3)  # raw gyro sum / count since the last rate update
+        self._w_sum = [0.0, 0.0, 0.0]  # raw gyro sum / count since the last rate update
         self._n = 0
         self._next_ns: int | None = None
         self._motion_win_ns = -(1 << 62)  # end of the last window of observe_motion
@@ -102,8 +103,9 @@ class StandstillDetector:
     def _gate(self, dof: int) -> float:
         return chi2_gate(self.p.gate_probability, dof)
 
-    def step(self, stamp: int, w_b, f_b, dt_imu_s: float) -> None:
-        """After an IMU step: add the sample, test at ``zupt_rate_hz``."""
+    def step(self, stamp: int, w_b, f_b, dt_imu_s: float, w_list=None) -> None:
+        """After an IMU step: add the sample, test at ``zupt_rate_hz`` (``w_list``: ``w_b`` as
+        3 floats, when the caller has them)."""
         p = self.p
         self.dt_imu_s = dt_imu_s
         win = self.window
@@ -111,7 +113,7 @@ class StandstillDetector:
         span_ns = int(p.zupt_window_s * _NS)
         while stamp - win[0][0] > span_ns:
             win.popleft()
-        self._w_sum += w_b
+        add_rate(self._w_sum, w_b.tolist() if w_list is None else w_list)
         self._n += 1
         if self._next_ns is None or stamp >= self._next_ns:
             self._next_ns = stamp + int(_NS / p.zupt_rate_hz)
@@ -172,8 +174,8 @@ class StandstillDetector:
         p = self.p
         nf = self.nf
         nav = nf.nav
-        n_new, w_new = self._n, self._w_sum / max(self._n, 1)
-        self._n, self._w_sum = 0, np.zeros(3)
+        n_new, w_new = self._n, np.array(self._w_sum) / max(self._n, 1)
+        self._n, self._w_sum = 0, [0.0, 0.0, 0.0]
         win = self.window
         still = False
         end_stop = True  # a "moving" verdict ends the stop, unless the pull-away test said it
