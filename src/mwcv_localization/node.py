@@ -291,11 +291,12 @@ class FusionNode(Node):
                 odom = predicted[id(item)]
                 # (a prediction not newer than the last one published is not published: the
                 # outputs' time never goes back)
+                # the outputs' CDR bytes written directly (msgconv.*_cdr: byte for byte rosbags'
+                # serialisation of the msgconv messages, issue 18: a rosbags object plus its
+                # Python CDR per message cost more than the filter step under load)
                 if self._publish_frames(item, odom, last_of_stamp[id(item)]):
-                    msg = M.odometry_msg(odom, f["map_frame"], f["base_link_frame"])
-                    self.pub_odom.publish(bytes(self.ts.serialize_cdr(msg, C.ODOM_FILTERED.type)))
-                fix = M.filtered_fix_msg(item, f["base_link_frame"])
-                self.pub_fix.publish(bytes(self.ts.serialize_cdr(fix, C.GPS_FILTERED.type)))
+                    self.pub_odom.publish(M.odometry_cdr(odom, f["map_frame"], f["base_link_frame"]))
+                self.pub_fix.publish(M.filtered_fix_cdr(item, f["base_link_frame"]))
             elif isinstance(item, FusionStatus):
                 self._last_status = item
                 self._last_status_rx = self.diag.now_ns()
@@ -327,12 +328,11 @@ class FusionNode(Node):
                 return False
             T_map_odom = T_pred * T_odom_base.inverse()
         f = self.frames
-        local = M.odometry_msg(odom, f["odom_frame"], f["base_link_frame"])
-        q = T_odom_base.quat_xyzw
-        pose = local.pose.pose
-        pose.position.x, pose.position.y, pose.position.z = (float(v) for v in T_odom_base.p)
-        pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = q
-        self.pub_local.publish(bytes(self.ts.serialize_cdr(local, C.ODOM_LOCAL.type)))
+        # odometry/local: the published output with the pose in odom (its covariances and twist)
+        self.pub_local.publish(codec.odometry_cdr(
+            odom.stamp_ns, f["odom_frame"], f["base_link_frame"], T_odom_base.p, T_odom_base.quat_xyzw,
+            odom.velocity_body_mps, odom.angular_velocity_body_radps, odom.pose_covariance,
+            odom.twist_covariance))
         if not self.publish_tf or (self._tf_last_ns is not None and odom.stamp_ns == self._tf_last_ns):
             return True  # one transform per stamp (tf2 warns about repeated data)
         self._tf_last_ns = odom.stamp_ns

@@ -176,6 +176,7 @@ class ContinuousPrediction:
         self.pull_mps, self.pull_radps = float(pull_mps), float(pull_radps)
         self.reset_m, self.reset_rad = float(reset_m), float(reset_rad)
         self.resets = 0
+        self._n = 0
         self.reset()
 
     def reset(self) -> None:
@@ -203,7 +204,12 @@ class ContinuousPrediction:
                 a_p = 1.0 if n_p <= self.pull_mps * dt else self.pull_mps * dt / n_p
                 a_r = 1.0 if n_r <= self.pull_radps * dt else self.pull_radps * dt / n_r
                 T = T_dr * Pose(exp_so3(a_r * e_r), a_p * e_p)
-                T = Pose(orthonormalize(T.R), T.p)
+                # re-orthonormalised every 256 outputs, as OdomTracker does (issue 18: an SVD
+                # per output was the node's largest per-output cost after the messages; a
+                # product of rotations drifts from SO(3) by ~1e-16 a step)
+                self._n += 1
+                if self._n % 256 == 0:
+                    T = Pose(orthonormalize(T.R), T.p)
         self._last = (stamp_ns, T, v, w)
         return T
 

@@ -68,17 +68,26 @@ class LooseGnss(GnssCoupling):
         else:
             super().on_measurement(kind, stamp, payload)
 
+    def _ready(self, m, align, what: str) -> bool:
+        """The guard every GNSS measurement passes first: no navigation state yet -> it goes to
+        the alignment (``align(m)``); older than the filter time -> dropped and warned as
+        ``late``; else the filter is advanced to its stamp. True when it is to be used."""
+        core = self.core
+        if core.filter.nav is None:
+            align(m)
+            return False
+        if m.stamp_ns < core.time_ns:
+            core.warn("late", f"{what} older than the filter time dropped")
+            return False
+        core.advance_to(m.stamp_ns)
+        return True
+
     def on_fix(self, fix: GnssFix) -> None:
         """A position fix: gated update, then the divergence monitor (maybe a recovery)."""
         core = self.core
         nf = core.filter
-        if nf.nav is None:
-            core.align_fix(fix)
+        if not self._ready(fix, core.align_fix, "fix"):
             return
-        if fix.stamp_ns < core.time_ns:
-            core.warn("late", "fix older than the filter time dropped")
-            return
-        core.advance_to(fix.stamp_ns)
         core.track.add(fix.stamp_ns, fix.lat_deg, fix.lon_deg, fix.alt_m, fix.cov_enu_m2,
                        meas.yaw_jacobian(nf.nav.C_bn)[0])
         y, H, R = meas.fix_model(nf.nav, core.lever_b, nf.kf.n, fix.lat_deg, fix.lon_deg,
@@ -111,13 +120,8 @@ class LooseGnss(GnssCoupling):
         """A GNSS velocity of the antenna: gated update on the measured axes."""
         core = self.core
         nf = core.filter
-        if nf.nav is None:
-            core.align_velocity(vel)
+        if not self._ready(vel, core.align_velocity, "GNSS velocity"):
             return
-        if vel.stamp_ns < core.time_ns:
-            core.warn("late", "GNSS velocity older than the filter time dropped")
-            return
-        core.advance_to(vel.stamp_ns)
         ax = vel.axes
         y, H, R = meas.gnss_velocity_model(nf.nav, core.lever_b, nf.kf.n, core.w_last,
                                            vel.v_enu_mps, ax, vel.var)

@@ -183,3 +183,27 @@ def test_continuous_prediction_pulls_the_heading_at_its_rate_and_takes_a_reset()
     assert np.allclose(P.p, [0.5, 0, 0]) and abs(P.yaw - 0.3) < 1e-12
     with pytest.raises(ValueError, match="pull_mps"):
         ContinuousPrediction(pull_mps=0.0)
+
+
+def test_continuous_prediction_orthonormalises_every_256_outputs_and_stays_a_rotation(monkeypatch):
+    """Issue 18: the SVD runs every 256 pulled outputs, as OdomTracker's, not at every one; the
+    track's rotation stays orthonormal to rounding in between (3-axis motion, pulled each step)."""
+    from mwcv_localization.core import frames
+
+    calls = []
+
+    def counting(R):
+        calls.append(1)
+        return frames.orthonormalize.__wrapped__(R)
+
+    counting.__wrapped__ = frames.orthonormalize
+    monkeypatch.setattr(frames, "orthonormalize", counting)
+    cp = ContinuousPrediction(pull_radps=0.01)
+    w = np.array([0.3, -0.2, 0.5])
+    worst = 0.0
+    for k in range(1, 601):
+        T = Pose(exp_so3(w * k * 0.01 + 1e-3 * math.sin(k)), np.array([0.01 * k, 0.0, 0.0]))
+        P = cp.step(k * 10_000_000, T, [1.0, 0.0, 0.0], w)
+        worst = max(worst, float(np.abs(P.R @ P.R.T - np.eye(3)).max()))
+    assert len(calls) == 599 // 256  # the first step takes the prediction as it is
+    assert worst < 1e-13

@@ -195,3 +195,48 @@ def test_stamp_round_trip_any_time(t_ns):
     for T in (codec.bag_types, codec.rclpy_types):
         h = codec.header(T, t_ns, "map")
         assert 0 <= h.stamp.nanosec < 10**9 and codec.stamp_ns(h) == t_ns
+
+
+# ------------------------------------------------------------- direct CDR (mwcv fuse's hot path)
+_frames = st.text(alphabet="abcdefgh_/0123456789", min_size=0, max_size=13)  # every alignment
+_finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+_stamps = st.integers(min_value=-(2**31) * 10**9, max_value=2**31 * 10**9 - 1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_stamps, _frames, _frames, st.lists(_finite, min_size=85, max_size=85))
+def test_odometry_cdr_is_rosbags_serialisation_byte_for_byte(t_ns, frame, child, x):
+    p, q, v, w = x[0:3], x[3:7], x[7:10], x[10:13]
+    pc, tc = np.array(x[13:49]).reshape(6, 6), np.array(x[49:85]).reshape(6, 6)
+    want = bytes(TS.serialize_cdr(codec.odometry_msg(codec.bag_types, t_ns, frame, child, p, q, v, w, pc, tc),
+                                  C.ODOM_FILTERED.type))
+    assert codec.odometry_cdr(t_ns, frame, child, p, q, v, w, pc, tc) == want
+
+
+@settings(max_examples=60, deadline=None)
+@given(_stamps, _frames, st.lists(_finite, min_size=12, max_size=12), st.integers(0, 3),
+       st.integers(-1, 2), st.sampled_from([1, 2, 4, 8, 9, 15]))
+def test_navsatfix_cdr_both_ways_is_rosbags_byte_for_byte(t_ns, frame, x, cov_type, status, service):
+    cov = np.array(x[3:12]).reshape(3, 3)
+    msg = codec.navsatfix_msg(codec.bag_types, t_ns, frame, x[0], x[1], x[2], cov, cov_type, status, service)
+    want = bytes(TS.serialize_cdr(msg, C.GPS_FIX.type))
+    assert codec.navsatfix_cdr(t_ns, frame, x[0], x[1], x[2], cov, cov_type, status, service) == want
+    got, ref = codec.fix_from_cdr(want), codec.fix_from_msg(TS.deserialize_cdr(want, C.GPS_FIX.type))
+    assert got.keys() == ref.keys()
+    for k in ref:
+        assert np.array_equal(got[k], ref[k]) and type(got[k]) is type(ref[k]), k
+    assert codec.stamp_from_cdr(want) == t_ns
+
+
+@settings(max_examples=60, deadline=None)
+@given(_stamps, _frames, st.lists(_finite, min_size=12, max_size=12))
+def test_imu_from_cdr_reads_what_rosbags_decodes(t_ns, frame, x):
+    msg = codec.imu_msg(codec.bag_types, t_ns, frame, x[0:3], x[3:6], x[6:9], x[9:12])
+    raw = bytes(TS.serialize_cdr(msg, C.IMU.type))
+    t, w, f, gc, ac = codec.imu_from_cdr(raw)
+    m = TS.deserialize_cdr(raw, C.IMU.type)
+    t2, w2, f2 = codec.imu_from_msg(m)
+    assert t == t2 == t_ns and codec.stamp_from_cdr(raw) == t_ns
+    assert w.tolist() == w2.tolist() == x[0:3] and f.tolist() == f2.tolist() == x[3:6]
+    assert gc.tolist() == m.angular_velocity_covariance.tolist()
+    assert ac.tolist() == m.linear_acceleration_covariance.tolist()

@@ -1,0 +1,99 @@
+"""The fast paths of the fusion core (issue 18) give the outputs of the straightforward ones.
+
+* The float mechanisation (``ins.mechanize_floats``, the default) against the numpy one kept as
+  ``LooseFusion(reference=True)``: both run here on a freshly generated drive (a standstill with
+  engine vibration, urban driving with turns and stops, IMU spikes, a 10 s GNSS outage: every
+  part of the loop: ZUPT/ZARU/heading hold, NHC, fixes, dead reckoning). They differ only by
+  the order of the float sums in the 3x3 products (1e-16 relative a step), which the filter
+  carries along but does not amplify. Tolerances (position 1e-6 m, velocity 1e-6 m/s,
+  quaternion 1e-8, pose covariance 1e-7 of its largest variance) are four to six orders of
+  magnitude above what that rounding gives here (measured 2026-12-17 on a 600 s drive:
+  5e-9 m, 4e-9 m/s, 1e-10, 3e-9) and far below what a modelling slip gives (a missing Coriolis
+  term or a transport-rate sign: > 1e-4 m within seconds); every accept/reject decision
+  (counters) must be the same.
+* ``ErrorStateKF``'s predict and update against filterpy's ``KalmanFilter`` (whose arithmetic
+  it now writes out): bit for bit.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import asdict
+
+import numpy as np
+import pytest
+from filterpy.kalman import KalmanFilter
+
+from mwcv_localization.core.eskf import ErrorStateKF
+from mwcv_localization.core.fusion import FusionOutput, LooseFusion
+from mwcv_localization.offline import GnssThinning, run_fusion
+from mwcv_localization.testing.drive import DriveConfig, make_drive
+
+
+@pytest.fixture(scope="module")
+def drive_messages():
+    # a seed nobody tuned anything to; 10 s standstill, then 50 s of driving
+    d = make_drive(DriveConfig(seed=18_4242, duration_s=60.0, standstill_s=10.0,
+                               spike_rate=0.01))
+    return d.messages()
+
+
+def _run(msgs, reference: bool):
+    fu = LooseFusion(reference=reference)
+    thin = GnssThinning(msgs[0][1], [(35.0, 10.0)])  # one 10 s outage: dead reckoning too
+    logging.disable(logging.WARNING)
+    try:
+        outs = [o for o in run_fusion(msgs, fu, thin) if isinstance(o, FusionOutput)]
+    finally:
+        logging.disable(logging.NOTSET)
+    return outs, fu.counters
+
+
+def test_float_mechanisation_gives_the_reference_outputs(drive_messages):
+    ref, c_ref = _run(drive_messages, reference=True)
+    fast, c_fast = _run(drive_messages, reference=False)
+    assert len(ref) == len(fast) > 800
+    # the same gates, standstills, spikes, NHC rows, fixes (the NIS sum to rounding)
+    a, b = asdict(c_ref), asdict(c_fast)
+    assert {k: v for k, v in a.items() if isinstance(v, int)} == \
+        {k: v for k, v in b.items() if isinstance(v, int)}
+    assert b["nis_fix_sum"] == pytest.approx(a["nis_fix_sum"], rel=1e-9)
+    assert c_ref.zupt > 0 and c_ref.nhc > 0 and c_ref.imu_rejected > 0 and c_ref.fix_accepted > 0
+    assert [o.stamp_ns for o in fast] == [o.stamp_ns for o in ref]
+    assert [o.mode for o in fast] == [o.mode for o in ref]
+    dp = max(float(np.max(np.abs(a.position_map_m - b.position_map_m))) for a, b in zip(ref, fast))
+    dv = max(float(np.max(np.abs(a.velocity_map_mps - b.velocity_map_mps))) for a, b in zip(ref, fast))
+    dq = max(float(np.max(np.abs(np.subtract(a.orientation_map_xyzw, b.orientation_map_xyzw))))
+             for a, b in zip(ref, fast))
+    dc = max(float(np.max(np.abs(a.pose_covariance - b.pose_covariance))
+                   / np.max(np.diag(a.pose_covariance))) for a, b in zip(ref, fast))
+    assert dp < 1e-6 and dv < 1e-6 and dq < 1e-8 and dc < 1e-7, (dp, dv, dq, dc)
+    # the drive moved: the comparison is not one of two standing filters
+    assert float(np.linalg.norm(ref[-1].position_map_m - ref[0].position_map_m)) > 50.0
+
+
+def test_error_state_kf_is_filterpys_arithmetic_bit_for_bit():
+    rng = np.random.default_rng(18)
+    n = 15
+    for trial in range(20):
+        A = rng.normal(size=(n, n))
+        P0 = A @ A.T + n * np.eye(n)
+        kf = ErrorStateKF(P0)
+        ref = KalmanFilter(dim_x=n, dim_z=1)
+        ref.x = np.zeros((n, 1))
+        ref.P = 0.5 * (P0 + P0.T)
+        Phi = np.eye(n) + 0.01 * rng.normal(size=(n, n))
+        Q = np.diag(rng.uniform(1e-6, 1e-3, n))
+        kf.predict(Phi, Q)
+        ref.predict(F=Phi, Q=Q)
+        ref.P = 0.5 * (ref.P + ref.P.T)
+        assert np.array_equal(kf.P, ref.P)
+        m = 1 + trial % 3
+        H = rng.normal(size=(m, n))
+        B = rng.normal(size=(m, m))
+        R = B @ B.T + np.eye(m)
+        y = 0.1 * rng.normal(size=m)
+        res = kf.update(y, H, R)
+        ref.update(y.reshape(m, 1), R=R, H=H)
+        assert res.accepted
+        assert np.array_equal(res.dx, ref.x[:, 0])
+        assert np.array_equal(kf.P, 0.5 * (ref.P + ref.P.T))
