@@ -349,13 +349,14 @@ def stamp_from_cdr(raw) -> int:
     return sec * NS_PER_S + nsec
 
 
-def imu_from_cdr(raw) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """CDR bytes of sensor_msgs/Imu -> (stamp_ns, angular velocity, specific force, gyro
-    covariance (9), accel covariance (9)): :func:`imu_from_msg` and the two covariance fields,
-    without building a message object."""
+def imu_from_cdr(raw) -> tuple[int, tuple, tuple, tuple, tuple]:
+    """CDR bytes of sensor_msgs/Imu -> (stamp_ns, angular velocity (3), specific force (3), gyro
+    covariance (9), accel covariance (9)), tuples of floats: :func:`imu_from_msg` and the two
+    covariance fields, without building a message object (nor arrays: the fusion core takes
+    the floats)."""
     t, _, pos = _header_from_cdr(raw)
     d = _IMU_TAIL.unpack_from(raw, 4 + pos + _pad8(pos))
-    return (t, np.array(d[13:16]), np.array(d[25:28]), np.array(d[16:25]), np.array(d[28:37]))
+    return t, d[13:16], d[25:28], d[16:25], d[28:37]
 
 
 def fix_from_cdr(raw) -> dict:

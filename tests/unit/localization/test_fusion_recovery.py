@@ -119,7 +119,7 @@ def test_a_non_finite_covariance_reinitialises_instead_of_crashing():
 
     def poison(t):
         if not state["done"] and t >= 15.0 and fu.kf is not None:
-            fu.kf._kf.P[3, 3] = float("nan")  # what a numerical blow-up leaves behind
+            fu.kf.P[3, 3] = float("nan")  # what a numerical blow-up leaves behind
             state["done"] = True
 
     outs = _feed(fu, sim, hook=poison)

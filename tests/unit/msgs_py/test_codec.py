@@ -237,6 +237,6 @@ def test_imu_from_cdr_reads_what_rosbags_decodes(t_ns, frame, x):
     m = TS.deserialize_cdr(raw, C.IMU.type)
     t2, w2, f2 = codec.imu_from_msg(m)
     assert t == t2 == t_ns and codec.stamp_from_cdr(raw) == t_ns
-    assert w.tolist() == w2.tolist() == x[0:3] and f.tolist() == f2.tolist() == x[3:6]
-    assert gc.tolist() == m.angular_velocity_covariance.tolist()
-    assert ac.tolist() == m.linear_acceleration_covariance.tolist()
+    assert list(w) == w2.tolist() == x[0:3] and list(f) == f2.tolist() == x[3:6]
+    assert list(gc) == m.angular_velocity_covariance.tolist()
+    assert list(ac) == m.linear_acceleration_covariance.tolist()
