@@ -8,9 +8,10 @@
   carries along but does not amplify. Tolerances (position 1e-6 m, velocity 1e-6 m/s,
   quaternion 1e-8, pose covariance 1e-7 of its largest variance) are four to six orders of
   magnitude above what that rounding gives here (measured 2026-12-17 on a 600 s drive:
-  5e-9 m, 4e-9 m/s, 1e-10, 3e-9) and far below what a modelling slip gives (a missing Coriolis
-  term or a transport-rate sign: > 1e-4 m within seconds); every accept/reject decision
-  (counters) must be the same.
+  5e-9 m, 4e-9 m/s, 1e-10, 3e-9); every accept/reject decision (counters) must be the same
+  and the fix NIS sum agree to 1e-9 (3e-14 here). Checked to fail on a modelling slip far
+  smaller than any real one: the sign of one transport-rate product in the north velocity
+  equation (``ax * vu``, ~1e-7 m/s^2) flipped in ``mechanize_floats``.
 * ``ErrorStateKF``'s predict and update against filterpy's ``KalmanFilter`` (whose arithmetic
   it now writes out): bit for bit.
 """
