@@ -136,10 +136,14 @@ class FusionCore:
         See :mod:`.params`; defaults are those of ``params/fusion.yaml``.
     gnss : GnssCoupling
         The GNSS update (default: :class:`~.gnss_loose.LooseGnss`).
+    reference : bool
+        Run the straightforward numpy mechanisation instead of the float one
+        (:meth:`~.navfilter.NavFilter.propagate`; the same outputs to rounding, issue 18): the
+        slow path tests/unit/localization/test_fusion_fast.py compares against.
     """
 
-    def __init__(self, params: FusionParams | None = None, gnss: GnssCoupling | None = None
-                 ) -> None:
+    def __init__(self, params: FusionParams | None = None, gnss: GnssCoupling | None = None,
+                 reference: bool = False) -> None:
         self.p = params if params is not None else FusionParams()
         p = self.p
         self.R_mount = rpy_to_dcm(*(math.radians(a) for a in p.imu_mounting_rpy_deg))
@@ -154,7 +158,7 @@ class FusionCore:
                               use_standstill=p.imu_noise_source == "max",
                               use_motion=p.imu_noise_source == "max" and p.imu_noise_in_motion)
         self.counters = Counters()
-        self.filter = NavFilter(p, self.noise, self.counters)
+        self.filter = NavFilter(p, self.noise, self.counters, reference=reference)
         self.screen = SpikeScreen(p.imu_spike_gyro_radps, p.imu_spike_accel_mps2)
         self.monitor = DivergenceMonitor(p.nis_window_s, p.nis_alarm_probability,
                                          p.nis_min_count, p.reject_timeout_s,
@@ -383,26 +387,38 @@ class FusionCore:
                              self.dt_imu_s)
         else:
             dt = (stamp - self._t_ns) / _NS
+            # the trapezoid means on floats (the same two roundings as numpy's per element)
+            wl, fl = w_b.tolist(), f_b.tolist()
             if dt > 0.0:
-                self.filter.propagate(dt, 0.5 * (self.w_last + w_b), 0.5 * (self._f_last + f_b))
+                if self.filter.reference:
+                    self.filter.propagate(dt, 0.5 * (self.w_last + w_b),
+                                          0.5 * (self._f_last + f_b))
+                else:
+                    w0, w1, w2 = self.w_last.tolist()
+                    f0, f1, f2 = self._f_last.tolist()
+                    self.filter.propagate(dt, (0.5 * (w0 + wl[0]), 0.5 * (w1 + wl[1]),
+                                               0.5 * (w2 + wl[2])),
+                                          (0.5 * (f0 + fl[0]), 0.5 * (f1 + fl[1]),
+                                           0.5 * (f2 + fl[2])))
             self._t_ns = stamp
-            self._constraints(stamp, w_b, f_b)
+            self._constraints(stamp, w_b, f_b, wl)
         self.w_last, self._f_last = w_b, f_b
         self._last_imu_ns = stamp
         if self._t_ns is None:
             self._t_ns = stamp
         self._emit(stamp, out)
 
-    def _constraints(self, stamp: int, w_b, f_b) -> None:
-        """Ground-vehicle constraints after an IMU step (module docstring, 'Constraints')."""
+    def _constraints(self, stamp: int, w_b, f_b, w_list) -> None:
+        """Ground-vehicle constraints after an IMU step (module docstring, 'Constraints');
+        ``w_list``: ``w_b`` as 3 floats (the rate sums)."""
         p = self.p
         if p.zupt_enabled:
-            self.standstill.step(stamp, w_b, f_b, self.dt_imu_s)
+            self.standstill.step(stamp, w_b, f_b, self.dt_imu_s, w_list)
         else:
             self.standstill.active = False
         if p.nhc_enabled:
-            self.nhc.add_rate(w_b)
-        self.odometer.add_rate(w_b)
+            self.nhc.add_rate(w_list)
+        self.odometer.add_rate(w_list)
         self.nhc.step(stamp, self.standstill.active)
 
     def advance_to(self, stamp: int) -> bool:
@@ -621,8 +637,8 @@ class LooseFusion(FusionCore):
         See :mod:`.params`; defaults are those of ``params/fusion.yaml``.
     """
 
-    def __init__(self, params: FusionParams | None = None) -> None:
-        super().__init__(params, LooseGnss())
+    def __init__(self, params: FusionParams | None = None, reference: bool = False) -> None:
+        super().__init__(params, LooseGnss(), reference=reference)
 
 
 __all__ = ["FusionCore", "LooseFusion", "Mode", "GnssFix", "GnssVelocity", "OdometerSpeed",
