@@ -22,9 +22,17 @@ Decisions where the thesis is silent (see also docs/sim.md, "The plant model"):
   therefore relative to the initial yaw: ``yaw = yaw0 + psi``.
 * G_R2 has a right-half-plane zero at s = +1.158/7.118 = 0.163 rad/s (non-minimum phase).
 
-The realisation is block-diagonal (one controllable-canonical block per wheel), discretised
-with an exact zero-order hold (``scipy.signal.cont2discrete``), so a held command gives the
-exact continuous response at the sample instants.
+The realisation is block-diagonal (one controllable-canonical block per wheel, the form
+``scipy.signal.tf2ss`` returns), discretised with an exact zero-order hold (the matrix
+exponential of the augmented ``[[A, B], [0, 0]] dt``, as ``scipy.signal.cont2discrete`` does),
+so a held command gives the exact continuous response at the sample instants.
+
+Decision (issue 18): both are written out over ``scipy.linalg.expm`` instead of calling
+``scipy.signal``, because importing ``scipy.signal`` pulls in ``scipy.stats``, ``optimize``,
+``interpolate``, ... : 1.2-1.9 s more CPU at every start of a process that builds the plant
+(the plant node, each test worker), against 0.3 s for ``scipy.linalg``
+(``python -X importtime -c "import mwcv_sim.plant_node"``); ``tests/unit/msgs_py/test_plant_model.py``
+checks both against ``scipy.signal``.
 """
 from __future__ import annotations
 
@@ -33,7 +41,7 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
-from scipy import signal
+from scipy.linalg import expm
 
 from .contract import WHEELS  # the wheel order of the message contract
 
@@ -61,6 +69,36 @@ def _check_tf(name: str, num, den) -> tuple[np.ndarray, np.ndarray]:
     return num, den
 
 
+def tf2ss(num, den) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Controllable canonical realisation (A, B, C, D) of a proper SISO num/den, the form
+    ``scipy.signal.tf2ss`` gives: A's first row -den[1:]/den[0], ones on the subdiagonal,
+    B = e1, D the direct term of the division."""
+    num = np.atleast_1d(np.asarray(num, dtype=float))
+    den = np.atleast_1d(np.asarray(den, dtype=float))
+    num, den = num / den[0], den / den[0]
+    n = den.size - 1
+    num = np.concatenate([np.zeros(den.size - num.size), num])  # same length as den
+    d = num[0]
+    if n == 0:
+        return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[d]])
+    A = np.zeros((n, n))
+    A[0, :] = -den[1:]
+    A[1:, :-1] = np.eye(n - 1)
+    B = np.zeros((n, 1))
+    B[0, 0] = 1.0
+    C = (num[1:] - d * den[1:]).reshape(1, n)
+    return A, B, C, np.array([[d]])
+
+
+def zoh(A: np.ndarray, B: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = expm(M * dt_s)
+    return E[:n, :n], E[:n, n:]
+
+
 @dataclass
 class PlantModel:
     """Continuous MISO model: four SISO transfer functions summed into the heading [deg]."""
@@ -84,7 +122,7 @@ class PlantModel:
 
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Block-diagonal continuous (A, B, C); 4 inputs, heading [deg] output, D = 0."""
-        blocks = [signal.tf2ss(*self.tfs[k]) for k in WHEELS]
+        blocks = [tf2ss(*self.tfs[k]) for k in WHEELS]
         n = sum(b[0].shape[0] for b in blocks)
         A = np.zeros((n, n))
         B = np.zeros((n, 4))
@@ -103,7 +141,7 @@ class PlantModel:
         if not (np.isfinite(dt_s) and dt_s > 0.0):
             raise ValueError(f"dt_s must be a positive finite number, got {dt_s}")
         A, B, C = self.state_space()
-        Ad, Bd, _, _, _ = signal.cont2discrete((A, B, C, np.zeros((1, 4))), dt_s, method="zoh")
+        Ad, Bd = zoh(A, B, dt_s)
         return Ad, Bd, C
 
 

@@ -1,6 +1,8 @@
 """The ROMWCV plant core against independent computations (scipy step responses, ODE solves)."""
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import integrate, signal
 
 from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
@@ -129,3 +131,26 @@ def test_speed_setpoint_ramps_at_the_acceleration_limit_and_distance_follows():
     assert p.speed_mps == 0.0 and p.pos[0] - x0 == pytest.approx(U ** 2 / (2 * a), rel=1e-9)
     with pytest.raises(ValueError, match="max_accel"):
         HeadingPlant(max_accel_mps2=0.0)
+
+
+@pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")  # a generated leading 0
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 4).flatmap(lambda n: st.tuples(
+    st.lists(st.floats(-5, 5), min_size=1, max_size=n + 1),            # numerator, up to proper
+    st.lists(st.floats(0.2, 3.0), min_size=n, max_size=n))),           # real stable poles
+       st.floats(1e-3, 0.5))
+def test_realisation_and_zoh_equal_scipy_signal(tf, dt):
+    """tf2ss and zoh (written over scipy.linalg.expm so a node need not import scipy.signal)
+    give scipy.signal's tf2ss and cont2discrete(zoh) on generated transfer functions."""
+    from mwcv_msgs_py.plant_model import tf2ss, zoh
+    num, poles = tf
+    den = np.poly(-np.asarray(poles))
+    mine = tf2ss(num, den)
+    ref = signal.tf2ss(num, den)
+    for a, b in zip(mine, ref):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    A, B, C, D = ref
+    Ad, Bd, *_ = signal.cont2discrete((A, B, C, D), dt, method="zoh")
+    Ad2, Bd2 = zoh(A, B, dt)
+    np.testing.assert_allclose(Ad2, Ad, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(Bd2, Bd, rtol=1e-10, atol=1e-12)
