@@ -120,6 +120,10 @@ def ecef_to_geodetic(r_ecef_m):
     One point gives numpy float scalars (floats), an array of points arrays.
     """
     r = np.asarray(r_ecef_m, dtype=float)
+    if r.shape == (3,):
+        # one point, the simulator's IMU at 100 Hz (issue 18): the same iteration in math
+        # instead of numpy, 4 us instead of ~150 us of ufunc calls on 0-d arrays
+        return _ecef_to_geodetic_point(float(r[0]), float(r[1]), float(r[2]))
     x, y, z = r[..., 0], r[..., 1], r[..., 2]
     lon = np.arctan2(y, x)
     p = np.hypot(x, y)
@@ -135,6 +139,22 @@ def ecef_to_geodetic(r_ecef_m):
                      z / np.where(s == 0, 1, s) - R_N * (1.0 - E2))
         lat = np.arctan2(z, p * (1.0 - E2 * R_N / (R_N + h)))
     return lat[()], lon[()], h[()]
+
+
+def _ecef_to_geodetic_point(x: float, y: float, z: float) -> tuple:
+    """:func:`ecef_to_geodetic` of one point, step by step the same (tested against it)."""
+    lon = math.atan2(y, x)
+    p = math.hypot(x, y)
+    theta = math.atan2(z * A_M, p * B_M)
+    lat = math.atan2(z + EP2 * B_M * math.sin(theta) ** 3, p - E2 * A_M * math.cos(theta) ** 3)
+    h = 0.0
+    for _ in range(5):
+        s = math.sin(lat)
+        R_N = A_M / math.sqrt(1.0 - E2 * s * s)
+        c = math.cos(lat)
+        h = p / c - R_N if abs(c) > 0.5 else z / (s if s != 0.0 else 1.0) - R_N * (1.0 - E2)
+        lat = math.atan2(z, p * (1.0 - E2 * R_N / (R_N + h)))
+    return np.float64(lat), np.float64(lon), np.float64(h)
 
 
 def rot_ecef_to_enu(lat_rad: float, lon_rad: float) -> np.ndarray:

@@ -3,8 +3,9 @@
 The simulator's side of the message codec: each function maps an emulator's output (core
 dataclasses) onto a builder of :mod:`mwcv_msgs_py.codec` (one definition of every message and
 convention), with the contract's frame ids; ``T`` is the codec's types handle
-(``codec.rclpy_types`` in the plant node, ``codec.bag_types`` in the offline tools), so the
-node and the bags written without DDS carry byte-for-byte the same content.
+(``codec.bag_types`` in the plant node, which publishes them as serialized CDR, and in the
+offline tools; ``codec.rclpy_types`` for rclpy messages), so the node and the bags written
+without DDS carry byte-for-byte the same content.
 
 Conventions (contract / REP-145 / NavSatFix):
 

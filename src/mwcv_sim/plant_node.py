@@ -19,6 +19,15 @@ every integration step (:class:`mwcv_sim.core.sensors.SensorSuite`): ``imu/data`
 ``<sensor>_enabled``; rates must divide ``rate_hz``). Their messages of one tick are published
 after that tick's ``/clock``, so no message is stamped ahead of the clock. All noise comes from
 ``seed``: the same seed and commands give the same sensor data (docs/sim.md).
+
+Decision (issue 18): what the plant publishes every tick (``/clock``, the truth, the sensors) is
+built with the codec's rosbags types and published as serialized CDR (``publish(bytes)``), not as
+rclpy messages: an rclpy ``Odometry`` costs 96 us to build and 29 us to serialize in the
+publisher, rosbags' 8 + 8 us (IMU 54 against 37 us, ``vehicle/speed`` 125 against 40 us; CPU
+time, ``timeit`` at load 12), and the plant is the clock source whose CPU paces the graph at
+``realtime_factor`` 5. The bytes are the codec's, which ``tests/unit/msgs_py/test_codec.py``
+checks against rclpy's for every builder; the first use of each type generates its serializer
+(0.11 s for all of them, once per start).
 """
 from __future__ import annotations
 
@@ -34,7 +43,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py import codec
-from mwcv_msgs_py.codec import rclpy_types, stamp_ns as header_ns, wheel_array
+from mwcv_msgs_py.bag import typestore
+from mwcv_msgs_py.codec import bag_types, rclpy_types, stamp_ns as header_ns, wheel_array
 from mwcv_msgs_py import health as H
 from mwcv_msgs_py.diagnostics import Updater
 from mwcv_msgs_py.node_util import Param, declare_all, run
@@ -100,6 +110,7 @@ class PlantNode(Node):
             f"ROMWCV plant at {p['rate_hz']:.0f} Hz, actuator limit {p['actuator_limit']:g}: "
             f"holds at most {model.max_holdable_heading_deg(p['actuator_limit']):.2f} deg of heading "
             f"(sum |G_i(0)| = {np.sum(np.abs(model.dc_gains())):.2f} deg per unit)")
+        self._cdr = typestore().serialize_cdr  # messages of every tick go out as CDR (decision above)
         self.pub_odom = self.create_publisher(Odometry, C.GROUND_TRUTH.rel, profile(C.GROUND_TRUTH))
         self.truth_frame = p["truth_frame_prefix"] + C.FRAME_BASE
         self.pub_tf = None
@@ -198,18 +209,19 @@ class PlantNode(Node):
             self._prev_speed = self.plant.speed_mps
         if self.publish_clock:
             self.sim_ns += self.substeps * step_ns
-            self.pub_clock.publish(codec.clock_msg(rclpy_types, self.sim_ns))
+            self.pub_clock.publish(bytes(self._cdr(codec.clock_msg(bag_types, self.sim_ns), C.CLOCK.type)))
         self._publish(self._now_ns())
         for stamp_ns, kind, data in outputs:
-            for topic, msg in sensor_messages(rclpy_types, stamp_ns, kind, data):
-                self.sensor_pubs[topic].publish(msg)
+            for topic, msg in sensor_messages(bag_types, stamp_ns, kind, data):
+                self.sensor_pubs[topic].publish(bytes(self._cdr(msg, C.BY_NAME[topic].type)))
 
     def _publish(self, now_ns: int) -> None:
-        m = odom_msg(rclpy_types, now_ns, self.plant.pos[0], self.plant.pos[1], self.plant.yaw_rad,
-                     self.plant.speed_mps, self.plant.yaw_rate_radps, self.truth_frame)
-        self.pub_odom.publish(m)
-        if self.pub_tf is not None:
+        args = (now_ns, self.plant.pos[0], self.plant.pos[1], self.plant.yaw_rad, self.plant.speed_mps,
+                self.plant.yaw_rate_radps, self.truth_frame)
+        self.pub_odom.publish(bytes(self._cdr(odom_msg(bag_types, *args), C.GROUND_TRUTH.type)))
+        if self.pub_tf is not None:  # off by default: built the rclpy way
             from geometry_msgs.msg import TransformStamped
+            m = odom_msg(rclpy_types, *args)
             t = TransformStamped(header=m.header, child_frame_id=self.truth_frame)
             t.transform.translation.x, t.transform.translation.y = m.pose.pose.position.x, m.pose.pose.position.y
             t.transform.rotation = m.pose.pose.orientation

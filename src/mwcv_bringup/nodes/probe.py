@@ -69,15 +69,21 @@ class Probe:
     def __init__(self, domain_id: int, use_sim_time: bool = False, name: str = "mwcv_probe") -> None:
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         from rclpy.parameter import Parameter
+
+        from mwcv_msgs_py.node_util import make_executor
 
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=domain_id,
                    signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.node = Node(name, context=self.ctx, parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
-        self.exec = SingleThreadedExecutor(context=self.ctx)
+        # the nodes' executor (EventsExecutor unless $MWCV_EXECUTOR says otherwise, see
+        # mwcv_msgs_py.node_util): the orchestrator's probe takes /clock and the progress topics
+        # at the graph's rate. Issue 18, `python -m mwcv_bringup.bench.scale mission --rate 5
+        # --window 25`, A B A B at load 11-23: the orchestrator's CPU per sim s 0.043 and 0.059
+        # against 0.092 and 0.095 with SingleThreadedExecutor
+        self.exec = make_executor(context=self.ctx)
         self.exec.add_node(self.node)
         self.use_sim_time = use_sim_time
         self.logs: dict[str, TopicLog] = {}

@@ -45,6 +45,20 @@ def test_ecef_to_geodetic_inverts_and_recovers_height_along_the_normal():
         assert abs(hh - h) < 1e-5
 
 
+def test_ecef_to_geodetic_one_point_equals_the_array_path():
+    """One point takes a math-only path (the simulated IMU's 100 Hz call); an array of points the
+    numpy one: both give the same latitude, longitude and height, on the polar axis too."""
+    rng = np.random.default_rng(2)
+    pts = [s + h * _normal(s) for s, h in ((_surface_point(rng.uniform(-1.57, 1.57), rng.uniform(-math.pi, math.pi)),
+                                            rng.uniform(-1000, 1e5)) for _ in range(100))]
+    pts += [np.array([0.0, 0.0, B + 10.0]), np.array([0.0, 0.0, -B - 3.0]), np.array([A, 0.0, 0.0])]
+    la, lo, hh = G.ecef_to_geodetic(np.array(pts))
+    for i, r in enumerate(pts):
+        one = G.ecef_to_geodetic(r)
+        assert all(isinstance(v, np.float64) for v in one)
+        assert abs(one[0] - la[i]) < 1e-13 and abs(one[1] - lo[i]) < 1e-13 and abs(one[2] - hh[i]) < 1e-7
+
+
 def test_enu_rotation_rows_are_east_north_up():
     lat, lon = math.radians(43.9455), math.radians(-78.8964)
     R = G.rot_ecef_to_enu(lat, lon)
