@@ -15,7 +15,11 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
-from scipy import linalg, signal
+from scipy import linalg
+
+# ``scipy.signal`` is imported where it is used (tf2ss, cont2discrete): importing it pulls in
+# scipy.stats, optimize, interpolate, ... (about 2 s of CPU at every start of a heading_ctrl
+# node, issue 18), while the PID, allocation and fuzzy controllers never call it.
 
 SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -24,6 +28,8 @@ def as_ss(sys) -> SS:
     """(A, B, C, D) float arrays of a SISO system: a (num, den) pair, a python-control system
     or an (A, B, C, D) tuple."""
     if isinstance(sys, tuple) and len(sys) == 2:
+        from scipy import signal
+
         A, B, C, D = signal.tf2ss(np.asarray(sys[0], float), np.asarray(sys[1], float))
     elif isinstance(sys, tuple) and len(sys) == 4:
         A, B, C, D = sys
@@ -124,6 +130,8 @@ def discretize_bank(channels: Sequence, dt_s: float, method: str = "zoh") -> SS:
     if A.shape[0] == 0:
         return A, B, C, D
     method = "bilinear" if method == "tustin" else "zoh"
+    from scipy import signal
+
     Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, C, D), dt_s, method=method)
     return Ad, Bd, Cd, Dd
 

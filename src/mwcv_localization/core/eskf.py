@@ -23,7 +23,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.stats import chi2
+# the chi-square quantile from scipy.special (what scipy.stats.chi2.ppf evaluates: chdtri of the
+# upper tail): importing scipy.stats costs about 1.8 s of CPU at every fusion node start (issue 18)
+from scipy.special import chdtri
 
 
 class NonFiniteError(FloatingPointError, ValueError):
@@ -34,7 +36,7 @@ class NonFiniteError(FloatingPointError, ValueError):
 @lru_cache(maxsize=256)
 def chi2_gate(probability: float, dof: int) -> float:
     """Chi-square quantile used as the innovation gate (NIS threshold) for ``dof`` rows."""
-    return float(chi2.ppf(probability, dof))
+    return float(chdtri(dof, 1.0 - probability))
 
 
 @dataclass
