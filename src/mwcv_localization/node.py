@@ -26,7 +26,6 @@ so the offline and the live paths cannot drift apart.
 """
 from __future__ import annotations
 
-import collections
 import dataclasses
 import math
 import time
@@ -57,7 +56,7 @@ from .core.factory import make_fusion
 from .core.frames import ContinuousPrediction, OdomTracker, Pose, nav_at_map_pose
 from .core.fusion import FusionOutput, FusionStatus, LooseFusion, Mode
 from .core.rotation import quat_to_dcm, rpy_to_dcm
-from .core.predict import extrapolate
+from .core.predict import PredictionGyro
 from .core.params import PARAMS as CORE_PARAMS, FusionParams
 
 PARAMS = [*CORE_PARAMS] + [
@@ -119,13 +118,14 @@ class FusionNode(Node):
         core_names = {q.name for q in CORE_PARAMS}  # the rest of PARAMS is the node's own
         core = {k: v for k, v in p.items() if k in core_names}
         self.predict = p["predict_to_newest_imu"]
-        self._gyro: collections.deque = collections.deque(maxlen=2000)  # (stamp_ns, omega base_link)
         self.flush_after_s = p["flush_after_s"]
         self._last_rx = time.monotonic()
         self._flushed = True
         self.imu_stall_ns = int(p["imu_stall_s"] * 1e9)
         # mode loose: LooseFusion on gps/fix; loose_raw/tight/switching: TightFusion on gnss/raw
         self.fusion = make_fusion(FusionParams(**core))  # ValueError -> clear exit 2
+        # the samples a prediction is carried over, screened as the filter screens them (core/predict.py)
+        self._gyro = PredictionGyro(self.fusion.screen, self.fusion.R_mount)
         self.jump_ns = int(p["reset_on_time_jump_s"] * 1e9)
         self.resets = 0  # fresh cores after a backward time jump (in the status message)
         self._stale: dict[str, int] = {}  # topics whose messages may still be of the time before a reset
@@ -208,9 +208,8 @@ class FusionNode(Node):
             return
         t = header_ns(msg.header)
         if self.predict:
-            w = msg.angular_velocity
-            if math.isfinite(w.x) and math.isfinite(w.y) and math.isfinite(w.z):  # the core drops the others too
-                self._gyro.append((t, self.fusion.R_mount @ np.array((w.x, w.y, w.z))))
+            w, a = msg.angular_velocity, msg.linear_acceleration
+            self._gyro.add(t, (w.x, w.y, w.z), (a.x, a.y, a.z))
         if self.newest_imu_ns is None or t > self.newest_imu_ns:
             self.newest_imu_ns = t
 
@@ -251,12 +250,7 @@ class FusionNode(Node):
 
     def _predicted(self, out: FusionOutput) -> FusionOutput:
         """``out`` carried forward over the IMU samples received after it (core.predict)."""
-        g = self._gyro  # in arrival (= stamp) order; older samples are no longer needed
-        while g and g[0][0] < out.stamp_ns:
-            g.popleft()
-        if not g or g[0][0] != out.stamp_ns:
-            return out
-        return extrapolate(out, g, g[0][1] - np.asarray(out.angular_velocity_body_radps))
+        return self._gyro.predict(out)
 
     def horizon_ns(self) -> int | None:
         if self.newest_imu_ns is None or self.newest_ns - self.newest_imu_ns > self.imu_stall_ns:
@@ -321,8 +315,13 @@ class FusionNode(Node):
             return False
         if self.predict:  # the prediction in odom, its track kept continuous (core/frames.py)
             T_pred = Pose.from_quat(odom.position_map_m, odom.orientation_map_xyzw)
+            resets = self.odom_pub.resets
             T_odom_base = self.odom_pub.step(odom.stamp_ns, self.odom.odom_pose(T_pred), odom.velocity_body_mps,
                                              odom.angular_velocity_body_radps)
+            if self.odom_pub.resets != resets:  # the odom track jumped here: said, and counted in /diagnostics
+                self.get_logger().warn(f"odom track reset at {odom.stamp_ns * 1e-9:.3f} s (prediction more than "
+                                       f"{self.odom_pub.reset_m:g} m / {self.odom_pub.reset_rad:g} rad away, or a gap): "
+                                       f"odom jumps ({self.odom_pub.resets} resets)", throttle_duration_sec=1.0)
             if T_odom_base is None:
                 return False
             T_map_odom = T_pred * T_odom_base.inverse()
@@ -440,6 +439,8 @@ class FusionNode(Node):
         if c is not None:
             st.add("late_dropped", getattr(c, "late", 0))
             st.add("reanchored", getattr(c, "reanchor", 0))
+        # the published odom track's jumps (a re-initialisation, a gap: core/frames.py ContinuousPrediction)
+        st.add("odom_track_resets", self.odom_pub.resets)
         if st.level == H.OK:
             st.message = f"{s.mode.name}, horizontal sigma {s.horizontal_std_m:.2f} m"
 

@@ -191,7 +191,9 @@ class ContinuousPrediction:
         if last is not None and stamp_ns <= last[0]:
             return None
         T = T_target
-        if last is not None and stamp_ns - last[0] <= self.max_gap_ns:
+        if last is not None and stamp_ns - last[0] > self.max_gap_ns:
+            self.resets += 1  # a gap: taken at once too (counted: the node reports it, issue 16)
+        elif last is not None:
             dt = (stamp_ns - last[0]) / _NS
             T_dr = last[1] * body_increment(last[2], last[3], v, w, dt)
             E = T_dr.inverse() * T_target  # the prediction in the dead-reckoned body axes

@@ -99,3 +99,55 @@ def _exp_so3_batch(theta: np.ndarray) -> np.ndarray:
         c = np.where(small, 0.5, (1.0 - np.cos(a)) / np.where(small, 1.0, a2))
     K = (theta @ _K_OF_THETA).reshape(-1, 3, 3)
     return np.eye(3) + s[:, None, None] * K + c[:, None, None] * (K @ K)
+
+
+class PredictionGyro:
+    """The gyro samples a prediction is carried over (:func:`extrapolate`), screened as the filter
+    screens them, and the prediction of an output over them (the node's ``predict_to_newest_imu``).
+
+    Decision (issue 16, the frames test at load 15-22): the samples pass the filter's own
+    :class:`~.imu_noise.SpikeScreen` (same thresholds, fed the same samples in the same order)
+    before they are buffered. With raw samples, the offset ``raw - filter rate`` at the output's
+    stamp took in whatever the screen had replaced there: a genuine yaw-rate step (the identified
+    plant's rate steps with the command, 1.2-1.7 rad/s when the heading controller holds zero on
+    a stale input, screened for ``max_run`` samples) put the whole step into the offset, i.e.
+    ``step x horizon`` (0.86 rad at a 0.5 s horizon) into the predicted attitude, and the
+    published odom track took it as a reset (a 0.29 m jump). Screened, the offset is the filter's
+    bias and Earth rate only and the prediction does not turn with a spike either.
+    """
+
+    def __init__(self, screen, R_mount: np.ndarray | None = None, maxlen: int = 2000) -> None:
+        import collections
+
+        from .imu_noise import SpikeScreen
+
+        self.screen = SpikeScreen(screen.gyro_jump, screen.accel_jump, screen.max_run)  # the filter's settings
+        self.R_mount = None if R_mount is None else np.asarray(R_mount, dtype=float)
+        self.samples: collections.deque = collections.deque(maxlen=maxlen)  # (stamp_ns, omega base_link)
+
+    def add(self, stamp_ns: int, omega_radps, accel_mps2) -> None:
+        """One IMU sample in the IMU frame, in arrival order (dropped as the filter drops it:
+        non-finite, or not newer than the last)."""
+        w = np.asarray(omega_radps, dtype=float)
+        f = np.asarray(accel_mps2, dtype=float)
+        if not np.isfinite(w.sum() + f.sum()) or (self.samples and stamp_ns <= self.samples[-1][0]):
+            return
+        if self.R_mount is not None:
+            w, f = self.R_mount @ w, self.R_mount @ f
+        w, _, _ = self.screen.screen(w, f)
+        self.samples.append((int(stamp_ns), w))
+
+    def clear(self) -> None:
+        self.samples.clear()
+        s = self.screen
+        self.screen = type(s)(s.gyro_jump, s.accel_jump, s.max_run)
+
+    def predict(self, out: FusionOutput) -> FusionOutput:
+        """``out`` carried forward over the samples after it (``out`` itself when its own sample
+        is no longer, or not yet, buffered)."""
+        g = self.samples  # in arrival (= stamp) order; older samples are no longer needed
+        while g and g[0][0] < out.stamp_ns:
+            g.popleft()
+        if not g or g[0][0] != out.stamp_ns:
+            return out
+        return extrapolate(out, g, g[0][1] - np.asarray(out.angular_velocity_body_radps))

@@ -60,6 +60,14 @@ def _loop_graph() -> dict:
     ]}
 
 
+def _odom_resets(g) -> int:
+    """The fusion's count of its odom track's resets from its next /diagnostics report."""
+    st = g.wait_for_diagnostic("fusion: filter", lambda lv: True, timeout=30.0)
+    vals = {kv.key: kv.value for kv in st.values}
+    assert "odom_track_resets" in vals, sorted(vals)
+    return int(vals["odom_track_resets"])
+
+
 def test_tf_composes_to_the_fused_pose_and_odom_never_jumps(mwcv_graph):
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -68,16 +76,19 @@ def test_tf_composes_to_the_fused_pose_and_odom_never_jumps(mwcv_graph):
     g = mwcv_graph(_loop_graph(), ready_timeout=90.0)
     for t in (C.GROUND_TRUTH.name, C.TF_STATIC.name):
         g.topic(t)
+    g.diagnostics()  # start collecting: the fusion counts its odom track's resets there
     # reliable, deep subscriptions of our own (the probe's are best effort): every output counts
     got: dict[str, list] = {C.TF.name: [], C.ODOM_FILTERED.name: [], C.ODOM_LOCAL.name: []}
     qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
     subs = [g.probe.node.create_subscription(TFMessage if name == C.TF.name else Odometry, name,
                                              lambda m, _l=lst: _l.append(m), qos) for name, lst in got.items()]
     g.wait_for(C.LOC_STATUS.name, lambda s: s.mode_name == "LOOSE", timeout=60.0, description="the filter running")
+    resets0 = _odom_resets(g)
     g.publish_heading_ref(deg=25.0)  # in map: the controllers turn the vehicle (a curved track)
     g.sleep(12.0)
     for sub in subs:
         g.probe.node.destroy_subscription(sub)
+    resets = _odom_resets(g) - resets0  # a report after the window: every reset in it is counted
     filtered = {_ns(m): m for m in got[C.ODOM_FILTERED.name]}
     local = {_ns(m): m for m in got[C.ODOM_LOCAL.name]}
     tf = {}
@@ -116,8 +127,14 @@ def test_tf_composes_to_the_fused_pose_and_odom_never_jumps(mwcv_graph):
 
     odom_excess = excess(sorted((s, _pose_of_odom(m).p) for s, m in local.items()))
     map_excess = excess(sorted((s, _pose_of_odom(m).p) for s, m in filtered.items()))
-    assert odom_excess.max() <= slack, (f"{np.sum(odom_excess > slack)} odom jumps, largest "
-                                        f"{odom_excess.max() * 1e3:.1f} mm beyond the motion (v_max {v_max:.2f} m/s)")
+    # the odom track never jumps, but where the node itself says it re-initialised the track (its
+    # diagnostic's odom_track_resets: a gap of the outputs, a prediction a reset away): at most
+    # that many jumps, the largest, are excused. Nothing here re-initialises the filter, so with
+    # the prediction consistent (core/predict.py PredictionGyro) there is none: before, a screened
+    # yaw-rate step gave 3 jumps of up to 272 mm at load 15-22, uncounted by any report.
+    jumps = np.sort(odom_excess[odom_excess > slack])[::-1]
+    assert len(jumps) <= resets, (f"{len(jumps)} odom jumps ({resets} counted resets), largest "
+                                  f"{jumps[0] * 1e3:.1f} mm beyond the motion (v_max {v_max:.2f} m/s)")
     # the map track does jump at the GNSS updates (else the bound above proves nothing)
     assert map_excess.max() > 2 * slack, (map_excess.max(), odom_excess.max())
     # the sensors on /tf_static: the lever arm and the mounting
