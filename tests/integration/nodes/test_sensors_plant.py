@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -37,6 +38,34 @@ def _gravity_1980(lat: float, h: float) -> float:
     return 9.780327 * (1 + 0.0053024 * math.sin(lat) ** 2 - 0.0000058 * math.sin(2 * lat) ** 2) - 3.086e-6 * h
 
 
+def _recorded_so_far(bag) -> dict[str, list[int]]:
+    """Header stamps per topic in the bag the recorder is still writing: its complete chunks (the
+    recorder flushes every 0.5 s), read as ``mwcv bag recover`` reads a file with no footer."""
+    from mwcv_msgs_py.bag import _iter_mcap_records, storage_files, typestore
+    from mcap.records import Channel, Message
+
+    ts, out, topics = typestore(), {t: [] for t in SENSOR_TOPICS}, {}
+    for f in storage_files(bag) if bag.exists() else []:
+        for r in _iter_mcap_records(f, []):
+            if isinstance(r, Channel):
+                topics[r.id] = (r.topic, r.message_encoding)
+            elif isinstance(r, Message) and r.channel_id in topics and topics[r.channel_id][0] in out:
+                name = topics[r.channel_id][0]
+                out[name].append(_t(ts.deserialize_cdr(r.data, C.BY_NAME[name].type)))
+    return out
+
+
+def _enough(rec: dict[str, list[int]]) -> bool:
+    """What the checks below need from the recording (the recorder's best-effort subscriptions
+    lose a varying share under load: 111-401 of 401 IMU samples at load 9-24): > 500 IMU
+    samples with the truth at their stamp over > 10 s, > 100 compass samples, 12 GNSS epochs,
+    8 GNSS velocities, and every fix up to the schedule's end (10 s)."""
+    imu, truth = rec[C.IMU.name], set(rec[C.GROUND_TRUTH.name])
+    return (sum(t in truth for t in imu) > 500 and len(imu) > 1 and (imu[-1] - imu[0]) > 10 * 1_000_000_000
+            and len(rec[C.COMPASS.name]) > 100 and len(rec[C.GNSS_RAW.name]) >= 12
+            and len(rec[C.GPS_VEL.name]) >= 8)
+
+
 def test_plant_publishes_sensors_consistent_with_truth_and_schedule(mwcv_graph):
     g = mwcv_graph(heading_loop(reference=False, duration_s=0.0, sensors=True), record=SENSOR_TOPICS,
                    parameters={"plant": {"seed": 1, "gnss_schedule_times_s": [0.0, 6.0, 10.0],
@@ -46,6 +75,12 @@ def test_plant_publishes_sensors_consistent_with_truth_and_schedule(mwcv_graph):
                                          "imu_accel_noise_density_mps2_rthz": ACCEL_N}})
     g.publish_heading_ref(deg=10.0)  # a turn, so that yaw rate and centripetal force show
     g.sleep(14.0)
+    # then until the recording holds what the checks need (evidence, not a longer window): polled
+    # on the bag being written, 120 s wall at most (the checks below then say what is missing)
+    deadline = time.monotonic() + 120.0
+    while not _enough(_recorded_so_far(g.run_dir / "bag")) and time.monotonic() < deadline:
+        g.check_required()
+        time.sleep(1.0)
     g.assert_exit_codes()
 
     by = {t: [] for t in SENSOR_TOPICS}
