@@ -14,6 +14,8 @@ import pytest
 from mwcv_bringup.testing import check_exit_codes
 from mwcv_msgs_py.bag import bag_info, read_messages
 
+from .._graphs import bag_so_far
+
 pytestmark = pytest.mark.integration
 
 REF_GRAPH = {"name": "ref", "nodes": [
@@ -44,8 +46,15 @@ def test_record_finalises_the_bag_on_signal(mwcv_graph, tmp_path, sig):
             time.sleep(0.05)
         assert any("/heading_ref: first message received" in ln for ln in list(lines)), \
             "the recorder received no /heading_ref message in 90 s:\n" + "".join(lines)[-2000:]
-        n0 = seen.count
-        g.wait_for("/heading_ref", lambda _m: seen.count >= n0 + 30, timeout=60.0, description="30 more messages")
+        # then until the bag on disk holds 30 (its complete chunks, flushed every 0.5 s): what the
+        # recorder wrote, not what the probe saw (the recorder's executor can lag the probe's by
+        # more than a history's worth under load)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None and \
+                len(bag_so_far(out).get("/heading_ref", [])) < 30:
+            time.sleep(0.2)
+        on_disk = len(bag_so_far(out).get("/heading_ref", []))
+        assert on_disk >= 30, (on_disk, "on disk after 60 s:\n" + "".join(lines)[-2000:])
         proc.send_signal(sig)
         proc.wait(timeout=30)
     finally:
@@ -69,10 +78,9 @@ def test_record_finalises_the_bag_on_signal(mwcv_graph, tmp_path, sig):
     assert all(m.heading_rad == pytest.approx(math.radians(3.0), abs=1e-12) and m.header.frame_id == "map"
                for m in recorded), {(m.heading_rad, m.header.frame_id) for m in recorded}
     probe = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in seen.messages()]
-    # the probe saw 30 published after the recorder's first message and before the signal: the
-    # recorder has them but for a history overflow's worth (10) still in flight at the signal
-    # (41-46 recorded in 20 runs at load 14; a recorder that stops writing after 15 fails here)
-    assert len(stamps) >= 30 - 10, (len(stamps), "recorded of 30+ published while recording")
+    # what was on disk before the signal is all in the finalised bag (a recorder that stops
+    # writing after 15 never gets here; one that loses its last chunks at the signal fails here)
+    assert len(stamps) >= on_disk, (len(stamps), on_disk, "recorded of those on disk before the signal")
     assert all(b > a for a, b in zip(stamps, stamps[1:]))
     # seen by the probe too; not all of them: the publisher keeps one sample (/heading_ref is
     # latched, KEEP_LAST 1), so a reliable subscriber whose executor is late by a 20 ms period

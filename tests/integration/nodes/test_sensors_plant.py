@@ -10,7 +10,7 @@ import pytest
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import read_messages
 
-from .._graphs import heading_loop
+from .._graphs import bag_so_far, heading_loop
 
 pytestmark = pytest.mark.integration
 
@@ -39,20 +39,11 @@ def _gravity_1980(lat: float, h: float) -> float:
 
 
 def _recorded_so_far(bag) -> dict[str, list[int]]:
-    """Header stamps per topic in the bag the recorder is still writing: its complete chunks (the
-    recorder flushes every 0.5 s), read as ``mwcv bag recover`` reads a file with no footer."""
-    from mwcv_msgs_py.bag import _iter_mcap_records, storage_files, typestore
-    from mcap.records import Channel, Message
+    """Header stamps per sensor topic in the bag the recorder is still writing."""
+    from mwcv_msgs_py.bag import typestore
 
-    ts, out, topics = typestore(), {t: [] for t in SENSOR_TOPICS}, {}
-    for f in storage_files(bag) if bag.exists() else []:
-        for r in _iter_mcap_records(f, []):
-            if isinstance(r, Channel):
-                topics[r.id] = (r.topic, r.message_encoding)
-            elif isinstance(r, Message) and r.channel_id in topics and topics[r.channel_id][0] in out:
-                name = topics[r.channel_id][0]
-                out[name].append(_t(ts.deserialize_cdr(r.data, C.BY_NAME[name].type)))
-    return out
+    ts, rec = typestore(), bag_so_far(bag)
+    return {t: [_t(ts.deserialize_cdr(raw, C.BY_NAME[t].type)) for raw in rec.get(t, [])] for t in SENSOR_TOPICS}
 
 
 def _enough(rec: dict[str, list[int]]) -> bool:
