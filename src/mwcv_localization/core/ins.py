@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import earth
-from .rotation import exp_so3
+from .rotation import exp_so3, exp_so3_floats
 
 N_STATES = 15
 POS = slice(0, 3)
@@ -205,20 +205,8 @@ def mechanize_floats(nav: NavState, C0: list, w: tuple, f: tuple, dt_s: float
     wie_n, wie_u = we * cl, we * sl
     wen_e, wen_n, wen_u = -vn / RMh, ve / RNh, ve * sl / (cl * RNh)
     t0, t1, t2 = dt_s * wen_e, dt_s * (wie_n + wen_n), dt_s * (wie_u + wen_u)
-    # body increment exp([omega dt x]) (Rodrigues, as rotation.exp_so3)
-    a0, a1, a2 = w[0] * dt_s, w[1] * dt_s, w[2] * dt_s
-    a_2 = a0 * a0 + a1 * a1 + a2 * a2
-    if a_2 < 1e-16:
-        s, c = 1.0, 0.5
-    else:
-        a = math.sqrt(a_2)
-        s = math.sin(a) / a
-        c = (1.0 - math.cos(a)) / a_2
-    c01, c02, c12 = c * a0 * a1, c * a0 * a2, c * a1 * a2
-    s0, s1, s2 = s * a0, s * a1, s * a2
-    e00, e01, e02 = 1.0 - c * (a1 * a1 + a2 * a2), c01 - s2, c02 + s1
-    e10, e11, e12 = c01 + s2, 1.0 - c * (a0 * a0 + a2 * a2), c12 - s0
-    e20, e21, e22 = c02 - s1, c12 + s0, 1.0 - c * (a0 * a0 + a1 * a1)
+    # body increment exp([omega dt x]) (Rodrigues)
+    e00, e01, e02, e10, e11, e12, e20, e21, e22 = exp_so3_floats(w[0] * dt_s, w[1] * dt_s, w[2] * dt_s)
     m00, m01, m02, m10, m11, m12, m20, m21, m22 = C0
     # B = C0 E
     b00 = m00 * e00 + m01 * e10 + m02 * e20

@@ -38,6 +38,13 @@ def exp_so3(theta) -> np.ndarray:
     # flat tuple into one array (issue 9: 4.0 -> 3.3 us a call on the 2-core machine)
     t0, t1, t2 = theta.ravel().tolist() if isinstance(theta, np.ndarray) else (float(theta[0]), float(theta[1]),
                                                                         float(theta[2]))
+    return np.array(exp_so3_floats(t0, t1, t2)).reshape(3, 3)
+
+
+def exp_so3_floats(t0: float, t1: float, t2: float) -> tuple:
+    """:func:`exp_so3` of the rotation vector (t0, t1, t2) on plain Python floats: the 9 entries,
+    row-major (the IMU-rate mechanisation, ``ins.mechanize_floats``, multiplies them out without
+    a numpy call)."""
     a2 = t0 * t0 + t1 * t1 + t2 * t2
     if a2 < 1e-16:
         # second-order series I + K + K^2 / 2; exact to double precision for |theta| < 1e-8 rad
@@ -49,9 +56,9 @@ def exp_so3(theta) -> np.ndarray:
     # I + s K + c K^2 written out (K^2 = theta theta^T - a^2 I)
     c01, c02, c12 = c * t0 * t1, c * t0 * t2, c * t1 * t2
     s0, s1, s2 = s * t0, s * t1, s * t2
-    return np.array((1.0 - c * (t1 * t1 + t2 * t2), c01 - s2, c02 + s1,
-                     c01 + s2, 1.0 - c * (t0 * t0 + t2 * t2), c12 - s0,
-                     c02 - s1, c12 + s0, 1.0 - c * (t0 * t0 + t1 * t1))).reshape(3, 3)
+    return (1.0 - c * (t1 * t1 + t2 * t2), c01 - s2, c02 + s1,
+            c01 + s2, 1.0 - c * (t0 * t0 + t2 * t2), c12 - s0,
+            c02 - s1, c12 + s0, 1.0 - c * (t0 * t0 + t1 * t1))
 
 
 def log_so3(R) -> np.ndarray:
