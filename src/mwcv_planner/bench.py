@@ -47,7 +47,8 @@ def _row(r) -> dict:
             "min_obstacle_distance_m": [round(v, 3) for v in r.min_obstacle_distance_m]}
 
 
-def run_bench(out_dir: str | Path, quick: bool = False, log=print) -> dict:
+def run_bench(out_dir: str | Path, quick: bool = False, log=print,
+              scenarios: tuple[str, ...] | None = None, n_ann_starts: int | None = None) -> dict:
     """Run the benchmark, write PNGs into ``out_dir`` and return the numbers.
 
     Parameters
@@ -55,6 +56,11 @@ def run_bench(out_dir: str | Path, quick: bool = False, log=print) -> dict:
     out_dir : folder for the figures (created).
     quick : coarse DP grid, the 9 km/h scenarios only, two ANN test starts, two speeds.
     log : callable for progress lines (``print`` by default; ``None`` for silence).
+    scenarios, n_ann_starts : a smaller input than ``quick``'s (a subset of
+        :data:`THESIS_SCENARIOS`, the first ``n_ann_starts`` ANN test starts); ``None`` keeps
+        the mode's. Decision: for the unit test only, which checks that every part of the
+        bench and of :func:`markdown_tables` runs and writes its figure (issue 18: the quick
+        bench took 100-300 s of the suite); the numbers of the full bench are ``mwcv bench``'s.
     """
     from .core import ann as ann_mod
     from .core.dp import DPGrid
@@ -67,7 +73,10 @@ def run_bench(out_dir: str | Path, quick: bool = False, log=print) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grid = DPGrid.coarse() if quick else DPGrid()
-    scenarios = THESIS_SCENARIOS[:3] if quick else THESIS_SCENARIOS
+    if scenarios is None:
+        scenarios = THESIS_SCENARIOS[:3] if quick else THESIS_SCENARIOS
+    elif not set(scenarios) <= set(THESIS_SCENARIOS):
+        raise ValueError(f"scenarios must be among {', '.join(THESIS_SCENARIOS)}: {scenarios}")
     res: dict = {"scenarios": {}, "dp_vs_pmp": {}, "ann_vs_optimal": [], "speed_effect": {},
                  "figures": [], "thesis_claim": THESIS_CLAIM, "quick": quick}
     t_start = time.perf_counter()
@@ -121,6 +130,8 @@ def run_bench(out_dir: str | Path, quick: bool = False, log=print) -> dict:
     # ANN against the optimal path, unseen start points
     pa = load_scenario("ann_ch4_2mps")
     starts = ann_mod.TEST_STARTS[:2] if quick else ann_mod.TEST_STARTS
+    if n_ann_starts is not None:
+        starts = starts[:n_ann_starts]
     try:
         net = ann_mod.load_shipped()
     except PlanningError as exc:
