@@ -4,6 +4,7 @@ minimum-time bound."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -29,6 +30,19 @@ def _run(scenario, weights=None, limit=3.0, model=None, delay=0, duration_s=None
         sc = dataclasses.replace(sc, duration_s=duration_s)
     run = simulate(c, sc, DT, limit, delay, model=model)
     return c, run, metrics.compute(sc, run.t, run.r, run.y, run.u)
+
+
+@functools.cache
+def _default_metrics(scenario: str) -> dict:
+    """The metrics of the default MPC (limit 3, no delay) on ``scenario``, computed once per
+    module: the step25 run (2000 QP solves) is asserted on by two tests (issue 18: suite time).
+    Tests only read the dict."""
+    return _run(scenario)[2]
+
+
+@functools.cache
+def _alloc_metrics(scenario: str) -> dict:
+    return run_inprocess("alloc", scenario, 100.0, 3.0, check_stability=False).metrics
 
 
 def test_unconstrained_mpc_is_the_lqr_of_python_control():
@@ -126,12 +140,12 @@ def test_unconstrained_closed_loop_is_its_linear_model():
 
 
 def test_step_at_the_limit_meets_the_acceptance_and_beats_alloc_in_tracking():
-    _, _, step = _run("step25")
+    step = _default_metrics("step25")
     assert step["settling_time_s"] <= 0.48 and step["overshoot_pct"] <= 2.0, step
     assert step["max_abs_u"] <= 3.0
     for sc in ("sine35", "circle"):
-        _, _, m = _run(sc)
-        alloc = run_inprocess("alloc", sc, 100.0, 3.0, check_stability=False).metrics
+        m = _default_metrics(sc)
+        alloc = _alloc_metrics(sc)
         assert m["rms_error_deg"] < alloc["rms_error_deg"], (sc, m["rms_error_deg"], alloc["rms_error_deg"])
 
 
@@ -200,9 +214,9 @@ def test_minimum_time_bound_is_below_every_controller_and_holds_the_band():
     assert r.status == "solved" and r.band_violation_deg < 0.05
     assert np.all(np.abs(r.u) <= 3.0 + 1e-7)
     # no controller settles faster than the bound (mpc and alloc at 100 Hz, no delay)
-    _, _, m = _run("step25")
+    m = _default_metrics("step25")
     assert r.T_s <= m["settling_time_s"] + DT
-    assert r.T_s < run_inprocess("alloc", "step25", 100.0, 3.0, check_stability=False).metrics["settling_time_s"]
+    assert r.T_s < _alloc_metrics("step25")["settling_time_s"]
     # and no trajectory can enter the band sooner: with |u_i| <= U the heading at T is at most
     # U sum_i int_0^T |h_i| (h_i: G_i's impulse response; bang-bang on each sign change)
     from scipy import signal
