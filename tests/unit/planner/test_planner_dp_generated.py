@@ -45,15 +45,21 @@ def test_cost_bound_shrinks_with_the_grid():
     refinements (a 6 m / 15 deg box, then tube levels at 3 m / 7.5 deg and 1.5 m / 3.75 deg;
     measured J_grid / J* = 709, 3.20, 1.57 for seed 6 (the box's start value mixes in
     forbidden cells), 11.6, 3.72, 2.02 for seed 1). A tube that did not refine, or a
-    refinement that lost the path, would not shrink it."""
+    refinement that lost the path, would not shrink it.
+
+    One three-level solve: its per-level report holds the value at the start of each level
+    (the last attempt of a level is the one the next level refines), which is what the
+    solves with levels=1 and levels=2 return (the level loop of a finer setting repeats the
+    coarser one's; measured equal to the last digit on this seed). Issue 18: half the DP
+    work of three separate solves."""
     p = problem_from_dict(fixed_tf_scenario(6))
     ref = plan(p, "direct", nodes=60).J
-    gaps = []
-    for levels in (1, 2, 3):
-        s = solve_dp(p, DPGrid(dxy_m=6.0, dpsi_deg=15.0, levels=levels, polish=False,
-                               refine_nlp=False))
-        assert s.grid["levels_used"] == levels
-        gaps.append(abs(s.J_grid - ref) / ref)
+    s = solve_dp(p, DPGrid(dxy_m=6.0, dpsi_deg=15.0, levels=3, polish=False,
+                           refine_nlp=False))
+    assert s.grid["levels_used"] == 3
+    last = {e["level"]: e for e in s.grid["levels"]}  # the last attempt of each level
+    assert sorted(last) == [0, 1, 2] and last[2]["J_grid"] == s.J_grid
+    gaps = [abs(last[lv]["J_grid"] - ref) / ref for lv in (0, 1, 2)]
     assert gaps[2] < gaps[1] < gaps[0], gaps
     assert gaps[2] < 1.0, gaps
 
