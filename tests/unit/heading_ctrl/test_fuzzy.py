@@ -95,7 +95,10 @@ def test_static_controller_leaves_the_predicted_steady_state_error():
     """A static map on a type-0 plant: e_ss solves r - e = sum_i G_i(0) f_i(e) (root found by
     brentq on the maps and the DC gains), and the simulated loop ends there."""
     g = PlantModel().dc_gains()
-    sc = dataclasses.replace(scenarios.get("step25"), duration_s=150.0)  # slow modes: tau ~ 9 s
+    # slow modes: tau ~ 9 s. Decision (issue 18, was 150 s): 100 s, where the simulated error
+    # is within 3.0e-4 deg of its end value (measured |r - y - e_ss| at 80 / 100 / 150 s:
+    # 1.4e-3, 3.0e-4, 6e-6 deg, both limits): 1.5 % of the 0.02 tolerance, 2/3 of the steps
+    sc = dataclasses.replace(scenarios.get("step25"), duration_s=100.0)
     for limit in (3.0, np.inf):
         run = simulate(FuzzyBank(MAPS, 0.02, limit), sc, 0.02, limit)
         e_ss = optimize.brentq(lambda e: 25.0 - e - g @ np.clip(MAPS(np.array([e]))[0], -limit, limit), 0.0, 25.0)
