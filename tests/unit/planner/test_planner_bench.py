@@ -9,8 +9,9 @@ def test_quick_bench_writes_figures_and_tables(tmp_path):
 
     Decision (issue 18): one scenario (the obstacle-free 9 km/h one: every method and the
     dp_vs_pmp row on it) and one ANN start instead of quick's three scenarios and two starts:
-    the same code paths and assertions in ~1/5 of the time (one_obstacle_9kmh alone cost
-    35 s of PMP + direct + DP here); the figures of the full bench are `mwcv bench`'s job."""
+    the same code paths and assertions (one_obstacle_9kmh's PMP and direct solves alone took
+    34 s at load 5-12); A B A B at load 2.3-4.4: 65.9, 34.6 s -> 13.2, 15.5 s. The figures
+    of the full bench are `mwcv bench`'s job."""
     from mwcv_planner.bench import markdown_tables, run_bench
 
     res = run_bench(tmp_path, quick=True, log=None, scenarios=("two_points_9kmh",), n_ann_starts=1)
