@@ -126,14 +126,17 @@ def run_drive(drive: Drive, params=None, outages=None, init=None, messages=None)
 
     params = params if params is not None else FusionParams()
     msgs = messages if messages is not None else drive.messages()
-    t0 = msgs[0][1]
-    thin = GnssThinning(t0, outages or [])
+    thin = GnssThinning(msgs[0][1], outages or [])
     fu = make_fusion(params)
     if init is not None:
         fu.initialize(*init)
     wall0 = time.perf_counter()
     outs = list(run_fusion(msgs, fu, thin))
-    wall = time.perf_counter() - wall0
+    return _score_run(drive, msgs, fu, outs, thin, outages, time.perf_counter() - wall0)
+
+
+def _score_run(drive: Drive, msgs, fu, outs, thin, outages, wall: float) -> dict:
+    t0 = msgs[0][1]
     track = S.track_from_outputs(outs)
     res = S.score(track, drive.reference(10.0), thin.windows_ns)
     span = (msgs[-1][1] - t0) / 1e9
@@ -144,6 +147,66 @@ def run_drive(drive: Drive, params=None, outages=None, init=None, messages=None)
                counters={k: getattr(c, k) for k in ("fix_accepted", "fix_rejected", "reanchor",
                                                       "imu_invalid") if hasattr(c, k)})
     return res
+
+
+def fork_point(messages, outage_sets) -> int:
+    """Index of the first input message that any of ``outage_sets`` (lists of outage windows,
+    as :func:`run_drive` takes them) would drop: before it every run of those sets feeds the
+    fusion exactly the same messages in the same order (no decimation here), so their states
+    are identical up to it (:class:`SharedPrefix`)."""
+    from ..offline import GnssThinning
+
+    t0 = messages[0][1]
+    thins = [GnssThinning(t0, o or []) for o in outage_sets]
+    for i, (topic, _, msg) in enumerate(messages):
+        if not all(th.keep(topic, msg) for th in thins):
+            return i
+    return len(messages)
+
+
+class SharedPrefix:
+    """The fusion of a drive fed up to the :func:`fork_point` of several outage sets, once;
+    :meth:`run` continues a deep copy of it with one set's thinning, and gives what
+    :func:`run_drive` of that set gives (the same inputs in the same order through the same
+    code; the matrix tests fork their fixes and outage runs of a case from one prefix instead of
+    fusing the common first half three times, issue 18; ``tests/unit/localization/
+    test_fusion_drives.py::test_forked_runs_equal_the_straight_runs`` checks the equality)."""
+
+    def __init__(self, drive: Drive, params, outage_sets, init=None, messages=None) -> None:
+        from ..core.params import FusionParams
+        from ..offline import make_fusion
+
+        self.drive, self.params = drive, params if params is not None else FusionParams()
+        self.msgs = messages if messages is not None else drive.messages()
+        self.cut = fork_point(self.msgs, outage_sets)
+        fu = make_fusion(self.params)
+        if init is not None:
+            fu.initialize(*init)
+        wall0 = time.perf_counter()
+        outs = list(_feed(self.msgs[:self.cut], fu))  # the fusion mid-stream, not flushed
+        self.wall = time.perf_counter() - wall0
+        self.fu, self.outs = fu, outs
+
+    def run(self, outages=None) -> dict:
+        import copy
+
+        from ..offline import GnssThinning, run_fusion
+
+        thin = GnssThinning(self.msgs[0][1], outages or [])
+        fu = copy.deepcopy(self.fu)
+        wall0 = time.perf_counter()
+        outs = self.outs + list(run_fusion(self.msgs[self.cut:], fu, thin))
+        wall = self.wall + time.perf_counter() - wall0
+        return _score_run(self.drive, self.msgs, fu, outs, thin, outages, wall)
+
+
+def _feed(messages, fu):
+    """:func:`~..offline.run_fusion` without its thinning and final ``flush()``."""
+    from .. import msgconv as M
+
+    for topic, t_rx, msg in messages:
+        M.feed(fu, topic, msg)
+        yield from fu.process_until(t_rx)
 
 
 def run_case(name: str, seed: int, duration_s: float = 600.0, params=None,

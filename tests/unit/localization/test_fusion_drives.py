@@ -42,7 +42,20 @@ def _drive(case: str):
     return d, d.messages()
 
 
-def _run(case: str, kind: str):
+def _outages(d, kind: str):
+    if kind == "outage_10s":
+        return X.case_outages(d, 10.0, 11)
+    if kind == "outage_30s":
+        return X.case_outages(d, 30.0, 5)
+    return None
+
+
+@functools.lru_cache(maxsize=None)
+def _prefix(case: str):
+    """The case's fusion fed once up to the first message any of its three runs drops; each
+    run continues a copy of it (X.SharedPrefix: the same inputs through the same code as
+    X.run_drive, test_forked_runs_equal_the_straight_runs), instead of fusing the common first
+    ~80 s three times (issue 18)."""
     from mwcv_localization.core.params import FusionParams
 
     d, msgs = _drive(case)
@@ -50,17 +63,22 @@ def _run(case: str, kind: str):
     opts = X.CASES[case][1]
     init = X.heading_error_init(d, opts["heading_error_deg"], params) \
         if "heading_error_deg" in opts else None
-    outages = None
-    if kind == "outage_10s":
-        outages = X.case_outages(d, 10.0, 11)
-    elif kind == "outage_30s":
-        outages = X.case_outages(d, 30.0, 5)
+    sets = [_outages(d, k) for k in X.RUNS]
     logging.disable(logging.WARNING)  # the core warns on every rejected fix
     try:
-        r = X.run_drive(d, params, outages, init, msgs)
+        return X.SharedPrefix(d, params, sets, init, msgs)
     finally:
         logging.disable(logging.NOTSET)
-    return r
+
+
+def _run(case: str, kind: str):
+    d, _ = _drive(case)
+    pre = _prefix(case)
+    logging.disable(logging.WARNING)
+    try:
+        return pre.run(_outages(d, kind))
+    finally:
+        logging.disable(logging.NOTSET)
 
 
 def _summary(r):
@@ -99,6 +117,28 @@ def test_every_case_bridges_gnss_outages(case, kind):
     v = S.check(r, kind)
     assert all(v.values()), (case, kind, v, _summary(r),
                              [o["horizontal_max_m"] for o in r["outages"]])
+
+
+def test_forked_runs_equal_the_straight_runs():
+    """X.SharedPrefix (what the tests above run) gives exactly what X.run_drive gives: the
+    fixes run and an outage run forked mid-drive from one prefix, on a short drive of a fresh
+    seed, every score figure equal to the bit (a copy that lost or shared state would not)."""
+    from mwcv_localization.core.params import FusionParams
+
+    d = make_drive(X.case_config("reverse_mid", 31, 90.0))
+    msgs, params = d.messages(), FusionParams()
+    sets = [None, [(62.0, 10.0)]]
+    logging.disable(logging.WARNING)
+    try:
+        pre = X.SharedPrefix(d, params, sets, None, msgs)
+        assert 0 < pre.cut < len(msgs) and len(pre.outs) > 0
+        for o in sets:
+            forked, straight = pre.run(o), X.run_drive(d, params, o, None, msgs)
+            for r in (forked, straight):
+                r.pop("wall_s"), r.pop("realtime_factor")
+            assert forked == straight, o
+    finally:
+        logging.disable(logging.NOTSET)
 
 
 def test_matrix_command_prints_the_table_and_writes_the_json(tmp_path, capsys):
