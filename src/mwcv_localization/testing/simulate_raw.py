@@ -147,36 +147,76 @@ class FusionRun:
     fusion: object
 
 
-def run_fusion(fusion, sc: RawScenario, epoch_filter=None) -> FusionRun:
+def _take(rows: list, items) -> None:
+    """The output rows of :class:`FusionRun` from what ``process_until``/``flush`` yields."""
+    from ..core.fusion import FusionOutput
+
+    for it in items:
+        if isinstance(it, FusionOutput):
+            P = it.position_covariance_enu_m2
+            rows.append((it.stamp_ns, it.lat_deg, it.lon_deg, int(it.mode),
+                         math.sqrt(max(P[0, 0] + P[1, 1], 0.0))))
+
+
+def run_fusion(fusion, sc: RawScenario, epoch_filter=None, resume=None) -> FusionRun:
     """Feed a scenario through ``fusion`` (a TightFusion) in time order, as a node would.
 
     ``epoch_filter(k, epoch) -> RawEpoch | None`` may alter or drop raw epochs (outliers).
+    ``resume``: a :class:`RunPrefix` to continue (a deep copy of its fusion; ``fusion`` is then
+    ignored), for runs that differ only from its epoch on.
     """
-    from ..core.fusion import FusionOutput
-
     rows = []
+    events = sc.events()
+    i0 = 0
+    if resume is not None:
+        import copy
 
-    def take(items):
-        for it in items:
-            if isinstance(it, FusionOutput):
-                P = it.position_covariance_enu_m2
-                rows.append((it.stamp_ns, it.lat_deg, it.lon_deg, int(it.mode),
-                             math.sqrt(max(P[0, 0] + P[1, 1], 0.0))))
+        if epoch_filter is not None and any(
+                epoch_filter(k, sc.epochs[k]) is not sc.epochs[k] for k in range(resume.epoch)):
+            raise ValueError(f"epoch_filter changes an epoch before the prefix's {resume.epoch}")
+        fusion, rows, i0 = copy.deepcopy(resume.fusion), list(resume.rows), resume.event
 
-    for stamp, kind, k in sc.events():
+    for stamp, kind, k in events[i0:]:
         if kind == 0:
             fusion.push_imu(stamp, sc.omega_radps[k], sc.accel_mps2[k])
         else:
             ep = sc.epochs[k] if epoch_filter is None else epoch_filter(k, sc.epochs[k])
             if ep is not None:
                 fusion.push_raw_epoch(ep)
-        take(fusion.process_until(stamp))
-    take(fusion.flush())
+        _take(rows, fusion.process_until(stamp))
+    _take(rows, fusion.flush())
     a = np.array(rows) if rows else np.zeros((0, 5))
     t = (a[:, 0] - sc.t0_ns) / 1e9
     err = horizontal_error(sc.traj, t, a[:, 1], a[:, 2]) if len(t) else np.zeros(0)
     return FusionRun(t, a[:, 1], a[:, 2], a[:, 3].astype(int), a[:, 4], err, fusion)
 
 
-__all__ = ["FusionRun", "run_fusion", "RawScenario", "make_raw_scenario", "raw_epoch_from_sim", "vehicle_route",
+@dataclass
+class RunPrefix:
+    """A fusion fed (by :func:`run_fusion`'s loop, unchanged epochs) up to, not including, the
+    event of raw epoch ``epoch``: the common first part of runs whose ``epoch_filter`` alters
+    only that epoch and later ones (issue 18: the tight tests' corrupted runs fork from the
+    clean one instead of fusing its first 80 s again). Made by :func:`run_prefix`."""
+    fusion: object
+    rows: list
+    event: int
+    epoch: int
+
+
+def run_prefix(fusion, sc: RawScenario, epoch: int) -> RunPrefix:
+    """:class:`RunPrefix` of ``fusion`` (consumed) on ``sc`` before raw epoch ``epoch``."""
+    rows = []
+    events = sc.events()
+    for i, (stamp, kind, k) in enumerate(events):
+        if kind != 0 and k >= epoch:
+            return RunPrefix(fusion, rows, i, epoch)
+        if kind == 0:
+            fusion.push_imu(stamp, sc.omega_radps[k], sc.accel_mps2[k])
+        else:
+            fusion.push_raw_epoch(sc.epochs[k])
+        _take(rows, fusion.process_until(stamp))
+    raise ValueError(f"the scenario has no raw epoch {epoch}")
+
+
+__all__ = ["FusionRun", "run_fusion", "RunPrefix", "run_prefix", "RawScenario", "make_raw_scenario", "raw_epoch_from_sim", "vehicle_route",
            "horizontal_error", "antenna_ecef"]

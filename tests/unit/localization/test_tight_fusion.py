@@ -4,6 +4,7 @@ hysteresis, no jump at a switch, bounded error where loosely-coupled-only dead-r
 per-satellite outlier rejection, and the mode in the status."""
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 
@@ -36,10 +37,54 @@ def switching_run(counts_scenario):
     return _run(counts_scenario, "switching")
 
 
+K_CORRUPT = 80  # epoch index (t = 81 s) from which the outlier and clock-jump tests alter epochs
+
+
 @pytest.fixture(scope="module")
-def tight_run(counts_scenario):
+def tight_prefix(counts_scenario):
+    """The tight-only filter fed up to epoch K_CORRUPT once: the clean run and the corrupted
+    runs continue copies of it (SR.RunPrefix; the same inputs through the same code as a run
+    from the start, test_forked_run_equals_the_straight_run) instead of fusing the same first
+    81 s three times (issue 18)."""
+    return SR.run_prefix(TightFusion(FusionParams(mode="tight")), counts_scenario, K_CORRUPT)
+
+
+def _run_tight_from(sc, prefix, epoch_filter=None):
+    return SR.run_fusion(None, sc, epoch_filter, resume=prefix)
+
+
+def test_forked_run_equals_the_straight_run():
+    """SR.run_fusion resumed from a SR.run_prefix gives exactly the run from the start, outputs
+    and counters, with an epoch filter from the fork on (a prefix whose copy lost or shared
+    state, or a fork at the wrong event, would not; checked by planting both); and refuses a
+    filter that alters an epoch before the fork. Short, so that it costs less than it saves."""
+    sc = SR.make_raw_scenario(SR.vehicle_route(), 20.0, seed=5, schedule_times_s=(0.0, 8.0),
+                              schedule_counts=(8, 3), imu_rate_hz=IMU_HZ)
+
+    def shift(k, ep):
+        if k < 12:
+            return ep
+        ms = [RawMeasurement(**{**m.__dict__, "pseudorange_m": m.pseudorange_m + 30.0})
+              if i == 0 else m for i, m in enumerate(ep.measurements)]
+        return RawEpoch(ep.stamp_ns, ms, ep.gps_week, ep.gps_tow_s)
+
+    pre = SR.run_prefix(TightFusion(FusionParams(mode="tight")), sc, 12)
+    at_fork = (pre.fusion.time_ns, copy.deepcopy(pre.fusion.raw_counters), len(pre.rows))
+    a, b = _run_tight_from(sc, pre, shift), _run(sc, "tight", shift)
+    # the prefix is untouched by a run from it (the next run starts from the same state)
+    assert (pre.fusion.time_ns, pre.fusion.raw_counters, len(pre.rows)) == at_fork
+    for k in ("t_s", "lat_deg", "lon_deg", "mode", "hstd_m", "err_h_m"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    assert a.fusion.raw_counters == b.fusion.raw_counters
+    assert a.fusion.raw_counters.pr_rejected > 0 and set(a.mode[a.t_s > 8.5]) == {Mode.TIGHT}
+    with pytest.raises(ValueError, match="before the prefix"):
+        _run_tight_from(sc, pre, lambda k, ep: shift(k + 5, ep))
+
+
+@pytest.fixture(scope="module")
+def tight_run(counts_scenario, tight_prefix):
     """The clean tight-only run the corrupted ones are compared with."""
-    return _run(counts_scenario, "tight")
+    return _run_tight_from(counts_scenario, tight_prefix)
 
 
 def test_switch_happens_at_the_right_satellite_counts_with_hysteresis(counts_scenario,
@@ -120,13 +165,13 @@ def test_switching_stays_bounded_where_loosely_coupled_only_drifts(hard_scenario
     assert sw.fusion.raw_counters.tight_epochs >= 89
 
 
-def test_outlier_on_one_satellite_is_rejected_alone(counts_scenario, tight_run):
+def test_outlier_on_one_satellite_is_rejected_alone(counts_scenario, tight_prefix, tight_run):
     """A 40 m error on one satellite's pseudorange for 20 epochs of the tight phase: exactly
     those pseudoranges are rejected, the others of the same epochs are used, and the error
     stays within 1 m of the clean run's, while a filter without the gate is pulled off by
     metres."""
     sc = counts_scenario
-    bad = set(range(80, 100))  # epoch indices (t = 81..100 s), 3 satellites each
+    bad = set(range(K_CORRUPT, 100))  # epoch indices (t = 81..100 s), 3 satellites each
     prn = sc.epochs[85].measurements[0].svid
 
     def corrupt(k, ep):
@@ -137,7 +182,7 @@ def test_outlier_on_one_satellite_is_rejected_alone(counts_scenario, tight_run):
         return RawEpoch(ep.stamp_ns, ms, ep.gps_week, ep.gps_tow_s)
 
     clean = tight_run
-    dirty = _run(sc, "tight", corrupt)
+    dirty = _run_tight_from(sc, tight_prefix, corrupt)
     c0, c1 = clean.fusion.raw_counters, dirty.fusion.raw_counters
     assert c1.pr_rejected - c0.pr_rejected == len(bad)
     assert c1.pr_accepted == c0.pr_accepted - len(bad)
@@ -152,14 +197,15 @@ def test_outlier_on_one_satellite_is_rejected_alone(counts_scenario, tight_run):
 C_MPS = 299_792_458.0
 
 
-def test_receiver_clock_jump_is_reanchored_once_and_the_pseudoranges_stay_in_use(counts_scenario, tight_run):
+def test_receiver_clock_jump_is_reanchored_once_and_the_pseudoranges_stay_in_use(
+        counts_scenario, tight_prefix, tight_run):
     """A receiver that steers its clock in whole milliseconds: from t = 81 s every pseudorange
     is 1 ms x c = 299.8 km longer (the rates, from the Doppler, do not change). Through the
     public API only: the filter re-anchors its clock bias once, keeps using every pseudorange
     after the jump (a filter that only gates them would reject all, for good) and its error
     stays that of the run without the jump."""
     sc = counts_scenario
-    k_jump = 80  # epoch index (t = 81 s): the tight phase (3 satellites from 60 s)
+    k_jump = K_CORRUPT  # epoch index (t = 81 s): the tight phase (3 satellites from 60 s)
 
     def jump(k, ep):
         if k < k_jump:
@@ -169,7 +215,7 @@ def test_receiver_clock_jump_is_reanchored_once_and_the_pseudoranges_stay_in_use
         return RawEpoch(ep.stamp_ns, ms, ep.gps_week, ep.gps_tow_s)
 
     clean = tight_run
-    jumped = _run(sc, "tight", jump)
+    jumped = _run_tight_from(sc, tight_prefix, jump)
     c0, c1 = clean.fusion.raw_counters, jumped.fusion.raw_counters
     after = jumped.t_s > 81.0
     dev = np.max(np.abs(jumped.err_h_m[after] - clean.err_h_m[after]))
