@@ -154,7 +154,7 @@ PARAMS = [
           "(0: taken at once)", 0.0, 10.0, read_only=True),
     Param("ref_blend_max_deg", 3.0, "deg", "larger reference jumps are commanded steps, taken at once", 0.0, 180.0,
           read_only=True),
-    Param("ref_blend_rate_degps", 8.0, "deg/s", "a blended jump decays no faster than this (alloc: 0.09 units per "
+    Param("ref_blend_rate_degps", 1e6, "deg/s", "a blended jump decays no faster than this (alloc: 0.09 units per "
           "10 ms step at 8 deg/s)", 1e-3, 1e6, read_only=True),
     Param("ref_extrapolate_s", 0.1, "s", "carry the reference forward with its yaw_rate_radps for at most this long "
           "after its stamp (0: hold it)", 0.0, 10.0),
@@ -175,19 +175,19 @@ PARAMS = [
     # > 0.5 in a run at load 11-14 counting steps within 0.3 s of gaps up to 0.1 s; these: 1-2):
     # so these are the defaults again (controllers.md). predict_model false: the constant-rate
     # prediction, at most 0.05 s (0.15 s of it made a ringing loop ring on: 34 jumps at load 10)
-    Param("predict_max_s", 0.15, "s", "event-driven: while no heading arrives, step on the last one carried "
+    Param("predict_max_s", 0.05, "s", "event-driven: while no heading arrives, step on the last one carried "
           "(predict_model) for at most this long after its stamp (0: hold the last command until stale)", 0.0, 10.0,
           read_only=True),
     # 15 ms: the next heading half a period late; with the model the prediction is as good as a sample
     # over a period (the constant-rate one was started only 1.5 periods late, at 25 ms). The watchdog
     # steps whole elapsed periods only (core/trigger.periods_elapsed), never into the future
-    Param("predict_after_s", 0.015, "s", "event-driven: a heading this overdue (since the last step) starts the "
+    Param("predict_after_s", 0.025, "s", "event-driven: a heading this overdue (since the last step) starts the "
           "prediction", 0.0, 10.0, read_only=True),
-    Param("predict_model", True, "", "carry the heading through a gap with the ch.7 plant model driven by the "
+    Param("predict_model", False, "", "carry the heading through a gap with the ch.7 plant model driven by the "
           "commands published (false: with the odometry's yaw rate)", read_only=True),
     Param("predict_blend_s", 0.1, "s", "the prediction error found when the late heading arrives decays with this "
           "time constant (0: taken at once)", 0.0, 10.0, read_only=True),
-    Param("predict_blend_rate_degps", 4.0, "deg/s", "... but never faster than this (alloc: 0.046 units per 10 ms "
+    Param("predict_blend_rate_degps", 1e6, "deg/s", "... but never faster than this (alloc: 0.046 units per 10 ms "
           "step at 4 deg/s)", 1e-3, 1e6, read_only=True),
     Param("predict_blend_max_deg", 3.0, "deg", "larger prediction errors are taken at once", 0.0, 180.0,
           read_only=True),

@@ -45,14 +45,14 @@
     map_frame: map                # references in this frame are turned into the measurement's with /tf
     ref_blend_s: 0.2              # a reference jump <= ref_blend_max_deg decays with this time constant, 0 = off [s]
     ref_blend_max_deg: 3.0        # larger jumps are commanded steps, taken at once [deg]
-    ref_blend_rate_degps: 8.0     # ... a blended jump decays no faster than this [deg/s] (8: see controllers.md)
+    ref_blend_rate_degps: 1.0e+6  # ... a blended jump decays no faster than this [deg/s] (8: see controllers.md)
     ref_extrapolate_s: 0.1        # carry the reference forward with its yaw_rate_radps this long at most, 0 = hold [s]
     meas_extrapolate_s: 0.0       # carry the measured heading to the control instant with its yaw rate, 0 = off [s]
-    predict_max_s: 0.15           # heading overdue: step on it carried (predict_model), this long at most, 0 = off [s]
-    predict_after_s: 0.015        # ... once the heading is this old (a sample 1.5 periods late at 100 Hz) [s]
-    predict_model: true           # carry it with the ch.7 model driven by the commands published (false: its yaw rate)
+    predict_max_s: 0.05           # heading overdue: step on it carried (predict_model), this long at most, 0 = off [s]
+    predict_after_s: 0.025        # ... once the heading is this old (a sample 1.5 periods late at 100 Hz) [s]
+    predict_model: false          # carry it with the ch.7 model driven by the commands published (false: its yaw rate)
     predict_blend_s: 0.1          # the prediction error found when the late heading arrives decays with this [s]
-    predict_blend_rate_degps: 4.0  # ... but never faster than this [deg/s]
+    predict_blend_rate_degps: 1.0e+6 # ... but never faster than this [deg/s]
     predict_blend_max_deg: 3.0    # larger prediction errors are taken at once [deg]
     # /diagnostics (mwcv_msgs_py.health)
     diag_odom_hz: 0.0             # expected odometry/local rate, 0 = staleness only [Hz]
