@@ -121,6 +121,20 @@ class NavState:
                          (lat_rad - self.lat_rad) * (R_M + h), h_m - h])
 
 
+def _frame_rates(lat: float, h: float, ve: float, vn: float) -> tuple:
+    """What both mechanisations need of the Earth at the vehicle, on floats: sin and cos of the
+    latitude, the radii of curvature plus height ``R_M + h``, ``R_N + h`` (eq. 6-12, the same
+    WGS-84 model as :func:`~.earth.radii`, from the sine already at hand), the Earth rate
+    omega_ie^n (north, up) and the transport rate omega_en^n (thesis, below eq. 6-15)."""
+    sl, cl = math.sin(lat), math.cos(lat)
+    den = 1.0 - earth.E2 * (sl * sl)
+    R_N = earth.A_M / math.sqrt(den)
+    R_M = R_N * (1.0 - earth.E2) / den
+    RMh, RNh = R_M + h, R_N + h
+    we = earth.OMEGA_E_RADPS
+    return (sl, cl, RMh, RNh, we * cl, we * sl, -vn / RMh, ve / RNh, ve * sl / (cl * RNh))
+
+
 def mechanize(nav: NavState, omega_b_radps, f_b_mps2, dt_s: float) -> np.ndarray:
     """Advance the nominal state by one IMU interval (in place).
 
@@ -151,16 +165,7 @@ def mechanize(nav: NavState, omega_b_radps, f_b_mps2, dt_s: float) -> np.ndarray
     lat, h = nav.lat_rad, nav.h_m
     v = nav.v_enu_mps
     ve, vn, vu = float(v[0]), float(v[1]), float(v[2])
-    sl, cl = math.sin(lat), math.cos(lat)
-    s2 = sl * sl
-    den = 1.0 - earth.E2 * s2
-    R_N = earth.A_M / math.sqrt(den)
-    R_M = R_N * (1.0 - earth.E2) / den
-    RMh, RNh = R_M + h, R_N + h
-    we = earth.OMEGA_E_RADPS
-    # omega_ie^n and omega_en^n (thesis, below eq. 6-15)
-    wie_n, wie_u = we * cl, we * sl
-    wen_e, wen_n, wen_u = -vn / RMh, ve / RNh, ve * sl / (cl * RNh)
+    sl, cl, RMh, RNh, wie_n, wie_u, wen_e, wen_n, wen_u = _frame_rates(lat, h, ve, vn)
     C0 = nav.C_bn
     th = dt_s * (wen_e), dt_s * (wie_n + wen_n), dt_s * (wie_u + wen_u)
     Cn = np.array([[1.0, th[2], -th[1]], [-th[2], 1.0, th[0]], [th[1], -th[0], 1.0]])
@@ -196,14 +201,7 @@ def mechanize_floats(nav: NavState, C0: list, w: tuple, f: tuple, dt_s: float
     """
     lat, h = nav.lat_rad, nav.h_m
     ve, vn, vu = nav.v_enu_mps.tolist()
-    sl, cl = math.sin(lat), math.cos(lat)
-    den = 1.0 - earth.E2 * sl * sl
-    R_N = earth.A_M / math.sqrt(den)
-    R_M = R_N * (1.0 - earth.E2) / den
-    RMh, RNh = R_M + h, R_N + h
-    we = earth.OMEGA_E_RADPS
-    wie_n, wie_u = we * cl, we * sl
-    wen_e, wen_n, wen_u = -vn / RMh, ve / RNh, ve * sl / (cl * RNh)
+    sl, cl, RMh, RNh, wie_n, wie_u, wen_e, wen_n, wen_u = _frame_rates(lat, h, ve, vn)
     t0, t1, t2 = dt_s * wen_e, dt_s * (wie_n + wen_n), dt_s * (wie_u + wen_u)
     # body increment exp([omega dt x]) (Rodrigues)
     e00, e01, e02, e10, e11, e12, e20, e21, e22 = exp_so3_floats(w[0] * dt_s, w[1] * dt_s, w[2] * dt_s)
