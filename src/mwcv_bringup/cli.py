@@ -175,8 +175,10 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="short runs (for testing the harness)")
     p.add_argument("--doc", default=None, help="write the headline table between the bench markers of "
                    "this file (make bench: docs/benchmarks.md)")
-    p.add_argument("--from-json", default=None, metavar="REPORT",
-                   help="run nothing: rebuild the output and --doc's table from a stored report")
+    p.add_argument("--from-json", nargs="+", default=None, metavar="REPORT",
+                   help="run nothing: rebuild the output and --doc's table from a stored report; "
+                   "several (runs of parts, e.g. `--only` at quiet moments) are merged into --out, "
+                   "a later report's entry replacing an earlier one")
     p.set_defaults(func=_bench)
 
     for mod in PLUGIN_MODULES:

@@ -93,6 +93,8 @@ def run_benches(only: list[str] | None = None, quick: bool = False, out: Path | 
         if only and not any(name.startswith(o) for o in only):
             continue
         log(f"bench: {name} ...")
+        measured = {"created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "load_avg_1m": machine()["load_avg_1m"],
+                    "calibration_s": ctx.calibration_s}
         t0 = time.perf_counter()
         try:
             res = fn(ctx)
@@ -101,6 +103,7 @@ def run_benches(only: list[str] | None = None, quick: bool = False, out: Path | 
             log(f"bench: {name} FAILED: {exc}")
             continue
         res["bench_wall_s"] = round(time.perf_counter() - t0, 3)
+        res["measured"] = measured  # when, at which load: kept when reports are merged (table.merge_reports)
         report["results"][name] = res
         log(f"bench: {name}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                           for k, v in res.items() if not isinstance(v, (dict, list))))
@@ -137,15 +140,25 @@ def update_doc(report: dict[str, Any], doc: Path, report_path: Path) -> None:
 
 
 def bench_cmd(ns: argparse.Namespace) -> int:
-    """``mwcv bench``: run the benchmarks (or, with ``--from-json``, take a stored report), print
-    every figure, and write the headline table into ``--doc``."""
+    """``mwcv bench``: run the benchmarks (or, with ``--from-json``, take a stored report, or
+    merge several into ``--out``), print every figure, and write the headline table into ``--doc``."""
     if ns.from_json:
-        path = Path(ns.from_json)
-        try:
-            report = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            print(f"error: cannot read the bench report {path}: {exc}", file=sys.stderr)
-            return 1
+        from .table import merge_reports
+        reports = []
+        for one in ns.from_json:
+            try:
+                reports.append(json.loads(Path(one).read_text()))
+            except (OSError, ValueError) as exc:
+                print(f"error: cannot read the bench report {one}: {exc}", file=sys.stderr)
+                return 1
+        path = Path(ns.from_json[0])
+        if len(reports) == 1:
+            report = reports[0]
+        else:  # several runs of parts of the benchmarks: one report, written to --out
+            report = merge_reports(reports, sources=list(ns.from_json))
+            path = Path(ns.out)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(report, indent=2, default=float))
     else:
         path = Path(ns.out)
         report = run_benches(ns.only, ns.quick, path)

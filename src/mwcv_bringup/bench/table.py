@@ -137,8 +137,8 @@ def row(report: dict, h: Headline) -> dict[str, Any]:
     v = _number(lookup(res, h.key))
     out["value"] = None if v is None else v * h.scale
     b: float | None = None
-    if h.baseline == "calibration":
-        cal = _number(report.get("calibration", {}).get("seconds"))
+    if h.baseline == "calibration":  # the entry's own run's unit (a merged report holds several)
+        cal = _number(res.get("measured", {}).get("calibration_s", report.get("calibration", {}).get("seconds")))
         b = None if cal is None else cal * _UNIT_PER_S[h.unit]
     elif isinstance(h.baseline, str):
         b = _number(lookup(res, h.baseline))
@@ -154,6 +154,42 @@ def row(report: dict, h: Headline) -> dict[str, Any]:
             op, limit, _src = h.aim
             out["aim_met"] = x <= limit if op == "<=" else x >= limit
     return out
+
+
+def merge_reports(reports: list[dict], sources: list[str] | None = None) -> dict:
+    """One report from several runs (``mwcv bench --only ...`` at different moments, e.g. the
+    graph benchmarks on a quiet machine and the long offline ones later): a later report's entry
+    replaces an earlier one's, and an error is kept only where no later run has the entry.
+
+    Each entry keeps when, at which load and with which calibration unit it was measured
+    (``measured``, written by ``run_benches``; filled in from its report's heading for reports
+    written before that), so a ratio against the calibration unit stays a same-run ratio.
+    The merged heading (``created``, ``machine``, ``calibration``) is the latest report's, and
+    ``merged_from`` lists every run with the entries it gave."""
+    if not reports:
+        raise ValueError("no bench report to merge")
+    results: dict[str, Any] = {}
+    errors: dict[str, str] = {}
+    merged_from = []
+    for i, rep in enumerate(reports):
+        own = {"created": rep.get("created"), "load_avg_1m": rep.get("machine", {}).get("load_avg_1m"),
+               "calibration_s": rep.get("calibration", {}).get("seconds")}
+        names = []
+        for name, res in rep.get("results", {}).items():
+            res = dict(res)
+            res["measured"] = {**own, **res.get("measured", {})}
+            results[name] = res
+            errors.pop(name, None)
+            names.append(name)
+        for name, err in (rep.get("errors") or {}).items():
+            if name not in results:
+                errors[name] = err
+        merged_from.append({"source": sources[i] if sources else None, **own, "quick": bool(rep.get("quick")),
+                            "entries": names})
+    last = reports[-1]
+    return {"created": last.get("created"), "machine": last.get("machine", {}),
+            "quick": any(r.get("quick") for r in reports), "calibration": last.get("calibration", {}),
+            "results": results, "errors": errors, "merged_from": merged_from}
 
 
 def fmt(x: float | None, unit: str = "") -> str:
@@ -202,6 +238,16 @@ def markdown(report: dict, json_link: str = "../bench/report.json",
              f"{'?' if load is None else f'{load:.2f}'} at the start); calibration unit "
              f"{'?' if cal is None else f'{cal * 1e6:.2f} us'}. Every figure of every benchmark: "
              f"[bench/report.json]({json_link})."]
+    runs = report.get("merged_from")
+    if runs:
+        loads = [r["load_avg_1m"] for r in runs if r.get("load_avg_1m") is not None]
+        stamps = sorted(r["created"] for r in runs if r.get("created"))
+        lines[0] = (f"Merged from {len(runs)} runs measured {stamps[0] if stamps else '?'} to "
+                    f"{stamps[-1] if stamps else '?'} on {m.get('cpus', '?')} CPUs ({m.get('processor', '?')}, "
+                    f"Python {m.get('python', '?')}; load average "
+                    f"{f'{min(loads):.2f}-{max(loads):.2f}' if loads else '?'} at their starts): each entry's time, "
+                    f"load and calibration unit are in the JSON (`measured`), and its ratios are against its "
+                    f"own run. Every figure of every benchmark: [bench/report.json]({json_link}).")
     if report.get("quick"):
         lines.append("")
         lines.append("**A `--quick` run**: shortened benchmarks, the figures are not comparable.")

@@ -170,3 +170,44 @@ def test_docs_benchmarks_holds_the_table_of_the_shipped_report():
     text = (ROOT / "docs" / "benchmarks.md").read_text()
     assert bt.markdown(rep) in text, ("docs/benchmarks.md is not the table of bench/report.json: run "
                                       "`mwcv bench --from-json bench/report.json --doc docs/benchmarks.md`")
+
+
+def test_merged_reports_keep_each_entrys_own_run(tmp_path):
+    """`mwcv bench --from-json A B --out M`: B's entries replace A's, A's others stay, and a row
+    against the calibration unit uses the unit of the run that measured it (recomputed here), not
+    the merged heading's (B's)."""
+    from mwcv_bringup.cli import main
+    cal_row = next(h for h in bt.HEADLINES if h.baseline == "calibration")
+    other = next(h for h in bt.HEADLINES if h.bench != cal_row.bench and h.baseline is None)
+    a = _report({(cal_row.bench, cal_row.key): 40.0, (other.bench, other.key): 1.0}, calibration_s=1e-5)
+    a["errors"] = {"graph.never_fixed": "RuntimeError: x", other.bench: "RuntimeError: an earlier failure"}
+    b = _report({(other.bench, other.key): 1.5}, calibration_s=3e-5)
+    b["created"], b["machine"]["load_avg_1m"] = "2026-12-18T01:00:00+0000", 7.5
+    pa, pb, out = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "m" / "report.json"
+    pa.write_text(json.dumps(a))
+    pb.write_text(json.dumps(b))
+    doc = tmp_path / "benchmarks.md"
+    doc.write_text("<!-- bench:begin -->\n<!-- bench:end -->\n")
+    assert main(["bench", "--from-json", str(pa), str(pb), "--out", str(out), "--doc", str(doc)]) == 0
+    m = json.loads(out.read_text())
+    assert bt.lookup(m["results"][other.bench], other.key) == 1.5  # the later run's
+    assert m["results"][other.bench]["measured"]["load_avg_1m"] == 7.5
+    assert bt.lookup(m["results"][cal_row.bench], cal_row.key) == 40.0  # kept from the earlier run
+    assert m["results"][cal_row.bench]["measured"]["calibration_s"] == 1e-5
+    assert m["calibration"]["seconds"] == 3e-5  # the heading is the latest run's
+    assert m["errors"] == {"graph.never_fixed": "RuntimeError: x"}  # the entry measured later is no error
+    assert [r["entries"] for r in m["merged_from"]][1] == [other.bench]
+    per_s = {"us": 1e6, "ms": 1e3, "s": 1.0}[cal_row.unit]
+    assert bt.row(m, cal_row)["ratio"] == pytest.approx(40.0 * cal_row.scale / (1e-5 * per_s))
+    text = doc.read_text()
+    assert "Merged from 2 runs measured 2026-12-17T12:00:00+0000 to 2026-12-18T01:00:00+0000" in text
+    assert "load average 1.00-7.50" in text
+
+
+def test_a_run_records_each_entrys_time_load_and_unit(tmp_path, monkeypatch):
+    from mwcv_bringup import bench
+    monkeypatch.setattr(bench, "collect", lambda: {"x.one": lambda ctx: {"v": 1.0}})
+    rep = bench.run_benches(None, True, tmp_path / "r.json", log=lambda s: None)
+    meas = rep["results"]["x.one"]["measured"]
+    assert meas["calibration_s"] == rep["calibration"]["seconds"] > 0
+    assert set(meas) == {"created", "load_avg_1m", "calibration_s"}
