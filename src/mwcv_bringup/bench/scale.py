@@ -111,24 +111,39 @@ def mission_graph(rate: float | None = None, record: bool = True, work: Path | N
 
 
 def mission_cpu(work: Path, rate: float | None = None, sim_window_s: float = 20.0, warmup_sim_s: float = 2.0,
-                extra_env: dict[str, str] | None = None) -> dict[str, Any]:
-    """CPU per node per sim second of the mission graph, and the real-time factor reached."""
+                extra_env: dict[str, str] | None = None, tracking_start: bool = False) -> dict[str, Any]:
+    """CPU per node per sim second of the mission graph, and the real-time factor reached.
+    ``tracking_start``: the window begins ``warmup_sim_s`` after the first wheel command that
+    closes the loop (status OK or SATURATED) instead of after the start."""
     g = mission_graph(rate, work=work)
     asked = next(float(n.parameters.get("realtime_factor", 1.0)) for n in g.nodes if n.clock_source)
     orch = _run_graph(g, work, extra_env, "mission")
     load = os.getloadavg()[0]
     try:
         orch.start()
+        cmds = orch.monitor.watch("/wheel_cmd", WHEEL_CMD_TYPE, keep=100_000)
+        from mwcv_msgs.msg import WheelCommands
+        if tracking_start:  # the window starts once the controllers close the loop (the fusion aligned)
+            active = (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED)
+            t_end = time.monotonic() + 120.0
+            while time.monotonic() < t_end and not any(m.status in active for m in cmds.messages()[-5:]):
+                time.sleep(0.05)
         _wait_sim(orch, warmup_sim_s, 30.0)
         w = window(orch, sim_window_s, sim_window_s / max(asked, 0.1) * 4 + 10.0)
         exits = {n: p.exit_codes for n, p in orch.procs.items() if p.exit_codes}
+        in_window = [m for t, m in cmds.stamped() if w["sim0"] <= t <= w["sim1"]]
+        stale = sum(1 for m in in_window if m.status == WheelCommands.STATUS_HOLD_STALE)
     finally:
         orch.shutdown()
     per_sim = {n: c / w["sim_s"] for n, c in w["cpu_s"].items()}
     total = sum(per_sim.values())
     res: dict[str, Any] = {"asked_realtime_factor": asked, "realtime_factor": w["realtime_factor"],
                            "ratio_realtime_factor": w["realtime_factor"] / asked,
-                           "window_sim_s": w["sim_s"], "load_avg_1m_before": load}
+                           "window_sim_s": w["sim_s"], "window_sim_start_s": w["sim0"],
+                           "load_avg_1m_before": load,
+                           # issue 18 aim 4: "with the controllers never stale while tracking"
+                           "wheel_cmds_in_window": len(in_window),
+                           "stale_fraction": stale / len(in_window) if in_window else float("nan")}
     for n, v in sorted(per_sim.items()):
         res[f"cpu_s_per_sim_s.{n}"] = v
     res["cpu_s_per_sim_s.total"] = total
@@ -139,14 +154,22 @@ def mission_cpu(work: Path, rate: float | None = None, sim_window_s: float = 20.
     return res
 
 
-def mission_rtf(work: Path, rates=(5.0, 10.0, 20.0), wall_window_s: float = 8.0,
+def mission_rtf(work: Path, rates=(5.0, 10.0, 20.0), sim_window_s: float = 40.0, warmup_sim_s: float = 1.0,
                 extra_env: dict[str, str] | None = None) -> dict[str, Any]:
+    """The mission asked for each of ``rates`` x real time: the factor reached, the cores used and
+    the controllers' HOLD_STALE share, over the SAME part of the mission at every rate: from
+    ``warmup_sim_s`` after the controllers first close the loop, ``sim_window_s`` long (the drive
+    towards the goal). Until 2026-12-18 the window was a fixed wall time (8 s), i.e.
+    sim 20-180 s at 20x: mostly the vehicle standing at the goal, with the planner and the
+    controllers idle, so the rates were not compared on the same work."""
     out: dict[str, Any] = {"load_avg_1m_before": os.getloadavg()[0]}
     for r in rates:
-        res = mission_cpu(work, rate=r, sim_window_s=r * wall_window_s, warmup_sim_s=r * 1.0, extra_env=extra_env)
+        res = mission_cpu(work, rate=r, sim_window_s=sim_window_s, warmup_sim_s=warmup_sim_s, extra_env=extra_env,
+                          tracking_start=True)
         out[f"rtf_at_{r:g}x"] = res["realtime_factor"]
         out[f"ratio_rtf_at_{r:g}x"] = res["ratio_realtime_factor"]
         out[f"cores_used_at_{r:g}x"] = res["cores_used"]
+        out[f"stale_fraction_at_{r:g}x"] = res["stale_fraction"]
         out.setdefault("per_rate", {})[f"{r:g}"] = res
     return out
 
@@ -304,7 +327,7 @@ def _bench_mission_cpu(ctx) -> dict:
 
 def _bench_mission_rtf(ctx) -> dict:
     return mission_rtf(Path(ctx.work_dir), rates=(5.0,) if ctx.quick else (5.0, 10.0, 20.0),
-                       wall_window_s=3.0 if ctx.quick else 8.0)
+                       sim_window_s=10.0 if ctx.quick else 40.0)
 
 
 def _bench_vehicles(ctx) -> dict:
@@ -322,20 +345,20 @@ def main(argv=None) -> int:
     ap.add_argument("what", choices=("mission", "executors", "rtf", "vehicles"))
     ap.add_argument("--rate", type=float, nargs="*")
     ap.add_argument("--counts", type=int, nargs="*", default=[1, 2, 3, 4])
-    ap.add_argument("--window", type=float, default=15.0, help="sim seconds (wall for rtf)")
+    ap.add_argument("--window", type=float, default=None, help="sim seconds (default 15; rtf: 40)")
     ap.add_argument("--executor", help="MWCV_EXECUTOR for the graph's nodes")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
     work = Path("bench") / "work"
     env = {"MWCV_EXECUTOR": a.executor} if a.executor else None
     if a.what == "mission":
-        res = mission_cpu(work, rate=a.rate[0] if a.rate else None, sim_window_s=a.window, extra_env=env)
+        res = mission_cpu(work, rate=a.rate[0] if a.rate else None, sim_window_s=a.window or 15.0, extra_env=env)
     elif a.what == "executors":
-        res = mission_executors(work, repeats=int(a.counts[0]) if a.counts else 2, sim_window_s=a.window, log=print)
+        res = mission_executors(work, repeats=int(a.counts[0]) if a.counts else 2, sim_window_s=a.window or 15.0, log=print)
     elif a.what == "rtf":
-        res = mission_rtf(work, rates=tuple(a.rate or (5.0, 10.0, 20.0)), wall_window_s=a.window, extra_env=env)
+        res = mission_rtf(work, rates=tuple(a.rate or (5.0, 10.0, 20.0)), sim_window_s=a.window or 40.0, extra_env=env)
     else:
-        res = vehicles_scale(work, counts=tuple(a.counts), sim_window_s=a.window, extra_env=env, log=print)
+        res = vehicles_scale(work, counts=tuple(a.counts), sim_window_s=a.window or 15.0, extra_env=env, log=print)
     print(json.dumps(res, indent=1, default=float))
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1, default=float))
