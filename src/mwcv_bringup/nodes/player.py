@@ -10,6 +10,17 @@ regex are OR-ed, the exclusion wins); ``remap`` (["/a:=/b", ...]); ``qos_overrid
 
 * Timing comes from the bag's receive timestamps; messages are published as the serialized CDR
   bytes stored in the bag (no decode/encode).
+* Schedule: the player holds one anchor, (bag time ``b0``, monotonic time ``m0``, rate ``r``),
+  and publishes the message of bag time ``t`` once ``time.monotonic_ns() >= m0 + (t - b0) / r``,
+  never before (late is possible: a stalled player publishes what is due at once and is back on
+  the schedule, it does not shift it). The anchor is set at the start of each pass (``b0`` = the
+  first played bag time) and re-set on resume (at the bag time the pause began), on a step while
+  paused (at the stepped message) and on a rate change (at the bag time reached). Each anchor is
+  logged as ``schedule: bag <b0> ns at wall <w0> ns, rate <r> (<why>, pass <n>)`` with ``w0`` the
+  CLOCK_REALTIME (``time.time_ns()``) read just before ``m0``: a message's publication on the
+  wall clock is then no earlier than ``w0 + (t - b0) / r`` (up to the two clocks' drift:
+  NTP slews CLOCK_REALTIME by at most 500 ppm). ``test_foxglove`` checks every message of a
+  replay against it.
 * QoS, as ``ros2 bag play``: each topic is published with the profile its recorded publishers
   offered (``offered_qos_profiles``: RELIABLE / TRANSIENT_LOCAL only when every recorded
   publisher offered it; KEEP_LAST with the offered depth, 10 when discovery recorded none), the
@@ -264,34 +275,55 @@ class PlayerNode(Node):
         self.pub_clock.publish(clock_msg(rclpy_types, self.bag_now_ns))
 
     # -- playback ------------------------------------------------------------------------------
+    def _set_anchor(self, bag_ns: int, why: str) -> None:
+        """Anchor the schedule: bag time ``bag_ns`` is played now (see the module docstring).
+
+        The schedule runs on ``time.monotonic_ns``; the logged wall time is ``time.time_ns()``
+        (CLOCK_REALTIME, the clock of the Foxglove bridge's log times and of other processes)
+        read *before* the monotonic anchor, so it is never later than the anchor's true wall time."""
+        wall = time.time_ns()
+        self._anchor_mono = time.monotonic_ns()
+        self._anchor_bag = int(bag_ns)
+        self._anchor_rate = self.rate
+        self.get_logger().info(f"schedule: bag {self._anchor_bag} ns at wall {wall} ns, "
+                               f"rate {self._anchor_rate!r} ({why}, pass {self.passes})")
+
     def _play(self) -> None:
         try:
             self._wait_for_subscribers([t for t in self.p["wait_for_subscribers"] if t], self.p["wait_timeout_s"])
             time.sleep(self.p["start_delay_s"])
             while not self._stop.is_set():
                 self.passes += 1
-                # bag time advances with the wall clock times the rate, and stands still while paused
-                bag_t, wall_t = self.t_bag0, time.monotonic()
+                # bag time advances with the monotonic clock times the rate from the anchor, and
+                # stands still while paused; a pause, a step or a rate change re-anchors
+                self._set_anchor(self.t_bag0, "start" if self.passes == 1 else "loop")
+                paused_at = None  # the bag time at which a pause began
                 for conn, t_ns, raw in self.reader.messages(connections=self.conns, start=self.t_bag0,
                                                             stop=self.t_end + 1):
                     while not self._stop.is_set():
-                        now = time.monotonic()
+                        now = time.monotonic_ns()
                         if self.paused:
-                            bag_t = max(bag_t, self.bag_now_ns)
+                            if paused_at is None:
+                                paused_at = max(self.bag_now_ns, self._anchor_bag)
                             if self._next:
                                 self._next -= 1
-                                bag_t, wall_t = t_ns, now
+                                self._set_anchor(t_ns, "step")
+                                paused_at = t_ns
                                 break
-                            wall_t = now
                             self._stop.wait(0.02)
                             continue
-                        cur = bag_t + int((now - wall_t) * self.rate * 1e9)
+                        if paused_at is not None:
+                            self._set_anchor(paused_at, "resume")
+                            paused_at = None
+                            continue
+                        cur = self._anchor_bag + int((now - self._anchor_mono) * self._anchor_rate)
+                        if self.rate != self._anchor_rate:  # a rate change applies from now on
+                            self._set_anchor(min(cur, t_ns), f"rate {self.rate:.3g}")
+                            continue
                         self.bag_now_ns = min(max(self.bag_now_ns, cur), t_ns)
                         if cur >= t_ns:
                             break
-                        # re-anchor so a rate change applies from now on
-                        bag_t, wall_t = cur, now
-                        self._stop.wait(min((t_ns - cur) * 1e-9 / self.rate, 0.02))
+                        self._stop.wait(min((t_ns - cur) * 1e-9 / self._anchor_rate, 0.02))
                     if self._stop.is_set():
                         return
                     self.bag_now_ns = max(self.bag_now_ns, t_ns)
@@ -330,6 +362,22 @@ class PlayerNode(Node):
             import termios
             termios.tcsetattr(sys.stdin.fileno(), termios.TCSADRAIN, self._tty_attrs)
         self.reader.close()
+
+
+SCHEDULE_LINE = re.compile(r"schedule: bag (\d+) ns at wall (\d+) ns, rate (\S+) \((.*?), pass (\d+)\)")
+
+
+def parse_schedule(log_text: str) -> list[tuple[int, int, float, str]]:
+    """The anchors a player's log states (see "Schedule" above), in order:
+    ``(bag_ns, wall_ns, rate, why)`` with ``why`` one of start, loop, resume, step, rate R."""
+    return [(int(b), int(w), float(r), why) for b, w, r, why, _n in SCHEDULE_LINE.findall(log_text)]
+
+
+def scheduled_wall_ns(anchors, bag_ns: int) -> float:
+    """The CLOCK_REALTIME ns before which the message of bag time ``bag_ns`` is not published:
+    from the last anchor at or before it (a pass's anchors advance in bag time)."""
+    b0, w0, rate, _ = [a for a in anchors if a[0] <= bag_ns][-1]
+    return w0 + (bag_ns - b0) / rate
 
 
 def progress_line(state: dict) -> str:

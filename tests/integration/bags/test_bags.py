@@ -414,6 +414,12 @@ def test_replay_start_paused_resumes_and_changes_rate_from_the_control_channel(t
             state = json.loads(prog.read_text())
             assert not state["paused"] and state["rate"] == pytest.approx(1.1) and imu.count >= 50, state
             assert state["start_ns"] <= state["bag_time_ns"] <= state["end_ns"]
+            # the schedule's anchors (mwcv_bringup.nodes.player): the pass's start, then the
+            # resume at the bag time the pause held (the first message's) at the new rate
+            from mwcv_bringup.nodes.player import parse_schedule
+            anchors = parse_schedule((run / "logs" / "player.log").read_text())
+            assert [(a[3], a[2]) for a in anchors] == [("start", 1.0), ("resume", pytest.approx(1.1))], anchors
+            assert anchors[1][0] == anchors[0][0] == state["start_ns"] and anchors[1][1] > anchors[0][1], anchors
             proc.send_signal(signal.SIGINT)
             proc.wait(timeout=30)
         finally:

@@ -19,6 +19,7 @@ from rosbags.typesys import get_types_from_msg
 
 from mwcv_bringup.nodes.foxglove_client import FoxgloveClient
 from mwcv_bringup.nodes.foxglove_core import wait_port_file
+from mwcv_bringup.nodes.player import parse_schedule, scheduled_wall_ns
 from mwcv_bringup.testing import next_domain_id
 from mwcv_msgs_py.bag import read_messages, typestore
 
@@ -180,14 +181,16 @@ def test_bridge_live_view_of_the_heading_loop(mwcv_graph, tmp_path):
 @pytest.mark.timeout(180)
 def test_replay_streams_imu_at_the_bag_rate(tmp_path):
     """``mwcv replay BAG --foxglove``: a client subscribed to /imu/data gets the bag's IMU
-    messages in order, none skipped, and their log times advance as their stamps (rate 1)."""
+    messages in order, none skipped, and none of them before the player's schedule."""
     bag = ROOT / "bags" / "comma2k19_seg40"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     # --no-fusion: the fusion node is not what is tested here; with it this test took 37 s instead
     # of 23 (load average 12: its start and shutdown); the player and the bridge are the same
+    run_dir = tmp_path / "run"
     cmd = [sys.executable, "-m", "mwcv_bringup.cli", "replay", str(bag), "--no-fusion", "--foxglove",
            "--foxglove-port", "0", "--domain", str(next_domain_id()),
-           "--run-dir", str(tmp_path / "run"), "--quiet"]
+           "--run-dir", str(run_dir), "--quiet"]
+    test_start_wall = time.time_ns()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
                             start_new_session=True)
     lines = []
@@ -218,17 +221,40 @@ def test_replay_streams_imu_at_the_bag_rate(tmp_path):
             proc.wait()
     ts = typestore()
     stamps = [_stamp_ns(ts.deserialize_cdr(p, "sensor_msgs/msg/Imu").header.stamp) for _, p, _t in got]
-    bag_stamps = [_stamp_ns(m.header.stamp) for _, _, _, m in read_messages(bag, ["/imu/data"])]
+    bag_imu = [(_stamp_ns(m.header.stamp), t_ns) for _, _, t_ns, m in read_messages(bag, ["/imu/data"])]
+    bag_stamps = [s for s, _ in bag_imu]
     # a contiguous run of the bag's IMU messages: in order, none lost or duplicated
     i0 = bag_stamps.index(stamps[0])
     assert stamps == bag_stamps[i0:i0 + len(stamps)]
-    # paced, not dumped: the bridge's log times (its wall-clock receive times, no --clock) never
-    # go back and span at least 0.8 of the stamps' span. Only the lower bound is asserted: a
-    # loaded machine can only stretch the span (the player's rate is measured by `mwcv bench`,
-    # not here), while a player that ignored the bag's timing would deliver 500 messages at once
+    bag_times = [t for _, t in bag_imu[i0:i0 + len(stamps)]]
+    assert (bag_times[-1] - bag_times[0]) * 1e-9 > 4.0  # 500 messages of a 100 Hz IMU
+    # paced, not dumped: each message reached the bridge no earlier than the player's schedule
+    # (the anchor it logged: bag time b0 played at wall w0, rate r; the message of bag time t is
+    # due at w0 + (t - b0) / r). Late is allowed (a loaded machine delays; the player catches up
+    # after a stall, so a span of log times says nothing), early is not: a player that ignored
+    # the bag's timing would deliver the 500 messages seconds before they were due. The bridge's
+    # log time is its CLOCK_REALTIME receive time (time.time_ns(), no --clock), the anchor's wall
+    # time is the same clock read before the player's monotonic anchor; the tolerance is the two
+    # clocks' resolution plus NTP's largest slew of CLOCK_REALTIME against CLOCK_MONOTONIC
+    # (500 ppm) over the time since the anchor.
+    anchors = parse_schedule((run_dir / "logs" / "player.log").read_text())
+    assert anchors and anchors[0][3] == "start", anchors
+    # nothing paused, stepped or changed the rate: the one anchor of the pass
+    assert [a[3] for a in anchors] == ["start"], anchors
+    b0, w0, rate, _ = anchors[0]
+    assert rate == 1.0
+    # the anchor is the player's, of this run (not back-dated to before the test began) and the
+    # bag's first played time
+    assert w0 >= test_start_wall, (w0, test_start_wall)
+    assert b0 <= bag_times[0], (b0, bag_times[0])
+    resolution = 1e9 * (time.get_clock_info("time").resolution + time.get_clock_info("monotonic").resolution)
+    early = []
+    for (log_ns, _p, _t), t_bag in zip(got, bag_times):
+        due = scheduled_wall_ns(anchors, t_bag)
+        tol = resolution + 500e-6 * (due - w0)
+        if log_ns < due - tol:
+            early.append((t_bag, (due - log_ns) * 1e-9))
+    assert not early, (f"{len(early)} of {len(got)} IMU messages reached the bridge before the player's "
+                       f"schedule (bag ns, s early): first {early[:3]}, last {early[-1:]}")
     log_ns = [t for t, _p, _t in got]
     assert all(b >= a for a, b in zip(log_ns, log_ns[1:]))
-    span_log = (log_ns[-1] - log_ns[0]) * 1e-9
-    span_bag = (stamps[-1] - stamps[0]) * 1e-9
-    assert span_bag > 4.0
-    assert span_log > 0.8 * span_bag, (span_log, span_bag)
