@@ -444,6 +444,42 @@ def _iter_mcap_records(f: Path, stop: list):
             stop.append((exc, good, f.stat().st_size))
 
 
+def read_unfinished(path: str | Path, topics: Sequence[str] | None = None
+                    ) -> Iterator[tuple[str, str, int, bytes]]:
+    """Yield ``(topic, type, t_ns, cdr_bytes)`` of every complete chunk of a bag whose writer is
+    still writing it, or was killed (no footer, no ``metadata.yaml`` yet): what
+    :func:`recover_bag` would keep, read only (nothing is written or renamed). A finished bag
+    reads whole. Files in :func:`storage_files` order, messages in file order (the recorder's
+    write order, not sorted by time).
+
+    Each file is read sequentially with the ``mcap`` library's StreamReader (CRCs checked) up to
+    its first incomplete or corrupt record, which ends that file silently: a bag being written
+    always has an incomplete tail. For a finished bag that must be whole, use
+    :func:`read_messages` (it raises on damage). The recorder flushes a chunk every
+    ``flush_period_s`` (0.5 s), so a live bag lags its recorder by at most that.
+    """
+    from mcap.records import Channel, Message, Schema
+
+    p = Path(path)
+    if not p.is_dir():
+        raise BagError(f"bag {p} does not exist (a rosbag2 bag is a directory)")
+    want = None if topics is None else set(topics)
+    for f in storage_files(p):
+        if f.suffix != ".mcap":
+            continue
+        schemas: dict[int, str] = {}
+        chans: dict[int, tuple[str, str]] = {}
+        for r in _iter_mcap_records(f, []):
+            if isinstance(r, Schema):
+                schemas[r.id] = r.name
+            elif isinstance(r, Channel):
+                chans[r.id] = (r.topic, schemas.get(r.schema_id, ""))
+            elif isinstance(r, Message):
+                c = chans.get(r.channel_id)
+                if c is not None and (want is None or c[0] in want):
+                    yield c[0], c[1], r.log_time, r.data
+
+
 def recover_bag(path: str | Path, fsync: bool = True) -> dict:
     """Rewrite a bag whose writer died into a complete, indexed one, in place.
 

@@ -34,21 +34,14 @@ def yaw_deg(odom) -> float:
 
 def bag_so_far(bag) -> dict[str, list[bytes]]:
     """The CDR messages per topic in a bag its recorder is still writing: its complete chunks (the
-    recorder flushes every ``flush_period_s``, 0.5 s), read as ``mwcv bag recover`` reads a file
-    with no footer (read only). For tests that wait on what was recorded, not on a window."""
+    recorder flushes every ``flush_period_s``, 0.5 s; ``mwcv_msgs_py.bag.read_unfinished``, read
+    only). For tests that wait on what was recorded, not on a window."""
     from pathlib import Path
 
-    from mcap.records import Channel, Message
+    from mwcv_msgs_py.bag import read_unfinished
 
-    from mwcv_msgs_py.bag import _iter_mcap_records, storage_files
-
-    bag = Path(bag)
     out: dict[str, list[bytes]] = {}
-    for f in storage_files(bag) if bag.is_dir() else []:
-        topics = {}
-        for r in _iter_mcap_records(f, []):
-            if isinstance(r, Channel):
-                topics[r.id] = r.topic
-            elif isinstance(r, Message) and r.channel_id in topics:
-                out.setdefault(topics[r.channel_id], []).append(r.data)
+    if Path(bag).is_dir():
+        for topic, _type, _t, raw in read_unfinished(bag):
+            out.setdefault(topic, []).append(raw)
     return out

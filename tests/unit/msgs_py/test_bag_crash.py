@@ -13,8 +13,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from mwcv_msgs_py import contract as C
-from mwcv_msgs_py.bag import (BagError, BagWriter, bag_info, custom_data, read_messages, recover_bag,
-                              unfinished_files)
+from mwcv_msgs_py.bag import (BagError, BagWriter, bag_info, custom_data, read_messages, read_unfinished,
+                              recover_bag, unfinished_files)
 
 TOPICS = [(C.IMU.name, C.IMU.type), (C.GPS_FIX.name, C.GPS_FIX.type), ("/some/other", "std_msgs/msg/String")]
 
@@ -76,12 +76,16 @@ def test_a_bag_cut_anywhere_loses_at_most_the_cut_chunk(tmp_path, plan, cut):
     assert unfinished_files(bag) == [mcap]
     with pytest.raises(BagError, match="mwcv bag recover"):
         list(read_messages(bag))
-    rep = recover_bag(bag, fsync=False)
     # whole chunks before the cut are kept; a message is in a chunk by its (unique) time
     kept_t = [(t0, t1) for end, t0, t1 in chunks if end <= offset]
     expect = [m for m in written if any(t0 <= m[1] <= t1 for t0, t1 in kept_t)]
     if offset >= len(data) - 8 - 1 and chunks:  # only the footer/magic was cut: everything
         expect = written
+    # the live reader sees the same, before any recovery, and changes nothing
+    types = dict(TOPICS)
+    assert list(read_unfinished(bag)) == [(n, types[n], t, raw) for n, t, raw in expect]
+    assert mcap.read_bytes() == data[:offset]
+    rep = recover_bag(bag, fsync=False)
     got = [(topic, t, bytes(raw)) for topic, t, raw in _raw(bag)]
     assert got == expect
     assert rep["message_count"] == len(expect)
@@ -96,6 +100,31 @@ def _raw(bag):
         yield from ((c.topic, t, raw) for c, t, raw in r.messages())
     finally:
         r.close()
+
+
+def test_read_unfinished_reads_a_bag_being_written_and_a_finished_one(tmp_path):
+    """While the writer is open: the flushed chunks (nothing of the unflushed tail, no error);
+    filtered by topic; once finished: every message, as read_messages gives them."""
+    from mwcv_msgs_py.bag import typestore
+    bag = tmp_path / "b"
+    w = BagWriter(bag, flush_period_s=3600.0, fsync=False)
+    w.__enter__()
+    for name, typ in TOPICS[:2]:
+        w.add_topic(name, typ)
+    raws = {n: bytes(typestore().serialize_cdr(_msg(n, 1), t)) for n, t in TOPICS[:2]}
+    for i in range(6):
+        w.write_raw(TOPICS[i % 2][0], i, raws[TOPICS[i % 2][0]])
+    w.flush()
+    w.write_raw(C.IMU.name, 6, raws[C.IMU.name])  # not flushed: not on disk as a chunk
+    assert not (bag / "metadata.yaml").exists() or unfinished_files(bag)
+    assert [t for *_, t, _r in read_unfinished(bag)] == [0, 1, 2, 3, 4, 5]
+    assert [(n, ty, t) for n, ty, t, _r in read_unfinished(bag, [C.GPS_FIX.name])] == \
+        [(C.GPS_FIX.name, C.GPS_FIX.type, t) for t in (1, 3, 5)]
+    w.close()
+    assert list(read_unfinished(bag)) == [(n, ty, t, bytes(r)) for n, ty, t, r in read_messages(bag, decode=False)]
+    assert len(list(read_unfinished(bag))) == 7
+    with pytest.raises(BagError, match="does not exist"):
+        list(read_unfinished(tmp_path / "nope"))
 
 
 def test_a_finished_bag_is_not_touched_by_recover(tmp_path):
