@@ -102,7 +102,14 @@ def test_tf_composes_to_the_fused_pose_and_odom_never_jumps(mwcv_graph):
     stamps = sorted(s for s in filtered if (C.FRAME_MAP, C.FRAME_ODOM, s) in tf and (C.FRAME_ODOM, C.FRAME_BASE, s) in tf)
     missing = sorted(set(filtered) - set(stamps))
     # nearly every output stamp has its transforms (a reliable KEEP_LAST writer still overwrites
-    # what a starved reader has not acknowledged: a few percent on the loaded 2-core machine)
+    # what a starved reader has not acknowledged: a few percent on the loaded 2-core machine).
+    # Not exact, on purpose (issue 22): the node publishes the TF of every odometry/filtered it
+    # publishes (node.py _publish_frames: the TF first, one per stamp), so a stamp without its TF
+    # here is a sample lost to this reader, and no evidence of the node counts those: the fusion
+    # reports no per-topic publish count, and Fast DDS raises no message-lost event for a
+    # reliable reader whose writer overwrote unacknowledged samples (checked: 500 samples into a
+    # depth-2 reliable pair, no event). The exact part is the composition below, on every stamp
+    # that has both; the 0.95 only rules out a fusion that publishes TF for some outputs only.
     assert len(stamps) >= 0.95 * len(filtered) and len(stamps) > 100, (len(stamps), len(filtered), missing[:20])
     for s in stamps:
         comp = _pose_of_tf(tf[(C.FRAME_MAP, C.FRAME_ODOM, s)]) * _pose_of_tf(tf[(C.FRAME_ODOM, C.FRAME_BASE, s)])
