@@ -34,19 +34,39 @@ def test_full_type():
     assert core.full_type("geometry_msgs/msg/PoseStamped") == "geometry_msgs/msg/PoseStamped"
 
 
+# An explicit alphabet instead of st.text()'s full Unicode: drawing from all of Unicode makes
+# hypothesis build its character map (unicode_data/, ~7-12 s per worker on a fresh clone without
+# .hypothesis/), and so does st.text(alphabet=...) in hypothesis 6.175 (its from_characters_args
+# checks the categories against the map), hence lists of sampled characters, joined. What check_client_channel must handle is all here: the ASCII of the real names
+# (near misses such as '/goal_posE', 'cdR'), the C0/C1 controls and DEL, the line breaks
+# str.splitlines() knows (\n \r \v \f \x1c-\x1e \x85 \u2028 \u2029: a refusal must stay one
+# line), two-, three- and four-byte UTF-8 (astral: emoji, U+10000, U+10FFFF), a combining mark,
+# zero-width and bidi controls, a noncharacter and a lone surrogate (a Python str may hold one
+# even though it cannot be encoded).
+_ALPHABET = ("".join(chr(c) for c in range(0x20, 0x7F))
+             + "".join(chr(c) for c in range(0x00, 0x20)) + "\x7f\x80\x85\x9f\xa0"
+             + "\u2028\u2029\u200b\u200e\u202e\ufeff\ufffd\uffff\ud800"
+             + "éßΩяअ中\u0301" + "\U00010000\U0001F600\U0010FFFF")
+
+
+def _text(max_size: int):
+    return st.lists(st.sampled_from(_ALPHABET), max_size=max_size).map("".join)
+
+
+
+
 @settings(max_examples=200, deadline=None)
-@given(topic=st.one_of(st.sampled_from([t.name for t in C.ALL_TOPICS]), st.text(max_size=30)),
-       encoding=st.one_of(st.sampled_from(["cdr", "json", "protobuf", ""]), st.text(max_size=8)),
-       schema=st.one_of(st.none(), st.just(""), st.sampled_from([t.type for t in C.ALL_TOPICS]),
-                        st.text(max_size=30)))
+@given(topic=st.one_of(st.sampled_from([t.name for t in C.ALL_TOPICS]), _text(30)),
+       encoding=st.one_of(st.sampled_from(["cdr", "json", "protobuf", ""]), _text(8)),
+       schema=st.one_of(st.none(), st.just(""), st.sampled_from([t.type for t in C.ALL_TOPICS]), _text(30)))
 def test_only_goal_and_heading_ref_in_cdr_with_their_type_are_writable(topic, encoding, schema):
     why = core.check_client_channel(topic, encoding, schema)
     allowed = {"/goal_pose": "geometry_msgs/msg/PoseStamped", "/heading_ref": "mwcv_msgs/msg/HeadingReference"}
     ok = (topic in allowed and encoding == "cdr"
           and (not schema or schema in (allowed[topic], allowed[topic].replace("/msg/", "/"))))
     assert (why is None) == ok, (topic, encoding, schema, why)
-    if why is not None:
-        assert "\n" not in why and why
+    if why is not None:  # one line whatever the client sent (the log and the status message)
+        assert len(why.splitlines()) == 1 and why
 
 
 def test_subscription_qos_adapts_to_the_publishers():

@@ -12,7 +12,18 @@ from hypothesis import given, settings, strategies as st
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter, bag_info, read_messages
 
-NAMES = st.lists(st.from_regex(r"/[a-z]{1,4}(/[a-z_]{1,4})?", fullmatch=True), min_size=1, max_size=8, unique=True)
+
+
+def _word(chars: str):
+    # sampled characters joined, not st.from_regex/st.text: those build hypothesis's Unicode
+    # tables (unicode_data/, ~5 s per worker on a fresh clone at load 10)
+    return st.lists(st.sampled_from(chars), min_size=1, max_size=4).map("".join)
+
+
+_LOWER = "abcdefghijklmnopqrstuvwxyz"
+# the names of r"/[a-z]{1,4}(/[a-z_]{1,4})?"
+NAMES = st.lists(st.builds(lambda a, b: f"/{a}" + (f"/{b}" if b else ""), _word(_LOWER),
+                           st.none() | _word(_LOWER + "_")), min_size=1, max_size=8, unique=True)
 
 
 @settings(max_examples=60, deadline=None)

@@ -198,7 +198,9 @@ def test_stamp_round_trip_any_time(t_ns):
 
 
 # ------------------------------------------------------------- direct CDR (mwcv fuse's hot path)
-_frames = st.text(alphabet="abcdefgh_/0123456789", min_size=0, max_size=13)  # every alignment
+# every alignment; sampled characters joined, not st.text(alphabet=...), which builds hypothesis's
+# Unicode tables on a fresh clone
+_frames = st.lists(st.sampled_from("abcdefgh_/0123456789"), max_size=13).map("".join)
 _finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 _stamps = st.integers(min_value=-(2**31) * 10**9, max_value=2**31 * 10**9 - 1)
 
