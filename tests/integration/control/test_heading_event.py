@@ -34,7 +34,7 @@ def test_a_command_per_new_heading_and_the_timer_only_while_stale(mwcv_graph):
                      "parameters": {"controller": "pid", "rate_hz": 100.0, "stale_timeout_s": 1.0,
                                     "predict_max_s": 0.0}}],
                    use_sim_time=False, ready_timeout=60.0)
-    log = g.topic("/wheel_cmd")
+    log = g.topic("/wheel_cmd", reliable=True)  # every command: the counts below are the node's
     # no heading yet: the watchdog publishes the safe command at the control rate
     g.wait_for("/wheel_cmd", lambda m: m.status == WheelCommands.STATUS_HOLD_STALE, timeout=30.0)
     n0 = log.count
@@ -63,8 +63,11 @@ def test_a_command_per_new_heading_and_the_timer_only_while_stale(mwcv_graph):
     # the headings stop: within the stale timeout the watchdog publishes HOLD_STALE again
     g.wait_for("/wheel_cmd", lambda m: m.status == WheelCommands.STATUS_HOLD_STALE, timeout=30.0,
                description="the watchdog's safe command after the headings stopped")
-    # at most one command per (deduplicated) heading, all tracking, none stale in between; some
-    # headings may be lost over best-effort DDS on a loaded machine, but most arrive
+    # at most one command per (deduplicated) heading, all tracking, none stale in between (exact:
+    # the observer is RELIABLE). The lower bound is a share on purpose (issue 22): the headings
+    # reach the controller over a RELIABLE KEEP_LAST 10 writer, which overwrites what a controller
+    # starved for 10 of them (200 ms) had not taken, and the controller reports no count of the
+    # headings it received; half of them rules out a controller that ignores the event path
     tracking = [m for m in during if m.status in TRACKING]
     first = next(i for i, m in enumerate(during) if m.status in TRACKING)
     between = during[first:len(during)]

@@ -291,8 +291,9 @@ def test_set_pose_reinitialises_at_the_pose_and_reset_realigns(mwcv_graph):
         {"name": "fusion", "node": "fusion", "params_files": ["pkg://mwcv_localization/params/fusion.yaml"],
          "parameters": {"datum": "43.9455, -78.8964, 84.0"}, "required": True, "ready_topic": "/localization/status"},
     ]}, ready_timeout=90.0)
-    for t in (C.ODOM_FILTERED.name, C.ODOM_LOCAL.name, C.LOC_STATUS.name):
+    for t in (C.ODOM_FILTERED.name, C.LOC_STATUS.name):
         g.topic(t)
+    g.topic(C.ODOM_LOCAL.name, reliable=True)  # every odom pose: a lost one would look like a step
     g.wait_for(C.LOC_STATUS.name, lambda s: s.mode_name == "LOOSE", timeout=60.0)
     g.sleep(2.0)
     before = g.latest(C.ODOM_FILTERED.name)
@@ -309,9 +310,12 @@ def test_set_pose_reinitialises_at_the_pose_and_reset_realigns(mwcv_graph):
     assert near is not None
     g.sleep(0.5)
     local = g.messages(C.ODOM_LOCAL.name)[n_local - 1:]
+    # no jump: each step of the odom track within the plant's 1 m/s (speed_mps, +5 % for the
+    # filter's velocity error) over its stamps' interval, + 5 cm (was: < 0.1 m per step, 5 cm per
+    # 20 Hz output, which a sample lost to a starved reader broke); set_pose moved map by 5 m
     steps = [math.hypot(b.pose.pose.position.x - a.pose.pose.position.x, b.pose.pose.position.y - a.pose.pose.position.y)
-             for a, b in zip(local, local[1:])]
-    assert steps and max(steps) < 0.1, max(steps)  # 1 m/s, 20 Hz outputs: 5 cm per output
+             - 1.05 * 1.0 * (_ns(b) - _ns(a)) / NS for a, b in zip(local, local[1:]) if _ns(b) > _ns(a)]
+    assert steps and max(steps) < 0.05, max(steps)
     # ~/reset: a fresh alignment (INITIALIZING), then fused again
     cli = g.probe.node.create_client(Trigger, "/fusion/reset")
     assert cli.wait_for_service(timeout_sec=20.0)
