@@ -168,10 +168,19 @@ def test_bridge_live_view_of_the_heading_loop(mwcv_graph, tmp_path):
         V3 = ts.types["geometry_msgs/msg/Vector3"]
         tw = TwistStamped(Header(Time(0, 0), "base_link"), Twist(V3(5.0, 0.0, 0.0), V3(0.0, 0.0, 0.0)))
         c.publish(2, bytes(ts.serialize_cdr(tw, "geometry_msgs/msg/TwistStamped")))
-        c.pump(1.0)
+        # evidence that the bridge handled that data, instead of a wall-clock window: a second goal
+        # sent after it on the same connection (handled in order) is planned
+        goal.pose.position.x, goal.pose.position.y = 25.0, 12.0  # away from the obstacle at (10, -6)
+        c.publish(1, bytes(ts.serialize_cdr(goal, "geometry_msgs/msg/PoseStamped")))
+        g.wait_for("/plan", lambda m: len(m.poses) > 10 and math.hypot(m.poses[-1].pose.position.x - 25.0,
+                                                                       m.poses[-1].pose.position.y - 12.0) < 0.1,
+                   timeout=60.0, description="the plan to the goal sent after the refused data")
     finally:
         c.close()
-    g.sleep(1.0, clock="wall")
+    # refused: the bridge holds no /cmd_vel publisher (so nothing can reach anyone) and nothing came
+    with g.probe._lock:
+        cmd_pubs = [i.node_name for i in g.probe.node.get_publishers_info_by_topic("/cmd_vel")]
+    assert "foxglove" not in cmd_pubs, cmd_pubs
     assert g.messages("/cmd_vel") == []
     # the client went away: the bridge drops its DDS subscription
     _wait(lambda: _bridge_subs(g, "/ground_truth/odom") == 0, 10.0, "the bridge unsubscribes /ground_truth/odom")
