@@ -129,8 +129,14 @@ def test_mwcv_up_leaves_bag_plot_and_summary(tmp_path, mwcv_domain):
     assert "tracking_rms_deg" in summary and "commands_within_limit     : True" in summary
     assert "all 4 nodes up" in r.stdout
     info = bag_info(run / "bag")
-    assert 5.0 < info["duration_s"] < 8.0
-    assert_run_exit_codes(json.loads((run / "run.json").read_text())["exit_codes"], run)
+    run_info = json.loads((run / "run.json").read_text())
+    # the run ended on its duration (exact), and the bag, whose recorder is stopped last, holds
+    # its end: the sim time past 6 s less 1 sim s (100 truth samples at 100 Hz, best effort, of
+    # which the recorder needs one). No upper bound: the ordered shutdown runs on at 2x sim time,
+    # so how far past 6 s the bag goes is the machine's load (was: 5 < duration < 8 s)
+    assert run_info["stop_reason"] == "scenario finished (6 sim s)", run_info["stop_reason"]
+    assert info["end_ns"] >= 5.0e9, info["end_ns"]
+    assert_run_exit_codes(run_info["exit_codes"], run)
 
 
 def test_mwcv_up_stops_cleanly_on_sigint(tmp_path, mwcv_domain):
