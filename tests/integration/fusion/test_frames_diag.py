@@ -102,7 +102,14 @@ def test_tf_composes_to_the_fused_pose_and_odom_never_jumps(mwcv_graph):
     stamps = sorted(s for s in filtered if (C.FRAME_MAP, C.FRAME_ODOM, s) in tf and (C.FRAME_ODOM, C.FRAME_BASE, s) in tf)
     missing = sorted(set(filtered) - set(stamps))
     # nearly every output stamp has its transforms (a reliable KEEP_LAST writer still overwrites
-    # what a starved reader has not acknowledged: a few percent on the loaded 2-core machine)
+    # what a starved reader has not acknowledged: a few percent on the loaded 2-core machine).
+    # Not exact, on purpose (issue 22): the node publishes the TF of every odometry/filtered it
+    # publishes (node.py _publish_frames: the TF first, one per stamp), so a stamp without its TF
+    # here is a sample lost to this reader, and no evidence of the node counts those: the fusion
+    # reports no per-topic publish count, and Fast DDS raises no message-lost event for a
+    # reliable reader whose writer overwrote unacknowledged samples (checked: 500 samples into a
+    # depth-2 reliable pair, no event). The exact part is the composition below, on every stamp
+    # that has both; the 0.95 only rules out a fusion that publishes TF for some outputs only.
     assert len(stamps) >= 0.95 * len(filtered) and len(stamps) > 100, (len(stamps), len(filtered), missing[:20])
     for s in stamps:
         comp = _pose_of_tf(tf[(C.FRAME_MAP, C.FRAME_ODOM, s)]) * _pose_of_tf(tf[(C.FRAME_ODOM, C.FRAME_BASE, s)])
@@ -284,8 +291,9 @@ def test_set_pose_reinitialises_at_the_pose_and_reset_realigns(mwcv_graph):
         {"name": "fusion", "node": "fusion", "params_files": ["pkg://mwcv_localization/params/fusion.yaml"],
          "parameters": {"datum": "43.9455, -78.8964, 84.0"}, "required": True, "ready_topic": "/localization/status"},
     ]}, ready_timeout=90.0)
-    for t in (C.ODOM_FILTERED.name, C.ODOM_LOCAL.name, C.LOC_STATUS.name):
+    for t in (C.ODOM_FILTERED.name, C.LOC_STATUS.name):
         g.topic(t)
+    g.topic(C.ODOM_LOCAL.name, reliable=True)  # every odom pose: a lost one would look like a step
     g.wait_for(C.LOC_STATUS.name, lambda s: s.mode_name == "LOOSE", timeout=60.0)
     g.sleep(2.0)
     before = g.latest(C.ODOM_FILTERED.name)
@@ -302,9 +310,12 @@ def test_set_pose_reinitialises_at_the_pose_and_reset_realigns(mwcv_graph):
     assert near is not None
     g.sleep(0.5)
     local = g.messages(C.ODOM_LOCAL.name)[n_local - 1:]
+    # no jump: each step of the odom track within the plant's 1 m/s (speed_mps, +5 % for the
+    # filter's velocity error) over its stamps' interval, + 5 cm (was: < 0.1 m per step, 5 cm per
+    # 20 Hz output, which a sample lost to a starved reader broke); set_pose moved map by 5 m
     steps = [math.hypot(b.pose.pose.position.x - a.pose.pose.position.x, b.pose.pose.position.y - a.pose.pose.position.y)
-             for a, b in zip(local, local[1:])]
-    assert steps and max(steps) < 0.1, max(steps)  # 1 m/s, 20 Hz outputs: 5 cm per output
+             - 1.05 * 1.0 * (_ns(b) - _ns(a)) / NS for a, b in zip(local, local[1:]) if _ns(b) > _ns(a)]
+    assert steps and max(steps) < 0.05, max(steps)
     # ~/reset: a fresh alignment (INITIALIZING), then fused again
     cli = g.probe.node.create_client(Trigger, "/fusion/reset")
     assert cli.wait_for_service(timeout_sec=20.0)
