@@ -26,17 +26,18 @@ def test_membership_functions_triangle_trapezoid_and_shoulders():
 
 
 def _brute_force(flc, e):
-    """Mamdani by definition: mu(y) = max_rules min(w_rule(e), mu_B(y)); centroid by quad."""
+    """Mamdani by definition: mu(y) = max_rules min(w_rule(e), mu_B(y)); the centroid by the
+    trapezoid rule on 200 001 points plus every output breakpoint (mu is piecewise linear, so
+    that is the exact integral to ~1e-9: measured within 5e-10 of scipy quad of the same mu on
+    all ten errors below, against the 5e-3 tolerance of the test). Decision (issue 18): quad
+    called mu point by point in Python, 3.5 s of CPU for the ten cases; this is 0.5 s."""
     e = float(np.clip(e, *flc.input_universe))
     ins = {s.name: s for s in flc.inputs}
     outs = {s.name: s for s in flc.outputs}
-    w = [(float(ins[a](e)), outs[b]) for a, b in flc.rules]
-    mu = lambda y: max(min(wi, float(b(y))) for wi, b in w)  # noqa: E731
     lo, hi = flc.output_universe
-    pts = sorted({p for s in flc.outputs for p in s.params if lo < p < hi})
-    num = integrate.quad(lambda y: y * mu(y), lo, hi, points=pts, limit=200)[0]
-    den = integrate.quad(mu, lo, hi, points=pts, limit=200)[0]
-    return num / den
+    y = np.union1d(np.linspace(lo, hi, 200_001), [p for s in flc.outputs for p in s.params if lo < p < hi])
+    mu = np.max([np.minimum(float(ins[a](e)), outs[b](y)) for a, b in flc.rules], axis=0)
+    return integrate.trapezoid(y * mu, y) / integrate.trapezoid(mu, y)
 
 
 @pytest.mark.parametrize("e", [-50.0, -3.0, -1.1, -0.4, 0.0, 0.2, 0.75, 1.7, 4.0, 39.0])
@@ -44,7 +45,7 @@ def test_vectorised_inference_matches_brute_force_centroid(e):
     got = MAPS(np.array([e]))[0]
     flcs = load_design()
     ref = [_brute_force(flcs[w], e) for w in WHEELS]
-    np.testing.assert_allclose(got, ref, atol=5e-3)  # grid of 401 points vs exact integral
+    np.testing.assert_allclose(got, ref, atol=5e-3)  # grid of 401 points vs the exact integral
 
 
 def test_maps_are_odd_monotone_bounded_and_signed_like_the_dc_gains():
