@@ -2,6 +2,7 @@
 rclpy; kept out of the planner core, which never needs them)."""
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -64,3 +65,23 @@ def fixed_tf_scenario(seed: int, tf_range=(11.0, 16.0)) -> dict:
             "goal": {"x": gx, "y": gy, "psi_deg": psif}, "tf": tf, "weights": FIXED_TF_WEIGHTS,
             "obstacles": obs, "repulsor_weight": 30.0,
             "attractor": {"weight": 1.0, "sigma": 30.0}}
+
+
+@functools.cache
+def shipped_plan(name: str, method: str):
+    """``plan(load_scenario(name), method)`` with the defaults, computed once per test process
+    and shared by the tests that ask for the same one (issue 18: suite time; e.g. the direct
+    plan of one_obstacle_28kmh is both test_planner_methods' PMP comparison and
+    test_planner_speed's global-stage case). Callers only read the result."""
+    from mwcv_planner.core.planner import plan
+    from mwcv_planner.core.scenario import load_scenario
+    return plan(load_scenario(name), method)
+
+
+@functools.cache
+def shipped_multistart(name: str, N: int = 120, max_obstacles: int = 4):
+    """``direct.solve_multistart`` (the blind many-start reference) of shipped scenario
+    ``name``, once per test process, shared like :func:`shipped_plan`. Read only."""
+    from mwcv_planner.core.direct import solve_multistart
+    from mwcv_planner.core.scenario import load_scenario
+    return solve_multistart(load_scenario(name), N=N, max_obstacles=max_obstacles)

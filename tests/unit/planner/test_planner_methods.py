@@ -13,6 +13,7 @@ from mwcv_planner.core.model import CA, dynamics, running_cost
 from mwcv_planner.core.planner import plan
 from mwcv_planner.core.pmp import costate_rhs, hamiltonian, optimal_control
 from mwcv_planner.core.scenario import load_scenario, problem_from_dict
+from mwcv_planner.testing import shipped_multistart, shipped_plan
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +23,8 @@ def obstacle_problem():
 
 @pytest.fixture(scope="module")
 def pmp_and_direct(obstacle_problem):
-    return plan(obstacle_problem, "pmp"), plan(obstacle_problem, "direct")
+    # the direct plan is shared with test_planner_speed's global-stage case (the same call)
+    return plan(obstacle_problem, "pmp"), shipped_plan("one_obstacle_28kmh", "direct")
 
 
 def test_costate_equation_against_ad_of_hamiltonian():
@@ -91,11 +93,12 @@ def test_obstacle_is_cleared_where_the_free_path_would_hit_it(obstacle_problem, 
 
 def test_dual_costates_close_to_pmp_costates(obstacle_problem):
     """The direct method's multipliers estimate the costates (the warm start of pmp)."""
-    from mwcv_planner.core.direct import solve_multistart
     from mwcv_planner.core.pmp import solve_pmp, warm_costates
 
     p = obstacle_problem
-    best, _ = solve_multistart(p, N=120)
+    # shared with test_planner_speed (max_obstacles=4 there: with one obstacle the same
+    # guesses as the default 3, so the same solve)
+    best, _ = shipped_multistart("one_obstacle_28kmh", N=120, max_obstacles=4)
     uk = np.concatenate([[best.u[0]], 0.5 * (best.u[1:] + best.u[:-1]), [best.u[-1]]])
     lam0 = warm_costates(p, best.t_s, best.X, uk, best.lam)
     s = solve_pmp(p, best.t_s, best.X, lam0)

@@ -11,7 +11,7 @@ from mwcv_planner.core import direct
 from mwcv_planner.core.evaluate import evaluate, evaluate_python
 from mwcv_planner.core.planner import plan
 from mwcv_planner.core.scenario import check_feasible, load_scenario, problem_from_dict
-from mwcv_planner.testing import generated_scenario
+from mwcv_planner.testing import generated_scenario, shipped_multistart, shipped_plan
 
 
 def generated_problem(seed: int):
@@ -26,9 +26,13 @@ def generated_problem(seed: int):
 # global stage's score, see solve_global)
 @pytest.mark.parametrize("name", ["one_obstacle_28kmh", "gen:4", "gen:6"])
 def test_global_stage_within_1pc_of_many_start_reference_and_collision_free(name):
-    p = generated_problem(int(name[4:])) if name.startswith("gen:") else load_scenario(name)
-    fast = plan(p, "direct")  # raises on a collision or a missed goal
-    ref, tried = direct.solve_multistart(p, N=120, max_obstacles=4)
+    if name.startswith("gen:"):
+        p = generated_problem(int(name[4:]))
+        fast = plan(p, "direct")  # raises on a collision or a missed goal
+        ref, tried = direct.solve_multistart(p, N=120, max_obstacles=4)
+    else:  # the same calls as test_planner_methods': computed once per process
+        p = load_scenario(name)
+        fast, (ref, tried) = shipped_plan(name, "direct"), shipped_multistart(name, N=120, max_obstacles=4)
     J_ref = evaluate(p, ref.t_s, np.append(ref.u, ref.u[-1]), "zoh").J
     assert fast.J <= 1.01 * J_ref, (fast.J, J_ref, fast.diagnostics["best_guess"], tried)
     full = [t for t in fast.diagnostics["guesses"] if "J" in t]
