@@ -50,7 +50,9 @@ that long (status HOLD_STALE too) and only then goes to zero: on the ch.7 model 
 pulls the heading back to where the identification started (a type-0 model), so bridging a
 short dropout of the fused heading with a zero-order hold is the smaller disturbance; the
 follower stops the vehicle when the pose stays stale. When fresh input returns, the controller
-restarts bumplessly from the command it last applied.
+restarts bumplessly from the command it last applied; so it does after a heading more than
+``stale_timeout_s`` after the previous one even when the watchdog never saw the input stale (the
+node itself stalled under load, its clock too: :func:`~mwcv_heading_ctrl.core.trigger.stale_gap`).
 
 At start-up the node checks the sampled loop of all four wheels together (the controller at
 ``rate_hz`` on the ch.7 plant, with ``assumed_delay_steps`` of transport delay; for the fuzzy
@@ -81,7 +83,7 @@ from mwcv_heading_ctrl.core import designs
 from mwcv_heading_ctrl.core.allocation import ALLOCATIONS
 from mwcv_heading_ctrl.core.designs import CONTROLLERS, DEFAULTS, check_stability
 from mwcv_heading_ctrl.core.predict import CommandModel, HeadingPredictor
-from mwcv_heading_ctrl.core.trigger import ReferenceBlend, periods_elapsed, steps_due
+from mwcv_heading_ctrl.core.trigger import ReferenceBlend, periods_elapsed, stale_gap, steps_due
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.conv import quaternion_to_yaw, stamp_to_ns, wrap_pi
 from mwcv_msgs_py import health as H
@@ -236,6 +238,7 @@ class HeadingCtrlNode(Node):
         self._yaw: float | None = None
         self._yaw_unwrapped = 0.0
         self._yaw_ns = 0
+        self._yaw_seen = False  # a heading received (its stamp in _yaw_ns)
         self._yaw_rate = 0.0
         self.meas_extrap_ns = int(p["meas_extrapolate_s"] * 1e9)
         # the model the prediction carries the heading with through a gap: the commands as published
@@ -307,7 +310,9 @@ class HeadingCtrlNode(Node):
         else:
             self._yaw_unwrapped = yaw
         self._yaw = yaw
+        prev_ns = self._yaw_ns if self._yaw_seen else None
         self._yaw_ns = stamp_to_ns(msg.header.stamp)
+        self._yaw_seen = True
         wz = msg.twist.twist.angular.z  # base_link z: the yaw rate of a vehicle on level ground
         self._yaw_rate = wz if math.isfinite(wz) else 0.0
         if math.isfinite(yaw):
@@ -316,6 +321,10 @@ class HeadingCtrlNode(Node):
         else:
             self.pred.reset()
         if self.event_driven:
+            if stale_gap(self._yaw_ns, prev_ns, self.stale_ns):
+                # a gap the watchdog would have held as stale (it did not run: the node itself
+                # stalled): restart bumplessly from the command published last, as after a hold
+                self._active = False
             n = steps_due(self._yaw_ns, self._step_stamp_ns, self.dt_ns, max(1, self.stale_ns // self.dt_ns))
             if n:
                 self._step_stamp_ns = self._yaw_ns

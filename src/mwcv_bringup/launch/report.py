@@ -42,7 +42,7 @@ def ref_in_map(ref_rows, map_yaw_rows, map_frame: str = C.FRAME_MAP) -> np.ndarr
 
 def command_steps(cmd: np.ndarray, ref: np.ndarray, jump: float = 0.5, ref_step_deg: float = 1.0,
                   settle_s: float = 1.0, input_stamps: np.ndarray | None = None, input_gap_s: float = 0.025,
-                  input_settle_s: float = 0.3) -> dict[str, Any]:
+                  input_settle_s: float = 0.3, own_gap_s: float = 0.05) -> dict[str, Any]:
     """Per-step change of the wheel commands while tracking (issue 16).
 
     ``cmd`` rows ``(t, r1, r2, l1, l2, status)`` (sorted), ``ref`` rows ``(t, yaw_rad)``. A step is
@@ -58,7 +58,17 @@ def command_steps(cmd: np.ndarray, ref: np.ndarray, jump: float = 0.5, ref_step_
     figures over the smooth-reference steps while that input is on time: no stamp gap longer than
     ``input_gap_s`` from the gap's start to ``input_settle_s`` after it (``command_jumps_input_on_time``,
     ``command_step_p999_input_on_time``, ``command_steps_input_on_time``): what the controller
-    answers for when a loaded machine starves the fusion.
+    answers for when a loaded machine starves the fusion. Nor is it on time from a gap of the
+    controller's own output longer than ``own_gap_s`` (consecutive command stamps) to
+    ``input_settle_s`` after it: the controller did not get or did not process its input then,
+    although the bag's copy of the input shows no gap (``command_gaps_input_on_time`` counts such
+    gaps that began while the input was on time, so a controller that stops publishing stays
+    visible). Measured cause (issue 16, docs/controllers.md): under load the controller process
+    itself stalls for 0.1-0.3 s; its keep-last-5 input queue drops the headings in between and
+    its sim clock stands still, while the recorder gets every heading on time. 0.05 s: alloc's
+    largest stable sample time with one sample of delay (50.3 ms); a loop that waited longer
+    rings, whatever the controller does then (0.15 s stalls every 3 s: one step of 0.53 and
+    p99.9 0.19 counted on time without this).
     """
     res: dict[str, Any] = {}
     if len(cmd) < 2:
@@ -85,7 +95,15 @@ def command_steps(cmd: np.ndarray, ref: np.ndarray, jump: float = 0.5, ref_step_
         on_time = smooth.copy()
         for a, b in zip(st[:-1][g], st[1:][g]):
             on_time &= ~((t >= a) & (t <= b + input_settle_s))
-        res.update(command_steps_input_on_time=int(on_time.sum()),
+        tc = cmd[:, 0]
+        own = np.diff(tc) > own_gap_s
+        n_own = 0
+        for a, b in zip(tc[:-1][own], tc[1:][own]):
+            k = int(np.searchsorted(st, a, side="right"))  # input on time at a: no stamp gap spans it
+            if 0 < k < len(st) and st[k] - st[k - 1] <= input_gap_s:
+                n_own += 1
+            on_time &= ~((t >= a) & (t <= b + input_settle_s))
+        res.update(command_steps_input_on_time=int(on_time.sum()), command_gaps_input_on_time=n_own,
                    command_jumps_input_on_time=int(np.sum((du > jump) & on_time)))
         if on_time.any():
             res["command_step_p999_input_on_time"] = float(np.quantile(du[on_time], 0.999))

@@ -150,8 +150,22 @@ class AllocatedPid:
         self.saturated = False
 
     def reset_bumpless(self, u_applied, ref_deg: float, meas_deg: float) -> None:
-        """Continue from ``u_applied``: its DC effect g . u becomes the virtual command."""
-        v0 = float(self.g_dc @ np.asarray(u_applied, float).reshape(4))
+        """Continue from ``u_applied``: the virtual command that gives it becomes the controller's.
+
+        Without the R2 lag that is its DC effect g . u. With it, R2's command is the lag's state,
+        not ``a_2 v``, so g . u is ``v + g_2 a_2 (v_r2 - v)``: on a turn (v_r2 behind v by several
+        deg) the restart then moved R1, L1, L2 by ``a_i g_2 a_2 (v_r2 - v)``, 0.15 units on a
+        8 deg/s ramp (issue 16; tests/unit/heading_ctrl/test_allocation.py). So v is taken from the
+        three other wheels, ``sum_i!=2 g_i u_i / sum_i!=2 g_i a_i`` (exact for the min-max
+        allocation and an unsaturated 'pinv'), and R2's lag state from R2's command.
+        """
+        u_applied = np.asarray(u_applied, float).reshape(4)
+        v0 = float(self.g_dc @ u_applied)
+        if self._lam:
+            others = np.arange(4) != 1
+            den = float(self.g_dc[others] @ self.a[others])
+            if den:
+                v0 = float(self.g_dc[others] @ u_applied[others]) / den
         self.d_filt = 0.0
         self.prev_meas = float(meas_deg)
         self.i_term = v0 - self.gains.kp * (ref_deg - meas_deg)

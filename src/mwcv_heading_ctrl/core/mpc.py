@@ -350,7 +350,7 @@ class MpcController:
                 # alloc spreads the same steady heading over the wheels differently from the MPC:
                 # the difference to the last command is carried and decays (time constant
                 # FALLBACK_BLEND_S), so an isolated fallback does not kick single wheels
-                self._fb_offset = self.u - self.a * float(self.g_dc @ self.u)
+                self._fb_offset = self.u - self.a * self.fallback.v  # v: alloc's restart (reset_bumpless)
                 self._fb_offset[1] = 0.0  # alloc's R2 restarts from it exactly (its lag state)
                 self._fallback_active = True
             self._fb_offset *= self._fb_decay

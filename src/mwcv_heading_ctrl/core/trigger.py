@@ -10,6 +10,8 @@ Two small pure pieces of the node's timing, kept out of the ROS wrapper so they 
   dropped or late message is covered by extra steps with the inputs held (what the timer did in
   that gap: the integrators see the elapsed time). The node's timer remains only as the watchdog
   for stale input.
+* :func:`stale_gap` - a heading more than the stale timeout after the previous one restarts the
+  controller bumplessly, also when the node itself stalled and its watchdog never ran.
 * :class:`ReferenceBlend` - a small jump of the reference is blended in over ``tau_s`` instead of
   stepping the P term. Measured cause (mission run, ``docs/controllers.md``): the follower turns
   its plan from ``map`` into ``odom`` once per GNSS correction, so at every fix the lookahead point
@@ -37,6 +39,25 @@ def steps_due(stamp_ns: int, last_ns: int | None, dt_ns: int, max_steps: int) ->
     if gap < 0.75 * dt_ns:
         return 0
     return int(min(max(1, round(gap / dt_ns)), max(1, max_steps)))
+
+
+def stale_gap(stamp_ns: int, prev_ns: int | None, stale_ns: int) -> bool:
+    """Whether a heading stamped ``stamp_ns`` comes after a gap the node should have held as stale:
+    more than ``stale_ns`` after the previous heading it received (``prev_ns``; None: the first).
+
+    Then the controller restarts bumplessly from the command it last published (what it does after
+    a HOLD_STALE) instead of stepping the gap's periods on held inputs. Measured cause (issue 16,
+    ``docs/controllers.md``): under load the controller process itself stalls for 0.3 s now and
+    then (no command published, the fusion's output on time in the bag); its depth-5 input queue
+    keeps only the newest headings and its sim clock, a subscription too, stands still, so the
+    watchdog never saw the input stale, and the first heading after the stall was worth
+    ``steps_due``'s cap of 20 periods: up to 20 held-input steps of the integrator and the whole
+    gap's heading change published in one step (0.31 and 0.49 units, the largest "on-time" steps of
+    a loaded 1x mission: the bag shows the input on time, the controller never got it). A heading
+    gap the watchdog did see turns stale at ``stale_timeout_s`` and restarts bumplessly already;
+    this makes the two the same.
+    """
+    return prev_ns is not None and stamp_ns - prev_ns > stale_ns
 
 
 def periods_elapsed(now_ns: int, last_ns: int, dt_ns: int, max_steps: int) -> int:

@@ -16,8 +16,10 @@ earlier runs:
   loop (reference reaches +-20 deg), a wrong sign (diverges) or a controller on stale input.
 * command smoothness (issue 16), the figures of ``summary.json`` (``mwcv_bringup.report.command_steps``):
   while the reference is smooth and the fusion's ``/odometry/local`` arrives on time (no stamp
-  gap > 25 ms in the last 0.3 s), no control step changes a command by more than 0.5 units and the
-  99.9th percentile of the per-step change is at most 0.2 units. Restricted to an on-time input
+  gap > 25 ms in the last 0.3 s, and no gap > 50 ms of the controller's own commands: a stalled
+  controller process did not get its input, although the bag's copy shows it on time; such
+  gaps are counted in ``command_gaps_input_on_time``), no control step changes a command by more
+  than 0.5 units and the 99.9th percentile of the per-step change is at most 0.2 units. Restricted to an on-time input
   because at 1x on a loaded 2-core machine the fusion falls to 36-62 % of its outputs (gaps up to
   0.4 s, beyond the controller's stale timeout; docs/controllers.md); what the controller answers
   for is that GNSS corrections and late samples never step the commands. How much of a run is on

@@ -72,3 +72,27 @@ def test_input_on_time_figures_leave_out_the_steps_during_and_after_a_gap_of_the
     a, b = stamps[stamps < 5.0].max(), stamps[stamps > 5.0].min()
     t = np.arange(1, 2000) * 0.01
     assert r["command_steps_input_on_time"] == 1999 - np.sum((t >= a) & (t <= b + 0.3))
+
+
+def test_a_jump_after_a_gap_of_the_controllers_own_output_is_not_on_time_but_the_gap_is_counted():
+    """issue 16: the controller process stalled (no command for 0.15 s) while the bag's copy of
+    its input shows no gap: the step after the stall is not on time, the stall is counted
+    (command_gaps_input_on_time); a jump with both streams on time is still a jump, and command
+    gaps up to own_gap_s (a missed heading, 20 ms) change nothing."""
+    t = np.round(np.arange(0.0, 20.0, 0.01), 2)
+    keep = (t < 5.0) | (t > 5.15)    # the controller published nothing from 5.0 to 5.15 s
+    keep &= ~np.isin(t, (3.0, 8.0))  # two single missed commands
+    u = np.where(t >= 5.15, 1.0, 0.0) + np.where(t >= 12.0, -1.0, 0.0)
+    cmd = _cmd(u)[keep]
+    cmd[:, 0] = t[keep]
+    stamps = np.arange(0.0, 20.0, 0.01)  # the input, on time throughout
+    r = command_steps(cmd, np.zeros((0, 2)), input_stamps=stamps)
+    assert r["command_jumps"] == 2 and r["command_jumps_input_on_time"] == 1
+    assert r["command_gaps_input_on_time"] == 1
+    steps_t = cmd[1:, 0]
+    a, b = steps_t[steps_t < 5.0].max(), steps_t[steps_t > 5.0].min()  # the gap 4.99 -> 5.16 s
+    left_out = (steps_t >= a) & (steps_t <= b + 0.3)
+    assert r["command_steps_input_on_time"] == len(steps_t) - left_out.sum()
+    # a command gap inside a gap of the input is the input's: not counted as the controller's
+    r2 = command_steps(cmd, np.zeros((0, 2)), input_stamps=stamps[(stamps < 4.95) | (stamps > 5.2)])
+    assert r2["command_gaps_input_on_time"] == 0 and r2["command_jumps_input_on_time"] == 1

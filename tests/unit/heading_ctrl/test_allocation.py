@@ -143,6 +143,24 @@ def test_bumpless_restart_continues_the_applied_command():
     np.testing.assert_allclose(c.step(5.0, 5.0), u0, atol=1e-12)
 
 
+@pytest.mark.parametrize("lag_s", [2.0, 0.5, 0.0])
+def test_bumpless_restart_continues_a_command_whose_r2_share_lags(lag_s):
+    """issue 16: on a turn R2's lagged share is behind the virtual command, so g . u is not the
+    virtual command; a restart from such a command (after a stale hold, or a stall of the node)
+    must continue every wheel's command, not re-allocate g . u (0.15 units on R1/L1/L2 here)."""
+    c = AllocatedPid(AllocGains(r2_lag_s=lag_s), 0.01, 3.0)
+    for k in range(300):  # a reference ramp of 8 deg/s, the heading 0.5 deg behind
+        r = 8.0 * k * 0.01
+        u = c.step(r, r - 0.5)
+    assert lag_s == 0.0 or abs(c.v_r2 - c.v) > 1.0  # R2's share well behind
+    fresh = AllocatedPid(AllocGains(r2_lag_s=lag_s), 0.01, 3.0)
+    fresh.reset_bumpless(u, ref_deg=r + 0.08, meas_deg=r + 0.08 - 0.6)
+    u1 = fresh.step(r + 0.08, r + 0.08 - 0.6)
+    # continuous to one step's integral share, ki h e a_i (0.007 units), against 0.15 re-allocated
+    one_step = 15.0 * 0.01 * 0.6 * np.max(np.abs(fresh.a))
+    assert np.max(np.abs(u1 - u)) <= 1.01 * one_step, (u1, u)
+
+
 def test_under_the_limit_it_beats_the_thesis_designs_where_the_docs_say():
     """Claims of docs/controllers.md (25 deg step and noise, limit 3, 500 Hz, in-process; the
     runs shortened to 10 s and 15 s, which hold every settling time and the noise window)."""

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mwcv_heading_ctrl.core.trigger import ReferenceBlend, periods_elapsed, steps_due
+from mwcv_heading_ctrl.core import designs
+from mwcv_heading_ctrl.core.predict import CommandModel
+from mwcv_heading_ctrl.core.trigger import ReferenceBlend, periods_elapsed, stale_gap, steps_due
 
 DT = 10_000_000  # 100 Hz
 
@@ -48,6 +50,64 @@ def test_a_faster_source_is_decimated_and_long_gaps_are_capped():
     assert len(steps) == 100 and set(steps) == {1}
     assert steps_due(2_000_000_000, 0, DT, max_steps=20) == 20
     assert steps_due(5, 10, DT, 20) == 0  # an older stamp
+
+
+def _stalled_loop(stall: tuple[int, int], rule: bool, rate_dps: float = 8.0, depth: int = 5, n: int = 450):
+    """The node's event path (node.py ``_on_odom`` / ``_control``: alloc, limit 3) closed on the
+    ch.7 model, on a reference ramp; headings at 100 Hz, except that the node itself stalls over
+    the periods ``stall`` (no command published, the plant holds the last one) and then receives
+    only the newest ``depth`` of them (its keep-last input queue). ``rule``: a heading gap beyond
+    the stale timeout restarts bumplessly (stale_gap). Returns the per-step command changes and
+    the index of the step across the stall."""
+    stale = 200_000_000
+    bank = designs.build("alloc").make(0.01, 3.0)
+    plant = CommandModel(limit=3.0)
+    last = prev = held = None
+    active, u_last, out = False, np.zeros(4), []
+    for k in range(n):
+        if stall[0] <= k < stall[1]:
+            continue
+        for j in (range(max(stall[1] - depth, stall[0]), k + 1) if k == stall[1] else [k]):
+            s = j * DT
+            y, r = plant.psi(s), rate_dps * max(s * 1e-9 - 1.0, 0.0)
+            if rule and stale_gap(s, prev, stale):
+                active = False
+            prev = s
+            m = steps_due(s, last, DT, stale // DT)
+            if not m:
+                continue
+            last = s
+            if not active:
+                bank.reset_bumpless(u_last, r, y)
+                active = True
+            else:
+                for _ in range(m - 1):  # the missed periods on the held inputs
+                    bank.step(*held)
+            held = (r, y)
+            u_last = bank.step(r, y)
+            plant.command(k * DT + 1_000_000, u_last)
+            out.append((j, u_last))
+    du = np.max(np.abs(np.diff(np.array([u for _, u in out]), axis=0)), axis=1)
+    return du, next(i for i, (j, _) in enumerate(out) if j >= stall[1] - depth) - 1
+
+
+@pytest.mark.parametrize("stall", [(300, 330), (200, 260)])
+def test_a_stall_of_the_node_itself_restarts_bumplessly_instead_of_stepping_the_gap(stall):
+    """issue 16: a loaded machine stalls the controller process for 0.3 s now and then; its
+    watchdog never sees the input stale (its sim clock is a subscription too) and the bag shows the
+    input on time. The first heading after it was worth 20 held-input periods plus the gap's
+    heading change in one published step; restarted bumplessly (stale_gap), the step across the
+    stall is no larger than the loop's own steps on the ramp."""
+    du, i = _stalled_loop(stall, rule=True)
+    others = np.delete(du, i)
+    assert du[i] <= others.max(), (du[i], others.max())
+    old, i_old = _stalled_loop(stall, rule=False)
+    assert old[i_old] > 1.5 * np.delete(old, i_old).max()
+
+
+def test_a_stale_gap_is_one_beyond_the_stale_timeout():
+    assert not stale_gap(1_000, None, 200)
+    assert not stale_gap(1_200, 1_000, 200) and stale_gap(1_201, 1_000, 200)
 
 
 def _event_and_watchdog(arrivals_ns, phase_ns: int, watchdog_steps, after_ns: int = 15_000_000,
