@@ -37,6 +37,7 @@ from mwcv_msgs.msg import HeadingReference, LocalizationStatus, WheelCommands
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, NavSatFix
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
@@ -139,12 +140,16 @@ class FusionNode(Node):
         imu_qos = QoSProfile(depth=200, history=HistoryPolicy.KEEP_LAST,
                              reliability=qos_profile_sensor_data.reliability,
                              durability=qos_profile_sensor_data.durability)
-        self.create_subscription(Imu, C.IMU.rel, self._on_imu, imu_qos)
+        # Imu and NavSatFix taken as their CDR bytes (raw=True) and read by the codec's readers
+        # (codec.imu_from_cdr / fix_from_cdr: the values rclpy's message would give; issue 18):
+        # rclpy's message object per 100 Hz sample cost more CPU than the filter step under load
+        # (the outputs then fell 0.2-0.5 s behind, issue 16); measured in docs/fusion.md
+        self.create_subscription(Imu, C.IMU.rel, self._on_imu_cdr, imu_qos, raw=True)
         # the 10-40 Hz inputs too: the sensor-data depth 5 dropped 10-35 % of /vehicle/speed and
         # /gps/fix in a replay at 2x on a loaded machine (counted per pass of `mwcv replay --loop`)
         qos_in = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST, reliability=imu_qos.reliability,
                             durability=imu_qos.durability)
-        self.create_subscription(NavSatFix, C.GPS_FIX.rel, lambda m: self._on(C.GPS_FIX.name, m), qos_in)
+        self.create_subscription(NavSatFix, C.GPS_FIX.rel, self._on_fix_cdr, qos_in, raw=True)
         self.create_subscription(TwistWithCovarianceStamped, C.GPS_VEL.rel, lambda m: self._on(C.GPS_VEL.name, m),
                                  qos_in)
         self.create_subscription(HeadingReference, C.COMPASS.rel, lambda m: self._on(C.COMPASS.name, m), qos_in)
@@ -202,23 +207,55 @@ class FusionNode(Node):
         self._status_period_s = 1.0 / core["status_rate_hz"]
         self.diag.add("filter", self._diag_filter)
 
+    def _on_imu_cdr(self, raw: bytes) -> None:
+        """imu/data as CDR bytes: read by :func:`~mwcv_msgs_py.codec.imu_from_cdr` (a big-endian
+        message, which no x86/ARM publisher sends, by rclpy's deserialiser)."""
+        if raw[1] != 1:
+            self._on_imu(deserialize_message(raw, Imu))
+            return
+        self._rates[C.IMU.name].tick(self.diag.now_ns())
+        t, w, f, gyro_cov, accel_cov = codec.imu_from_cdr(raw)
+        if not self._accept(C.IMU.name, t):
+            return
+        self.fusion.push_imu(t, w, f, gyro_cov, accel_cov)  # as msgconv.feed_cdr (mwcv fuse)
+        self._imu_fed(t, w, f)
+
     def _on_imu(self, msg: Imu) -> None:
         self._rates[C.IMU.name].tick(self.diag.now_ns())
         if not self._on(C.IMU.name, msg):
             return
-        t = header_ns(msg.header)
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        self._imu_fed(header_ns(msg.header), (w.x, w.y, w.z), (a.x, a.y, a.z))
+
+    def _imu_fed(self, t: int, w, f) -> None:
         if self.predict:
-            w, a = msg.angular_velocity, msg.linear_acceleration
-            self._gyro.add(t, (w.x, w.y, w.z), (a.x, a.y, a.z))
+            self._gyro.add(t, w, f)
         if self.newest_imu_ns is None or t > self.newest_imu_ns:
             self.newest_imu_ns = t
+
+    def _on_fix_cdr(self, raw: bytes) -> None:
+        """gps/fix as CDR bytes (:func:`~mwcv_msgs_py.codec.fix_from_cdr`)."""
+        if raw[1] != 1:
+            self._on(C.GPS_FIX.name, deserialize_message(raw, NavSatFix))
+            return
+        self._rates[C.GPS_FIX.name].tick(self.diag.now_ns())
+        fix = codec.fix_from_cdr(raw)
+        if self._accept(C.GPS_FIX.name, fix["stamp_ns"]):
+            self.fusion.push_fix(**fix)
 
     def _on(self, topic: str, msg) -> bool:
         mon = self._rates.get(topic)
         if mon is not None and topic != C.IMU.name:
             mon.tick(self.diag.now_ns())
+        if not self._accept(topic, header_ns(msg.header)):
+            return False
+        M.feed(self.fusion, topic, msg)
+        return True
+
+    def _accept(self, topic: str, t: int) -> bool:
+        """The bookkeeping of an input stamped ``t`` before it is fed (False: dropped, the tail
+        of the time before a reset): arrival time, backward time jumps, the newest stamp."""
         self._last_rx = time.monotonic()
-        t = header_ns(msg.header)
         if self.jump_ns:
             last = self._newest_in.get(topic)
             if topic in self._stale:  # its first message since a reset: the old time base's tail?
@@ -230,7 +267,6 @@ class FusionNode(Node):
                 last = None
             self._newest_in[topic] = t if last is None or t > last else last
         self._flushed = False
-        M.feed(self.fusion, topic, msg)
         if self.newest_ns is None or t > self.newest_ns:
             self.newest_ns = t
         return True
@@ -328,16 +364,18 @@ class FusionNode(Node):
             T_map_odom = T_pred * T_odom_base.inverse()
         f = self.frames
         # odometry/local: the published output with the pose in odom (its covariances and twist)
+        q_odom_base = T_odom_base.quat_xyzw
         self.pub_local.publish(codec.odometry_cdr(
-            odom.stamp_ns, f["odom_frame"], f["base_link_frame"], T_odom_base.p, T_odom_base.quat_xyzw,
+            odom.stamp_ns, f["odom_frame"], f["base_link_frame"], T_odom_base.p, q_odom_base,
             odom.velocity_body_mps, odom.angular_velocity_body_radps, odom.pose_covariance,
             odom.twist_covariance))
         if not self.publish_tf or (self._tf_last_ns is not None and odom.stamp_ns == self._tf_last_ns):
             return True  # one transform per stamp (tf2 warns about repeated data)
         self._tf_last_ns = odom.stamp_ns
-        tfs = [_transform(odom.stamp_ns, f["map_frame"], f["odom_frame"], T_map_odom)] if self.tf_map_odom else []
-        tfs.append(_transform(odom.stamp_ns, f["odom_frame"], f["base_link_frame"], T_odom_base))
-        self.pub_tf.publish(TFMessage(transforms=tfs))
+        # /tf as its CDR bytes (msgconv.tf_message_cdr: rosbags' serialisation byte for byte)
+        tfs = [(f["map_frame"], f["odom_frame"], T_map_odom.p, T_map_odom.quat_xyzw)] if self.tf_map_odom else []
+        tfs.append((f["odom_frame"], f["base_link_frame"], T_odom_base.p, q_odom_base))
+        self.pub_tf.publish(M.tf_message_cdr(odom.stamp_ns, tfs))
         return True
 
     def _static_tf(self) -> TFMessage:

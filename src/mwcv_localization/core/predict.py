@@ -11,6 +11,7 @@ state is not touched.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Sequence
 
 import numpy as np
@@ -122,16 +123,21 @@ class PredictionGyro:
         from .imu_noise import SpikeScreen
 
         self.screen = SpikeScreen(screen.gyro_jump, screen.accel_jump, screen.max_run)  # the filter's settings
-        self.R_mount = None if R_mount is None else np.asarray(R_mount, dtype=float)
+        # an identity mounting is not multiplied (issue 18: per sample in the node's IMU callback):
+        # the identity product is the sample itself, bar the sign of a zero component
+        self.R_mount = None if R_mount is None or np.array_equal(R_mount, np.eye(3)) else \
+            np.asarray(R_mount, dtype=float)
         self.samples: collections.deque = collections.deque(maxlen=maxlen)  # (stamp_ns, omega base_link)
 
     def add(self, stamp_ns: int, omega_radps, accel_mps2) -> None:
         """One IMU sample in the IMU frame, in arrival order (dropped as the filter drops it:
         non-finite, or not newer than the last)."""
-        w = np.asarray(omega_radps, dtype=float)
-        f = np.asarray(accel_mps2, dtype=float)
-        if not np.isfinite(w.sum() + f.sum()) or (self.samples and stamp_ns <= self.samples[-1][0]):
+        w0, w1, w2 = omega_radps  # the checks on floats (issue 18: fewer numpy calls a sample)
+        f0, f1, f2 = accel_mps2
+        if not math.isfinite((w0 + w1 + w2) + (f0 + f1 + f2)) or (self.samples and stamp_ns <= self.samples[-1][0]):
             return
+        w = np.array((w0, w1, w2), dtype=float)
+        f = np.array((f0, f1, f2), dtype=float)
         if self.R_mount is not None:
             w, f = self.R_mount @ w, self.R_mount @ f
         w, _, _ = self.screen.screen(w, f)
