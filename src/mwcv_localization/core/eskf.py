@@ -147,7 +147,11 @@ class ErrorStateKF:
         # filterpy's KalmanFilter.update at x = 0 (innovation z - H x = y), call for call
         P = self._P
         PHT = np.dot(P, H.T)
-        K = np.dot(PHT, np.linalg.inv(np.dot(H, PHT) + R))
+        if m == 1:  # scalar rows (NHC, odometer, ZUPT's are 3): 1/s is LAPACK's inverse of a 1x1
+            # and PHT times it filterpy's product, bit for bit, without inv's per-call cost (issue 18)
+            K = PHT * (1.0 / float(np.dot(H, PHT)[0, 0] + R[0, 0]))
+        else:
+            K = np.dot(PHT, np.linalg.inv(np.dot(H, PHT) + R))
         dx = np.dot(K, y.reshape(m, 1))[:, 0]
         I_KH = self._I - np.dot(K, H)
         self._P = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)

@@ -119,7 +119,7 @@ class StandstillDetector:
             self._next_ns = stamp + int(_NS / p.zupt_rate_hz)
             self._test_and_update(stamp)
 
-    def test(self, w_b: np.ndarray, f_b: np.ndarray) -> Standstill:
+    def test(self, w_b: np.ndarray, f_b: np.ndarray, full: bool = True) -> Standstill:
         """IMU-only standstill detector on a window of raw samples (N, 3) in ``base_link``.
 
         Three chi-square tests, each passed by a vehicle at rest with probability
@@ -140,6 +140,11 @@ class StandstillDetector:
         A vehicle moving at constant velocity in a straight line is indistinguishable from one
         at rest for any IMU test: that case is left to the speed guard (``zupt_max_speed_mps``),
         the ZUPT's own innovation gate and the wheel commands (:class:`WheelCommands`).
+
+        ``full=False`` (the 10 Hz detector in :meth:`step`): when the scatter test fails, tests
+        2 and 3 are not evaluated (``t_accel``/``t_gyro`` NaN): the verdict is the same, and
+        while driving the scatter test fails nearly always (issue 18: the two Mahalanobis
+        tests with their 15-wide ``H P H^T`` were most of the detector's cost there).
         """
         p = self.p
         nav = self.nf.nav
@@ -153,6 +158,10 @@ class StandstillDetector:
         fm = f_b.mean(axis=0)
         wm = w_b.mean(axis=0)
         t_var = float(((f_b - fm) ** 2).sum() / va + ((w_b - wm) ** 2).sum() / vg)
+        prob = p.zupt_detect_probability
+        g_var, g3 = chi2_gate(prob, 6 * (n - 1)), chi2_gate(prob, 3)
+        if not full and not t_var < g_var:
+            return Standstill(False, t_var, g_var, math.nan, g3, math.nan, g3, n)
         CT = nav.C_bn.T
         g_up = np.array([0.0, 0.0, earth.normal_gravity(nav.lat_rad, nav.h_m)])
         w_ie = earth.earth_rate_enu(nav.lat_rad)
@@ -164,8 +173,6 @@ class StandstillDetector:
         H[:, ATT] = CT @ skew(w_ie)
         H[:, BG] = np.eye(3)
         t_w = meas.mahalanobis(wm - nav.b_g_radps - CT @ w_ie, H @ P @ H.T + np.eye(3) * vg / n)
-        prob = p.zupt_detect_probability
-        g_var, g3 = chi2_gate(prob, 6 * (n - 1)), chi2_gate(prob, 3)
         return Standstill(t_var < g_var and t_f < g3 and t_w < g3, t_var, g_var, t_f, g3, t_w,
                           g3, n)
 
@@ -182,7 +189,7 @@ class StandstillDetector:
         if len(win) >= 5 and win[-1][0] - win[0][0] >= 0.8 * p.zupt_window_s * _NS:
             W = np.array([x[1] for x in win])
             Fw = np.array([x[2] for x in win])
-            st = self.test(W, Fw)
+            st = self.test(W, Fw, full=False)
             self.last = st
             if win[-1][0] - self._motion_win_ns >= p.zupt_window_s * _NS:
                 self._motion_win_ns = win[-1][0]  # disjoint windows: the in-motion noise

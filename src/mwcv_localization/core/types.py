@@ -92,7 +92,8 @@ class Standstill:
     """One evaluation of the standstill detector (:meth:`.standstill.StandstillDetector.test`).
 
     Each ``t_*`` is a chi-square statistic, each ``gate_*`` its threshold at
-    ``zupt_detect_probability``; ``imu_still`` is all three below their gates.
+    ``zupt_detect_probability``; ``imu_still`` is all three below their gates. ``t_accel`` and
+    ``t_gyro`` are NaN when the 10 Hz detector skipped them (the scatter test failed already).
     """
 
     imu_still: bool
