@@ -25,6 +25,7 @@ from functools import lru_cache
 import numpy as np
 # the chi-square quantile from scipy.special (what scipy.stats.chi2.ppf evaluates: chdtri of the
 # upper tail): importing scipy.stats costs about 1.8 s of CPU at every fusion node start (issue 18)
+from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.special import chdtri
 
 
@@ -191,13 +192,13 @@ class ErrorStateKF:
         P = 0.5 * (self._P + self._P.T)
         if not np.all(np.isfinite(P)):
             raise NonFiniteError("error covariance became non-finite")
-        try:
-            np.linalg.cholesky(P)
+        # LAPACK's potrf itself (what np.linalg.cholesky calls): only its success counts here,
+        # and np.linalg's wrapper cost 3x the factorisation of a 15x15, twice per update (issue 18)
+        if _potrf(P, lower=1, clean=0)[1] == 0:
             self._P = P
             return True
-        except np.linalg.LinAlgError:
-            w, V = np.linalg.eigh(P)
-            w = np.maximum(w, min_eig * max(float(w.max()), 1e-30))
-            self._P = (V * w) @ V.T
-            self.repairs += 1
-            return False
+        w, V = np.linalg.eigh(P)
+        w = np.maximum(w, min_eig * max(float(w.max()), 1e-30))
+        self._P = (V * w) @ V.T
+        self.repairs += 1
+        return False

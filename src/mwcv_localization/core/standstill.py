@@ -33,6 +33,8 @@ from .types import Counters, Standstill
 
 from mwcv_msgs_py.units import NS_PER_S as _NS
 
+_ATT_BG = np.ix_(np.r_[ATT, BG], np.r_[ATT, BG])  # attitude and gyro bias rows/columns of P
+
 
 class WheelCommands:
     """The vehicle's wheel commands (``/wheel_cmd``), looked up by stamp (not queued: they
@@ -149,7 +151,6 @@ class StandstillDetector:
         p = self.p
         nav = self.nf.nav
         P = self.nf.kf.P
-        nk = self.nf.kf.n
         n = len(w_b)
         k2 = p.zupt_noise_scale**2
         ng, na = self.noise.scatter
@@ -165,14 +166,16 @@ class StandstillDetector:
         CT = nav.C_bn.T
         g_up = np.array([0.0, 0.0, earth.normal_gravity(nav.lat_rad, nav.h_m)])
         w_ie = earth.earth_rate_enu(nav.lat_rad)
-        H = np.zeros((3, nk))
-        H[:, ATT] = CT @ skew(g_up)
-        H[:, BA] = np.eye(3)
-        t_f = meas.mahalanobis(fm - nav.b_a_mps2 - CT @ g_up, H @ P @ H.T + np.eye(3) * va / n)
-        H = np.zeros((3, nk))
-        H[:, ATT] = CT @ skew(w_ie)
-        H[:, BG] = np.eye(3)
-        t_w = meas.mahalanobis(wm - nav.b_g_radps - CT @ w_ie, H @ P @ H.T + np.eye(3) * vg / n)
+        # H P H^T on the 6 columns where H is not zero (attitude and one bias; issue 18: the
+        # 3x15 products were a third of the detector's cost; the same terms, zeros left out)
+        H = np.empty((3, 6))
+        H[:, :3] = CT @ skew(g_up)
+        H[:, 3:] = np.eye(3)
+        P_ab = P[ATT.start:BA.stop, ATT.start:BA.stop]  # attitude and accelerometer bias: adjacent
+        t_f = meas.mahalanobis(fm - nav.b_a_mps2 - CT @ g_up, H @ P_ab @ H.T + np.eye(3) * va / n)
+        H[:, :3] = CT @ skew(w_ie)
+        P_ag = P[_ATT_BG]
+        t_w = meas.mahalanobis(wm - nav.b_g_radps - CT @ w_ie, H @ P_ag @ H.T + np.eye(3) * vg / n)
         return Standstill(t_var < g_var and t_f < g3 and t_w < g3, t_var, g_var, t_f, g3, t_w,
                           g3, n)
 
