@@ -13,7 +13,10 @@
   smaller than any real one: the sign of one transport-rate product in the north velocity
   equation (``ax * vu``, ~1e-7 m/s^2) flipped in ``mechanize_floats``.
 * ``ErrorStateKF``'s predict and update against filterpy's ``KalmanFilter`` (whose arithmetic
-  it now writes out): bit for bit.
+  it now writes out): bit for bit (the scalar rows' ``1/s`` for filterpy's 1x1 ``inv`` too).
+* The standstill detector's shortcuts (its two Mahalanobis tests skipped when the scatter test
+  failed; their ``H P H^T`` on the 6 non-zero columns) against the full tests written out, and
+  ``check_and_repair``'s direct LAPACK call against ``np.linalg.cholesky``.
 """
 from __future__ import annotations
 
@@ -98,3 +101,100 @@ def test_error_state_kf_is_filterpys_arithmetic_bit_for_bit():
         assert res.accepted
         assert np.array_equal(res.dx, ref.x[:, 0])
         assert np.array_equal(kf.P, 0.5 * (ref.P + ref.P.T))
+
+
+# --------------------------------------------------------------- issue 18, second pass (fuse7)
+def _full_mahalanobis(fu, W, F, va, vg):
+    """Tests 2 and 3 of the standstill detector written out with the full 3x15 design matrices
+    (the textbook form the 6-column products must equal)."""
+    from mwcv_localization.core import earth
+    from mwcv_localization.core.rotation import skew
+
+    nav, P, n = fu.nav, fu.kf.P, len(W)
+    CT = nav.C_bn.T
+    g_up = np.array([0.0, 0.0, earth.normal_gravity(nav.lat_rad, nav.h_m)])
+    w_ie = earth.earth_rate_enu(nav.lat_rad)
+    out = []
+    for r, rot, bias in ((F.mean(axis=0) - nav.b_a_mps2 - CT @ g_up, CT @ skew(g_up), slice(9, 12)),
+                         (W.mean(axis=0) - nav.b_g_radps - CT @ w_ie, CT @ skew(w_ie), slice(12, 15))):
+        H = np.zeros((3, P.shape[0]))
+        H[:, 6:9], H[:, bias] = rot, np.eye(3)
+        S = H @ P @ H.T + np.eye(3) * (va if bias.start == 9 else vg) / n
+        out.append(float(r @ np.linalg.solve(S, r)))
+    return out
+
+
+def _compare(full, fast, checked) -> None:
+    assert fast.imu_still == full.imu_still and fast.t_var == full.t_var and fast.n == full.n
+    if full.t_var < full.gate_var:
+        assert (fast.t_accel, fast.t_gyro) == (full.t_accel, full.t_gyro)
+        checked["full"] += 1
+    else:
+        assert np.isnan(fast.t_accel) and np.isnan(fast.t_gyro) and not full.imu_still
+        checked["skipped"] += 1
+
+
+def test_standstill_detector_fast_forms_give_the_full_tests(drive_messages):
+    """The 10 Hz detector's shortcuts (core/standstill.py): ``full=False`` skips tests 2 and 3
+    only when the scatter test failed (the same verdict), and their 6-column products equal
+    the full 3x15 ``H P H^T`` (rel. 1e-9), on every output instant of the drive (standing,
+    pulling away, driving, braking; the simulated IMU passes the scatter test while driving, so
+    each window is also tested with a vibration far above the noise the detector knows, which
+    the scatter test must refuse)."""
+    rng = np.random.default_rng(184)
+    fu = LooseFusion()
+    thin = GnssThinning(drive_messages[0][1], [(35.0, 10.0)])
+    checked = {"skipped": 0, "full": 0}
+    logging.disable(logging.WARNING)
+    try:
+        for o in run_fusion(drive_messages, fu, thin):
+            win = fu.standstill.window
+            if not isinstance(o, FusionOutput) or fu.nav is None or len(win) < 5:
+                continue
+            W, F = np.array([x[1] for x in win]), np.array([x[2] for x in win])
+            fu.standstill.dt_imu_s = fu.dt_imu_s
+            full, fast = fu.standstill.test(W, F), fu.standstill.test(W, F, full=False)
+            _compare(full, fast, checked)
+            F = F + rng.normal(0.0, 0.5, F.shape)  # 0.5 m/s^2 of vibration
+            full, fast = fu.standstill.test(W, F), fu.standstill.test(W, F, full=False)
+            _compare(full, fast, checked)
+            k2 = fu.p.zupt_noise_scale**2
+            ng, na = fu.standstill.noise.scatter
+            t_f, t_w = _full_mahalanobis(fu, W, F, k2 * na**2 / fu.dt_imu_s, k2 * ng**2 / fu.dt_imu_s)
+            assert full.t_accel == pytest.approx(t_f, rel=1e-9) and full.t_gyro == pytest.approx(t_w, rel=1e-9)
+    finally:
+        logging.disable(logging.NOTSET)
+    assert checked["full"] > 50 and checked["skipped"] > 10, checked  # both branches seen
+
+
+def test_covariance_check_agrees_with_numpys_cholesky():
+    """``check_and_repair`` asks LAPACK's potrf directly: it must accept exactly what
+    ``np.linalg.cholesky`` factors and repair what it refuses (PD, semidefinite, indefinite and
+    barely definite matrices)."""
+    rng = np.random.default_rng(1818)
+    seen = {True: 0, False: 0}
+    for trial in range(300):
+        n = 15
+        A = rng.normal(size=(n, n))
+        w = rng.uniform(1e-9, 10.0, n)
+        k = trial % 4
+        if k == 1:
+            w[rng.integers(n)] = 0.0  # singular
+        elif k == 2:
+            w[rng.integers(n)] = -rng.uniform(1e-12, 1e-3)  # indefinite
+        elif k == 3:
+            w[rng.integers(n)] = rng.choice([1e-14, 1e-16, -1e-16])  # at the edge of rounding
+        Q, _ = np.linalg.qr(A)
+        P = (Q * w) @ Q.T
+        kf = ErrorStateKF(np.eye(n))
+        kf._P = P.copy()
+        try:
+            np.linalg.cholesky(0.5 * (P + P.T))
+            want = True
+        except np.linalg.LinAlgError:
+            want = False
+        assert kf.check_and_repair() is want
+        seen[want] += 1
+        if not want:  # repaired: now positive definite
+            np.linalg.cholesky(kf.P)
+    assert seen[True] > 50 and seen[False] > 50, seen
