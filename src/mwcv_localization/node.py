@@ -63,6 +63,15 @@ from .core.params import PARAMS as CORE_PARAMS, FusionParams
 PARAMS = [*CORE_PARAMS] + [
     Param("process_period_s", 0.01, "s", "how often the queue is drained and outputs published (node clock)",
           0.001, 1.0, read_only=True),
+    # issue 18/16: each executor dispatch costs the node ~0.2 ms of CPU under load (node_util's
+    # executor decision), as much as the filter step: a 100 Hz drain timer beside the 100 Hz IMU
+    # doubled the dispatches. The IMU callback drains right after its push (outputs leave up to
+    # one process period earlier) and the timer, at max(process_period_s, 0.1 s), only does what
+    # no IMU message does: the idle flush and the GNSS-driven horizon of a silent IMU (outputs
+    # come with IMU samples only). The outputs are the same: the core orders by stamp, whatever
+    # the arrival or drain timing (module docstring).
+    Param("drain_on_imu", True, "", "drain the queue in the IMU callback (the timer then runs at "
+          "max(process_period_s, 0.1 s) for the idle flush and a silent IMU)", read_only=True),
     Param("imu_stall_s", 1.0, "s", "IMU silent this long (in other inputs' stamp time): process by them", 0.01, 60.0),
     # 2 s: a loaded 2-core machine stalls every input for 0.5 s now and then (measured in the
     # mission), and what arrives after a flush with older stamps is dropped; a bag's end waits 2 s
@@ -167,7 +176,9 @@ class FusionNode(Node):
         self.pub_odom = self.create_publisher(Odometry, C.ODOM_FILTERED.rel, profile(C.ODOM_FILTERED))
         self.pub_fix = self.create_publisher(NavSatFix, C.GPS_FILTERED.rel, profile(C.GPS_FILTERED))
         self.pub_status = self.create_publisher(LocalizationStatus, C.LOC_STATUS.rel, profile(C.LOC_STATUS))
-        self.create_timer(p["process_period_s"], self._drain)
+        self.drain_on_imu = p["drain_on_imu"]
+        self.create_timer(max(p["process_period_s"], 0.1) if self.drain_on_imu else p["process_period_s"],
+                          self._drain)
         self.core_params = core
         # REP-105 frames: the odom track and map -> odom (pure core: core/frames.py)
         self.frames = {k: p[k] for k in ("map_frame", "odom_frame", "base_link_frame", "imu_frame", "gps_frame")}
@@ -232,6 +243,8 @@ class FusionNode(Node):
             self._gyro.add(t, w, f)
         if self.newest_imu_ns is None or t > self.newest_imu_ns:
             self.newest_imu_ns = t
+        if self.drain_on_imu:
+            self._drain()
 
     def _on_fix_cdr(self, raw: bytes) -> None:
         """gps/fix as CDR bytes (:func:`~mwcv_msgs_py.codec.fix_from_cdr`)."""
