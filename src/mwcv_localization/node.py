@@ -322,6 +322,8 @@ class FusionNode(Node):
             self._last_warning = w
 
     def _publish(self, items) -> None:
+        if not items:  # most drains (one per IMU message: drain_on_imu) bring no output
+            return
         f = self.frames
         outs = [(it, self._predicted(it) if self.predict else it) for it in items if isinstance(it, FusionOutput)]
         # several outputs of one drain carried to the same newest IMU sample: only the last (newest
