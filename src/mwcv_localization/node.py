@@ -37,6 +37,7 @@ from mwcv_msgs.msg import HeadingReference, LocalizationStatus, WheelCommands
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, NavSatFix
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
@@ -62,6 +63,15 @@ from .core.params import PARAMS as CORE_PARAMS, FusionParams
 PARAMS = [*CORE_PARAMS] + [
     Param("process_period_s", 0.01, "s", "how often the queue is drained and outputs published (node clock)",
           0.001, 1.0, read_only=True),
+    # issue 18/16: each executor dispatch costs the node ~0.2 ms of CPU under load (node_util's
+    # executor decision), as much as the filter step: a 100 Hz drain timer beside the 100 Hz IMU
+    # doubled the dispatches. The IMU callback drains right after its push (outputs leave up to
+    # one process period earlier) and the timer, at max(process_period_s, 0.1 s), only does what
+    # no IMU message does: the idle flush and the GNSS-driven horizon of a silent IMU (outputs
+    # come with IMU samples only). The outputs are the same: the core orders by stamp, whatever
+    # the arrival or drain timing (module docstring).
+    Param("drain_on_imu", True, "", "drain the queue in the IMU callback (the timer then runs at "
+          "max(process_period_s, 0.1 s) for the idle flush and a silent IMU)", read_only=True),
     Param("imu_stall_s", 1.0, "s", "IMU silent this long (in other inputs' stamp time): process by them", 0.01, 60.0),
     # 2 s: a loaded 2-core machine stalls every input for 0.5 s now and then (measured in the
     # mission), and what arrives after a flush with older stamps is dropped; a bag's end waits 2 s
@@ -139,12 +149,16 @@ class FusionNode(Node):
         imu_qos = QoSProfile(depth=200, history=HistoryPolicy.KEEP_LAST,
                              reliability=qos_profile_sensor_data.reliability,
                              durability=qos_profile_sensor_data.durability)
-        self.create_subscription(Imu, C.IMU.rel, self._on_imu, imu_qos)
+        # Imu and NavSatFix taken as their CDR bytes (raw=True) and read by the codec's readers
+        # (codec.imu_from_cdr / fix_from_cdr: the values rclpy's message would give; issue 18):
+        # rclpy's message object per 100 Hz sample cost more CPU than the filter step under load
+        # (the outputs then fell 0.2-0.5 s behind, issue 16); measured in docs/fusion.md
+        self.create_subscription(Imu, C.IMU.rel, self._on_imu_cdr, imu_qos, raw=True)
         # the 10-40 Hz inputs too: the sensor-data depth 5 dropped 10-35 % of /vehicle/speed and
         # /gps/fix in a replay at 2x on a loaded machine (counted per pass of `mwcv replay --loop`)
         qos_in = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST, reliability=imu_qos.reliability,
                             durability=imu_qos.durability)
-        self.create_subscription(NavSatFix, C.GPS_FIX.rel, lambda m: self._on(C.GPS_FIX.name, m), qos_in)
+        self.create_subscription(NavSatFix, C.GPS_FIX.rel, self._on_fix_cdr, qos_in, raw=True)
         self.create_subscription(TwistWithCovarianceStamped, C.GPS_VEL.rel, lambda m: self._on(C.GPS_VEL.name, m),
                                  qos_in)
         self.create_subscription(HeadingReference, C.COMPASS.rel, lambda m: self._on(C.COMPASS.name, m), qos_in)
@@ -162,7 +176,9 @@ class FusionNode(Node):
         self.pub_odom = self.create_publisher(Odometry, C.ODOM_FILTERED.rel, profile(C.ODOM_FILTERED))
         self.pub_fix = self.create_publisher(NavSatFix, C.GPS_FILTERED.rel, profile(C.GPS_FILTERED))
         self.pub_status = self.create_publisher(LocalizationStatus, C.LOC_STATUS.rel, profile(C.LOC_STATUS))
-        self.create_timer(p["process_period_s"], self._drain)
+        self.drain_on_imu = p["drain_on_imu"]
+        self.create_timer(max(p["process_period_s"], 0.1) if self.drain_on_imu else p["process_period_s"],
+                          self._drain)
         self.core_params = core
         # REP-105 frames: the odom track and map -> odom (pure core: core/frames.py)
         self.frames = {k: p[k] for k in ("map_frame", "odom_frame", "base_link_frame", "imu_frame", "gps_frame")}
@@ -202,23 +218,57 @@ class FusionNode(Node):
         self._status_period_s = 1.0 / core["status_rate_hz"]
         self.diag.add("filter", self._diag_filter)
 
+    def _on_imu_cdr(self, raw: bytes) -> None:
+        """imu/data as CDR bytes: read by :func:`~mwcv_msgs_py.codec.imu_from_cdr` (a big-endian
+        message, which no x86/ARM publisher sends, by rclpy's deserialiser)."""
+        if raw[1] != 1:
+            self._on_imu(deserialize_message(raw, Imu))
+            return
+        self._rates[C.IMU.name].tick(self.diag.now_ns())
+        t, w, f, gyro_cov, accel_cov = codec.imu_from_cdr(raw)
+        if not self._accept(C.IMU.name, t):
+            return
+        self.fusion.push_imu(t, w, f, gyro_cov, accel_cov)  # as msgconv.feed_cdr (mwcv fuse)
+        self._imu_fed(t, w, f)
+
     def _on_imu(self, msg: Imu) -> None:
         self._rates[C.IMU.name].tick(self.diag.now_ns())
         if not self._on(C.IMU.name, msg):
             return
-        t = header_ns(msg.header)
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        self._imu_fed(header_ns(msg.header), (w.x, w.y, w.z), (a.x, a.y, a.z))
+
+    def _imu_fed(self, t: int, w, f) -> None:
         if self.predict:
-            w, a = msg.angular_velocity, msg.linear_acceleration
-            self._gyro.add(t, (w.x, w.y, w.z), (a.x, a.y, a.z))
+            self._gyro.add(t, w, f)
         if self.newest_imu_ns is None or t > self.newest_imu_ns:
             self.newest_imu_ns = t
+        if self.drain_on_imu:
+            self._drain()
+
+    def _on_fix_cdr(self, raw: bytes) -> None:
+        """gps/fix as CDR bytes (:func:`~mwcv_msgs_py.codec.fix_from_cdr`)."""
+        if raw[1] != 1:
+            self._on(C.GPS_FIX.name, deserialize_message(raw, NavSatFix))
+            return
+        self._rates[C.GPS_FIX.name].tick(self.diag.now_ns())
+        fix = codec.fix_from_cdr(raw)
+        if self._accept(C.GPS_FIX.name, fix["stamp_ns"]):
+            self.fusion.push_fix(**fix)
 
     def _on(self, topic: str, msg) -> bool:
         mon = self._rates.get(topic)
         if mon is not None and topic != C.IMU.name:
             mon.tick(self.diag.now_ns())
+        if not self._accept(topic, header_ns(msg.header)):
+            return False
+        M.feed(self.fusion, topic, msg)
+        return True
+
+    def _accept(self, topic: str, t: int) -> bool:
+        """The bookkeeping of an input stamped ``t`` before it is fed (False: dropped, the tail
+        of the time before a reset): arrival time, backward time jumps, the newest stamp."""
         self._last_rx = time.monotonic()
-        t = header_ns(msg.header)
         if self.jump_ns:
             last = self._newest_in.get(topic)
             if topic in self._stale:  # its first message since a reset: the old time base's tail?
@@ -230,7 +280,6 @@ class FusionNode(Node):
                 last = None
             self._newest_in[topic] = t if last is None or t > last else last
         self._flushed = False
-        M.feed(self.fusion, topic, msg)
         if self.newest_ns is None or t > self.newest_ns:
             self.newest_ns = t
         return True
@@ -273,6 +322,8 @@ class FusionNode(Node):
             self._last_warning = w
 
     def _publish(self, items) -> None:
+        if not items:  # most drains (one per IMU message: drain_on_imu) bring no output
+            return
         f = self.frames
         outs = [(it, self._predicted(it) if self.predict else it) for it in items if isinstance(it, FusionOutput)]
         # several outputs of one drain carried to the same newest IMU sample: only the last (newest
@@ -328,16 +379,18 @@ class FusionNode(Node):
             T_map_odom = T_pred * T_odom_base.inverse()
         f = self.frames
         # odometry/local: the published output with the pose in odom (its covariances and twist)
+        q_odom_base = T_odom_base.quat_xyzw
         self.pub_local.publish(codec.odometry_cdr(
-            odom.stamp_ns, f["odom_frame"], f["base_link_frame"], T_odom_base.p, T_odom_base.quat_xyzw,
+            odom.stamp_ns, f["odom_frame"], f["base_link_frame"], T_odom_base.p, q_odom_base,
             odom.velocity_body_mps, odom.angular_velocity_body_radps, odom.pose_covariance,
             odom.twist_covariance))
         if not self.publish_tf or (self._tf_last_ns is not None and odom.stamp_ns == self._tf_last_ns):
             return True  # one transform per stamp (tf2 warns about repeated data)
         self._tf_last_ns = odom.stamp_ns
-        tfs = [_transform(odom.stamp_ns, f["map_frame"], f["odom_frame"], T_map_odom)] if self.tf_map_odom else []
-        tfs.append(_transform(odom.stamp_ns, f["odom_frame"], f["base_link_frame"], T_odom_base))
-        self.pub_tf.publish(TFMessage(transforms=tfs))
+        # /tf as its CDR bytes (msgconv.tf_message_cdr: rosbags' serialisation byte for byte)
+        tfs = [(f["map_frame"], f["odom_frame"], T_map_odom.p, T_map_odom.quat_xyzw)] if self.tf_map_odom else []
+        tfs.append((f["odom_frame"], f["base_link_frame"], T_odom_base.p, q_odom_base))
+        self.pub_tf.publish(M.tf_message_cdr(odom.stamp_ns, tfs))
         return True
 
     def _static_tf(self) -> TFMessage:

@@ -25,6 +25,7 @@ from functools import lru_cache
 import numpy as np
 # the chi-square quantile from scipy.special (what scipy.stats.chi2.ppf evaluates: chdtri of the
 # upper tail): importing scipy.stats costs about 1.8 s of CPU at every fusion node start (issue 18)
+from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.special import chdtri
 
 
@@ -147,7 +148,11 @@ class ErrorStateKF:
         # filterpy's KalmanFilter.update at x = 0 (innovation z - H x = y), call for call
         P = self._P
         PHT = np.dot(P, H.T)
-        K = np.dot(PHT, np.linalg.inv(np.dot(H, PHT) + R))
+        if m == 1:  # scalar rows (NHC, odometer, ZUPT's are 3): 1/s is LAPACK's inverse of a 1x1
+            # and PHT times it filterpy's product, bit for bit, without inv's per-call cost (issue 18)
+            K = PHT * (1.0 / float(np.dot(H, PHT)[0, 0] + R[0, 0]))
+        else:
+            K = np.dot(PHT, np.linalg.inv(np.dot(H, PHT) + R))
         dx = np.dot(K, y.reshape(m, 1))[:, 0]
         I_KH = self._I - np.dot(K, H)
         self._P = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
@@ -187,13 +192,13 @@ class ErrorStateKF:
         P = 0.5 * (self._P + self._P.T)
         if not np.all(np.isfinite(P)):
             raise NonFiniteError("error covariance became non-finite")
-        try:
-            np.linalg.cholesky(P)
+        # LAPACK's potrf itself (what np.linalg.cholesky calls): only its success counts here,
+        # and np.linalg's wrapper cost 3x the factorisation of a 15x15, twice per update (issue 18)
+        if _potrf(P, lower=1, clean=0)[1] == 0:
             self._P = P
             return True
-        except np.linalg.LinAlgError:
-            w, V = np.linalg.eigh(P)
-            w = np.maximum(w, min_eig * max(float(w.max()), 1e-30))
-            self._P = (V * w) @ V.T
-            self.repairs += 1
-            return False
+        w, V = np.linalg.eigh(P)
+        w = np.maximum(w, min_eig * max(float(w.max()), 1e-30))
+        self._P = (V * w) @ V.T
+        self.repairs += 1
+        return False

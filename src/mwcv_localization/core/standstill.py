@@ -33,6 +33,8 @@ from .types import Counters, Standstill
 
 from mwcv_msgs_py.units import NS_PER_S as _NS
 
+_ATT_BG = np.ix_(np.r_[ATT, BG], np.r_[ATT, BG])  # attitude and gyro bias rows/columns of P
+
 
 class WheelCommands:
     """The vehicle's wheel commands (``/wheel_cmd``), looked up by stamp (not queued: they
@@ -119,7 +121,7 @@ class StandstillDetector:
             self._next_ns = stamp + int(_NS / p.zupt_rate_hz)
             self._test_and_update(stamp)
 
-    def test(self, w_b: np.ndarray, f_b: np.ndarray) -> Standstill:
+    def test(self, w_b: np.ndarray, f_b: np.ndarray, full: bool = True) -> Standstill:
         """IMU-only standstill detector on a window of raw samples (N, 3) in ``base_link``.
 
         Three chi-square tests, each passed by a vehicle at rest with probability
@@ -140,11 +142,15 @@ class StandstillDetector:
         A vehicle moving at constant velocity in a straight line is indistinguishable from one
         at rest for any IMU test: that case is left to the speed guard (``zupt_max_speed_mps``),
         the ZUPT's own innovation gate and the wheel commands (:class:`WheelCommands`).
+
+        ``full=False`` (the 10 Hz detector in :meth:`step`): when the scatter test fails, tests
+        2 and 3 are not evaluated (``t_accel``/``t_gyro`` NaN): the verdict is the same, and
+        while driving the scatter test fails nearly always (issue 18: the two Mahalanobis
+        tests with their 15-wide ``H P H^T`` were most of the detector's cost there).
         """
         p = self.p
         nav = self.nf.nav
         P = self.nf.kf.P
-        nk = self.nf.kf.n
         n = len(w_b)
         k2 = p.zupt_noise_scale**2
         ng, na = self.noise.scatter
@@ -153,19 +159,23 @@ class StandstillDetector:
         fm = f_b.mean(axis=0)
         wm = w_b.mean(axis=0)
         t_var = float(((f_b - fm) ** 2).sum() / va + ((w_b - wm) ** 2).sum() / vg)
+        prob = p.zupt_detect_probability
+        g_var, g3 = chi2_gate(prob, 6 * (n - 1)), chi2_gate(prob, 3)
+        if not full and not t_var < g_var:
+            return Standstill(False, t_var, g_var, math.nan, g3, math.nan, g3, n)
         CT = nav.C_bn.T
         g_up = np.array([0.0, 0.0, earth.normal_gravity(nav.lat_rad, nav.h_m)])
         w_ie = earth.earth_rate_enu(nav.lat_rad)
-        H = np.zeros((3, nk))
-        H[:, ATT] = CT @ skew(g_up)
-        H[:, BA] = np.eye(3)
-        t_f = meas.mahalanobis(fm - nav.b_a_mps2 - CT @ g_up, H @ P @ H.T + np.eye(3) * va / n)
-        H = np.zeros((3, nk))
-        H[:, ATT] = CT @ skew(w_ie)
-        H[:, BG] = np.eye(3)
-        t_w = meas.mahalanobis(wm - nav.b_g_radps - CT @ w_ie, H @ P @ H.T + np.eye(3) * vg / n)
-        prob = p.zupt_detect_probability
-        g_var, g3 = chi2_gate(prob, 6 * (n - 1)), chi2_gate(prob, 3)
+        # H P H^T on the 6 columns where H is not zero (attitude and one bias; issue 18: the
+        # 3x15 products were a third of the detector's cost; the same terms, zeros left out)
+        H = np.empty((3, 6))
+        H[:, :3] = CT @ skew(g_up)
+        H[:, 3:] = np.eye(3)
+        P_ab = P[ATT.start:BA.stop, ATT.start:BA.stop]  # attitude and accelerometer bias: adjacent
+        t_f = meas.mahalanobis(fm - nav.b_a_mps2 - CT @ g_up, H @ P_ab @ H.T + np.eye(3) * va / n)
+        H[:, :3] = CT @ skew(w_ie)
+        P_ag = P[_ATT_BG]
+        t_w = meas.mahalanobis(wm - nav.b_g_radps - CT @ w_ie, H @ P_ag @ H.T + np.eye(3) * vg / n)
         return Standstill(t_var < g_var and t_f < g3 and t_w < g3, t_var, g_var, t_f, g3, t_w,
                           g3, n)
 
@@ -182,7 +192,7 @@ class StandstillDetector:
         if len(win) >= 5 and win[-1][0] - win[0][0] >= 0.8 * p.zupt_window_s * _NS:
             W = np.array([x[1] for x in win])
             Fw = np.array([x[2] for x in win])
-            st = self.test(W, Fw)
+            st = self.test(W, Fw, full=False)
             self.last = st
             if win[-1][0] - self._motion_win_ns >= p.zupt_window_s * _NS:
                 self._motion_win_ns = win[-1][0]  # disjoint windows: the in-motion noise
