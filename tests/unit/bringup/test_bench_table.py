@@ -60,11 +60,12 @@ def test_ratios_of_the_shipped_report_are_its_figures_over_their_baselines():
     rep = json.loads((ROOT / "bench" / "report.json").read_text())
     R = rep["results"]
     by_label = {r[1]: r for r in _table_rows(bt.markdown(rep))[2:]}
-    cal_us = rep["calibration"]["seconds"] * 1e6
+    def cal_us(bench):  # the calibration unit of the run that measured the entry (a merged report)
+        return R[bench].get("measured", {}).get("calibration_s", rep["calibration"]["seconds"]) * 1e6
     expect = {
-        "PID bank step (Table 8-1)": R["control.cores"]["pid_step_us"] / cal_us,
+        "PID bank step (Table 8-1)": R["control.cores"]["pid_step_us"] / cal_us("control.cores"),
         "fusion core, CPU per IMU sample (car drive)":
-            R["fusion.core_step"]["cpu_seconds_per_imu_sample"] * 1e6 / cal_us,
+            R["fusion.core_step"]["cpu_seconds_per_imu_sample"] * 1e6 / cal_us("fusion.core_step"),
         "heading -> wheel command over DDS, p99": R["control.dds_latency"]["p99_ms"] / R["control.dds_latency"]["control_period_ms"],
         "mission asked for 5x real time: reached": R["graph.mission_rtf"]["rtf_at_5x"] / 5.0,
         "PMP solve, median of the same": R["planner.thesis"]["pmp_solve_time_median_s"]
@@ -79,9 +80,12 @@ def test_ratios_of_the_shipped_report_are_its_figures_over_their_baselines():
         assert got == pytest.approx(ratio, rel=0.006), label  # three significant figures
     # a figure without a baseline has no ratio; the aim is judged on the figure
     assert by_label["same recording: horizontal RMS against its reference"][4] == "-"
-    assert by_label["heading -> wheel command over DDS, p99"][5].endswith("not met")  # 20.5 ms > 2 ms
-    # benchmarks added after this report still have their row, saying so
-    assert by_label["replan in the node (warm start), median"][2] == "not in this report"
+    met = R["control.dds_latency"]["p99_ms"] <= 2.0  # issue 18's aim, judged here from the JSON
+    assert by_label["heading -> wheel command over DDS, p99"][5].endswith("**met**" if met else "not met")
+    # a benchmark missing from a report still has its row, saying so
+    rep_without = dict(rep, results={k: v for k, v in R.items() if k != "planner.replan"})
+    rows = {r[1]: r for r in _table_rows(bt.markdown(rep_without))[2:]}
+    assert rows["replan in the node (warm start), median"][2] == "not in this report"
 
 
 @settings(max_examples=40, deadline=None)
