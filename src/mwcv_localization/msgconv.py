@@ -11,7 +11,6 @@ CDR bytes and ``mwcv fuse`` writes into its bag.
 from __future__ import annotations
 
 import math
-import struct
 from functools import partial
 
 from mwcv_msgs_py import codec
@@ -77,26 +76,6 @@ def odometry_cdr(out: FusionOutput, frame_id: str = C.FRAME_MAP,
                               out.orientation_map_xyzw, out.velocity_body_mps,
                               out.angular_velocity_body_radps, out.pose_covariance,
                               out.twist_covariance)
-
-
-_TRANSFORM = struct.Struct("<7d")  # geometry_msgs/Transform: translation 3, rotation xyzw 4
-
-
-def tf_message_cdr(stamp_ns: int, transforms) -> bytes:
-    """The CDR bytes of a tf2_msgs/TFMessage of ``transforms`` = [(parent, child, translation
-    (3), quaternion xyzw (4)), ...], all stamped ``stamp_ns`` (the fusion node's /tf at every
-    output, issue 18: two rclpy TransformStamped objects and their conversion per output cost
-    ~4x these bytes; byte for byte rosbags' serialisation, tests/unit/localization/test_msgconv_cdr.py).
-    The layout helpers are the codec's (:mod:`mwcv_msgs_py.codec`, its CDR writers)."""
-    out = bytearray(codec._CDR_LE)
-    out += codec._U32.pack(len(transforms))
-    for parent, child, p, q in transforms:
-        out += bytes(-(len(out) - 4) % 4)  # each TransformStamped (its stamp): 4-aligned
-        out += codec._cdr_header(stamp_ns, parent)
-        out += bytes(-(len(out) - 4) % 4) + codec._cdr_string(child)
-        out += bytes(codec._pad8(len(out) - 4))
-        out += _TRANSFORM.pack(*(float(v) for v in p), *(float(v) for v in q))
-    return bytes(out)
 
 
 def filtered_fix_cdr(out: FusionOutput, frame_id: str = C.GPS_FILTERED.frame_id) -> bytes:

@@ -387,10 +387,10 @@ class FusionNode(Node):
         if not self.publish_tf or (self._tf_last_ns is not None and odom.stamp_ns == self._tf_last_ns):
             return True  # one transform per stamp (tf2 warns about repeated data)
         self._tf_last_ns = odom.stamp_ns
-        # /tf as its CDR bytes (msgconv.tf_message_cdr: rosbags' serialisation byte for byte)
+        # /tf as its CDR bytes (codec.tf_message_cdr: rosbags' serialisation byte for byte)
         tfs = [(f["map_frame"], f["odom_frame"], T_map_odom.p, T_map_odom.quat_xyzw)] if self.tf_map_odom else []
         tfs.append((f["odom_frame"], f["base_link_frame"], T_odom_base.p, q_odom_base))
-        self.pub_tf.publish(M.tf_message_cdr(odom.stamp_ns, tfs))
+        self.pub_tf.publish(codec.tf_message_cdr(odom.stamp_ns, tfs))
         return True
 
     def _static_tf(self) -> TFMessage:

@@ -383,6 +383,25 @@ def odometry_cdr(t_ns: int, frame_id: str, child_frame_id: str, position_m, q_xy
     return _CDR_LE + head + bytes(_pad8(len(head))) + _ODOM_TAIL.pack(*vals)
 
 
+_TRANSFORM = _struct.Struct("<7d")  # geometry_msgs/Transform: translation 3, rotation xyzw 4
+
+
+def tf_message_cdr(t_ns: int, transforms) -> bytes:
+    """The CDR bytes of a tf2_msgs/TFMessage of ``transforms`` = [(parent, child, translation
+    (3), quaternion xyzw (4)), ...], all stamped ``t_ns`` (the fusion node's /tf at every output,
+    issue 18: two rclpy TransformStamped objects and their conversion per output cost ~4x these
+    bytes; byte for byte rosbags' serialisation, tests/unit/msgs_py/test_codec_tf.py)."""
+    out = bytearray(_CDR_LE)
+    out += _U32.pack(len(transforms))
+    for parent, child, p, q in transforms:
+        out += bytes(-(len(out) - 4) % 4)  # each TransformStamped (its stamp): 4-aligned
+        out += _cdr_header(t_ns, parent)
+        out += bytes(-(len(out) - 4) % 4) + _cdr_string(child)
+        out += bytes(_pad8(len(out) - 4))
+        out += _TRANSFORM.pack(*(float(v) for v in p), *(float(v) for v in q))
+    return bytes(out)
+
+
 def navsatfix_cdr(t_ns: int, frame_id: str, lat_deg: float, lon_deg: float, alt_m: float,
                   cov_enu_m2, cov_type: int, status: int = STATUS_FIX,
                   service: int = SERVICE_GPS) -> bytes:

@@ -1,4 +1,4 @@
-"""The fusion node's /tf as direct CDR bytes (msgconv.tf_message_cdr, issue 18): the same bytes
+"""The fusion node's /tf as direct CDR bytes (codec.tf_message_cdr, issue 18): the same bytes
 as rosbags' serialisation of the same TFMessage (which zeroes the padding; rclpy's leaves
 whatever was in its buffer there), and rclpy reads them back as the message the node built
 before (rclpy TransformStamped objects), for any frame names (every alignment), stamps and
@@ -10,7 +10,7 @@ from rclpy.serialization import deserialize_message
 from geometry_msgs.msg import TransformStamped
 from tf2_msgs.msg import TFMessage
 
-from mwcv_localization.msgconv import tf_message_cdr
+from mwcv_msgs_py.codec import tf_message_cdr
 from mwcv_msgs_py import codec
 from mwcv_msgs_py.bag import typestore
 
