@@ -97,12 +97,12 @@ def clean_shm() -> str:
 
 
 def pick_domain_id(seed: int | None = None) -> int:
-    """A domain id in 1..101 from the pid (or seed): concurrent runs rarely collide.
-
-    (Domain ids above 101 work too on Linux but use ports past the ephemeral range start.)
-    """
+    """A private domain id for this run, leased machine-wide (:mod:`mwcv_bringup.launch.domains`):
+    the search starts at a point hashed from the pid (or ``seed``), and skips every id another run
+    or test on this machine holds."""
+    from mwcv_bringup.launch.domains import DOMAIN_RANGE, lease_domain_id
     s = os.getpid() if seed is None else seed
-    return 1 + (s * 7919) % 101
+    return lease_domain_id(DOMAIN_RANGE.start + (s * 7919) % len(DOMAIN_RANGE))
 
 
 @dataclass

@@ -27,7 +27,6 @@ do not use it.
 """
 from __future__ import annotations
 
-import collections
 import itertools
 import math
 import os
@@ -38,6 +37,8 @@ from typing import Any, Callable, Iterable
 
 import pytest
 import yaml
+
+from mwcv_bringup.launch.domains import DOMAIN_RANGE, LEASES_PER_PROCESS, lease_domain_id  # noqa: F401 (re-exported)
 
 _HANDLES = pytest.StashKey[list]()
 _counter = itertools.count()
@@ -452,54 +453,19 @@ def _worker_index() -> int:
     return int(wid[2:]) if wid.startswith("gw") and wid[2:].isdigit() else 0
 
 
-#: Domain ids the suite leases from: 1..232 (0 is the default domain; Fast DDS's port formula
-#: allows ids up to 232). ``MWCV_TEST_DOMAIN_BASE`` only moves where a process starts looking.
-DOMAIN_RANGE = range(1, 233)
-#: leases a test process holds at once (a test uses one or two domains; older leases are given
-#: back, by then the test that used them has stopped its processes)
-LEASES_PER_PROCESS = 4
-_leases: "collections.OrderedDict[int, int]" = collections.OrderedDict()  # domain id -> lock fd
-
-
-def _lease_dir() -> Path:
-    d = Path(os.environ.get("MWCV_DOMAIN_LEASE_DIR", "/tmp/mwcv-domain-leases"))
-    d.mkdir(parents=True, exist_ok=True)
-    return d
-
-
 def next_domain_id() -> int:
     """A ROS domain id no other test on this machine uses at the same time.
 
-    Decision: ids are leased machine-wide with ``flock`` on one file per id
-    (``/tmp/mwcv-domain-leases/<id>.lock``, ``MWCV_DOMAIN_LEASE_DIR``), so xdist workers and
-    suites of other checkouts running beside this one (CI jobs, a developer's second ``make
-    test``) never share a domain, without anyone choosing ranges by hand. A lease is held by an
-    open file descriptor: it ends with the process, even a killed one, so nothing goes stale.
-    Each process keeps its :data:`LEASES_PER_PROCESS` newest leases. The search starts at
+    Decision: ids are leased machine-wide (:mod:`mwcv_bringup.launch.domains`, the same lease
+    files as ``mwcv up --isolated`` and the benchmarks), so xdist workers, suites of other
+    checkouts running beside this one (CI jobs, a developer's second ``make test``) and a
+    developer's own runs never share a domain, without anyone choosing ranges by hand. The
+    lease ends with the process, even a killed one. The search starts at
     ``MWCV_TEST_DOMAIN_BASE`` (default 2) plus a per-worker offset, so parallel workers rarely
     contend for the same file.
     """
-    import fcntl
     first = int(os.environ.get("MWCV_TEST_DOMAIN_BASE", "2"))
-    ids = list(DOMAIN_RANGE)
-    start = (first - ids[0] + (_worker_index() % 8) * 12 + next(_counter)) % len(ids)
-    d = _lease_dir()
-    for k in range(len(ids)):
-        dom = ids[(start + k) % len(ids)]
-        if dom in _leases:
-            continue
-        fd = os.open(d / f"{dom}.lock", os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        _leases[dom] = fd
-        while len(_leases) > LEASES_PER_PROCESS:
-            _old, ofd = _leases.popitem(last=False)
-            os.close(ofd)  # closing the descriptor releases its lock
-        return dom
-    raise RuntimeError(f"every ROS domain id {ids[0]}..{ids[-1]} is leased by a test on this machine ({d})")
+    return lease_domain_id(first + (_worker_index() % 8) * 12 + next(_counter))
 
 
 def _build_graph(spec, tmp_path: Path, **overrides):
