@@ -17,7 +17,27 @@ re-initialised from the GNSS track (:meth:`~.fusion.LooseFusion.recover`):
   the chi-square bound alone fires on a healthy filter (the walk recording: NIS/dof 2.4-2.7 in
   20 s windows, and every reset before an outage cost metres).
 
-Both rules share a cooldown of ``recover_cooldown_s`` after a recovery (a re-initialised
+* **Rejected velocity run** (issue 18 context, the fault test's flake): the velocity-type
+  inputs rejected for ``reject_timeout_s``: over the last ``reject_timeout_s``, spread over at
+  least half of it, at least ``vel_reject_share`` of the GNSS velocities rejected (or, with no
+  GNSS velocity in that time, of the odometer's forward speeds), three or more in all. A
+  filter whose velocity or heading is confidently wrong (started at rest while the vehicle
+  drove at 1.5 m/s) rejects every speed and GNSS velocity at once, while the fixes, whose
+  sigma is metres, still pass for ~10 s and the fixes' rules stay silent: the estimate lagged
+  20 m behind and nothing re-initialised it (fusion-robustness.md b3: every reject path needs
+  a timeout). Checked at a fix (the recovery anchors the position on it). Decisions: a
+  *share*, not a run of consecutive rejections, because a diverged filter's velocity swings
+  through the truth and takes a few measurements on the way (the reproduced flake: 24 of 28
+  speeds and 1 of 2 GNSS velocities rejected in the first 2.8 s); the *GNSS velocity* decides
+  where there is one, because it is the reference the recovery re-initialises from and the
+  only one that sees the heading (a filter 90 deg off but at the right speed has its speeds
+  accepted), and one faulty odometer (wrong units, a slipping wheel) beside it re-initialises
+  nothing; a healthy filter rejects 1e-4 of them (``gate_probability``; the walk's hand-swing
+  Doppler ~10 %). Its own cooldown of ``recover_cooldown_s`` after it acted (a wrong
+  odometer that is the only velocity source would otherwise reset every ``reject_timeout_s``);
+  the start does not silence it (that is when it is needed).
+
+The fix rules share a cooldown of ``recover_cooldown_s`` after a recovery (a re-initialised
 filter needs a few fixes to settle; repeated resets during straight cruising would random-walk
 the yaw, fusion-robustness.md b4 pitfalls).
 
@@ -33,12 +53,17 @@ from .eskf import chi2_gate
 
 from mwcv_msgs_py.units import NS_PER_S as _NS
 
+VELOCITY_RUN = "velocity-type inputs rejected"  # the reason's prefix (counted apart)
+
 
 class DivergenceMonitor:
     def __init__(self, window_s: float, probability: float, min_count: int,
                  reject_timeout_s: float, max_consecutive: int, cooldown_s: float,
-                 min_ratio: float = 4.0) -> None:
+                 min_ratio: float = 4.0, vel_reject_share: float = 0.5) -> None:
         self.min_ratio = float(min_ratio)
+        self.vel_reject_share = float(vel_reject_share)
+        self._vel: deque = deque()  # (stamp, source, accepted) of the last reject_timeout_s
+        self._vel_quiet_until_ns: int | None = None
         self.window_ns = int(window_s * _NS)
         self.probability = probability
         self.min_count = int(min_count)
@@ -60,6 +85,39 @@ class DivergenceMonitor:
         self.consecutive = 0
         self._first_reject_ns = None
         self._quiet_until_ns = stamp_ns + self.cooldown_ns
+        self._vel.clear()
+
+    def add_velocity(self, stamp_ns: int, source: str, accepted: bool) -> None:
+        """One velocity-type measurement's gate outcome (``source``: "speed", "gnss_velocity")."""
+        self._vel.append((stamp_ns, source, accepted))
+        lo = stamp_ns - self.reject_timeout_ns
+        while self._vel and self._vel[0][0] < lo:
+            self._vel.popleft()
+
+    def velocity_run(self, stamp_ns: int) -> str | None:
+        """The rejected-velocity rule (module docstring) at ``stamp_ns``: the reason, or None."""
+        q = self._vel
+        lo = stamp_ns - self.reject_timeout_ns
+        while q and q[0][0] < lo:
+            q.popleft()
+        if len(q) < 3 or (self._vel_quiet_until_ns is not None
+                          and stamp_ns < self._vel_quiet_until_ns):
+            return None
+        per: dict[str, list] = {}  # source: [n, rejected, first stamp, last stamp]
+        for t, src, ok in q:
+            e = per.setdefault(src, [0, 0, t, t])
+            e[0] += 1
+            e[1] += not ok
+            e[3] = t
+        n, r, t0, t1 = per.get("gnss_velocity") or per["speed"]
+        if n < 2 or t1 - t0 < self.reject_timeout_ns // 2 or r < self.vel_reject_share * n:
+            return None
+        self._vel_quiet_until_ns = stamp_ns + self.cooldown_ns
+        span = (t1 - t0) / _NS
+        self.last_reason = (f"{VELOCITY_RUN} over {span:.1f} s (" +
+                            ", ".join(f"{e[1]} of {e[0]} {src}" for src, e in sorted(per.items()))
+                            + ")")
+        return self.last_reason
 
     def add_fix(self, stamp_ns: int, nis: float, dof: int, accepted: bool) -> str | None:
         """One fix's outcome; returns the reason to re-initialise, or None."""
@@ -90,6 +148,9 @@ class DivergenceMonitor:
             # the rejected run: always acted on (cooldown or not), the old re-anchoring rule
             self.last_reason = f"{self.consecutive} fixes rejected in a row over {run_s:.1f} s"
             return self.last_reason
+        why = self.velocity_run(stamp_ns)
+        if why is not None:
+            return why
         if self._quiet_until_ns is not None and stamp_ns < self._quiet_until_ns:
             return None
         if len(win) >= self.min_count and self._sum > self.min_ratio * self._dof \

@@ -97,7 +97,7 @@ import numpy as np
 from . import inputs
 from . import measurements as meas
 from .alignment import FixTrack
-from .divergence import DivergenceMonitor
+from .divergence import VELOCITY_RUN, DivergenceMonitor
 from .eskf import NonFiniteError
 from .gnss_loose import GnssCoupling, LooseGnss
 from .imu_noise import ImuNoise, SpikeScreen
@@ -173,7 +173,7 @@ class FusionCore:
                                              self.counters, self.odometer.motion,
                                              self.wheel_cmds.moving)
         self.init = SelfInitialiser(p, self.noise, self.track, self.lever_b, self.warn,
-                                    self.odometer.motion)
+                                    self.odometer.motion, lambda: self.odometer.last)
         self.mode = Mode.INITIALIZING
         self._map: Datum | None = None
         if p.datum_lla is not None:
@@ -354,12 +354,21 @@ class FusionCore:
                     if self.nav is None:
                         self._align(self.init.on_heading(stamp, *payload))
                 elif kind == KIND_ODOM:
-                    self.odometer.on_speed(payload, self._t_ns, self.w_last)
+                    self._on_speed(payload)
                 else:  # fixes, velocities, raw epochs: the GNSS coupling
                     self.gnss.on_measurement(kind, stamp, payload)
             except (NonFiniteError, np.linalg.LinAlgError) as e:
                 self._filter_failed(stamp, str(e))
         return out
+
+    def _on_speed(self, m: OdometerSpeed) -> None:
+        """A forward speed (:meth:`~.constraints.Odometer.on_speed`); its gate outcome goes to
+        the divergence monitor's rejected-velocity rule (:mod:`.divergence`)."""
+        c = self.counters
+        ok0, bad0 = c.odom, c.odom_rejected
+        self.odometer.on_speed(m, self._t_ns, self.w_last)
+        if c.odom != ok0 or c.odom_rejected != bad0:  # an update was tried (not decimated)
+            self.monitor.add_velocity(m.stamp_ns, "speed", c.odom != ok0)
 
     def flush(self) -> list:
         """Process everything queued, ignoring the latency window (end of a bag)."""
@@ -517,8 +526,11 @@ class FusionCore:
         self.counters.reanchor += 1
         self.counters.recoveries += 1
         self.standstill.end_hold()
-        self.warn("recoveries", f"{why}: attitude, velocity and biases re-initialised from the "
-                  f"GNSS track (speed {sp:.1f} m/s)", count=False)
+        # the rejected-velocity rule counted and warned under its own key (its first one is
+        # always logged, whatever the fix rules did before)
+        key = "velocity_recoveries" if why.startswith(VELOCITY_RUN) else "recoveries"
+        self.warn(key, f"{why}: attitude, velocity and biases re-initialised from the "
+                  f"GNSS track (speed {sp:.1f} m/s)", count=key != "recoveries")
         self.monitor.reset(fix.stamp_ns)
         self.gnss_ok(fix.stamp_ns)
 

@@ -139,6 +139,7 @@ class LooseGnss(GnssCoupling):
             c.vel_rejected += 1
             core.warn("vel_rejected", f"GNSS velocity rejected by the gate (NIS {res.nis:.1f})",
                       count=False)
+        core.monitor.add_velocity(vel.stamp_ns, "gnss_velocity", res.accepted)
         core.init.state.last_vel = vel
 
 

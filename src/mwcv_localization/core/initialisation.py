@@ -17,6 +17,23 @@ initial :class:`~.ins.NavState` and covariance) and the core starts its filter f
   is then rotated so the body x axis points along that heading, position comes from the
   latest fix (minus the lever arm), velocity from GNSS, and the covariance from the sources'
   uncertainties (:meth:`SelfInitialiser.finish`). No initial state is typed in by hand.
+* **What the start may not assume** (the fault test's flake, issue 18 context). An IMU cannot
+  tell constant velocity from rest: a vehicle driving straight at 1.5 m/s passes the variance
+  test like a parked one. When the GNSS velocity of the first epoch was missed (arriving late
+  under load, its subscription matched after the others) the levelling was "static", and the
+  compass started the filter at rest with a 0.05 m/s sigma while the odometer said 1.5 m/s:
+  every speed and GNSS velocity was then rejected (NIS 440) and the fixes' metre sigma let the
+  estimate lag 20 m behind. So: (1) a fresh odometer speed is motion evidence like the GNSS's
+  (it vetoes a static levelling, and a static levelling it contradicts before the start
+  becomes an in-motion one); a quiet IMU counts as static only with a window-mean rate and
+  specific force of a standing vehicle, or a standstill confirmed by the GNSS or the
+  odometer (a steady turn is quiet too); (2) the compass start takes its velocity from a GNSS
+  velocity (its variance grown by its age times 1 m/s^2), else from a fresh odometer speed
+  along the heading, else zero only when the GNSS or the odometer confirmed the standstill;
+  without any of these it waits (the fix track decides within a few fixes) for at most
+  ``static_wait_gnss_s`` after the levelling, then starts at zero with (1 m/s)^2, as a moving
+  start does. The velocity-type inputs the start could still contradict re-initialise it
+  within ``reject_timeout_s`` (:mod:`.divergence`, the rejected-velocity rule).
 """
 from __future__ import annotations
 
@@ -72,16 +89,20 @@ class SelfInitialiser:
         The core's rate-limited warning.
     odom_motion : callable(stamp_ns) -> bool | None
         What a fresh odometer speed says (moving / stopped / nothing).
+    odom_last : callable() -> (stamp_ns, speed_mps) | None
+        The latest forward speed processed (the compass start's velocity without a GNSS one).
     """
 
     def __init__(self, params: FusionParams, noise: ImuNoise, track: FixTrack,
-                 lever_b: np.ndarray, warn: Callable, odom_motion: Callable) -> None:
+                 lever_b: np.ndarray, warn: Callable, odom_motion: Callable,
+                 odom_last: Callable | None = None) -> None:
         self.p = params
         self.noise = noise
         self.track = track
         self.lever_b = lever_b
         self._warn = warn
         self._odom_motion = odom_motion
+        self._odom_last = odom_last if odom_last is not None else (lambda: None)
         self.state = InitState()
         self.dt_imu_s = 0.01
         self._last_imu_ns: int | None = None
@@ -123,16 +144,42 @@ class SelfInitialiser:
         return ok
 
     def is_static(self, w: np.ndarray, f: np.ndarray) -> bool:
-        """Standing still (issue 15 item 1): never while the GNSS says moving; otherwise the
-        IMU variance test, or the mean test confirmed by the GNSS (fix spread or velocity) or a
-        fresh odometer speed at zero (engine vibration fails the variance test, not these)."""
+        """Standing still (issue 15 item 1): never while the GNSS or a fresh odometer speed
+        says moving; otherwise the IMU variance test with the mean test (a steady turn or a
+        steady speed change is quiet too) or with a standstill confirmed by the GNSS (fix spread
+        or velocity) or a fresh odometer speed at zero, or the mean test so confirmed (engine
+        vibration fails the variance test, not these). Module docstring: what the start may
+        not assume."""
         st = self.state
         if st.gnss_still is False:
             return False
-        if self.is_quiet(w, f):
+        odo = self._odom_motion(self._last_imu_ns) if self._last_imu_ns is not None else None
+        if odo is True:
+            return False
+        if odo is False:
+            st.odom_still_seen = True
+        confirmed = st.gnss_still is True or odo is False
+        if self.is_quiet(w, f) and (confirmed or self.mean_still(w, f)):
             return True
-        odo = self._odom_motion(self._last_imu_ns or 0) if self._last_imu_ns else None
-        return (st.gnss_still is True or odo is False) and self.mean_still(w, f)
+        return confirmed and self.mean_still(w, f)
+
+    def _still_confirmed(self, stamp_ns: int) -> bool:
+        """The GNSS or a fresh odometer speed says standing now (not the IMU alone)."""
+        return self.state.gnss_still is True or self._odom_motion(stamp_ns) is False
+
+    def _motion_seen(self, source: str) -> None:
+        """GNSS or odometer evidence of motion while initialising: a static levelling that no
+        GNSS or odometer standstill confirmed was a vehicle at constant velocity (what an IMU
+        cannot tell from rest): the "gyro bias" was a turn rate, the start is in motion."""
+        st = self.state
+        if st.static and not (st.gnss_still_seen or st.odom_still_seen):
+            st.static = st.still = False
+            st.b_g = np.zeros(3)
+            st.f_ref = None
+            self._warn("static_false", f"IMU window looked static but {source} shows motion: "
+                       "in-motion alignment", count=False)
+        elif st.static:
+            st.still = False  # started to move: stop refining the static estimates
 
     def _observe_init_noise(self, t_s: float, w: np.ndarray, f: np.ndarray) -> None:
         st = self.state
@@ -146,16 +193,11 @@ class SelfInitialiser:
         if moving is None:
             return
         st.gnss_still = not moving
-        if st.static and moving and not st.gnss_still_seen:
-            # the IMU looked still but GNSS says the vehicle moves and never said it stood
+        if moving:
+            # the IMU looked still but GNSS says the vehicle moves and nothing said it stood
             # (constant velocity looks static to an IMU): the "gyro bias" was a turn rate.
-            st.static = st.still = False
-            st.b_g = np.zeros(3)
-            self._warn("static_false", "IMU window looked static but GNSS shows motion: "
-                       "in-motion alignment", count=False)
-        elif st.static and moving:
-            st.still = False  # started to move: stop refining the static estimates
-        elif not moving:
+            self._motion_seen("GNSS")
+        else:
             st.gnss_still_seen = True
 
     # ------------------------------------------------------------------ IMU
@@ -191,6 +233,8 @@ class SelfInitialiser:
         while st.buf and t_s - st.buf[0][0] > self.p.align_window_s:
             st.buf.pop(0)
         st.since_check += 1
+        if st.static and st.since_check >= 10 and self._odom_motion(stamp) is True:
+            self._motion_seen("the odometer")
         if st.still and st.since_check >= 10:
             st.since_check = 0
             w = np.array([b[1] for b in st.buf])
@@ -233,6 +277,7 @@ class SelfInitialiser:
         else:  # a moving start: the vibration from the samples' second differences
             self.noise.observe_motion(w, f, self.dt_imu_s)
         st.levelled = True
+        st.levelled_t_s = st.buf[-1][0]
         LOG.info("levelled (%s): roll %.2f deg, pitch %.2f deg", "static" if st.static else
                  "moving", *(math.degrees(a) for a in dcm_to_rpy(st.C_bn)[:2]))
 
@@ -334,13 +379,48 @@ class SelfInitialiser:
             return None
         if abs(stamp - st.last_fix.stamp_ns) > self.p.fix_max_age_s * _NS:
             return None
+        vv = self.start_velocity(stamp, yaw, std)
+        if vv is None:
+            return None
+        return self.finish(stamp, yaw, std, *vv)
+
+    #: the acceleration a velocity's age is charged with at a compass start [m/s^2] (a car's
+    #: ordinary pull-away; the plant's limit is 0.5)
+    START_ACCEL_MPS2 = 1.0
+
+    def start_velocity(self, stamp: int, yaw: float, yaw_std: float
+                       ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The velocity (ENU) and its variances a compass start commits to at ``stamp``, or
+        None to wait (module docstring, what the start may not assume): a GNSS velocity
+        younger than ``fix_max_age_s`` (variance + (age x :attr:`START_ACCEL_MPS2`)^2), else a
+        fresh odometer speed along ``yaw`` (its sigma, the scale prior and the heading sigma),
+        else zero: +-0.05 m/s when the GNSS or the odometer confirmed the standstill, +-1 m/s
+        after a moving levelling or after waiting ``static_wait_gnss_s`` for evidence."""
+        st = self.state
+        p = self.p
         v = np.zeros(3)
-        var = np.full(3, 0.05**2 if st.static else 1.0)
         lv = st.last_vel
-        if lv is not None and abs(lv.stamp_ns - stamp) < self.p.fix_max_age_s * _NS:
+        if lv is not None and abs(lv.stamp_ns - stamp) < p.fix_max_age_s * _NS:
+            age = abs(stamp - lv.stamp_ns) / _NS
+            var = np.full(3, 1.0)
             v[lv.axes] = lv.v_enu_mps[lv.axes]
-            var[lv.axes] = lv.var
-        return self.finish(stamp, yaw, std, v, var)
+            var[lv.axes] = lv.var + (age * self.START_ACCEL_MPS2) ** 2
+            return v, var
+        odo = self._odom_last()
+        if odo is not None and 0 <= stamp - odo[0] <= p.odom_timeout_s * _NS:
+            sp = float(odo[1])
+            age = (stamp - odo[0]) / _NS
+            v[:2] = sp * math.cos(yaw), sp * math.sin(yaw)
+            h = (p.odom_std_mps**2 + (p.odom_scale_std * sp) ** 2 + (age * self.START_ACCEL_MPS2)
+                 ** 2 + (sp * min(yaw_std, 1.0)) ** 2)
+            return v, np.array([h, h, p.odom_std_mps**2 + p.nhc_vertical_std_mps**2])
+        if st.static and self._still_confirmed(stamp):
+            return v, np.full(3, 0.05**2)
+        waited = st.levelled_t_s is not None and \
+            stamp / _NS - st.levelled_t_s >= p.static_wait_gnss_s
+        if st.static and not waited:
+            return None  # an IMU-only "standstill": constant velocity looks the same
+        return v, np.full(3, 1.0)
 
     # ------------------------------------------------------------------ the initial state
     def finish(self, stamp: int, yaw: float, yaw_std: float, v_enu, v_var) -> Start:

@@ -143,13 +143,14 @@ class Counters:
     nis_fix_sum: float = 0.0
     nis_fix_dof_sum: int = 0
     recoveries: int = 0  # re-initialisations of attitude, velocity, biases from the GNSS track
+    velocity_recoveries: int = 0  # ... of them by the rejected-velocity rule (core/divergence.py)
     imu_rejected: int = 0  # IMU spikes replaced by the last accepted sample
     filter_reset: int = 0  # non-finite covariance/state: the filter started again
 
     def summary(self) -> str:
         keys = ("imu_duplicate", "imu_invalid", "imu_rejected", "imu_gap", "late", "fix_no_fix",
                 "fix_invalid", "fix_rejected", "vel_invalid", "vel_rejected", "reanchor",
-                "recoveries", "filter_reset", "cov_repair", "odom_invalid", "odom_rejected")
+                "recoveries", "velocity_recoveries", "filter_reset", "cov_repair", "odom_invalid", "odom_rejected")
         parts = [f"{k}={getattr(self, k)}" for k in keys if getattr(self, k)]
         return ", ".join(parts) if parts else "ok"
 
@@ -165,6 +166,8 @@ class InitState:
     static: bool = False  # the platform was static at levelling (gyro bias estimated)
     still: bool = False  # ... and has not moved since (bias and levelling still refined)
     gnss_still_seen: bool = False  # a GNSS velocity confirmed the standstill
+    odom_still_seen: bool = False  # a fresh odometer speed at zero confirmed it
+    levelled_t_s: float | None = None  # when the levelling was done
     up_b: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))  # while static
     static_n: int = 0
     static_w_sum: np.ndarray = field(default_factory=lambda: np.zeros(3))
