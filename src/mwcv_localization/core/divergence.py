@@ -18,24 +18,27 @@ re-initialised from the GNSS track (:meth:`~.fusion.LooseFusion.recover`):
   20 s windows, and every reset before an outage cost metres).
 
 * **Rejected velocity run** (issue 18 context, the fault test's flake): the velocity-type
-  inputs rejected for ``reject_timeout_s``: over the last ``reject_timeout_s``, spread over at
-  least half of it, at least ``vel_reject_share`` of the GNSS velocities rejected (or, with no
-  GNSS velocity in that time, of the odometer's forward speeds), three or more in all. A
-  filter whose velocity or heading is confidently wrong (started at rest while the vehicle
+  inputs rejected for ``reject_timeout_s``: over the last ``reject_timeout_s``, with three or
+  more measurements, either every source that reported (odometer forward speed, GNSS
+  velocity) had at least ``vel_reject_share`` of its measurements rejected, each spread over
+  at least half that time, or every GNSS velocity (three or more over half that time) was
+  rejected. A filter whose velocity is confidently wrong (started at rest while the vehicle
   drove at 1.5 m/s) rejects every speed and GNSS velocity at once, while the fixes, whose
   sigma is metres, still pass for ~10 s and the fixes' rules stay silent: the estimate lagged
   20 m behind and nothing re-initialised it (fusion-robustness.md b3: every reject path needs
-  a timeout). Checked at a fix (the recovery anchors the position on it). Decisions: a
-  *share*, not a run of consecutive rejections, because a diverged filter's velocity swings
-  through the truth and takes a few measurements on the way (the reproduced flake: 24 of 28
-  speeds and 1 of 2 GNSS velocities rejected in the first 2.8 s); the *GNSS velocity* decides
-  where there is one, because it is the reference the recovery re-initialises from and the
-  only one that sees the heading (a filter 90 deg off but at the right speed has its speeds
-  accepted), and one faulty odometer (wrong units, a slipping wheel) beside it re-initialises
-  nothing; a healthy filter rejects 1e-4 of them (``gate_probability``; the walk's hand-swing
-  Doppler ~10 %). Its own cooldown of ``recover_cooldown_s`` after it acted (a wrong
-  odometer that is the only velocity source would otherwise reset every ``reject_timeout_s``);
-  the start does not silence it (that is when it is needed).
+  a timeout). A filter whose heading is wrong at the right speed has its speeds accepted and
+  only its GNSS velocities (the one input that sees the heading) rejected. Checked at a fix
+  (the recovery anchors the position on it). Decisions: a *share*, not a run of consecutive
+  rejections, because a diverged filter's velocity swings through the truth and takes a few
+  measurements on the way (the reproduced flake, with the old start: 26 of 30 speeds and 2 of
+  3 GNSS velocities rejected over 2 s); *every* source for the share, so one faulty odometer
+  (wrong units, a slipping wheel) beside a good GNSS velocity re-initialises nothing; the
+  GNSS velocity alone only when it is rejected without exception (at 1 Hz a share of 2 of 4
+  is what a filter rejecting a quarter of them at random shows every minute). A healthy
+  filter rejects 1e-4 of them (``gate_probability``). Its own cooldown of
+  ``recover_cooldown_s`` after it acted (a wrong odometer that is the only velocity source
+  would otherwise reset every ``reject_timeout_s``); the start does not silence it (that is
+  when it is needed).
 
 The fix rules share a cooldown of ``recover_cooldown_s`` after a recovery (a re-initialised
 filter needs a few fixes to settle; repeated resets during straight cruising would random-walk
@@ -109,11 +112,17 @@ class DivergenceMonitor:
             e[0] += 1
             e[1] += not ok
             e[3] = t
-        n, r, t0, t1 = per.get("gnss_velocity") or per["speed"]
-        if n < 2 or t1 - t0 < self.reject_timeout_ns // 2 or r < self.vel_reject_share * n:
+        half = self.reject_timeout_ns // 2
+        # every source mostly rejected (velocity or speed confidently wrong) ...
+        every = all(e[3] - e[2] >= half and e[1] >= self.vel_reject_share * e[0]
+                    for e in per.values())
+        # ... or every GNSS velocity rejected (the heading: its speeds may well pass)
+        g = per.get("gnss_velocity")
+        gnss = g is not None and g[0] >= 3 and g[1] == g[0] and g[3] - g[2] >= half
+        if not (every or gnss):
             return None
         self._vel_quiet_until_ns = stamp_ns + self.cooldown_ns
-        span = (t1 - t0) / _NS
+        span = max(e[3] - e[2] for e in per.values()) / _NS
         self.last_reason = (f"{VELOCITY_RUN} over {span:.1f} s (" +
                             ", ".join(f"{e[1]} of {e[0]} {src}" for src, e in sorted(per.items()))
                             + ")")
