@@ -114,7 +114,10 @@ class SelfInitialiser:
         st = self.state
         return ("waiting for IMU levelling" if not st.levelled else
                 "waiting for a fix" if st.last_fix is None else
-                "waiting for a heading (GNSS course or compass)")
+                "waiting for a heading (GNSS course or compass)" if not st.static or
+                st.gnss_still is True or st.odom_still_seen else
+                "waiting for a heading (GNSS course, or a compass with motion evidence: an IMU "
+                "alone cannot tell rest from constant velocity)")
 
     # ------------------------------------------------------------------ IMU tests
     def is_quiet(self, w: np.ndarray, f: np.ndarray) -> bool:
