@@ -28,6 +28,24 @@ time, ``timeit`` at load 12), and the plant is the clock source whose CPU paces 
 ``realtime_factor`` 5. The bytes are the codec's, which ``tests/unit/msgs_py/test_codec.py``
 checks against rclpy's for every builder; the first use of each type generates its serializer
 (0.11 s for all of them, once per start).
+
+Decision (issue 18, ``clock_max_rate_hz``): faster than real time, ``/clock`` is published at
+most ``clock_max_rate_hz`` times per WALL second (default 200): every ``k``-th tick, ``k =
+ceil(publish_rate_hz x realtime_factor / clock_max_rate_hz)``, each message advancing the
+graph's time by ``k`` ticks (:func:`clock_every`). At 1x and 2x (100 and 200 ticks per wall
+second) every tick still publishes it, so nothing changes there; at 5x ``k`` = 3 (167 messages
+per wall second, 30 ms of sim time each) instead of 500, at 10x 5, at 20x 10. Every sim-time
+node takes each ``/clock`` message (the take, rclpy's time-source callback, its timers
+re-evaluated): five processes in the mission, each paying per message, not per sim second
+(docs/orchestration.md has the measurement). The sensors and the truth are still published
+every tick with their exact stamps, so between two ``/clock`` messages they are stamped up to
+``k - 1`` ticks ahead of the other nodes' clocks (at most 20 ms of sim time at 5x): those nodes
+take the age of an input as ``now - stamp`` clipped at 0 or only compare it with timeouts of
+0.2 s and more. A sim-time timer fires at most once per ``/clock`` message (rcl skips the periods
+it missed): the heading controller's 100 Hz watchdog and the planner's 20 Hz follower then run at
+most 167 times per wall second at 5x, the watchdog stepping whole elapsed periods
+(``core/trigger.periods_elapsed``); a second plant on a sim-time timer (``publish_clock: false``,
+the ``graph.vehicles`` benchmark at 1x) would lose steps above 2x.
 """
 from __future__ import annotations
 
@@ -69,6 +87,11 @@ PARAMS = [
     Param("initial_yaw_rad", 0.0, "rad", "initial yaw in map, CCW from east", -math.pi, math.pi),
     Param("publish_clock", False, "", "drive /clock (the other nodes then run with use_sim_time)", read_only=True),
     Param("realtime_factor", 1.0, "", "sim seconds per wall second when publishing /clock", 0.01, 100.0, read_only=True),
+    # issue 18: /clock goes to every sim-time node, and each message costs every one of them a
+    # take, the time source's callback and the re-evaluation of its timers (decision: module docstring)
+    Param("clock_max_rate_hz", 200.0, "Hz", "publish_clock: at most this many /clock messages per WALL second; "
+          "above it every k-th tick's (k = ceil(publish_rate_hz x realtime_factor / this))", 1.0, 10000.0,
+          read_only=True),
     Param("command_timeout_s", 0.5, "s", "wheel commands older than this (sim time) are replaced by zero", 0.0, 60.0),
     # off by default: the clock source's 100 Hz is the graph's pace, and every /tf subscriber would
     # deserialize the truth too; turn it on to see the truth next to the estimate in RViz/Foxglove
@@ -80,6 +103,13 @@ PARAMS = [
     *[Param(name, default, unit, desc, lo, hi, read_only=True) for name, default, unit, desc, lo, hi in SENSOR_PARAMS],
 ]
 _SENSOR_NAMES = [sp[0] for sp in SENSOR_PARAMS]
+
+
+def clock_every(publish_rate_hz: float, realtime_factor: float, max_rate_hz: float) -> int:
+    """Ticks per ``/clock`` message: the smallest ``k`` with ``publish_rate_hz x realtime_factor / k``
+    at most ``max_rate_hz`` (1 when every tick fits)."""
+    ticks_per_wall_s = publish_rate_hz * realtime_factor
+    return max(1, math.ceil(ticks_per_wall_s / max_rate_hz - 1e-9))
 
 
 class PlantNode(Node):
@@ -145,6 +175,13 @@ class PlantNode(Node):
         if self.publish_clock:
             self.sim_ns = 0
             self.pub_clock = self.create_publisher(ClockMsg, C.CLOCK.name, profile(C.CLOCK))
+            self.clock_every = clock_every(p["publish_rate_hz"], p["realtime_factor"], p["clock_max_rate_hz"])
+            self._ticks = 0
+            if self.clock_every > 1:
+                self.get_logger().info(
+                    f"/clock every {self.clock_every} ticks ({self.clock_every * self.substeps * self.dt_s * 1e3:.0f} ms "
+                    f"of sim time, {p['publish_rate_hz'] * p['realtime_factor'] / self.clock_every:.0f} per wall "
+                    f"second; clock_max_rate_hz {p['clock_max_rate_hz']:g})")
             wall = Clock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(self.substeps * self.dt_s / p["realtime_factor"], self._tick, clock=wall)
         else:
@@ -209,7 +246,9 @@ class PlantNode(Node):
             self._prev_speed = self.plant.speed_mps
         if self.publish_clock:
             self.sim_ns += self.substeps * step_ns
-            self.pub_clock.publish(bytes(self._cdr(codec.clock_msg(bag_types, self.sim_ns), C.CLOCK.type)))
+            self._ticks += 1
+            if self._ticks % self.clock_every == 0:  # bounded wall rate (clock_max_rate_hz, docstring)
+                self.pub_clock.publish(bytes(self._cdr(codec.clock_msg(bag_types, self.sim_ns), C.CLOCK.type)))
         self._publish(self._now_ns())
         for stamp_ns, kind, data in outputs:
             for topic, msg in sensor_messages(bag_types, stamp_ns, kind, data):

@@ -95,9 +95,13 @@ def _run_graph(g: Graph, work: Path, extra_env: dict[str, str] | None, tag: str)
     return orch
 
 
-def mission_graph(rate: float | None = None, record: bool = True, work: Path | None = None) -> Graph:
-    """The shipped mission graph as ``mwcv up mission`` builds it (recorder included)."""
+def mission_graph(rate: float | None = None, record: bool = True, work: Path | None = None,
+                  overrides: dict[str, dict[str, Any]] | None = None) -> Graph:
+    """The shipped mission graph as ``mwcv up mission`` builds it (recorder included);
+    ``overrides``: ``{node: {param: value}}`` on top (A/B runs, ``--set NODE.PARAM=VALUE``)."""
     g = load_graph("mission")
+    for n in g.nodes:
+        n.parameters.update((overrides or {}).get(n.name, {}))
     if rate is not None:
         for n in g.nodes:
             if n.clock_source:
@@ -111,11 +115,12 @@ def mission_graph(rate: float | None = None, record: bool = True, work: Path | N
 
 
 def mission_cpu(work: Path, rate: float | None = None, sim_window_s: float = 20.0, warmup_sim_s: float = 2.0,
-                extra_env: dict[str, str] | None = None, tracking_start: bool = False) -> dict[str, Any]:
+                extra_env: dict[str, str] | None = None, tracking_start: bool = False,
+                overrides: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """CPU per node per sim second of the mission graph, and the real-time factor reached.
     ``tracking_start``: the window begins ``warmup_sim_s`` after the first wheel command that
     closes the loop (status OK or SATURATED) instead of after the start."""
-    g = mission_graph(rate, work=work)
+    g = mission_graph(rate, work=work, overrides=overrides)
     asked = next(float(n.parameters.get("realtime_factor", 1.0)) for n in g.nodes if n.clock_source)
     orch = _run_graph(g, work, extra_env, "mission")
     load = os.getloadavg()[0]
@@ -155,7 +160,8 @@ def mission_cpu(work: Path, rate: float | None = None, sim_window_s: float = 20.
 
 
 def mission_rtf(work: Path, rates=(5.0, 10.0, 20.0), sim_window_s: float = 40.0, warmup_sim_s: float = 1.0,
-                extra_env: dict[str, str] | None = None) -> dict[str, Any]:
+                extra_env: dict[str, str] | None = None, overrides: dict[str, dict[str, Any]] | None = None
+                ) -> dict[str, Any]:
     """The mission asked for each of ``rates`` x real time: the factor reached, the cores used and
     the controllers' HOLD_STALE share, over the SAME part of the mission at every rate: from
     ``warmup_sim_s`` after the controllers first close the loop, ``sim_window_s`` long (the drive
@@ -165,7 +171,7 @@ def mission_rtf(work: Path, rates=(5.0, 10.0, 20.0), sim_window_s: float = 40.0,
     out: dict[str, Any] = {"load_avg_1m_before": os.getloadavg()[0]}
     for r in rates:
         res = mission_cpu(work, rate=r, sim_window_s=sim_window_s, warmup_sim_s=warmup_sim_s, extra_env=extra_env,
-                          tracking_start=True)
+                          tracking_start=True, overrides=overrides)
         out[f"rtf_at_{r:g}x"] = res["realtime_factor"]
         out[f"ratio_rtf_at_{r:g}x"] = res["ratio_realtime_factor"]
         out[f"cores_used_at_{r:g}x"] = res["cores_used"]
@@ -348,15 +354,28 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=float, default=None, help="sim seconds (default 15; rtf: 40)")
     ap.add_argument("--executor", help="MWCV_EXECUTOR for the graph's nodes")
     ap.add_argument("--json")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="mission, rtf: a node parameter on top of the graph's (YAML value), e.g. plant.clock_max_rate_hz=1e4")
+    ap.add_argument("--tracking", action="store_true", help="mission: the window starts once the controllers track")
     a = ap.parse_args(argv)
+    import yaml
+    overrides: dict[str, dict[str, Any]] = {}
+    for item in a.set:
+        key, _, value = item.partition("=")
+        node, _, param = key.partition(".")
+        if not (node and param and _):
+            ap.error(f"--set {item!r}: expected NODE.PARAM=VALUE")
+        overrides.setdefault(node, {})[param] = yaml.safe_load(value)
     work = Path("bench") / "work"
     env = {"MWCV_EXECUTOR": a.executor} if a.executor else None
     if a.what == "mission":
-        res = mission_cpu(work, rate=a.rate[0] if a.rate else None, sim_window_s=a.window or 15.0, extra_env=env)
+        res = mission_cpu(work, rate=a.rate[0] if a.rate else None, sim_window_s=a.window or 15.0, extra_env=env,
+                          tracking_start=a.tracking, overrides=overrides)
     elif a.what == "executors":
         res = mission_executors(work, repeats=int(a.counts[0]) if a.counts else 2, sim_window_s=a.window or 15.0, log=print)
     elif a.what == "rtf":
-        res = mission_rtf(work, rates=tuple(a.rate or (5.0, 10.0, 20.0)), sim_window_s=a.window or 40.0, extra_env=env)
+        res = mission_rtf(work, rates=tuple(a.rate or (5.0, 10.0, 20.0)), sim_window_s=a.window or 40.0, extra_env=env,
+                          overrides=overrides)
     else:
         res = vehicles_scale(work, counts=tuple(a.counts), sim_window_s=a.window or 15.0, extra_env=env, log=print)
     print(json.dumps(res, indent=1, default=float))

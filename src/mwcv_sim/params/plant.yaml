@@ -24,6 +24,7 @@
     initial_yaw_rad: 0.0      # initial yaw in map, CCW from east [rad]
     publish_clock: false      # drive /clock (set use_sim_time on the other nodes)
     realtime_factor: 1.0      # sim seconds per wall second when publish_clock is true (0: as fast as possible)
+    clock_max_rate_hz: 200.0  # publish_clock: at most this many /clock messages per wall second (5x: every 3rd tick) [Hz]
     command_timeout_s: 0.5    # wheel commands older than this are replaced by zero [s]
     publish_tf: false                               # map -> truth/base_link on /tf with the ground truth (off: 100 Hz of TF from the clock source)
     truth_frame_prefix: truth/                      # the truth's body frame is <prefix>base_link (no collision with the estimate)

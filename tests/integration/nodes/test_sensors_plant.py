@@ -190,3 +190,28 @@ def test_plant_brakes_to_a_stop_when_speed_commands_go_stale(mwcv_graph):
     assert len(brake) > 50 and slope == pytest.approx(-accel, rel=0.02), slope
     t_stop = t_peak + v_peak / accel
     assert np.all(tv[tv[:, 0] > t_stop + 2 * period, 1] == 0.0) and tv[-1, 0] > t_stop + 0.5
+
+
+def test_plant_clock_at_a_bounded_wall_rate_faster_than_real_time(mwcv_graph):
+    """At 5x real time the clock source publishes /clock on every 3rd tick (clock_max_rate_hz
+    200: 500 ticks per wall second / 3 = 167 messages), each advancing sim time by 3 publish
+    periods (30 ms), while the truth still comes every 10 ms of sim time (no tick skipped).
+    A plant that publishes /clock every tick (10 ms increments) or skips the truth with it fails."""
+    graph = {"name": "plant_clock", "use_sim_time": True, "nodes": [
+        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
+         "parameters": {"publish_clock": True, "realtime_factor": 5.0, "clock_max_rate_hz": 200.0,
+                        "imu_enabled": False, "compass_enabled": False, "gnss_enabled": False},
+         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"}]}
+    g = mwcv_graph(graph)
+    clock = g.topic(C.CLOCK.name)
+    truth = g.topic(C.GROUND_TRUTH.name)
+    g.wait_for(C.CLOCK.name, lambda _m: clock.count >= 150, timeout=60.0, description="150 /clock messages")
+    g.wait_for(C.GROUND_TRUTH.name, lambda _m: truth.count >= 300, timeout=60.0, description="300 truths")
+    g.assert_exit_codes()
+    clk = np.array([int(m.clock.sec) * 1_000_000_000 + int(m.clock.nanosec) for m in clock.messages()])
+    d_clk = np.diff(clk)
+    # best effort: a lost message doubles one increment, but every increment is whole 30 ms
+    assert len(d_clk) >= 100 and np.all(d_clk > 0) and np.all(d_clk % 30_000_000 == 0), np.unique(d_clk)
+    assert np.median(d_clk) == 30_000_000
+    d_truth = np.diff(np.array([_t(m) for m in truth.messages()]))
+    assert np.all(d_truth > 0) and np.all(d_truth % 10_000_000 == 0) and np.median(d_truth) == 10_000_000
