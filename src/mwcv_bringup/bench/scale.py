@@ -100,8 +100,6 @@ def mission_graph(rate: float | None = None, record: bool = True, work: Path | N
     """The shipped mission graph as ``mwcv up mission`` builds it (recorder included);
     ``overrides``: ``{node: {param: value}}`` on top (A/B runs, ``--set NODE.PARAM=VALUE``)."""
     g = load_graph("mission")
-    for n in g.nodes:
-        n.parameters.update((overrides or {}).get(n.name, {}))
     if rate is not None:
         for n in g.nodes:
             if n.clock_source:
@@ -110,6 +108,8 @@ def mission_graph(rate: float | None = None, record: bool = True, work: Path | N
         bag = (work or Path("bench/work")) / f"mission_bag_{time.time_ns()}"
         g.nodes.append(NodeSpec(name="recorder", node="recorder", required=True,
                                 parameters={"topics": list(g.record), "output": str(bag.resolve())}))
+    for n in g.nodes:
+        n.parameters.update((overrides or {}).get(n.name, {}))
     g.duration_s = 0.0
     return g
 

@@ -15,8 +15,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from mwcv_msgs_py.contract import BY_NAME, CLOCK, QosClass
-from mwcv_msgs_py.units import stamp_to_ns
+from mwcv_msgs_py.contract import BY_NAME, QosClass
 
 
 def msg_class(type_name: str):
@@ -88,15 +87,14 @@ class Probe:
         self.exec.add_node(self.node)
         self.use_sim_time = use_sim_time
         self.logs: dict[str, TopicLog] = {}
-        self.sim_ns: int | None = None
         self._subs: dict[str, Any] = {}
         self._pubs: dict[str, Any] = {}
         self._lock = threading.RLock()
         self._stop = False
-        if use_sim_time:
-            from rosgraph_msgs.msg import Clock
-            from mwcv_msgs_py.qos import profile
-            self.node.create_subscription(Clock, CLOCK.name, self._on_clock, profile(CLOCK))
+        # sim time: the node's own clock, which its time source sets from every /clock message
+        # (issue 18: a second /clock subscription of our own cost one more executor callback per
+        # message, ~90 us of the orchestrator's CPU each at --rate 5)
+        self._clock = self.node.get_clock()
         self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
         self._thread.start()
 
@@ -111,13 +109,20 @@ class Probe:
                     return
             time.sleep(0)  # let other threads take the lock
 
-    def _on_clock(self, msg) -> None:
-        self.sim_ns = stamp_to_ns(msg.clock)
+    @property
+    def sim_ns(self) -> int | None:
+        """Sim time [ns] of the last /clock message (None before the first; the plant's first is
+        one tick after 0)."""
+        if not self.use_sim_time:
+            return None
+        ns = self._clock.now().nanoseconds
+        return ns if ns > 0 else None
 
     def now_s(self) -> float | None:
         """Sim time [s] from /clock under use_sim_time (None before the first), else wall time."""
         if self.use_sim_time:
-            return None if self.sim_ns is None else self.sim_ns * 1e-9
+            ns = self.sim_ns
+            return None if ns is None else ns * 1e-9
         return time.time()
 
     def close(self) -> None:

@@ -16,7 +16,16 @@ a graph: parameters ``topics``, ``all``, ``regex``, ``exclude``, ``output``, ...
   has the first messages. The metadata records the publishers' offered profiles (queried when
   the topic's first message or publisher is seen), not the subscription's.
 * Messages are written as received (serialized CDR, no decode/encode), stamped with the node
-  clock at reception (sim time under ``use_sim_time``), as rosbag2 does. The first message of
+  clock at reception (sim time under ``use_sim_time``), as rosbag2 does. Decision (issue 18,
+  ``take_period_s``): they are taken from the subscriptions' queues every ``take_period_s``
+  (steady clock, default 20 ms: 10 messages of a 100 Hz topic at 5x, the queue holds 100), all that is queued at once, instead of one executor callback
+  each: the subscriptions belong to a hidden helper node (``_<name>_take``) that no executor
+  spins. A 1000 Hz raw Odometry costs the subscribing process 86-88 us of CPU per message
+  through EventsExecutor callbacks and 34-36 us taken on a 50 Hz timer (its DDS threads
+  included; /proc/<pid>/stat over 8 s, A B A B at load 2-4; docs/orchestration.md), and the recorder takes
+  every message of the graph (~800 per sim second in the mission). The reception stamp is the
+  node clock at the take (within ``take_period_s`` of the arrival; the messages of one take in
+  arrival order per topic); ``take_period_s: 0`` goes back to one callback per message. The first message of
   each topic is logged (``<topic>: first message received``): the evidence that a subscription
   has matched, which tests and users wait for (a new subscription matches seconds late under load).
 * Crash safety (issue 20): :class:`~mwcv_msgs_py.bag.BagWriter` writes a chunk at least every
@@ -59,6 +68,8 @@ PARAMS = [
           0.0, 1e9, read_only=True),
     Param("max_bag_size_bytes", 0, "B", "split into a new storage file at this size (0: never)", 0, 2**62,
           read_only=True),
+    Param("take_period_s", 0.02, "s", "take every queued message this often (steady clock; 0: one executor "
+          "callback per message)", 0.0, 1.0, read_only=True),
 ]
 
 _DEPTH = 100  # subscription queue: 1 s of a 100 Hz topic while the executor is busy
@@ -142,6 +153,7 @@ class RecorderNode(Node):
             raise ValueError("recorder: parameter 'output' (bag directory) is required")
         self._lock = threading.Lock()
         self.counts: dict[str, int] = {}
+        self._take_node: Node | None = None
         # the bag (and its metadata.yaml) exists from the start, as with ros2 bag record
         self.writer: BagWriter | None = BagWriter(Path(out), flush_period_s=p["flush_period_s"],
                                                   max_bag_duration_s=p["max_bag_duration_s"],
@@ -157,6 +169,11 @@ class RecorderNode(Node):
         self._subs: dict[str, tuple] = {}  # name -> (subscription, qos, type)
         self._registered: set[str] = set()
         self._warned: set[str] = set()
+        if p["take_period_s"] > 0:  # polled subscriptions (decision in the module docstring), before any
+            self._take_node = Node(f"_{self.get_name()}_take", namespace=self.get_namespace(), context=self.context,
+                                   use_global_arguments=False, start_parameter_services=False, enable_rosout=False)
+            self._clock_handle = self.get_clock().handle
+            self.create_timer(p["take_period_s"], self._take_all, clock=Clock(clock_type=ClockType.STEADY_TIME))
         # contract topics asked for (or all of them under `all`) are subscribed at once (first messages)
         early = [t.name for t in C.ALL_TOPICS] if self.all else [t for t in self.topics if t in C.BY_NAME]
         for name in early:
@@ -190,24 +207,49 @@ class RecorderNode(Node):
                 self._warned.add(name)
             return
         self.counts.setdefault(name, 0)
+        owner = self._take_node or self
         old = self._subs.pop(name, None)
         if old is not None:
-            self.destroy_subscription(old[0])
+            if self._take_node is not None:
+                with self._lock:
+                    self._take(name, old[0], old[2])  # what the old subscription still holds
+            owner.destroy_subscription(old[0])
 
         def cb(raw: bytes, _name=name, _type=type_name) -> None:
             with self._lock:
-                if self.writer is None:  # closed (or not open yet)
-                    return
-                if _name not in self._registered and not self._register(_name, _type):
-                    return
-                self.writer.write_raw(_name, self.get_clock().now().nanoseconds, raw)
-                self.counts[_name] += 1
-                if self.counts[_name] == 1:
-                    # evidence of a matched subscription (rosbag2 only says "Subscribed to topic"):
-                    # under load a publisher matches a new subscription seconds after it exists
-                    self.get_logger().info(f"{_name}: first message received")
+                self._write(_name, _type, self.get_clock().now().nanoseconds, raw)
 
-        self._subs[name] = (self.create_subscription(cls, name, cb, qos, raw=True), qos, type_name)
+        if self._take_node is not None:
+            cb = _never_spun  # noqa: F811 (taken by _take_all)
+        self._subs[name] = (owner.create_subscription(cls, name, cb, qos, raw=True), qos, type_name)
+
+    def _write(self, name: str, type_name: str, t_ns: int, raw: bytes) -> None:
+        """One received message into the bag (caller holds the lock)."""
+        if self.writer is None:  # closed (or not open yet)
+            return
+        if name not in self._registered and not self._register(name, type_name):
+            return
+        self.writer.write_raw(name, t_ns, raw)
+        self.counts[name] += 1
+        if self.counts[name] == 1:
+            # evidence of a matched subscription (rosbag2 only says "Subscribed to topic"):
+            # under load a publisher matches a new subscription seconds after it exists
+            self.get_logger().info(f"{name}: first message received")
+
+    def _take(self, name: str, sub, type_name: str, t_ns: int | None = None) -> None:
+        """Every message queued on ``sub``, stamped ``t_ns`` (default: the node clock now; caller
+        holds the lock, executor thread)."""
+        t_ns = self.get_clock().now().nanoseconds if t_ns is None else t_ns
+        with sub.handle:
+            take = sub.handle.take_message
+            while (got := take(sub.msg_type, True)) is not None:
+                self._write(name, type_name, t_ns, got[0])
+
+    def _take_all(self) -> None:
+        t_ns = self._clock_handle.get_now().nanoseconds  # one stamp per take (rclpy's Clock.now() builds a Time each call)
+        with self._lock:
+            for name, (sub, _qos, type_name) in self._subs.items():
+                self._take(name, sub, type_name, t_ns)
 
     def _offered(self, name: str) -> list[QoSProfile]:
         return [i.qos_profile for i in self.get_publishers_info_by_topic(name)
@@ -255,6 +297,11 @@ class RecorderNode(Node):
                 self.writer.flush()
 
     def close(self) -> None:
+        if self._take_node is not None and self.writer is not None:
+            try:
+                self._take_all()  # what arrived since the last take
+            except Exception:  # noqa: BLE001 (the context may be shutting down: the bag is closed anyway)
+                pass
         with self._lock:
             if self.writer is not None:
                 self.writer.close()
@@ -262,6 +309,13 @@ class RecorderNode(Node):
                 print(f"recorder: bag closed, {total} messages: " +
                       ", ".join(f"{k} {v}" for k, v in self.counts.items() if v), file=sys.stderr, flush=True)
                 self.writer = None
+        if self._take_node is not None:
+            self._take_node.destroy_node()
+            self._take_node = None
+
+
+def _never_spun(_raw: bytes) -> None:
+    """The callback of a polled subscription: its node is in no executor, so it is never called."""
 
 
 def main(args=None) -> int:
