@@ -70,6 +70,37 @@ class ParamError(RuntimeError):
     """A parameter value was rejected at start-up."""
 
 
+def take_node(node: Node, suffix: str = "take") -> Node:
+    """A hidden helper node (``_<name>_<suffix>``) in ``node``'s context that no executor spins:
+    its subscriptions are polled with :func:`take_all` on the owner's timer, with no executor
+    callback per message.
+
+    Decision (issue 18): a 1000 Hz raw Odometry cost the subscribing process 86-88 us of CPU per
+    message through EventsExecutor callbacks and 34-36 us taken on a 50 Hz timer (its DDS threads
+    included; /proc/<pid>/stat over 8 s, A B A B at load 2-4; docs/orchestration.md). For nodes
+    that need a topic's messages at their own pace, not at its rate (the recorder, the planner's
+    100 Hz pose read by its 20 Hz follower). Not for a control path: a message waits up to the
+    poll period."""
+    return Node(f"_{node.get_name()}_{suffix}", namespace=node.get_namespace(), context=node.context,
+                use_global_arguments=False, start_parameter_services=False, enable_rosout=False)
+
+
+def take_all(sub) -> list:
+    """Every message queued on ``sub`` (a :func:`take_node` subscription), oldest first: the
+    serialized bytes for a ``raw=True`` subscription, else the messages. The queue holds the
+    subscription's QoS depth (KEEP_LAST drops the oldest beyond it)."""
+    out = []
+    with sub.handle:
+        take = sub.handle.take_message
+        while (got := take(sub.msg_type, sub.raw)) is not None:
+            out.append(got[0])
+    return out
+
+
+def never_called(_msg) -> None:
+    """The callback of a :func:`take_node` subscription (its node is in no executor)."""
+
+
 def declare_all(node: Node, table: Sequence[Param]) -> dict[str, Any]:
     """Declare every parameter of ``table``; returns name -> value. Raises ParamError clearly."""
     values: dict[str, Any] = {}

@@ -38,7 +38,6 @@ rate over the last follow period as ``yaw_rate_radps``. A pose already in ``map`
 """
 from __future__ import annotations
 
-import collections
 import dataclasses
 import math
 import os
@@ -57,7 +56,7 @@ from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.conv import ns_to_stamp, quaternion_to_yaw, stamp_to_ns, yaw_to_quaternion
 from mwcv_msgs_py import health as H
 from mwcv_msgs_py.diagnostics import Updater
-from mwcv_msgs_py.node_util import Param, declare_all, run, subscribe_latched
+from mwcv_msgs_py.node_util import Param, declare_all, never_called, run, subscribe_latched, take_all, take_node
 from mwcv_msgs_py.qos import profile
 
 from .core.errors import PlanningError, ScenarioError
@@ -142,10 +141,14 @@ class PlannerNode(Node):
         self._last_path = None
         self._markers()
         # raw (CDR) subscriptions, decoded at the follow rate only: the 100 Hz pose and /tf would
-        # otherwise cost a deserialisation each (~0.5 ms in rclpy on the loaded 2-core machine)
+        # otherwise cost a deserialisation each (~0.5 ms in rclpy on the loaded 2-core machine).
+        # Issue 18: taken by the follower (node_util.take_node: no executor callback per message,
+        # ~50 us of CPU less each; the planner was 0.055 CPU s per sim s at 5x, mostly between
+        # replans), the names resolved by this node (its namespace and remaps)
+        self._inputs = take_node(self, "inputs")
         self._odom_raw: bytes | None = None
-        self._tf_raw: collections.deque = collections.deque(maxlen=8)
-        self.create_subscription(Odometry, C.ODOM_LOCAL.rel, self._on_odom_raw, qos_profile_sensor_data, raw=True)
+        self._odom_sub = self._inputs.create_subscription(Odometry, self.resolve_topic_name(C.ODOM_LOCAL.rel),
+                                                          never_called, qos_profile_sensor_data, raw=True)
         subscribe_latched(self, PoseStamped, C.GOAL, self._on_goal)
         subscribe_latched(self, ObstacleArray, C.OBSTACLES, self._on_obstacles)
         self.create_timer(1.0 / p["follow_rate_hz"], self._follow)
@@ -181,6 +184,12 @@ class PlannerNode(Node):
                 return
             self.get_logger().info(f"planner NLP built in {t:.2f} s")
 
+    def close(self) -> None:
+        """The polled inputs' helper node goes with this one (node_util.run calls this first)."""
+        if self._inputs is not None:
+            self._inputs.destroy_node()
+            self._inputs = None
+
     # ------------------------------------------------------------------ inputs
     def _on_set(self, params):
         from rcl_interfaces.msg import SetParametersResult
@@ -197,26 +206,23 @@ class PlannerNode(Node):
             self.p[prm.name] = prm.value
         return SetParametersResult(successful=True)
 
-    def _on_odom_raw(self, raw: bytes) -> None:
-        self.rate_pose.tick(self.diag.now_ns())
-        first = self._odom_raw is None
-        self._odom_raw = raw
-        if first or self.initial_goal is not None:
-            self._update_pose()
-
-    def _on_tf_raw(self, raw: bytes) -> None:
-        self._tf_raw.append(raw)
-
     def _update_pose(self) -> None:
-        """Decode the newest pose (and the newest map -> odom on /tf) received."""
+        """Take what arrived since the last call and decode the newest pose (and the newest
+        map -> odom on /tf)."""
         from rclpy.serialization import deserialize_message
-        if self._tf_raw:
+        odom = take_all(self._odom_sub)
+        if odom:
+            now = self.diag.now_ns()
+            for _ in odom:
+                self.rate_pose.tick(now)
+            self._odom_raw = odom[-1]
+        tf_raw = take_all(self._tf_sub) if self._tf_sub is not None else []
+        if tf_raw:
             from tf2_msgs.msg import TFMessage
-            while self._tf_raw:  # newest first: the first one with map -> <pose frame> is enough
-                msg = deserialize_message(self._tf_raw.pop(), TFMessage)
+            while tf_raw:  # newest first: the first one with map -> <pose frame> is enough
+                msg = deserialize_message(tf_raw.pop(), TFMessage)
                 if self._on_tf(msg):
                     break
-            self._tf_raw.clear()
         if self._odom_raw is not None:
             raw, self._odom_raw = self._odom_raw, None
             self._on_odom(deserialize_message(raw, Odometry))
@@ -230,8 +236,8 @@ class PlannerNode(Node):
             if frame and frame != self.map_frame:
                 if self._tf_sub is None:
                     from tf2_msgs.msg import TFMessage
-                    self._tf_sub = self.create_subscription(TFMessage, C.TF.name, self._on_tf_raw, profile(C.TF),
-                                                            raw=True)
+                    self._tf_sub = self._inputs.create_subscription(TFMessage, self.resolve_topic_name(C.TF.name),
+                                                                    never_called, profile(C.TF), raw=True)
                 T = self.map_to.get(frame)
                 if T is None:
                     return  # no map -> odom yet: the pose is not known in map

@@ -18,12 +18,12 @@ a graph: parameters ``topics``, ``all``, ``regex``, ``exclude``, ``output``, ...
 * Messages are written as received (serialized CDR, no decode/encode), stamped with the node
   clock at reception (sim time under ``use_sim_time``), as rosbag2 does. Decision (issue 18,
   ``take_period_s``): they are taken from the subscriptions' queues every ``take_period_s``
-  (steady clock, default 20 ms: 10 messages of a 100 Hz topic at 5x, the queue holds 100), all that is queued at once, instead of one executor callback
-  each: the subscriptions belong to a hidden helper node (``_<name>_take``) that no executor
-  spins. A 1000 Hz raw Odometry costs the subscribing process 86-88 us of CPU per message
-  through EventsExecutor callbacks and 34-36 us taken on a 50 Hz timer (its DDS threads
-  included; /proc/<pid>/stat over 8 s, A B A B at load 2-4; docs/orchestration.md), and the recorder takes
-  every message of the graph (~800 per sim second in the mission). The reception stamp is the
+  (steady clock, default 20 ms: 10 messages of a 100 Hz topic at 5x, the queue holds 100), all
+  that is queued at once, instead of one executor callback each: the subscriptions belong to a
+  hidden helper node (``_<name>_take``, :func:`mwcv_msgs_py.node_util.take_node`) that no
+  executor spins. The recorder takes every message of the graph (~800 per sim second in the
+  mission); 3 x 300 Hz Odometry cost it 100-119 us of CPU per message with callbacks, 71-72 us
+  taken (the 50 Hz take over ~30 subscriptions itself 0.014 cores; A B A B at load 8-9). The reception stamp is the
   node clock at the take (within ``take_period_s`` of the arrival; the messages of one take in
   arrival order per topic); ``take_period_s: 0`` goes back to one callback per message. The first message of
   each topic is logged (``<topic>: first message received``): the evidence that a subscription
@@ -49,7 +49,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter
-from mwcv_msgs_py.node_util import Param, declare_all, run
+from mwcv_msgs_py.node_util import Param, declare_all, never_called, run, take_all, take_node
 from mwcv_msgs_py.units import NS_PER_S
 
 from mwcv_bringup.nodes.probe import msg_class
@@ -170,8 +170,7 @@ class RecorderNode(Node):
         self._registered: set[str] = set()
         self._warned: set[str] = set()
         if p["take_period_s"] > 0:  # polled subscriptions (decision in the module docstring), before any
-            self._take_node = Node(f"_{self.get_name()}_take", namespace=self.get_namespace(), context=self.context,
-                                   use_global_arguments=False, start_parameter_services=False, enable_rosout=False)
+            self._take_node = take_node(self)
             self._clock_handle = self.get_clock().handle
             self.create_timer(p["take_period_s"], self._take_all, clock=Clock(clock_type=ClockType.STEADY_TIME))
         # contract topics asked for (or all of them under `all`) are subscribed at once (first messages)
@@ -220,7 +219,7 @@ class RecorderNode(Node):
                 self._write(_name, _type, self.get_clock().now().nanoseconds, raw)
 
         if self._take_node is not None:
-            cb = _never_spun  # noqa: F811 (taken by _take_all)
+            cb = never_called  # noqa: F811 (taken by _take_all)
         self._subs[name] = (owner.create_subscription(cls, name, cb, qos, raw=True), qos, type_name)
 
     def _write(self, name: str, type_name: str, t_ns: int, raw: bytes) -> None:
@@ -240,10 +239,8 @@ class RecorderNode(Node):
         """Every message queued on ``sub``, stamped ``t_ns`` (default: the node clock now; caller
         holds the lock, executor thread)."""
         t_ns = self.get_clock().now().nanoseconds if t_ns is None else t_ns
-        with sub.handle:
-            take = sub.handle.take_message
-            while (got := take(sub.msg_type, True)) is not None:
-                self._write(name, type_name, t_ns, got[0])
+        for raw in take_all(sub):
+            self._write(name, type_name, t_ns, raw)
 
     def _take_all(self) -> None:
         t_ns = self._clock_handle.get_now().nanoseconds  # one stamp per take (rclpy's Clock.now() builds a Time each call)
@@ -312,10 +309,6 @@ class RecorderNode(Node):
         if self._take_node is not None:
             self._take_node.destroy_node()
             self._take_node = None
-
-
-def _never_spun(_raw: bytes) -> None:
-    """The callback of a polled subscription: its node is in no executor, so it is never called."""
 
 
 def main(args=None) -> int:
