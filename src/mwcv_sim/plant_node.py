@@ -42,10 +42,14 @@ every tick with their exact stamps, so between two ``/clock`` messages they are 
 ``k - 1`` ticks ahead of the other nodes' clocks (at most 20 ms of sim time at 5x): those nodes
 take the age of an input as ``now - stamp`` clipped at 0 or only compare it with timeouts of
 0.2 s and more. A sim-time timer fires at most once per ``/clock`` message (rcl skips the periods
-it missed): the heading controller's 100 Hz watchdog and the planner's 20 Hz follower then run at
-most 167 times per wall second at 5x, the watchdog stepping whole elapsed periods
-(``core/trigger.periods_elapsed``); a second plant on a sim-time timer (``publish_clock: false``,
-the ``graph.vehicles`` benchmark at 1x) would lose steps above 2x.
+it missed): at 5x the heading controller's 100 Hz watchdog runs 33 times per sim second (it steps
+whole elapsed periods, ``core/trigger.periods_elapsed``, and its commands are computed per
+heading anyway), the planner's 20 Hz follower still 20 times but up to 30 ms of sim time late;
+a second plant on a sim-time timer (``publish_clock: false``, the ``graph.vehicles`` benchmark at
+1x) would lose steps above 2x. Measured: an idle sim-time node (EventsExecutor, a 100 Hz and a
+20 Hz sim timer) costs 0.083-0.093 cores at 500 ``/clock`` messages per wall second and
+0.041-0.044 at 167, the publisher 0.051-0.057 and 0.025-0.030 cores for 4 subscribers (A B A B,
+10 s, load 4-5; docs/orchestration.md).
 """
 from __future__ import annotations
 
