@@ -44,7 +44,9 @@ take the age of an input as ``now - stamp`` clipped at 0 or only compare it with
 0.2 s and more. A sim-time timer fires at most once per ``/clock`` message (rcl skips the periods
 it missed): at 5x the heading controller's 100 Hz watchdog runs 33 times per sim second (it steps
 whole elapsed periods, ``core/trigger.periods_elapsed``, and its commands are computed per
-heading anyway), the planner's 20 Hz follower still 20 times but up to 30 ms of sim time late;
+heading anyway; one with ``compute_on: timer`` would compute only those 33 times: set
+``clock_max_rate_hz`` above ``publish_rate_hz x realtime_factor`` for it), the planner's 20 Hz
+follower still 20 times but up to 30 ms of sim time late;
 a second plant on a sim-time timer (``publish_clock: false``, the ``graph.vehicles`` benchmark at
 1x) would lose steps above 2x. Measured: an idle sim-time node (EventsExecutor, a 100 Hz and a
 20 Hz sim timer) costs 0.083-0.093 cores at 500 ``/clock`` messages per wall second and
