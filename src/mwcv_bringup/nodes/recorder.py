@@ -23,10 +23,10 @@ a graph: parameters ``topics``, ``all``, ``regex``, ``exclude``, ``output``, ...
   hidden helper node (``_<name>_take``, :func:`mwcv_msgs_py.node_util.take_node`) that no
   executor spins. The recorder takes every message of the graph (~800 per sim second in the
   mission); 3 x 300 Hz Odometry cost it 100-119 us of CPU per message with callbacks, 71-72 us
-  taken (the 50 Hz take over ~30 subscriptions itself 0.014 cores; A B A B at load 8-9). The reception stamp is the
-  node clock at the take (within ``take_period_s`` of the arrival; the messages of one take in
-  arrival order per topic); ``take_period_s: 0`` goes back to one callback per message. The first message of
-  each topic is logged (``<topic>: first message received``): the evidence that a subscription
+  taken (the 50 Hz take over ~30 subscriptions itself 0.014 cores; A B A B at load 8-9). The
+  reception stamp is the node clock at the take (within ``take_period_s`` of the arrival; the
+  messages of one take in arrival order per topic); ``take_period_s: 0`` goes back to one
+  callback per message. The first message of each topic is logged (``<topic>: first message received``): the evidence that a subscription
   has matched, which tests and users wait for (a new subscription matches seconds late under load).
 * Crash safety (issue 20): :class:`~mwcv_msgs_py.bag.BagWriter` writes a chunk at least every
   ``flush_period_s`` (a steady-clock timer here flushes when messages stop), so a SIGKILLed
@@ -243,7 +243,7 @@ class RecorderNode(Node):
             self._write(name, type_name, t_ns, raw)
 
     def _take_all(self) -> None:
-        t_ns = self._clock_handle.get_now().nanoseconds  # one stamp per take (rclpy's Clock.now() builds a Time each call)
+        t_ns = self._clock_handle.get_now().nanoseconds  # one stamp per take (Clock.now() builds a Time)
         with self._lock:
             for name, (sub, _qos, type_name) in self._subs.items():
                 self._take(name, sub, type_name, t_ns)
