@@ -491,6 +491,7 @@ class FusionNode(Node):
         c = getattr(self.fusion, "counters", None)
         if c is not None:
             st.add("late_dropped", getattr(c, "late", 0))
+            st.add("latency_window_s", f"{getattr(self.fusion, 'latency_window_s', 0.0):.3f}")  # widens after late data
             st.add("reanchored", getattr(c, "reanchor", 0))
         # the published odom track's jumps (a re-initialisation, a gap: core/frames.py ContinuousPrediction)
         st.add("odom_track_resets", self.odom_pub.resets)

@@ -89,6 +89,7 @@ Design decisions (documented here, where they are made):
 """
 from __future__ import annotations
 
+import collections
 import logging
 import math
 
@@ -193,7 +194,13 @@ class FusionCore:
         self._repairs_reported = 0
         self._warned: dict[str, int] = {}
         self.last_warning = ""
-        self.latency_ns = int(round(p.latency_window_s * _NS))
+        self.latency_ns = int(round(p.latency_window_s * _NS))  # the window now (see _adapt_window)
+        self._latency_base_ns = self.latency_ns
+        self._latency_max_ns = max(self.latency_ns, int(round(p.latency_window_max_s * _NS)))
+        self._latency_target_ns = self.latency_ns
+        self._newest_imu_push_ns: int | None = None  # the newest IMU stamp pushed
+        self._delays: collections.deque = collections.deque()  # (IMU stamp, delay): sliding max
+        self._t_in_ns: int | None = None  # the previous process_until argument
         self.gnss = gnss if gnss is not None else LooseGnss()
         self.gnss.attach(self)
 
@@ -332,10 +339,16 @@ class FusionCore:
     def push(self, stamp_ns: int, kind: int, payload) -> None:
         """Queue a measurement of any kind (:mod:`.queue`); refused ones are counted."""
         why = self.queue.push(stamp_ns, kind, payload, self._last_imu_ns)
+        if kind == KIND_IMU:
+            if self._newest_imu_push_ns is None or stamp_ns > self._newest_imu_push_ns:
+                self._newest_imu_push_ns = stamp_ns
+        elif self._latency_max_ns > self._latency_base_ns and self._newest_imu_push_ns is not None:
+            self._note_delay(self._newest_imu_push_ns - stamp_ns)
         if why == "imu_duplicate":
             self.warn("imu_duplicate", "IMU sample with a repeated stamp dropped")
         elif why == "late":
-            self.warn("late", f"measurement {(self.queue.horizon_ns - stamp_ns) / 1e9:.3f} s "
+            late_ns = self.queue.horizon_ns - stamp_ns
+            self.warn("late", f"measurement {late_ns / 1e9:.3f} s "
                       "older than the processed time dropped (latency_window_s)")
 
     # ------------------------------------------------------------------ the loop
@@ -346,6 +359,7 @@ class FusionCore:
         in time order.
         """
         out: list = []
+        self._adapt_window(int(t_ns))
         for stamp, kind, payload in self.queue.pop_until(int(t_ns) - self.latency_ns):
             try:
                 if kind == KIND_IMU:
@@ -369,6 +383,51 @@ class FusionCore:
         self.odometer.on_speed(m, self._t_ns, self.w_last)
         if c.odom != ok0 or c.odom_rejected != bad0:  # an update was tried (not decimated)
             self.monitor.add_velocity(m.stamp_ns, "speed", c.odom != ok0)
+
+    # The latency window adapts (issue 18; decision): a fixed 0.1 s dropped every GNSS epoch and
+    # compass message a loaded machine delivered 0.2-0.4 s after the IMU of the same instant (a
+    # make test beside four engineers' work: 256 dropped, the mission's tracking RMS 19 deg), and
+    # at 5x real time 0.1 s of stamps is 20 ms of wall. Every non-IMU measurement's delivery
+    # delay (the newest IMU stamp pushed minus its stamp: how far behind the IMU stream it came,
+    # refused ones included) goes into a 10 s sliding maximum; the window's target is 1.5x that
+    # maximum (headroom for the next one), at least latency_window_s, at most
+    # latency_window_max_s (0.4 s: the low-latency output carries the state over at most 0.5 s
+    # of IMU, predict.extrapolate). The first measurements later than the window are still
+    # dropped and counted (no state history is kept); the next ones arrive in time. The window
+    # moves toward its target by at most half of each advance of the input time (while it
+    # widens the processed time keeps moving at half speed: no output gap a controller would
+    # see as stale). Delays below 2/3 of latency_window_s (an in-order bag, an unloaded graph)
+    # never move it: the same outputs, emitted at the same calls.
+    _DELAY_HOLD_NS = 10 * _NS
+    _DELAY_HEADROOM = 1.5
+
+    def _note_delay(self, delay_ns: int) -> None:
+        now, dq = self._newest_imu_push_ns, self._delays
+        while dq and dq[-1][1] <= delay_ns:
+            dq.pop()
+        dq.append((now, delay_ns))
+        while dq[0][0] < now - self._DELAY_HOLD_NS:
+            dq.popleft()
+        want = min(self._latency_max_ns, max(self._latency_base_ns, int(self._DELAY_HEADROOM * dq[0][1])))
+        if want > self._latency_target_ns and want > self.latency_ns + self._latency_base_ns // 2:
+            self.warn("latency_window", f"latency window widening to {want / 1e9:.2f} s (measurements "
+                      f"{dq[0][1] / 1e9:.2f} s behind the IMU; at most latency_window_max_s)", count=False)
+        self._latency_target_ns = want
+
+    def _adapt_window(self, t_ns: int) -> None:
+        prev, self._t_in_ns = self._t_in_ns, t_ns
+        if prev is None or t_ns <= prev or self.latency_ns == self._latency_target_ns:
+            return
+        step = (t_ns - prev) // 2
+        if self._latency_target_ns > self.latency_ns:
+            self.latency_ns = min(self._latency_target_ns, self.latency_ns + step)
+        else:
+            self.latency_ns = max(self._latency_target_ns, self.latency_ns - step)
+
+    @property
+    def latency_window_s(self) -> float:
+        """The latency window now [s] (``latency_window_s`` until a late measurement)."""
+        return self.latency_ns / _NS
 
     def flush(self) -> list:
         """Process everything queued, ignoring the latency window (end of a bag)."""

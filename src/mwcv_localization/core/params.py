@@ -140,6 +140,11 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("latency_window_s", 0.1, "s",
               "measurements are processed this long after their stamp; older ones are late",
               0.0, 10.0),
+    ParamSpec("latency_window_max_s", 0.4, "s",
+              "the window follows 1.5x the largest delay of the last 10 s between a "
+              "measurement and the IMU stream (a loaded machine, a graph faster than real "
+              "time), gradually, up to this; <= latency_window_s: fixed",
+              0.0, 10.0),
     # --- ground-vehicle constraints (not in the thesis; on by default: the MWCV is wheeled)
     ParamSpec("zupt_enabled", True, "",
               "at a detected standstill: zero-velocity, zero-angular-rate and heading-hold "

@@ -56,6 +56,7 @@ fusion:
     status_rate_hz: 2.0                     # LocalizationStatus rate [Hz] (range [0.01, 100.0]), default 2.0
     cov_period_s: 0.05                      # covariance propagation period (Phi accumulated over IMU steps) [s] (range [0.0, 1.0]), default 0.05
     latency_window_s: 0.1                   # measurements are processed this long after their stamp; older ones are late [s] (range [0.0, 10.0]), default 0.1
+    latency_window_max_s: 0.4               # the window follows 1.5x the largest delay of the last 10 s between a measurement and the IMU stream (a loaded machine, a graph faster than real time), gradually, up to this; <= latency_window_s: fixed [s] (range [0.0, 10.0]), default 0.4
     # --- ground-vehicle constraints (not in the thesis; on by default: the MWCV is wheeled)
     zupt_enabled: true                      # at a detected standstill: zero-velocity, zero-angular-rate and heading-hold updates, default true
     zupt_std_mps: 0.02                      # sigma of the zero-velocity pseudo-measurement [m/s] (range [1e-05, 10.0]), default 0.02
