@@ -159,6 +159,39 @@ class ErrorStateKF:
         self.check_and_repair()
         return UpdateResult(True, nis, m, dx)
 
+    def update_scalar(self, y, H, R, gate: float = math.inf) -> UpdateResult:
+        """:meth:`update` of one row (NHC, odometer) in O(n^2): the fast path of
+        :class:`~.navfilter.NavFilter` (issue 18; its ``reference=True`` keeps :meth:`update`).
+
+        With the optimal gain ``K = P h / s`` (``s = h^T P h + R``) the Joseph form equals
+        ``P - K (P h)^T`` exactly in real arithmetic; here it is that rank-1 downdate (one
+        matrix-vector product and one outer product instead of filterpy's six 15x15 products),
+        symmetrised and checked by :meth:`check_and_repair` as before. The NIS is ``y^2 / s``
+        from the same ``s``. The results differ from :meth:`update` by rounding only
+        (tests/unit/localization/test_fusion_fast.py: 1e-12 relative on random covariances,
+        and the whole-drive comparison with the reference path).
+        """
+        h = np.asarray(H, dtype=float).reshape(-1)
+        y0 = float(np.asarray(y, dtype=float).reshape(-1)[0])
+        r = float(np.asarray(R, dtype=float).reshape(-1)[0])
+        if h.shape[0] != self.n or np.size(H) != self.n or np.size(R) != 1:
+            raise ValueError(f"update_scalar: H must be (1, {self.n}) and R (1, 1); got H "
+                             f"{np.shape(H)}, R {np.shape(R)}")
+        if not math.isfinite(y0 + r + float(h.sum())):  # a sum is finite iff every term is
+            raise NonFiniteError("update: y, H and R must be finite")
+        P = self._P
+        b = np.dot(P, h)  # P H^T (P is symmetric)
+        s = float(np.dot(h, b)) + r
+        if not s > 0.0:
+            return UpdateResult(False, math.inf, 1, None)
+        nis = y0 * y0 / s
+        if not nis <= gate:
+            return UpdateResult(False, nis, 1, None)
+        K = b * (1.0 / s)
+        self._P = P - np.outer(K, b)
+        self.check_and_repair()
+        return UpdateResult(True, nis, 1, K * y0)
+
     def consider_update(self, y, H, R, M: np.ndarray, gate: float = math.inf) -> UpdateResult:
         """Update with the gain restricted to ``K = M K_opt`` (Schmidt "consider" states: ``M``
         projects out the components of the error state this measurement must not correct).
@@ -190,13 +223,16 @@ class ErrorStateKF:
         repaired and raise ``FloatingPointError``.
         """
         P = 0.5 * (self._P + self._P.T)
-        if not np.all(np.isfinite(P)):
-            raise NonFiniteError("error covariance became non-finite")
         # LAPACK's potrf itself (what np.linalg.cholesky calls): only its success counts here,
-        # and np.linalg's wrapper cost 3x the factorisation of a 15x15, twice per update (issue 18)
-        if _potrf(P, lower=1, clean=0)[1] == 0:
+        # and np.linalg's wrapper cost 3x the factorisation of a 15x15, twice per update (issue 18).
+        # The finiteness test after it, on the sum (finite iff every entry is: 225 variances
+        # cannot overflow a double) when potrf succeeded, elementwise when it failed: the same
+        # verdicts as the elementwise test first, at half its cost (issue 18, third pass)
+        if _potrf(P, lower=1, clean=0)[1] == 0 and math.isfinite(float(P.sum())):
             self._P = P
             return True
+        if not np.all(np.isfinite(P)):
+            raise NonFiniteError("error covariance became non-finite")
         w, V = np.linalg.eigh(P)
         w = np.maximum(w, min_eig * max(float(w.max()), 1e-30))
         self._P = (V * w) @ V.T

@@ -214,16 +214,29 @@ class NavFilter:
         self.nav.inject(dx)
         for b in self.blocks:
             b.inject(dx[b.slice])
-        G = np.eye(self.kf.n)
-        G[ATT, ATT] += 0.5 * skew(dx[ATT])
-        self.kf.reset_jacobian(G)
+        if self.reference:
+            G = np.eye(self.kf.n)
+            G[ATT, ATT] += 0.5 * skew(dx[ATT])
+            self.kf.reset_jacobian(G)
+        else:  # G is the identity but for its attitude block G_a: only those rows and columns
+            # of G P G^T change (G_a P_a*, then * G_a^T; the same sums without the exact zeros
+            # of the 15x15 products, issue 18; symmetrised by check_and_repair below)
+            d0, d1, d2 = (0.5 * dx[ATT]).tolist()
+            Ga = np.array(((1.0, -d2, d1), (d2, 1.0, -d0), (-d1, d0, 1.0)))
+            P = self.kf.P.copy()
+            P[ATT] = Ga @ P[ATT]
+            P[:, ATT] = P[:, ATT] @ Ga.T
+            self.kf._P = P
         if not self.kf.check_and_repair():
             self.counters.cov_repair += 1
 
     def update(self, y, H, R, gate: float = math.inf, R_gate=None) -> UpdateResult:
         """Gated error-state update at the nominal state's time; injected when accepted."""
         self.propagate_cov()
-        res = self.kf.update(y, H, R, gate, R_gate=R_gate)
+        if R_gate is None and not self.reference and np.shape(H)[0] == 1:
+            res = self.kf.update_scalar(y, H, R, gate)  # one row in O(n^2) (issue 18)
+        else:
+            res = self.kf.update(y, H, R, gate, R_gate=R_gate)
         if res.accepted:
             self.inject(res.dx)
         return res
