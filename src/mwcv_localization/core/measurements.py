@@ -36,6 +36,45 @@ def mahalanobis(r: np.ndarray, S: np.ndarray) -> float:
     return float(w @ w)
 
 
+def mahalanobis3(r, S) -> float:
+    """:func:`mahalanobis` of a 3-vector on Python floats (``r``: 3 floats, ``S``: 3x3 nested
+    lists, its lower triangle read): the 3x3 Cholesky factor and the forward substitution
+    written out (issue 18: the standstill detector's two tests at 10 Hz; numpy's calls cost
+    ~10x the arithmetic). inf when ``S`` is not positive definite (a pivot <= 0 or NaN, as
+    LAPACK's potrf refuses). The same value as :func:`mahalanobis` to rounding."""
+    (s00, _, _), (s10, s11, _), (s20, s21, s22) = S
+    r0, r1, r2 = r
+    if not s00 > 0.0:
+        return math.inf
+    l00 = math.sqrt(s00)
+    l10, l20 = s10 / l00, s20 / l00
+    d = s11 - l10 * l10
+    if not d > 0.0:
+        return math.inf
+    l11 = math.sqrt(d)
+    l21 = (s21 - l20 * l10) / l11
+    d = s22 - l20 * l20 - l21 * l21
+    if not d > 0.0:
+        return math.inf
+    l22 = math.sqrt(d)
+    w0 = r0 / l00
+    w1 = (r1 - l10 * w0) / l11
+    w2 = (r2 - l20 * w0 - l21 * w1) / l22
+    return w0 * w0 + w1 * w1 + w2 * w2
+
+
+def hph3(Ha, Paa, Pab, Pbb, d: float) -> list:
+    """``S = H P H^T + d I`` for ``H = [Ha | I]`` on an (attitude, bias) pair of 3-blocks, on
+    floats (3x3 nested lists: ``Paa``, ``Pab``, ``Pbb`` the blocks of ``P``): ``X = Ha Paa +
+    Pba``, ``S = X Ha^T + Ha Pab + Pbb + d I`` (the standstill detector's tests 2 and 3,
+    :meth:`~.standstill.StandstillDetector.test`)."""
+    X = [[Ha[i][0] * Paa[0][j] + Ha[i][1] * Paa[1][j] + Ha[i][2] * Paa[2][j] + Pab[j][i]
+          for j in range(3)] for i in range(3)]
+    return [[X[i][0] * Ha[j][0] + X[i][1] * Ha[j][1] + X[i][2] * Ha[j][2]
+             + Ha[i][0] * Pab[0][j] + Ha[i][1] * Pab[1][j] + Ha[i][2] * Pab[2][j]
+             + Pbb[i][j] + (d if i == j else 0.0) for j in range(3)] for i in range(3)]
+
+
 def fix_covariance(cov, cov_type, default_std_h_m: float, default_std_v_m: float,
                    min_std_m: float) -> np.ndarray | None:
     """The ENU covariance [m^2] a fix is fused with (NavSatFix semantics), None if unusable.

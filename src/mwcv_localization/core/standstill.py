@@ -25,15 +25,12 @@ from .alignment import FixTrack
 from .constraints import add_rate
 from .eskf import chi2_gate
 from .imu_noise import ImuNoise
-from .ins import ATT, BA, BG
+from .ins import ATT, BG
 from .navfilter import NavFilter
 from .params import FusionParams
-from .rotation import skew
 from .types import Counters, Standstill
 
 from mwcv_msgs_py.units import NS_PER_S as _NS
-
-_ATT_BG = np.ix_(np.r_[ATT, BG], np.r_[ATT, BG])  # attitude and gyro bias rows/columns of P
 
 
 class WheelCommands:
@@ -163,19 +160,32 @@ class StandstillDetector:
         g_var, g3 = chi2_gate(prob, 6 * (n - 1)), chi2_gate(prob, 3)
         if not full and not t_var < g_var:
             return Standstill(False, t_var, g_var, math.nan, g3, math.nan, g3, n)
-        CT = nav.C_bn.T
-        g_up = np.array([0.0, 0.0, earth.normal_gravity(nav.lat_rad, nav.h_m)])
-        w_ie = earth.earth_rate_enu(nav.lat_rad)
-        # H P H^T on the 6 columns where H is not zero (attitude and one bias; issue 18: the
-        # 3x15 products were a third of the detector's cost; the same terms, zeros left out)
-        H = np.empty((3, 6))
-        H[:, :3] = CT @ skew(g_up)
-        H[:, 3:] = np.eye(3)
-        P_ab = P[ATT.start:BA.stop, ATT.start:BA.stop]  # attitude and accelerometer bias: adjacent
-        t_f = meas.mahalanobis(fm - nav.b_a_mps2 - CT @ g_up, H @ P_ab @ H.T + np.eye(3) * va / n)
-        H[:, :3] = CT @ skew(w_ie)
-        P_ag = P[_ATT_BG]
-        t_w = meas.mahalanobis(wm - nav.b_g_radps - CT @ w_ie, H @ P_ag @ H.T + np.eye(3) * vg / n)
+        # tests 2 and 3 on floats (issue 18, third pass: numpy's calls on 3x3 and 3x6 arrays
+        # were ~5x the arithmetic; meas.hph3 and meas.mahalanobis3, the same terms as
+        # H P H^T + d I with H = [H_att | I] on the attitude and one bias block, to rounding)
+        C = nav.C_bn.tolist()  # rows; C^T v = sum_k C[k] v_k
+        gam = earth.normal_gravity(nav.lat_rad, nav.h_m)
+        we = earth.OMEGA_E_RADPS
+        wy, wz = we * math.cos(nav.lat_rad), we * math.sin(nav.lat_rad)  # omega_ie^n = (0, wy, wz)
+        Pb = P[ATT.start:BG.stop, ATT.start:BG.stop].tolist()  # attitude, accel bias, gyro bias
+        Paa = [row[0:3] for row in Pb[0:3]]
+        fm0, fm1, fm2 = fm.tolist()
+        ba0, ba1, ba2 = nav.b_a_mps2.tolist()
+        # accelerometer: r = f_mean - b_a - C^T (0, 0, gamma); H_att = C^T [g_up x]
+        Ha = [[gam * C[1][i], -gam * C[0][i], 0.0] for i in range(3)]
+        t_f = meas.mahalanobis3(
+            (fm0 - ba0 - gam * C[2][0], fm1 - ba1 - gam * C[2][1], fm2 - ba2 - gam * C[2][2]),
+            meas.hph3(Ha, Paa, [row[3:6] for row in Pb[0:3]], [row[3:6] for row in Pb[3:6]],
+                      va / n))
+        # gyro: r = w_mean - b_g - C^T omega_ie^n; H_att = C^T [omega_ie^n x]
+        Ha = [[C[1][i] * wz - C[2][i] * wy, -C[0][i] * wz, C[0][i] * wy] for i in range(3)]
+        wm0, wm1, wm2 = wm.tolist()
+        bg0, bg1, bg2 = nav.b_g_radps.tolist()
+        t_w = meas.mahalanobis3(
+            (wm0 - bg0 - (C[1][0] * wy + C[2][0] * wz), wm1 - bg1 - (C[1][1] * wy + C[2][1] * wz),
+             wm2 - bg2 - (C[1][2] * wy + C[2][2] * wz)),
+            meas.hph3(Ha, Paa, [row[6:9] for row in Pb[0:3]], [row[6:9] for row in Pb[6:9]],
+                      vg / n))
         return Standstill(t_var < g_var and t_f < g3 and t_w < g3, t_var, g_var, t_f, g3, t_w,
                           g3, n)
 
