@@ -178,7 +178,10 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     t_first = t_last = None
-    with BagWriter(out_bag) as bw:
+    # fsync=False: the output is derived from the input bag and is closed (metadata, summary)
+    # at the end like any bag; the recorder's power-cut durability cost ~70 fsyncs of wall
+    # time on the 10-minute bench drive (issue 18)
+    with BagWriter(out_bag, fsync=False) as bw:
         for topic in (C.ODOM_FILTERED, C.GPS_FILTERED, C.LOC_STATUS):
             bw.add_topic(topic.name, topic.type, topic.qos)
 

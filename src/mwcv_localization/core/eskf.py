@@ -228,7 +228,7 @@ class ErrorStateKF:
         # The finiteness test after it, on the sum (finite iff every entry is: 225 variances
         # cannot overflow a double) when potrf succeeded, elementwise when it failed: the same
         # verdicts as the elementwise test first, at half its cost (issue 18, third pass)
-        if _potrf(P, lower=1, clean=0)[1] == 0 and math.isfinite(float(P.sum())):
+        if _potrf(P, lower=1, clean=0)[1] == 0 and math.isfinite(float(np.add.reduce(P.ravel()))):
             self._P = P
             return True
         if not np.all(np.isfinite(P)):

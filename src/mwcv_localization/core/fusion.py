@@ -104,7 +104,7 @@ from .imu_noise import ImuNoise, SpikeScreen
 from .initialisation import SelfInitialiser, Start
 from .constraints import NonHolonomic, Odometer
 from .navfilter import NavFilter
-from .outputs import Datum, Schedule, finite_output, fused_output
+from .outputs import Datum, Schedule, finite_output, fused_output, fused_output_floats
 from .params import FusionParams
 from .queue import KIND_FIX, KIND_HEADING, KIND_IMU, KIND_ODOM, KIND_VEL, MeasurementQueue
 from .recovery import reinitialise
@@ -382,7 +382,7 @@ class FusionCore:
             self.warn("imu_gap", f"IMU gap of {gap_s:.3f} s (integrated with held rates)")
         elif gap_s > 0.0:  # running mean IMU interval (ZUPT window, twist covariance)
             self.dt_imu_s += 0.01 * (gap_s - self.dt_imu_s)
-        if self.nav is None:
+        if self.filter.nav is None:  # (not the property: per sample, issue 18)
             self.init.on_imu(stamp, w_b, f_b, gap_s, self.w_last, self._last_imu_ns,
                              self.dt_imu_s)
         else:
@@ -551,7 +551,7 @@ class FusionCore:
 
     def _emit(self, stamp: int, out: list) -> None:
         out_due, status_due = self._schedule.due(stamp)
-        if out_due and self.nav is not None:
+        if out_due and self.filter.nav is not None:
             o = self.output()
             if finite_output(o):
                 out.append(o)
@@ -573,8 +573,9 @@ class FusionCore:
     def output(self) -> FusionOutput:
         """The fused state now (at :attr:`time_ns`, :func:`~.outputs.fused_output`)."""
         self._update_mode()
-        return fused_output(self._t_ns, self.nav, self.kf.P, self._map, self.w_last,
-                            self.noise.gyro, self.dt_imu_s, self.mode)
+        build = fused_output if self.filter.reference else fused_output_floats  # issue 18
+        return build(self._t_ns, self.nav, self.kf.P, self._map, self.w_last, self.noise.gyro,
+                     self.dt_imu_s, self.mode)
 
     def status(self) -> FusionStatus:
         """Health and mode now."""

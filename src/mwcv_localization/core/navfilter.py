@@ -178,8 +178,10 @@ class NavFilter:
         for b in self.blocks:
             b.propagate_nominal(T)
         nav = self.nav
-        if not math.isfinite(nav.lat_rad + nav.lon_rad + nav.h_m + float(nav.v_enu_mps.sum())
-                             + float(nav.C_bn.sum())):
+        # a sum is finite iff every term is (the state's 15 numbers cannot overflow): summed as
+        # floats (issue 18: ndarray.sum's wrapper costs more than these 13 additions)
+        if not math.isfinite(nav.lat_rad + nav.lon_rad + nav.h_m + sum(nav.v_enu_mps.tolist())
+                             + sum(nav.C_bn.ravel().tolist())):
             raise NonFiniteError("navigation state became non-finite")
         self.refresh_qc()
         p = self.p

@@ -9,13 +9,14 @@ import numpy as np
 
 from . import earth
 from .ins import BG, POS, VEL, NavState
-from .rotation import dcm_to_quat
+from .rotation import dcm_to_quat, quat_from_rows
 from .types import FusionOutput, Mode
 
 from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
 _POSE_ROWS = np.ix_(np.r_[0:3, 6:9], np.r_[0:3, 6:9])  # position and attitude blocks of P
+_I3 = np.eye(3)
 
 
 class Datum:
@@ -25,6 +26,8 @@ class Datum:
         self.lla = (lat, lon, h)
         self.C_e_map = earth.rot_ecef_to_enu(lat, lon)
         self.r0_e = earth.geodetic_to_ecef(lat, lon, h)
+        self.rows = self.C_e_map.tolist()  # the same as floats (fused_output_floats)
+        self.r0 = self.r0_e.tolist()
 
 
 def _ecef(lat: float, lon: float, h: float) -> np.ndarray:
@@ -69,6 +72,57 @@ def fused_output(stamp_ns: int, nav: NavState, P: np.ndarray, datum: Datum, w_ra
         position_covariance_enu_m2=P[POS, POS].copy(), mode=mode)
 
 
+def fused_output_floats(stamp_ns: int, nav: NavState, P: np.ndarray, datum: Datum,
+                        w_raw: np.ndarray, gyro_density: float, dt_imu_s: float,
+                        mode: Mode) -> FusionOutput:
+    """:func:`fused_output` with its 3-vector and 3x3 arithmetic on Python floats (the 20 Hz
+    output path, issue 18: numpy's ~35 calls on 3-vectors were most of its cost); the
+    covariances stay numpy products. The same equations; the 3x3 products sum in another order,
+    so the results equal :func:`fused_output`'s to rounding (``FusionCore(reference=True)``
+    keeps that one: tests/unit/localization/test_fusion_fast.py compares both over a drive)."""
+    lat, lon, h = nav.lat_rad, nav.lon_rad, nav.h_m
+    sl, cl = math.sin(lat), math.cos(lat)
+    so, co = math.sin(lon), math.cos(lon)
+    Rn = ((-so, co, 0.0), (-sl * co, -sl * so, cl), (cl * co, cl * so, sl))  # C_e^n (rows E N U)
+    M = datum.rows  # C_e^map
+    # C_nm = C_e^map (C_e^n)^T: local ENU -> map ENU (nearly identity)
+    Cnm = [[M[i][0] * Rn[j][0] + M[i][1] * Rn[j][1] + M[i][2] * Rn[j][2] for j in range(3)]
+           for i in range(3)]
+    R_N = earth.A_M / math.sqrt(1.0 - earth.E2 * sl * sl)  # as _ecef
+    r0 = datum.r0
+    d = ((R_N + h) * cl * co - r0[0], (R_N + h) * cl * so - r0[1],
+         (R_N * (1.0 - earth.E2) + h) * sl - r0[2])
+    pos = [M[i][0] * d[0] + M[i][1] * d[1] + M[i][2] * d[2] for i in range(3)]
+    C = nav.C_bn.tolist()
+    Cbm = [[Cnm[i][0] * C[0][j] + Cnm[i][1] * C[1][j] + Cnm[i][2] * C[2][j] for j in range(3)]
+           for i in range(3)]
+    Cn = np.array(Cnm)
+    Rm = np.zeros((6, 6))
+    Rm[:3, :3] = Cn
+    Rm[3:, 3:] = Cn
+    pose_cov = Rm @ P[_POSE_ROWS] @ Rm.T
+    ve, vn, vu = nav.v_enu_mps.tolist()
+    R_M, R_N = earth.radii(lat)  # earth_rate_enu + transport_rate_enu
+    we = earth.OMEGA_E_RADPS
+    w_in = (-vn / (R_M + h), we * cl + ve / (R_N + h), we * sl + ve * math.tan(lat) / (R_N + h))
+    w0, w1, w2 = w_raw.tolist()
+    b0, b1, b2 = nav.b_g_radps.tolist()
+    w_nb = np.array((w0 - b0 - (C[0][0] * w_in[0] + C[1][0] * w_in[1] + C[2][0] * w_in[2]),
+                     w1 - b1 - (C[0][1] * w_in[0] + C[1][1] * w_in[1] + C[2][1] * w_in[2]),
+                     w2 - b2 - (C[0][2] * w_in[0] + C[1][2] * w_in[1] + C[2][2] * w_in[2])))
+    twist_cov = np.zeros((6, 6))
+    twist_cov[:3, :3] = nav.C_bn.T @ P[VEL, VEL] @ nav.C_bn
+    twist_cov[3:, 3:] = P[BG, BG] + _I3 * gyro_density**2 / dt_imu_s
+    return FusionOutput(
+        stamp_ns=stamp_ns, position_map_m=np.array(pos), orientation_map_xyzw=quat_from_rows(Cbm),
+        velocity_map_mps=np.array([Cnm[i][0] * ve + Cnm[i][1] * vn + Cnm[i][2] * vu
+                                   for i in range(3)]),
+        velocity_body_mps=np.array([C[0][i] * ve + C[1][i] * vn + C[2][i] * vu for i in range(3)]),
+        angular_velocity_body_radps=w_nb, pose_covariance=0.5 * (pose_cov + pose_cov.T),
+        twist_covariance=twist_cov, lat_deg=math.degrees(lat), lon_deg=math.degrees(lon),
+        alt_m=h, position_covariance_enu_m2=P[POS, POS].copy(), mode=mode)
+
+
 def finite_output(o: FusionOutput) -> bool:
     """Every published number finite (never publish NaN, issue 22)."""
     return math.isfinite(float(o.position_map_m.sum()) + float(o.pose_covariance.sum())
@@ -99,4 +153,4 @@ class Schedule:
         return out, status
 
 
-__all__ = ["Datum", "fused_output", "finite_output", "Schedule"]
+__all__ = ["Datum", "fused_output", "fused_output_floats", "finite_output", "Schedule"]

@@ -94,7 +94,12 @@ def dcm_to_quat(C) -> tuple[float, float, float, float]:
     """Unit quaternion ``(x, y, z, w)`` (w >= 0) of a rotation matrix (Shepperd's method)."""
     # on Python floats (the 20 Hz output path; numpy scalars cost ~10x per operation and give
     # the same IEEE results)
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(C, dtype=float).tolist()
+    return quat_from_rows(np.asarray(C, dtype=float).tolist())
+
+
+def quat_from_rows(rows) -> tuple[float, float, float, float]:
+    """:func:`dcm_to_quat` of a rotation matrix given as 3 rows of 3 Python floats."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = rows
     tr = m00 + m11 + m22
     if tr > 0.0:
         s = 2.0 * math.sqrt(1.0 + tr)

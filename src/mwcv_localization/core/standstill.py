@@ -33,6 +33,9 @@ from .types import Counters, Standstill
 from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
+_add = np.add.reduce  # what ndarray.sum and .mean reduce with
+
+
 class WheelCommands:
     """The vehicle's wheel commands (``/wheel_cmd``), looked up by stamp (not queued: they
     update no state, so they may arrive in any order relative to the IMU)."""
@@ -153,9 +156,11 @@ class StandstillDetector:
         ng, na = self.noise.scatter
         va = k2 * na**2 / self.dt_imu_s
         vg = k2 * ng**2 / self.dt_imu_s
-        fm = f_b.mean(axis=0)
-        wm = w_b.mean(axis=0)
-        t_var = float(((f_b - fm) ** 2).sum() / va + ((w_b - wm) ** 2).sum() / vg)
+        # ndarray.mean / .sum's own reductions called directly (issue 18: their Python wrappers
+        # cost more than the 51x3 sums; the same umr_sum and division, bit for bit)
+        fm = _add(f_b, axis=0) / n
+        wm = _add(w_b, axis=0) / n
+        t_var = float(_add(((f_b - fm) ** 2).ravel()) / va + _add(((w_b - wm) ** 2).ravel()) / vg)
         prob = p.zupt_detect_probability
         g_var, g3 = chi2_gate(prob, 6 * (n - 1)), chi2_gate(prob, 3)
         if not full and not t_var < g_var:
