@@ -17,10 +17,18 @@
 * The standstill detector's shortcuts (its two Mahalanobis tests skipped when the scatter test
   failed; their ``H P H^T`` on the 6 non-zero columns) against the full tests written out, and
   ``check_and_repair``'s direct LAPACK call against ``np.linalg.cholesky``.
+* Third pass (issue 18, fuse100): the reference path also keeps filterpy's Joseph form for one
+  row, the full 15x15 reset Jacobian and the numpy output (``fused_output``), so the drive
+  comparison above covers the fast path's ``update_scalar``, attitude-block reset and
+  ``fused_output_floats`` too; each is also checked alone against its straightforward form
+  (the scalar update, the reset and the detector's float Mahalanobis distance), each test
+  checked to fail on a slip (``K K^T`` for ``K (P h)^T``, ``G_a`` for ``G_a^T``, one sign in
+  the 3x3 Cholesky factor).
 """
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import asdict
 
 import numpy as np
@@ -198,3 +206,99 @@ def test_covariance_check_agrees_with_numpys_cholesky():
         if not want:  # repaired: now positive definite
             np.linalg.cholesky(kf.P)
     assert seen[True] > 50 and seen[False] > 50, seen
+
+
+# --------------------------------------------------------------- issue 18, third pass (fuse100)
+def _spd(rng, n, spread=6.0):
+    """A covariance with eigenvalues over ``spread`` decades (a filter's P: metres to 1e-6)."""
+    Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    return (Q * 10.0 ** rng.uniform(-spread, 1.0, n)) @ Q.T
+
+
+def test_scalar_update_is_the_joseph_update_to_rounding():
+    """``update_scalar``'s rank-1 downdate ``P - K (P h)^T`` against filterpy's Joseph form
+    (:meth:`ErrorStateKF.update`) for one row: the same acceptance, NIS, ``dx`` and ``P`` to
+    1e-10 relative, on random covariances (15 and 16 states) with rows as sparse as the NHC's
+    and noise from 1e-6 to 1e2 of ``h P h``; the same refusals (gate, non-finite input)."""
+    from mwcv_localization.core.eskf import NonFiniteError
+
+    rng = np.random.default_rng(18_100)
+    for trial in range(200):
+        n = 15 + trial % 2
+        P0 = _spd(rng, n)
+        H = rng.normal(size=(1, n))
+        if trial % 3 == 0:  # only the velocity, attitude and gyro bias columns, as an NHC row
+            H[0, [0, 1, 2, 9, 10, 11]] = 0.0
+        hph = float((H @ P0 @ H.T)[0, 0])
+        R = np.array([[hph * 10.0 ** rng.uniform(-6.0, 2.0)]])
+        y = rng.normal(size=1) * math.sqrt(hph + R[0, 0])
+        gate = 3.84 if trial % 4 == 0 else math.inf
+        a, b = ErrorStateKF(P0), ErrorStateKF(P0)
+        ra, rb = a.update(y, H, R, gate), b.update_scalar(y, H, R, gate)
+        assert ra.accepted == rb.accepted and rb.dof == 1
+        assert rb.nis == pytest.approx(ra.nis, rel=1e-10)
+        if ra.accepted:
+            assert np.max(np.abs(rb.dx - ra.dx)) <= 1e-10 * np.max(np.abs(ra.dx))
+            assert np.max(np.abs(b.P - a.P)) <= 1e-10 * np.max(np.abs(a.P))
+            assert np.array_equal(b.P, b.P.T)
+        else:
+            assert rb.dx is None and np.array_equal(b.P, a.P)  # unchanged
+    kf = ErrorStateKF(np.eye(15))
+    with pytest.raises(NonFiniteError):
+        kf.update_scalar(np.array([np.nan]), np.ones((1, 15)), np.array([[1.0]]))
+    with pytest.raises(ValueError):
+        kf.update_scalar(np.array([0.0]), np.ones((2, 15)), np.eye(2))
+
+
+def test_fast_reset_jacobian_gives_the_full_one():
+    """The fast path's injection applies ``G = I + [dphi/2 x]`` (attitude block) to the attitude
+    rows and columns only; the reference path multiplies the full 15x15 ``G P G^T``: equal to
+    rounding (1e-13 relative), also with an appended state."""
+    from mwcv_localization.core.imu_noise import ImuNoise
+    from mwcv_localization.core.ins import NavState
+    from mwcv_localization.core.navfilter import NavFilter
+    from mwcv_localization.core.params import FusionParams
+    from mwcv_localization.core.types import Counters
+
+    rng = np.random.default_rng(18_101)
+    p = FusionParams()
+    for trial in range(50):
+        n = 15 + trial % 2
+        P0 = _spd(rng, n)
+        dx = rng.normal(size=n) * 1e-2
+        out = []
+        for reference in (True, False):
+            nf = NavFilter(p, ImuNoise(p.gyro_noise_density, p.accel_noise_density), Counters(),
+                           reference=reference)
+            nf.start(NavState(0.8, 0.2, 100.0), np.eye(15))
+            nf.kf._P = P0.copy()
+            nf.kf.n, nf.kf._I = n, np.eye(n)
+            nf.inject(dx)
+            out.append(nf.kf.P)
+        assert np.max(np.abs(out[1] - out[0])) <= 1e-13 * np.max(np.abs(out[0]))
+
+
+def test_float_mahalanobis_gives_numpys():
+    """``mahalanobis3`` (the detector's 3x3 Cholesky on floats) against
+    ``measurements.mahalanobis`` (numpy): 1e-10 relative on definite matrices over 4 decades
+    (the detector's ``S`` carries the noise floor ``s^2 / N`` on its diagonal), inf on
+    indefinite and NaN ones (where numpy's gives inf or NaN: no gate passes either)."""
+    from mwcv_localization.core.measurements import mahalanobis, mahalanobis3
+
+    rng = np.random.default_rng(18_102)
+    for trial in range(300):
+        S = _spd(rng, 3, spread=4.0)
+        k = trial % 4
+        if k == 1:
+            w, V = np.linalg.eigh(S)
+            w[rng.integers(3)] = -abs(w[0]) - 1e-9  # indefinite
+            S = (V * w) @ V.T
+        elif k == 2:
+            S[rng.integers(3), rng.integers(3)] = np.nan
+            S = 0.5 * (S + S.T)
+        r = rng.normal(size=3)
+        want, got = mahalanobis(r, S), mahalanobis3(r.tolist(), S.tolist())
+        if not math.isfinite(want):  # numpy: inf, or NaN from a NaN matrix (no gate passes)
+            assert math.isinf(got), (trial, got)
+        else:
+            assert got == pytest.approx(want, rel=1e-10)
