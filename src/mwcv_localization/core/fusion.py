@@ -183,6 +183,7 @@ class FusionCore:
         self._last_imu_ns: int | None = None
         self.w_last = np.zeros(3)  # the last IMU sample (base_link, raw)
         self._f_last = np.zeros(3)
+        self._last_floats: tuple = (None, None, None, None)  # (w_last, _f_last, as floats)
         self.dt_imu_s = 0.01  # running mean IMU interval (ZUPT window, twist covariance)
         # GNSS health (written by the coupling, read by mode and status)
         self.last_gnss_ns: int | None = None
@@ -373,7 +374,9 @@ class FusionCore:
         if self._last_imu_ns is not None and stamp <= self._last_imu_ns:
             self.warn("imu_duplicate", "IMU sample with a repeated stamp dropped")
             return
-        w_b, f_b, spike = self.screen.screen(w_b, f_b)
+        # the sample as floats too (issue 18: the screen, the trapezoid means and the rate
+        # sums read them; the previous sample's are kept with it in _last_floats)
+        w_b, f_b, wl, fl, spike = self.screen.screen_lists(w_b, f_b, w_b.tolist(), f_b.tolist())
         if spike:
             c.imu_rejected += 1
             self.warn("imu_rejected", "IMU spike replaced by the previous sample", count=False)
@@ -388,14 +391,17 @@ class FusionCore:
         else:
             dt = (stamp - self._t_ns) / _NS
             # the trapezoid means on floats (the same two roundings as numpy's per element)
-            wl, fl = w_b.tolist(), f_b.tolist()
             if dt > 0.0:
                 if self.filter.reference:
                     self.filter.propagate(dt, 0.5 * (self.w_last + w_b),
                                           0.5 * (self._f_last + f_b))
                 else:
-                    w0, w1, w2 = self.w_last.tolist()
-                    f0, f1, f2 = self._f_last.tolist()
+                    lw, lf, lwl, lfl = self._last_floats
+                    if lw is self.w_last and lf is self._f_last:
+                        (w0, w1, w2), (f0, f1, f2) = lwl, lfl
+                    else:  # w_last set from outside (tests), or the start
+                        w0, w1, w2 = self.w_last.tolist()
+                        f0, f1, f2 = self._f_last.tolist()
                     self.filter.propagate(dt, (0.5 * (w0 + wl[0]), 0.5 * (w1 + wl[1]),
                                                0.5 * (w2 + wl[2])),
                                           (0.5 * (f0 + fl[0]), 0.5 * (f1 + fl[1]),
@@ -403,6 +409,7 @@ class FusionCore:
             self._t_ns = stamp
             self._constraints(stamp, w_b, f_b, wl)
         self.w_last, self._f_last = w_b, f_b
+        self._last_floats = (w_b, f_b, wl, fl)
         self._last_imu_ns = stamp
         if self._t_ns is None:
             self._t_ns = stamp

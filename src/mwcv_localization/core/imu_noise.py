@@ -226,6 +226,8 @@ class SpikeScreen:
         self._run = 0
         self._w: np.ndarray | None = None
         self._f: np.ndarray | None = None
+        self._wl: list | None = None  # the same as floats (screen_lists)
+        self._fl: list | None = None
 
     def screen(self, w: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
         """``(w, f, replaced)``: the sample to integrate and whether it was a spike."""
@@ -241,4 +243,28 @@ class SpikeScreen:
                 return w0, f0, True
         self._run = 0
         self._w, self._f = w, f
+        self._wl = self._fl = None
         return w, f, False
+
+    def screen_lists(self, w: np.ndarray, f: np.ndarray, wl: list, fl: list
+                     ) -> tuple[np.ndarray, np.ndarray, list, list, bool]:
+        """:meth:`screen` of a sample given also as floats (``wl``, ``fl``: ``w.tolist()``,
+        ``f.tolist()``): the same six differences on floats (bit for bit numpy's), and the
+        sample kept returned in both forms (the fusion core's IMU step, issue 18: two numpy
+        subtractions and conversions fewer per sample)."""
+        w0 = self._w
+        if w0 is not None and self._run < self.max_run:
+            if self._wl is None:  # kept by screen()
+                self._wl, self._fl = w0.tolist(), self._f.tolist()
+            (a0, b0, c0), (d0, e0, g0) = self._wl, self._fl
+            a, b, c = wl[0] - a0, wl[1] - b0, wl[2] - c0
+            d, e, g = fl[0] - d0, fl[1] - e0, fl[2] - g0
+            gj, aj = self.gyro_jump, self.accel_jump
+            if (a > gj or -a > gj or b > gj or -b > gj or c > gj or -c > gj
+                    or d > aj or -d > aj or e > aj or -e > aj or g > aj or -g > aj):
+                self._run += 1
+                self.rejected += 1
+                return w0, self._f, self._wl, self._fl, True
+        self._run = 0
+        self._w, self._f, self._wl, self._fl = w, f, wl, fl
+        return w, f, wl, fl, False

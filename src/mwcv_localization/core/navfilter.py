@@ -77,6 +77,8 @@ class NavFilter:
         self._fn_acc = np.zeros(3)
         self._C_acc = np.zeros((3, 3))
         self._steps = 0
+        # (C_bn, as 9 floats, b_g, as floats, b_a, as floats) of _propagate_floats
+        self._floats: tuple = (None,) * 6
 
     # ------------------------------------------------------------------ life cycle
     def start(self, nav: NavState, P0: np.ndarray) -> None:
@@ -148,27 +150,37 @@ class NavFilter:
         if isinstance(self._fn_acc, np.ndarray):  # after a propagate_cov or a reset
             self._fn_acc = self._fn_acc.tolist()
             self._C_acc = self._C_acc.ravel().tolist()
-        fa, Ca = self._fn_acc, self._C_acc
+        fa = self._fn_acc
         for _ in range(n):
-            bg0, bg1, bg2 = nav.b_g_radps.tolist()
-            ba0, ba1, ba2 = nav.b_a_mps2.tolist()
-            C0 = nav.C_bn.ravel().tolist()
+            # the attitude and biases as floats, kept with the arrays they were read from (no
+            # code writes into these arrays: every change assigns a new one; issue 18)
+            cache = self._floats
+            if cache[0] is nav.C_bn:
+                C0 = cache[1]
+            else:
+                C0 = nav.C_bn.ravel().tolist()
+            if cache[2] is nav.b_g_radps and cache[4] is nav.b_a_mps2:
+                (bg0, bg1, bg2), (ba0, ba1, ba2) = cache[3], cache[5]
+            else:
+                bg0, bg1, bg2 = bg = nav.b_g_radps.tolist()
+                ba0, ba1, ba2 = ba = nav.b_a_mps2.tolist()
+                cache = (None, None, nav.b_g_radps, bg, nav.b_a_mps2, ba)
             C1, f_n = mechanize_floats(nav, C0, (w0 - bg0, w1 - bg1, w2 - bg2),
                                        (f0 - ba0, f1 - ba1, f2 - ba2), h)
             nav.C_bn = np.array(C1).reshape(3, 3)
+            self._floats = (nav.C_bn, C1) + cache[2:]
             self._T_acc += h
             fa[0] += f_n[0] * h
             fa[1] += f_n[1] * h
             fa[2] += f_n[2] * h
-            for i in range(9):
-                Ca[i] += C1[i] * h
+            self._C_acc = [a + c * h for a, c in zip(self._C_acc, C1)]
             self._steps += 1
             if self._steps % 128 == 0:
                 nav.C_bn = reorthonormalize(nav.C_bn)
             if self._T_acc >= p.cov_period_s:
                 self.propagate_cov()  # resets the accumulators (numpy zeros)
                 self._fn_acc, self._C_acc = [0.0, 0.0, 0.0], [0.0] * 9
-                fa, Ca = self._fn_acc, self._C_acc
+                fa = self._fn_acc
 
     def propagate_cov(self) -> None:
         """Bring the covariance to the nominal state's time (module docstring)."""
