@@ -174,9 +174,9 @@ class ErrorStateKF:
         h = np.asarray(H, dtype=float).reshape(-1)
         y0 = float(np.asarray(y, dtype=float).reshape(-1)[0])
         r = float(np.asarray(R, dtype=float).reshape(-1)[0])
-        if h.shape[0] != self.n or np.size(H) != self.n or np.size(R) != 1:
-            raise ValueError(f"update_scalar: H must be (1, {self.n}) and R (1, 1); got H "
-                             f"{np.shape(H)}, R {np.shape(R)}")
+        if h.shape[0] != self.n or np.size(H) != self.n or np.size(R) != 1 or np.size(y) != 1:
+            raise ValueError(f"update_scalar: y must have 1 row, H be (1, {self.n}) and R (1, 1); "
+                             f"got y {np.shape(y)}, H {np.shape(H)}, R {np.shape(R)}")
         if not math.isfinite(y0 + r + float(h.sum())):  # a sum is finite iff every term is
             raise NonFiniteError("update: y, H and R must be finite")
         P = self._P

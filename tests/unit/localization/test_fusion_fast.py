@@ -248,6 +248,8 @@ def test_scalar_update_is_the_joseph_update_to_rounding():
         kf.update_scalar(np.array([np.nan]), np.ones((1, 15)), np.array([[1.0]]))
     with pytest.raises(ValueError):
         kf.update_scalar(np.array([0.0]), np.ones((2, 15)), np.eye(2))
+    with pytest.raises(ValueError):  # two innovations for one row, as update refuses them
+        kf.update_scalar(np.zeros(2), np.ones((1, 15)), np.array([[1.0]]))
 
 
 def test_fast_reset_jacobian_gives_the_full_one():
