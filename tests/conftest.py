@@ -35,10 +35,9 @@ def netns_capable() -> None:
 # at 1x) and many short ones; in collection order xdist gave a worker a long test near the end
 # and the other worker idled while it ran. Tests now start longest first (LPT scheduling),
 # from a shipped table of measured durations (tests/durations.json: setup + call + teardown
-# seconds per test id, from one whole-suite run), with xdist's `--maxschedchunk=1` so that
-# xdist hands each worker its next test only when it is free instead of a block of consecutive
-# ones. A module's tests stay together (ordered by the module's longest test, then longest first
-# inside it) so that module-scoped fixtures are built once per worker. A test the table does not
+# seconds per test id, from one whole-suite run), handed to a worker as it frees up (xdist
+# loadgroup, below). A module's tests stay together, ordered by the module's longest test (or
+# its shared-fixture group's total), longest first inside it. A test the table does not
 # know counts as DEFAULT_S (integration) or DEFAULT_UNIT_S: new tests need no table update to
 # run, only to be placed well; refresh the table with
 #   python -m pytest -n 4 --durations-table tests/durations.json
@@ -48,11 +47,24 @@ DEFAULT_S, DEFAULT_UNIT_S = 5.0, 0.5
 
 
 def pytest_configure(config):
-    # one test at a time per free worker (xdist's load scheduler otherwise sends each worker a
-    # block of consecutive tests up front: with the longest first, one worker would get them all);
-    # set here rather than in addopts so that `pytest -p no:xdist` still parses
-    if config.pluginmanager.hasplugin("xdist") and getattr(config.option, "maxschedchunk", 0) is None:
-        config.option.maxschedchunk = 1
+    # xdist's `loadgroup` in the order given (no reordering by group size): each worker takes
+    # its next test (or group) as it frees up, up to 3 queued (xdist's `load` sends each worker
+    # a block of consecutive tests up front: with the longest first, one worker would get them
+    # all), and the tests of a module that share a module-scoped fixture are one group, run by
+    # one worker (built once: one at a time, three workers built test_tight_fusion's 20 s
+    # fixtures three times). Set here rather than in addopts so that `pytest -p no:xdist`
+    # still parses; an explicit --dist other than load is kept.
+    if config.pluginmanager.hasplugin("xdist") and getattr(config.option, "dist", "no") == "load":
+        config.option.dist = "loadgroup"
+        config.option.loadscopereorder = False
+    if getattr(config, "workerinput", {}).get("mwcv_loadgroup"):
+        config.option.loadgroup = True  # a worker reports its tests' groups (xdist sets it from argv)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """(xdist, controller) Tell each worker that the run is loadgroup."""
+    node.workerinput["mwcv_loadgroup"] = node.config.getoption("dist") == "loadgroup"
 
 
 def pytest_addoption(parser):
@@ -80,11 +92,25 @@ def pytest_collection_modifyitems(session, config, items):
         return s
 
     by_module: dict[str, list] = {}
-    for item in items:  # dicts keep the collection order: the sort below is stable
+    for item in items:  # dicts keep the collection order: the sorts below are stable
         by_module.setdefault(item.nodeid.split("::", 1)[0], []).append(item)
-    groups = [sorted(its, key=lambda it: -seconds(it)) for its in by_module.values()]
-    groups.sort(key=lambda its: -seconds(its[0]))
-    items[:] = [it for its in groups for it in its]
+    groups = []
+    for module, its in by_module.items():
+        shared = [it for it in its if _shares_a_fixture(it)]
+        for it in shared:  # one xdist work unit (--dist loadgroup): its fixtures built once
+            it.add_marker(pytest.mark.xdist_group(module))
+        its.sort(key=lambda it: (it not in shared, -seconds(it)))
+        weight = max([sum(seconds(it) for it in shared)] + [seconds(it) for it in its if it not in shared])
+        groups.append((weight, its))
+    groups.sort(key=lambda g: -g[0])
+    items[:] = [it for _w, its in groups for it in its]
+
+
+def _shares_a_fixture(item) -> bool:
+    """The test uses a fixture of module, package or class scope (session ones are per worker)."""
+    info = getattr(item, "_fixtureinfo", None)
+    return info is not None and any(d.scope in ("module", "package", "class")
+                                    for defs in info.name2fixturedefs.values() for d in defs)
 
 
 _measured: dict[str, float] = {}

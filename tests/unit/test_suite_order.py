@@ -1,6 +1,7 @@
 """The suite's own scheduling (tests/conftest.py, issue 18): longest first, module by module,
 from the measured table; unknown tests placed by a default; the table written back; xdist
-handing out one test at a time. Run in-process through pytester on a copy of the conftest."""
+taking the order as given, a module's users of a shared fixture as one group. Run in-process
+through pytester on a copy of the conftest."""
 from __future__ import annotations
 
 import json
@@ -51,7 +52,28 @@ def test_durations_table_merges_what_ran_into_the_table(pytester):
     assert all(0.0 <= table[f"test_a.py::test_a{i}"] < 5.0 for i in (1, 2, 3))  # measured, not the old 99
 
 
-def test_xdist_hands_out_one_test_at_a_time_unless_told(pytester):
+def test_xdist_takes_the_order_as_given_with_groups_unless_told(pytester):
     _suite(pytester, {})
-    assert pytester.parseconfigure().getoption("maxschedchunk") == 1
-    assert pytester.parseconfigure("--maxschedchunk", "5").getoption("maxschedchunk") == 5
+    cfg = pytester.parseconfigure("--dist", "load")  # what -n N means
+    assert (cfg.getoption("dist"), cfg.getoption("loadscopereorder")) == ("loadgroup", False)
+    assert pytester.parseconfigure("--dist", "loadfile").getoption("dist") == "loadfile"
+
+
+def test_tests_sharing_a_module_fixture_are_one_group_weighed_by_their_total(pytester):
+    _suite(pytester, {"test_a.py::test_a1": 1.0, "test_b.py::test_b1": 2.0,
+                      "test_d.py::test_d1": 1.5, "test_d.py::test_d2": 1.5, "test_d.py::test_d3": 9.0})
+    pytester.makepyfile(test_d="""
+import pytest
+
+@pytest.fixture(scope="module")
+def built():
+    return 1
+
+def test_d1(built): pass
+def test_d2(built): pass
+def test_d3(): pass
+""")
+    # d's group (d1 + d2: 3 s) comes first in d, d3 (9 s, no shared fixture) after it; d weighs 9
+    assert _order(pytester)[:3] == ["test_d.py::test_d1", "test_d.py::test_d2", "test_d.py::test_d3"]
+    r = pytester.runpytest_inprocess("-p", "no:cacheprovider", "test_d.py", "-m", "xdist_group")
+    r.assert_outcomes(passed=2, deselected=1)  # the marker is on the fixture's users only
