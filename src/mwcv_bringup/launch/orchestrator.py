@@ -19,8 +19,9 @@
   is started with ``ip netns exec``, the monitor is created on the layout's orchestrator host,
   the namespaces are removed at shutdown;
 * no shared-memory file left behind: a process that exits cleanly removes its Fast DDS
-  segments itself; after the shutdown the orchestrator runs Fast DDS's own ``shm clean``, which
-  removes only the segments no live process holds (those of SIGKILLed nodes).
+  segments itself; the orchestrator notes each node's own segments while it lives and, after a
+  SIGKILL, removes those that no live process holds (:mod:`mwcv_bringup.launch.shm`; not the
+  machine-wide ``fastdds shm clean``, which races with participants starting in other runs).
 
 The orchestrator process hosts one small rclpy node (``mwcv_orchestrator``) in its own context
 for readiness, the clock and progress; everything else runs in the children.
@@ -44,6 +45,7 @@ import yaml
 
 from mwcv_bringup.graph import Graph, NodeSpec
 from mwcv_bringup.launch.placement import placement_for
+from mwcv_bringup.launch.shm import remove_unheld, segments_of
 from mwcv_bringup.nodes.probe import Probe
 
 _PR_SET_PDEATHSIG = 1
@@ -117,6 +119,8 @@ class Proc:
     next_start_at: float | None = None
     reader: threading.Thread | None = None
     recorded: bool = True  # the exit code of the current popen is in exit_codes
+    shm: set = field(default_factory=set)  # Fast DDS segments its processes mapped (launch.shm)
+    shm_seen_at: float = -math.inf  # monotonic time of the last look at its maps
 
     def record_exit(self) -> int | None:
         rc = self.popen.poll() if self.popen is not None else None
@@ -356,6 +360,9 @@ class Orchestrator:
         self._run_kill_schedule()
         now = time.monotonic()
         for p in self.procs.values():
+            if p.alive and now - p.shm_seen_at > 0.5:  # its segments, for a cleanup after a SIGKILL
+                p.shm |= segments_of(p.popen.pid)
+                p.shm_seen_at = now
             if p.popen is not None and not p.stopping and p.next_start_at is None:
                 rc = p.record_exit()
                 if rc is None:
@@ -391,6 +398,7 @@ class Orchestrator:
         """Send ``sig`` to a running node (fault injection, tests)."""
         p = self.procs[name]
         if p.alive:
+            p.shm |= segments_of(p.popen.pid)
             os.kill(p.popen.pid, sig)
 
     def _stop_group(self, procs: list[Proc]) -> None:
@@ -432,5 +440,6 @@ class Orchestrator:
             self.monitor = None
         self.placement.down()
         if any(rc == -signal.SIGKILL for p in self.procs.values() for rc in p.exit_codes):
-            self.say(f"shared memory: {clean_shm()}")
+            removed, held = remove_unheld(set().union(*(p.shm for p in self.procs.values())))
+            self.say(f"shared memory: {removed} segments of killed nodes removed, {held} still held")
         return {n: p.exit_codes for n, p in self.procs.items()}
