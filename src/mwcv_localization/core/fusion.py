@@ -26,8 +26,10 @@ Design decisions (documented here, where they are made):
   ``process_until(t)`` processes those stamped ``<= t - latency_window_s``, so data that
   arrives up to ``latency_window_s`` late (GNSS latency, interleaved IMU/GNSS callbacks) is
   still used in time order. Anything older than what was already processed is **rejected and
-  counted** (``late``), not replayed: no state history is kept. Outputs are stamped with the
-  filter time they are valid at (``now - latency_window_s``), never extrapolated.
+  counted** (``late``), not replayed: no state history is kept. The window widens with the
+  delays it sees, up to ``latency_window_max_s`` (``_note_delay`` / ``_adapt_window`` say how).
+  Outputs are stamped with the filter time they are valid at (``now`` minus the window), never
+  extrapolated.
 * **IMU integration.** The mean rate over an interval is the mean of its two end samples
   (trapezoid). A measurement between two IMU samples is applied after integrating up to its
   stamp with the last sample held. Duplicated stamps are dropped (counted); long gaps are
@@ -427,7 +429,8 @@ class FusionCore:
 
     @property
     def latency_window_s(self) -> float:
-        """The latency window now [s] (``latency_window_s`` until a late measurement)."""
+        """The latency window now [s] (``latency_window_s`` until measurements arrive later than
+        2/3 of it behind the IMU)."""
         return self.latency_ns / _NS
 
     def flush(self) -> list:
