@@ -5,7 +5,9 @@
   down in order; children also get SIGTERM if the orchestrator itself dies (PR_SET_PDEATHSIG);
 * a log file per node (``<run>/logs/<name>.log``) and the same lines on the console prefixed
   ``[name]``;
-* readiness = a message actually seen on the node's ``ready_topic`` (not a sleep);
+* readiness = a message actually seen on the node's ``ready_topic`` (not a sleep); a recorder
+  has one too (:func:`recorder_readiness`): up once its bag holds the first message of each
+  ready topic of the graph it records, so "the graph is up" includes "the bag listens";
 * policy per node: ``required`` (its exit ends the run) and ``respawn`` (restarted after
   ``respawn_delay_s``, at most ``max_respawns`` times);
 * fault injection: ``kill_schedule`` sends a signal to a node once the graph's time (sim time
@@ -107,6 +109,32 @@ def pick_domain_id(seed: int | None = None) -> int:
     return lease_domain_id(DOMAIN_RANGE.start + (s * 7919) % len(DOMAIN_RANGE))
 
 
+def recorder_readiness(graph: Graph) -> dict[str, str]:
+    """Give every recorder of ``graph`` without a ``ready_topic`` its readiness; returns
+    {ready topic: type} of the topics it added (not contract topics: the monitor needs the type).
+
+    Decision (issue 18): a recorder used to have no ready topic, so a graph was "up" (and a test
+    went on to publish its step) while the bag was not yet listening: under load its
+    subscriptions matched 2 s later and the bag missed the saturation the test asserted. Now
+    the recorder's ``ready_topics`` parameter gets the ready topics of the graph's other nodes
+    that it records (the publishers the graph declares; a recorder selection that records none
+    of them is ready as soon as it is built and subscribed), and its ``ready_topic`` is its
+    ``~/ready`` (:mod:`mwcv_bringup.nodes.recorder`), which it publishes only once each of those
+    topics' first message is in the bag. :meth:`Orchestrator.wait_ready` then waits for it like
+    for any node."""
+    from mwcv_bringup.nodes.recorder import READY_TYPE, records
+    declared = [n.ready_topic for n in graph.nodes if n.node != "recorder" and n.ready_topic]
+    added = {}
+    for spec in graph.nodes:
+        if spec.node != "recorder" or spec.ready_topic:
+            continue
+        spec.ready_topic = f"{spec.fqn}/ready"
+        if not [t for t in spec.parameters.get("ready_topics", []) or [] if t]:
+            spec.parameters["ready_topics"] = sorted({t for t in declared if records(spec.parameters, t)}) or [""]
+        added[spec.ready_topic] = READY_TYPE
+    return added
+
+
 @dataclass
 class Proc:
     spec: NodeSpec
@@ -155,6 +183,7 @@ class Orchestrator:
         self.sigint_timeout_s = sigint_timeout_s
         self.sigterm_timeout_s = sigterm_timeout_s
         self._print = print_fn or (lambda s: print(s, flush=True))
+        self._ready_types = recorder_readiness(graph)  # before the specs are used
         self.procs: dict[str, Proc] = {n.name: Proc(n) for n in graph.nodes}
         self.log_dir = self.run_dir / "logs"
         self.param_dir = self.run_dir / "params"
@@ -203,7 +232,7 @@ class Orchestrator:
                  f"run folder {self.run_dir}")
         for p in self.procs.values():
             if p.spec.ready_topic:
-                self.monitor.watch(p.spec.ready_topic, decode=False)
+                self.monitor.watch(p.spec.ready_topic, self._ready_types.get(p.spec.ready_topic), decode=False)
             self._spawn(p)
         self.wait_ready(self.graph.ready_timeout_s)
 

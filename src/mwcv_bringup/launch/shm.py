@@ -21,20 +21,25 @@ from pathlib import Path
 SHM_DIR = Path("/dev/shm")
 
 
-def segments_of(pid: int) -> set[str]:
-    """The Fast DDS segment files (not ports, not lock files) process ``pid`` has mapped."""
+def mapped_files(pid: int, missing_ok: bool = True) -> set[str]:
+    """Every Fast DDS shared-memory file (segments, ports, locks) process ``pid`` has mapped: the
+    one reading of ``/proc/<pid>/maps`` the orchestrator and the tests share (a process that
+    uses no shared-memory transport maps none). A process that is gone (or not ours to read)
+    maps nothing, unless ``missing_ok`` is false (then the OSError is raised)."""
     try:
         maps = Path(f"/proc/{pid}/maps").read_text()
-    except OSError:  # gone, or not ours to read
+    except OSError:
+        if not missing_ok:
+            raise
         return set()
-    out = set()
-    for line in maps.splitlines():
-        f = line.rsplit(" ", 1)[-1]
-        name = f.rsplit("/", 1)[-1]
-        if f.startswith(str(SHM_DIR) + "/fastrtps_") and not name.startswith("fastrtps_port") \
-                and not name.endswith(("_el", "_sl")):
-            out.add(f)
-    return out
+    prefix = str(SHM_DIR) + "/fastrtps_"
+    return {f for line in maps.splitlines() if (f := line.rsplit(" ", 1)[-1]).startswith(prefix)}
+
+
+def segments_of(pid: int) -> set[str]:
+    """The Fast DDS segment files (not ports, not lock files) process ``pid`` has mapped."""
+    return {f for f in mapped_files(pid) if not (name := f.rsplit("/", 1)[-1]).startswith("fastrtps_port")
+            and not name.endswith(("_el", "_sl"))}
 
 
 def _locked(path: str) -> bool:

@@ -33,6 +33,14 @@ a graph: parameters ``topics``, ``all``, ``regex``, ``exclude``, ``output``, ...
   recorder leaves everything but the last < ``flush_period_s`` on disk; ``mwcv bag recover``
   makes such a bag whole. On SIGINT/SIGTERM the bag is finalised before the process exits.
 * Splitting: ``max_bag_duration_s`` / ``max_bag_size_bytes`` start a new ``<bag>_<i>.mcap``.
+* Readiness (issue 18, a flake: a bag that missed the first 2 s of a test's step): the recorder
+  is "up" once it has the first message of each topic of ``ready_topics`` (the orchestrator
+  gives it the ready topics of the graph's other nodes that it records,
+  :func:`mwcv_bringup.launch.orchestrator.recorder_readiness`): from then on it publishes
+  ``~/ready`` (:data:`READY_TYPE`, every ``READY_PERIOD_S``, naming those topics), the
+  recorder's ``ready_topic``. A received message, not a matched count, is the evidence: a
+  RELIABLE writer sends only to readers *it* has matched, which can be later than the reader's
+  own count says. What the graph published before that is not in the bag (docs/orchestration.md).
 """
 from __future__ import annotations
 
@@ -68,9 +76,15 @@ PARAMS = [
           0.0, 1e9, read_only=True),
     Param("max_bag_size_bytes", 0, "B", "split into a new storage file at this size (0: never)", 0, 2**62,
           read_only=True),
+    Param("ready_topics", [""], "", "recorded topics whose first message must be in the bag before ~/ready is "
+          "published (the orchestrator sets the graph's ready topics)", read_only=True),
     Param("take_period_s", 0.02, "s", "take every queued message this often (steady clock; 0: one executor "
           "callback per message)", 0.0, 1.0, read_only=True),
 ]
+
+#: The recorder's readiness topic (``~/ready``): its type, and how often it is published once ready.
+READY_TYPE = "std_msgs/msg/String"
+READY_PERIOD_S = 0.2
 
 _DEPTH = 100  # subscription queue: 1 s of a 100 Hz topic while the executor is busy
 
@@ -78,6 +92,32 @@ _DEPTH = 100  # subscription queue: 1 s of a 100 Hz topic while the executor is 
 def hidden(name: str) -> bool:
     """rosbag2's rule: a topic with a name part starting with '_' is hidden."""
     return any(part.startswith("_") for part in name.split("/"))
+
+
+def selects(name: str, topics: list[str], record_all: bool, regex: "re.Pattern | None",
+            exclude: "re.Pattern | None") -> bool:
+    """Whether a recorder with this selection records topic ``name`` (exclude first; listed
+    topics even when hidden; then every visible topic under ``all``, or those ``regex`` finds)."""
+    if exclude is not None and exclude.search(name):
+        return False
+    if name in topics:
+        return True
+    if hidden(name):
+        return False
+    return record_all or (regex is not None and regex.search(name) is not None)
+
+
+def records(params: dict, name: str) -> bool:
+    """Whether a recorder given these node ``parameters`` (``topics``, ``all``, ``regex``,
+    ``exclude``; the defaults of :data:`PARAMS` otherwise) records ``name``: the rule of
+    :class:`RecorderNode`, for a launcher that knows the parameters but not the node."""
+    raw = [t for t in params.get("topics", []) or [] if t]
+    regex, exclude = params.get("regex") or "", params.get("exclude") or ""
+    record_all = bool(params.get("all", False)) or "all" in raw
+    topics = [t if t.startswith("/") else "/" + t for t in raw if t != "all"]
+    record_all = record_all or not (topics or regex)  # nothing selected: everything (as __init__)
+    return selects(name, topics, record_all, re.compile(regex) if regex else None,
+                   re.compile(exclude) if exclude else None)
 
 
 def adapted_qos(offered: list[QoSProfile], default: QoSProfile | None = None) -> QoSProfile:
@@ -179,6 +219,14 @@ class RecorderNode(Node):
             if self._wanted(name):
                 self._subscribe(name, C.BY_NAME[name].type, _contract_qos(name))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._ready_topics = [t if t.startswith("/") else "/" + t for t in p["ready_topics"] if t]
+        self._ready_since: float | None = None
+        self._ready_t0 = time.monotonic()
+        self._ready_warned = False
+        from std_msgs.msg import String
+        self._ready_pub = self.create_publisher(String, "~/ready", 1)
+        self._ready_msg = String()
+        self.create_timer(READY_PERIOD_S, self._report_ready, clock=steady)
         self.create_timer(p["discovery_period_s"], self._discover, clock=steady)
         if p["flush_period_s"] > 0:
             self.create_timer(p["flush_period_s"], self._flush, clock=steady)
@@ -188,14 +236,26 @@ class RecorderNode(Node):
                                + (f" except /{self.exclude.pattern}/" if self.exclude else "") + f" into {out}")
         self._discover()
 
+    def _report_ready(self) -> None:
+        """Publish ``~/ready`` once the first message of every ``ready_topics`` entry is in the
+        bag (and from then on, every READY_PERIOD_S: a stream the orchestrator's monitor
+        catches whenever it matches, like any other node's ready topic)."""
+        if self._ready_since is None:
+            with self._lock:
+                missing = [t for t in self._ready_topics if self.counts.get(t, 0) == 0]
+            if missing:
+                if not self._ready_warned and time.monotonic() - self._ready_t0 > 10.0:
+                    self._ready_warned = True  # said once: what readiness still waits for
+                    self.get_logger().warn(f"not ready after 10 s: no message yet on {', '.join(missing)}")
+                return
+            self._ready_since = time.monotonic()
+            self._ready_msg.data = "recording; first message of " + (", ".join(self._ready_topics) or "no ready topic") \
+                + " in the bag"
+            self.get_logger().info(f"ready after {self._ready_since - self._ready_t0:.2f} s: {self._ready_msg.data}")
+        self._ready_pub.publish(self._ready_msg)
+
     def _wanted(self, name: str) -> bool:
-        if self.exclude is not None and self.exclude.search(name):
-            return False
-        if name in self.topics:
-            return True
-        if hidden(name):
-            return False
-        return self.all or (self.regex is not None and self.regex.search(name) is not None)
+        return selects(name, self.topics, self.all, self.regex, self.exclude)
 
     def _subscribe(self, name: str, type_name: str, qos: QoSProfile) -> None:
         try:

@@ -522,8 +522,9 @@ def mwcv_graph(request, tmp_path_factory):
             g.nodes.insert(0, NodeSpec(name="player", node="player", required=False, clock_source=g.use_sim_time,
                                        parameters={"bag": str(Path(replay).resolve()), "rate": float(replay_rate),
                                                    "clock": bool(g.use_sim_time)}))
+        own = {"recorder": {}} if record else {}  # nodes the fixture adds: their parameters once added
         for name, params in (parameters or {}).items():
-            g.node(name).parameters.update(params)
+            (own[name] if name in own else g.node(name).parameters).update(params)
         for name, rm in (remap or {}).items():
             g.node(name).remap.update(rm)
         kills = []
@@ -531,9 +532,12 @@ def mwcv_graph(request, tmp_path_factory):
             from mwcv_bringup.faults.plan import apply_to_graph, load as load_faults
             kills = apply_to_graph(g, load_faults(faults, [n.name for n in g.nodes]))
         if record:
+            # up (orchestrator.recorder_readiness) once its bag has the first message of each
+            # ready topic it records: what the graph publishes after mwcv_graph() returns is recorded
             g.record = list(record)
             g.nodes.append(NodeSpec(name="recorder", node="recorder", required=True,
-                                    parameters={"topics": list(record), "output": str(tmp / "run" / "bag")}))
+                                    parameters={"topics": list(record), "output": str(tmp / "run" / "bag"),
+                                                **own["recorder"]}))
         orch = Orchestrator(g, tmp / "run", next_domain_id(), echo=echo, print_fn=lambda _s: None)
         orch.kill_schedule = list(kills)
         handle = GraphHandle(orch)

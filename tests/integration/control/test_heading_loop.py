@@ -15,22 +15,14 @@ import numpy as np
 import pytest
 
 from mwcv_bringup.launch.report import heading_metrics, load_heading_series
-from mwcv_bringup.testing import assert_run_exit_codes
+from mwcv_bringup.launch.shm import mapped_files, segments_of
+from mwcv_bringup.testing import GraphTestError, assert_run_exit_codes
 from mwcv_msgs_py.bag import bag_info
 
 from .._graphs import heading_loop, yaw_deg
 
 pytestmark = pytest.mark.integration
 RECORD = ["/heading_ref", "/wheel_cmd", "/ground_truth/odom"]
-
-
-def _shm_mappings(pid: int) -> list[str]:
-    """Fast DDS shared-memory segments a process has mapped."""
-    try:
-        maps = Path(f"/proc/{pid}/maps").read_text()
-    except FileNotFoundError:
-        return []
-    return sorted({line.split()[-1] for line in maps.splitlines() if "/dev/shm/fast" in line})
 
 
 def _assert_gone(pids) -> None:
@@ -73,6 +65,34 @@ def test_heading_settles_on_reference_within_limit(mwcv_graph):
     assert m["commands_within_limit"] and m["max_abs_command"] > 2.9  # the step does saturate
 
 
+REFERENCE_ONLY = {"name": "rec_ready", "nodes": [
+    {"name": "heading_reference", "node": "heading_reference", "parameters": {"step_values_deg": [4.0]},
+     "required": True, "ready_topic": "/heading_ref"}]}
+
+
+def test_the_graph_is_up_only_once_the_bag_has_each_ready_topic(mwcv_graph):
+    """The recorder is part of the readiness (issue 18: the graph was "up" while the recorder's
+    subscriptions matched 2 s later, and the bag missed the step the test then published): it
+    reports ready (``/recorder/ready``) only once the first message of each ready topic of the
+    graph it records is in its bag, and the graph is up only then."""
+    g = mwcv_graph(REFERENCE_ONLY, record=["/heading_ref"])
+    rec = g.orch.procs["recorder"]
+    assert rec.spec.ready_topic == "/recorder/ready" and rec.ready
+    assert rec.spec.parameters["ready_topics"] == ["/heading_ref"]
+    deadline = time.monotonic() + 30.0  # its log reaches the file through the orchestrator's pipe
+    while "ready after" not in g.log("recorder") and time.monotonic() < deadline:
+        time.sleep(0.1)
+    log = g.log("recorder")
+    # the evidence, in order: the first /heading_ref taken into the bag, then the readiness
+    assert 0 <= log.index("/heading_ref: first message received") < log.index("ready after"), log[-2000:]
+    g.assert_exit_codes()
+    # a ready topic that never flows: the recorder never reports ready, so the graph never comes
+    # up (the old orchestrator, with no ready topic for the recorder, called this graph up at once)
+    with pytest.raises(GraphTestError, match=r"recorder \(no message on /recorder/ready\)"):
+        mwcv_graph(REFERENCE_ONLY, record=["/heading_ref", "/nobody/publishes"], ready_timeout=8.0,
+                   parameters={"recorder": {"ready_topics": ["/heading_ref", "/nobody/publishes"]}})
+
+
 def test_respawned_controller_recovers_the_loop(mwcv_graph):
     g = mwcv_graph(heading_loop(ctrl_respawn=True, ctrl_required=False, reference=False))
     g.publish_heading_ref(deg=10.0)
@@ -97,11 +117,11 @@ def test_required_node_death_ends_run_with_clear_reason_and_finalised_bag(mwcv_g
     from mwcv_bringup.testing import NodeDied
     g = mwcv_graph(heading_loop(duration_s=60.0), record=RECORD)
     g.sleep(1.0)
-    segments = [f for f in _shm_mappings(g.pid("plant")) if "port" not in f]
+    segments = sorted(segments_of(g.pid("plant")))
     # the leak check below needs something to check: on one host (fastdds.xml) Fast DDS maps
     # its shared-memory segments; none found means the check would pass without looking
     assert segments and all(Path(f).exists() for f in segments), \
-        f"the plant maps no Fast DDS shared-memory segment ({_shm_mappings(g.pid('plant'))}): nothing to check"
+        f"the plant maps no Fast DDS shared-memory segment ({sorted(mapped_files(g.pid('plant')))}): nothing to check"
     pids = [g.pid(n) for n in g.orch.procs]
     g.kill("plant", signal.SIGKILL)
     with pytest.raises(NodeDied, match="required node 'plant' exited with code -9"):

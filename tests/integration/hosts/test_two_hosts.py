@@ -15,12 +15,12 @@ import math
 import os
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mwcv_bringup.launch.placement import Netns
+from mwcv_bringup.launch.shm import mapped_files
 from mwcv_msgs_py import contract as C
 
 from .._graphs import yaw_deg
@@ -67,11 +67,6 @@ def _netns_ids() -> set[str]:
     return {line.split()[0] for line in r.stdout.splitlines() if line.strip()}
 
 
-def _shm_mappings(pid: int) -> list[str]:
-    maps = Path(f"/proc/{pid}/maps").read_text()
-    return sorted({line.split()[-1] for line in maps.splitlines() if "/dev/shm/fast" in line})
-
-
 @pytest.mark.timeout(480)  # its waits: ready 60 s, a sim-time wait (wall guard 10 x 25 + 30 s), 15 s, shutdown
 def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
     g = mwcv_graph(split_graph(), ready_timeout=60.0)
@@ -86,7 +81,7 @@ def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
     for node, host in expected.items():
         pid = g.pid(node)
         assert os.stat(f"/proc/{pid}/ns/net").st_ino == os.stat(f"/run/netns/{net.ns[host]}").st_ino, node
-        assert _shm_mappings(pid) == [], f"{node} uses shared memory: {_shm_mappings(pid)}"
+        assert not (shm := mapped_files(pid, missing_ok=False)), f"{node} uses shared memory: {sorted(shm)}"
         assert f"ip netns exec {net.ns[host]} " in g.log(node).splitlines()[0]
     c0 = {h: net.counters(h) for h in net.hosts}
 
