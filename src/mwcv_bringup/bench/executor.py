@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mwcv_bringup.launch.shm import remove_unheld, segments_of
+
 IMU_HZ, ODOM_HZ, CLOCK_HZ, TIMER_HZ = 200.0, 100.0, 100.0, 100.0
 KINDS = ("single", "events", "multi")
 _TCK = os.sysconf("SC_CLK_TCK")
@@ -208,10 +210,12 @@ def measure_one(kind: str, driver: _Driver, env: dict, seconds: float, log_dir: 
     proc = subprocess.Popen(cmd, env=e, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                             start_new_session=True)
     res: dict = {"executor": kind}
+    segments: set[str] = set()  # the target's own Fast DDS segments, removed if it has to be killed
     try:
         driver.reset()
         # up = echoes and ticks flowing (discovery done, timer follows /clock)
         driver.drive(20.0, until=lambda: len(driver.echo) > 20 and len(driver.ticks) > 20)
+        segments |= segments_of(proc.pid)
         if not (driver.echo and driver.ticks):
             res["error"] = f"target not up (echoes {len(driver.echo)}, ticks {len(driver.ticks)})"
             return res
@@ -247,6 +251,7 @@ def measure_one(kind: str, driver: _Driver, env: dict, seconds: float, log_dir: 
         th = threading.Thread(target=lambda: driver.drive(6.0, until=lambda: proc.poll() is not None), daemon=True)
         th.start()
         t_sig = time.monotonic()
+        segments |= segments_of(proc.pid)
         proc.send_signal(signal.SIGINT)
         try:
             rc = proc.wait(timeout=5.0)
@@ -258,8 +263,14 @@ def measure_one(kind: str, driver: _Driver, env: dict, seconds: float, log_dir: 
         th.join()
     finally:
         if proc.poll() is None:
+            segments |= segments_of(proc.pid)
             proc.kill()
             proc.wait()
+        if proc.returncode is not None and proc.returncode < 0:
+            # killed by a signal: its segments stay behind; only those, each only if nobody holds
+            # it (launch/shm.py; not the machine-wide `fastdds shm clean`, which can also take the
+            # not-yet-locked segment of a participant starting in another run at that moment)
+            remove_unheld(segments)
         log.close()
     return res
 
@@ -267,7 +278,7 @@ def measure_one(kind: str, driver: _Driver, env: dict, seconds: float, log_dir: 
 def compare(seconds: float = 8.0, repeats: int = 3, kinds=KINDS, work: Path | None = None,
             log=lambda s: None) -> dict:
     """Interleaved runs of every executor; medians and ratios against SingleThreadedExecutor."""
-    from mwcv_bringup.launch.orchestrator import clean_shm, pick_domain_id, ros_env
+    from mwcv_bringup.launch.orchestrator import pick_domain_id, ros_env
 
     work = Path(work or Path("bench") / "work" / f"executors_{time.time_ns()}")
     work.mkdir(parents=True, exist_ok=True)
@@ -285,8 +296,7 @@ def compare(seconds: float = 8.0, repeats: int = 3, kinds=KINDS, work: Path | No
                 log(f"executors: rep {rep} {kind}: " + json.dumps({k: (round(v, 4) if isinstance(v, float) else v)
                                                                     for k, v in r.items()}))
     finally:
-        driver.close()
-        clean_shm()
+        driver.close()  # in this process: it exits cleanly, removing its own segments
     out: dict = {"imu_hz": IMU_HZ, "odom_hz": ODOM_HZ, "clock_hz": CLOCK_HZ, "timer_hz": TIMER_HZ,
                  "window_s": seconds, "repeats": repeats, "runs": runs}
     med = {}

@@ -3,7 +3,7 @@
      Transports are left to rmw_fastrtps: with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST it
      configures shared memory + loopback UDP itself and ignores transports given here (checked:
      FASTDDS_BUILTIN_TRANSPORTS=UDPv4 and an XML UDPv4-only profile both still map /dev/shm).
-     The orchestrator removes segments a killed process leaves behind (`fastdds shm clean`).
+     The orchestrator removes the segments a killed node leaves behind (its own only: launch/shm.py).
      * Faster discovery of late joiners (measured: ~3 s with defaults, 0.25-0.5 s with this):
        five initial announcements every 100 ms, then a 0.5 s announcement period. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">

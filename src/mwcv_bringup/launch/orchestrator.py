@@ -87,19 +87,6 @@ def ros_env(domain_id: int, log_dir: Path | None = None, base: dict[str, str] | 
     return env
 
 
-def clean_shm() -> str:
-    """Remove Fast DDS shared-memory segments and ports that no live process holds.
-
-    Uses the ``fastdds shm clean`` tool the Fast DDS wheel ships (it checks the segments' locks,
-    so segments of running processes, ours or others', are kept). Returns its report.
-    """
-    tool = Path(sys.prefix) / "tools" / "fastdds" / "fastdds.py"
-    if not tool.is_file():
-        return "fastdds tool not found: shared memory not cleaned"
-    r = subprocess.run([sys.executable, str(tool), "shm", "clean"], capture_output=True, text=True, timeout=30)
-    return (r.stdout + r.stderr).strip().replace("\n", "; ")
-
-
 def pick_domain_id(seed: int | None = None) -> int:
     """A private domain id for this run, leased machine-wide (:mod:`mwcv_bringup.launch.domains`):
     the search starts at a point hashed from the pid (or ``seed``), and skips every id another run

@@ -58,3 +58,16 @@ def test_a_live_nodes_segment_is_found_and_kept_a_dead_ones_removed(shm_dir):
 def test_a_process_that_is_gone_has_no_segments():
     p = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     assert shm.segments_of(int(p.stdout)) == set()
+
+
+def test_no_code_path_runs_the_machine_wide_clean():
+    """Every cleanup is per run (remove_unheld of the killed process's own segments): the
+    orchestrator's and the executor benchmark's (bench/executor.py called the global
+    ``fastdds shm clean`` through orchestrator.clean_shm until issue 18's flake pass)."""
+    from pathlib import Path
+
+    import mwcv_bringup
+    root = Path(mwcv_bringup.__file__).parent.parent
+    offenders = [str(f.relative_to(root)) for f in root.rglob("*.py")
+                 if any(s in f.read_text(errors="replace") for s in ('"shm", "clean"', "clean_shm("))]
+    assert not offenders, f"machine-wide Fast DDS shm clean called from {offenders}"
