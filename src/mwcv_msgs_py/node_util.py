@@ -158,6 +158,22 @@ def spin(executor, stop: StopFlag, context=None) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
+#: ``MWCV_HANG_DUMP_S=<s>`` (environment): a node process that is still not out of :func:`run`
+#: ``<s>`` wall seconds after its stop was asked for (SIGINT/SIGTERM) writes the Python stacks of
+#: all its threads to stderr (its log), every ``<s>`` s until it exits, and SIGUSR1 writes them at
+#: any time (:mod:`faulthandler`; py-spy is not installed here). For diagnosing a node the
+#: orchestrator has to SIGKILL at shutdown; off by default (nothing installed).
+HANG_DUMP_ENV = "MWCV_HANG_DUMP_S"
+
+
+def _hang_dump_s() -> float | None:
+    v = os.environ.get(HANG_DUMP_ENV, "").strip()
+    try:
+        return float(v) if v and float(v) > 0 else None
+    except ValueError:
+        return None
+
+
 def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: str | None = None) -> int:
     """init, spin until SIGINT/SIGTERM, clean shutdown; returns the process exit code.
 
@@ -167,6 +183,17 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
     """
     from rclpy.signals import SignalHandlerOptions
     stop = stop_flag()  # the CLI installed it before the node's imports; else now
+    dump_s = _hang_dump_s()
+    if dump_s is not None:
+        import faulthandler
+        import signal
+        import threading
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
+
+        def arm(ev=stop.event) -> None:  # also when the hang is inside spin, before `finally`
+            ev.wait()
+            faulthandler.dump_traceback_later(dump_s, repeat=True)
+        threading.Thread(target=arm, name="hang-dump", daemon=True).start()
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = ex = None
     code = 0
@@ -188,6 +215,8 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
         print(f"error: {exc}", file=sys.stderr)
         code = 2
     finally:
+        if dump_s is not None:
+            faulthandler.dump_traceback_later(dump_s, repeat=True)  # (re)armed: the stop is under way
         if node is not None:
             close = getattr(node, "close", None)
             if close is not None:
@@ -208,4 +237,6 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
             node.destroy_node()
         rclpy.try_shutdown()
         release()
+        if dump_s is not None:
+            faulthandler.cancel_dump_traceback_later()
     return code
