@@ -158,9 +158,10 @@ def spin(executor, stop: StopFlag, context=None) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
-#: ``MWCV_HANG_DUMP_S=<s>`` (environment): a node process that is still not out of :func:`run`
-#: ``<s>`` wall seconds after its stop was asked for (SIGINT/SIGTERM) writes the Python stacks of
-#: all its threads to stderr (its log), every ``<s>`` s until it exits, and SIGUSR1 writes them at
+#: ``MWCV_HANG_DUMP_S=<s>`` (environment): a node process that has not exited ``<s>`` wall
+#: seconds after its stop was asked for (SIGINT/SIGTERM), or after :func:`run` returned, writes
+#: the Python stacks of all its threads to stderr (its log), every ``<s>`` s until it exits
+#: (or until the interpreter's own finalisation disables faulthandler), and SIGUSR1 writes them at
 #: any time (:mod:`faulthandler`; py-spy is not installed here). For diagnosing a node the
 #: orchestrator has to SIGKILL at shutdown; off by default (nothing installed).
 HANG_DUMP_ENV = "MWCV_HANG_DUMP_S"
@@ -237,6 +238,8 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
             node.destroy_node()
         rclpy.try_shutdown()
         release()
-        if dump_s is not None:
-            faulthandler.cancel_dump_traceback_later()
+        if dump_s is not None:  # re-armed, not cancelled: a hang after run() (the interpreter's
+            # exit: non-daemon threads joined, atexit, module teardown) dumps too, until
+            # faulthandler itself is finalised
+            faulthandler.dump_traceback_later(dump_s, repeat=True)
     return code

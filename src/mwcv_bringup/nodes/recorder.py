@@ -82,9 +82,11 @@ PARAMS = [
           "callback per message)", 0.0, 1.0, read_only=True),
 ]
 
-#: The recorder's readiness topic (``~/ready``): its type, and how often it is published once ready.
+#: The recorder's readiness topic (``~/ready``): its type, how often it is published once ready,
+#: and how often readiness is checked before (steady clock; a check is a few dict look-ups).
 READY_TYPE = "std_msgs/msg/String"
 READY_PERIOD_S = 0.2
+READY_CHECK_S = 0.05
 
 _DEPTH = 100  # subscription queue: 1 s of a 100 Hz topic while the executor is busy
 
@@ -221,12 +223,13 @@ class RecorderNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._ready_topics = [t if t.startswith("/") else "/" + t for t in p["ready_topics"] if t]
         self._ready_since: float | None = None
+        self._ready_published = -float("inf")
         self._ready_t0 = time.monotonic()
         self._ready_warned = False
         from std_msgs.msg import String
         self._ready_pub = self.create_publisher(String, "~/ready", 1)
         self._ready_msg = String()
-        self.create_timer(READY_PERIOD_S, self._report_ready, clock=steady)
+        self.create_timer(READY_CHECK_S, self._report_ready, clock=steady)
         self.create_timer(p["discovery_period_s"], self._discover, clock=steady)
         if p["flush_period_s"] > 0:
             self.create_timer(p["flush_period_s"], self._flush, clock=steady)
@@ -252,7 +255,10 @@ class RecorderNode(Node):
             self._ready_msg.data = "recording; first message of " + (", ".join(self._ready_topics) or "no ready topic") \
                 + " in the bag"
             self.get_logger().info(f"ready after {self._ready_since - self._ready_t0:.2f} s: {self._ready_msg.data}")
-        self._ready_pub.publish(self._ready_msg)
+        now = time.monotonic()
+        if now - self._ready_published >= READY_PERIOD_S - 1e-3:
+            self._ready_published = now
+            self._ready_pub.publish(self._ready_msg)
 
     def _wanted(self, name: str) -> bool:
         return selects(name, self.topics, self.all, self.regex, self.exclude)
