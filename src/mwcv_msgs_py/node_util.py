@@ -7,9 +7,12 @@ the node's ``params/*.yaml`` is checked against the table by a test.
 """
 from __future__ import annotations
 
+import faulthandler
 import math
 import os
+import signal
 import sys
+import threading
 from typing import Any, Callable, Sequence
 
 import rclpy
@@ -163,8 +166,14 @@ def spin(executor, stop: StopFlag, context=None) -> None:
 #: the Python stacks of all its threads to stderr (its log), every ``<s>`` s until it exits
 #: (or until the interpreter's own finalisation disables faulthandler), and SIGUSR1 writes them at
 #: any time (:mod:`faulthandler`; py-spy is not installed here). For diagnosing a node the
-#: orchestrator has to SIGKILL at shutdown; off by default (nothing installed).
+#: orchestrator has to SIGKILL at shutdown; off by default (no thread, no timer).
+#:
+#: SIGUSR1 is registered in every node (no cost until it comes): the orchestrator sends it to a
+#: node that is still running after SIGINT and SIGTERM, just before its SIGKILL, so the log of
+#: every hung exit holds the stacks where it hung (``Orchestrator._stop_group``), also in CI runs
+#: nobody set the variable for.
 HANG_DUMP_ENV = "MWCV_HANG_DUMP_S"
+STACKS_SIGNAL = signal.SIGUSR1
 
 
 def _hang_dump_s() -> float | None:
@@ -185,12 +194,8 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
     from rclpy.signals import SignalHandlerOptions
     stop = stop_flag()  # the CLI installed it before the node's imports; else now
     dump_s = _hang_dump_s()
+    faulthandler.register(STACKS_SIGNAL, all_threads=True)
     if dump_s is not None:
-        import faulthandler
-        import signal
-        import threading
-        faulthandler.register(signal.SIGUSR1, all_threads=True)
-
         def arm(ev=stop.event) -> None:  # also when the hang is inside spin, before `finally`
             ev.wait()
             faulthandler.dump_traceback_later(dump_s, repeat=True)

@@ -96,6 +96,18 @@ def pick_domain_id(seed: int | None = None) -> int:
     return lease_domain_id(DOMAIN_RANGE.start + (s * 7919) % len(DOMAIN_RANGE))
 
 
+def catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler installed for ``sig`` (``SigCgt`` of
+    ``/proc/<pid>/status``): a signal it does not catch may end it (SIGUSR1's default action)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (int(sig) - 1) & 1)
+    except (OSError, ValueError):
+        pass
+    return False
+
+
 def recorder_readiness(graph: Graph) -> dict[str, str]:
     """Give every recorder of ``graph`` without a ``ready_topic`` its readiness; returns
     {ready topic: type} of the topics it added (not contract topics: the monitor needs the type).
@@ -428,6 +440,8 @@ class Orchestrator:
                 break
             if sig != signal.SIGINT:
                 self.say(f"{', '.join(p.spec.name for p in live)} still running: sending {signal.Signals(sig).name}")
+            if sig == signal.SIGKILL:
+                self._dump_stacks(live)
             for p in live:
                 try:
                     os.killpg(p.popen.pid, sig)
@@ -442,6 +456,25 @@ class Orchestrator:
                 p.record_exit()
                 if p.reader is not None:
                     p.reader.join(timeout=2.0)
+
+    def _dump_stacks(self, procs: list[Proc], wait_s: float = 1.0) -> None:
+        """Before a SIGKILL: ask each hung node for its threads' Python stacks (SIGUSR1, which
+        :func:`mwcv_msgs_py.node_util.run` registers with faulthandler; written to its log), so
+        the log of a hung exit shows where it hung (issue 18: ``ctrl_scenario`` exited -9 in a CI
+        run with nothing in its log to say why)."""
+        from mwcv_msgs_py.node_util import STACKS_SIGNAL
+        sent = []
+        for p in procs:
+            if not catches(p.popen.pid, STACKS_SIGNAL):  # not (yet) in run(): SIGUSR1 would end it
+                continue
+            try:
+                os.kill(p.popen.pid, STACKS_SIGNAL)
+                sent.append(p)
+            except ProcessLookupError:
+                pass
+        if sent:
+            self.say(f"{', '.join(p.spec.name for p in sent)}: Python stacks requested (in the log) before the SIGKILL")
+            time.sleep(wait_s)  # the dump is written by a signal handler in C: fast, but the node may be starved
 
     def shutdown(self) -> dict[str, list[int]]:
         """Ordered shutdown: every node but the recorders (reverse start order), then the recorders."""
