@@ -439,7 +439,13 @@ def assert_run_exit_codes(codes: dict[str, list[int]], run_dir: str | Path,
             if (p := Path(run_dir) / "logs" / f"{n}.log").exists()}
     problems = check_exit_codes(codes, logs, killed)
     if problems:
-        raise GraphTestError("; ".join(problems) + f" (logs in {Path(run_dir) / 'logs'})")
+        # the offending nodes' log tails in the message itself: a CI run's tmp folders are gone
+        # by the time someone reads the failure (a hung node's stacks are there: orchestrator
+        # ._dump_stacks before its SIGKILL)
+        tails = "".join(f"\n--- last lines of {Path(run_dir) / 'logs' / f'{n}.log'} ---\n"
+                        + "\n".join(logs[n].splitlines()[-40:])
+                        for n in sorted(logs) if any(p.startswith(f"{n}:") for p in problems))
+        raise GraphTestError("; ".join(problems) + f" (logs in {Path(run_dir) / 'logs'})" + tails)
 
 
 def _level(status) -> int:

@@ -60,6 +60,22 @@ def _handle():
     return GraphHandle(orch), probe
 
 
+def test_a_run_s_failure_message_carries_the_offending_node_s_log_tail(tmp_path):
+    """A CI run's tmp folders are gone when the failure is read (issue 18's ctrl_scenario -9):
+    the message itself holds the log tail of each node that broke the policy, not of the others."""
+    from mwcv_bringup.testing import assert_run_exit_codes
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    (logs / "ctrl_scenario.log").write_text("# start 1: x\n" + "".join(f"line {i}\n" for i in range(100))
+                                            + "Thread 0x1 (most recent call first):\n  File x, line 1 in run\n")
+    (logs / "plant.log").write_text("# start 1: x\nplant was fine\n")
+    with pytest.raises(GraphTestError) as e:
+        assert_run_exit_codes({"plant": [0], "ctrl_scenario": [-9]}, tmp_path)
+    msg = str(e.value)
+    assert "ctrl_scenario: exit code -9" in msg and "most recent call first" in msg and "line 99" in msg
+    assert "line 10\n" not in msg and "plant was fine" not in msg  # the last 40 lines, the offender's only
+
+
 def test_history_needs_the_topic_watched_first():
     g, probe = _handle()
     probe.watch("/x").add(1.0, "orchestrator's")  # watched by the orchestrator, not by the test
