@@ -118,16 +118,16 @@ def recorder_readiness(graph: Graph) -> dict[str, str]:
     the recorder's ``ready_topics`` parameter gets the ready topics of the graph's other nodes
     that it records (the publishers the graph declares; a recorder selection that records none
     of them is ready as soon as it is built and subscribed), and its ``ready_topic`` is its
-    ``~/ready`` (:mod:`mwcv_bringup.nodes.recorder`), which it publishes only once each of those
+    ``~/_ready`` (:mod:`mwcv_bringup.nodes.recorder`), which it publishes only once each of those
     topics' first message is in the bag. :meth:`Orchestrator.wait_ready` then waits for it like
     for any node."""
-    from mwcv_bringup.nodes.recorder import READY_TYPE, records
+    from mwcv_bringup.nodes.recorder import READY_NAME, READY_TYPE, records
     declared = [n.ready_topic for n in graph.nodes if n.node != "recorder" and n.ready_topic]
     added = {}
     for spec in graph.nodes:
         if spec.node != "recorder" or spec.ready_topic:
             continue
-        spec.ready_topic = f"{spec.fqn}/ready"
+        spec.ready_topic = f"{spec.fqn}/{READY_NAME}"
         if not [t for t in spec.parameters.get("ready_topics", []) or [] if t]:
             spec.parameters["ready_topics"] = sorted({t for t in declared if records(spec.parameters, t)}) or [""]
         added[spec.ready_topic] = READY_TYPE

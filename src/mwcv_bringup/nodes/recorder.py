@@ -37,8 +37,9 @@ a graph: parameters ``topics``, ``all``, ``regex``, ``exclude``, ``output``, ...
   is "up" once it has the first message of each topic of ``ready_topics`` (the orchestrator
   gives it the ready topics of the graph's other nodes that it records,
   :func:`mwcv_bringup.launch.orchestrator.recorder_readiness`): from then on it publishes
-  ``~/ready`` (:data:`READY_TYPE`, every ``READY_PERIOD_S``, naming those topics), the
-  recorder's ``ready_topic``. A received message, not a matched count, is the evidence: a
+  ``~/_ready`` (:data:`READY_TYPE`, every ``READY_PERIOD_S``, naming those topics), the
+  recorder's ``ready_topic``; a hidden name, so that no recorder (``-a``) records it and a
+  standalone ``mwcv record`` adds no visible topic to the graph. A received message, not a matched count, is the evidence: a
   RELIABLE writer sends only to readers *it* has matched, which can be later than the reader's
   own count says. What the graph published before that is not in the bag (docs/orchestration.md).
 """
@@ -76,14 +77,15 @@ PARAMS = [
           0.0, 1e9, read_only=True),
     Param("max_bag_size_bytes", 0, "B", "split into a new storage file at this size (0: never)", 0, 2**62,
           read_only=True),
-    Param("ready_topics", [""], "", "recorded topics whose first message must be in the bag before ~/ready is "
+    Param("ready_topics", [""], "", "recorded topics whose first message must be in the bag before ~/_ready is "
           "published (the orchestrator sets the graph's ready topics)", read_only=True),
     Param("take_period_s", 0.02, "s", "take every queued message this often (steady clock; 0: one executor "
           "callback per message)", 0.0, 1.0, read_only=True),
 ]
 
-#: The recorder's readiness topic (``~/ready``): its type, how often it is published once ready,
+#: The recorder's readiness topic (``~/<READY_NAME>``, hidden): its name, its type, how often it is published once ready,
 #: and how often readiness is checked before (steady clock; a check is a few dict look-ups).
+READY_NAME = "_ready"
 READY_TYPE = "std_msgs/msg/String"
 READY_PERIOD_S = 0.2
 READY_CHECK_S = 0.05
@@ -227,7 +229,7 @@ class RecorderNode(Node):
         self._ready_t0 = time.monotonic()
         self._ready_warned = False
         from std_msgs.msg import String
-        self._ready_pub = self.create_publisher(String, "~/ready", 1)
+        self._ready_pub = self.create_publisher(String, f"~/{READY_NAME}", 1)
         self._ready_msg = String()
         self.create_timer(READY_CHECK_S, self._report_ready, clock=steady)
         self.create_timer(p["discovery_period_s"], self._discover, clock=steady)
@@ -240,7 +242,7 @@ class RecorderNode(Node):
         self._discover()
 
     def _report_ready(self) -> None:
-        """Publish ``~/ready`` once the first message of every ``ready_topics`` entry is in the
+        """Publish ``~/_ready`` once the first message of every ``ready_topics`` entry is in the
         bag (and from then on, every READY_PERIOD_S: a stream the orchestrator's monitor
         catches whenever it matches, like any other node's ready topic)."""
         if self._ready_since is None:

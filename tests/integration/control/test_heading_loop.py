@@ -73,11 +73,11 @@ REFERENCE_ONLY = {"name": "rec_ready", "nodes": [
 def test_the_graph_is_up_only_once_the_bag_has_each_ready_topic(mwcv_graph):
     """The recorder is part of the readiness (issue 18: the graph was "up" while the recorder's
     subscriptions matched 2 s later, and the bag missed the step the test then published): it
-    reports ready (``/recorder/ready``) only once the first message of each ready topic of the
+    reports ready (``/recorder/_ready``) only once the first message of each ready topic of the
     graph it records is in its bag, and the graph is up only then."""
     g = mwcv_graph(REFERENCE_ONLY, record=["/heading_ref"])
     rec = g.orch.procs["recorder"]
-    assert rec.spec.ready_topic == "/recorder/ready" and rec.ready
+    assert rec.spec.ready_topic == "/recorder/_ready" and rec.ready
     assert rec.spec.parameters["ready_topics"] == ["/heading_ref"]
     deadline = time.monotonic() + 30.0  # its log reaches the file through the orchestrator's pipe
     while "ready after" not in g.log("recorder") and time.monotonic() < deadline:
@@ -88,7 +88,7 @@ def test_the_graph_is_up_only_once_the_bag_has_each_ready_topic(mwcv_graph):
     g.assert_exit_codes()
     # a ready topic that never flows: the recorder never reports ready, so the graph never comes
     # up (the old orchestrator, with no ready topic for the recorder, called this graph up at once)
-    with pytest.raises(GraphTestError, match=r"recorder \(no message on /recorder/ready\)"):
+    with pytest.raises(GraphTestError, match=r"recorder \(no message on /recorder/_ready\)"):
         mwcv_graph(REFERENCE_ONLY, record=["/heading_ref", "/nobody/publishes"], ready_timeout=8.0,
                    parameters={"recorder": {"ready_topics": ["/heading_ref", "/nobody/publishes"]}})
 

@@ -22,7 +22,7 @@ def test_a_recorder_waits_for_the_ready_topics_it_records():
     added = recorder_readiness(g)
     rec = g.node("recorder")
     # the old orchestrator left the recorder without a ready topic: the graph was up before the bag listened
-    assert rec.ready_topic == "/recorder/ready" and added == {"/recorder/ready": READY_TYPE}
+    assert rec.ready_topic == "/recorder/_ready" and added == {"/recorder/_ready": READY_TYPE}
     assert rec.parameters["ready_topics"] == ["/ground_truth/odom", "/wheel_cmd"]  # not /heading_ref: no node declares it
     assert recorder_readiness(g) == {}  # idempotent: a recorder that has a ready topic is left alone
     assert rec.parameters["ready_topics"] == ["/ground_truth/odom", "/wheel_cmd"]
@@ -47,7 +47,7 @@ def test_given_ready_settings_are_kept_and_namespaced_recorders_get_their_own_to
     g = _graph({"topics": ["/wheel_cmd"], "ready_topics": ["/ground_truth/odom"]},
                extra=[NodeSpec(name="recorder", node="recorder", namespace="v2", parameters={"topics": ["all"]})])
     added = recorder_readiness(g)
-    assert added == {"/recorder/ready": READY_TYPE, "/v2/recorder/ready": READY_TYPE}
+    assert added == {"/recorder/_ready": READY_TYPE, "/v2/recorder/_ready": READY_TYPE}
     assert g.nodes[-1].parameters["ready_topics"] == ["/ground_truth/odom"]  # given: kept
     assert g.nodes[-2].parameters["ready_topics"] == ["/ground_truth/odom", "/localization/status", "/wheel_cmd"]
 
