@@ -39,9 +39,10 @@ a graph: parameters ``topics``, ``all``, ``regex``, ``exclude``, ``output``, ...
   :func:`mwcv_bringup.launch.orchestrator.recorder_readiness`): from then on it publishes
   ``~/_ready`` (:data:`READY_TYPE`, every ``READY_PERIOD_S``, naming those topics), the
   recorder's ``ready_topic``; a hidden name, so that no recorder (``-a``) records it and a
-  standalone ``mwcv record`` adds no visible topic to the graph. A received message, not a matched count, is the evidence: a
-  RELIABLE writer sends only to readers *it* has matched, which can be later than the reader's
-  own count says. What the graph published before that is not in the bag (docs/orchestration.md).
+  standalone ``mwcv record`` adds no visible topic to the graph. A received message, not a
+  matched count, is the evidence: a RELIABLE writer sends only to readers *it* has matched,
+  which can be later than the reader's own count says. What the graph published before that
+  is not in the bag (docs/orchestration.md).
 """
 from __future__ import annotations
 
@@ -83,8 +84,9 @@ PARAMS = [
           "callback per message)", 0.0, 1.0, read_only=True),
 ]
 
-#: The recorder's readiness topic (``~/<READY_NAME>``, hidden): its name, its type, how often it is published once ready,
-#: and how often readiness is checked before (steady clock; a check is a few dict look-ups).
+#: The recorder's readiness topic (``~/<READY_NAME>``, hidden): its name, its type, how often it
+#: is published once ready, and how often readiness is checked before (steady clock; a check is
+#: a few dict look-ups).
 READY_NAME = "_ready"
 READY_TYPE = "std_msgs/msg/String"
 READY_PERIOD_S = 0.2
@@ -254,8 +256,8 @@ class RecorderNode(Node):
                     self.get_logger().warn(f"not ready after 10 s: no message yet on {', '.join(missing)}")
                 return
             self._ready_since = time.monotonic()
-            self._ready_msg.data = "recording; first message of " + (", ".join(self._ready_topics) or "no ready topic") \
-                + " in the bag"
+            what = ", ".join(self._ready_topics) or "no ready topic"
+            self._ready_msg.data = f"recording; first message of {what} in the bag"
             self.get_logger().info(f"ready after {self._ready_since - self._ready_t0:.2f} s: {self._ready_msg.data}")
         now = time.monotonic()
         if now - self._ready_published >= READY_PERIOD_S - 1e-3:
