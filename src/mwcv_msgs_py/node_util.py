@@ -7,9 +7,12 @@ the node's ``params/*.yaml`` is checked against the table by a test.
 """
 from __future__ import annotations
 
+import faulthandler
 import math
 import os
+import signal
 import sys
+import threading
 from typing import Any, Callable, Sequence
 
 import rclpy
@@ -158,6 +161,29 @@ def spin(executor, stop: StopFlag, context=None) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
+#: ``MWCV_HANG_DUMP_S=<s>`` (environment): a node process that has not exited ``<s>`` wall
+#: seconds after its stop was asked for (SIGINT/SIGTERM), or after :func:`run` returned, writes
+#: the Python stacks of all its threads to stderr (its log), every ``<s>`` s until it exits
+#: (or until the interpreter's own finalisation disables faulthandler), and SIGUSR1 writes them at
+#: any time (:mod:`faulthandler`; py-spy is not installed here). For diagnosing a node the
+#: orchestrator has to SIGKILL at shutdown; off by default (no thread, no timer).
+#:
+#: SIGUSR1 is registered in every node (no cost until it comes): the orchestrator sends it to a
+#: node that is still running after SIGINT and SIGTERM, just before its SIGKILL, so the log of
+#: every hung exit holds the stacks where it hung (``Orchestrator._stop_group``), also in CI runs
+#: nobody set the variable for.
+HANG_DUMP_ENV = "MWCV_HANG_DUMP_S"
+STACKS_SIGNAL = signal.SIGUSR1
+
+
+def _hang_dump_s() -> float | None:
+    v = os.environ.get(HANG_DUMP_ENV, "").strip()
+    try:
+        return float(v) if v and float(v) > 0 else None
+    except ValueError:
+        return None
+
+
 def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: str | None = None) -> int:
     """init, spin until SIGINT/SIGTERM, clean shutdown; returns the process exit code.
 
@@ -167,6 +193,13 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
     """
     from rclpy.signals import SignalHandlerOptions
     stop = stop_flag()  # the CLI installed it before the node's imports; else now
+    dump_s = _hang_dump_s()
+    faulthandler.register(STACKS_SIGNAL, all_threads=True)
+    if dump_s is not None:
+        def arm(ev=stop.event) -> None:  # also when the hang is inside spin, before `finally`
+            ev.wait()
+            faulthandler.dump_traceback_later(dump_s, repeat=True)
+        threading.Thread(target=arm, name="hang-dump", daemon=True).start()
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = ex = None
     code = 0
@@ -188,6 +221,8 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
         print(f"error: {exc}", file=sys.stderr)
         code = 2
     finally:
+        if dump_s is not None:
+            faulthandler.dump_traceback_later(dump_s, repeat=True)  # (re)armed: the stop is under way
         if node is not None:
             close = getattr(node, "close", None)
             if close is not None:
@@ -208,4 +243,8 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
             node.destroy_node()
         rclpy.try_shutdown()
         release()
+        if dump_s is not None:  # re-armed, not cancelled: a hang after run() (the interpreter's
+            # exit: non-daemon threads joined, atexit, module teardown) dumps too, until
+            # faulthandler itself is finalised
+            faulthandler.dump_traceback_later(dump_s, repeat=True)
     return code

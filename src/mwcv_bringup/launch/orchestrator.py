@@ -5,7 +5,9 @@
   down in order; children also get SIGTERM if the orchestrator itself dies (PR_SET_PDEATHSIG);
 * a log file per node (``<run>/logs/<name>.log``) and the same lines on the console prefixed
   ``[name]``;
-* readiness = a message actually seen on the node's ``ready_topic`` (not a sleep);
+* readiness = a message actually seen on the node's ``ready_topic`` (not a sleep); a recorder
+  has one too (:func:`recorder_readiness`): up once its bag holds the first message of each
+  ready topic of the graph it records, so "the graph is up" includes "the bag listens";
 * policy per node: ``required`` (its exit ends the run) and ``respawn`` (restarted after
   ``respawn_delay_s``, at most ``max_respawns`` times);
 * fault injection: ``kill_schedule`` sends a signal to a node once the graph's time (sim time
@@ -85,19 +87,6 @@ def ros_env(domain_id: int, log_dir: Path | None = None, base: dict[str, str] | 
     return env
 
 
-def clean_shm() -> str:
-    """Remove Fast DDS shared-memory segments and ports that no live process holds.
-
-    Uses the ``fastdds shm clean`` tool the Fast DDS wheel ships (it checks the segments' locks,
-    so segments of running processes, ours or others', are kept). Returns its report.
-    """
-    tool = Path(sys.prefix) / "tools" / "fastdds" / "fastdds.py"
-    if not tool.is_file():
-        return "fastdds tool not found: shared memory not cleaned"
-    r = subprocess.run([sys.executable, str(tool), "shm", "clean"], capture_output=True, text=True, timeout=30)
-    return (r.stdout + r.stderr).strip().replace("\n", "; ")
-
-
 def pick_domain_id(seed: int | None = None) -> int:
     """A private domain id for this run, leased machine-wide (:mod:`mwcv_bringup.launch.domains`):
     the search starts at a point hashed from the pid (or ``seed``), and skips every id another run
@@ -105,6 +94,44 @@ def pick_domain_id(seed: int | None = None) -> int:
     from mwcv_bringup.launch.domains import DOMAIN_RANGE, lease_domain_id
     s = os.getpid() if seed is None else seed
     return lease_domain_id(DOMAIN_RANGE.start + (s * 7919) % len(DOMAIN_RANGE))
+
+
+def catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler installed for ``sig`` (``SigCgt`` of
+    ``/proc/<pid>/status``): a signal it does not catch may end it (SIGUSR1's default action)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (int(sig) - 1) & 1)
+    except (OSError, ValueError):
+        pass
+    return False
+
+
+def recorder_readiness(graph: Graph) -> dict[str, str]:
+    """Give every recorder of ``graph`` without a ``ready_topic`` its readiness; returns
+    {ready topic: type} of the topics it added (not contract topics: the monitor needs the type).
+
+    Decision (issue 18): a recorder used to have no ready topic, so a graph was "up" (and a test
+    went on to publish its step) while the bag was not yet listening: under load its
+    subscriptions matched 2 s later and the bag missed the saturation the test asserted. Now
+    the recorder's ``ready_topics`` parameter gets the ready topics of the graph's other nodes
+    that it records (the publishers the graph declares; a recorder selection that records none
+    of them is ready as soon as it is built and subscribed), and its ``ready_topic`` is its
+    ``~/_ready`` (:mod:`mwcv_bringup.nodes.recorder`), which it publishes only once each of those
+    topics' first message is in the bag. :meth:`Orchestrator.wait_ready` then waits for it like
+    for any node."""
+    from mwcv_bringup.nodes.recorder import READY_NAME, READY_TYPE, records
+    declared = [n.ready_topic for n in graph.nodes if n.node != "recorder" and n.ready_topic]
+    added = {}
+    for spec in graph.nodes:
+        if spec.node != "recorder" or spec.ready_topic:
+            continue
+        spec.ready_topic = f"{spec.fqn}/{READY_NAME}"
+        if not [t for t in spec.parameters.get("ready_topics", []) or [] if t]:
+            spec.parameters["ready_topics"] = sorted({t for t in declared if records(spec.parameters, t)}) or [""]
+        added[spec.ready_topic] = READY_TYPE
+    return added
 
 
 @dataclass
@@ -155,6 +182,7 @@ class Orchestrator:
         self.sigint_timeout_s = sigint_timeout_s
         self.sigterm_timeout_s = sigterm_timeout_s
         self._print = print_fn or (lambda s: print(s, flush=True))
+        self._ready_types = recorder_readiness(graph)  # before the specs are used
         self.procs: dict[str, Proc] = {n.name: Proc(n) for n in graph.nodes}
         self.log_dir = self.run_dir / "logs"
         self.param_dir = self.run_dir / "params"
@@ -203,7 +231,7 @@ class Orchestrator:
                  f"run folder {self.run_dir}")
         for p in self.procs.values():
             if p.spec.ready_topic:
-                self.monitor.watch(p.spec.ready_topic, decode=False)
+                self.monitor.watch(p.spec.ready_topic, self._ready_types.get(p.spec.ready_topic), decode=False)
             self._spawn(p)
         self.wait_ready(self.graph.ready_timeout_s)
 
@@ -412,6 +440,8 @@ class Orchestrator:
                 break
             if sig != signal.SIGINT:
                 self.say(f"{', '.join(p.spec.name for p in live)} still running: sending {signal.Signals(sig).name}")
+            if sig == signal.SIGKILL:
+                self._dump_stacks(live)
             for p in live:
                 try:
                     os.killpg(p.popen.pid, sig)
@@ -426,6 +456,25 @@ class Orchestrator:
                 p.record_exit()
                 if p.reader is not None:
                     p.reader.join(timeout=2.0)
+
+    def _dump_stacks(self, procs: list[Proc], wait_s: float = 1.0) -> None:
+        """Before a SIGKILL: ask each hung node for its threads' Python stacks (SIGUSR1, which
+        :func:`mwcv_msgs_py.node_util.run` registers with faulthandler; written to its log), so
+        the log of a hung exit shows where it hung (issue 18: ``ctrl_scenario`` exited -9 in a CI
+        run with nothing in its log to say why)."""
+        from mwcv_msgs_py.node_util import STACKS_SIGNAL
+        sent = []
+        for p in procs:
+            if not catches(p.popen.pid, STACKS_SIGNAL):  # not (yet) in run(): SIGUSR1 would end it
+                continue
+            try:
+                os.kill(p.popen.pid, STACKS_SIGNAL)
+                sent.append(p)
+            except ProcessLookupError:
+                pass
+        if sent:
+            self.say(f"{', '.join(p.spec.name for p in sent)}: Python stacks requested (in the log) before the SIGKILL")
+            time.sleep(wait_s)  # the dump is written by a signal handler in C: fast, but the node may be starved
 
     def shutdown(self) -> dict[str, list[int]]:
         """Ordered shutdown: every node but the recorders (reverse start order), then the recorders."""

@@ -439,7 +439,13 @@ def assert_run_exit_codes(codes: dict[str, list[int]], run_dir: str | Path,
             if (p := Path(run_dir) / "logs" / f"{n}.log").exists()}
     problems = check_exit_codes(codes, logs, killed)
     if problems:
-        raise GraphTestError("; ".join(problems) + f" (logs in {Path(run_dir) / 'logs'})")
+        # the offending nodes' log tails in the message itself: a CI run's tmp folders are gone
+        # by the time someone reads the failure (a hung node's stacks are there: orchestrator
+        # ._dump_stacks before its SIGKILL)
+        tails = "".join(f"\n--- last lines of {Path(run_dir) / 'logs' / f'{n}.log'} ---\n"
+                        + "\n".join(logs[n].splitlines()[-40:])
+                        for n in sorted(logs) if any(p.startswith(f"{n}:") for p in problems))
+        raise GraphTestError("; ".join(problems) + f" (logs in {Path(run_dir) / 'logs'})" + tails)
 
 
 def _level(status) -> int:
@@ -522,8 +528,9 @@ def mwcv_graph(request, tmp_path_factory):
             g.nodes.insert(0, NodeSpec(name="player", node="player", required=False, clock_source=g.use_sim_time,
                                        parameters={"bag": str(Path(replay).resolve()), "rate": float(replay_rate),
                                                    "clock": bool(g.use_sim_time)}))
+        own = {"recorder": {}} if record else {}  # nodes the fixture adds: their parameters once added
         for name, params in (parameters or {}).items():
-            g.node(name).parameters.update(params)
+            (own[name] if name in own else g.node(name).parameters).update(params)
         for name, rm in (remap or {}).items():
             g.node(name).remap.update(rm)
         kills = []
@@ -531,9 +538,12 @@ def mwcv_graph(request, tmp_path_factory):
             from mwcv_bringup.faults.plan import apply_to_graph, load as load_faults
             kills = apply_to_graph(g, load_faults(faults, [n.name for n in g.nodes]))
         if record:
+            # up (orchestrator.recorder_readiness) once its bag has the first message of each
+            # ready topic it records: what the graph publishes after mwcv_graph() returns is recorded
             g.record = list(record)
             g.nodes.append(NodeSpec(name="recorder", node="recorder", required=True,
-                                    parameters={"topics": list(record), "output": str(tmp / "run" / "bag")}))
+                                    parameters={"topics": list(record), "output": str(tmp / "run" / "bag"),
+                                                **own["recorder"]}))
         orch = Orchestrator(g, tmp / "run", next_domain_id(), echo=echo, print_fn=lambda _s: None)
         orch.kill_schedule = list(kills)
         handle = GraphHandle(orch)
