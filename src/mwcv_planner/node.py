@@ -352,6 +352,13 @@ class PlannerNode(Node):
         return prob
 
     def _plan(self, seq: int, start, goal, replan: bool = False) -> None:
+        # issue 18 aim 4: the solve (seconds of CPU for a first plan under load) at a lower OS
+        # priority, as the build: on the 2 cores it took the fusion's and the controller's CPU at 5x
+        # ("no GNSS update for 11 s" while it solved); Linux: this thread only
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+        except (AttributeError, OSError):
+            pass
         with self._busy:
             if seq != self.goal_seq:
                 return  # a newer goal (or replan) is queued behind this one

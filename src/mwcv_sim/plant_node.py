@@ -56,6 +56,7 @@ a second plant on a sim-time timer (``publish_clock: false``, the ``graph.vehicl
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from geometry_msgs.msg import TwistStamped
@@ -63,17 +64,19 @@ from mwcv_msgs.msg import WheelCommands
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py import codec
 from mwcv_msgs_py.bag import typestore
-from mwcv_msgs_py.codec import bag_types, rclpy_types, stamp_ns as header_ns, wheel_array
+from mwcv_msgs_py.codec import bag_types, rclpy_types, stamp_from_cdr, stamp_ns as header_ns, wheel_array
 from mwcv_msgs_py import health as H
 from mwcv_msgs_py.diagnostics import Updater
-from mwcv_msgs_py.node_util import Param, declare_all, run
+from mwcv_msgs_py.node_util import Param, declare_all, never_called, run, take_all, take_node
 from mwcv_msgs_py.qos import profile
 from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
+from mwcv_sim.core.lockstep import Lockstep
 from mwcv_sim.core.sensors import SENSOR_PARAMS, SensorSuite, truth_from_plant
 from mwcv_sim.msgs import odom_msg, sensor_messages
 
@@ -98,6 +101,18 @@ PARAMS = [
     Param("clock_max_rate_hz", 200.0, "Hz", "publish_clock: at most this many /clock messages per WALL second; "
           "above it every k-th tick's (k = ceil(publish_rate_hz x realtime_factor / this))", 1.0, 10000.0,
           read_only=True),
+    # issue 18 aim 4: overload slows the simulation instead of making the controller stale
+    # (decision and rule: mwcv_sim/core/lockstep.py; the default: module docstring)
+    Param("lockstep", True, "", "publish_clock: do not run ahead of the newest fresh wheel command (status OK or "
+          "SATURATED) by more than lockstep_max_lag_s of sim time; off: the wall rate whatever the controller does",
+          read_only=True),
+    Param("lockstep_max_lag_s", 0.05, "s", "lockstep: largest sim-time lead over the newest fresh command's stamp, "
+          "beyond the /clock granularity (k - 1 ticks at clock_every k); more than one tick", 0.0, 10.0,
+          read_only=True),
+    Param("lockstep_odometry_topic", "", "", "lockstep: also lock to this nav_msgs/Odometry topic's stamps (the "
+          "fusion's output the controller closes on, predicted to the newest IMU sample; empty: off)", read_only=True),
+    Param("lockstep_max_wait_s", 0.5, "s", "lockstep: largest WALL time one step waits for the controller; then "
+          "the plant runs free (said in /diagnostics) until the input catches up", 0.0, 10.0, read_only=True),
     Param("command_timeout_s", 0.5, "s", "wheel commands older than this (sim time) are replaced by zero", 0.0, 60.0),
     # off by default: the clock source's 100 Hz is the graph's pace, and every /tf subscriber would
     # deserialize the truth too; turn it on to see the truth next to the estimate in RViz/Foxglove
@@ -109,6 +124,7 @@ PARAMS = [
     *[Param(name, default, unit, desc, lo, hi, read_only=True) for name, default, unit, desc, lo, hi in SENSOR_PARAMS],
 ]
 _SENSOR_NAMES = [sp[0] for sp in SENSOR_PARAMS]
+_FRESH = (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED)  # computed on a fresh heading
 
 
 def clock_every(publish_rate_hz: float, realtime_factor: float, max_rate_hz: float) -> int:
@@ -138,6 +154,8 @@ class PlantNode(Node):
         self._u = np.zeros(4)
         self._u_stamp_ns: int | None = None
         self.publish_clock = p["publish_clock"]
+        self.locks: dict[str, Lockstep] = {}  # the clock source's lockstep per input (publish_clock and lockstep)
+        self._lock_sub = None
         self.sensors = SensorSuite({k: p[k] for k in _SENSOR_NAMES}, p["rate_hz"])
         self._k = 0  # plant steps since start
         self._prev_speed = self.plant.speed_mps
@@ -188,6 +206,25 @@ class PlantNode(Node):
                     f"/clock every {self.clock_every} ticks ({self.clock_every * self.substeps * self.dt_s * 1e3:.0f} ms "
                     f"of sim time, {p['publish_rate_hz'] * p['realtime_factor'] / self.clock_every:.0f} per wall "
                     f"second; clock_max_rate_hz {p['clock_max_rate_hz']:g})")
+            if p["lockstep"]:
+                period_ns = self.substeps * int(round(self.dt_s * 1e9))
+                if p["lockstep_max_lag_s"] * 1e9 <= period_ns:
+                    raise ValueError(f"lockstep_max_lag_s ({p['lockstep_max_lag_s']:g}) must exceed one tick "
+                                     f"({period_ns * 1e-9:g} s)")
+                # the controllers' clocks advance in /clock messages: k - 1 ticks more than the lag
+                bound = int(p["lockstep_max_lag_s"] * 1e9) + (self.clock_every - 1) * period_ns
+                self.locks[C.WHEEL_CMD.name] = Lockstep(bound, p["lockstep_max_wait_s"])
+                if p["lockstep_odometry_topic"]:  # taken raw on the tick, only its stamp read
+                    self._lock_take = take_node(self, "lockstep")
+                    topic = self.resolve_topic_name(p["lockstep_odometry_topic"])
+                    self._lock_sub = self._lock_take.create_subscription(Odometry, topic, never_called,
+                                                                         qos_profile_sensor_data, raw=True)
+                    self._lock_odom = topic
+                    self.locks[topic] = Lockstep(bound, p["lockstep_max_wait_s"])
+                self._lock_marks = {n: (0, 0.0) for n in self.locks}  # (timeouts, waited s) at the last diagnostics
+                self.get_logger().info(
+                    f"lockstep on {', '.join(self.locks)}: at most {bound * 1e-9:.3f} s of sim time ahead of the newest "
+                    f"stamp, waiting at most {p['lockstep_max_wait_s'] * 1e3:.0f} ms of wall time per step")
             wall = Clock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(self.substeps * self.dt_s / p["realtime_factor"], self._tick, clock=wall)
         else:
@@ -218,6 +255,11 @@ class PlantNode(Node):
         self._u = u
         self._u_stamp_ns = header_ns(msg.header)
         self.rate_cmd.tick(self.diag.now_ns())
+        lock = self.locks.get(C.WHEEL_CMD.name)
+        if lock is not None:
+            lock.on_input(self._u_stamp_ns, self._next_step_ns(), msg.status in _FRESH)
+            if any(lk.waiting for lk in self.locks.values()):  # the step waited for: now, not a period later
+                self._tick()
 
     def _on_cmd_vel(self, msg: TwistStamped) -> None:
         v = msg.twist.linear.x
@@ -227,12 +269,36 @@ class PlantNode(Node):
         self._v_cmd = min(max(v, 0.0), self.max_speed)  # forward only: the heading model has no reverse
         self._v_stamp_ns = header_ns(msg.header)
 
+    def _next_step_ns(self) -> int:
+        return self.sim_ns + self.substeps * int(round(self.dt_s * 1e9))
+
+    def _lockstep_allows(self) -> bool:
+        """Whether every input locked to lets the next step go (mwcv_sim/core/lockstep.py)."""
+        to_ns = self._next_step_ns()
+        if self._lock_sub is not None:
+            raw = take_all(self._lock_sub)
+            if raw:
+                self.locks[self._lock_odom].on_input(stamp_from_cdr(raw[-1]), to_ns)
+        wall = time.monotonic()
+        ok = True
+        for name, lock in self.locks.items():
+            timeouts = lock.timeouts
+            ok = lock.may_step(to_ns, wall) and ok  # every input asked: each keeps its own wait
+            if lock.timeouts != timeouts:
+                self.get_logger().warn(
+                    f"lockstep: nothing on {name} within {lock.max_wait_s * 1e3:.0f} ms of wall time at sim "
+                    f"{self.sim_ns * 1e-9:.3f} s (newest {lock.newest_ns * 1e-9:.3f} s): running free until it "
+                    f"catches up ({lock.timeouts} times)", throttle_duration_sec=2.0)
+        return ok
+
     def _now_ns(self) -> int:
         return self.sim_ns if self.publish_clock else self.get_clock().now().nanoseconds
 
     def _tick(self) -> None:
         """One publish period: ``substeps`` exact plant steps with the latest command held."""
         step_ns = int(round(self.dt_s * 1e9))
+        if self.locks and not self._lockstep_allows():
+            return  # waiting for the controller (lockstep): asked again at the next tick or command
         t0 = self.sim_ns if self.publish_clock else self._now_ns() - self.substeps * step_ns
         fresh = self._u_stamp_ns is not None and t0 - self._u_stamp_ns <= self.cmd_timeout_ns
         u = self._u if fresh else np.zeros(4)
@@ -273,8 +339,7 @@ class PlantNode(Node):
             self.pub_tf.publish(self._TFMessage(transforms=[t]))
 
     def _diag_sim(self, st: H.Status, now_ns: int) -> None:
-        """Real-time factor: sim time advanced per wall second since the last check."""
-        import time
+        """Real-time factor: sim time advanced per wall second since the last check; the lockstep."""
         wall = time.monotonic()
         sim = self._now_ns()
         st.add("plant_steps", self._k)
@@ -283,12 +348,28 @@ class PlantNode(Node):
             rtf = (sim - self._rtf_mark[1]) / 1e9 / (wall - self._rtf_mark[0])
             st.add("realtime_factor", rtf)
             st.add("realtime_factor_target", self.target_rtf)
+            held = ""
+            if self.locks:
+                waited = max(lk.waited_s - self._lock_marks[n][1] for n, lk in self.locks.items())
+                share = waited / (wall - self._rtf_mark[0])
+                st.add("lockstep_wall_share_waited", share)
+                if share > 0.01:
+                    held = f", {share:.0%} of the wall time waiting for the controller (lockstep)"
             if rtf < self.diag_rtf_warn * self.target_rtf:
                 st.merge(H.WARN, f"simulation at {rtf:.2f}x real time, target {self.target_rtf:g}x "
-                                 "(machine overloaded: every sensor runs slow in wall time)")
+                                 f"(machine overloaded: every sensor runs slow in wall time{held})")
             else:
                 st.message = f"{rtf:.2f}x real time"
         self._rtf_mark = (wall, sim)
+        for name, lock in self.locks.items():
+            st.add(f"lockstep {name} state", lock.state)
+            st.add(f"lockstep {name} waits", lock.waits)
+            st.add(f"lockstep {name} waited_s", lock.waited_s)
+            st.add(f"lockstep {name} timeouts", lock.timeouts)
+            if lock.timeouts > self._lock_marks[name][0]:
+                st.merge(H.WARN, f"lockstep: nothing on {name} within {lock.max_wait_s * 1e3:.0f} ms of wall time, "
+                                 f"the simulation ran free ({lock.timeouts} times)")
+            self._lock_marks[name] = (lock.timeouts, lock.waited_s)
 
 
 def main(args=None) -> int:

@@ -32,6 +32,10 @@ nodes:
       # 8 satellites, then 3 (no fix: the tightly coupled mode takes over) from 25 s to 40 s
       gnss_schedule_times_s: [0.0, 25.0, 40.0]
       gnss_schedule_counts: [8, 3, 8]
+      # lockstep (issue 18 aim 4, mwcv_sim/core/lockstep.py): the plant also waits for the fusion's
+      # output the controller closes on, so an overloaded machine slows the simulation instead of
+      # making the controller's heading stale (also while the planner solves, before tracking)
+      lockstep_odometry_topic: odometry/local
     clock_source: true
     required: true
     ready_topic: /ground_truth/odom

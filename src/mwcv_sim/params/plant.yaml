@@ -25,6 +25,10 @@
     publish_clock: false      # drive /clock (set use_sim_time on the other nodes)
     realtime_factor: 1.0      # sim seconds per wall second when publish_clock is true (0: as fast as possible)
     clock_max_rate_hz: 200.0  # publish_clock: at most this many /clock messages per wall second (5x: every 3rd tick) [Hz]
+    lockstep: true            # publish_clock: never more than lockstep_max_lag_s (sim) ahead of the newest fresh wheel command (mwcv_sim/core/lockstep.py)
+    lockstep_max_lag_s: 0.05  # lockstep: sim-time lead allowed beyond the /clock granularity (k - 1 ticks) [s]
+    lockstep_odometry_topic: ""   # lockstep: also lock to this Odometry's stamps (the mission: odometry/local); empty = off
+    lockstep_max_wait_s: 0.5  # lockstep: wall time one step waits at most, then the plant runs free until the input catches up [s]
     command_timeout_s: 0.5    # wheel commands older than this are replaced by zero [s]
     publish_tf: false                               # map -> truth/base_link on /tf with the ground truth (off: 100 Hz of TF from the clock source)
     truth_frame_prefix: truth/                      # the truth's body frame is <prefix>base_link (no collision with the estimate)

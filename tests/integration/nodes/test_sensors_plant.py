@@ -215,3 +215,51 @@ def test_plant_clock_at_a_bounded_wall_rate_faster_than_real_time(mwcv_graph):
     assert np.median(d_clk) == 30_000_000
     d_truth = np.diff(np.array([_t(m) for m in truth.messages()]))
     assert np.all(d_truth > 0) and np.all(d_truth % 10_000_000 == 0) and np.median(d_truth) == 10_000_000
+
+
+def _cmd(stamp_s: float, status: int):
+    from mwcv_msgs.msg import WheelCommands
+    m = WheelCommands()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(round(stamp_s * 1e9)), 1_000_000_000)
+    m.header.frame_id = C.FRAME_BASE
+    m.status = status
+    m.controller = "test"
+    return m
+
+
+def test_plant_lockstep_waits_for_a_fresh_command_then_runs_free(mwcv_graph):
+    """Lockstep (mwcv_sim/core/lockstep.py) at 5x: a HOLD_STALE command holds nothing; a fresh
+    (OK) command stamped S holds the clock at most the bound (0.05 s + 2 ticks of /clock
+    granularity = 0.07 s) past S for lockstep_max_wait_s of wall time, then the plant runs free
+    (one timeout, no second wait without a newer command). A plant without the lockstep runs on
+    past S at once; one that never gives up deadlocks; one that waits per step never reaches S + 3."""
+    from mwcv_msgs.msg import WheelCommands
+    graph = {"name": "plant_lockstep", "use_sim_time": True, "nodes": [
+        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
+         "parameters": {"publish_clock": True, "realtime_factor": 5.0, "lockstep_max_wait_s": 3.0,
+                        "imu_enabled": False, "compass_enabled": False, "gnss_enabled": False},
+         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"}]}
+    g = mwcv_graph(graph)
+    g.diagnostics()
+    clock = g.topic(C.CLOCK.name)
+    g.wait_for(C.CLOCK.name, lambda _m: g.now() > 1.0, timeout=60.0, description="1 s of sim time")
+    # not fresh: ignored (the clock passes its stamp + 1 s with no wait)
+    s0 = g.now() + 1.0
+    g.publish(C.WHEEL_CMD.name, _cmd(s0, WheelCommands.STATUS_HOLD_STALE))
+    g.wait_for(C.CLOCK.name, lambda _m: g.now() > s0 + 1.0, timeout=60.0, description="past a stale command")
+    # fresh, stamped ahead of the clock so that it has caught up when it arrives (locks at once)
+    s = g.now() + 2.0
+    g.publish(C.WHEEL_CMD.name, _cmd(s, WheelCommands.STATUS_OK))
+    g.wait_for(C.CLOCK.name, lambda _m: g.now() >= s - 0.03, timeout=60.0, description="the clock at the command")
+    t_held = time.monotonic()
+    g.sleep(1.0, clock="wall")  # within the 3 s wait: the clock stays at most 0.07 s past S
+    held = max(int(m.clock.sec) + int(m.clock.nanosec) * 1e-9 for m in clock.messages())
+    if time.monotonic() - t_held < 2.5:  # (a test process stalled longer than the wait proves nothing)
+        assert s - 0.03 <= held <= s + 0.07 + 1e-9, (held, s)
+    g.wait_for(C.CLOCK.name, lambda _m: g.now() > s + 3.0, timeout=60.0, description="running free after the wait")
+    st = g.wait_for_diagnostic("plant: simulation", lambda _lv: True, timeout=30.0)
+    kv = {v.key: v.value for v in st.values}
+    assert kv["lockstep /wheel_cmd timeouts"] == "1" and kv["lockstep /wheel_cmd waits"] == "1", kv
+    assert kv["lockstep /wheel_cmd state"] == "free", kv
+    assert 3.0 <= float(kv["lockstep /wheel_cmd waited_s"]) < 30.0, kv
+    g.assert_exit_codes()

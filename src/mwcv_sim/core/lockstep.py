@@ -1,0 +1,94 @@
+"""Lockstep of the clock source with the controller (issue 18 aim 4): the plant does not run
+ahead of the wheel commands it receives by more than a bounded lag of simulated time.
+
+Faster than real time on a loaded machine the clock source advances at its wall rate whatever
+the rest of the graph does: a fusion or a controller that gets less CPU than the rate needs falls
+behind in SIM time, and the controller's input goes stale (``stale_timeout_s`` 0.2 s of sim time
+is 40 ms of wall time at 5x; measured: 12-74 % of the commands HOLD_STALE while tracking at 5x,
+2026-12-18). Simulators with a controller in the loop step in lockstep with it instead (Gazebo's
+and PX4 SITL's lockstep): overload then slows the simulation, not the control loop.
+
+The rule (:class:`Lockstep`, one per input the plant locks to; it steps when all allow it):
+
+* The inputs: the wheel commands, *fresh* ones only (status OK or SATURATED: computed on a fresh
+  heading; HOLD_STALE and INVALID_INPUT do not count, a controller holding a safe command because
+  its input is missing must not hold the simulation too), stamped with the controller's sim time
+  when it computed them (``heading_ctrl`` stamps its ``now``); and, with
+  ``lockstep_odometry_topic``, the fusion's output the controller closes on (its stamp is the IMU
+  sample it is predicted to). The second bounds the fusion's lag directly, also while the
+  controller holds (before the first reference: the planner solving, seconds of CPU).
+* ``LOCKED``: the plant steps to sim time ``t`` only if ``t - newest_stamp <= bound_ns``.
+  Otherwise it waits (the step is not taken; the node asks again at its next timer tick or when
+  the input arrives), at most ``max_wait_s`` of WALL time per step; after that it takes the step
+  anyway and runs ``FREE``.
+* ``FREE`` (also the state before the input's first message: a graph without a controller, a
+  fault test that kills it, a controller holding): every step is taken at once, until a message
+  arrives that has caught up (it would allow the next step), then ``LOCKED`` again. A dead input
+  costs one wait of ``max_wait_s``, not one per step; a publisher whose stamps lag by design
+  (an odometry not predicted to the newest IMU sample, a test's fixed stamp) costs one wait and
+  never re-locks.
+
+No deadlock: every wait ends within ``max_wait_s`` of wall time. Bounding the lag bounds the
+controller's heading age: its clock is at most the plant's, which is at most ``bound_ns`` ahead
+of the newest heading the plant has seen (odometry input) and of the newest fresh command.
+"""
+from __future__ import annotations
+
+LOCKED, FREE = "locked", "free"
+
+
+class Lockstep:
+    """The clock source's lockstep with one input (module docstring).
+
+    ``bound_ns``: largest sim-time lead of a step over the input's newest stamp;
+    ``max_wait_s``: largest wall time one step waits before the plant runs free."""
+
+    def __init__(self, bound_ns: int, max_wait_s: float) -> None:
+        if bound_ns <= 0 or max_wait_s < 0:
+            raise ValueError(f"lockstep bound {bound_ns} ns and max wait {max_wait_s} s must be positive")
+        self.bound_ns = int(bound_ns)
+        self.max_wait_s = float(max_wait_s)
+        self.state = FREE
+        self.newest_ns: int | None = None  # newest counted stamp
+        self._wait_since: float | None = None  # wall s of the first refused try of the pending step
+        self.waits = 0          # steps that had to wait
+        self.waited_s = 0.0     # wall time spent waiting (finished waits)
+        self.timeouts = 0       # waits that ran out: the plant went free
+        self.locks = 0          # times it (re)locked
+
+    def on_input(self, stamp_ns: int, next_step_ns: int, counted: bool = True) -> None:
+        """A message of the input (``counted``: it counts, e.g. a fresh command); ``next_step_ns``:
+        the sim time the plant's next step goes to."""
+        if not counted:
+            return
+        if self.newest_ns is None or stamp_ns > self.newest_ns:
+            self.newest_ns = stamp_ns
+        if self.state == FREE and next_step_ns - self.newest_ns <= self.bound_ns:  # caught up
+            self.state = LOCKED
+            self.locks += 1
+
+    def may_step(self, to_ns: int, wall_s: float) -> bool:
+        """Whether the step to sim time ``to_ns`` is taken now (``wall_s``: a monotonic wall clock).
+        A refused step must be asked again (it is the same step until it is taken)."""
+        if self.state == FREE or to_ns - self.newest_ns <= self.bound_ns:
+            self._end_wait(wall_s)
+            return True
+        if self._wait_since is None:
+            self._wait_since = wall_s
+            self.waits += 1
+            return False
+        if wall_s - self._wait_since < self.max_wait_s:
+            return False
+        self._end_wait(wall_s)  # the input did not follow: run free (said in /diagnostics)
+        self.timeouts += 1
+        self.state = FREE
+        return True
+
+    @property
+    def waiting(self) -> bool:
+        return self._wait_since is not None
+
+    def _end_wait(self, wall_s: float) -> None:
+        if self._wait_since is not None:
+            self.waited_s += max(0.0, wall_s - self._wait_since)
+            self._wait_since = None
