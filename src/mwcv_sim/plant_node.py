@@ -52,6 +52,18 @@ a second plant on a sim-time timer (``publish_clock: false``, the ``graph.vehicl
 20 Hz sim timer) costs 0.083-0.093 cores at 500 ``/clock`` messages per wall second and
 0.041-0.044 at 167, the publisher 0.051-0.057 and 0.025-0.030 cores for 4 subscribers (A B A B,
 10 s, load 4-5; docs/orchestration.md).
+
+Decision (issue 18 aim 4, ``lockstep``, on by default): as the clock source the plant steps in
+lockstep with the controller's fresh wheel commands and, with ``lockstep_odometry_topic``, with
+the fusion's output the controller closes on (the rule and its bounds:
+:mod:`mwcv_sim.core.lockstep`): no step more than ``lockstep_max_lag_s`` (+ the ``/clock``
+granularity) ahead of them, each waiting at most ``lockstep_max_wait_s`` of wall time, then free
+until the input catches up. An overloaded machine then slows the simulation instead of making
+the controller stale. Measured (``mwcv up mission --rate 5 --duration 60``, docs/orchestration.md):
+stale share while tracking 34 % without (load 1), 0 % with (load 15, 0.9x reached); with a 50 ms
+wall bound the stalls at load 6 ran the wait out 15 times a run (17 % stale), with 0.5 s 6
+times at load 15 and no command stale, hence 0.5 s. A graph without a controller, or one whose controller holds, runs as before (nothing
+fresh: no lock); a killed controller costs one wait.
 """
 from __future__ import annotations
 
@@ -286,7 +298,7 @@ class PlantNode(Node):
             ok = lock.may_step(to_ns, wall) and ok  # every input asked: each keeps its own wait
             if lock.timeouts != timeouts:
                 self.get_logger().warn(
-                    f"lockstep: nothing on {name} within {lock.max_wait_s * 1e3:.0f} ms of wall time at sim "
+                    f"lockstep: nothing new on {name} within {lock.max_wait_s * 1e3:.0f} ms of wall time at sim "
                     f"{self.sim_ns * 1e-9:.3f} s (newest {lock.newest_ns * 1e-9:.3f} s): running free until it "
                     f"catches up ({lock.timeouts} times)", throttle_duration_sec=2.0)
         return ok
@@ -367,7 +379,7 @@ class PlantNode(Node):
             st.add(f"lockstep {name} waited_s", lock.waited_s)
             st.add(f"lockstep {name} timeouts", lock.timeouts)
             if lock.timeouts > self._lock_marks[name][0]:
-                st.merge(H.WARN, f"lockstep: nothing on {name} within {lock.max_wait_s * 1e3:.0f} ms of wall time, "
+                st.merge(H.WARN, f"lockstep: nothing new on {name} within {lock.max_wait_s * 1e3:.0f} ms of wall time, "
                                  f"the simulation ran free ({lock.timeouts} times)")
             self._lock_marks[name] = (lock.timeouts, lock.waited_s)
 

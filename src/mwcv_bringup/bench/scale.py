@@ -167,7 +167,11 @@ def mission_rtf(work: Path, rates=(5.0, 10.0, 20.0), sim_window_s: float = 40.0,
     ``warmup_sim_s`` after the controllers first close the loop, ``sim_window_s`` long (the drive
     towards the goal). Until 2026-12-18 the window was a fixed wall time (8 s), i.e.
     sim 20-180 s at 20x: mostly the vehicle standing at the goal, with the planner and the
-    controllers idle, so the rates were not compared on the same work."""
+    controllers idle, so the rates were not compared on the same work.
+    Since 2026-12-18 the plant steps in lockstep with the controller and the fusion
+    (``mwcv_sim/core/lockstep.py``): an overloaded machine shows as a rate reached below the one
+    asked, no longer as stale commands; ``overrides={"plant": {"lockstep": False}}`` (``--set
+    plant.lockstep=false``) measures the former free-running clock."""
     out: dict[str, Any] = {"load_avg_1m_before": os.getloadavg()[0]}
     for r in rates:
         res = mission_cpu(work, rate=r, sim_window_s=sim_window_s, warmup_sim_s=warmup_sim_s, extra_env=extra_env,

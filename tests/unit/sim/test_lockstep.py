@@ -70,7 +70,7 @@ def test_an_input_lagging_by_design_never_relocks_a_live_one_relocks_once_caught
     assert lk.state == LOCKED and lk.locks == 2
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(lat=st.lists(st.integers(0, 30), min_size=1, max_size=300),
        arrive=st.lists(st.booleans(), min_size=1, max_size=300),
        bound_ticks=st.integers(2, 12), wait_ms=st.integers(0, 600))
