@@ -243,12 +243,16 @@ def test_plant_lockstep_waits_for_a_fresh_command_then_runs_free(mwcv_graph):
     g.diagnostics()
     clock = g.topic(C.CLOCK.name)
     g.wait_for(C.CLOCK.name, lambda _m: g.now() > 1.0, timeout=60.0, description="1 s of sim time")
+    # matched both ways first (a sample published the moment the writer sees the reader can miss it)
+    g.publish(C.WHEEL_CMD.name, _cmd(0.0, WheelCommands.STATUS_HOLD_STALE), timeout=30.0)
+    g.sleep(1.0, clock="wall")
     # not fresh: ignored (the clock passes its stamp + 1 s with no wait)
     s0 = g.now() + 1.0
     g.publish(C.WHEEL_CMD.name, _cmd(s0, WheelCommands.STATUS_HOLD_STALE))
     g.wait_for(C.CLOCK.name, lambda _m: g.now() > s0 + 1.0, timeout=60.0, description="past a stale command")
-    # fresh, stamped ahead of the clock so that it has caught up when it arrives (locks at once)
-    s = g.now() + 2.0
+    # fresh, stamped ahead of the clock so that it has caught up when it arrives (locks at once;
+    # the publisher is matched already: the stamp is taken just before the publish)
+    s = g.now() + 5.0
     g.publish(C.WHEEL_CMD.name, _cmd(s, WheelCommands.STATUS_OK))
     g.wait_for(C.CLOCK.name, lambda _m: g.now() >= s - 0.03, timeout=60.0, description="the clock at the command")
     t_held = time.monotonic()
@@ -262,4 +266,45 @@ def test_plant_lockstep_waits_for_a_fresh_command_then_runs_free(mwcv_graph):
     assert kv["lockstep /wheel_cmd timeouts"] == "1" and kv["lockstep /wheel_cmd waits"] == "1", kv
     assert kv["lockstep /wheel_cmd state"] == "free", kv
     assert 3.0 <= float(kv["lockstep /wheel_cmd waited_s"]) < 30.0, kv
+    g.assert_exit_codes()
+
+
+def test_plant_lockstep_on_an_odometry_topic(mwcv_graph):
+    """``lockstep_odometry_topic``: the plant also waits for that Odometry's stamps (the mission's
+    odometry/local, the fusion's output), every message counting: one stamped S holds the clock
+    at most the bound past S, then after lockstep_max_wait_s it runs free (one timeout on that
+    input, the wheel-command input untouched). A plant that ignores the topic runs on at once."""
+    from nav_msgs.msg import Odometry
+    topic = "/test/odometry"
+    graph = {"name": "plant_lockstep_odom", "use_sim_time": True, "nodes": [
+        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
+         "parameters": {"publish_clock": True, "realtime_factor": 5.0, "lockstep_max_wait_s": 3.0,
+                        "lockstep_odometry_topic": topic,
+                        "imu_enabled": False, "compass_enabled": False, "gnss_enabled": False},
+         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"}]}
+    g = mwcv_graph(graph)
+    g.diagnostics()
+    clock = g.topic(C.CLOCK.name)
+    g.wait_for(C.CLOCK.name, lambda _m: g.now() > 1.0, timeout=60.0, description="1 s of sim time")
+    # matched both ways before the stamp is taken (a VOLATILE sample published the moment the
+    # writer sees the reader can miss a reader that has not matched the writer yet): a first one
+    # stamped 0, too old to lock anything, then a second of wall time
+    m = Odometry()
+    m.header.frame_id = C.FRAME_ODOM
+    g.publish(topic, m, timeout=30.0)
+    g.sleep(1.0, clock="wall")
+    s = g.now() + 5.0
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(round(s * 1e9)), 1_000_000_000)
+    g.publish(topic, m)
+    g.wait_for(C.CLOCK.name, lambda _m: g.now() >= s - 0.03, timeout=60.0, description="the clock at the stamp")
+    t_held = time.monotonic()
+    g.sleep(1.0, clock="wall")
+    held = max(int(c.clock.sec) + int(c.clock.nanosec) * 1e-9 for c in clock.messages())
+    if time.monotonic() - t_held < 2.5:  # (a test process stalled longer than the wait proves nothing)
+        assert s - 0.03 <= held <= s + 0.07 + 1e-9, (held, s)
+    g.wait_for(C.CLOCK.name, lambda _m: g.now() > s + 3.0, timeout=60.0, description="running free after the wait")
+    st = g.wait_for_diagnostic("plant: simulation", lambda _lv: True, timeout=30.0)
+    kv = {v.key: v.value for v in st.values}
+    assert kv[f"lockstep {topic} timeouts"] == "1" and kv[f"lockstep {topic} state"] == "free", kv
+    assert kv["lockstep /wheel_cmd waits"] == "0" and kv["lockstep /wheel_cmd state"] == "free", kv
     g.assert_exit_codes()
