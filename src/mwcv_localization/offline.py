@@ -30,6 +30,7 @@ from mwcv_msgs_py.bag import BagWriter, bag_info, read_messages
 from . import msgconv as M
 from .core.factory import INPUT_TOPICS, RAW_INPUT_TOPICS, input_topics, make_fusion  # noqa: F401 (the tools' API)
 from .core.fusion import FusionOutput, FusionStatus, LooseFusion
+from .core.jit import wanted as jit_wanted
 from .core.params import FusionParams
 
 from mwcv_msgs_py.units import NS_PER_S as _NS
@@ -169,7 +170,7 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
     total = sum(n for t, n in counts.items() if t in topics)
     thin = GnssThinning(t0, outages, gps_rate_hz)
     windows_ns = thin.windows_ns
-    fusion = make_fusion(params)
+    fusion = make_fusion(params, jit=jit_wanted(True))  # compiled kernels (core/jit.py)
     dropped = thin.dropped
     n_out = {C.ODOM_FILTERED.name: 0, C.GPS_FILTERED.name: 0, C.LOC_STATUS.name: 0}
     # tqdm draws on stderr only when it is a terminal (disable=None): no carriage returns in CI logs

@@ -28,6 +28,8 @@ import numpy as np
 from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.special import chdtri
 
+from .jit import kernel
+
 
 class NonFiniteError(FloatingPointError, ValueError):
     """A non-finite covariance or measurement inside the filter (the fusion core catches it:
@@ -48,6 +50,23 @@ class UpdateResult:
     nis: float  # normalised innovation squared y^T S^-1 y
     dof: int  # rows of the measurement
     dx: np.ndarray | None  # error-state estimate to inject (None when rejected)
+
+
+@kernel()
+def scalar_update(P: np.ndarray, h: np.ndarray, y0: float, r: float, gate: float) -> tuple:
+    """The arithmetic of :meth:`ErrorStateKF.update_scalar` (a kernel, :mod:`.jit`): ``b = P h``,
+    ``s = h^T b + r``, the NIS ``y0^2 / s`` gated, ``K = b / s``, ``P - K b^T`` and
+    ``dx = K y0``. Returns ``(accepted, nis, P, dx)`` (``P`` and ``dx`` unchanged / zero
+    when refused)."""
+    b = np.dot(P, h)  # P H^T (P is symmetric)
+    s = np.dot(h, b) + r
+    if not s > 0.0:
+        return False, math.inf, P, b * 0.0
+    nis = y0 * y0 / s
+    if not nis <= gate:
+        return False, nis, P, b * 0.0
+    K = b * (1.0 / s)
+    return True, nis, P - np.outer(K, b), K * y0
 
 
 class ErrorStateKF:
@@ -179,18 +198,15 @@ class ErrorStateKF:
                              f"got y {np.shape(y)}, H {np.shape(H)}, R {np.shape(R)}")
         if not math.isfinite(y0 + r + float(h.sum())):  # a sum is finite iff every term is
             raise NonFiniteError("update: y, H and R must be finite")
-        P = self._P
-        b = np.dot(P, h)  # P H^T (P is symmetric)
-        s = float(np.dot(h, b)) + r
-        if not s > 0.0:
-            return UpdateResult(False, math.inf, 1, None)
-        nis = y0 * y0 / s
-        if not nis <= gate:
+        accepted, nis, P, dx = self.scalar_kernel(self._P, np.ascontiguousarray(h), y0, r,
+                                                  float(gate))
+        if not accepted:
             return UpdateResult(False, nis, 1, None)
-        K = b * (1.0 / s)
-        self._P = P - np.outer(K, b)
+        self._P = P
         self.check_and_repair()
-        return UpdateResult(True, nis, 1, K * y0)
+        return UpdateResult(True, nis, 1, dx)
+
+    scalar_kernel = staticmethod(scalar_update)  # or its compiled version (NavFilter, jit.py)
 
     def consider_update(self, y, H, R, M: np.ndarray, gate: float = math.inf) -> UpdateResult:
         """Update with the gain restricted to ``K = M K_opt`` (Schmidt "consider" states: ``M``

@@ -6,6 +6,7 @@ from __future__ import annotations
 from mwcv_msgs_py import contract as C
 
 from .fusion import FusionCore, LooseFusion
+from .jit import wanted
 from .params import FusionParams
 
 INPUT_TOPICS = (C.IMU.name, C.GPS_FIX.name, C.GPS_VEL.name, C.COMPASS.name, C.VEHICLE_SPEED.name)
@@ -13,14 +14,20 @@ RAW_INPUT_TOPICS = (C.IMU.name, C.COMPASS.name, C.GNSS_RAW.name,
                     C.VEHICLE_SPEED.name)  # modes on /gnss/raw
 
 
-def make_fusion(params: FusionParams) -> FusionCore:
+def make_fusion(params: FusionParams, jit: bool | None = None) -> FusionCore:
     """The core for ``params.mode``: LooseFusion on gps/fix for 'loose', else TightFusion on
-    the raw epochs (loose_raw, tight, switching; core/tight.py)."""
+    the raw epochs (loose_raw, tight, switching; core/tight.py).
+
+    ``jit``: run the numba-compiled kernels (core/jit.py); None: only when
+    ``MWCV_FUSION_JIT=1`` (the node's default: no numba import, no compile at its start);
+    ``mwcv fuse`` passes ``jit.wanted(True)`` (on unless ``MWCV_FUSION_JIT=0``)."""
+    if jit is None:
+        jit = wanted(False)
     if params.mode == "loose":
-        return LooseFusion(params)
+        return LooseFusion(params, jit=jit)
     from .tight import TightFusion  # imported on demand: the loose mode never needs the raw models
 
-    return TightFusion(params)
+    return TightFusion(params, jit=jit)
 
 
 def input_topics(params: FusionParams) -> tuple[str, ...]:

@@ -143,10 +143,13 @@ class FusionCore:
         Run the straightforward numpy mechanisation instead of the float one
         (:meth:`~.navfilter.NavFilter.propagate`; the same outputs to rounding, issue 18): the
         slow path tests/unit/localization/test_fusion_fast.py compares against.
+    jit : bool
+        Run the fast path's kernels compiled by numba (:mod:`.jit`; the same arithmetic as
+        their Python form, to rounding; ignored with ``reference``).
     """
 
     def __init__(self, params: FusionParams | None = None, gnss: GnssCoupling | None = None,
-                 reference: bool = False) -> None:
+                 reference: bool = False, jit: bool = False) -> None:
         self.p = params if params is not None else FusionParams()
         p = self.p
         self.R_mount = rpy_to_dcm(*(math.radians(a) for a in p.imu_mounting_rpy_deg))
@@ -161,7 +164,7 @@ class FusionCore:
                               use_standstill=p.imu_noise_source == "max",
                               use_motion=p.imu_noise_source == "max" and p.imu_noise_in_motion)
         self.counters = Counters()
-        self.filter = NavFilter(p, self.noise, self.counters, reference=reference)
+        self.filter = NavFilter(p, self.noise, self.counters, reference=reference, jit=jit)
         self.screen = SpikeScreen(p.imu_spike_gyro_radps, p.imu_spike_accel_mps2)
         self.monitor = DivergenceMonitor(p.nis_window_s, p.nis_alarm_probability,
                                          p.nis_min_count, p.reject_timeout_s,
@@ -719,8 +722,9 @@ class LooseFusion(FusionCore):
         See :mod:`.params`; defaults are those of ``params/fusion.yaml``.
     """
 
-    def __init__(self, params: FusionParams | None = None, reference: bool = False) -> None:
-        super().__init__(params, LooseGnss(), reference=reference)
+    def __init__(self, params: FusionParams | None = None, reference: bool = False,
+                 jit: bool = False) -> None:
+        super().__init__(params, LooseGnss(), reference=reference, jit=jit)
 
 
 __all__ = ["FusionCore", "LooseFusion", "Mode", "GnssFix", "GnssVelocity", "OdometerSpeed",

@@ -50,6 +50,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import earth
+from .earth import normal_gravity, normal_gravity_dh, radii
+from .jit import kernel
 from .rotation import exp_so3, exp_so3_floats
 
 N_STATES = 15
@@ -100,9 +102,11 @@ class NavState:
         """
         R_M, R_N = earth.radii(self.lat_rad)
         h = self.h_m
-        self.lat_rad += dx[1] / (R_M + h)
-        self.lon_rad += dx[0] / ((R_N + h) * math.cos(self.lat_rad))
-        self.h_m += dx[2]
+        # as Python floats (issue 18, fourth pass: numpy scalars made every later float
+        # operation on the position ~5x slower; the same IEEE results)
+        self.lat_rad += float(dx[1]) / (R_M + h)
+        self.lon_rad += float(dx[0]) / ((R_N + h) * math.cos(self.lat_rad))
+        self.h_m += float(dx[2])
         self.v_enu_mps = self.v_enu_mps + dx[VEL]
         self.C_bn = exp_so3(dx[ATT]) @ self.C_bn
         self.b_a_mps2 = self.b_a_mps2 + dx[BA]
@@ -121,7 +125,8 @@ class NavState:
                          (lat_rad - self.lat_rad) * (R_M + h), h_m - h])
 
 
-def _frame_rates(lat: float, h: float, ve: float, vn: float) -> tuple:
+@kernel()
+def frame_rates(lat: float, h: float, ve: float, vn: float) -> tuple:
     """What both mechanisations need of the Earth at the vehicle, on floats: sin and cos of the
     latitude, the radii of curvature plus height ``R_M + h``, ``R_N + h`` (eq. 6-12, the same
     WGS-84 model as :func:`~.earth.radii`, from the sine already at hand), the Earth rate
@@ -133,6 +138,9 @@ def _frame_rates(lat: float, h: float, ve: float, vn: float) -> tuple:
     RMh, RNh = R_M + h, R_N + h
     we = earth.OMEGA_E_RADPS
     return (sl, cl, RMh, RNh, we * cl, we * sl, -vn / RMh, ve / RNh, ve * sl / (cl * RNh))
+
+
+_frame_rates = frame_rates  # (its former name)
 
 
 def mechanize(nav: NavState, omega_b_radps, f_b_mps2, dt_s: float) -> np.ndarray:
@@ -186,25 +194,42 @@ def mechanize(nav: NavState, omega_b_radps, f_b_mps2, dt_s: float) -> np.ndarray
     return f_n
 
 
-def mechanize_floats(nav: NavState, C0: list, w: tuple, f: tuple, dt_s: float
-                     ) -> tuple[list, tuple]:
-    """:func:`mechanize` on plain Python floats (the IMU-rate hot path, issue 18): the same
-    equations term by term, without a numpy call per 3-vector (each costs ~1 us of overhead,
-    the float arithmetic ~50 ns).
+def mechanize_floats(nav: NavState, C0, w: tuple, f: tuple, dt_s: float
+                     ) -> tuple[tuple, tuple]:
+    """:func:`mechanize` on plain floats (the IMU-rate hot path, issue 18): :func:`mechanize_step`
+    on ``nav``'s position and velocity, which it updates in place.
 
     ``C0``: ``nav.C_bn`` as 9 floats, row-major; ``w``, ``f``: the bias-corrected mean rate and
-    specific force (3 floats each). Updates ``nav``'s position and velocity in place and
-    returns ``(C1, f_n)``: the new attitude as 9 floats (the caller stores it) and the
-    specific force in ENU. The sums run in another order than numpy's 3x3 products, so the
-    results differ from :func:`mechanize` by rounding (1e-16 relative a step;
-    tests/unit/localization/test_fusion_fast.py bounds what that does to a whole drive).
-    """
-    lat, h = nav.lat_rad, nav.h_m
+    specific force (3 floats each). Returns ``(C1, f_n)``: the new attitude as 9 floats (the
+    caller stores it) and the specific force in ENU."""
     ve, vn, vu = nav.v_enu_mps.tolist()
-    sl, cl, RMh, RNh, wie_n, wie_u, wen_e, wen_n, wen_u = _frame_rates(lat, h, ve, vn)
+    lat, lon, h, ve1, vn1, vu1, C1, fe, fn, fu = mechanize_step(
+        nav.lat_rad, nav.lon_rad, nav.h_m, ve, vn, vu, tuple(C0), w[0], w[1], w[2], f[0], f[1],
+        f[2], dt_s)
+    nav.lat_rad, nav.lon_rad, nav.h_m = lat, lon, h
+    nav.v_enu_mps = np.array((ve1, vn1, vu1))
+    return C1, (fe, fn, fu)
+
+
+@kernel(calls=(frame_rates, exp_so3_floats, normal_gravity))
+def mechanize_step(lat: float, lon: float, h: float, ve: float, vn: float, vu: float, C0: tuple,
+                   w0: float, w1: float, w2: float, f0: float, f1: float, f2: float,
+                   dt_s: float) -> tuple:
+    """:func:`mechanize` on floats, the kernel of the IMU-rate hot path (issue 18; compiled by
+    :mod:`.jit` in ``mwcv fuse``): the same equations term by term, without a numpy call per
+    3-vector (each costs ~1 us of overhead, the float arithmetic ~50 ns).
+
+    ``C0``: the attitude ``C_b^n`` as 9 floats, row-major; ``w``, ``f``: the bias-corrected mean
+    rate and specific force. Returns ``(lat, lon, h, ve, vn, vu, C1, fe, fn, fu)``: the state
+    at the end of the step (``C1`` as 9 floats) and the specific force in ENU. The sums run in
+    another order than numpy's 3x3 products, so the results differ from :func:`mechanize` by
+    rounding (1e-16 relative a step; tests/unit/localization/test_fusion_fast.py bounds what
+    that does to a whole drive).
+    """
+    sl, cl, RMh, RNh, wie_n, wie_u, wen_e, wen_n, wen_u = frame_rates(lat, h, ve, vn)
     t0, t1, t2 = dt_s * wen_e, dt_s * (wie_n + wen_n), dt_s * (wie_u + wen_u)
     # body increment exp([omega dt x]) (Rodrigues)
-    e00, e01, e02, e10, e11, e12, e20, e21, e22 = exp_so3_floats(w[0] * dt_s, w[1] * dt_s, w[2] * dt_s)
+    e00, e01, e02, e10, e11, e12, e20, e21, e22 = exp_so3_floats(w0 * dt_s, w1 * dt_s, w2 * dt_s)
     m00, m01, m02, m10, m11, m12, m20, m21, m22 = C0
     # B = C0 E
     b00 = m00 * e00 + m01 * e10 + m02 * e20
@@ -217,23 +242,39 @@ def mechanize_floats(nav: NavState, C0: list, w: tuple, f: tuple, dt_s: float
     b21 = m20 * e01 + m21 * e11 + m22 * e21
     b22 = m20 * e02 + m21 * e12 + m22 * e22
     # C1 = (I - [theta x]) B, rows [1, t2, -t1], [-t2, 1, t0], [t1, -t0, 1]
-    C1 = [b00 + t2 * b10 - t1 * b20, b01 + t2 * b11 - t1 * b21, b02 + t2 * b12 - t1 * b22,
-          -t2 * b00 + b10 + t0 * b20, -t2 * b01 + b11 + t0 * b21, -t2 * b02 + b12 + t0 * b22,
-          t1 * b00 - t0 * b10 + b20, t1 * b01 - t0 * b11 + b21, t1 * b02 - t0 * b12 + b22]
-    f0, f1, f2 = f
-    fe = 0.5 * ((m00 + C1[0]) * f0 + (m01 + C1[1]) * f1 + (m02 + C1[2]) * f2)
-    fn = 0.5 * ((m10 + C1[3]) * f0 + (m11 + C1[4]) * f1 + (m12 + C1[5]) * f2)
-    fu = 0.5 * ((m20 + C1[6]) * f0 + (m21 + C1[7]) * f1 + (m22 + C1[8]) * f2)
-    g = earth.normal_gravity(lat, h)
+    c0, c1, c2 = b00 + t2 * b10 - t1 * b20, b01 + t2 * b11 - t1 * b21, b02 + t2 * b12 - t1 * b22
+    c3, c4, c5 = -t2 * b00 + b10 + t0 * b20, -t2 * b01 + b11 + t0 * b21, -t2 * b02 + b12 + t0 * b22
+    c6, c7, c8 = t1 * b00 - t0 * b10 + b20, t1 * b01 - t0 * b11 + b21, t1 * b02 - t0 * b12 + b22
+    fe = 0.5 * ((m00 + c0) * f0 + (m01 + c1) * f1 + (m02 + c2) * f2)
+    fn = 0.5 * ((m10 + c3) * f0 + (m11 + c4) * f1 + (m12 + c5) * f2)
+    fu = 0.5 * ((m20 + c6) * f0 + (m21 + c7) * f1 + (m22 + c8) * f2)
+    g = normal_gravity(lat, h)
     ax, ay, az = wen_e, 2.0 * wie_n + wen_n, 2.0 * wie_u + wen_u
     ve1 = ve + (fe - (ay * vu - az * vn)) * dt_s
     vn1 = vn + (fn - (az * ve - ax * vu)) * dt_s
     vu1 = vu + (fu - (ax * vn - ay * ve) - g) * dt_s
-    nav.h_m = h + 0.5 * (vu + vu1) * dt_s
-    nav.lat_rad = lat + 0.5 * (vn + vn1) / RMh * dt_s
-    nav.lon_rad = nav.lon_rad + 0.5 * (ve + ve1) / (RNh * cl) * dt_s
-    nav.v_enu_mps = np.array((ve1, vn1, vu1))
-    return C1, (fe, fn, fu)
+    return (lat + 0.5 * (vn + vn1) / RMh * dt_s, lon + 0.5 * (ve + ve1) / (RNh * cl) * dt_s,
+            h + 0.5 * (vu + vu1) * dt_s, ve1, vn1, vu1, (c0, c1, c2, c3, c4, c5, c6, c7, c8),
+            fe, fn, fu)
+
+
+@kernel(calls=(mechanize_step,))
+def propagate_step(lat: float, lon: float, h: float, ve: float, vn: float, vu: float,
+                   C0: tuple, w: tuple, f: tuple, b_g: tuple, b_a: tuple, dt_s: float,
+                   fa: tuple, Ca: tuple) -> tuple:
+    """One mechanisation step of :meth:`~.navfilter.NavFilter.propagate` with its accumulators
+    (the kernel the fusion core calls once per IMU sample, :mod:`.jit`): :func:`mechanize_step`
+    with the raw mean rates ``w``, ``f`` minus the biases, then ``fa += f_n dt`` and
+    ``Ca += C1 dt`` (the mean specific force and attitude of the covariance period).
+    Returns ``(lat, lon, h, ve, vn, vu, C1, fa, Ca)`` (tuples of 3 and 9 floats)."""
+    lat, lon, h, ve, vn, vu, C1, fe, fn, fu = mechanize_step(
+        lat, lon, h, ve, vn, vu, C0, w[0] - b_g[0], w[1] - b_g[1], w[2] - b_g[2],
+        f[0] - b_a[0], f[1] - b_a[1], f[2] - b_a[2], dt_s)
+    fa = (fa[0] + fe * dt_s, fa[1] + fn * dt_s, fa[2] + fu * dt_s)
+    Ca = (Ca[0] + C1[0] * dt_s, Ca[1] + C1[1] * dt_s, Ca[2] + C1[2] * dt_s,
+          Ca[3] + C1[3] * dt_s, Ca[4] + C1[4] * dt_s, Ca[5] + C1[5] * dt_s,
+          Ca[6] + C1[6] * dt_s, Ca[7] + C1[7] * dt_s, Ca[8] + C1[8] * dt_s)
+    return lat, lon, h, ve, vn, vu, C1, fa, Ca
 
 
 def reorthonormalize(C) -> np.ndarray:
@@ -241,6 +282,7 @@ def reorthonormalize(C) -> np.ndarray:
     return C + 0.5 * (_I3 - C @ C.T) @ C
 
 
+@kernel()
 def _gravity_dlat(lat_rad: float) -> float:
     """d(gamma)/d(lat) of Somigliana's formula at the ellipsoid [m/s^2 per rad]."""
     s, c = math.sin(lat_rad), math.cos(lat_rad)
@@ -283,10 +325,26 @@ def error_dynamics(nav: NavState, f_n_mps2, C_bn=None, tau_a_s: float = math.inf
     with ``M_r = d(2 w_ie + w_en)/d(dr)`` and ``M_v = d(w_en)/d(dv)``.
     """
     C = nav.C_bn if C_bn is None else C_bn
-    lat, h = nav.lat_rad, nav.h_m
     ve, vn, vu = float(nav.v_enu_mps[0]), float(nav.v_enu_mps[1]), float(nav.v_enu_mps[2])
     fe, fn, fu = float(f_n_mps2[0]), float(f_n_mps2[1]), float(f_n_mps2[2])
-    R_M, R_N = earth.radii(lat)
+    return error_dynamics_floats(float(nav.lat_rad), float(nav.h_m), ve, vn, vu, fe, fn, fu,
+                                 np.ascontiguousarray(C, dtype=float), float(tau_a_s),
+                                 float(tau_g_s))
+
+
+# the Earth model's functions the kernels below call (compiled with them, jit.py)
+kernel()(normal_gravity)
+kernel()(normal_gravity_dh)
+kernel()(radii)
+
+
+@kernel(calls=(radii, _gravity_dlat, normal_gravity_dh))
+def error_dynamics_floats(lat: float, h: float, ve: float, vn: float, vu: float, fe: float,
+                          fn: float, fu: float, C: np.ndarray, tau_a_s: float,
+                          tau_g_s: float) -> np.ndarray:
+    """:func:`error_dynamics` of the linearisation point as floats (``C``: the 3x3 attitude for
+    the bias couplings): the kernel (:mod:`.jit`)."""
+    R_M, R_N = radii(lat)
     RMh, RNh = R_M + h, R_N + h
     sl, cl = math.sin(lat), math.cos(lat)
     tl = sl / cl
@@ -313,7 +371,7 @@ def error_dynamics(nav: NavState, f_n_mps2, C_bn=None, tau_a_s: float = math.inf
     F[5, 1] = ve * m_n[1] - vn * m_n[0] - _gravity_dlat(lat) / RMh
     F[3, 2] = vn * b_u[2] - vu * b_u[1]
     F[4, 2] = vu * b_u[0] - ve * b_u[2]
-    F[5, 2] = ve * b_u[1] - vn * b_u[0] - earth.normal_gravity_dh(lat, h)
+    F[5, 2] = ve * b_u[1] - vn * b_u[0] - normal_gravity_dh(lat, h)
     # F_vv = -[(2 w_ie + w_en) x] + [v x] M_v
     wx, wy, wz = -vn / RMh, 2.0 * we * cl + ve / RNh, 2.0 * we * sl + ve * tl / RNh
     F[3, 4], F[3, 5] = wz, -wy
@@ -383,6 +441,7 @@ def process_noise(accel_noise_density: float, gyro_noise_density: float,
     return np.diag(q)
 
 
+@kernel()
 def discretize(F: np.ndarray, Qc: np.ndarray, T_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Transition matrix and discrete process noise over ``T_s`` (thesis eq. 6-4, 6-5).
 
@@ -405,3 +464,18 @@ def discretize(F: np.ndarray, Qc: np.ndarray, T_s: float) -> tuple[np.ndarray, n
     FQ = F @ Qc
     Qd = Qc * T_s + (FQ + FQ.T) * (0.5 * T_s * T_s) + (FQ @ F.T) * (T_s**3 / 3.0)
     return Phi, 0.5 * (Qd + Qd.T)
+
+
+@kernel(calls=(error_dynamics_floats, discretize))
+def propagate_cov15(P: np.ndarray, lat: float, h: float, ve: float, vn: float, vu: float,
+                    fe: float, fn: float, fu: float, C: np.ndarray, Qc: np.ndarray, T_s: float,
+                    tau_a_s: float, tau_g_s: float) -> np.ndarray:
+    """The covariance propagation of the 15-state filter over ``T_s`` in one kernel
+    (:mod:`.jit`): ``F`` at the linearisation point (:func:`error_dynamics_floats`: the mean
+    specific force ``f`` and attitude ``C`` of the period), ``Phi``, ``Qd``
+    (:func:`discretize`) and ``P <- Phi P Phi^T + Qd``, symmetrised: the numpy calls of
+    :meth:`~.eskf.ErrorStateKF.predict` in the same order."""
+    F = error_dynamics_floats(lat, h, ve, vn, vu, fe, fn, fu, C, tau_a_s, tau_g_s)
+    Phi, Qd = discretize(F, Qc, T_s)
+    P1 = np.dot(np.dot(Phi, P), Phi.T) + Qd
+    return 0.5 * (P1 + P1.T)

@@ -24,10 +24,12 @@ import math
 
 import numpy as np
 
-from .eskf import ErrorStateKF, NonFiniteError, UpdateResult
+from .eskf import ErrorStateKF, NonFiniteError, UpdateResult, scalar_update
 from .imu_noise import ImuNoise
+from . import jit as _jit
+from .jit import kernel
 from .ins import ATT, BA, BG, POS, VEL, NavState, discretize, error_dynamics, \
-    mechanize, mechanize_floats, process_noise, reorthonormalize
+    mechanize, process_noise, propagate_cov15, propagate_step, reorthonormalize
 from .params import FusionParams
 from .rotation import skew
 from .types import Counters
@@ -58,13 +60,33 @@ class StateBlock:
         """Add the block's slice of an error-state estimate to its nominal value."""
 
 
+@kernel()
+def reset_attitude(P: np.ndarray, d0: float, d1: float, d2: float) -> np.ndarray:
+    """``G P G^T`` for the reset Jacobian ``G = I + [d x]`` on the attitude block only (``d``:
+    half the injected attitude error; a kernel, :mod:`.jit`): ``G`` is the identity elsewhere,
+    so only those rows and columns change (``G_a P_a*``, then ``* G_a^T``; the same sums
+    without the exact zeros of the 15x15 products, issue 18; the caller symmetrises)."""
+    Ga = np.array(((1.0, -d2, d1), (d2, 1.0, -d0), (-d1, d0, 1.0)))
+    P = P.copy()
+    P[6:9] = Ga @ P[6:9]
+    P[:, 6:9] = P[:, 6:9] @ Ga.T
+    return P
+
+
 class NavFilter:
     """Nominal state + error-state KF + appended blocks (module docstring)."""
 
     def __init__(self, params: FusionParams, noise: ImuNoise, counters: Counters,
-                 reference: bool = False) -> None:
+                 reference: bool = False, jit: bool = False) -> None:
         self.p = params
         self.reference = reference  # True: the numpy mechanisation (propagate docstring)
+        # the kernels of the fast path, compiled by numba or as Python (core/jit.py)
+        self.jit = bool(jit) and not reference
+        self._step = _jit.pick(propagate_step, self.jit)
+        self._cov15 = _jit.pick(propagate_cov15, self.jit)
+        self._reset = _jit.pick(reset_attitude, self.jit)
+        self._scalar = _jit.pick(scalar_update, self.jit)
+        self._v_floats: tuple = (None, None)  # (nav.v_enu_mps, as floats)
         self.noise = noise
         self.counters = counters  # cov_repair is counted here
         self.nav: NavState | None = None
@@ -85,6 +107,7 @@ class NavFilter:
         """A new 15-state filter at ``nav`` (the blocks are appended again when used)."""
         self.nav = nav
         self.kf = ErrorStateKF(P0)
+        self.kf.scalar_kernel = self._scalar
         self.blocks = []
 
     def drop(self) -> None:
@@ -101,6 +124,7 @@ class NavFilter:
         P[:n, :n] = self.kf.P
         P[n:, n:] = P_block
         self.kf = ErrorStateKF(P)
+        self.kf.scalar_kernel = self._scalar
         block.index = n
         self.blocks.append(block)
 
@@ -140,47 +164,49 @@ class NavFilter:
                 self.propagate_cov()
 
     def _propagate_floats(self, dt: float, w_raw, f_raw) -> None:
-        """:meth:`propagate` on floats (the same steps, accumulators as lists of floats)."""
+        """:meth:`propagate` on floats: one :func:`~.ins.propagate_step` kernel call per step
+        (the mechanisation and its accumulators; compiled in ``mwcv fuse``, core/jit.py)."""
         nav = self.nav
         p = self.p
         n = 1 if dt <= 0.05 else int(math.ceil(dt / 0.02))
         h = dt / n
-        w0, w1, w2 = w_raw.tolist() if isinstance(w_raw, np.ndarray) else w_raw
-        f0, f1, f2 = f_raw.tolist() if isinstance(f_raw, np.ndarray) else f_raw
+        w = tuple(w_raw.tolist()) if isinstance(w_raw, np.ndarray) else tuple(w_raw)
+        f = tuple(f_raw.tolist()) if isinstance(f_raw, np.ndarray) else tuple(f_raw)
         if isinstance(self._fn_acc, np.ndarray):  # after a propagate_cov or a reset
-            self._fn_acc = self._fn_acc.tolist()
-            self._C_acc = self._C_acc.ravel().tolist()
-        fa = self._fn_acc
+            self._fn_acc = tuple(self._fn_acc.tolist())
+            self._C_acc = tuple(self._C_acc.ravel().tolist())
+        step = self._step
         for _ in range(n):
-            # the attitude and biases as floats, kept with the arrays they were read from (no
-            # code writes into these arrays: every change assigns a new one; issue 18)
+            # the attitude, velocity and biases as floats, kept with the arrays they were read
+            # from (no code writes into these arrays: every change assigns a new one; issue 18)
             cache = self._floats
             if cache[0] is nav.C_bn:
                 C0 = cache[1]
             else:
-                C0 = nav.C_bn.ravel().tolist()
+                C0 = tuple(nav.C_bn.ravel().tolist())
             if cache[2] is nav.b_g_radps and cache[4] is nav.b_a_mps2:
-                (bg0, bg1, bg2), (ba0, ba1, ba2) = cache[3], cache[5]
+                bg, ba = cache[3], cache[5]
             else:
-                bg0, bg1, bg2 = bg = nav.b_g_radps.tolist()
-                ba0, ba1, ba2 = ba = nav.b_a_mps2.tolist()
+                bg, ba = tuple(nav.b_g_radps.tolist()), tuple(nav.b_a_mps2.tolist())
                 cache = (None, None, nav.b_g_radps, bg, nav.b_a_mps2, ba)
-            C1, f_n = mechanize_floats(nav, C0, (w0 - bg0, w1 - bg1, w2 - bg2),
-                                       (f0 - ba0, f1 - ba1, f2 - ba2), h)
+            va, vf = self._v_floats
+            ve, vn, vu = vf if va is nav.v_enu_mps else nav.v_enu_mps.tolist()
+            lat, lon, hh, ve, vn, vu, C1, self._fn_acc, self._C_acc = step(
+                float(nav.lat_rad), float(nav.lon_rad), float(nav.h_m), ve, vn, vu, C0, w, f,
+                bg, ba, h, self._fn_acc, self._C_acc)
+            nav.lat_rad, nav.lon_rad, nav.h_m = lat, lon, hh
+            v = (ve, vn, vu)
+            nav.v_enu_mps = np.array(v)
+            self._v_floats = (nav.v_enu_mps, v)
             nav.C_bn = np.array(C1).reshape(3, 3)
             self._floats = (nav.C_bn, C1) + cache[2:]
             self._T_acc += h
-            fa[0] += f_n[0] * h
-            fa[1] += f_n[1] * h
-            fa[2] += f_n[2] * h
-            self._C_acc = [a + c * h for a, c in zip(self._C_acc, C1)]
             self._steps += 1
             if self._steps % 128 == 0:
                 nav.C_bn = reorthonormalize(nav.C_bn)
             if self._T_acc >= p.cov_period_s:
                 self.propagate_cov()  # resets the accumulators (numpy zeros)
-                self._fn_acc, self._C_acc = [0.0, 0.0, 0.0], [0.0] * 9
-                fa = self._fn_acc
+                self._fn_acc, self._C_acc = (0.0, 0.0, 0.0), (0.0,) * 9
 
     def propagate_cov(self) -> None:
         """Bring the covariance to the nominal state's time (module docstring)."""
@@ -199,6 +225,15 @@ class NavFilter:
         p = self.p
         fn_acc = np.asarray(self._fn_acc)  # lists of floats on the fast path
         C_acc = np.asarray(self._C_acc).reshape(3, 3)
+        if not self.blocks and not self.reference:  # one kernel (core/jit.py, issue 18)
+            fm = fn_acc / T
+            fe, fn, fu = fm.tolist()
+            ve, vn, vu = nav.v_enu_mps.tolist()
+            self.kf._P = self._cov15(self.kf.P, float(nav.lat_rad), float(nav.h_m), ve, vn, vu,
+                                     fe, fn, fu, C_acc / T, self.Qc, T, float(p.accel_bias_tau_s),
+                                     float(p.gyro_bias_tau_s))
+            self._after_cov(T)
+            return
         F = error_dynamics(nav, fn_acc / T, C_acc / T, p.accel_bias_tau_s, p.gyro_bias_tau_s)
         Phi, Qd = discretize(F, self.Qc, T)
         if self.blocks:
@@ -212,6 +247,12 @@ class NavFilter:
                 Qd_n[b.slice, b.slice] = Qb
             Phi, Qd = Phi_n, Qd_n
         self.kf.predict(Phi, Qd)
+        self._after_cov(T)
+
+    def _after_cov(self, T: float) -> None:
+        """The end of :meth:`propagate_cov`: the finiteness check, the bias decay, the reset."""
+        nav = self.nav
+        p = self.p
         if not math.isfinite(float(self.kf.P.sum())):
             raise NonFiniteError("error covariance became non-finite")
         # Gauss-Markov mean decay of the bias estimates over T (consistent with F_baba, F_bgbg)
@@ -232,15 +273,9 @@ class NavFilter:
             G = np.eye(self.kf.n)
             G[ATT, ATT] += 0.5 * skew(dx[ATT])
             self.kf.reset_jacobian(G)
-        else:  # G is the identity but for its attitude block G_a: only those rows and columns
-            # of G P G^T change (G_a P_a*, then * G_a^T; the same sums without the exact zeros
-            # of the 15x15 products, issue 18; symmetrised by check_and_repair below)
+        else:  # G is the identity but for its attitude block (reset_attitude, a kernel)
             d0, d1, d2 = (0.5 * dx[ATT]).tolist()
-            Ga = np.array(((1.0, -d2, d1), (d2, 1.0, -d0), (-d1, d0, 1.0)))
-            P = self.kf.P.copy()
-            P[ATT] = Ga @ P[ATT]
-            P[:, ATT] = P[:, ATT] @ Ga.T
-            self.kf._P = P
+            self.kf._P = self._reset(self.kf.P, d0, d1, d2)
         if not self.kf.check_and_repair():
             self.counters.cov_repair += 1
 

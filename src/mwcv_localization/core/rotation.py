@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from .jit import kernel
+
 
 def skew(v) -> np.ndarray:
     """The cross-product matrix ``[v x]``: ``skew(a) @ b == np.cross(a, b)``."""
@@ -41,6 +43,7 @@ def exp_so3(theta) -> np.ndarray:
     return np.array(exp_so3_floats(t0, t1, t2)).reshape(3, 3)
 
 
+@kernel()  # compiled inside the mechanisation step (jit.py)
 def exp_so3_floats(t0: float, t1: float, t2: float) -> tuple:
     """:func:`exp_so3` of the rotation vector (t0, t1, t2) on plain Python floats: the 9 entries,
     row-major (the IMU-rate mechanisation, ``ins.mechanize_floats``, multiplies them out without

@@ -80,6 +80,12 @@ class StandstillDetector:
         self._odom_motion = odom_motion
         self._commanded_motion = commanded_motion
         self.window: deque = deque()  # (t_ns, w_b, f_b) of the last zupt_window_s
+        # the window's rates and specific forces also as rows of two buffers, the newest at
+        # _k - 1 (issue 18, fourth pass: the two (N, 3) arrays of every 10 Hz test are views of
+        # them instead of np.array of N small arrays, ~50 us a test; the same numbers)
+        self._buf_w = np.empty((256, 3))
+        self._buf_f = np.empty((256, 3))
+        self._k = 0
         self.active = False  # the last test applied a ZUPT
         self.last: Standstill | None = None
         self.dt_imu_s = 0.01
@@ -115,6 +121,17 @@ class StandstillDetector:
         span_ns = int(p.zupt_window_s * _NS)
         while stamp - win[0][0] > span_ns:
             win.popleft()
+        k, m = self._k, len(win)
+        if k >= self._buf_w.shape[0]:  # full: the window's older rows to the front
+            if 2 * m > self._buf_w.shape[0]:  # a window longer than half the buffer: grow
+                self._buf_w = np.concatenate((self._buf_w, np.empty_like(self._buf_w)))
+                self._buf_f = np.concatenate((self._buf_f, np.empty_like(self._buf_f)))
+            self._buf_w[:m - 1] = self._buf_w[k - m + 1:k].copy()
+            self._buf_f[:m - 1] = self._buf_f[k - m + 1:k].copy()
+            k = m - 1
+        self._buf_w[k] = w_b
+        self._buf_f[k] = f_b
+        self._k = k + 1
         add_rate(self._w_sum, w_b.tolist() if w_list is None else w_list)
         self._n += 1
         if self._next_ns is None or stamp >= self._next_ns:
@@ -205,8 +222,9 @@ class StandstillDetector:
         still = False
         end_stop = True  # a "moving" verdict ends the stop, unless the pull-away test said it
         if len(win) >= 5 and win[-1][0] - win[0][0] >= 0.8 * p.zupt_window_s * _NS:
-            W = np.array([x[1] for x in win])
-            Fw = np.array([x[2] for x in win])
+            n_win = len(win)
+            W = self._buf_w[self._k - n_win:self._k]  # = np.array([x[1] for x in win])
+            Fw = self._buf_f[self._k - n_win:self._k]
             st = self.test(W, Fw, full=False)
             self.last = st
             if win[-1][0] - self._motion_win_ns >= p.zupt_window_s * _NS:

@@ -501,12 +501,12 @@ class TightFusion(FusionCore):
         for item in fusion.process_until(now_ns): ...
     """
 
-    def __init__(self, params: FusionParams | None = None) -> None:
+    def __init__(self, params: FusionParams | None = None, jit: bool = False) -> None:
         params = params if params is not None else FusionParams(mode="switching")
         if params.mode not in RAW_MODES:
             raise ValueError(f"TightFusion needs mode in {RAW_MODES}, got {params.mode!r} "
                              "(mode 'loose' is LooseFusion on gps/fix)")
-        super().__init__(params, TightGnss(params))
+        super().__init__(params, TightGnss(params), jit=jit)
 
     def push_raw_epoch(self, epoch: RawEpoch) -> None:
         """Queue a raw GNSS epoch (stamp = receive time, GPS time scale ns)."""

@@ -17,6 +17,11 @@
 * The standstill detector's shortcuts (its two Mahalanobis tests skipped when the scatter test
   failed; their ``H P H^T`` on the 6 non-zero columns) against the full tests written out, and
   ``check_and_repair``'s direct LAPACK call against ``np.linalg.cholesky``.
+* Fourth pass (issue 18, fuse100c): the drive comparison runs twice, with the fast path's
+  kernels (core/jit.py: the mechanisation step, the covariance propagation, the scalar update,
+  the attitude reset) as Python and compiled by numba; the same tolerances and counters
+  (on the 10-minute bench drive the compiled run's outputs are byte-identical to the Python
+  one's, 2026-12-18). test_fusion_jit.py checks each kernel alone.
 * Third pass (issue 18, fuse100): the reference path also keeps filterpy's Joseph form for one
   row, the full 15x15 reset Jacobian and the numpy output (``fused_output``), so the drive
   comparison above covers the fast path's ``update_scalar``, attitude-block reset and
@@ -49,8 +54,8 @@ def drive_messages():
     return d.messages()
 
 
-def _run(msgs, reference: bool):
-    fu = LooseFusion(reference=reference)
+def _run(msgs, reference: bool, jit: bool = False):
+    fu = LooseFusion(reference=reference, jit=jit)
     thin = GnssThinning(msgs[0][1], [(35.0, 10.0)])  # one 10 s outage: dead reckoning too
     logging.disable(logging.WARNING)
     try:
@@ -60,9 +65,17 @@ def _run(msgs, reference: bool):
     return outs, fu.counters
 
 
-def test_float_mechanisation_gives_the_reference_outputs(drive_messages):
-    ref, c_ref = _run(drive_messages, reference=True)
-    fast, c_fast = _run(drive_messages, reference=False)
+@pytest.fixture(scope="module")
+def reference_run(drive_messages):
+    return _run(drive_messages, reference=True)
+
+
+@pytest.mark.parametrize("jit", [False, True], ids=["python", "compiled"])
+def test_float_mechanisation_gives_the_reference_outputs(drive_messages, reference_run, jit):
+    """The fast path, its kernels as Python and compiled by numba (core/jit.py, fourth pass),
+    against the reference path."""
+    ref, c_ref = reference_run
+    fast, c_fast = _run(drive_messages, reference=False, jit=jit)
     assert len(ref) == len(fast) > 800
     # the same gates, standstills, spikes, NHC rows, fixes (the NIS sum to rounding)
     a, b = asdict(c_ref), asdict(c_fast)

@@ -1,0 +1,89 @@
+"""The fusion core's compiled kernels (issue 18, fourth pass): one source of the arithmetic, run
+either as plain Python or compiled by numba.
+
+A *kernel* is a plain function of the core (the IMU-rate mechanisation step, the covariance
+propagation ``Phi P Phi^T + Qd``, the scalar update and the attitude reset, ...) written on
+floats, tuples of floats and float64 arrays in the subset of Python numba compiles; it is
+marked with :func:`kernel` and stays an ordinary function the core calls as it is.
+:func:`compiled` returns the numba version of the same function (``@njit(cache=True)``; the
+kernels it calls, listed in ``calls``, compiled the same way), so the arithmetic is written once.
+
+Decisions (measured 2026-12-18, docs/fusion.md "A fourth pass"):
+
+* **Who compiles.** ``mwcv fuse`` and the offline tools (:func:`~.factory.make_fusion` with
+  ``jit=None``: on unless ``MWCV_FUSION_JIT=0``) run the compiled kernels; the fusion node runs
+  the Python ones unless asked (``MWCV_FUSION_JIT=1``): importing numba and its first dispatch
+  cost ~0.9 s of CPU at a node start even with a warm cache (the integration tests start
+  dozens of nodes), a cold compile ~10 s more, and the node's per-message cost is set by its
+  callbacks and DDS as much as by the core (docs/fusion.md).
+* **Cache.** ``cache=True``: the machine code goes next to the source in ``__pycache__``
+  (numba falls back to a per-user directory when that is not writable, and ``NUMBA_CACHE_DIR``
+  overrides both); numba recompiles when a kernel's source file changes. The first
+  ``mwcv fuse`` after a change compiles (~10 s of CPU, once); ``tools/bootstrap.sh`` warms it.
+* **Without numba** (not installed, or ``MWCV_FUSION_JIT=0``): :func:`compiled` returns the
+  Python function: the same results, the speed of the Python path.
+"""
+from __future__ import annotations
+
+import os
+import types
+import warnings
+from typing import Callable
+
+ENV = "MWCV_FUSION_JIT"
+
+_compiled: dict[Callable, Callable] = {}
+_calls: dict[Callable, tuple] = {}
+
+
+def kernel(calls: tuple = ()) -> Callable:
+    """Mark a function as a kernel that :func:`compiled` can compile; ``calls``: the kernels it
+    calls (compiled with it). The function itself is returned unchanged (the Python path)."""
+    def mark(fn: Callable) -> Callable:
+        _calls[fn] = tuple(calls)
+        return fn
+    return mark
+
+
+def wanted(default: bool) -> bool:
+    """Whether to run the compiled kernels: ``MWCV_FUSION_JIT`` (``0``/``1``) overrides
+    ``default``; False when numba is not importable."""
+    env = os.environ.get(ENV, "").strip()
+    if env not in ("", "0", "1"):
+        raise ValueError(f"{ENV} must be 0 or 1, got {env!r}")
+    on = default if env == "" else env == "1"
+    if not on:
+        return False
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def compiled(fn: Callable) -> Callable:
+    """The numba-compiled version of the kernel ``fn`` (``njit(cache=True)``); compiled lazily at
+    its first call (or loaded from the cache)."""
+    if fn in _compiled:
+        return _compiled[fn]
+    import numba
+
+    glb = dict(fn.__globals__)
+    for callee in _calls[fn]:  # the kernels it calls: their compiled versions under their names
+        glb[callee.__name__] = compiled(callee)
+    f = types.FunctionType(fn.__code__, glb, fn.__name__, fn.__defaults__, fn.__closure__)
+    f.__qualname__, f.__module__, f.__doc__ = fn.__qualname__, fn.__module__, fn.__doc__
+    # the attitude reset multiplies column slices ('@' on non-contiguous arrays): numba's
+    # performance hint at their compile is not for the user
+    warnings.filterwarnings("ignore", category=numba.NumbaPerformanceWarning)
+    nb = numba.njit(cache=True)(f)
+    _compiled[fn] = nb
+    return nb
+
+
+def pick(fn: Callable, jit: bool) -> Callable:
+    """``compiled(fn)`` when ``jit``, else ``fn``."""
+    return compiled(fn) if jit else fn
+
+
+__all__ = ["ENV", "kernel", "wanted", "compiled", "pick"]
