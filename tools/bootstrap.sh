@@ -39,3 +39,8 @@ echo "bootstrap: installing the project and its pinned dependencies into $VENV"
 "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[msgs,test]' 2>&1 | grep -v "is ignored: it is neither a file nor a directory" || true
 "$VENV/bin/python" -c 'import rclpy, numpy, scipy, casadi, filterpy, rosbags, mcap' \
   || { echo "error: the environment in $VENV is broken; remove it and run make again" >&2; exit 1; }
+# the fusion core's numba kernels into their on-disk cache next to the source
+# (mwcv_localization/core/jit.py): ~15 s of CPU once, so that neither the first mwcv fuse nor
+# the test suite's first compiled test compiles them (a failure here only costs that time later)
+"$VENV/bin/python" -c 'from mwcv_localization.core.factory import warm_kernels; warm_kernels()' \
+  || echo "bootstrap: warning: the fusion kernels were not compiled ahead (mwcv fuse compiles them on first use)" >&2

@@ -32,3 +32,33 @@ def make_fusion(params: FusionParams, jit: bool | None = None) -> FusionCore:
 
 def input_topics(params: FusionParams) -> tuple[str, ...]:
     return INPUT_TOPICS if params.mode == "loose" else RAW_INPUT_TOPICS
+
+
+def warm_kernels() -> float:
+    """Compile the fusion core's kernels into numba's on-disk cache (or load them from it) by
+    running a compiled core over a short synthetic input: ``tools/bootstrap.sh`` calls it after
+    the install, so the first ``mwcv fuse`` and the suite's first compiled test do not pay the
+    compile (~10 s of CPU, more under load). Returns the CPU seconds it took; 0.0 without
+    numba."""
+    import math
+    import time
+
+    import numpy as np
+
+    from .jit import wanted
+
+    if not wanted(True):
+        return 0.0
+    from .ins import NavState
+
+    t0 = time.process_time()
+    fu = LooseFusion(FusionParams(), jit=True)
+    fu.initialize(10**9, NavState(math.radians(48.0), math.radians(11.0), 500.0,
+                                  np.array([5.0, 0.0, 0.0])), np.eye(15) * 1e-2)
+    nf = fu.filter  # the calls the loop makes: the step, the covariance, a scalar update
+    for _ in range(10):
+        nf.propagate(0.01, np.array([0.0, 0.0, 0.01]), np.array([0.1, 0.0, 9.81]))
+    H = np.zeros((1, 15))
+    H[0, 4] = 1.0
+    nf.update(np.array([0.01]), H, np.array([[0.01]]))
+    return time.process_time() - t0
