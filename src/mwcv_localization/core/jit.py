@@ -12,14 +12,16 @@ Decisions (measured 2026-12-18, docs/fusion.md "A fourth pass"):
 
 * **Who compiles.** ``mwcv fuse`` and the offline tools (:func:`~.factory.make_fusion` with
   ``jit=None``: on unless ``MWCV_FUSION_JIT=0``) run the compiled kernels; the fusion node runs
-  the Python ones unless asked (``MWCV_FUSION_JIT=1``): importing numba and its first dispatch
-  cost ~0.9 s of CPU at a node start even with a warm cache (the integration tests start
-  dozens of nodes), a cold compile ~10 s more, and the node's per-message cost is set by its
-  callbacks and DDS as much as by the core (docs/fusion.md).
+  the Python ones unless asked (``MWCV_FUSION_JIT=1``): with a warm cache, importing numba and
+  loading the kernels cost ~0.55 s of CPU at a node start (0.2 s + 0.35 s), the limit of what
+  an integration test's node start may add, and a cold cache (a fresh clone, any edit of a
+  kernel's file) 15-16 s of compile at load 8, minutes under heavy load, inside the start of
+  a node a test waits for; the integration tests start dozens of fusion nodes.
 * **Cache.** ``cache=True``: the machine code goes next to the source in ``__pycache__``
   (numba falls back to a per-user directory when that is not writable, and ``NUMBA_CACHE_DIR``
   overrides both); numba recompiles when a kernel's source file changes. The first
-  ``mwcv fuse`` after a change compiles (~10 s of CPU, once); ``tools/bootstrap.sh`` warms it.
+  ``mwcv fuse`` after a change compiles (15-16 s of CPU, once);
+  ``tools/bootstrap.sh`` warms it (:func:`~.factory.warm_kernels`).
 * **Without numba** (not installed, or ``MWCV_FUSION_JIT=0``): :func:`compiled` returns the
   Python function: the same results, the speed of the Python path.
 """
@@ -77,8 +79,40 @@ def compiled(fn: Callable) -> Callable:
     # performance hint at their compile is not for the user
     warnings.filterwarnings("ignore", category=numba.NumbaPerformanceWarning)
     nb = numba.njit(cache=True)(f)
+    _check_dependencies(fn, nb)
     _compiled[fn] = nb
     return nb
+
+
+def _sources(fn: Callable, seen: set | None = None) -> set:
+    """The source files of ``fn`` and of every kernel it calls, transitively."""
+    seen = set() if seen is None else seen
+    seen.add(fn.__code__.co_filename)
+    for callee in _calls.get(fn, ()):
+        _sources(callee, seen)
+    return seen
+
+
+def _check_dependencies(fn: Callable, nb) -> None:
+    """numba's cache of a kernel is keyed by its own file only: a cached kernel would keep the
+    machine code of a callee in another file (``normal_gravity``, ``exp_so3_floats``) after that
+    file changed. A stamp of every file it depends on (mtime, size) is kept beside the cache;
+    when it differs, the kernel's cache index is flushed, so it compiles again."""
+    try:
+        stamp = repr(sorted((f, os.stat(f).st_mtime_ns, os.stat(f).st_size)
+                            for f in _sources(fn)))
+        path = os.path.join(nb._cache._cache_path, f"{fn.__module__}.{fn.__qualname__}.deps")
+        try:
+            with open(path) as fh:
+                old = fh.read()
+        except OSError:
+            old = None
+        if old != stamp:
+            nb._cache.flush()
+            with open(path, "w") as fh:
+                fh.write(stamp)
+    except (AttributeError, OSError):  # numba's internals moved, or a read-only cache
+        pass
 
 
 def pick(fn: Callable, jit: bool) -> Callable:
