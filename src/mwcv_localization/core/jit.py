@@ -10,20 +10,22 @@ kernels it calls, listed in ``calls``, compiled the same way), so the arithmetic
 
 Decisions (measured 2026-12-18, docs/fusion.md "A fourth pass"):
 
-* **Who compiles.** ``mwcv fuse`` and the offline tools (:func:`~.factory.make_fusion` with
-  ``jit=None``: on unless ``MWCV_FUSION_JIT=0``) run the compiled kernels; the fusion node runs
-  the Python ones unless asked (``MWCV_FUSION_JIT=1``): with a warm cache, importing numba and
+* **Who compiles.** ``mwcv fuse`` (:func:`~..offline.fuse_bag`: ``wanted(True)``, on unless
+  ``MWCV_FUSION_JIT=0``) runs the compiled kernels; every other caller of
+  :func:`~.factory.make_fusion` (``jit=None``: ``wanted(False)``), the fusion node among them,
+  runs the Python ones unless asked (``MWCV_FUSION_JIT=1``): with a warm cache, importing numba and
   loading the kernels cost ~0.55 s of CPU at a node start (0.2 s + 0.35 s), the limit of what
   an integration test's node start may add, and a cold cache (a fresh clone, any edit of a
   kernel's file) 15-16 s of compile at load 8, minutes under heavy load, inside the start of
   a node a test waits for; the integration tests start dozens of fusion nodes.
 * **Cache.** ``cache=True``: the machine code goes next to the source in ``__pycache__``
   (numba falls back to a per-user directory when that is not writable, and ``NUMBA_CACHE_DIR``
-  overrides both); numba recompiles when a kernel's source file changes. The first
+  overrides both); numba recompiles when a kernel's source file changes, and
+  :func:`_check_dependencies` when the file of a kernel it calls does. The first
   ``mwcv fuse`` after a change compiles (15-16 s of CPU, once);
   ``tools/bootstrap.sh`` warms it (:func:`~.factory.warm_kernels`).
-* **Without numba** (not installed, or ``MWCV_FUSION_JIT=0``): :func:`compiled` returns the
-  Python function: the same results, the speed of the Python path.
+* **Without numba** (not installed, or ``MWCV_FUSION_JIT=0``): :func:`wanted` says False and
+  :func:`pick` gives the Python function: the same results, the speed of the Python path.
 """
 from __future__ import annotations
 
