@@ -8,7 +8,12 @@ ENV_STAMP := $(VENV)/.mwcv-env-stamp
 # extra arguments: make run ARGS="--rate 5", make test PYTEST_ARGS="-k plant"
 ARGS ?=
 PYTEST_ARGS ?=
-JOBS ?= 2
+# pytest workers: 3 on the 2-core machine (issue 18; docs/testing.md, "Longest first, three
+# workers"): at -n 2 the suite kept about one core busy (its integration tests wait for sim
+# time at 1x); -n 3 ran it in 540 s with 10.8 CPU-min, every test passing (load 3-7); -n 4 is
+# not shown safe (5 failures at load 6-18, as many as -n 2 at 6-20: 4 graphs at 1x beside
+# CPU-bound unit tests on 2 cores is the risk for the controller graphs)
+JOBS ?= 3
 
 .PHONY: env msgs run test bench clean distclean
 

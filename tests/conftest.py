@@ -1,6 +1,8 @@
 """The project's own tests use the mwcv pytest plugin (mwcv_bringup.testing, loaded by its
 entry point) for graphs and domains, and pytester for the plugin's own tests."""
+import json
 import os
+from pathlib import Path
 
 import pytest
 
@@ -26,3 +28,106 @@ def netns_capable() -> None:
     reason = netns_unavailable_reason(try_create=True)
     if reason is not None:
         pytest.skip(f"network namespaces unavailable: {reason}")
+
+
+# ---------------------------------------------------------------- longest first (issue 18 aim 4)
+# Decision: the suite is a few long integration tests (a 60 s mission, 20-30 s controller graphs
+# at 1x) and many short ones; in collection order xdist gave a worker a long test near the end
+# and the other worker idled while it ran. Tests now start longest first (LPT scheduling),
+# from a shipped table of measured durations (tests/durations.json: setup + call + teardown
+# seconds per test id, from one whole-suite run), handed to a worker as it frees up (xdist
+# loadgroup, below). A module's tests stay together, ordered by the module's longest test (or
+# its shared-fixture group's total), longest first inside it. A test the table does not
+# know counts as DEFAULT_S (integration) or DEFAULT_UNIT_S: new tests need no table update to
+# run, only to be placed well; refresh the table with
+#   python -m pytest -n 4 --durations-table tests/durations.json
+# (any subset: entries of tests not run are kept).
+DURATIONS = Path(__file__).with_name("durations.json")
+DEFAULT_S, DEFAULT_UNIT_S = 5.0, 0.5
+
+
+def pytest_configure(config):
+    # xdist's `loadgroup` in the order given (no reordering by group size): each worker takes
+    # its next test (or group) as it frees up, up to 3 queued (xdist's `load` sends each worker
+    # a block of consecutive tests up front: with the longest first, one worker would get them
+    # all), and the tests of a module that share a module-scoped fixture are one group, run by
+    # one worker (built once: one at a time, three workers built test_tight_fusion's 20 s
+    # fixtures three times). Set here rather than in addopts so that `pytest -p no:xdist`
+    # still parses; an explicit --dist other than load is kept.
+    if config.pluginmanager.hasplugin("xdist") and getattr(config.option, "dist", "no") == "load":
+        config.option.dist = "loadgroup"
+        config.option.loadscopereorder = False
+    if getattr(config, "workerinput", {}).get("mwcv_loadgroup"):
+        config.option.loadgroup = True  # a worker reports its tests' groups (xdist sets it from argv)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """(xdist, controller) Tell each worker that the run is loadgroup."""
+    node.workerinput["mwcv_loadgroup"] = node.config.getoption("dist") == "loadgroup"
+
+
+def pytest_addoption(parser):
+    parser.addoption("--durations-table", metavar="PATH", default=None,
+                     help="write each test's measured seconds (setup + call + teardown) into this "
+                          "JSON table (merged with what it holds), the order tests/conftest.py uses")
+
+
+def _known_durations() -> dict[str, float]:
+    try:
+        return {str(k): float(v) for k, v in json.loads(DURATIONS.read_text()).items()}
+    except (OSError, ValueError):
+        return {}
+
+
+def pytest_collection_modifyitems(session, config, items):
+    if config.getoption("failedfirst", False) or config.getoption("newfirst", False):
+        return  # the cache's --ff / --nf order wins
+    table = _known_durations()
+
+    def seconds(item) -> float:
+        s = table.get(item.nodeid)
+        if s is None:
+            s = DEFAULT_S if "/integration/" in f"/{item.nodeid}" else DEFAULT_UNIT_S
+        return s
+
+    by_module: dict[str, list] = {}
+    for item in items:  # dicts keep the collection order: the sorts below are stable
+        by_module.setdefault(item.nodeid.split("::", 1)[0], []).append(item)
+    groups = []
+    for module, its in by_module.items():
+        shared = [it for it in its if _shares_a_fixture(it)]
+        for it in shared:  # one xdist work unit (--dist loadgroup): its fixtures built once
+            it.add_marker(pytest.mark.xdist_group(module))
+        its.sort(key=lambda it: (it not in shared, -seconds(it)))
+        weight = max([sum(seconds(it) for it in shared)] + [seconds(it) for it in its if it not in shared])
+        groups.append((weight, its))
+    groups.sort(key=lambda g: -g[0])
+    items[:] = [it for _w, its in groups for it in its]
+
+
+def _shares_a_fixture(item) -> bool:
+    """The test uses a fixture of module, package or class scope (session ones are per worker)."""
+    info = getattr(item, "_fixtureinfo", None)
+    return info is not None and any(d.scope in ("module", "package", "class")
+                                    for defs in info.name2fixturedefs.values() for d in defs)
+
+
+_measured: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report):
+    _measured[report.nodeid] = _measured.get(report.nodeid, 0.0) + float(report.duration)
+
+
+def pytest_sessionfinish(session):
+    path = session.config.getoption("--durations-table")
+    if not path or hasattr(session.config, "workerinput") or not _measured:
+        return  # written once, by the controller (xdist replays every worker's reports to it)
+    p = Path(path)
+    try:
+        old = json.loads(p.read_text())
+    except (OSError, ValueError):
+        old = {}
+    old.update({k: round(v, 2) for k, v in _measured.items()})
+    p.write_text(json.dumps(dict(sorted(old.items())), indent=0) + "\n")

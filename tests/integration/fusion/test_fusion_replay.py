@@ -55,12 +55,17 @@ def test_replay_through_the_fusion_node_agrees_with_offline_fuse(mwcv_graph, sho
     fuse_bag(short_bag, offline, load_params(PARAMS), progress=False)
 
     # Same inputs as offline is the premise, so the live node is given the time a loaded machine
-    # takes from it: real time (at 2x, at load 13-15, it lost IMU stretches, imu_gap=2, and
-    # dropped 28 measurements late), a latency window of late_s data seconds (offline, order is
-    # by stamp alone; live, a subscription serviced late_s behind another still counts, and the
-    # window changes only when outputs leave, not what they are), and flush_after_s long enough
-    # that a player stalled by the load is not taken for the end of the bag
-    rate, late_s, idle_s = 1.0, 2.0, 5.0
+    # takes from it: a latency window of 2 wall seconds (late_s data seconds at the play rate;
+    # offline, order is by stamp alone; live, a subscription serviced that late behind another
+    # still counts, and the window changes only when outputs leave, not what they are; a 2x
+    # play with a 2-data-second window, at load 13-15, dropped 28 measurements late and lost
+    # IMU stretches), and flush_after_s (wall) long enough that a player stalled by the load is
+    # not taken for the end of the bag. Played at 2x (issue 18, suite time; was 1x): with the
+    # window in wall seconds, 10 of 10 runs passed beside two busy loops at load 12-18
+    # (2026-12-18), the node's waits are on evidence (matched subscriptions, its flush line, the
+    # last offline period's output), and an output it missed must be one it lacked input for.
+    rate = 2.0
+    late_s, idle_s = 2.0 * rate, 5.0
     graph = {"name": "fusion_replay", "nodes": [
         {"name": "fusion", "node": "fusion", "params_files": [str(PARAMS)],
          "parameters": {"latency_window_s": late_s, "flush_after_s": idle_s}, "required": True}]}

@@ -149,7 +149,13 @@ def test_compiled_nlp_equals_the_mx_one_and_is_reused(tmp_path, monkeypatch):
 def test_warm_started_replan_equals_a_cold_solve():
     p = load_scenario("two_obstacles_28kmh")
     first = plan(p, "direct")
-    shift = 3.0
+    # Replanned 4 s into the first plan (was 3 s, issue 18 suite time): from the 3 s start the
+    # cold reference's global stage spends 13 of its 15 s in one coarse guess
+    # (hermite+obs1left+obs0left, 220 IPOPT iterations, a guess it then discards); from 4 s the
+    # cold plan takes 1.7 s. The check is the same: a warm start shifted by the wrong time
+    # (0 s, or 90 % of the plan) lands in the other homotopy class (J 64.48 against 61.85, the
+    # paths 10 m apart) and fails it, as it does from 3 s.
+    shift = 4.0
     k = int(np.searchsorted(first.t_s, shift))
     x, y, psi = first.X[k, 3], first.X[k, 4], first.X[k, 2]
     q = p.with_start(float(x), float(y), float(psi))
