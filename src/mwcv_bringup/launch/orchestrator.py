@@ -224,7 +224,11 @@ class Orchestrator:
                 names = ", ".join(f"{p.spec.name} (no message on {p.spec.ready_topic})" for p in pending)
                 self.request_stop(f"not ready after {timeout_s:g} s: {names}")
                 self.failed = True
-                raise TimeoutError(self.stop_reason + self._log_tails([p.spec.name for p in pending]))
+                # which phase each one is stuck in (process state, in the ROS graph or not, its
+                # Python stack into its log: launch/hang.py), then the log tails with that stack
+                from mwcv_bringup.launch.hang import report
+                raise TimeoutError(self.stop_reason + report(pending, self.monitor)
+                                   + self._log_tails([p.spec.name for p in pending], lines=40))
             time.sleep(0.02)
         for p in self.procs.values():
             p.ready = True

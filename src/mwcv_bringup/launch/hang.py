@@ -1,0 +1,105 @@
+"""What a node that never became ready was doing: the report a readiness timeout adds.
+
+Decision (2026-12-18, issue 18): two fresh-clone ``make test`` runs at ``-n 3`` failed with
+``not ready after 60 s: fusion (no message on /localization/status)`` and nothing else: the
+fusion's log held only its start line, which is also what a healthy fusion's log holds (it logs
+nothing until something goes wrong), so the failure could not tell a process stuck in its DDS
+participant's creation from one that ran without inputs. Now every node process (``mwcv node``)
+dumps the Python stack of each of its threads on SIGUSR1 (:func:`install_stack_dump`, the
+standard library's ``faulthandler``, into its stderr, i.e. its log), and on a readiness timeout
+the orchestrator asks each node that is not ready for it and adds, per node (:func:`report`):
+
+* alive or not, its state and kernel wait channel (``/proc/<pid>/status``, ``wchan``) and the CPU
+  seconds it used (blocked, or busy?);
+* whether the orchestrator's probe sees it in the ROS graph (its participant was created and
+  discovered) and how many publishers of its ready topic it sees (its constructor got that far);
+* the phase those imply, in one line (which the stack then shows in detail).
+
+The node's own log tail, with the stack, follows in the error (``Orchestrator._log_tails``).
+"""
+from __future__ import annotations
+
+import faulthandler
+import os
+import signal
+import sys
+import time
+
+STACK_SIGNAL = signal.SIGUSR1
+_CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def install_stack_dump() -> None:
+    """In a node process: SIGUSR1 writes every thread's Python stack to stderr (the node's log)
+    and the process goes on (``faulthandler.register``; it works while the main thread is blocked
+    in C, e.g. inside the DDS participant's creation)."""
+    faulthandler.register(STACK_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
+
+
+def _proc_facts(pid: int) -> str:
+    try:
+        status = dict(line.split(":\t", 1) for line in open(f"/proc/{pid}/status").read().splitlines()
+                      if ":\t" in line)
+        stat = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+        wchan = open(f"/proc/{pid}/wchan").read().strip() or "-"
+    except OSError as exc:
+        return f"/proc/{pid} unreadable ({exc.strerror})"
+    cpu = (int(stat[11]) + int(stat[12])) / _CLK_TCK  # utime + stime (fields 14, 15)
+    return (f"state {status.get('State', '?').strip()}, wchan {wchan}, {status.get('Threads', '?').strip()} "
+            f"threads, {cpu:.1f} CPU s")
+
+
+def _phase(alive: bool, in_graph: bool | None, publishers: int | None) -> str:
+    if not alive:
+        return "the process has exited"
+    if in_graph is None:
+        return "the ROS graph could not be read"
+    if not in_graph:
+        return ("its node is not in the ROS graph: still importing, or stuck in rclpy.init / its DDS "
+                "participant's creation, or its participant is not discovered (see the stack)")
+    if not publishers:
+        return ("in the ROS graph but no publisher of its ready topic: its constructor has not got there, or it "
+                "does not publish that topic (see the stack)")
+    return "its ready topic's publisher is discovered but nothing arrived: the node runs but has not published (inputs?)"
+
+
+def report(procs, probe, ask_stack: bool = True, settle_s: float = 1.0) -> str:
+    """One block per not-ready node of ``procs`` (the orchestrator's :class:`Proc` objects):
+    its process facts, whether ``probe`` sees it, the phase. With ``ask_stack`` each live one is
+    sent SIGUSR1 first and given ``settle_s`` to write its stack into its log."""
+    procs = list(procs)
+    asked = False
+    for p in procs:
+        if ask_stack and p.popen is not None and p.popen.poll() is None:
+            try:
+                os.kill(p.popen.pid, STACK_SIGNAL)
+                asked = True
+            except ProcessLookupError:
+                pass
+    names: set[str] | None
+    try:
+        names = {n.lstrip("/") for n, ns in probe.node.get_node_names_and_namespaces()} if probe else None
+    except Exception:  # noqa: BLE001 - a diagnosis must not hide the timeout it explains
+        names = None
+    if asked:
+        time.sleep(settle_s)
+    lines = []
+    for p in procs:
+        pid = p.popen.pid if p.popen is not None else None
+        alive = p.popen is not None and p.popen.poll() is None
+        in_graph = None if names is None else p.spec.name in names
+        pubs = None
+        if probe is not None and p.spec.ready_topic:
+            try:
+                pubs = probe.node.count_publishers(p.spec.ready_topic)
+            except Exception:  # noqa: BLE001
+                pubs = None
+        facts = _proc_facts(pid) if alive else f"exit code {p.popen.poll() if p.popen else None}"
+        lines.append(f"\n--- {p.spec.name} (pid {pid}): {facts}; in the ROS graph: "
+                     f"{'?' if in_graph is None else 'yes' if in_graph else 'no'}; publishers of "
+                     f"{p.spec.ready_topic}: {'?' if pubs is None else pubs} -> {_phase(alive, in_graph, pubs)}"
+                     + ("; its Python stack is in its log below (SIGUSR1)" if alive and ask_stack else ""))
+    return "".join(lines)
+
+
+__all__ = ["install_stack_dump", "report", "STACK_SIGNAL"]
