@@ -71,6 +71,9 @@ def pytest_addoption(parser):
     parser.addoption("--durations-table", metavar="PATH", default=None,
                      help="write each test's measured seconds (setup + call + teardown) into this "
                           "JSON table (merged with what it holds), the order tests/conftest.py uses")
+    parser.addoption("--cpu-table", metavar="PATH", default=None,
+                     help="write each test's CPU seconds (its worker's process time plus the processes "
+                          "it started and waited for: graph nodes, CLI runs) into this JSON table")
 
 
 def _known_durations() -> dict[str, float]:
@@ -116,11 +119,47 @@ def _shares_a_fixture(item) -> bool:
 _measured: dict[str, float] = {}
 
 
+def _cpu_now() -> float:
+    import resource
+    import time
+    c = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + c.ru_utime + c.ru_stime
+
+
+_CPU0 = pytest.StashKey[float]()
+_cpu_measured: dict[str, float] = {}
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    if item.config.getoption("--cpu-table"):
+        item.stash[_CPU0] = _cpu_now()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """CPU per test for --cpu-table (issue 18: the suite is CPU-bound on 2 cores, so what to cut
+    is read in CPU seconds, not wall): setup + call + teardown of the worker's own process time
+    plus its waited-for children's (every node a graph starts is waited for at its shutdown; a
+    module fixture counts to the tests that build and tear it down), carried to the controller
+    in the teardown report's user_properties."""
+    outcome = yield
+    if call.when == "teardown" and _CPU0 in item.stash:
+        outcome.get_result().user_properties.append(("cpu_s", round(_cpu_now() - item.stash[_CPU0], 3)))
+
+
 def pytest_runtest_logreport(report):
     _measured[report.nodeid] = _measured.get(report.nodeid, 0.0) + float(report.duration)
+    if report.when == "teardown":
+        cpu = dict(report.user_properties or ()).get("cpu_s")
+        if cpu is not None:
+            _cpu_measured[report.nodeid] = cpu
 
 
 def pytest_sessionfinish(session):
+    cpu_path = session.config.getoption("--cpu-table")
+    if cpu_path and not hasattr(session.config, "workerinput") and _cpu_measured:
+        Path(cpu_path).write_text(json.dumps(dict(sorted(_cpu_measured.items())), indent=0) + "\n")
     path = session.config.getoption("--durations-table")
     if not path or hasattr(session.config, "workerinput") or not _measured:
         return  # written once, by the controller (xdist replays every worker's reports to it)
