@@ -12,7 +12,10 @@ PYTEST_ARGS ?=
 # workers"): at -n 2 the suite kept about one core busy (its integration tests wait for sim
 # time at 1x); -n 3 ran it in 540 s with 10.8 CPU-min, every test passing (load 3-7); -n 4 is
 # not shown safe (5 failures at load 6-18, as many as -n 2 at 6-20: 4 graphs at 1x beside
-# CPU-bound unit tests on 2 cores is the risk for the controller graphs)
+# CPU-bound unit tests on 2 cores is the risk for the controller graphs). Reverted once (two
+# fresh clones failed test_faults' NaN test: a fusion silent for 60 s, cause not found, not the
+# kill test's shm clean: docs/testing.md, "The -n 3 failure of session 9"), re-applied with a
+# readiness timeout that names the stuck phase and the node's stack (launch/hang.py)
 JOBS ?= 3
 
 .PHONY: env msgs run test bench clean distclean
