@@ -207,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] in (["node"], ["record"]):  # a node process: SIGINT/SIGTERM stop it from here on, even mid-import
         from mwcv_msgs_py.signals import stop_flag
         stop_flag()
-        from mwcv_bringup.launch.hang import install_stack_dump
+        from mwcv_msgs_py.signals import install_stack_dump
         install_stack_dump()  # SIGUSR1: its threads' stacks into its log (a readiness timeout asks)
     ap = build_parser(argv)
     ns = ap.parse_args(argv)

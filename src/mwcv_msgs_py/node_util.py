@@ -10,7 +10,6 @@ from __future__ import annotations
 import faulthandler
 import math
 import os
-import signal
 import sys
 import threading
 from typing import Any, Callable, Sequence
@@ -21,7 +20,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, Si
 from rclpy.node import Node
 
 from .param_table import Param  # noqa: F401  (re-exported: nodes import Param from here)
-from .signals import StopFlag, release, signal_name, stop_flag
+from .signals import STACKS_SIGNAL, StopFlag, install_stack_dump, release, signal_name, stop_flag  # noqa: F401
 
 
 def descriptor(p: Param) -> ParameterDescriptor:
@@ -173,7 +172,6 @@ def spin(executor, stop: StopFlag, context=None) -> None:
 #: every hung exit holds the stacks where it hung (``Orchestrator._stop_group``), also in CI runs
 #: nobody set the variable for.
 HANG_DUMP_ENV = "MWCV_HANG_DUMP_S"
-STACKS_SIGNAL = signal.SIGUSR1
 
 
 def _hang_dump_s() -> float | None:
@@ -194,7 +192,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, executor: 
     from rclpy.signals import SignalHandlerOptions
     stop = stop_flag()  # the CLI installed it before the node's imports; else now
     dump_s = _hang_dump_s()
-    faulthandler.register(STACKS_SIGNAL, all_threads=True)
+    install_stack_dump()  # (the CLI did it already for `mwcv node`; again for a direct run())
     if dump_s is not None:
         def arm(ev=stop.event) -> None:  # also when the hang is inside spin, before `finally`
             ev.wait()

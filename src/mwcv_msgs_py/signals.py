@@ -18,7 +18,9 @@ Only the main thread can install it (elsewhere :func:`stop_flag` returns a flag 
 """
 from __future__ import annotations
 
+import faulthandler
 import signal
+import sys
 import threading
 
 
@@ -73,3 +75,18 @@ def release() -> None:
     if _FLAG is not None:
         _FLAG.restore()
         _FLAG = None
+
+
+#: The signal on which a node process writes every thread's Python stack to its stderr (its
+#: log) and goes on: installed by the CLI before a node's imports (:func:`install_stack_dump`)
+#: and again by :func:`mwcv_msgs_py.node_util.run`; the orchestrator sends it to a node that is
+#: not ready in time (``mwcv_bringup.launch.hang.report``) or still running after SIGINT and
+#: SIGTERM, just before its SIGKILL.
+STACKS_SIGNAL = signal.SIGUSR1
+
+
+def install_stack_dump() -> None:
+    """SIGUSR1 writes every thread's Python stack to stderr (the standard library's
+    ``faulthandler``: it works while the main thread is blocked in C, e.g. inside the DDS
+    participant's creation); idempotent."""
+    faulthandler.register(STACKS_SIGNAL, file=sys.stderr, all_threads=True, chain=False)

@@ -5,7 +5,7 @@ Decision (2026-12-18, issue 18): two fresh-clone ``make test`` runs at ``-n 3`` 
 fusion's log held only its start line, which is also what a healthy fusion's log holds (it logs
 nothing until something goes wrong), so the failure could not tell a process stuck in its DDS
 participant's creation from one that ran without inputs. Now every node process (``mwcv node``)
-dumps the Python stack of each of its threads on SIGUSR1 (:func:`install_stack_dump`, the
+dumps the Python stack of each of its threads on SIGUSR1 (:func:`mwcv_msgs_py.signals.install_stack_dump`, the
 standard library's ``faulthandler``, into its stderr, i.e. its log), and on a readiness timeout
 the orchestrator asks each node that is not ready for it and adds, per node (:func:`report`):
 
@@ -19,21 +19,25 @@ The node's own log tail, with the stack, follows in the error (``Orchestrator._l
 """
 from __future__ import annotations
 
-import faulthandler
 import os
-import signal
-import sys
 import time
+from pathlib import Path
 
-STACK_SIGNAL = signal.SIGUSR1
+from mwcv_msgs_py.signals import STACKS_SIGNAL
+
 _CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
-def install_stack_dump() -> None:
-    """In a node process: SIGUSR1 writes every thread's Python stack to stderr (the node's log)
-    and the process goes on (``faulthandler.register``; it works while the main thread is blocked
-    in C, e.g. inside the DDS participant's creation)."""
-    faulthandler.register(STACK_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
+def catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler installed for ``sig`` (``SigCgt`` of
+    ``/proc/<pid>/status``): a signal it does not catch may end it (SIGUSR1's default action)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (int(sig) - 1) & 1)
+    except (OSError, ValueError):
+        pass
+    return False
 
 
 def _proc_facts(pid: int) -> str:
@@ -70,9 +74,10 @@ def report(procs, probe, ask_stack: bool = True, settle_s: float = 1.0) -> str:
     procs = list(procs)
     asked = False
     for p in procs:
-        if ask_stack and p.popen is not None and p.popen.poll() is None:
+        # only to a process that catches it (a node not yet past the CLI's start: SIGUSR1 would end it)
+        if ask_stack and p.popen is not None and p.popen.poll() is None and catches(p.popen.pid, STACKS_SIGNAL):
             try:
-                os.kill(p.popen.pid, STACK_SIGNAL)
+                os.kill(p.popen.pid, STACKS_SIGNAL)
                 asked = True
             except ProcessLookupError:
                 pass
@@ -102,4 +107,4 @@ def report(procs, probe, ask_stack: bool = True, settle_s: float = 1.0) -> str:
     return "".join(lines)
 
 
-__all__ = ["install_stack_dump", "report", "STACK_SIGNAL"]
+__all__ = ["catches", "report"]

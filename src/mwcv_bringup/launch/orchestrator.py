@@ -96,18 +96,6 @@ def pick_domain_id(seed: int | None = None) -> int:
     return lease_domain_id(DOMAIN_RANGE.start + (s * 7919) % len(DOMAIN_RANGE))
 
 
-def catches(pid: int, sig: int) -> bool:
-    """Whether process ``pid`` has a handler installed for ``sig`` (``SigCgt`` of
-    ``/proc/<pid>/status``): a signal it does not catch may end it (SIGUSR1's default action)."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("SigCgt:"):
-                return bool(int(line.split()[1], 16) >> (int(sig) - 1) & 1)
-    except (OSError, ValueError):
-        pass
-    return False
-
-
 def recorder_readiness(graph: Graph) -> dict[str, str]:
     """Give every recorder of ``graph`` without a ``ready_topic`` its readiness; returns
     {ready topic: type} of the topics it added (not contract topics: the monitor needs the type).
@@ -466,7 +454,8 @@ class Orchestrator:
         :func:`mwcv_msgs_py.node_util.run` registers with faulthandler; written to its log), so
         the log of a hung exit shows where it hung (issue 18: ``ctrl_scenario`` exited -9 in a CI
         run with nothing in its log to say why)."""
-        from mwcv_msgs_py.node_util import STACKS_SIGNAL
+        from mwcv_bringup.launch.hang import catches
+        from mwcv_msgs_py.signals import STACKS_SIGNAL
         sent = []
         for p in procs:
             if not catches(p.popen.pid, STACKS_SIGNAL):  # not (yet) in run(): SIGUSR1 would end it

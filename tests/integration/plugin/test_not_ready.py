@@ -36,7 +36,7 @@ def test_a_process_blocked_before_its_node_exists_is_reported_outside_the_ros_gr
 
     script = tmp_path / "stuck.py"
     # blocked in C (as inside a DDS participant's creation), before any rclpy node exists
-    script.write_text("import sys, time\nfrom mwcv_bringup.launch.hang import install_stack_dump\n"
+    script.write_text("import sys, time\nfrom mwcv_msgs_py.signals import install_stack_dump\n"
                       "install_stack_dump()\nprint('installed', flush=True)\n"
                       "def stuck_in_participant_creation():\n    time.sleep(120)\n"
                       "stuck_in_participant_creation()\n")
