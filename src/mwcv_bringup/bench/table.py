@@ -165,7 +165,8 @@ def merge_reports(reports: list[dict], sources: list[str] | None = None) -> dict
     (``measured``, written by ``run_benches``; filled in from its report's heading for reports
     written before that), so a ratio against the calibration unit stays a same-run ratio.
     The merged heading (``created``, ``machine``, ``calibration``) is the latest report's, and
-    ``merged_from`` lists every run with the entries it gave."""
+    ``merged_from`` lists every run with the entries it still gives (a merged report given again
+    brings its own runs, so merging stays associative)."""
     if not reports:
         raise ValueError("no bench report to merge")
     results: dict[str, Any] = {}
@@ -184,8 +185,17 @@ def merge_reports(reports: list[dict], sources: list[str] | None = None) -> dict
         for name, err in (rep.get("errors") or {}).items():
             if name not in results:
                 errors[name] = err
-        merged_from.append({"source": sources[i] if sources else None, **own, "quick": bool(rep.get("quick")),
-                            "entries": names})
+        if rep.get("merged_from"):  # an earlier merge: its runs, not one run dated by its heading
+            merged_from.extend(dict(run) for run in rep["merged_from"])
+        else:
+            merged_from.append({"source": sources[i] if sources else None, **own, "quick": bool(rep.get("quick")),
+                                "entries": names})
+    # each run lists the entries that are still its own (a later run replaced the others)
+    later: set[str] = set()
+    for run in reversed(merged_from):
+        run["entries"] = [n for n in run.get("entries", []) if n not in later]
+        later.update(run["entries"])
+    merged_from = [run for run in merged_from if run["entries"]]
     last = reports[-1]
     return {"created": last.get("created"), "machine": last.get("machine", {}),
             "quick": any(r.get("quick") for r in reports), "calibration": last.get("calibration", {}),

@@ -207,6 +207,19 @@ def test_merged_reports_keep_each_entrys_own_run(tmp_path):
     assert "Merged from 2 runs measured 2026-12-17T12:00:00+0000 to 2026-12-18T01:00:00+0000" in text
     assert "load average 1.00-7.50" in text
 
+    # merging the merged report again with a third run keeps the two runs it came from (not one
+    # run dated by its heading), and a run whose every entry was replaced drops out
+    c = _report({(other.bench, other.key): 2.0}, calibration_s=2e-5)
+    c["created"], c["machine"]["load_avg_1m"] = "2026-12-18T02:00:00+0000", 0.5
+    pc, out2 = tmp_path / "c.json", tmp_path / "m2" / "report.json"
+    pc.write_text(json.dumps(c))
+    assert main(["bench", "--from-json", str(out), str(pc), "--out", str(out2), "--doc", str(doc)]) == 0
+    m2 = json.loads(out2.read_text())
+    assert [(r["created"], r["entries"]) for r in m2["merged_from"]] == [
+        (a["created"], [cal_row.bench]), (c["created"], [other.bench])]
+    assert "Merged from 2 runs measured 2026-12-17T12:00:00+0000 to 2026-12-18T02:00:00+0000" in doc.read_text()
+    assert "load average 0.50-1.00" in doc.read_text()
+
 
 def test_a_run_records_each_entrys_time_load_and_unit(tmp_path, monkeypatch):
     from mwcv_bringup import bench
