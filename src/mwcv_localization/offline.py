@@ -26,6 +26,7 @@ from pathlib import Path
 from mwcv_msgs_py import codec
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import BagWriter, bag_info, read_messages
+from mwcv_msgs_py.units import NS_PER_S as _NS
 
 from . import msgconv as M
 from .core.factory import INPUT_TOPICS, RAW_INPUT_TOPICS, input_topics, make_fusion  # noqa: F401 (the tools' API)
@@ -33,7 +34,13 @@ from .core.fusion import FusionOutput, FusionStatus, LooseFusion
 from .core.jit import wanted as jit_wanted
 from .core.params import FusionParams
 
-from mwcv_msgs_py.units import NS_PER_S as _NS
+#: ``mwcv fuse`` runs the compiled kernels (core/jit.py) only for inputs of at least this many IMU
+#: samples (``MWCV_FUSION_JIT=0``/``1`` overrides). Decision (2026-12-18, measured on a quiet
+#: machine): loading numba and the cached kernels costs ~0.45-0.55 s of CPU per command, and the
+#: compiled kernels save ~15 us per IMU sample against the same kernels run as Python (the 10 min
+#: bench drive: 7.75 -> 6.83 s), so they pay from ~30,000 samples (5 min at 100 Hz); the 60 s
+#: comma2k19 segment took 2.22 s of CPU with them off and 2.75 s with them on.
+JIT_MIN_IMU_SAMPLES = 30_000
 
 
 def parse_outage(text: str) -> tuple[float, float]:
@@ -170,7 +177,7 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
     total = sum(n for t, n in counts.items() if t in topics)
     thin = GnssThinning(t0, outages, gps_rate_hz)
     windows_ns = thin.windows_ns
-    fusion = make_fusion(params, jit=jit_wanted(True))  # compiled kernels (core/jit.py)
+    fusion = make_fusion(params, jit=jit_wanted(counts[C.IMU.name] >= JIT_MIN_IMU_SAMPLES))
     dropped = thin.dropped
     n_out = {C.ODOM_FILTERED.name: 0, C.GPS_FILTERED.name: 0, C.LOC_STATUS.name: 0}
     # tqdm draws on stderr only when it is a terminal (disable=None): no carriage returns in CI logs

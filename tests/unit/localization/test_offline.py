@@ -121,3 +121,21 @@ def test_fuse_walk_follows_rtk(tmp_path, capsys):
     r = json.loads(capsys.readouterr().out)
     assert r["overall"]["horizontal_rms_m"] < 0.1
     assert r["fuse"]["final_mode"] == "LOOSE"
+
+
+
+def test_fuse_compiles_the_kernels_only_for_long_inputs(tmp_path, monkeypatch):
+    """`mwcv fuse` asks for the numba kernels only from JIT_MIN_IMU_SAMPLES IMU samples on (below,
+    numba's load costs more than it saves): the 60 s comma segment runs the Python kernels, and
+    the same bag with the threshold at 1 sample asks for the compiled ones (MWCV_FUSION_JIT's
+    override of that default: test_fusion_jit.py)."""
+    from mwcv_localization import offline
+    asked = []
+    real = offline.make_fusion
+    monkeypatch.setattr(offline, "jit_wanted", lambda default: default)  # no environment override
+    monkeypatch.setattr(offline, "make_fusion",
+                        lambda params, jit=None: asked.append(jit) or real(params, jit=False))
+    offline.fuse_bag(COMMA, tmp_path / "short", progress=False)
+    monkeypatch.setattr(offline, "JIT_MIN_IMU_SAMPLES", 1)
+    offline.fuse_bag(COMMA, tmp_path / "long", progress=False)
+    assert asked == [False, True]
