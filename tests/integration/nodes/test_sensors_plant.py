@@ -147,6 +147,16 @@ def test_plant_publishes_sensors_consistent_with_truth_and_schedule(mwcv_graph):
     assert all(_t(m) * 1e-9 < 10.0 for m in by[C.GPS_VEL.name]) and len(by[C.GPS_VEL.name]) >= 8
 
 
+def _clock_plant_graph(name: str, parameters: dict) -> dict:
+    """A graph of one plant as the clock source, its sensors off (the truth and /clock only),
+    with ``parameters`` on top of its shipped YAML."""
+    return {"name": name, "use_sim_time": True, "nodes": [
+        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
+         "parameters": {"publish_clock": True, "imu_enabled": False, "compass_enabled": False,
+                        "gnss_enabled": False, **parameters},
+         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"}]}
+
+
 def test_plant_brakes_to_a_stop_when_speed_commands_go_stale(mwcv_graph):
     """One speed command, never repeated: the plant accelerates towards it at max_accel_mps2
     while the command is fresh (its stamp at most speed_command_timeout_s old, sim time), then
@@ -155,12 +165,9 @@ def test_plant_brakes_to_a_stop_when_speed_commands_go_stale(mwcv_graph):
     stops at once, fails the ramp."""
     from geometry_msgs.msg import TwistStamped
     v0, accel, timeout, v_cmd = 0.5, 0.5, 0.5, 2.0
-    graph = {"name": "plant_speed", "use_sim_time": True, "nodes": [
-        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
-         "parameters": {"publish_clock": True, "realtime_factor": 2.0, "speed_mps": v0, "max_accel_mps2": accel,
-                        "speed_command_enabled": True, "speed_command_timeout_s": timeout,
-                        "imu_enabled": False, "compass_enabled": False, "gnss_enabled": False},
-         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"}]}
+    graph = _clock_plant_graph("plant_speed", {
+        "realtime_factor": 2.0, "speed_mps": v0, "max_accel_mps2": accel,
+        "speed_command_enabled": True, "speed_command_timeout_s": timeout})
     g = mwcv_graph(graph)
     truth = g.topic(C.GROUND_TRUTH.name)
     g.sleep(0.5)
@@ -197,11 +204,7 @@ def test_plant_clock_at_a_bounded_wall_rate_faster_than_real_time(mwcv_graph):
     200: 500 ticks per wall second / 3 = 167 messages), each advancing sim time by 3 publish
     periods (30 ms), while the truth still comes every 10 ms of sim time (no tick skipped).
     A plant that publishes /clock every tick (10 ms increments) or skips the truth with it fails."""
-    graph = {"name": "plant_clock", "use_sim_time": True, "nodes": [
-        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
-         "parameters": {"publish_clock": True, "realtime_factor": 5.0, "clock_max_rate_hz": 200.0,
-                        "imu_enabled": False, "compass_enabled": False, "gnss_enabled": False},
-         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"}]}
+    graph = _clock_plant_graph("plant_clock", {"realtime_factor": 5.0, "clock_max_rate_hz": 200.0})
     g = mwcv_graph(graph)
     clock = g.topic(C.CLOCK.name)
     truth = g.topic(C.GROUND_TRUTH.name)
@@ -234,11 +237,7 @@ def test_plant_lockstep_waits_for_a_fresh_command_then_runs_free(mwcv_graph):
     (one timeout, no second wait without a newer command). A plant without the lockstep runs on
     past S at once; one that never gives up deadlocks; one that waits per step never reaches S + 3."""
     from mwcv_msgs.msg import WheelCommands
-    graph = {"name": "plant_lockstep", "use_sim_time": True, "nodes": [
-        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
-         "parameters": {"publish_clock": True, "realtime_factor": 5.0, "lockstep_max_wait_s": 3.0,
-                        "imu_enabled": False, "compass_enabled": False, "gnss_enabled": False},
-         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"}]}
+    graph = _clock_plant_graph("plant_lockstep", {"realtime_factor": 5.0, "lockstep_max_wait_s": 3.0})
     g = mwcv_graph(graph)
     g.diagnostics()
     clock = g.topic(C.CLOCK.name)
@@ -276,12 +275,8 @@ def test_plant_lockstep_on_an_odometry_topic(mwcv_graph):
     input, the wheel-command input untouched). A plant that ignores the topic runs on at once."""
     from nav_msgs.msg import Odometry
     topic = "/test/odometry"
-    graph = {"name": "plant_lockstep_odom", "use_sim_time": True, "nodes": [
-        {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
-         "parameters": {"publish_clock": True, "realtime_factor": 5.0, "lockstep_max_wait_s": 3.0,
-                        "lockstep_odometry_topic": topic,
-                        "imu_enabled": False, "compass_enabled": False, "gnss_enabled": False},
-         "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"}]}
+    graph = _clock_plant_graph("plant_lockstep_odom", {
+        "realtime_factor": 5.0, "lockstep_max_wait_s": 3.0, "lockstep_odometry_topic": topic})
     g = mwcv_graph(graph)
     g.diagnostics()
     clock = g.topic(C.CLOCK.name)
