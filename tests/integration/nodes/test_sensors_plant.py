@@ -230,6 +230,22 @@ def _cmd(stamp_s: float, status: int):
     return m
 
 
+def _held_then_free(g, clock, s: float) -> dict:
+    """With a lockstep input stamped ``s`` (and lockstep_max_wait_s 3 s): the clock reaches ``s``,
+    stays within 0.07 s past it for a wall second (the bound: 0.05 s + 2 ticks of /clock
+    granularity at 5x), then runs free past ``s + 3``; returns the plant's simulation
+    diagnostics as key -> value."""
+    g.wait_for(C.CLOCK.name, lambda _m: g.now() >= s - 0.03, timeout=60.0, description="the clock at the stamp")
+    t_held = time.monotonic()
+    g.sleep(1.0, clock="wall")  # within the 3 s wait
+    held = max(int(c.clock.sec) + int(c.clock.nanosec) * 1e-9 for c in clock.messages())
+    if time.monotonic() - t_held < 2.5:  # (a test process stalled longer than the wait proves nothing)
+        assert s - 0.03 <= held <= s + 0.07 + 1e-9, (held, s)
+    g.wait_for(C.CLOCK.name, lambda _m: g.now() > s + 3.0, timeout=60.0, description="running free after the wait")
+    st = g.wait_for_diagnostic("plant: simulation", lambda _lv: True, timeout=30.0)
+    return {v.key: v.value for v in st.values}
+
+
 def test_plant_lockstep_waits_for_a_fresh_command_then_runs_free(mwcv_graph):
     """Lockstep (mwcv_sim/core/lockstep.py) at 5x: a HOLD_STALE command holds nothing; a fresh
     (OK) command stamped S holds the clock at most the bound (0.05 s + 2 ticks of /clock
@@ -253,15 +269,7 @@ def test_plant_lockstep_waits_for_a_fresh_command_then_runs_free(mwcv_graph):
     # the publisher is matched already: the stamp is taken just before the publish)
     s = g.now() + 5.0
     g.publish(C.WHEEL_CMD.name, _cmd(s, WheelCommands.STATUS_OK))
-    g.wait_for(C.CLOCK.name, lambda _m: g.now() >= s - 0.03, timeout=60.0, description="the clock at the command")
-    t_held = time.monotonic()
-    g.sleep(1.0, clock="wall")  # within the 3 s wait: the clock stays at most 0.07 s past S
-    held = max(int(m.clock.sec) + int(m.clock.nanosec) * 1e-9 for m in clock.messages())
-    if time.monotonic() - t_held < 2.5:  # (a test process stalled longer than the wait proves nothing)
-        assert s - 0.03 <= held <= s + 0.07 + 1e-9, (held, s)
-    g.wait_for(C.CLOCK.name, lambda _m: g.now() > s + 3.0, timeout=60.0, description="running free after the wait")
-    st = g.wait_for_diagnostic("plant: simulation", lambda _lv: True, timeout=30.0)
-    kv = {v.key: v.value for v in st.values}
+    kv = _held_then_free(g, clock, s)
     assert kv["lockstep /wheel_cmd timeouts"] == "1" and kv["lockstep /wheel_cmd waits"] == "1", kv
     assert kv["lockstep /wheel_cmd state"] == "free", kv
     assert 3.0 <= float(kv["lockstep /wheel_cmd waited_s"]) < 30.0, kv
@@ -291,15 +299,7 @@ def test_plant_lockstep_on_an_odometry_topic(mwcv_graph):
     s = g.now() + 5.0
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(round(s * 1e9)), 1_000_000_000)
     g.publish(topic, m)
-    g.wait_for(C.CLOCK.name, lambda _m: g.now() >= s - 0.03, timeout=60.0, description="the clock at the stamp")
-    t_held = time.monotonic()
-    g.sleep(1.0, clock="wall")
-    held = max(int(c.clock.sec) + int(c.clock.nanosec) * 1e-9 for c in clock.messages())
-    if time.monotonic() - t_held < 2.5:  # (a test process stalled longer than the wait proves nothing)
-        assert s - 0.03 <= held <= s + 0.07 + 1e-9, (held, s)
-    g.wait_for(C.CLOCK.name, lambda _m: g.now() > s + 3.0, timeout=60.0, description="running free after the wait")
-    st = g.wait_for_diagnostic("plant: simulation", lambda _lv: True, timeout=30.0)
-    kv = {v.key: v.value for v in st.values}
+    kv = _held_then_free(g, clock, s)
     assert kv[f"lockstep {topic} timeouts"] == "1" and kv[f"lockstep {topic} state"] == "free", kv
     assert kv["lockstep /wheel_cmd waits"] == "0" and kv["lockstep /wheel_cmd state"] == "free", kv
     g.assert_exit_codes()
