@@ -113,17 +113,28 @@ def selects(name: str, topics: list[str], record_all: bool, regex: "re.Pattern |
     return record_all or (regex is not None and regex.search(name) is not None)
 
 
+def selection(topics: list[str], record_all: bool, regex: str, exclude: str) -> tuple:
+    """A recorder's selection from its parameters, as :func:`selects` takes it: (the listed topics,
+    each with its leading ``/``; whether it records every visible topic; the compiled ``regex``
+    and ``exclude`` or None). ``all`` among the topics means ``record_all``, and nothing selected
+    means everything (``ros2 bag record`` with nothing selected refuses; a graph's
+    ``record: []`` never starts a recorder). ValueError on a bad regex."""
+    record_all = bool(record_all) or "all" in topics
+    topics = [t if t.startswith("/") else "/" + t for t in topics if t and t != "all"]
+    record_all = record_all or not (topics or regex)
+    try:
+        return (topics, record_all, re.compile(regex) if regex else None,
+                re.compile(exclude) if exclude else None)
+    except re.error as exc:
+        raise ValueError(f"recorder: bad regex: {exc}") from None
+
+
 def records(params: dict, name: str) -> bool:
     """Whether a recorder given these node ``parameters`` (``topics``, ``all``, ``regex``,
     ``exclude``; the defaults of :data:`PARAMS` otherwise) records ``name``: the rule of
     :class:`RecorderNode`, for a launcher that knows the parameters but not the node."""
-    raw = [t for t in params.get("topics", []) or [] if t]
-    regex, exclude = params.get("regex") or "", params.get("exclude") or ""
-    record_all = bool(params.get("all", False)) or "all" in raw
-    topics = [t if t.startswith("/") else "/" + t for t in raw if t != "all"]
-    record_all = record_all or not (topics or regex)  # nothing selected: everything (as __init__)
-    return selects(name, topics, record_all, re.compile(regex) if regex else None,
-                   re.compile(exclude) if exclude else None)
+    return selects(name, *selection(params.get("topics") or [], params.get("all", False),
+                                    params.get("regex") or "", params.get("exclude") or ""))
 
 
 def adapted_qos(offered: list[QoSProfile], default: QoSProfile | None = None) -> QoSProfile:
@@ -182,18 +193,10 @@ class RecorderNode(Node):
                  record_all: bool | None = None, regex: str | None = None, exclude: str | None = None) -> None:
         super().__init__("recorder")
         p = declare_all(self, PARAMS)
-        topics = topics if topics is not None else [t for t in p["topics"] if t]
-        self.all = bool(p["all"] if record_all is None else record_all) or "all" in topics
-        topics = [t for t in topics if t != "all"]
-        if not topics and not self.all and not (regex or p["regex"]):
-            self.all = True  # `ros2 bag record` with nothing selected refuses; a graph's `record: []` never starts us
-        try:
-            self.regex = re.compile(regex if regex is not None else p["regex"]) if (regex or p["regex"]) else None
-            self.exclude = re.compile(exclude if exclude is not None else p["exclude"]) \
-                if (exclude or p["exclude"]) else None
-        except re.error as exc:
-            raise ValueError(f"recorder: bad regex: {exc}") from None
-        self.topics = [t if t.startswith("/") else "/" + t for t in topics]
+        self.topics, self.all, self.regex, self.exclude = selection(
+            topics if topics is not None else list(p["topics"]),
+            p["all"] if record_all is None else record_all,
+            regex if regex is not None else p["regex"], exclude if exclude is not None else p["exclude"])
         out = output or p["output"]
         if not out:
             raise ValueError("recorder: parameter 'output' (bag directory) is required")
