@@ -89,6 +89,7 @@ from mwcv_msgs_py.node_util import Param, declare_all, never_called, run, take_a
 from mwcv_msgs_py.qos import profile
 from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantModel
 from mwcv_sim.core.lockstep import Lockstep
+from mwcv_sim.core.pacing import Pacer, max_debt_ticks
 from mwcv_sim.core.sensors import SENSOR_PARAMS, SensorSuite, truth_from_plant
 from mwcv_sim.msgs import odom_msg, sensor_messages
 
@@ -123,6 +124,12 @@ PARAMS = [
           read_only=True),
     Param("lockstep_odometry_topic", "", "", "lockstep: also lock to this nav_msgs/Odometry topic's stamps (the "
           "fusion's output the controller closes on, predicted to the newest IMU sample; empty: off)", read_only=True),
+    # issue 18 aim 4: sim time against wall time from an absolute start, missed ticks caught up
+    # (decision and measurement: mwcv_sim/core/pacing.py and the module docstring)
+    Param("pace_max_debt_s", 0.1, "s", "publish_clock: the largest sim time caught up after the plant fell behind "
+          "its wall-clock schedule (late timer calls, lockstep waits); beyond it the schedule restarts and the "
+          "simulation slows; below one tick: one tick per timer call, missed ones dropped (before 2026-12-18)",
+          0.0, 10.0, read_only=True),
     Param("lockstep_max_wait_s", 0.5, "s", "lockstep: largest WALL time one step waits for the controller; then "
           "the plant runs free (said in /diagnostics) until the input catches up", 0.0, 10.0, read_only=True),
     Param("command_timeout_s", 0.5, "s", "wheel commands older than this (sim time) are replaced by zero", 0.0, 60.0),
@@ -238,7 +245,12 @@ class PlantNode(Node):
                     f"lockstep on {', '.join(self.locks)}: at most {bound * 1e-9:.3f} s of sim time ahead of the newest "
                     f"stamp, waiting at most {p['lockstep_max_wait_s'] * 1e3:.0f} ms of wall time per step")
             wall = Clock(clock_type=ClockType.STEADY_TIME)
-            self.create_timer(self.substeps * self.dt_s / p["realtime_factor"], self._tick, clock=wall)
+            tick_s = self.substeps * self.dt_s
+            # the schedule's tick 0 is the timer's creation (both CLOCK_MONOTONIC): its calls fall
+            # on the schedule's deadlines (rcl's next call time is creation + k periods)
+            self.pacer = Pacer(tick_s / p["realtime_factor"], max_debt_ticks(p["pace_max_debt_s"], tick_s),
+                               time.monotonic())
+            self.create_timer(tick_s / p["realtime_factor"], self._pace, clock=wall)
         else:
             self.create_timer(self.substeps * self.dt_s, self._tick)
 
@@ -271,7 +283,7 @@ class PlantNode(Node):
         if lock is not None:
             lock.on_input(self._u_stamp_ns, self._next_step_ns(), msg.status in _FRESH)
             if any(lk.waiting for lk in self.locks.values()):  # the step waited for: now, not a period later
-                self._tick()
+                self._pace()
 
     def _on_cmd_vel(self, msg: TwistStamped) -> None:
         v = msg.twist.linear.x
@@ -306,11 +318,25 @@ class PlantNode(Node):
     def _now_ns(self) -> int:
         return self.sim_ns if self.publish_clock else self.get_clock().now().nanoseconds
 
+    def _pace(self) -> None:
+        """The clock source's timer (and a command the lockstep waited for): every tick due on the
+        wall-clock schedule (:mod:`mwcv_sim.core.pacing`), each one the lockstep allows."""
+        for _ in range(self.pacer.due(time.monotonic())):
+            if self.locks:
+                timeouts = sum(lk.timeouts for lk in self.locks.values())
+                if not self._lockstep_allows():
+                    return  # waiting for the controller (lockstep): asked again at the next call or command
+                if sum(lk.timeouts for lk in self.locks.values()) != timeouts:  # a wait ran out: no burst
+                    self._tick()
+                    self.pacer.took()
+                    self.pacer.restart(time.monotonic())
+                    return
+            self._tick()
+            self.pacer.took()
+
     def _tick(self) -> None:
         """One publish period: ``substeps`` exact plant steps with the latest command held."""
         step_ns = int(round(self.dt_s * 1e9))
-        if self.locks and not self._lockstep_allows():
-            return  # waiting for the controller (lockstep): asked again at the next tick or command
         t0 = self.sim_ns if self.publish_clock else self._now_ns() - self.substeps * step_ns
         fresh = self._u_stamp_ns is not None and t0 - self._u_stamp_ns <= self.cmd_timeout_ns
         u = self._u if fresh else np.zeros(4)

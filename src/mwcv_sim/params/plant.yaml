@@ -25,6 +25,7 @@
     publish_clock: false      # drive /clock (set use_sim_time on the other nodes)
     realtime_factor: 1.0      # sim seconds per wall second when publish_clock is true (0: as fast as possible)
     clock_max_rate_hz: 200.0  # publish_clock: at most this many /clock messages per wall second (5x: every 3rd tick) [Hz]
+    pace_max_debt_s: 0.1      # publish_clock: sim time caught up after falling behind the wall-clock schedule (late timer calls, lockstep waits); beyond: the sim slows (mwcv_sim/core/pacing.py) [s]
     lockstep: true            # publish_clock: never more than lockstep_max_lag_s (sim) ahead of the newest fresh wheel command (mwcv_sim/core/lockstep.py)
     lockstep_max_lag_s: 0.05  # lockstep: sim-time lead allowed beyond the /clock granularity (k - 1 ticks) [s]
     lockstep_odometry_topic: ""   # lockstep: also lock to this Odometry's stamps (the mission: odometry/local); empty = off

@@ -1,0 +1,85 @@
+"""The clock source's pacing: simulated ticks against the wall clock from an absolute start
+(issue 18 aim 4).
+
+The plant as the graph's clock steps one tick (``substeps`` model steps, 10 ms of sim time) per
+period ``P = tick / realtime_factor`` of wall time. Until 2026-12-18 it stepped once per call of
+a wall-clock rcl timer, and an rcl timer whose call comes more than a period late skips the
+periods it missed (``rcl_timer_call`` moves the next call time to the next multiple of ``P`` in
+the future): every late call lost a tick for good, so the rate reached fell short of the one
+asked whatever the rest of the graph did. Measured, the plant alone in one process (no
+subscriber, ``/tmp`` script: ``PlantNode`` spun by the EventsExecutor, 6-8 s windows, load 2-5):
+asked 5x it reached 4.63-4.97x (1.4-4.5 % of the timer's intervals longer than 1.5 periods,
+p99 3.7-5.0 ms against the 2 ms period, max 12 ms), 10x 9.28x; 1x 1.000x, 2x 0.999x (a 10 or
+5 ms period is rarely missed). Each lockstep wait (:mod:`.lockstep`) cost its wall time and,
+as the refused step was taken at a later call, the rest of that period too.
+
+:class:`Pacer` keeps the schedule instead: tick ``k`` is due at ``anchor + k P`` (the anchor is
+the timer's creation, so its calls fall on the schedule), and each call takes every tick due
+by then, the ticks a late call or a wait missed included (catch-up). The debt is bounded:
+more than ``max_debt`` ticks behind, the schedule restarts (the anchor moves by the excess,
+whole periods, so it stays on the timer's phase) and the excess is dropped: a stall longer
+than the bound (an overloaded machine, a lockstep wait of a starved fusion) still slows the
+simulation, by the stall minus the bound, instead of bunching seconds of sim time into a burst.
+The catch-up is a burst of ticks within one call: with the lockstep on, each of them is asked
+of the lockstep as any other, so the burst never runs ahead of the controller or the fusion by
+more than the lockstep's bound; without it, by at most ``max_debt`` ticks.
+A lockstep wait that runs out (:meth:`Pacer.restart`: the input stalled for ``max_wait_s``,
+the plant goes free) drops the debt: what follows is a free-running plant whose input is
+late, and a burst would only make it later.
+``max_debt = 1`` is the former behaviour (one tick per call, the missed ones dropped).
+"""
+from __future__ import annotations
+
+import math
+
+
+class Pacer:
+    """Ticks due against the wall clock (module docstring).
+
+    ``period_s``: wall time per tick; ``max_debt``: largest number of ticks caught up (>= 1);
+    ``anchor_s``: the wall time of tick 0 (the timer's creation: tick ``k`` is due at
+    ``anchor_s + k period_s``)."""
+
+    def __init__(self, period_s: float, max_debt: int, anchor_s: float) -> None:
+        if not period_s > 0 or max_debt < 1:
+            raise ValueError(f"pacing period {period_s} s must be positive and max debt {max_debt} at least 1 tick")
+        self.period_s = float(period_s)
+        self.max_debt = int(max_debt)
+        self.anchor_s = float(anchor_s)
+        self.taken = 0     # ticks taken since the anchor
+        self.dropped = 0   # ticks dropped by restarts of the schedule (the simulation slowed)
+        self.restarts = 0  # times the debt exceeded max_debt
+
+    def due(self, wall_s: float) -> int:
+        """Ticks due at ``wall_s`` and not taken yet (0 when on schedule or ahead); restarts the
+        schedule when more than ``max_debt`` are due."""
+        # a timer call comes at or just after its deadline: 1e-3 of a period absorbs the clock
+        # reads' difference (the executor's and ours) without taking a tick early
+        target = math.floor((wall_s - self.anchor_s) / self.period_s + 1e-3)
+        debt = target - self.taken
+        if debt > self.max_debt:
+            excess = debt - self.max_debt
+            self.anchor_s += excess * self.period_s
+            self.dropped += excess
+            self.restarts += 1
+            debt = self.max_debt
+        return max(0, debt)
+
+    def restart(self, wall_s: float) -> None:
+        """Drop the ticks due at ``wall_s`` but not taken (a lockstep wait that ran out: an input
+        stalled for longer than a jitter, so the time lost is not made up in a burst of free
+        ticks); the schedule goes on from the last one taken, on the timer's phase."""
+        debt = self.due(wall_s)
+        if debt:
+            self.anchor_s += debt * self.period_s
+            self.dropped += debt
+            self.restarts += 1
+
+    def took(self) -> None:
+        """One tick was taken."""
+        self.taken += 1
+
+
+def max_debt_ticks(max_debt_s: float, tick_s: float) -> int:
+    """``pace_max_debt_s`` (sim seconds) as whole ticks of ``tick_s`` (sim seconds), at least 1."""
+    return max(1, int(math.floor(max_debt_s / tick_s + 1e-9)))

@@ -1,0 +1,131 @@
+"""The clock source's pacing (mwcv_sim.core.pacing): on a fake wall clock whose timer calls come
+late as rcl's do (a call more than a period late skips the periods it missed), one tick per call
+drifts behind the asked rate and the schedule does not; a lockstep wait is caught up; a stall
+longer than the debt bound slows the simulation by the excess only; no tick is ever taken
+before its deadline."""
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from mwcv_sim.core.pacing import Pacer, max_debt_ticks
+
+P = 0.002  # 5x real time: one 10 ms tick every 2 ms of wall time
+
+
+def rcl_timer_calls(period: float, t_end: float, late, anchor: float = 0.0):
+    """Call times of an rcl timer created at ``anchor``: the call of deadline ``d`` comes at
+    ``d + late()``; the next deadline is the previous one plus a period, moved to the next
+    multiple of the period in the future when that has passed (rcl_timer_call)."""
+    deadline = anchor + period
+    while True:
+        call = deadline + late()
+        if call > t_end:
+            return
+        yield call
+        deadline += period
+        if deadline < call:  # missed periods are skipped
+            deadline += math.ceil((call - deadline) / period) * period
+
+
+def scheduler_late(rng: random.Random):
+    """Lateness of a loaded machine: mostly tens of us, 3 % of the calls 1.5-6 periods late."""
+    return lambda: rng.uniform(1.5, 6.0) * P if rng.random() < 0.03 else rng.uniform(0.0, 0.1) * P
+
+
+def run(max_debt: int, seconds: float = 10.0, seed: int = 1, refuse=lambda call: False) -> Pacer:
+    pacer = Pacer(P, max_debt, anchor_s=0.0)
+    for call in rcl_timer_calls(P, seconds, scheduler_late(random.Random(seed))):
+        for _ in range(pacer.due(call)):
+            if refuse(call):
+                break
+            pacer.took()
+    return pacer
+
+
+def test_one_tick_per_late_call_drifts_the_schedule_does_not():
+    asked = round(10.0 / P)  # ticks in 10 s of wall time at the asked rate
+    before = run(max_debt=1)  # the former pacing: a missed period is a lost tick
+    after = run(max_debt=max_debt_ticks(0.1, 0.01))
+    assert before.taken < 0.97 * asked  # measurably short of the rate asked (the 4.6-4.9x at 5x)
+    assert asked - 1 <= after.taken <= asked  # the asked rate, to the last call's rounding
+    assert after.dropped == 0
+
+
+def test_lockstep_waits_are_caught_up_within_the_debt_bound():
+    # every 50th period the consumer is 3 periods late: the steps are refused meanwhile
+    def refuse(call):
+        return (call / P) % 50 < 3
+    asked = round(10.0 / P)
+    after = run(max_debt=10, refuse=refuse)
+    assert asked - 1 <= after.taken <= asked
+    before = run(max_debt=1, refuse=refuse)  # one tick per call: each wait's ticks are lost
+    assert before.taken < 0.93 * asked
+
+
+def test_a_stall_longer_than_the_bound_slows_by_the_excess_only():
+    pacer = Pacer(P, 10, anchor_s=0.0)
+    for k in range(1, 101):  # on time for 100 periods
+        assert pacer.due(k * P) == 1
+        pacer.took()
+    stall_end = 100 * P + 50 * P  # 50 periods without a call
+    assert pacer.due(stall_end) == 10  # 10 caught up, 40 dropped
+    assert (pacer.dropped, pacer.restarts) == (40, 1)
+    for _ in range(10):
+        pacer.took()
+    # the schedule restarted on the timer's phase: the next period is one tick, nothing more
+    assert pacer.due(stall_end + 0.5 * P) == 0
+    assert pacer.due(stall_end + P) == 1
+
+
+def test_one_tick_debt_is_the_former_behaviour():
+    pacer = Pacer(P, 1, anchor_s=0.0)
+    assert pacer.due(1 * P) == 1
+    pacer.took()
+    assert pacer.due(4.5 * P) == 1  # 3 periods late: one tick, the missed ones dropped
+    assert pacer.dropped == 2
+
+
+@settings(max_examples=200, deadline=None)
+@given(gaps=st.lists(st.floats(0.0, 40 * P), min_size=1, max_size=300), debt=st.integers(1, 30),
+       take=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=50))
+def test_never_ahead_of_the_deadlines_and_the_debt_bounded(gaps, debt, take):
+    pacer = Pacer(P, debt, anchor_s=0.0)
+    t = 0.0
+    for i, g in enumerate(gaps):
+        t += g
+        n = pacer.due(t)
+        assert 0 <= n <= debt
+        k = int(n * take[i % len(take)])  # the lockstep may refuse the rest
+        for _ in range(k):
+            pacer.took()
+        # ticks taken + dropped never pass the last deadline reached (no tick early)
+        assert pacer.taken + pacer.dropped <= math.floor(t / P + 1e-3)
+        # and what is not taken is at most the bound behind
+        assert math.floor(t / P + 1e-3) - pacer.taken - pacer.dropped <= debt
+
+
+@pytest.mark.parametrize("period, debt", [(0.0, 1), (-1.0, 1), (P, 0)])
+def test_bad_arguments_are_refused(period, debt):
+    with pytest.raises(ValueError, match="pacing period"):
+        Pacer(period, debt, 0.0)
+
+
+@pytest.mark.parametrize("debt_s, ticks", [(0.0, 1), (0.005, 1), (0.01, 1), (0.1, 10), (0.105, 10)])
+def test_max_debt_ticks(debt_s, ticks):
+    assert max_debt_ticks(debt_s, 0.01) == ticks
+
+
+def test_a_restart_drops_the_debt_and_keeps_the_phase():
+    pacer = Pacer(P, 10, anchor_s=0.0)
+    assert pacer.due(8.5 * P) == 8  # 8 periods behind (a lockstep wait that ran out)
+    pacer.took()  # the step the timeout lets go
+    pacer.restart(8.5 * P)
+    assert (pacer.dropped, pacer.restarts) == (7, 1)
+    assert pacer.due(8.9 * P) == 0  # no burst after it
+    assert pacer.due(9.0 * P) == 1  # the next deadline on the timer's phase
+    pacer.restart(9.0 * P)  # (a restart with nothing taken drops that one too)
+    assert pacer.due(9.5 * P) == 0

@@ -1,0 +1,93 @@
+"""The plant as clock source paces on the wall-clock schedule (mwcv_sim/core/pacing.py): a timer
+call that comes late takes every tick due since the last one (at most pace_max_debt_s of sim
+time), a call on time one, an early one none; pace_max_debt_s 0 is the former one tick per call.
+The node is built in this process on a leased domain and its timer callback called by hand
+on a fake wall clock (no executor: nothing else runs)."""
+from __future__ import annotations
+
+import pytest
+
+from mwcv_bringup.testing import next_domain_id
+
+RATE = 5.0
+TICK_NS = 10_000_000  # publish_rate_hz 100
+PERIOD_S = TICK_NS * 1e-9 / RATE
+
+
+@pytest.fixture()
+def plant(monkeypatch):
+    import rclpy
+
+    from mwcv_sim import plant_node
+
+    wall = [1000.0]
+    monkeypatch.setattr(plant_node.time, "monotonic", lambda: wall[0])
+    made = []
+
+    def make(**params):
+        args = ["x", "--ros-args", "-p", "publish_clock:=true", "-p", f"realtime_factor:={RATE}",
+                "-p", "lockstep:=false", *[a for k, v in params.items() for a in ("-p", f"{k}:={v}")]]
+        rclpy.init(args=args, domain_id=next_domain_id())
+        node = plant_node.PlantNode()
+        made.append(node)
+        return node, wall
+
+    yield make
+    for node in made:
+        node.destroy_node()
+    rclpy.shutdown()
+
+
+def test_a_late_call_takes_every_tick_due(plant):
+    node, wall = plant()
+    t0 = wall[0]
+    wall[0] = t0 + 0.5 * PERIOD_S
+    node._pace()
+    assert node.sim_ns == 0  # early: nothing due yet
+    wall[0] = t0 + PERIOD_S
+    node._pace()
+    assert node.sim_ns == TICK_NS  # on time: one tick
+    wall[0] = t0 + 5 * PERIOD_S  # three periods missed
+    node._pace()
+    assert node.sim_ns == 5 * TICK_NS
+    wall[0] = t0 + 1000 * PERIOD_S  # a 4 s stall: 0.1 s of sim time caught up, the rest dropped
+    node._pace()
+    assert node.sim_ns == 15 * TICK_NS
+    assert node.pacer.dropped == 985
+    wall[0] += PERIOD_S
+    node._pace()
+    assert node.sim_ns == 16 * TICK_NS  # on the restarted schedule
+
+
+def test_no_debt_is_one_tick_per_call(plant):
+    node, wall = plant(pace_max_debt_s=0.0)
+    wall[0] += 5 * PERIOD_S
+    node._pace()
+    assert node.sim_ns == TICK_NS
+
+
+def test_after_a_lockstep_wait_ran_out_no_burst(plant):
+    """Locked to a controller that stops: the steps within the lockstep's bound are taken at once
+    (catch-up), the next one waits; when the wait runs out (lockstep_max_wait_s of wall time) the
+    plant takes that step and goes on at the asked rate, without a burst of the time it waited."""
+    from mwcv_msgs.msg import WheelCommands
+
+    node, wall = plant(lockstep="true", lockstep_max_wait_s=0.5)
+    t0 = wall[0]
+    cmd = WheelCommands(status=WheelCommands.STATUS_OK)  # stamped 0: the controller at sim 0
+    node._on_cmd(cmd)
+    wall[0] = t0 + 9 * PERIOD_S
+    node._pace()
+    bound = 0.05e9 + 2 * TICK_NS  # lockstep_max_lag_s + (clock_every 3 - 1) ticks at 5x
+    assert node.sim_ns == bound  # 7 ticks caught up, the 8th waits for the controller
+    lock = node.locks["/wheel_cmd"]
+    assert lock.waiting
+    wall[0] += 0.6  # the controller stays silent longer than the wall bound
+    node._pace()
+    assert lock.timeouts == 1 and lock.state == "free"
+    assert node.sim_ns == bound + TICK_NS  # that step only
+    node._pace()
+    assert node.sim_ns == bound + TICK_NS  # the wait's time is not made up in a burst
+    wall[0] += PERIOD_S
+    node._pace()
+    assert node.sim_ns == bound + 2 * TICK_NS  # the asked rate from there
