@@ -95,6 +95,29 @@ def _run_graph(g: Graph, work: Path, extra_env: dict[str, str] | None, tag: str)
     return orch
 
 
+def _sim_values(diag_msgs: list[tuple[float, Any]], t0: float, t1: float) -> dict[str, Any]:
+    """The plant's ``simulation`` entry on ``/diagnostics`` (its lockstep: waits, waited_s,
+    timeouts per input) over the sim window ``[t0, t1]``: the counters' increase between the
+    first report at or after ``t0`` and the last at or before ``t1`` (reports every wall second)."""
+    rows = []
+    for t, arr in diag_msgs:
+        for st in arr.status:
+            if st.name.endswith(": simulation"):
+                rows.append((t, {kv.key: kv.value for kv in st.values}))
+    inside = [r for r in rows if t0 <= r[0] <= t1]
+    if len(inside) < 2:
+        return {}
+    (ta, a), (tb, b) = inside[0], inside[-1]
+    out: dict[str, Any] = {"lockstep_window_sim_s": tb - ta}
+    for key, vb in b.items():
+        if key.startswith("lockstep ") and key.rsplit(" ", 1)[-1] in ("waits", "waited_s", "timeouts"):
+            try:
+                out[key] = float(vb) - float(a.get(key, "0"))
+            except ValueError:
+                pass
+    return out
+
+
 def mission_graph(rate: float | None = None, record: bool = True, work: Path | None = None,
                   overrides: dict[str, dict[str, Any]] | None = None) -> Graph:
     """The shipped mission graph as ``mwcv up mission`` builds it (recorder included);
@@ -127,6 +150,7 @@ def mission_cpu(work: Path, rate: float | None = None, sim_window_s: float = 20.
     try:
         orch.start()
         cmds = orch.monitor.watch("/wheel_cmd", WHEEL_CMD_TYPE, keep=100_000)
+        diag = orch.monitor.watch("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", keep=20_000)
         from mwcv_msgs.msg import WheelCommands
         if tracking_start:  # the window starts once the controllers close the loop (the fusion aligned)
             active = (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED)
@@ -138,6 +162,8 @@ def mission_cpu(work: Path, rate: float | None = None, sim_window_s: float = 20.
         exits = {n: p.exit_codes for n, p in orch.procs.items() if p.exit_codes}
         in_window = [m for t, m in cmds.stamped() if w["sim0"] <= t <= w["sim1"]]
         stale = sum(1 for m in in_window if m.status == WheelCommands.STATUS_HOLD_STALE)
+        time.sleep(1.2)  # the plant's next report (every wall second) closes the window's lockstep figures
+        lockstep = _sim_values(diag.stamped(), w["sim0"], w["sim1"] + 1.2 * asked)
     finally:
         orch.shutdown()
     per_sim = {n: c / w["sim_s"] for n, c in w["cpu_s"].items()}
@@ -154,6 +180,7 @@ def mission_cpu(work: Path, rate: float | None = None, sim_window_s: float = 20.
     res["cpu_s_per_sim_s.total"] = total
     res["cores_used"] = sum(w["cpu_s"].values()) / w["wall_s"]
     res["orchestrator_cpu_s_per_sim_s"] = w["orchestrator_cpu_s"] / w["sim_s"]
+    res.update(lockstep)  # the plant's waits for the controller and the fusion in the window
     if exits:
         res["exits_during_window"] = exits
     return res
@@ -180,6 +207,8 @@ def mission_rtf(work: Path, rates=(5.0, 10.0, 20.0), sim_window_s: float = 40.0,
         out[f"ratio_rtf_at_{r:g}x"] = res["ratio_realtime_factor"]
         out[f"cores_used_at_{r:g}x"] = res["cores_used"]
         out[f"stale_fraction_at_{r:g}x"] = res["stale_fraction"]
+        for key in [k for k in res if k.startswith("lockstep ") and k.endswith(("waits", "waited_s"))]:
+            out[f"{key}_at_{r:g}x"] = res[key]
         out.setdefault("per_rate", {})[f"{r:g}"] = res
     return out
 
