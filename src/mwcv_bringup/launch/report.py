@@ -119,6 +119,7 @@ def load_heading_series(bag: Path) -> dict[str, np.ndarray]:
     ref_rows, truth, cmd, map_yaw, odom = [], [], [], {}, []
     diag_last: dict[str, Any] = {}
     diag_worst: dict[str, int] = {}
+    sim_rows: list[dict[str, str]] = []
     topics = [C.HEADING_REF.name, C.GROUND_TRUTH.name, C.WHEEL_CMD.name, C.TF.name, C.DIAGNOSTICS.name,
               C.ODOM_LOCAL.name]
     for topic, _t, _ns, m in read_messages(bag, topics):
@@ -139,6 +140,8 @@ def load_heading_series(bag: Path) -> dict[str, np.ndarray]:
             for st in m.status:
                 diag_last[st.name] = st
                 diag_worst[st.name] = max(diag_worst.get(st.name, 0), level_of(st))
+                if st.name.endswith(": simulation"):  # the clock source's 1 s reports
+                    sim_rows.append({kv.key: kv.value for kv in st.values})
     ref_rows.sort(key=lambda r: r[0])
     out = {"ref": ref_in_map(ref_rows, map_yaw), "truth": np.array(truth).reshape(-1, 4),
            "cmd": np.array(cmd).reshape(-1, 6)}
@@ -146,6 +149,7 @@ def load_heading_series(bag: Path) -> dict[str, np.ndarray]:
         if len(out[k]):
             out[k] = out[k][np.argsort(out[k][:, 0], kind="stable")]
     out["diag"] = {"last": diag_last, "worst": diag_worst}
+    out["sim_reports"] = sim_rows
     out["odom_stamps"] = np.sort(np.array(odom, dtype=float))
     return out
 
@@ -177,6 +181,21 @@ def heading_metrics(s: dict[str, np.ndarray], limit: float | None) -> dict[str, 
         res.update(command_steps(cmd, ref, input_stamps=s.get("odom_stamps")))
     if len(tr):
         res["distance_travelled_m"] = float(np.sum(np.hypot(np.diff(tr[:, 2]), np.diff(tr[:, 3]))))
+    return res
+
+
+def clock_metrics(rows: list[dict[str, str]]) -> dict[str, Any]:
+    """The clock source's rate over the run, from its ``simulation`` reports on /diagnostics
+    (``realtime_factor`` every wall second; issue 18 aim 4): the median and the target, and per
+    lockstep input its waits, wall time waited and timeouts at the last report."""
+    rtf = [float(r["realtime_factor"]) for r in rows if "realtime_factor" in r]
+    res: dict[str, Any] = {}
+    if rtf:
+        res["realtime_factor_median"] = float(np.median(rtf))
+        res["realtime_factor_target"] = float(rows[-1].get("realtime_factor_target", "nan"))
+    for key, val in (rows[-1].items() if rows else ()):
+        if key.startswith("lockstep ") and key.rsplit(" ", 1)[-1] in ("waits", "waited_s", "timeouts"):
+            res[key.replace(" ", "_").replace("/", "")] = float(val)
     return res
 
 
@@ -259,6 +278,7 @@ def write_report(bag: Path, run_dir: Path, graph, info: dict[str, Any]) -> str:
         if n.node == "heading_ctrl":
             limit = float(n.parameters.get("actuator_limit", 3.0))
     m = heading_metrics(s, limit)
+    m.update(clock_metrics(s["sim_reports"]))
     ms = load_mission_series(bag)
     goal = None
     for n in graph.nodes:

@@ -119,3 +119,24 @@ def test_plant_clip_nonfinite_to_zero_and_saturation_flag():
     assert sat and isinstance(u, np.ndarray)
     u, sat = p.clip(np.array([1.0, 2.0, -3.0, 0.0]))
     assert not sat
+
+
+def test_lockstep_figures_of_the_window_are_the_counters_increase_inside_it():
+    from types import SimpleNamespace as NS
+
+    from mwcv_bringup.bench.scale import _sim_values
+
+    def report(t, waits, waited):
+        vals = [NS(key="lockstep /odometry/local waits", value=str(waits)),
+                NS(key="lockstep /odometry/local waited_s", value=str(waited)),
+                NS(key="lockstep /odometry/local state", value="locked"), NS(key="realtime_factor", value="4.9")]
+        return t, NS(status=[NS(name="fusion: filter", values=[NS(key="lockstep x waits", value="99")]),
+                             NS(name="plant: simulation", values=vals)])
+
+    msgs = [report(t, 10 * t, 0.5 * t) for t in range(0, 30, 5)]  # sim 0, 5, ... 25
+    v = _sim_values(msgs, 4.0, 21.0)  # the reports at 5 .. 20 s are inside
+    assert v["lockstep_window_sim_s"] == 15.0
+    assert v["lockstep /odometry/local waits"] == 150.0
+    assert v["lockstep /odometry/local waited_s"] == pytest.approx(7.5)
+    assert "lockstep /odometry/local state" not in v
+    assert _sim_values(msgs[:1], 0.0, 100.0) == {}  # one report: no increase to give

@@ -96,3 +96,20 @@ def test_a_jump_after_a_gap_of_the_controllers_own_output_is_not_on_time_but_the
     # a command gap inside a gap of the input is the input's: not counted as the controller's
     r2 = command_steps(cmd, np.zeros((0, 2)), input_stamps=stamps[(stamps < 4.95) | (stamps > 5.2)])
     assert r2["command_gaps_input_on_time"] == 0 and r2["command_jumps_input_on_time"] == 1
+
+
+def test_clock_metrics_median_rate_and_the_lockstep_counters_at_the_end():
+    from mwcv_bringup.launch.report import clock_metrics
+
+    rng = np.random.default_rng(3)
+    rates = rng.uniform(3.0, 5.0, 41)
+    rows = [{"plant_steps": "10"}]  # the first report has no rate yet
+    rows += [{"realtime_factor": f"{r:.6f}", "realtime_factor_target": "5.0", "lockstep /wheel_cmd waits": str(k),
+              "lockstep /wheel_cmd waited_s": f"{0.01 * k:.3f}", "lockstep /wheel_cmd state": "locked"}
+             for k, r in enumerate(rates)]
+    m = clock_metrics(rows)
+    assert m["realtime_factor_median"] == pytest.approx(np.median(rates), abs=1e-6)
+    assert m["realtime_factor_target"] == 5.0
+    assert m["lockstep_wheel_cmd_waits"] == 40.0 and m["lockstep_wheel_cmd_waited_s"] == pytest.approx(0.4)
+    assert not any("state" in k for k in m)  # the state is not a number
+    assert clock_metrics([]) == {}  # no clock source in the graph
