@@ -64,6 +64,16 @@ stale share while tracking 34 % without (load 1), 0 % with (load 15, 0.9x reache
 wall bound the stalls at load 6 ran the wait out 15 times a run (17 % stale), with 0.5 s 6
 times at load 15 and no command stale, hence 0.5 s. A graph without a controller, or one whose controller holds, runs as before (nothing
 fresh: no lock); a killed controller costs one wait.
+
+Decision (issue 18 aim 4, ``pace_max_debt_s``): the clock source keeps sim time on a wall-clock
+schedule from an absolute start (:mod:`mwcv_sim.core.pacing`): each call of its wall timer takes
+every tick due by then, so a late call (rcl skips the periods it missed) or a lockstep wait is
+caught up, up to ``pace_max_debt_s`` (0.1 s of sim time, 20 ms of wall time at 5x) behind; a
+longer stall, or a lockstep wait that ran out, drops the debt (the simulation slows, no burst).
+Measured, the plant alone asked 5x (in one process, EventsExecutor, load 2-5): 4.63-4.97x
+with one tick per call, 5.000x on the schedule; 10x 9.28x before. The catch-up is asked of the
+lockstep tick by tick, so it never runs further ahead of the controller or the fusion than the
+lockstep's bound (docs/orchestration.md has the graph's figures).
 """
 from __future__ import annotations
 
@@ -130,6 +140,13 @@ PARAMS = [
           "its wall-clock schedule (late timer calls, lockstep waits); beyond it the schedule restarts and the "
           "simulation slows; below one tick: one tick per timer call, missed ones dropped (before 2026-12-18)",
           0.0, 10.0, read_only=True),
+    Param("pace_max_burst", 2, "ticks", "publish_clock: most ticks one timer call takes when catching up (the "
+          "plant holds one wheel command over them: a sample-and-hold of that many ticks for the loop)", 1, 1000,
+          read_only=True),
+    Param("pace_catch_up_when_idle", False, "", "publish_clock, once a lockstep input has spoken: catch up a tick "
+          "per fresh wheel command while the graph is idle (the fusion answered the newest IMU sample, the "
+          "controller the newest /clock); off: one tick per timer call, the debt is not made up (measured: "
+          "docs/orchestration.md)", read_only=True),
     Param("lockstep_max_wait_s", 0.5, "s", "lockstep: largest WALL time one step waits for the controller; then "
           "the plant runs free (said in /diagnostics) until the input catches up", 0.0, 10.0, read_only=True),
     Param("command_timeout_s", 0.5, "s", "wheel commands older than this (sim time) are replaced by zero", 0.0, 60.0),
@@ -173,6 +190,7 @@ class PlantNode(Node):
         self._u = np.zeros(4)
         self._u_stamp_ns: int | None = None
         self.publish_clock = p["publish_clock"]
+        self.catch_up_idle = p["pace_catch_up_when_idle"]
         self.locks: dict[str, Lockstep] = {}  # the clock source's lockstep per input (publish_clock and lockstep)
         self._lock_sub = None
         self.sensors = SensorSuite({k: p[k] for k in _SENSOR_NAMES}, p["rate_hz"])
@@ -217,6 +235,7 @@ class PlantNode(Node):
             f"{sp['datum_lat_deg']:.4f} {sp['datum_lon_deg']:.4f} {sp['datum_alt_m']:.1f} m)")
         if self.publish_clock:
             self.sim_ns = 0
+            self._clock_ns = 0  # the newest /clock published
             self.pub_clock = self.create_publisher(ClockMsg, C.CLOCK.name, profile(C.CLOCK))
             self.clock_every = clock_every(p["publish_rate_hz"], p["realtime_factor"], p["clock_max_rate_hz"])
             self._ticks = 0
@@ -249,7 +268,7 @@ class PlantNode(Node):
             # the schedule's tick 0 is the timer's creation (both CLOCK_MONOTONIC): its calls fall
             # on the schedule's deadlines (rcl's next call time is creation + k periods)
             self.pacer = Pacer(tick_s / p["realtime_factor"], max_debt_ticks(p["pace_max_debt_s"], tick_s),
-                               time.monotonic())
+                               time.monotonic(), p["pace_max_burst"])
             self.create_timer(tick_s / p["realtime_factor"], self._pace, clock=wall)
         else:
             self.create_timer(self.substeps * self.dt_s, self._tick)
@@ -284,6 +303,8 @@ class PlantNode(Node):
             lock.on_input(self._u_stamp_ns, self._next_step_ns(), msg.status in _FRESH)
             if any(lk.waiting for lk in self.locks.values()):  # the step waited for: now, not a period later
                 self._pace()
+            elif self.catch_up_idle and msg.status in _FRESH and self.pacer.due(time.monotonic()):  # behind:
+                self._pace(catch_up=True)  # a tick if the graph is idle (_lockstep_allows)
 
     def _on_cmd_vel(self, msg: TwistStamped) -> None:
         v = msg.twist.linear.x
@@ -296,13 +317,35 @@ class PlantNode(Node):
     def _next_step_ns(self) -> int:
         return self.sim_ns + self.substeps * int(round(self.dt_s * 1e9))
 
-    def _lockstep_allows(self) -> bool:
-        """Whether every input locked to lets the next step go (mwcv_sim/core/lockstep.py)."""
+    def _lockstep_allows(self, catch_up: bool = False, burst: bool = False) -> bool:
+        """Whether every input locked to lets the next step go (mwcv_sim/core/lockstep.py).
+
+        ``catch_up``: the step is one more than the timer's one per call (the pacing's
+        catch-up, :mod:`mwcv_sim.core.pacing`). With no input spoken yet (a plant without a
+        controller or fusion) it goes, in bursts of up to ``pace_max_burst`` a call. Once one has
+        spoken, only with ``pace_catch_up_when_idle``, one tick per fresh command (``_on_cmd``) and
+        never a second in the same call (``burst``), when the graph is idle, waiting for the
+        plant: the fusion has answered the newest IMU sample (its output stamped the plant's
+        time) and the controller's newest fresh command is stamped at least the newest
+        ``/clock``. Decision (measured, docs/orchestration.md): in the mission on this loaded
+        machine no catch-up variant reached a higher rate than one tick per call, and those that
+        ran the graph as fast as the lockstep let it (bursts of 2 ticks a call; a tick per fresh
+        command) tracked worse (RMS +0.06 to +0.5 deg in seven A B pairs) and once left a
+        controller already behind (holding HOLD_STALE, whose commands do not lock) stale for
+        7.6 s of sim time; the idle rule cost the plant 15 % more CPU per sim s under load. So
+        the mission keeps one tick per call by default; the quiet-machine A/B is open."""
         to_ns = self._next_step_ns()
         if self._lock_sub is not None:
             raw = take_all(self._lock_sub)
             if raw:
                 self.locks[self._lock_odom].on_input(stamp_from_cdr(raw[-1]), to_ns)
+        if catch_up and (self._u_stamp_ns is not None or any(lk.newest_ns is not None for lk in self.locks.values())):
+            odom = self.locks.get(self._lock_odom) if self._lock_sub is not None else None
+            cmd = self.locks[C.WHEEL_CMD.name]
+            idle = (cmd.newest_ns is not None and cmd.newest_ns >= self._clock_ns
+                    and (odom is None or (odom.newest_ns is not None and odom.newest_ns >= self.sim_ns)))
+            if burst or not idle or not self.catch_up_idle:
+                return False  # a consumer is still busy: the tick stays due (no wait)
         wall = time.monotonic()
         ok = True
         for name, lock in self.locks.items():
@@ -318,13 +361,14 @@ class PlantNode(Node):
     def _now_ns(self) -> int:
         return self.sim_ns if self.publish_clock else self.get_clock().now().nanoseconds
 
-    def _pace(self) -> None:
+    def _pace(self, catch_up: bool = False) -> None:
         """The clock source's timer (and a command the lockstep waited for): every tick due on the
-        wall-clock schedule (:mod:`mwcv_sim.core.pacing`), each one the lockstep allows."""
-        for _ in range(self.pacer.due(time.monotonic())):
+        wall-clock schedule (:mod:`mwcv_sim.core.pacing`), each one the lockstep allows; the first
+        is the timer's, the others a catch-up (``catch_up``: all, a command's call)."""
+        for i in range(self.pacer.due(time.monotonic())):
             if self.locks:
                 timeouts = sum(lk.timeouts for lk in self.locks.values())
-                if not self._lockstep_allows():
+                if not self._lockstep_allows(catch_up=catch_up or i > 0, burst=i > 0):
                     return  # waiting for the controller (lockstep): asked again at the next call or command
                 if sum(lk.timeouts for lk in self.locks.values()) != timeouts:  # a wait ran out: no burst
                     self._tick()
@@ -358,6 +402,7 @@ class PlantNode(Node):
             self.sim_ns += self.substeps * step_ns
             self._ticks += 1
             if self._ticks % self.clock_every == 0:  # bounded wall rate (clock_max_rate_hz, docstring)
+                self._clock_ns = self.sim_ns
                 self.pub_clock.publish(bytes(self._cdr(codec.clock_msg(bag_types, self.sim_ns), C.CLOCK.type)))
         self._publish(self._now_ns())
         for stamp_ns, kind, data in outputs:

@@ -20,9 +20,15 @@ more than ``max_debt`` ticks behind, the schedule restarts (the anchor moves by 
 whole periods, so it stays on the timer's phase) and the excess is dropped: a stall longer
 than the bound (an overloaded machine, a lockstep wait of a starved fusion) still slows the
 simulation, by the stall minus the bound, instead of bunching seconds of sim time into a burst.
-The catch-up is a burst of ticks within one call: with the lockstep on, each of them is asked
-of the lockstep as any other, so the burst never runs ahead of the controller or the fusion by
-more than the lockstep's bound; without it, by at most ``max_debt`` ticks.
+The catch-up is spread over the calls: at most ``max_burst`` ticks per call (the node's
+``pace_max_burst``, 2). Within one call the plant holds one wheel command for every tick it
+takes (the controller answers between calls), so a burst of ``n`` ticks is a sample-and-hold of
+``n`` ticks for the loop: 7 ticks (the lockstep's bound at 5x) are 70 ms, beyond the 50 ms of
+sampled-loop margin of the mission's controller (``alloc``, docs/controllers.md); 2 are 20 ms.
+Measured with no limit (``mwcv up mission --rate 5 --duration 60``, A B A B at load 5): tracking
+RMS 1.20 and 0.83 deg against 1.13 and 0.77 with one tick per call. With the lockstep on, each
+tick is asked of the lockstep as any other, so the catch-up never runs ahead of the
+controller or the fusion by more than the lockstep's bound.
 A lockstep wait that runs out (:meth:`Pacer.restart`: the input stalled for ``max_wait_s``,
 the plant goes free) drops the debt: what follows is a free-running plant whose input is
 late, and a burst would only make it later.
@@ -38,21 +44,24 @@ class Pacer:
 
     ``period_s``: wall time per tick; ``max_debt``: largest number of ticks caught up (>= 1);
     ``anchor_s``: the wall time of tick 0 (the timer's creation: tick ``k`` is due at
-    ``anchor_s + k period_s``)."""
+    ``anchor_s + k period_s``); ``max_burst``: most ticks :meth:`due` gives per call (>= 1)."""
 
-    def __init__(self, period_s: float, max_debt: int, anchor_s: float) -> None:
-        if not period_s > 0 or max_debt < 1:
-            raise ValueError(f"pacing period {period_s} s must be positive and max debt {max_debt} at least 1 tick")
+    def __init__(self, period_s: float, max_debt: int, anchor_s: float, max_burst: int | None = None) -> None:
+        max_burst = max_debt if max_burst is None else max_burst
+        if not period_s > 0 or max_debt < 1 or max_burst < 1:
+            raise ValueError(f"pacing period {period_s} s must be positive, max debt {max_debt} and max burst "
+                             f"{max_burst} at least 1 tick")
         self.period_s = float(period_s)
         self.max_debt = int(max_debt)
+        self.max_burst = int(max_burst)
         self.anchor_s = float(anchor_s)
         self.taken = 0     # ticks taken since the anchor
         self.dropped = 0   # ticks dropped by restarts of the schedule (the simulation slowed)
         self.restarts = 0  # times the debt exceeded max_debt
 
     def due(self, wall_s: float) -> int:
-        """Ticks due at ``wall_s`` and not taken yet (0 when on schedule or ahead); restarts the
-        schedule when more than ``max_debt`` are due."""
+        """Ticks to take now: those due at ``wall_s`` and not taken yet, at most ``max_burst``
+        (0 when on schedule or ahead); restarts the schedule when more than ``max_debt`` are due."""
         # a timer call comes at or just after its deadline: 1e-3 of a period absorbs the clock
         # reads' difference (the executor's and ours) without taking a tick early
         target = math.floor((wall_s - self.anchor_s) / self.period_s + 1e-3)
@@ -63,14 +72,15 @@ class Pacer:
             self.dropped += excess
             self.restarts += 1
             debt = self.max_debt
-        return max(0, debt)
+        return max(0, min(debt, self.max_burst))
 
     def restart(self, wall_s: float) -> None:
         """Drop the ticks due at ``wall_s`` but not taken (a lockstep wait that ran out: an input
         stalled for longer than a jitter, so the time lost is not made up in a burst of free
         ticks); the schedule goes on from the last one taken, on the timer's phase."""
-        debt = self.due(wall_s)
-        if debt:
+        target = math.floor((wall_s - self.anchor_s) / self.period_s + 1e-3)
+        debt = min(target - self.taken, self.max_debt)
+        if debt > 0:
             self.anchor_s += debt * self.period_s
             self.dropped += debt
             self.restarts += 1

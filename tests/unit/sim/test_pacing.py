@@ -36,8 +36,8 @@ def scheduler_late(rng: random.Random):
     return lambda: rng.uniform(1.5, 6.0) * P if rng.random() < 0.03 else rng.uniform(0.0, 0.1) * P
 
 
-def run(max_debt: int, seconds: float = 10.0, seed: int = 1, refuse=lambda call: False) -> Pacer:
-    pacer = Pacer(P, max_debt, anchor_s=0.0)
+def run(max_debt: int, seconds: float = 10.0, seed: int = 1, refuse=lambda call: False, burst=None) -> Pacer:
+    pacer = Pacer(P, max_debt, anchor_s=0.0, max_burst=burst)
     for call in rcl_timer_calls(P, seconds, scheduler_late(random.Random(seed))):
         for _ in range(pacer.due(call)):
             if refuse(call):
@@ -91,14 +91,14 @@ def test_one_tick_debt_is_the_former_behaviour():
 
 @settings(max_examples=200, deadline=None)
 @given(gaps=st.lists(st.floats(0.0, 40 * P), min_size=1, max_size=300), debt=st.integers(1, 30),
-       take=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=50))
-def test_never_ahead_of_the_deadlines_and_the_debt_bounded(gaps, debt, take):
-    pacer = Pacer(P, debt, anchor_s=0.0)
+       take=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=50), burst=st.integers(1, 40))
+def test_never_ahead_of_the_deadlines_and_the_debt_bounded(gaps, debt, take, burst):
+    pacer = Pacer(P, debt, anchor_s=0.0, max_burst=burst)
     t = 0.0
     for i, g in enumerate(gaps):
         t += g
         n = pacer.due(t)
-        assert 0 <= n <= debt
+        assert 0 <= n <= min(debt, burst)
         k = int(n * take[i % len(take)])  # the lockstep may refuse the rest
         for _ in range(k):
             pacer.took()
@@ -108,10 +108,21 @@ def test_never_ahead_of_the_deadlines_and_the_debt_bounded(gaps, debt, take):
         assert math.floor(t / P + 1e-3) - pacer.taken - pacer.dropped <= debt
 
 
-@pytest.mark.parametrize("period, debt", [(0.0, 1), (-1.0, 1), (P, 0)])
-def test_bad_arguments_are_refused(period, debt):
+@pytest.mark.parametrize("period, debt, burst", [(0.0, 1, 1), (-1.0, 1, 1), (P, 0, 1), (P, 1, 0)])
+def test_bad_arguments_are_refused(period, debt, burst):
     with pytest.raises(ValueError, match="pacing period"):
-        Pacer(period, debt, 0.0)
+        Pacer(period, debt, 0.0, burst)
+
+
+def test_the_burst_bound_spreads_the_catch_up_without_losing_ticks():
+    asked = round(10.0 / P)
+    after = run(max_debt=10, burst=2)
+    assert asked - 2 <= after.taken <= asked  # the same rate as with no burst bound
+    pacer = Pacer(P, 10, anchor_s=0.0, max_burst=2)
+    assert pacer.due(6 * P) == 2  # 6 due, 2 per call
+    pacer.took(), pacer.took()
+    assert pacer.due(6.5 * P) == 2
+    assert pacer.dropped == 0
 
 
 @pytest.mark.parametrize("debt_s, ticks", [(0.0, 1), (0.005, 1), (0.01, 1), (0.1, 10), (0.105, 10)])

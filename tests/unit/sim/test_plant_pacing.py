@@ -27,19 +27,20 @@ def plant(monkeypatch):
     def make(**params):
         args = ["x", "--ros-args", "-p", "publish_clock:=true", "-p", f"realtime_factor:={RATE}",
                 "-p", "lockstep:=false", *[a for k, v in params.items() for a in ("-p", f"{k}:={v}")]]
+        if made:  # a second node in the same test: its own parameters
+            rclpy.shutdown()
         rclpy.init(args=args, domain_id=next_domain_id())
         node = plant_node.PlantNode()
         made.append(node)
         return node, wall
 
     yield make
-    for node in made:
-        node.destroy_node()
+    made[-1].destroy_node()
     rclpy.shutdown()
 
 
 def test_a_late_call_takes_every_tick_due(plant):
-    node, wall = plant()
+    node, wall = plant(pace_max_burst=1000)
     t0 = wall[0]
     wall[0] = t0 + 0.5 * PERIOD_S
     node._pace()
@@ -57,6 +58,22 @@ def test_a_late_call_takes_every_tick_due(plant):
     wall[0] += PERIOD_S
     node._pace()
     assert node.sim_ns == 16 * TICK_NS  # on the restarted schedule
+
+
+def test_the_catch_up_is_spread_over_the_calls(plant):
+    """pace_max_burst 2 (the default), no controller: a call takes at most 2 ticks; the debt is
+    made up a tick per call."""
+    node, wall = plant()
+    t0 = wall[0]
+    wall[0] = t0 + PERIOD_S
+    node._pace()
+    wall[0] = t0 + 5 * PERIOD_S  # three periods missed: 4 due
+    sims = []
+    for k in range(5):
+        node._pace()
+        sims.append(node.sim_ns // TICK_NS)
+        wall[0] += PERIOD_S
+    assert sims == [3, 5, 7, 8, 9]  # 2, 2, 2 (caught up), then one a period
 
 
 def test_no_debt_is_one_tick_per_call(plant):
@@ -77,7 +94,8 @@ def test_after_a_lockstep_wait_ran_out_no_burst(plant):
     cmd = WheelCommands(status=WheelCommands.STATUS_OK)  # stamped 0: the controller at sim 0
     node._on_cmd(cmd)
     wall[0] = t0 + 9 * PERIOD_S
-    node._pace()
+    for _ in range(10):  # catching up while the controller is at most 3 ticks behind, then one a call
+        node._pace()
     bound = 0.05e9 + 2 * TICK_NS  # lockstep_max_lag_s + (clock_every 3 - 1) ticks at 5x
     assert node.sim_ns == bound  # 7 ticks caught up, the 8th waits for the controller
     lock = node.locks["/wheel_cmd"]
@@ -91,3 +109,66 @@ def test_after_a_lockstep_wait_ran_out_no_burst(plant):
     wall[0] += PERIOD_S
     node._pace()
     assert node.sim_ns == bound + 2 * TICK_NS  # the asked rate from there
+
+
+def _cmd(status, stamp_ns=0):
+    from mwcv_msgs.msg import WheelCommands
+
+    m = WheelCommands(status=status)
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return m
+
+
+def test_with_a_controller_the_debt_is_caught_up_a_tick_per_fresh_command(plant):
+    """Once the controller has spoken, a timer call takes one tick (no burst: the plant would hold
+    one command over several ticks) and a fresh command stamped at least the newest /clock (the
+    controller idle, waiting for the plant) takes one tick due on the schedule; one stamped
+    earlier (the controller still busy) none; never a tick ahead of the schedule. One that holds
+    (HOLD_STALE: its headings late, the lockstep does not lock to it) takes none: it is not
+    pushed, the plant goes at one tick a timer call."""
+    from mwcv_msgs.msg import WheelCommands
+
+    node, wall = plant(lockstep="true", pace_catch_up_when_idle="true")
+    t0 = wall[0]
+    wall[0] = t0 + 7 * PERIOD_S  # 7 due
+    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 0))
+    assert node.sim_ns == TICK_NS  # the first command: one tick
+    node._pace()
+    assert node.sim_ns == 2 * TICK_NS  # the timer call: one tick, no burst
+    for _ in range(8):
+        node._on_cmd(_cmd(WheelCommands.STATUS_OK, node.sim_ns))  # answers at once
+    assert node.sim_ns == 7 * TICK_NS  # caught up, and not one tick ahead of the schedule
+    assert node.locks["/wheel_cmd"].waits == 0
+    wall[0] += 5 * PERIOD_S  # 5 due again
+    node._pace()
+    node._pace()  # two timer calls, a tick each: /clock at 9 ticks (every 3rd at 5x)
+    assert node.sim_ns == 9 * TICK_NS
+    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 8 * TICK_NS))  # a controller behind the clock: busy
+    assert node.sim_ns == 9 * TICK_NS  # not pushed
+    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 9 * TICK_NS))  # answered with the newest clock: idle
+    assert node.sim_ns == 10 * TICK_NS
+
+    node, wall = plant(lockstep="true", pace_catch_up_when_idle="true")
+    t0 = wall[0]
+    wall[0] = t0 + 7 * PERIOD_S
+    for _ in range(3):
+        node._on_cmd(_cmd(WheelCommands.STATUS_HOLD_STALE, node.sim_ns))
+        node._pace()
+    assert node.sim_ns == 3 * TICK_NS  # a tick a timer call
+    assert node.locks["/wheel_cmd"].waits == 0
+
+
+def test_by_default_a_controller_that_spoke_gets_one_tick_per_timer_call(plant):
+    """pace_catch_up_when_idle false (the default): once the controller has spoken, neither its
+    fresh commands nor a late timer call take more than the timer's one tick (the mission's pacing
+    is the former one; the decision in plant_node._lockstep_allows)."""
+    from mwcv_msgs.msg import WheelCommands
+
+    node, wall = plant(lockstep="true")
+    wall[0] += 7 * PERIOD_S  # 7 due
+    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 0))
+    assert node.sim_ns == 0
+    for _ in range(3):
+        node._pace()
+        node._on_cmd(_cmd(WheelCommands.STATUS_OK, node.sim_ns))
+    assert node.sim_ns == 3 * TICK_NS
