@@ -66,14 +66,17 @@ times at load 15 and no command stale, hence 0.5 s. A graph without a controller
 fresh: no lock); a killed controller costs one wait.
 
 Decision (issue 18 aim 4, ``pace_max_debt_s``): the clock source keeps sim time on a wall-clock
-schedule from an absolute start (:mod:`mwcv_sim.core.pacing`): each call of its wall timer takes
-every tick due by then, so a late call (rcl skips the periods it missed) or a lockstep wait is
-caught up, up to ``pace_max_debt_s`` (0.1 s of sim time, 20 ms of wall time at 5x) behind; a
-longer stall, or a lockstep wait that ran out, drops the debt (the simulation slows, no burst).
-Measured, the plant alone asked 5x (in one process, EventsExecutor, load 2-5): 4.63-4.97x
-with one tick per call, 5.000x on the schedule; 10x 9.28x before. The catch-up is asked of the
-lockstep tick by tick, so it never runs further ahead of the controller or the fusion than the
-lockstep's bound (docs/orchestration.md has the graph's figures).
+schedule from an absolute start (:mod:`mwcv_sim.core.pacing`): a timer call that comes late (rcl
+skips the periods it missed) leaves the missed ticks due, up to ``pace_max_debt_s`` (0.1 s of
+sim time); a longer stall, or a lockstep wait that ran out, drops the debt. Who makes the debt
+up (``_lockstep_allows``): a plant none of whose lockstep inputs has spoken (no controller, no
+fusion: the sensor graphs, the vehicles benchmark's clock) in bursts of ``pace_max_burst`` (2)
+ticks a call: alone asked 5x (one process, EventsExecutor, load 2-6) 4.63-4.97x with one tick
+per call, 4.99-5.000x on the schedule. In the mission (a controller and the fusion locked to)
+catching up ran the graph faster than asked whenever it was behind: under load it raised no
+rate and tracked worse, so there the timer's one tick per call stays (the former pacing)
+unless ``pace_catch_up_when_idle`` (a tick per fresh command while the graph waits for the
+plant), left for a quiet-machine A/B (docs/orchestration.md).
 """
 from __future__ import annotations
 

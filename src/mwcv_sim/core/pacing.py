@@ -25,10 +25,10 @@ The catch-up is spread over the calls: at most ``max_burst`` ticks per call (the
 takes (the controller answers between calls), so a burst of ``n`` ticks is a sample-and-hold of
 ``n`` ticks for the loop: 7 ticks (the lockstep's bound at 5x) are 70 ms, beyond the 50 ms of
 sampled-loop margin of the mission's controller (``alloc``, docs/controllers.md); 2 are 20 ms.
-Measured with no limit (``mwcv up mission --rate 5 --duration 60``, A B A B at load 5): tracking
-RMS 1.20 and 0.83 deg against 1.13 and 0.77 with one tick per call. With the lockstep on, each
-tick is asked of the lockstep as any other, so the catch-up never runs ahead of the
-controller or the fusion by more than the lockstep's bound.
+Who may catch up is the node's decision (``plant_node.PlantNode._lockstep_allows``): a plant
+whose lockstep inputs have not spoken (no controller, no fusion) does; in the mission, catching
+up ran the graph faster than asked whenever it was behind, which under load tracked worse and
+raised no rate, so there one tick per call stays the default.
 A lockstep wait that runs out (:meth:`Pacer.restart`: the input stalled for ``max_wait_s``,
 the plant goes free) drops the debt: what follows is a free-running plant whose input is
 late, and a burst would only make it later.
