@@ -70,7 +70,7 @@ schedule from an absolute start (:mod:`mwcv_sim.core.pacing`): a timer call that
 skips the periods it missed) leaves the missed ticks due, up to ``pace_max_debt_s`` (0.1 s of
 sim time); a longer stall, or a lockstep wait that ran out, drops the debt. Who makes the debt
 up (``_lockstep_allows``): a plant none of whose lockstep inputs has spoken (no controller, no
-fusion: the sensor graphs, the vehicles benchmark's clock) in bursts of ``pace_max_burst`` (2)
+fusion: the sensor graphs, a plant-only clock) in bursts of ``pace_max_burst`` (2)
 ticks a call: alone asked 5x (one process, EventsExecutor, load 2-6) 4.63-4.97x with one tick
 per call, 4.99-5.000x on the schedule. In the mission (a controller and the fusion locked to)
 catching up ran the graph faster than asked whenever it was behind: under load it raised no
