@@ -107,7 +107,9 @@ from .imu_noise import ImuNoise, SpikeScreen
 from .initialisation import SelfInitialiser, Start
 from .constraints import NonHolonomic, Odometer
 from .navfilter import NavFilter
-from .outputs import Datum, Schedule, finite_output, fused_output, fused_output_floats
+from . import jit as _jit
+from .outputs import Datum, Schedule, finite_output, fused_output, fused_output_floats, \
+    output_arrays
 from .params import FusionParams
 from .queue import KIND_FIX, KIND_HEADING, KIND_IMU, KIND_ODOM, KIND_VEL, MeasurementQueue
 from .recovery import reinitialise
@@ -197,6 +199,7 @@ class FusionCore:
         self.last_nis_dof = 0
         self.sats_used = 0
         self._schedule = Schedule(p.output_rate_hz, p.status_rate_hz)
+        self._output_kernel = _jit.pick(output_arrays, self.filter.jit)
         self._repairs_reported = 0
         self._warned: dict[str, int] = {}
         self.last_warning = ""
@@ -657,9 +660,12 @@ class FusionCore:
     def output(self) -> FusionOutput:
         """The fused state now (at :attr:`time_ns`, :func:`~.outputs.fused_output`)."""
         self._update_mode()
-        build = fused_output if self.filter.reference else fused_output_floats  # issue 18
-        return build(self._t_ns, self.nav, self.kf.P, self._map, self.w_last, self.noise.gyro,
-                     self.dt_imu_s, self.mode)
+        if self.filter.reference:
+            return fused_output(self._t_ns, self.nav, self.kf.P, self._map, self.w_last,
+                                self.noise.gyro, self.dt_imu_s, self.mode)
+        return fused_output_floats(self._t_ns, self.nav, self.kf.P, self._map, self.w_last,
+                                   self.noise.gyro, self.dt_imu_s, self.mode,
+                                   self._output_kernel)  # a kernel (issue 18)
 
     def status(self) -> FusionStatus:
         """Health and mode now."""

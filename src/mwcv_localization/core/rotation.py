@@ -100,6 +100,7 @@ def dcm_to_quat(C) -> tuple[float, float, float, float]:
     return quat_from_rows(np.asarray(C, dtype=float).tolist())
 
 
+@kernel()  # compiled inside the output kernel (outputs.output_arrays)
 def quat_from_rows(rows) -> tuple[float, float, float, float]:
     """:func:`dcm_to_quat` of a rotation matrix given as 3 rows of 3 Python floats."""
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = rows
