@@ -196,7 +196,7 @@ class ErrorStateKF:
         if h.shape[0] != self.n or np.size(H) != self.n or np.size(R) != 1 or np.size(y) != 1:
             raise ValueError(f"update_scalar: y must have 1 row, H be (1, {self.n}) and R (1, 1); "
                              f"got y {np.shape(y)}, H {np.shape(H)}, R {np.shape(R)}")
-        if not math.isfinite(y0 + r + float(h.sum())):  # a sum is finite iff every term is
+        if not math.isfinite(y0 + r + float(np.add.reduce(h))):  # finite iff every term is
             raise NonFiniteError("update: y, H and R must be finite")
         accepted, nis, P, dx = self.scalar_kernel(self._P, np.ascontiguousarray(h), y0, r,
                                                   float(gate))

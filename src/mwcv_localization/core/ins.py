@@ -479,3 +479,43 @@ def propagate_cov15(P: np.ndarray, lat: float, h: float, ve: float, vn: float, v
     Phi, Qd = discretize(F, Qc, T_s)
     P1 = np.dot(np.dot(Phi, P), Phi.T) + Qd
     return 0.5 * (P1 + P1.T)
+
+
+@kernel(calls=(propagate_step, propagate_cov15))
+def imu_step(lat: float, lon: float, h: float, ve: float, vn: float, vu: float, C0: tuple,
+             w: tuple, f: tuple, b_g: tuple, b_a: tuple, dt_s: float, fa: tuple, Ca: tuple,
+             T_acc: float, cov_period_s: float, P: np.ndarray, Qc: np.ndarray, tau_a_s: float,
+             tau_g_s: float) -> tuple:
+    """One IMU step of the 15-state filter in one kernel call (issue 18, fifth pass: the Python
+    of :meth:`~.navfilter.NavFilter.propagate_cov` around the covariance kernel was a quarter
+    of a covariance step): :func:`propagate_step`, then, once the accumulated ``T_acc`` reaches
+    ``cov_period_s``, the covariance step of ``propagate_cov`` and ``_after_cov`` in their order
+    (the state's finiteness, ``F`` from the period's means ``fa / T``, ``Ca / T``,
+    :func:`propagate_cov15`, the covariance's finiteness, the Gauss-Markov decay of the bias
+    estimates over ``T``; the accumulators reset).
+
+    Returns ``(lat, lon, h, ve, vn, vu, C1, fa, Ca, T_acc, P, b_g, b_a, status)``; ``status``
+    0: no covariance step (``P`` and the biases as given), 1: a covariance step, 2: the state
+    became non-finite (before the step: nothing else done), 3: the covariance did."""
+    lat, lon, h, ve, vn, vu, C1, fa, Ca = propagate_step(lat, lon, h, ve, vn, vu, C0, w, f,
+                                                         b_g, b_a, dt_s, fa, Ca)
+    T = T_acc + dt_s
+    if T < cov_period_s:
+        return lat, lon, h, ve, vn, vu, C1, fa, Ca, T, P, b_g, b_a, 0
+    # a sum is finite iff every term is (the state's 15 numbers cannot overflow)
+    s = lat + lon + h + (ve + vn + vu)
+    for c in C1:
+        s += c
+    if not math.isfinite(s):
+        return lat, lon, h, ve, vn, vu, C1, fa, Ca, T, P, b_g, b_a, 2
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = Ca[3 * i + j] / T
+    P = propagate_cov15(P, lat, h, ve, vn, vu, fa[0] / T, fa[1] / T, fa[2] / T, C, Qc, T,
+                        tau_a_s, tau_g_s)
+    if not math.isfinite(P.sum()):
+        return lat, lon, h, ve, vn, vu, C1, fa, Ca, T, P, b_g, b_a, 3
+    ea, eg = math.exp(-T / tau_a_s), math.exp(-T / tau_g_s)
+    return (lat, lon, h, ve, vn, vu, C1, (0.0, 0.0, 0.0), (0.0,) * 9, 0.0, P,
+            (b_g[0] * eg, b_g[1] * eg, b_g[2] * eg), (b_a[0] * ea, b_a[1] * ea, b_a[2] * ea), 1)

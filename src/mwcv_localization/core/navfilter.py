@@ -28,7 +28,7 @@ from .eskf import ErrorStateKF, NonFiniteError, UpdateResult, scalar_update
 from .imu_noise import ImuNoise
 from . import jit as _jit
 from .jit import kernel
-from .ins import ATT, BA, BG, POS, VEL, NavState, discretize, error_dynamics, \
+from .ins import ATT, BA, BG, POS, VEL, NavState, discretize, error_dynamics, imu_step, \
     mechanize, process_noise, propagate_cov15, propagate_step, reorthonormalize
 from .params import FusionParams
 from .rotation import skew
@@ -84,6 +84,7 @@ class NavFilter:
         self.jit = bool(jit) and not reference
         self._step = _jit.pick(propagate_step, self.jit)
         self._cov15 = _jit.pick(propagate_cov15, self.jit)
+        self._imu_step = _jit.pick(imu_step, self.jit)
         self._reset = _jit.pick(reset_attitude, self.jit)
         self._scalar = _jit.pick(scalar_update, self.jit)
         self._v_floats: tuple = (None, None)  # (nav.v_enu_mps, as floats)
@@ -164,8 +165,10 @@ class NavFilter:
                 self.propagate_cov()
 
     def _propagate_floats(self, dt: float, w_raw, f_raw) -> None:
-        """:meth:`propagate` on floats: one :func:`~.ins.propagate_step` kernel call per step
-        (the mechanisation and its accumulators; compiled in ``mwcv fuse``, core/jit.py)."""
+        """:meth:`propagate` on floats: one kernel call per step (compiled in ``mwcv fuse``,
+        core/jit.py): :func:`~.ins.imu_step` (the mechanisation, its accumulators and, when due,
+        the covariance step) for the 15-state filter, :func:`~.ins.propagate_step` with appended
+        blocks (their covariance then in :meth:`propagate_cov`)."""
         nav = self.nav
         p = self.p
         n = 1 if dt <= 0.05 else int(math.ceil(dt / 0.02))
@@ -191,20 +194,39 @@ class NavFilter:
                 cache = (None, None, nav.b_g_radps, bg, nav.b_a_mps2, ba)
             va, vf = self._v_floats
             ve, vn, vu = vf if va is nav.v_enu_mps else nav.v_enu_mps.tolist()
-            lat, lon, hh, ve, vn, vu, C1, self._fn_acc, self._C_acc = step(
-                float(nav.lat_rad), float(nav.lon_rad), float(nav.h_m), ve, vn, vu, C0, w, f,
-                bg, ba, h, self._fn_acc, self._C_acc)
+            if not self.blocks:  # the step and, when due, the covariance: one kernel (issue 18)
+                if self._qc_version != self.noise.version:
+                    self.refresh_qc()
+                lat, lon, hh, ve, vn, vu, C1, self._fn_acc, self._C_acc, self._T_acc, P, bg1, \
+                    ba1, status = self._imu_step(
+                        float(nav.lat_rad), float(nav.lon_rad), float(nav.h_m), ve, vn, vu, C0,
+                        w, f, bg, ba, h, self._fn_acc, self._C_acc, self._T_acc,
+                        p.cov_period_s, self.kf.P, self.Qc, float(p.accel_bias_tau_s),
+                        float(p.gyro_bias_tau_s))
+            else:
+                lat, lon, hh, ve, vn, vu, C1, self._fn_acc, self._C_acc = step(
+                    float(nav.lat_rad), float(nav.lon_rad), float(nav.h_m), ve, vn, vu, C0, w,
+                    f, bg, ba, h, self._fn_acc, self._C_acc)
+                self._T_acc += h
+                status = -1
             nav.lat_rad, nav.lon_rad, nav.h_m = lat, lon, hh
             v = (ve, vn, vu)
             nav.v_enu_mps = np.array(v)
             self._v_floats = (nav.v_enu_mps, v)
             nav.C_bn = np.array(C1).reshape(3, 3)
-            self._floats = (nav.C_bn, C1) + cache[2:]
-            self._T_acc += h
             self._steps += 1
+            if status > 0:  # the covariance step was taken (or failed) in the kernel
+                if status == 2:
+                    raise NonFiniteError("navigation state became non-finite")
+                self.kf._P = P
+                if status == 3:
+                    raise NonFiniteError("error covariance became non-finite")
+                nav.b_a_mps2, nav.b_g_radps = np.array(ba1), np.array(bg1)
+                cache = (None, None, nav.b_g_radps, bg1, nav.b_a_mps2, ba1)
+            self._floats = (nav.C_bn, C1) + cache[2:]
             if self._steps % 128 == 0:
                 nav.C_bn = reorthonormalize(nav.C_bn)
-            if self._T_acc >= p.cov_period_s:
+            if status < 0 and self._T_acc >= p.cov_period_s:
                 self.propagate_cov()  # resets the accumulators (numpy zeros)
                 self._fn_acc, self._C_acc = (0.0, 0.0, 0.0), (0.0,) * 9
 
@@ -253,7 +275,7 @@ class NavFilter:
         """The end of :meth:`propagate_cov`: the finiteness check, the bias decay, the reset."""
         nav = self.nav
         p = self.p
-        if not math.isfinite(float(self.kf.P.sum())):
+        if not math.isfinite(float(np.add.reduce(self.kf.P.ravel()))):  # (ndarray.sum's reduction)
             raise NonFiniteError("error covariance became non-finite")
         # Gauss-Markov mean decay of the bias estimates over T (consistent with F_baba, F_bgbg)
         nav.b_a_mps2 = nav.b_a_mps2 * math.exp(-T / p.accel_bias_tau_s)

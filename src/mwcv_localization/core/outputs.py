@@ -19,6 +19,7 @@ from mwcv_msgs_py.units import NS_PER_S as _NS
 
 _POSE_ROWS = np.ix_(np.r_[0:3, 6:9], np.r_[0:3, 6:9])  # position and attitude blocks of P
 _I3 = np.eye(3)
+_add = np.add.reduce
 
 
 class Datum:
@@ -182,8 +183,9 @@ def output_arrays(lat: float, lon: float, h: float, ve: float, vn: float, vu: fl
 
 def finite_output(o: FusionOutput) -> bool:
     """Every published number finite (never publish NaN, issue 22)."""
-    return math.isfinite(float(o.position_map_m.sum()) + float(o.pose_covariance.sum())
-                         + float(o.velocity_map_mps.sum()) + sum(o.orientation_map_xyzw))
+    # ndarray.sum's own reduction called directly (its Python wrapper cost more than the sums)
+    return math.isfinite(float(_add(o.position_map_m) + _add(o.pose_covariance.ravel())
+                               + _add(o.velocity_map_mps)) + sum(o.orientation_map_xyzw))
 
 
 class Schedule:
