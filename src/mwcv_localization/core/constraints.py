@@ -17,9 +17,13 @@ from typing import Callable
 
 import numpy as np
 
+from . import jit as _jit
 from . import measurements as meas
-from .eskf import chi2_gate
-from .navfilter import NavFilter, StateBlock
+from .eskf import chi2_gate, scalar_update, spd_ok
+from .ins import inject_state
+from .measurements import nhc_row
+from .jit import kernel
+from .navfilter import NavFilter, StateBlock, reset_attitude
 from .params import FusionParams
 from .types import Counters, OdometerSpeed
 
@@ -35,6 +39,41 @@ def add_rate(acc: list, w) -> None:
     acc[2] += c
 
 
+@kernel(calls=(nhc_row, scalar_update, spd_ok, inject_state, reset_attitude))
+def nhc_update(lat: float, lon: float, h: float, v: np.ndarray, C: np.ndarray, b_a: np.ndarray,
+               b_g: np.ndarray, b_g_row: np.ndarray, P: np.ndarray, w_raw: np.ndarray,
+               point_b: np.ndarray, row: int, r: float, gate: float) -> tuple:
+    """One NHC row's update in one kernel call (:mod:`.jit`; issue 18, fifth pass: the two rows'
+    Python at 10 Hz, ~20 numpy calls each, was a sixth of ``mwcv fuse``): the row
+    (:func:`~.measurements.nhc_row`), the scalar update (:func:`~.eskf.scalar_update`), the
+    symmetrisation and Cholesky test of :meth:`~.eskf.ErrorStateKF.check_and_repair`, the
+    injection (:func:`~.ins.inject_state`), the reset (:func:`~.navfilter.reset_attitude`) and
+    the test again: what :meth:`~.navfilter.NavFilter.update` does for one row, in its order.
+
+    ``b_g_row``: the gyro bias the row is linearised at (``NavFilter.update`` propagates the
+    covariance, and with it decays the biases, after the caller built the row).
+    Returns ``(status, y, h, lat, lon, h, v, C, b_a, b_g, P)`` (``y``, ``h``: the row): status 1
+    accepted (the new state), 0 refused by the gate (the state as given), -1 anything else (a
+    non-finite row, a covariance the Cholesky test refuses: the caller runs
+    ``NavFilter.update`` of the row, which raises or repairs as it does; the state as
+    given)."""
+    y0, hr = nhc_row(C, v, b_g_row, lat, w_raw, point_b, row, P.shape[0])
+    if not math.isfinite(y0 + r + hr.sum()):
+        return -1, y0, hr, lat, lon, h, v, C, b_a, b_g, P
+    accepted, nis, P1, dx = scalar_update(P, hr, y0, r, gate)
+    if not accepted:
+        return 0, y0, hr, lat, lon, h, v, C, b_a, b_g, P
+    P1 = 0.5 * (P1 + P1.T)
+    if not (spd_ok(P1) and math.isfinite(P1.sum())):
+        return -1, y0, hr, lat, lon, h, v, C, b_a, b_g, P
+    lat1, lon1, h1, v1, C1, ba1, bg1 = inject_state(lat, lon, h, v, C, b_a, b_g, dx)
+    P2 = reset_attitude(P1, 0.5 * dx[6], 0.5 * dx[7], 0.5 * dx[8])
+    P2 = 0.5 * (P2 + P2.T)
+    if not (spd_ok(P2) and math.isfinite(P2.sum())):
+        return -1, y0, hr, lat, lon, h, v, C, b_a, b_g, P
+    return 1, y0, hr, lat1, lon1, h1, v1, C1, ba1, bg1, P2
+
+
 class NonHolonomic:
     """The non-holonomic constraint rows (module docstring)."""
 
@@ -48,6 +87,7 @@ class NonHolonomic:
         self._n = 0
         self._next_ns: int | None = None
         self._prev_v: tuple | None = None  # (stamp, v_enu) at the last vertical NHC row
+        self._kernel = _jit.pick(nhc_update, nf.jit)
 
     def add_rate(self, w_b) -> None:
         """One raw rate sample (3 floats): summed on floats, the same additions as numpy's
@@ -78,20 +118,45 @@ class NonHolonomic:
         if not self.active:
             return
         gate = chi2_gate(p.gate_probability, 1)
-        y, H = self.measurement(w_mean)  # lateral row: the optimal (Kalman) update by default
-        up = nf.consider_update if p.nhc_lateral_consider_along_track else nf.update
-        r = up(y[:1], H[:1], np.array([[p.nhc_std_mps**2]]), gate)
-        self.counters.nhc += int(r.accepted)
-        self.counters.nhc_rejected += int(not r.accepted)
+        # lateral row: the optimal (Kalman) update by default
+        ok = self._update(1, w_mean, p.nhc_std_mps**2, gate,
+                          p.nhc_lateral_consider_along_track)
+        self.counters.nhc += int(ok)
+        self.counters.nhc_rejected += int(not ok)
         if p.nhc_vertical:  # vertical row, after the lateral injection
-            y, H = self.measurement(w_mean)
-            R = np.array([[self.vertical_var(stamp)]])
-            if p.nhc_vertical_consider_along_track:
-                r = nf.consider_update(y[1:], H[1:], R, gate)
-            else:
-                r = nf.update(y[1:], H[1:], R, gate)
-            self.counters.nhc_vertical += int(r.accepted)
-            self.counters.nhc_vertical_rejected += int(not r.accepted)
+            ok = self._update(2, w_mean, self.vertical_var(stamp), gate,
+                              p.nhc_vertical_consider_along_track)
+            self.counters.nhc_vertical += int(ok)
+            self.counters.nhc_vertical_rejected += int(not ok)
+
+    def _update(self, row: int, w_mean: np.ndarray, var: float, gate: float,
+                consider: bool) -> bool:
+        """One row (1 lateral, 2 vertical) updated, or refused by its gate (False): the kernel
+        :func:`nhc_update` for an optimal update of the 15-state filter, else (and when the
+        kernel says -1) :meth:`~.navfilter.NavFilter.update` / ``consider_update`` of the row of
+        :meth:`measurement`."""
+        nf = self.nf
+        if not (consider or nf.reference or nf.blocks):
+            nav = nf.nav
+            bg_row = nav.b_g_radps  # the row at the state before NavFilter.update's first step:
+            nf.propagate_cov()  # the covariance to now (and the bias decay)
+            C = nav.C_bn if nav.C_bn.flags.c_contiguous else np.ascontiguousarray(nav.C_bn)
+            st, y0, hr, lat, lon, h, v, C, ba, bg, P = self._kernel(
+                float(nav.lat_rad), float(nav.lon_rad), float(nav.h_m), nav.v_enu_mps, C,
+                nav.b_a_mps2, nav.b_g_radps, bg_row, nf.kf.P, w_mean, self.point_b, row,
+                float(var), float(gate))
+            if st >= 0:
+                if st == 1:
+                    nav.lat_rad, nav.lon_rad, nav.h_m = lat, lon, h
+                    nav.v_enu_mps, nav.C_bn, nav.b_a_mps2, nav.b_g_radps = v, C, ba, bg
+                    nf.kf._P = P
+                return st == 1
+            # the row as built before the covariance step; NavFilter.update raises or repairs
+            return nf.update(np.array([y0]), hr.reshape(1, -1), np.array([[var]]),
+                             gate).accepted
+        y, H = self.measurement(w_mean)
+        up = nf.consider_update if consider else nf.update
+        return up(y[row - 1:row], H[row - 1:row], np.array([[var]]), gate).accepted
 
     def vertical_var(self, stamp: int) -> float:
         """Variance of the vertical NHC row: ``nhc_vertical_std_mps^2 + (k a v)^2``.

@@ -52,6 +52,26 @@ class UpdateResult:
     dx: np.ndarray | None  # error-state estimate to inject (None when rejected)
 
 
+def _spd_ok_numba(P: np.ndarray) -> bool:
+    """:func:`spd_ok` as numba compiles it: ``np.linalg.cholesky`` is LAPACK's ``potrf`` there
+    too (on a copy; the factor is not used), and it raises on a matrix that is not definite
+    (or not finite)."""
+    try:
+        np.linalg.cholesky(P)
+        return True
+    except Exception:  # noqa: BLE001 (numba catches any exception or none)
+        return False
+
+
+@kernel(twin=_spd_ok_numba)
+def spd_ok(P: np.ndarray) -> bool:
+    """LAPACK's Cholesky factorisation ``potrf`` of the symmetric ``P`` succeeds (a primitive of
+    the kernels, :mod:`.jit`: scipy's wrapper of ``potrf`` here, numba's ``np.linalg.cholesky``
+    compiled; only the success counts. ``np.linalg.cholesky``'s Python wrapper cost 3x the
+    factorisation of a 15x15, twice per update: issue 18)."""
+    return _potrf(P, lower=1, clean=0)[1] == 0
+
+
 @kernel()
 def scalar_update(P: np.ndarray, h: np.ndarray, y0: float, r: float, gate: float) -> tuple:
     """The arithmetic of :meth:`ErrorStateKF.update_scalar` (a kernel, :mod:`.jit`): ``b = P h``,
@@ -239,12 +259,11 @@ class ErrorStateKF:
         repaired and raise ``FloatingPointError``.
         """
         P = 0.5 * (self._P + self._P.T)
-        # LAPACK's potrf itself (what np.linalg.cholesky calls): only its success counts here,
-        # and np.linalg's wrapper cost 3x the factorisation of a 15x15, twice per update (issue 18).
-        # The finiteness test after it, on the sum (finite iff every entry is: 225 variances
-        # cannot overflow a double) when potrf succeeded, elementwise when it failed: the same
-        # verdicts as the elementwise test first, at half its cost (issue 18, third pass)
-        if _potrf(P, lower=1, clean=0)[1] == 0 and math.isfinite(float(np.add.reduce(P.ravel()))):
+        # LAPACK's potrf itself (spd_ok). The finiteness test after it, on the sum (finite iff
+        # every entry is: 225 variances cannot overflow a double) when potrf succeeded,
+        # elementwise when it failed: the same verdicts as the elementwise test first, at half
+        # its cost (issue 18, third pass)
+        if spd_ok(P) and math.isfinite(float(np.add.reduce(P.ravel()))):
             self._P = P
             return True
         if not np.all(np.isfinite(P)):

@@ -61,5 +61,6 @@ def warm_kernels() -> float:
     H = np.zeros((1, 15))
     H[0, 4] = 1.0
     nf.update(np.array([0.01]), H, np.array([[0.01]]))
+    fu.nhc.step(fu.time_ns, False)  # the NHC row update (the filter moves at 5 m/s)
     fu.output()  # the output kernel
     return time.process_time() - t0

@@ -100,17 +100,12 @@ class NavState:
         Position in ENU metres is turned back into latitude/longitude/height with the radii
         of curvature; the attitude is corrected multiplicatively, ``C <- exp([phi x]) C``.
         """
-        R_M, R_N = earth.radii(self.lat_rad)
-        h = self.h_m
-        # as Python floats (issue 18, fourth pass: numpy scalars made every later float
-        # operation on the position ~5x slower; the same IEEE results)
-        self.lat_rad += float(dx[1]) / (R_M + h)
-        self.lon_rad += float(dx[0]) / ((R_N + h) * math.cos(self.lat_rad))
-        self.h_m += float(dx[2])
-        self.v_enu_mps = self.v_enu_mps + dx[VEL]
-        self.C_bn = exp_so3(dx[ATT]) @ self.C_bn
-        self.b_a_mps2 = self.b_a_mps2 + dx[BA]
-        self.b_g_radps = self.b_g_radps + dx[BG]
+        # the position as Python floats (issue 18, fourth pass: numpy scalars made every later
+        # float operation on it ~5x slower; the same IEEE results)
+        self.lat_rad, self.lon_rad, self.h_m, self.v_enu_mps, self.C_bn, self.b_a_mps2, \
+            self.b_g_radps = inject_state(float(self.lat_rad), float(self.lon_rad),
+                                          float(self.h_m), self.v_enu_mps, self.C_bn,
+                                          self.b_a_mps2, self.b_g_radps, dx)
 
     def position_error_to(self, lat_rad: float, lon_rad: float, h_m: float) -> np.ndarray:
         """ENU metres from this state's position to a geodetic point (the ``dr`` convention).
@@ -123,6 +118,21 @@ class NavState:
         dlon = (lon_rad - self.lon_rad + math.pi) % (2.0 * math.pi) - math.pi
         return np.array([dlon * (R_N + h) * math.cos(self.lat_rad),
                          (lat_rad - self.lat_rad) * (R_M + h), h_m - h])
+
+
+@kernel(calls=(radii, exp_so3_floats))
+def inject_state(lat: float, lon: float, h: float, v: np.ndarray, C: np.ndarray, b_a: np.ndarray,
+                 b_g: np.ndarray, dx: np.ndarray) -> tuple:
+    """:meth:`NavState.inject`'s arithmetic (a kernel, :mod:`.jit`): the new ``(lat, lon, h, v,
+    C, b_a, b_g)`` after adding ``dx`` (15,). Position in ENU metres back to latitude, longitude
+    and height with the radii of curvature; the attitude multiplicatively,
+    ``C <- exp([phi x]) C``."""
+    R_M, R_N = radii(lat)
+    lat1 = lat + float(dx[1]) / (R_M + h)  # floats, not numpy scalars (in Python: their speed)
+    lon1 = lon + float(dx[0]) / ((R_N + h) * math.cos(lat1))
+    E = np.array(exp_so3_floats(float(dx[6]), float(dx[7]), float(dx[8]))).reshape(3, 3)
+    return (lat1, lon1, h + float(dx[2]), v + dx[3:6], np.dot(E, C), b_a + dx[9:12],
+            b_g + dx[12:15])
 
 
 @kernel()

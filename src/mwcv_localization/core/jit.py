@@ -38,13 +38,20 @@ ENV = "MWCV_FUSION_JIT"
 
 _compiled: dict[Callable, Callable] = {}
 _calls: dict[Callable, tuple] = {}
+_twins: dict[Callable, Callable] = {}
 
 
-def kernel(calls: tuple = ()) -> Callable:
+def kernel(calls: tuple = (), twin: Callable | None = None) -> Callable:
     """Mark a function as a kernel that :func:`compiled` can compile; ``calls``: the kernels it
-    calls (compiled with it). The function itself is returned unchanged (the Python path)."""
+    calls (compiled with it). The function itself is returned unchanged (the Python path).
+
+    ``twin``: for a *primitive* only (one LAPACK call whose Python form goes through scipy's
+    wrapper, which numba cannot compile: :func:`~.eskf.spd_ok`), the function numba compiles
+    in its place; both ask the same LAPACK routine the same question."""
     def mark(fn: Callable) -> Callable:
         _calls[fn] = tuple(calls)
+        if twin is not None:
+            _twins[fn] = twin
         return fn
     return mark
 
@@ -72,10 +79,11 @@ def compiled(fn: Callable) -> Callable:
         return _compiled[fn]
     import numba
 
-    glb = dict(fn.__globals__)
+    src = _twins.get(fn, fn)
+    glb = dict(src.__globals__)
     for callee in _calls[fn]:  # the kernels it calls: their compiled versions under their names
         glb[callee.__name__] = compiled(callee)
-    f = types.FunctionType(fn.__code__, glb, fn.__name__, fn.__defaults__, fn.__closure__)
+    f = types.FunctionType(src.__code__, glb, fn.__name__, src.__defaults__, src.__closure__)
     f.__qualname__, f.__module__, f.__doc__ = fn.__qualname__, fn.__module__, fn.__doc__
     # the attitude reset multiplies column slices ('@' on non-contiguous arrays): numba's
     # performance hint at their compile is not for the user

@@ -23,6 +23,7 @@ import numpy as np
 from . import earth
 from .ins import ATT, BG, POS, VEL, NavState
 from .raw import UsableSat, predict_pseudorange, predict_pseudorange_rate
+from .jit import kernel
 from .rotation import cross3, skew
 from .types import Residual
 
@@ -171,6 +172,29 @@ def nhc_model(nav: NavState, point_b: np.ndarray, n: int, w_raw: np.ndarray, ver
     H[:, ATT] = d_att[rows]
     H[:, BG] = d_bg[rows]
     return -v_l[rows], H
+
+
+@kernel()
+def nhc_row(C: np.ndarray, v: np.ndarray, b_g: np.ndarray, lat: float, w_raw: np.ndarray,
+            point_b: np.ndarray, row: int, n: int) -> tuple:
+    """Row ``row`` (1: lateral, 2: vertical) of :func:`nhc_model` as a kernel (:mod:`.jit`;
+    issue 18, fifth pass: the NHC's row update in one call, :func:`~.constraints.nhc_update`):
+    ``(y, h)`` with ``h`` the design row (n,), the same products in the same order as
+    :func:`body_point_velocity` (``C``, ``v``, ``b_g``, ``lat``: the state)."""
+    CT = C.T
+    we = earth.OMEGA_E_RADPS
+    w_eb = w_raw - b_g - np.dot(CT, np.array((0.0, we * math.cos(lat), we * math.sin(lat))))
+    a0, a1, a2 = float(w_eb[0]), float(w_eb[1]), float(w_eb[2])  # cross3 on floats
+    b0, b1, b2 = float(point_b[0]), float(point_b[1]), float(point_b[2])
+    v_l = np.dot(CT, v) + np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
+    v0, v1, v2 = float(v[0]), float(v[1]), float(v[2])
+    d_att = np.dot(CT, np.array(((0.0, -v2, v1), (v2, 0.0, -v0), (-v1, v0, 0.0))))
+    lx = np.array(((0.0, -b2, b1), (b2, 0.0, -b0), (-b1, b0, 0.0)))  # [l x]
+    h = np.zeros(n)
+    h[3:6] = CT[row]
+    h[6:9] = d_att[row]
+    h[12:15] = lx[row]
+    return -v_l[row], h
 
 
 def odom_model(nav: NavState, point_b: np.ndarray, n: int, w_raw: np.ndarray, scale: float,
