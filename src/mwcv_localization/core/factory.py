@@ -55,12 +55,15 @@ def warm_kernels() -> float:
     fu = LooseFusion(FusionParams(), jit=True)
     fu.initialize(10**9, NavState(math.radians(48.0), math.radians(11.0), 500.0,
                                   np.array([5.0, 0.0, 0.0])), np.eye(15) * 1e-2)
-    nf = fu.filter  # the calls the loop makes: the step, the covariance, a scalar update, the output
+    nf = fu.filter  # the calls the loop makes: the IMU step, the updates, the tests, the output
     for _ in range(10):
         nf.propagate(0.01, np.array([0.0, 0.0, 0.01]), np.array([0.1, 0.0, 9.81]))
     H = np.zeros((1, 15))
     H[0, 4] = 1.0
     nf.update(np.array([0.01]), H, np.array([[0.01]]))
     fu.nhc.step(fu.time_ns, False)  # the NHC row update (the filter moves at 5 m/s)
+    buf = np.zeros((60, 3))  # the standstill detector's tests, on a window of its buffers
+    buf[:, 2] = 9.81
+    fu.standstill.test(np.zeros((60, 3))[5:], buf[5:], full=False)
     fu.output()  # the output kernel
     return time.process_time() - t0

@@ -37,13 +37,14 @@ def mahalanobis(r: np.ndarray, S: np.ndarray) -> float:
     return float(w @ w)
 
 
+@kernel()  # compiled inside the standstill tests (standstill.standstill_tests)
 def mahalanobis3(r, S) -> float:
     """:func:`mahalanobis` of a 3-vector on Python floats (``r``: 3 floats, ``S``: 3x3 nested
     lists, its lower triangle read): the 3x3 Cholesky factor and the forward substitution
     written out (issue 18: the standstill detector's two tests at 10 Hz; numpy's calls cost
     ~10x the arithmetic). inf when ``S`` is not positive definite (a pivot <= 0 or NaN, as
     LAPACK's potrf refuses). The same value as :func:`mahalanobis` to rounding."""
-    (s00, _, _), (s10, s11, _), (s20, s21, s22) = S
+    s00, s10, s11, s20, s21, s22 = S[0][0], S[1][0], S[1][1], S[2][0], S[2][1], S[2][2]
     r0, r1, r2 = r
     if not s00 > 0.0:
         return math.inf
@@ -64,6 +65,7 @@ def mahalanobis3(r, S) -> float:
     return w0 * w0 + w1 * w1 + w2 * w2
 
 
+@kernel()  # compiled inside the standstill tests (standstill.standstill_tests)
 def hph3(Ha, Paa, Pab, Pbb, d: float) -> list:
     """``S = H P H^T + d I`` for ``H = [Ha | I]`` on an (attitude, bias) pair of 3-blocks, on
     floats (3x3 nested lists: ``Paa``, ``Pab``, ``Pbb`` the blocks of ``P``): ``X = Ha Paa +

@@ -24,8 +24,11 @@ from . import measurements as meas
 from .alignment import FixTrack
 from .constraints import add_rate
 from .eskf import chi2_gate
+from . import jit as _jit
 from .imu_noise import ImuNoise
 from .ins import ATT, BG
+from .jit import kernel
+from .measurements import hph3, mahalanobis3
 from .navfilter import NavFilter
 from .params import FusionParams
 from .types import Counters, Standstill
@@ -34,6 +37,124 @@ from mwcv_msgs_py.units import NS_PER_S as _NS
 
 
 _add = np.add.reduce  # what ndarray.sum and .mean reduce with
+
+
+def _window_scatter_numba(W: np.ndarray, F: np.ndarray, va: float, vg: float) -> tuple:
+    """:func:`window_scatter` as numba compiles it: numpy's summation orders written out (its
+    axis-0 reduction of a C-ordered (N, 3) array adds the rows in turn; its 1-D reduction is a
+    pairwise sum: blocks of at most 128 summed in 8 interleaved partial sums, halves split at
+    a multiple of 8), so the sums are numpy's bit for bit (test_fusion_jit.py)."""
+    n = W.shape[0]
+    fm = np.empty(3)
+    wm = np.empty(3)
+    for j in range(3):
+        sf, sw = F[0, j], W[0, j]
+        for i in range(1, n):
+            sf += F[i, j]
+            sw += W[i, j]
+        fm[j], wm[j] = sf / n, sw / n
+    t = np.empty(2)
+    for q in range(2):
+        X = F if q == 0 else W
+        m = wm if q == 1 else fm
+        d = np.empty(3 * n)
+        for i in range(n):
+            for j in range(3):
+                e = X[i, j] - m[j]
+                d[3 * i + j] = e * e
+        # numpy's pairwise_sum of d, without recursion: (start, length, stage) tasks
+        tasks = [(0, 3 * n, 0)]
+        vals = [0.0]
+        vals.pop()
+        while len(tasks) > 0:
+            lo, k, stage = tasks.pop()
+            if k <= 128:
+                if k < 8:
+                    r = 0.0
+                    for i in range(lo, lo + k):
+                        r += d[i]
+                else:
+                    r0, r1, r2, r3 = d[lo], d[lo + 1], d[lo + 2], d[lo + 3]
+                    r4, r5, r6, r7 = d[lo + 4], d[lo + 5], d[lo + 6], d[lo + 7]
+                    i = 8
+                    while i < k - k % 8:
+                        r0 += d[lo + i]
+                        r1 += d[lo + i + 1]
+                        r2 += d[lo + i + 2]
+                        r3 += d[lo + i + 3]
+                        r4 += d[lo + i + 4]
+                        r5 += d[lo + i + 5]
+                        r6 += d[lo + i + 6]
+                        r7 += d[lo + i + 7]
+                        i += 8
+                    r = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+                    while i < k:
+                        r += d[lo + i]
+                        i += 1
+                vals.append(r)
+            elif stage == 0:
+                k2 = k // 2
+                k2 -= k2 % 8
+                tasks.append((lo, k, 1))
+                tasks.append((lo + k2, k - k2, 0))
+                tasks.append((lo, k2, 0))
+            else:
+                b = vals.pop()
+                a = vals.pop()
+                vals.append(a + b)
+        t[q] = vals[0]
+    return fm, wm, t[0] / va + t[1] / vg
+
+
+@kernel(twin=_window_scatter_numba)
+def window_scatter(W: np.ndarray, F: np.ndarray, va: float, vg: float) -> tuple:
+    """The window means of the rates ``W`` and specific forces ``F`` (N, 3) and the scatter
+    statistic ``sum |f_i - f_mean|^2 / va + sum |w_i - w_mean|^2 / vg`` of the standstill
+    detector's test 1 (a primitive of :func:`standstill_tests`, :mod:`.jit`: numpy's own
+    reductions here, ndarray.mean's and .sum's without their Python wrappers, issue 18; the
+    same orders written out for numba, :func:`_window_scatter_numba`)."""
+    n = len(W)
+    fm = _add(F, axis=0) / n
+    wm = _add(W, axis=0) / n
+    t_var = float(_add(((F - fm) ** 2).ravel()) / va + _add(((W - wm) ** 2).ravel()) / vg)
+    return fm.tolist(), wm.tolist(), t_var  # (floats: the tests' arithmetic on Python floats)
+
+
+@kernel(calls=(window_scatter, hph3, mahalanobis3))
+def standstill_tests(W: np.ndarray, F: np.ndarray, va: float, vg: float, g_var: float,
+                     full: bool, C, gam: float, wy: float, wz: float, Pb, ba, bg) -> tuple:
+    """The three statistics of :meth:`StandstillDetector.test` (a kernel, :mod:`.jit`; issue 18,
+    fifth pass): ``(t_var, t_f, t_w)``, the last two NaN when ``full`` is False and the scatter
+    test failed. ``C``: ``C_b^n``; ``gam``: normal gravity; ``(0, wy, wz)``: the Earth rate in
+    ENU; ``Pb``: the attitude, accelerometer-bias and gyro-bias block (9x9) of ``P``; ``ba``,
+    ``bg``: the biases; as nested lists of floats for the Python form, arrays compiled.
+
+    Tests 2 and 3 on floats (issue 18, third pass: numpy's calls on 3x3 and 3x6 arrays were ~5x
+    the arithmetic; :func:`~.measurements.hph3` and :func:`~.measurements.mahalanobis3`, the
+    same terms as ``H P H^T + d I`` with ``H = [H_att | I]`` on the attitude and one bias
+    block, to rounding)."""
+    n = W.shape[0]
+    fm, wm, t_var = window_scatter(W, F, va, vg)
+    if not full and not t_var < g_var:
+        return t_var, math.nan, math.nan
+    Paa = [row[0:3] for row in Pb[0:3]]
+    # accelerometer: r = f_mean - b_a - C^T (0, 0, gamma); H_att = C^T [g_up x] (C^T v = sum_k
+    # C[k] v_k)
+    Ha = [[gam * C[1][i], -gam * C[0][i], 0.0] for i in range(3)]
+    t_f = mahalanobis3(
+        (fm[0] - ba[0] - gam * C[2][0], fm[1] - ba[1] - gam * C[2][1],
+         fm[2] - ba[2] - gam * C[2][2]),
+        hph3(Ha, Paa, [row[3:6] for row in Pb[0:3]], [row[3:6] for row in Pb[3:6]],
+                  va / n))
+    # gyro: r = w_mean - b_g - C^T omega_ie^n; H_att = C^T [omega_ie^n x]
+    Ha = [[C[1][i] * wz - C[2][i] * wy, -C[0][i] * wz, C[0][i] * wy] for i in range(3)]
+    t_w = mahalanobis3(
+        (wm[0] - bg[0] - (C[1][0] * wy + C[2][0] * wz),
+         wm[1] - bg[1] - (C[1][1] * wy + C[2][1] * wz),
+         wm[2] - bg[2] - (C[1][2] * wy + C[2][2] * wz)),
+        hph3(Ha, Paa, [row[6:9] for row in Pb[0:3]], [row[6:9] for row in Pb[6:9]],
+                  vg / n))
+    return t_var, t_f, t_w
 
 
 class WheelCommands:
@@ -79,6 +200,7 @@ class StandstillDetector:
         self.counters = counters
         self._odom_motion = odom_motion
         self._commanded_motion = commanded_motion
+        self._tests = _jit.pick(standstill_tests, nf.jit)
         self.window: deque = deque()  # (t_ns, w_b, f_b) of the last zupt_window_s
         # the window's rates and specific forces also as rows of two buffers, the newest at
         # _k - 1 (issue 18, fourth pass: the two (N, 3) arrays of every 10 Hz test are views of
@@ -173,41 +295,18 @@ class StandstillDetector:
         ng, na = self.noise.scatter
         va = k2 * na**2 / self.dt_imu_s
         vg = k2 * ng**2 / self.dt_imu_s
-        # ndarray.mean / .sum's own reductions called directly (issue 18: their Python wrappers
-        # cost more than the 51x3 sums; the same umr_sum and division, bit for bit)
-        fm = _add(f_b, axis=0) / n
-        wm = _add(w_b, axis=0) / n
-        t_var = float(_add(((f_b - fm) ** 2).ravel()) / va + _add(((w_b - wm) ** 2).ravel()) / vg)
         prob = p.zupt_detect_probability
         g_var, g3 = chi2_gate(prob, 6 * (n - 1)), chi2_gate(prob, 3)
-        if not full and not t_var < g_var:
-            return Standstill(False, t_var, g_var, math.nan, g3, math.nan, g3, n)
-        # tests 2 and 3 on floats (issue 18, third pass: numpy's calls on 3x3 and 3x6 arrays
-        # were ~5x the arithmetic; meas.hph3 and meas.mahalanobis3, the same terms as
-        # H P H^T + d I with H = [H_att | I] on the attitude and one bias block, to rounding)
-        C = nav.C_bn.tolist()  # rows; C^T v = sum_k C[k] v_k
         gam = earth.normal_gravity(nav.lat_rad, nav.h_m)
         we = earth.OMEGA_E_RADPS
         wy, wz = we * math.cos(nav.lat_rad), we * math.sin(nav.lat_rad)  # omega_ie^n = (0, wy, wz)
-        Pb = P[ATT.start:BG.stop, ATT.start:BG.stop].tolist()  # attitude, accel bias, gyro bias
-        Paa = [row[0:3] for row in Pb[0:3]]
-        fm0, fm1, fm2 = fm.tolist()
-        ba0, ba1, ba2 = nav.b_a_mps2.tolist()
-        # accelerometer: r = f_mean - b_a - C^T (0, 0, gamma); H_att = C^T [g_up x]
-        Ha = [[gam * C[1][i], -gam * C[0][i], 0.0] for i in range(3)]
-        t_f = meas.mahalanobis3(
-            (fm0 - ba0 - gam * C[2][0], fm1 - ba1 - gam * C[2][1], fm2 - ba2 - gam * C[2][2]),
-            meas.hph3(Ha, Paa, [row[3:6] for row in Pb[0:3]], [row[3:6] for row in Pb[3:6]],
-                      va / n))
-        # gyro: r = w_mean - b_g - C^T omega_ie^n; H_att = C^T [omega_ie^n x]
-        Ha = [[C[1][i] * wz - C[2][i] * wy, -C[0][i] * wz, C[0][i] * wy] for i in range(3)]
-        wm0, wm1, wm2 = wm.tolist()
-        bg0, bg1, bg2 = nav.b_g_radps.tolist()
-        t_w = meas.mahalanobis3(
-            (wm0 - bg0 - (C[1][0] * wy + C[2][0] * wz), wm1 - bg1 - (C[1][1] * wy + C[2][1] * wz),
-             wm2 - bg2 - (C[1][2] * wy + C[2][2] * wz)),
-            meas.hph3(Ha, Paa, [row[6:9] for row in Pb[0:3]], [row[6:9] for row in Pb[6:9]],
-                      vg / n))
+        Pb = P[ATT.start:BG.stop, ATT.start:BG.stop]  # attitude, accel bias, gyro bias
+        if self._tests is standstill_tests:  # the Python form reads nested lists of floats
+            C, Pb, ba, bg = nav.C_bn.tolist(), Pb.tolist(), nav.b_a_mps2.tolist(), \
+                nav.b_g_radps.tolist()
+        else:  # the compiled one arrays
+            C, ba, bg = nav.C_bn, nav.b_a_mps2, nav.b_g_radps
+        t_var, t_f, t_w = self._tests(w_b, f_b, va, vg, g_var, full, C, gam, wy, wz, Pb, ba, bg)
         return Standstill(t_var < g_var and t_f < g3 and t_w < g3, t_var, g_var, t_f, g3, t_w,
                           g3, n)
 
