@@ -500,10 +500,24 @@ class FusionCore:
             self.standstill.step(stamp, w_b, f_b, self.dt_imu_s, w_list)
         else:
             self.standstill.active = False
+        # the NHC's and the odometer's rate sums (constraints.add_rate written out: two calls
+        # per sample fewer, issue 18), then the NHC when it is due or has to say inactive
+        a, b, c = w_list
+        nhc = self.nhc
         if p.nhc_enabled:
-            self.nhc.add_rate(w_list)
-        self.odometer.add_rate(w_list)
-        self.nhc.step(stamp, self.standstill.active)
+            s = nhc._w_sum
+            s[0] += a
+            s[1] += b
+            s[2] += c
+            nhc._n += 1
+        s = self.odometer._w_sum
+        s[0] += a
+        s[1] += b
+        s[2] += c
+        self.odometer._n += 1
+        if not (p.nhc_enabled and nhc._next_ns is not None and stamp < nhc._next_ns
+                and not self.standstill.active):  # (else NonHolonomic.step does nothing)
+            nhc.step(stamp, self.standstill.active)
 
     def advance_to(self, stamp: int) -> bool:
         """Bring the nominal state and covariance to ``stamp`` (last IMU sample held)."""
@@ -637,7 +651,11 @@ class FusionCore:
         self._map = Datum(lat, lon, h)
 
     def _emit(self, stamp: int, out: list) -> None:
-        out_due, status_due = self._schedule.due(stamp)
+        sch = self._schedule
+        if sch._next_out_ns is not None and stamp < sch._next_out_ns and \
+                stamp < sch._next_status_ns:  # nothing due (Schedule.due's test, per sample)
+            return
+        out_due, status_due = sch.due(stamp)
         if out_due and self.filter.nav is not None:
             o = self.output()
             if finite_output(o):

@@ -22,7 +22,6 @@ import numpy as np
 from . import earth
 from . import measurements as meas
 from .alignment import FixTrack
-from .constraints import add_rate
 from .eskf import chi2_gate
 from . import jit as _jit
 from .imu_noise import ImuNoise
@@ -254,7 +253,11 @@ class StandstillDetector:
         self._buf_w[k] = w_b
         self._buf_f[k] = f_b
         self._k = k + 1
-        add_rate(self._w_sum, w_b.tolist() if w_list is None else w_list)
+        a, b, c = w_b.tolist() if w_list is None else w_list  # (add_rate written out)
+        s = self._w_sum
+        s[0] += a
+        s[1] += b
+        s[2] += c
         self._n += 1
         if self._next_ns is None or stamp >= self._next_ns:
             self._next_ns = stamp + int(_NS / p.zupt_rate_hz)
