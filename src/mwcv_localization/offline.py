@@ -35,12 +35,15 @@ from .core.jit import wanted as jit_wanted
 from .core.params import FusionParams
 
 #: ``mwcv fuse`` runs the compiled kernels (core/jit.py) only for inputs of at least this many IMU
-#: samples (``MWCV_FUSION_JIT=0``/``1`` overrides). Decision (2026-12-18, measured on a quiet
+#: samples (``MWCV_FUSION_JIT=0``/``1`` overrides). Decision (2026-12-18, fourth pass, quiet
 #: machine): loading numba and the cached kernels costs ~0.45-0.55 s of CPU per command, and the
-#: compiled kernels save ~15 us per IMU sample against the same kernels run as Python (the 10 min
-#: bench drive: 7.75 -> 6.83 s), so they pay from ~30,000 samples (5 min at 100 Hz); the 60 s
-#: comma2k19 segment took 2.22 s of CPU with them off and 2.75 s with them on.
-JIT_MIN_IMU_SAMPLES = 30_000
+#: compiled kernels then saved ~15 us per IMU sample against the same kernels run as Python, so
+#: they paid from ~30,000 samples; the 60 s comma2k19 segment took 2.22 s of CPU with them off
+#: and 2.75 s on. Fifth pass (the output, the NHC rows, the standstill tests and the covariance
+#: step compiled too): ~30-40 us saved per sample, so 15,000 (2.5 min at 100 Hz): the 150 s
+#: bench drive (15,001 samples) took 1.74 / 2.37 s of CPU as Python and 1.65 / 2.08 s compiled
+#: (two rounds, load 7-9).
+JIT_MIN_IMU_SAMPLES = 15_000
 
 
 def parse_outage(text: str) -> tuple[float, float]:

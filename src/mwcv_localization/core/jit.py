@@ -1,12 +1,19 @@
 """The fusion core's compiled kernels (issue 18, fourth pass): one source of the arithmetic, run
 either as plain Python or compiled by numba.
 
-A *kernel* is a plain function of the core (the IMU-rate mechanisation step, the covariance
-propagation ``Phi P Phi^T + Qd``, the scalar update and the attitude reset, ...) written on
+A *kernel* is a plain function of the core (the IMU step with the covariance step when it is
+due, ``ins.imu_step``; the scalar update and the attitude reset; fifth pass: one NHC row's
+whole update, ``constraints.nhc_update``; the standstill detector's statistics,
+``standstill.standstill_tests``; the 20 Hz output, ``outputs.output_arrays``; ...) written on
 floats, tuples of floats and float64 arrays in the subset of Python numba compiles; it is
 marked with :func:`kernel` and stays an ordinary function the core calls as it is.
 :func:`compiled` returns the numba version of the same function (``@njit(cache=True)``; the
 kernels it calls, listed in ``calls``, compiled the same way), so the arithmetic is written once.
+Two *primitives* have a compiled *twin* (``kernel(twin=...)``) because their Python form calls
+what numba cannot compile: the Cholesky test ``eskf.spd_ok`` (scipy's wrapper of LAPACK's
+``potrf``; the twin: ``np.linalg.cholesky``, the same ``potrf``) and the window statistic
+``standstill.window_scatter`` (numpy's reductions; the twin writes numpy's summation orders out,
+tested equal bit for bit).
 
 Decisions (measured 2026-12-18, docs/fusion.md "A fourth pass"):
 
