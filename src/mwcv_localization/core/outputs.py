@@ -212,4 +212,5 @@ class Schedule:
         return out, status
 
 
-__all__ = ["Datum", "fused_output", "fused_output_floats", "output_arrays", "finite_output", "Schedule"]
+__all__ = ["Datum", "fused_output", "fused_output_floats", "output_arrays", "finite_output",
+           "Schedule"]
