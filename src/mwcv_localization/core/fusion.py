@@ -107,7 +107,9 @@ from .imu_noise import ImuNoise, SpikeScreen
 from .initialisation import SelfInitialiser, Start
 from .constraints import NonHolonomic, Odometer
 from .navfilter import NavFilter
-from .outputs import Datum, Schedule, finite_output, fused_output, fused_output_floats
+from . import jit as _jit
+from .outputs import Datum, Schedule, finite_output, fused_output, fused_output_floats, \
+    output_arrays
 from .params import FusionParams
 from .queue import KIND_FIX, KIND_HEADING, KIND_IMU, KIND_ODOM, KIND_VEL, MeasurementQueue
 from .recovery import reinitialise
@@ -197,6 +199,7 @@ class FusionCore:
         self.last_nis_dof = 0
         self.sats_used = 0
         self._schedule = Schedule(p.output_rate_hz, p.status_rate_hz)
+        self._output_kernel = _jit.pick(output_arrays, self.filter.jit)
         self._repairs_reported = 0
         self._warned: dict[str, int] = {}
         self.last_warning = ""
@@ -497,10 +500,24 @@ class FusionCore:
             self.standstill.step(stamp, w_b, f_b, self.dt_imu_s, w_list)
         else:
             self.standstill.active = False
+        # the NHC's and the odometer's rate sums (constraints.add_rate written out: two calls
+        # per sample fewer, issue 18), then the NHC when it is due or has to say inactive
+        a, b, c = w_list
+        nhc = self.nhc
         if p.nhc_enabled:
-            self.nhc.add_rate(w_list)
-        self.odometer.add_rate(w_list)
-        self.nhc.step(stamp, self.standstill.active)
+            s = nhc._w_sum
+            s[0] += a
+            s[1] += b
+            s[2] += c
+            nhc._n += 1
+        s = self.odometer._w_sum
+        s[0] += a
+        s[1] += b
+        s[2] += c
+        self.odometer._n += 1
+        if not (p.nhc_enabled and nhc._next_ns is not None and stamp < nhc._next_ns
+                and not self.standstill.active):  # (else NonHolonomic.step does nothing)
+            nhc.step(stamp, self.standstill.active)
 
     def advance_to(self, stamp: int) -> bool:
         """Bring the nominal state and covariance to ``stamp`` (last IMU sample held)."""
@@ -634,7 +651,11 @@ class FusionCore:
         self._map = Datum(lat, lon, h)
 
     def _emit(self, stamp: int, out: list) -> None:
-        out_due, status_due = self._schedule.due(stamp)
+        sch = self._schedule
+        if sch._next_out_ns is not None and stamp < sch._next_out_ns and \
+                stamp < sch._next_status_ns:  # nothing due (Schedule.due's test, per sample)
+            return
+        out_due, status_due = sch.due(stamp)
         if out_due and self.filter.nav is not None:
             o = self.output()
             if finite_output(o):
@@ -657,9 +678,12 @@ class FusionCore:
     def output(self) -> FusionOutput:
         """The fused state now (at :attr:`time_ns`, :func:`~.outputs.fused_output`)."""
         self._update_mode()
-        build = fused_output if self.filter.reference else fused_output_floats  # issue 18
-        return build(self._t_ns, self.nav, self.kf.P, self._map, self.w_last, self.noise.gyro,
-                     self.dt_imu_s, self.mode)
+        if self.filter.reference:
+            return fused_output(self._t_ns, self.nav, self.kf.P, self._map, self.w_last,
+                                self.noise.gyro, self.dt_imu_s, self.mode)
+        return fused_output_floats(self._t_ns, self.nav, self.kf.P, self._map, self.w_last,
+                                   self.noise.gyro, self.dt_imu_s, self.mode,
+                                   self._output_kernel)  # a kernel (issue 18)
 
     def status(self) -> FusionStatus:
         """Health and mode now."""

@@ -1,12 +1,19 @@
 """The fusion core's compiled kernels (issue 18, fourth pass): one source of the arithmetic, run
 either as plain Python or compiled by numba.
 
-A *kernel* is a plain function of the core (the IMU-rate mechanisation step, the covariance
-propagation ``Phi P Phi^T + Qd``, the scalar update and the attitude reset, ...) written on
+A *kernel* is a plain function of the core (the IMU step with the covariance step when it is
+due, ``ins.imu_step``; the scalar update and the attitude reset; fifth pass: one NHC row's
+whole update, ``constraints.nhc_update``; the standstill detector's statistics,
+``standstill.standstill_tests``; the 20 Hz output, ``outputs.output_arrays``; ...) written on
 floats, tuples of floats and float64 arrays in the subset of Python numba compiles; it is
 marked with :func:`kernel` and stays an ordinary function the core calls as it is.
 :func:`compiled` returns the numba version of the same function (``@njit(cache=True)``; the
 kernels it calls, listed in ``calls``, compiled the same way), so the arithmetic is written once.
+Two *primitives* have a compiled *twin* (``kernel(twin=...)``) because their Python form calls
+what numba cannot compile: the Cholesky test ``eskf.spd_ok`` (scipy's wrapper of LAPACK's
+``potrf``; the twin: ``np.linalg.cholesky``, the same ``potrf``) and the window statistic
+``standstill.window_scatter`` (numpy's reductions; the twin writes numpy's summation orders out,
+tested equal bit for bit).
 
 Decisions (measured 2026-12-18, docs/fusion.md "A fourth pass"):
 
@@ -38,13 +45,20 @@ ENV = "MWCV_FUSION_JIT"
 
 _compiled: dict[Callable, Callable] = {}
 _calls: dict[Callable, tuple] = {}
+_twins: dict[Callable, Callable] = {}
 
 
-def kernel(calls: tuple = ()) -> Callable:
+def kernel(calls: tuple = (), twin: Callable | None = None) -> Callable:
     """Mark a function as a kernel that :func:`compiled` can compile; ``calls``: the kernels it
-    calls (compiled with it). The function itself is returned unchanged (the Python path)."""
+    calls (compiled with it). The function itself is returned unchanged (the Python path).
+
+    ``twin``: for a *primitive* only (one LAPACK call whose Python form goes through scipy's
+    wrapper, which numba cannot compile: :func:`~.eskf.spd_ok`), the function numba compiles
+    in its place; both ask the same LAPACK routine the same question."""
     def mark(fn: Callable) -> Callable:
         _calls[fn] = tuple(calls)
+        if twin is not None:
+            _twins[fn] = twin
         return fn
     return mark
 
@@ -72,10 +86,11 @@ def compiled(fn: Callable) -> Callable:
         return _compiled[fn]
     import numba
 
-    glb = dict(fn.__globals__)
+    src = _twins.get(fn, fn)
+    glb = dict(src.__globals__)
     for callee in _calls[fn]:  # the kernels it calls: their compiled versions under their names
         glb[callee.__name__] = compiled(callee)
-    f = types.FunctionType(fn.__code__, glb, fn.__name__, fn.__defaults__, fn.__closure__)
+    f = types.FunctionType(src.__code__, glb, fn.__name__, src.__defaults__, src.__closure__)
     f.__qualname__, f.__module__, f.__doc__ = fn.__qualname__, fn.__module__, fn.__doc__
     # the attitude reset multiplies column slices ('@' on non-contiguous arrays): numba's
     # performance hint at their compile is not for the user
