@@ -21,12 +21,17 @@ def _up(ns: argparse.Namespace) -> int:
 
 
 def _node(ns: argparse.Namespace) -> int:
+    return run_node(ns.name, ns.ros_args)
+
+
+def run_node(name: str, ros_args: list[str]) -> int:
+    """``mwcv node NAME ROS_ARGS...``: the registered node's main, in this process."""
     from mwcv_bringup.registry import resolve
     try:
-        main = resolve(ns.name)
+        main = resolve(name)
     except KeyError as exc:
         return fail(exc.args[0])
-    return int(main([f"mwcv-{ns.name}", *ns.ros_args]) or 0)
+    return int(main([f"mwcv-{name}", *ros_args]) or 0)
 
 
 def _record(ns: argparse.Namespace) -> int:
@@ -209,6 +214,13 @@ def main(argv: list[str] | None = None) -> int:
         stop_flag()
         from mwcv_msgs_py.signals import install_stack_dump
         install_stack_dump()  # SIGUSR1: its threads' stacks into its log (a readiness timeout asks)
+    if argv[:1] == ["node"] and len(argv) > 1 and not argv[1].startswith("-"):
+        # Decision (issue 18 aim 4): a node process goes straight to its node. build_parser
+        # imports every verb's module (the plugins, the orchestrator, the graph, yaml: 319
+        # modules, 0.11-0.12 CPU s measured at load 7-10) that `node` never uses, and every node
+        # start of the suite (~157 a run) paid it. What argparse would give: NAME, then the
+        # rest verbatim (REMAINDER); `mwcv node`, `mwcv node --help` still go through the parser.
+        return run_node(argv[1], argv[2:])
     ap = build_parser(argv)
     ns = ap.parse_args(argv)
     return int(ns.func(ns) or 0)
