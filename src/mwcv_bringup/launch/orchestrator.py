@@ -30,7 +30,6 @@ for readiness, the clock and progress; everything else runs in the children.
 """
 from __future__ import annotations
 
-import ctypes
 import importlib.resources
 import math
 import os
@@ -47,25 +46,11 @@ import yaml
 
 from mwcv_bringup.graph import Graph, NodeSpec
 from mwcv_bringup.launch.placement import placement_for
+from mwcv_bringup.launch.preload import Zygote, ZygoteError, child_preexec, enabled, forkable
 from mwcv_bringup.launch.shm import remove_unheld, segments_of
 from mwcv_bringup.nodes.probe import Probe
 
-_PR_SET_PDEATHSIG = 1
-
-
-def _child_preexec() -> None:  # runs in the child between fork and exec
-    # a node never inherits an ignored SIGINT/SIGTERM (a shell's background job, nohup, a CI
-    # runner): until it installs its stop flag (mwcv_msgs_py.signals) the defaults apply
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, signal.SIG_DFL)
-    # PR_SET_PDEATHSIG fires when the *thread* that forked the child ends (prctl(2)), not only
-    # the process: nodes are spawned (start, respawns in wait) from the thread that drives the
-    # orchestrator, which must outlive them (every caller uses the main thread; so do pytest-xdist
-    # 3.9 workers, checked when the escalation test's flake was diagnosed: not this, see there)
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
+_child_preexec = child_preexec  # runs in the child between fork and exec (or in a forked node)
 
 
 def ros_env(domain_id: int, log_dir: Path | None = None, base: dict[str, str] | None = None) -> dict[str, str]:
@@ -154,15 +139,24 @@ class Proc:
 PROGRESS_KEYS = ("reference", "heading", "estimate", "status", "planner")
 
 
+#: whether nodes are forked by a preloading zygote (:mod:`mwcv_bringup.launch.preload`) unless
+#: the orchestrator's ``preload`` argument or ``MWCV_PRELOAD`` (1/0) says otherwise
+PRELOAD_DEFAULT = True
+
+
 class Orchestrator:
     """Run a :class:`~mwcv_bringup.graph.Graph` in ``run_dir``.
 
     Use as a context manager, or call :meth:`start`, :meth:`wait` and :meth:`shutdown`.
+    ``preload``: fork the nodes from a zygote that has their imports done (default
+    ``MWCV_PRELOAD``, else :data:`PRELOAD_DEFAULT`); a node with a placement prefix (network
+    namespace) is always a fresh process.
     """
 
     def __init__(self, graph: Graph, run_dir: Path, domain_id: int, echo: bool = True,
                  sigint_timeout_s: float = 5.0, sigterm_timeout_s: float = 5.0,
-                 print_fn: Callable[[str], None] | None = None, extra_env: dict[str, str] | None = None) -> None:
+                 print_fn: Callable[[str], None] | None = None, extra_env: dict[str, str] | None = None,
+                 preload: bool | None = None) -> None:
         self.graph = graph
         self.run_dir = Path(run_dir)
         self.domain_id = int(domain_id)
@@ -178,6 +172,8 @@ class Orchestrator:
         self.placement = placement_for(graph)  # one host, or split over network namespaces
         self.env.update(self.placement.env())
         self.env.update(extra_env or {})
+        self.preload = enabled(self.env, PRELOAD_DEFAULT) if preload is None else bool(preload)
+        self.zygote: Zygote | None = None
         self.monitor: Probe | None = None
         self.stop_reason: str | None = None
         self.failed: bool = False
@@ -217,6 +213,8 @@ class Orchestrator:
         self.monitor.watch("/diagnostics", keep=64)
         self.say(f"graph '{self.graph.name}': {len(self.procs)} nodes, ROS_DOMAIN_ID={self.domain_id}, "
                  f"run folder {self.run_dir}")
+        if self.preload:  # first: its imports run while the orchestrator goes on
+            self.start_zygote()
         for p in self.procs.values():
             if p.spec.ready_topic:
                 self.monitor.watch(p.spec.ready_topic, self._ready_types.get(p.spec.ready_topic), decode=False)
@@ -340,13 +338,36 @@ class Orchestrator:
             cmd += ["-r", f"{a}:={b}"]
         return self.placement.command_prefix(spec) + cmd
 
+    def start_zygote(self) -> None:
+        """Start the preloading zygote (:mod:`mwcv_bringup.launch.preload`) with the imports of the
+        graph's node kinds whose command it can run (not those behind a placement prefix)."""
+        from mwcv_bringup.registry import NODES
+        cmds = {p.spec.node: self.command(p.spec) for p in self.procs.values()}
+        cmds = {kind: cmd for kind, cmd in cmds.items() if forkable(cmd)}
+        if cmds and self.zygote is None:
+            # what the children run: the -m module of their command (the CLI) and each node kind's module
+            modules = [cmd[2] for cmd in cmds.values() if cmd[1] == "-m"]
+            modules += [NODES[kind].split(":")[0] for kind in cmds if kind in NODES]
+            self.zygote = Zygote.start(modules, self.env, self.log_dir / "preload.log", preexec_fn=child_preexec)
+
     def _spawn(self, p: Proc) -> None:
         p.log_path = self.log_dir / f"{p.spec.name}.log"
         log = open(p.log_path, "ab", buffering=0)
         cmd = self.command(p.spec)
-        log.write(f"# start {p.starts + 1}: {' '.join(cmd)}\n".encode())
-        p.popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                   env=self.env, start_new_session=True, preexec_fn=_child_preexec)
+        p.popen = None
+        if self.zygote is not None and forkable(cmd):
+            try:  # the same command line (no placement prefix), run by a fork of the zygote (launch.preload)
+                p.popen = self.zygote.spawn(cmd, self.env)
+                log.write(f"# start {p.starts + 1}: {' '.join(cmd)} [forked by the preload zygote, "
+                          f"pid {self.zygote.proc.pid}]\n".encode())
+            except ZygoteError as exc:  # a fresh process, as without preload
+                self.say(f"preload zygote unusable ({exc}), starting nodes as fresh processes:\n{self.zygote.log_tail()}")
+                self.zygote.close()
+                self.zygote = None
+        if p.popen is None:
+            log.write(f"# start {p.starts + 1}: {' '.join(cmd)}\n".encode())
+            p.popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                       env=self.env, start_new_session=True, preexec_fn=_child_preexec)
         p.starts += 1
         p.recorded = False
         p.next_start_at = None
@@ -477,6 +498,8 @@ class Orchestrator:
         others = [p for p in order if p.spec.node != "recorder"]
         self._stop_group(others)
         self._stop_group(recorders)
+        if self.zygote is not None:  # after its children: waited for, so their CPU is ours (RUSAGE_CHILDREN)
+            self.zygote.close()
         if self.monitor is not None:
             self.monitor.close()
             self.monitor = None
