@@ -122,8 +122,9 @@ _measured: dict[str, float] = {}
 def _cpu_now() -> float:
     import resource
     import time
+    from mwcv_bringup.launch.preload import forked_cpu_s  # graph nodes forked by the preload zygote
     c = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return time.process_time() + c.ru_utime + c.ru_stime
+    return time.process_time() + c.ru_utime + c.ru_stime + forked_cpu_s()
 
 
 _CPU0 = pytest.StashKey[float]()

@@ -141,7 +141,7 @@ PROGRESS_KEYS = ("reference", "heading", "estimate", "status", "planner")
 
 #: whether nodes are forked by a preloading zygote (:mod:`mwcv_bringup.launch.preload`) unless
 #: the orchestrator's ``preload`` argument or ``MWCV_PRELOAD`` (1/0) says otherwise
-PRELOAD_DEFAULT = True
+PRELOAD_DEFAULT = False
 
 
 class Orchestrator:
@@ -339,16 +339,18 @@ class Orchestrator:
         return self.placement.command_prefix(spec) + cmd
 
     def start_zygote(self) -> None:
-        """Start the preloading zygote (:mod:`mwcv_bringup.launch.preload`) with the imports of the
-        graph's node kinds whose command it can run (not those behind a placement prefix)."""
+        """Use this process's preloading zygote (:mod:`mwcv_bringup.launch.preload`, started on first
+        use with every registered node kind's imports) if the graph has a node it can run (one not
+        behind a placement prefix)."""
         from mwcv_bringup.registry import NODES
-        cmds = {p.spec.node: self.command(p.spec) for p in self.procs.values()}
-        cmds = {kind: cmd for kind, cmd in cmds.items() if forkable(cmd)}
+        cmds = [self.command(p.spec) for p in self.procs.values()]
+        cmds = [cmd for cmd in cmds if forkable(cmd)]
         if cmds and self.zygote is None:
-            # what the children run: the -m module of their command (the CLI) and each node kind's module
-            modules = [cmd[2] for cmd in cmds.values() if cmd[1] == "-m"]
-            modules += [NODES[kind].split(":")[0] for kind in cmds if kind in NODES]
-            self.zygote = Zygote.start(modules, self.env, self.log_dir / "preload.log", preexec_fn=child_preexec)
+            # what the children run: the -m module of their command (the CLI) and every node kind's
+            # module (the zygote is shared by the process's graphs: Zygote.shared)
+            modules = list(dict.fromkeys([cmd[2] for cmd in cmds if cmd[1] == "-m"] + ["mwcv_bringup.cli"]
+                                         + [target.split(":")[0] for target in NODES.values()]))
+            self.zygote = Zygote.shared(modules, self.env, self.log_dir / "preload.log", preexec_fn=child_preexec)
 
     def _spawn(self, p: Proc) -> None:
         p.log_path = self.log_dir / f"{p.spec.name}.log"
@@ -360,10 +362,11 @@ class Orchestrator:
                 p.popen = self.zygote.spawn(cmd, self.env)
                 log.write(f"# start {p.starts + 1}: {' '.join(cmd)} [forked by the preload zygote, "
                           f"pid {self.zygote.proc.pid}]\n".encode())
-            except ZygoteError as exc:  # a fresh process, as without preload
+            except ZygoteError as exc:  # a fresh process, as without preload (the next graph starts a new zygote)
                 self.say(f"preload zygote unusable ({exc}), starting nodes as fresh processes:\n{self.zygote.log_tail()}")
                 self.zygote.close()
                 self.zygote = None
+                self.preload = False
         if p.popen is None:
             log.write(f"# start {p.starts + 1}: {' '.join(cmd)}\n".encode())
             p.popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -498,8 +501,10 @@ class Orchestrator:
         others = [p for p in order if p.spec.node != "recorder"]
         self._stop_group(others)
         self._stop_group(recorders)
-        if self.zygote is not None:  # after its children: waited for, so their CPU is ours (RUSAGE_CHILDREN)
-            self.zygote.close()
+        if self.zygote is not None:
+            if not self.zygote.is_shared:  # after its children: waited for, so their CPU is ours (RUSAGE_CHILDREN)
+                self.zygote.close()
+            self.zygote = None
         if self.monitor is not None:
             self.monitor.close()
             self.monitor = None

@@ -1,45 +1,47 @@
-"""A preloading launcher: one "zygote" process per orchestrator forks the graph's nodes.
+"""A preloading launcher: a "zygote" process that has the node modules imported forks each node.
 
 Decision (issue 18 aim 4): every node used to be a fresh ``python -m mwcv_bringup.cli node NAME``
 whose interpreter start and imports (numpy, scipy.linalg, rclpy, the node's package) were
 0.2-0.6 CPU s of its 0.35-0.8 CPU s to readiness, paid ~157 times a suite run
-(docs/testing.md, "What a node start costs"). The zygote is started once per orchestrator
-(:meth:`Zygote.start`, ``python -m mwcv_bringup.launch.preload``, with the graph's environment),
-imports the modules the orchestrator names (the CLI and the graph's node kinds' modules), and then only forks: each child is a
-node process that finds its imports done. The zygote creates no rclpy context, no thread and no
+(docs/testing.md, "What a node start costs"). One zygote per process (:meth:`Zygote.shared`:
+a test worker's graphs, a ``mwcv up``, share it; ``python -m mwcv_bringup.launch.preload``,
+started with its first graph's environment) imports the modules the orchestrator names (the
+CLI and every registered node kind's module), and then only forks: each child is a node
+process that finds its imports done. The zygote creates no rclpy context, no thread and no
 DDS participant (checked before it serves: a fork copies only the forking thread, and a
 participant's threads and sockets do not survive one), so a child starts like a fresh process
-from ``mwcv_bringup.cli.main`` on.
+from ``python -m mwcv_bringup.cli`` on.
 
-Why not the standard library's ``multiprocessing`` forkserver: it is one server per Python
-process with one preload list and the environment of the moment it starts, while a test worker
-runs many graphs, each with its own ROS_DOMAIN_ID, ROS_LOG_DIR and extra environment; its
-children are reaped by the server, which is never waited for, so their CPU would vanish from
-the worker's ``RUSAGE_CHILDREN`` (``--cpu-table``); a child runs inside multiprocessing's
-bootstrap (``os._exit`` after the target: no atexit, no interpreter finalisation), and a
-per-child stdout needs fd passing it does not offer for a plain function. The zygote here is a
-child of the orchestrator, lives as long as it, reaps its children with ``wait4`` (exit code
-and CPU back to the orchestrator), and is waited for at shutdown, so the children's CPU reaches
-the orchestrator's ``RUSAGE_CHILDREN`` as the Popen'd children's did.
+Why not the standard library's ``multiprocessing`` forkserver: its children are reaped by a
+server that is never waited for, with their CPU reported nowhere (``--cpu-table`` needs it);
+a child runs inside multiprocessing's bootstrap (``os._exit`` after a target function: no
+atexit, no interpreter finalisation, no ``-m``/``-c`` command line), and a per-child stdout and
+environment need fd and state passing it does not offer. The zygote here is a child of the
+process that started it, reaps its children with ``wait4`` and sends each one's exit code and
+CPU back (:func:`forked_cpu_s`, which ``tests/conftest.py``'s ``--cpu-table`` adds to
+``RUSAGE_CHILDREN``), and is waited for at exit (atexit), so its children's CPU also reaches
+the parent's ``RUSAGE_CHILDREN`` (``/usr/bin/time``) in the end.
 
 What a forked node gets, the same as a Popen'd one (tests/unit/bringup/test_preload.py):
 
 * its own session and process group (``os.setsid``): ``os.killpg`` and SIGUSR1 reach it alone;
   SIGINT/SIGTERM at their defaults until the CLI installs its stop flag; PR_SET_PDEATHSIG
-  (SIGTERM when the zygote ends; the zygote gets it when the orchestrator's thread ends);
+  (SIGTERM when the zygote ends; the zygote gets it when its parent's thread ends);
 * stdin ``/dev/null``, stdout and stderr on a pipe of its own that the orchestrator's pump
   reads into its log (the write end is passed over the control socket, SCM_RIGHTS);
-* the same environment (replaced after the fork: ``os.environ`` and the C environment), working
-  directory, ``sys.argv`` and CLI arguments as the command line :meth:`Orchestrator.command`
-  builds; numpy's legacy global RNG reseeded (the standard ``random`` reseeds itself at fork);
+* its graph's environment (replaced after the fork: ``os.environ`` and the C environment; no
+  node module reads the environment at import, checked), working directory, ``sys.argv`` and a
+  fresh ``__main__`` (``runpy``) from the command line :meth:`Orchestrator.command` builds;
+  numpy's legacy global RNG reseeded (the standard ``random`` reseeds itself at fork);
 * a normal interpreter exit (the child returns from the server loop and leaves through
   ``sys.exit`` of this module's ``__main__``: atexit, thread joins, C++ destructors run), its
   exit status as ``Popen.returncode`` gives it (negative signal number when killed).
 
 Not the same: ``/proc/<pid>/cmdline`` is the zygote's (nothing here reads it: the hang report
-reads status, stat, wchan and maps); the string hash seed is the zygote's, one per graph; a
-node's exit is learnt from the zygote a moment after it happens (no zombie holds the pid until
-the orchestrator polls). Nodes with a placement prefix (``ip netns exec``) keep Popen.
+reads status, stat, wchan and maps); the string hash seed is the zygote's; a node's exit is
+learnt from the zygote a moment after it happens (no zombie holds the pid until the
+orchestrator polls); C libraries that read the environment when loaded (OpenBLAS's thread
+count) saw the zygote's. Nodes with a placement prefix (``ip netns exec``) keep Popen.
 """
 from __future__ import annotations
 
@@ -290,6 +292,8 @@ class Zygote:
         self.sock = sock
         self.log_path = log_path
         self.children: dict[int, Forked] = {}
+        self.modules: list[str] = []
+        self.is_shared = False
         self._lock = threading.RLock()
         self.dead = False
 
@@ -307,15 +311,47 @@ class Zygote:
         finally:
             theirs.close()
             log.close()
-        return cls(proc, ours, log_path)
+        z = cls(proc, ours, log_path)
+        z.modules = list(modules)
+        return z
+
+    @classmethod
+    def shared(cls, modules: list[str], env: dict[str, str], log_path: Path,
+               preexec_fn: Callable[[], None] | None = None) -> "Zygote":
+        """This process's zygote, started on first use (``env``, ``log_path``: the first caller's),
+        or again if the last one died; every orchestrator of the process forks from it.
+
+        Decision (issue 18, measured in docs/testing.md): one zygote per orchestrator paid its
+        0.6-0.8 CPU s of imports per graph, and a test graph starts 2-3 nodes (135 starts in 57
+        graphs): it saved 49 of the 86 CPU s the nodes took to readiness and spent ~40 of them
+        again. One per process (a test worker, a ``mwcv up``) pays them once. Its environment at
+        import time is its first graph's: what differs between graphs (ROS_DOMAIN_ID,
+        ROS_LOG_DIR, a test's extra variables) is read by rcl and by our modules at run time
+        (checked: no node module reads the environment at import), and each child gets its
+        own graph's environment before it runs."""
+        global _SHARED
+        with _SHARED_LOCK:
+            z = _SHARED
+            if z is None or z.dead or z.proc.poll() is not None or not set(modules) <= set(z.modules):
+                if z is not None:
+                    z.close()
+                import atexit
+                z = _SHARED = cls.start(modules, env, log_path, preexec_fn)
+                z.is_shared = True
+                if not _SHARED_EXIT:
+                    atexit.register(_close_shared)
+                    _SHARED_EXIT.append(True)
+            return z
 
     def _handle(self, data: bytes) -> dict | None:
+        global _forked_cpu_s
         if not data:
             self._died()
             return None
         msg = json.loads(data)
         if "exit" in msg:
             child = self.children.pop(msg["exit"], None)
+            _forked_cpu_s += msg["cpu_s"]
             if child is not None:
                 child.cpu_s = msg["cpu_s"]
                 child.returncode = msg["code"]
@@ -416,6 +452,27 @@ def _state(pid: int) -> str | None:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
     except (OSError, IndexError):
         return None
+
+
+_SHARED: Zygote | None = None
+_SHARED_LOCK = threading.Lock()
+_SHARED_EXIT: list[bool] = []
+_forked_cpu_s = 0.0
+
+
+def _close_shared() -> None:
+    global _SHARED
+    with _SHARED_LOCK:
+        if _SHARED is not None:
+            _SHARED.close()
+            _SHARED = None
+
+
+def forked_cpu_s() -> float:
+    """User + sys CPU seconds of every forked child of this process's zygotes that has exited so
+    far (what ``RUSAGE_CHILDREN`` holds for the Popen'd ones: the zygote reaps them, and a shared
+    zygote is waited for only when the process exits)."""
+    return _forked_cpu_s
 
 
 def enabled(env: dict[str, str], default: bool) -> bool:

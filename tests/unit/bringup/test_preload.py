@@ -17,7 +17,7 @@ import pytest
 
 from mwcv_bringup.graph import Graph, NodeSpec
 from mwcv_bringup.launch.orchestrator import Orchestrator
-from mwcv_bringup.launch.preload import forkable
+from mwcv_bringup.launch.preload import forkable, forked_cpu_s
 
 STAND_IN = textwrap.dedent("""
     import ctypes, faulthandler, json, os, signal, sys, time
@@ -142,8 +142,6 @@ def test_exit_codes_respawns_and_the_log_are_the_same(tmp_path, preload):
     ftext = _out(orch, fails)
     assert "Traceback (most recent call last)" in ftext and "RuntimeError: stand-in failed on purpose" in ftext
     assert orch.shutdown() == {"quits": [3, 3], "fails": [1]}
-    if preload:
-        assert orch.zygote.proc.returncode == 0  # ended and waited for
 
 
 @pytest.mark.parametrize("preload", [False, True], ids=["popen", "preload"])
@@ -166,17 +164,20 @@ def test_a_killed_node_reports_the_signal_and_dumps_stacks_on_sigusr1(tmp_path, 
 
 
 @pytest.mark.parametrize("preload", [False, True], ids=["popen", "preload"])
-def test_a_nodes_cpu_reaches_this_process_once_the_graph_is_down(tmp_path, preload):
-    """``--cpu-table`` counts a test's children by RUSAGE_CHILDREN: a forked node's CPU must
-    arrive there too (the zygote reaps it and is waited for at shutdown)."""
+def test_a_nodes_cpu_is_counted_once_it_has_exited(tmp_path, preload):
+    """``--cpu-table`` counts a test's children by RUSAGE_CHILDREN plus what the zygote reports
+    of its forked ones (``forked_cpu_s``: the shared zygote is waited for only at exit): a
+    node's CPU must be in that sum once it has exited, either way."""
+    def total():
+        c = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return c.ru_utime + c.ru_stime + forked_cpu_s()
     orch = _orch(tmp_path, preload, NodeSpec(name="burn", node="stand_in", args=["burn", "0.4"]))
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    before = total()
     orch._spawn(orch.procs["burn"])
     _wait(lambda: orch.procs["burn"].record_exit() is not None)
     orch.shutdown()
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     assert orch.procs["burn"].exit_codes == [0]
-    assert after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime >= 0.4
+    assert 0.4 <= total() - before < 5.0
 
 
 @pytest.mark.parametrize("preload", [False, True], ids=["popen", "preload"])
