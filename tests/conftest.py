@@ -99,14 +99,35 @@ def pytest_collection_modifyitems(session, config, items):
         by_module.setdefault(item.nodeid.split("::", 1)[0], []).append(item)
     groups = []
     for module, its in by_module.items():
-        shared = [it for it in its if _shares_a_fixture(it)]
-        for it in shared:  # one xdist work unit (--dist loadgroup): its fixtures built once
-            it.add_marker(pytest.mark.xdist_group(module))
-        its.sort(key=lambda it: (it not in shared, -seconds(it)))
-        weight = max([sum(seconds(it) for it in shared)] + [seconds(it) for it in its if it not in shared])
+        unit = {}  # test -> its xdist group (one work unit under --dist loadgroup) or None
+        for it in its:
+            mark = it.get_closest_marker("xdist_group")
+            if mark is not None:  # the module's own group (a shared cache: below)
+                unit[it] = str(mark.args[0] if mark.args else mark.kwargs.get("name", "default"))
+            elif _shares_a_fixture(it):  # its module fixtures built once, on one worker
+                it.add_marker(pytest.mark.xdist_group(module))
+                unit[it] = module
+            else:
+                unit[it] = None
+        totals: dict[str, float] = {}
+        for it, name in unit.items():
+            if name is not None:
+                totals[name] = totals.get(name, 0.0) + seconds(it)
+        its.sort(key=lambda it: (unit[it] is None, -totals.get(unit[it], 0.0), unit[it] or "", -seconds(it)))
+        weight = max(list(totals.values()) + [seconds(it) for it in its if unit[it] is None])
         groups.append((weight, its))
     groups.sort(key=lambda g: -g[0])
     items[:] = [it for _w, its in groups for it in its]
+
+
+# A result shared through a process-level cache (functools.cache on a helper: a drive, a fusion
+# prefix, a closed-loop run that several tests assert on) is invisible to the fixture check
+# below: dispatched one test at a time, every worker that ran one of its tests computed it again
+# (tests/unit/localization/test_fusion_drives.py: each case's drive and fused prefix, 9.4 of its
+# 22 CPU s in one process, built on two or three workers). Such tests say so with xdist's own
+# marker, ``pytestmark = pytest.mark.xdist_group("<module path>")`` (or on the tests that share
+# it), and are one group like the users of a module fixture: weighed by their total, first in
+# their module, on one worker.
 
 
 def _shares_a_fixture(item) -> bool:

@@ -77,3 +77,29 @@ def test_d3(): pass
     assert _order(pytester)[:3] == ["test_d.py::test_d1", "test_d.py::test_d2", "test_d.py::test_d3"]
     r = pytester.runpytest_inprocess("-p", "no:cacheprovider", "test_d.py", "-m", "xdist_group")
     r.assert_outcomes(passed=2, deselected=1)  # the marker is on the fixture's users only
+
+
+def test_tests_marked_as_one_group_are_one_unit_each_weighed_by_its_total(pytester):
+    # a module's own xdist groups (tests sharing a process-level cache, tests/conftest.py): each
+    # group's tests together, the heavier group first (e:x: 2 + 2 s, e:y: 2.5 s), the lone test
+    # after them although longer than e:y; the module weighs its heaviest group (4 s), before a
+    _suite(pytester, {"test_a.py::test_a1": 3.5, "test_e.py::test_e[x]": 2.0, "test_e.py::test_e[y]": 2.5,
+                      "test_e.py::test_f[x]": 2.0, "test_e.py::test_g": 3.0})
+    pytester.makepyfile(test_e="""
+import pytest
+
+def _g(c):
+    return pytest.mark.xdist_group(f"e:{c}")
+
+@pytest.mark.parametrize("c", [pytest.param(c, marks=_g(c)) for c in "xy"])
+def test_e(c): pass
+
+@pytest.mark.parametrize("c", [pytest.param("x", marks=_g("x"))])
+def test_f(c): pass
+
+def test_g(): pass
+""")
+    assert _order(pytester)[:5] == ["test_e.py::test_e[x]", "test_e.py::test_f[x]", "test_e.py::test_e[y]",
+                                    "test_e.py::test_g", "test_a.py::test_a1"]
+    r = pytester.runpytest_inprocess("-p", "no:cacheprovider", "test_e.py", "-m", "xdist_group")
+    r.assert_outcomes(passed=3, deselected=1)

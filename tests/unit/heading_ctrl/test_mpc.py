@@ -45,6 +45,11 @@ def _alloc_metrics(scenario: str) -> dict:
     return run_inprocess("alloc", scenario, 100.0, 3.0, check_stability=False).metrics
 
 
+# the two tests that read the step25 runs above from the cache: one worker (tests/conftest.py;
+# dispatched apart, a second worker ran the 2000 QP solves again)
+_SAME_WORKER = pytest.mark.xdist_group("test_mpc:step25")
+
+
 def test_unconstrained_mpc_is_the_lqr_of_python_control():
     """Without active constraints the first move is u~ = -K [x~; u~_prev] with K the
     infinite-horizon LQR (python-control dlqr with the du penalty's cross term)."""
@@ -139,6 +144,7 @@ def test_unconstrained_closed_loop_is_its_linear_model():
     np.testing.assert_allclose(run.y, y, atol=1e-4)
 
 
+@_SAME_WORKER
 def test_step_at_the_limit_meets_the_acceptance_and_beats_alloc_in_tracking():
     step = _default_metrics("step25")
     assert step["settling_time_s"] <= 0.48 and step["overshoot_pct"] <= 2.0, step
@@ -208,6 +214,7 @@ def test_bad_mpc_options_name_the_parameter():
         designs.build("mpc", mpc_r=0.0, mpc_s=0.0)
 
 
+@_SAME_WORKER
 def test_minimum_time_bound_is_below_every_controller_and_holds_the_band():
     from mwcv_heading_ctrl.core.min_time import min_settling_time
     r = min_settling_time(25.0, 3.0, n_move=20, n_hold=60)

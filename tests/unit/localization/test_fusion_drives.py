@@ -71,6 +71,14 @@ def _prefix(case: str):
         logging.disable(logging.NOTSET)
 
 
+def _same_worker(case: str):
+    """The three runs of a case continue one cached prefix (:func:`_prefix`, a process-level
+    cache): one xdist group per case puts them on one worker (tests/conftest.py), where one
+    test at a time built a case's drive and prefix (4.3 + 5.1 CPU s over the seven cases) on
+    each worker that ran one of its tests."""
+    return pytest.mark.xdist_group(f"fusion_drives:{case}")
+
+
 def _run(case: str, kind: str):
     d, _ = _drive(case)
     pre = _prefix(case)
@@ -87,7 +95,7 @@ def _summary(r):
     return {k: r.get(k) for k in keys if k in r}
 
 
-@pytest.mark.parametrize("case", list(X.CASES))
+@pytest.mark.parametrize("case", [pytest.param(c, marks=_same_worker(c)) for c in X.CASES])
 def test_drive_converges_and_holds_the_rtk_track(case):
     r = _run(case, "fixes")
     v = S.check(r, "fixes")
@@ -99,7 +107,7 @@ def _outage_cases():
         for kind in ("outage_10s", "outage_30s"):
             if case == "moving" and kind == "outage_30s":
                 continue  # its 150 s drive, cut to a moving start, has no room for 30 s
-            yield pytest.param(case, kind, id=f"{case}-{kind}")
+            yield pytest.param(case, kind, id=f"{case}-{kind}", marks=_same_worker(case))
 
 
 # The first 10 s outage starts 40 s after the car first moves. Until issue 15's fusion5 branch

@@ -79,6 +79,12 @@ def pull_away_errors(seed: int) -> tuple[dict, int]:
     return err, fu.counters.pull_away
 
 
+# the two tests that read pull_away_errors (3.0 CPU s for the seeds) from the cache: one worker
+# (tests/conftest.py; dispatched apart, a second worker fused the drives again)
+_SAME_WORKER = pytest.mark.xdist_group("fusion_pull_away:errors")
+
+
+@_SAME_WORKER
 def test_pull_away_does_not_tilt_the_filter():
     res = [(e[2.0][0] - e[-0.5][0], n) for e, n in map(pull_away_errors, SEEDS)]
     rms = math.sqrt(np.mean([d * d for d, _ in res]))
@@ -86,6 +92,7 @@ def test_pull_away_does_not_tilt_the_filter():
     assert all(n >= 1 for _, n in res), res  # the pull-away test is what ended the ZUPT
 
 
+@_SAME_WORKER
 def test_pull_away_squat_does_not_tilt_the_filter_in_an_outage():
     """Pulling away, the body squats on its suspension (the simulated car: 0.5 deg of nose-up
     pitch per m/s^2), so its vertical body velocity is ``-v sin(k a)``, not the zero the
