@@ -92,8 +92,10 @@ def run_inprocess(controller: str, scenario: str, rate_hz: float = 100.0, limit:
 
 def dds_graph(controller: str, scenario: str, rate_hz: float, limit: float | None, output: Path,
               realtime_factor: float = 2.0, quantum_deg: float = 0.0, quantum_cmd: float = 0.0,
-              ctrl_params: dict | None = None, scenario_params: dict | None = None) -> dict:
-    """Graph YAML content: plant (clock source), heading_ctrl, ctrl_scenario."""
+              ctrl_params: dict | None = None, scenario_params: dict | None = None,
+              plant_params: dict | None = None) -> dict:
+    """Graph YAML content: plant (clock source), heading_ctrl, ctrl_scenario; ``*_params``
+    merged into that node's parameters."""
     lim = NO_LIMIT if limit is None else float(limit)
     sc = scenarios.get(scenario)
     # the driver sits between plant and controller only when it must alter the heading
@@ -113,7 +115,8 @@ def dds_graph(controller: str, scenario: str, rate_hz: float, limit: float | Non
         "nodes": [
             {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
              "parameters": {"publish_clock": True, "realtime_factor": float(realtime_factor),
-                            "actuator_limit": lim, "rate_hz": plant_hz, "publish_rate_hz": pub_hz},
+                            "actuator_limit": lim, "rate_hz": plant_hz, "publish_rate_hz": pub_hz,
+                            **(plant_params or {})},
              "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"},
             {"name": "heading_ctrl", "node": "heading_ctrl",
              "params_files": ["pkg://mwcv_heading_ctrl/params/heading_ctrl.yaml"],

@@ -21,7 +21,7 @@ def run_dds(controller: str, scenario: str, rate_hz: float = 100.0, limit: float
             realtime_factor: float = 1.0, quantum_deg: float = 0.0, quantum_cmd: float = 0.0,
             domain_id: int | None = None, run_dir: Path | None = None, echo: bool = False,
             timeout_s: float | None = None, ctrl_params: dict | None = None,
-            scenario_params: dict | None = None) -> Result:
+            scenario_params: dict | None = None, plant_params: dict | None = None) -> Result:
     """Plant, heading_ctrl and ctrl_scenario as processes over DDS; metrics from the driver's record."""
     import yaml
 
@@ -31,7 +31,8 @@ def run_dds(controller: str, scenario: str, rate_hz: float = 100.0, limit: float
     out = run_dir / "scenario.npz"
     gpath = run_dir / "graph.yaml"
     gpath.write_text(yaml.safe_dump(dds_graph(controller, scenario, rate_hz, limit, out, realtime_factor,
-                                              quantum_deg, quantum_cmd, ctrl_params, scenario_params),
+                                              quantum_deg, quantum_cmd, ctrl_params, scenario_params,
+                                              plant_params),
                                     sort_keys=False))
     g = load_graph(gpath)
     domain = pick_domain_id() if domain_id is None else int(domain_id)

@@ -19,18 +19,32 @@ from mwcv_heading_ctrl.eval import run_inprocess, series_from_npz
 pytestmark = pytest.mark.integration
 
 RATES = {"pid": 100.0, "fuzzy": 100.0, "alloc": 100.0, "hinf_published": 500.0, "hinf_synth": 500.0, "mpc": 100.0}
+# real time, every graph here (issue 18 aim 4): in lockstep with the controller's samples
+# (in_step) the loop is the twin's whatever the load, and the sim slows when a node starves
+RTF = 1.0
+
+
+def in_step(rate_hz: float) -> dict:
+    """The plant's lockstep (mwcv_sim/core/lockstep.py) held to about the controller's one
+    sample: the plant steps at most 1.5 samples (more than the one-tick minimum, less than two)
+    plus the /clock granularity (the controller stamps its commands with its /clock time: every
+    tick at 100 Hz, every 3rd at 500 Hz and 1x, clock_max_rate_hz 200) ahead of the newest fresh
+    command. Before the lockstep a quarter of real time gave these tests that (the node had 4x
+    the wall time per sample); at 1x under load it was 1-3 samples late and the loop differed
+    from its twin with one sample of delay. A starved controller now slows the simulation
+    instead of lagging it: the graph runs as fast as the machine lets it, up to RTF."""
+    return {"lockstep_max_lag_s": 1.5 / rate_hz}
 
 
 @pytest.mark.parametrize("controller", list(RATES))
 def test_controller_tracks_a_feasible_reference_like_its_inprocess_twin(controller, mwcv_domain, tmp_path):
     rate = RATES[controller]
-    # 500 Hz over DDS in Python on a shared 2-core machine: a quarter of real time keeps up even
-    # when the other test worker loads the second core (half real time lost commands under load);
-    # so does mpc's QP per 10 ms step (at 1x it was 1.89 deg off its twin in a fresh-clone run at
-    # load 18-20: the node starved, as in the fallback test below)
-    rtf = 0.25 if rate > 100 or controller == "mpc" else 1.0
-    dds = run_dds(controller, "step10", rate, 3.0, realtime_factor=rtf, domain_id=mwcv_domain,
-                  run_dir=tmp_path, timeout_s=150.0)
+    # 500 Hz over DDS in Python on a shared 2-core machine, and mpc's QP per 10 ms step, starved
+    # the nodes at 1x before the lockstep (half real time lost commands under load; mpc 1.89 deg
+    # off its twin in a fresh-clone run at load 18-20) and ran at a quarter of real time; in
+    # lockstep with the controller's every sample (in_step) they run at up to RTF
+    dds = run_dds(controller, "step10", rate, 3.0, realtime_factor=RTF, domain_id=mwcv_domain,
+                  run_dir=tmp_path, timeout_s=150.0, plant_params=in_step(rate))
     assert_run_exit_codes(dds.info["exit_codes"], tmp_path / "run")
     # the processes over DDS behave like the cores with one sample of transport delay, the twin
     # given the step when the scenario really published it (its timer is late under load)
@@ -62,10 +76,10 @@ def test_mpc_node_falls_back_to_alloc_on_late_solves_and_flags_them(mwcv_domain,
     commands reached the plant (a recorder's receipt times) 1-3 samples later than the twin's one sample (the node doing a
     failed QP and alloc per step, starved, while the plant kept real time: overshoot 6-17 %
     against the twin's none). So the twin is given the step when it was really published (the
-    scenario's ``ref`` record), and the run goes at a quarter of real time, where the node has
-    40 ms of wall time per 10 ms sample (as the 500 Hz runs above)."""
-    dds = run_dds("mpc", "step10", 100.0, 3.0, realtime_factor=0.25, domain_id=mwcv_domain, run_dir=tmp_path,
-                  timeout_s=150.0, ctrl_params={"mpc_time_budget_s": 1e-6})
+    scenario's ``ref`` record), and the plant steps in lockstep with the node's every sample
+    (``in_step``; before the lockstep: a quarter of real time, 40 ms of wall time per 10 ms sample)."""
+    dds = run_dds("mpc", "step10", 100.0, 3.0, realtime_factor=RTF, domain_id=mwcv_domain, run_dir=tmp_path,
+                  timeout_s=150.0, ctrl_params={"mpc_time_budget_s": 1e-6}, plant_params=in_step(100.0))
     with np.load(tmp_path / "scenario.npz") as z:
         cmd, ref = z["cmd"], z["ref"]
     active = np.isin(cmd[:, 5], [WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED])
@@ -116,10 +130,14 @@ def test_unstable_or_bad_configurations_are_refused_with_clear_errors(mwcv_domai
                                            ("stale_heading", WheelCommands.STATUS_HOLD_STALE)])
 def test_nan_or_stale_heading_gives_zero_commands_then_the_loop_recovers(fault, status, mwcv_domain, tmp_path):
     t0, t1 = 1.5, 2.2
-    # half real time: the recovery after the fault is judged on sim time, and the loop should not
-    # depend on whether the other test worker loads the machine
-    res = run_dds("alloc", "step10", 100.0, 3.0, realtime_factor=0.5, domain_id=mwcv_domain, run_dir=tmp_path,
-                  timeout_s=90.0, scenario_params={"fault": fault, "fault_start_s": t0, "fault_end_s": t1})
+    # the recovery after the fault is judged on sim time, and the loop should not depend on
+    # whether the other test workers load the machine: in lockstep with the controller's every
+    # fresh sample (in_step; before the lockstep: half real time). The safe commands of the fault
+    # window are not fresh: the plant waits for one 0.5 s (wall) and runs free until the
+    # recovery's first fresh command (mwcv_sim/core/lockstep.py)
+    res = run_dds("alloc", "step10", 100.0, 3.0, realtime_factor=RTF, domain_id=mwcv_domain, run_dir=tmp_path,
+                  timeout_s=90.0, scenario_params={"fault": fault, "fault_start_s": t0, "fault_end_s": t1},
+                  plant_params=in_step(100.0))
     with np.load(tmp_path / "scenario.npz") as z:
         cmd = z["cmd"]
     t, u, st = cmd[:, 0], cmd[:, 1:5], cmd[:, 5]
@@ -143,8 +161,8 @@ def test_stale_heading_with_hold_last_bridges_then_zeroes(mwcv_domain, tmp_path)
     """stale_hold_last_s: a stale heading holds the command applied before the dropout for that
     long (frozen controller), then neutral steering; fresh input restarts bumplessly from it."""
     t0, t1, hold = 1.5, 2.5, 0.4
-    run_dds("alloc", "step10", 100.0, 3.0, realtime_factor=0.5, domain_id=mwcv_domain, run_dir=tmp_path,
-            timeout_s=90.0, ctrl_params={"stale_hold_last_s": hold},
+    run_dds("alloc", "step10", 100.0, 3.0, realtime_factor=RTF, domain_id=mwcv_domain, run_dir=tmp_path,
+            timeout_s=90.0, ctrl_params={"stale_hold_last_s": hold}, plant_params=in_step(100.0),
             scenario_params={"fault": "stale_heading", "fault_start_s": t0, "fault_end_s": t1})
     with np.load(tmp_path / "scenario.npz") as z:
         cmd = z["cmd"]

@@ -24,7 +24,13 @@ def generated_problem(seed: int):
 # seed 4 (3 obstacles) has a class 1.19x worse than the optimum and seed 6 (2 obstacles) one 1.8x worse, that
 # the cheapest-looking guess lands in; one_obstacle_28kmh: 3.8 % (measured when choosing the
 # global stage's score, see solve_global)
-@pytest.mark.parametrize("name", ["one_obstacle_28kmh", "gen:4", "gen:6"])
+# one_obstacle_28kmh reads test_planner_methods' direct plan and many-start reference from the
+# process-level cache (shipped_plan, shipped_multistart): in that module's xdist group (its
+# module fixtures' users, tests/conftest.py), so that one worker computes them once
+_WITH_METHODS = pytest.mark.xdist_group("tests/unit/planner/test_planner_methods.py")
+
+
+@pytest.mark.parametrize("name", [pytest.param("one_obstacle_28kmh", marks=_WITH_METHODS), "gen:4", "gen:6"])
 def test_global_stage_within_1pc_of_many_start_reference_and_collision_free(name):
     if name.startswith("gen:"):
         p = generated_problem(int(name[4:]))
