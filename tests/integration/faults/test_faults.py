@@ -1,5 +1,6 @@
 """Fault injection over DDS (issue 8): plant with sensors + GPS/INS fusion + heading controllers
-(+ the fault_injector relay) as real processes through the orchestrator, at twice real time.
+(+ the fault_injector relay) as real processes through the orchestrator, at twice real time
+(the kill under `mwcv up`: real time).
 
 Each test asserts the behaviour the issue asks for, with bounds from the sensor models and the
 nodes' parameters (mwcv_sim/params/plant.yaml, mwcv_localization/params/fusion.yaml,
@@ -26,10 +27,15 @@ from mwcv_msgs_py.bag import bag_info, read_messages
 pytestmark = pytest.mark.integration
 
 NS = 1_000_000_000
-# real time: with the other xdist worker on the second core, plant + fusion + controllers at 2x
-# starve (the fusion falls behind, the controllers go stale before any fault: measured), and a
-# fault test must see the fault's effect, not the machine's
-RATE = 1.0
+# twice real time (issue 18 aim 4). Before the plant's lockstep this ran at 1x: with another
+# test worker on the second core, plant + fusion + controllers at 2x starved (the fusion fell
+# behind, the controllers went stale before any fault: measured), and a fault test must see the
+# fault's effect, not the machine's. Now the plant steps in lockstep with the controller's fresh
+# commands and, with the controller, with the fused /odometry/local it closes on (as the
+# mission: mwcv_sim/core/lockstep.py), so overload slows the simulation instead; a fault that
+# stops an input (frozen, dropped, killed) costs one wait of lockstep_max_wait_s, then the plant
+# runs free until the input catches up
+RATE = 2.0
 STALE_S = 0.2  # heading_ctrl stale_timeout_s (its default, params/heading_ctrl.yaml)
 SPEED = 1.5  # plant speed_mps [m/s]
 # plant sensor model (mwcv_sim/params/plant.yaml)
@@ -40,13 +46,14 @@ GATE_MAX_CONSECUTIVE, GNSS_RATE_HZ = 10, 1.0  # fusion gate_max_consecutive, pla
 OUTPUTS = (C.ODOM_FILTERED.name, C.GPS_FILTERED.name, C.WHEEL_CMD.name, C.HEADING_REF.name)
 
 
-def small_graph(duration_s: float = 0.0, ctrl: bool = True, seed: int = 3) -> dict:
+def small_graph(duration_s: float = 0.0, ctrl: bool = True, seed: int = 3, rate: float = RATE) -> dict:
     """Plant (clock, sensors) + fusion + heading_ctrl on the fused pose. With the controllers the
     fusion has the mission's settings (100 Hz output carried to the newest IMU sample); without,
     its defaults (20 Hz, un-predicted: less load on a shared machine)."""
     nodes = [
         {"name": "plant", "node": "plant", "params_files": ["pkg://mwcv_sim/params/plant.yaml"],
-         "parameters": {"publish_clock": True, "realtime_factor": RATE, "speed_mps": SPEED, "seed": seed},
+         "parameters": {"publish_clock": True, "realtime_factor": rate, "speed_mps": SPEED, "seed": seed,
+                        **({"lockstep_odometry_topic": "odometry/local"} if ctrl else {})},
          "clock_source": True, "required": True, "ready_topic": "/ground_truth/odom"},
         {"name": "fusion", "node": "fusion", "params_files": ["pkg://mwcv_localization/params/fusion.yaml"],
          "parameters": {"datum": "43.9455, -78.8964, 84.0", **({"output_rate_hz": 100.0, "predict_to_newest_imu": True}
@@ -391,7 +398,9 @@ def test_controllers_hold_zero_on_frozen_or_dropped_heading_and_recover_from_a_k
 
 # ----------------------------------------------------------------------------- required node death
 def test_killing_a_required_node_ends_mwcv_up_cleanly_with_a_finalised_bag(tmp_path, mwcv_domain):
-    graph = small_graph(duration_s=30.0)
+    # real time: the kill is asserted within 0.1 s of its scheduled sim time (the orchestrator's
+    # schedule, a wall-clock poll; starved 2 s at load 16 once)
+    graph = small_graph(duration_s=30.0, rate=1.0)
     graph["record"] = [C.GROUND_TRUTH.name, C.ODOM_FILTERED.name, C.WHEEL_CMD.name]
     (tmp_path / "graph.yaml").write_text(yaml.safe_dump(graph, sort_keys=False))
     (tmp_path / "kill.yaml").write_text("faults:\n  - {kind: kill, node: fusion, at_s: 5.0}\n")
