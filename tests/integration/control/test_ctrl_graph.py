@@ -19,9 +19,14 @@ from mwcv_heading_ctrl.eval import run_inprocess, series_from_npz
 pytestmark = pytest.mark.integration
 
 RATES = {"pid": 100.0, "fuzzy": 100.0, "alloc": 100.0, "hinf_published": 500.0, "hinf_synth": 500.0, "mpc": 100.0}
-# real time, every graph here (issue 18 aim 4): in lockstep with the controller's samples
-# (in_step) the loop is the twin's whatever the load, and the sim slows when a node starves
+# real time (issue 18 aim 4): in lockstep with the controller's samples (in_step) the loop is
+# the twin's whatever the load, and the sim slows when a node starves. Except the 500 Hz
+# H-infinity graphs: at 1x the plant publishes /clock every 3rd tick (clock_max_rate_hz 200),
+# so the lockstep allows 3.5 samples of lead, and hinf_published (unstable at 100 Hz) ended
+# 8.7 deg RMS off its twin in a whole-suite run at load 5-16 (2348 of 2500 samples): a quarter
+# of real time, /clock every tick, as before the lockstep
 RTF = 1.0
+RTF_500HZ = 0.25
 
 
 def in_step(rate_hz: float) -> dict:
@@ -42,8 +47,9 @@ def test_controller_tracks_a_feasible_reference_like_its_inprocess_twin(controll
     # 500 Hz over DDS in Python on a shared 2-core machine, and mpc's QP per 10 ms step, starved
     # the nodes at 1x before the lockstep (half real time lost commands under load; mpc 1.89 deg
     # off its twin in a fresh-clone run at load 18-20) and ran at a quarter of real time; in
-    # lockstep with the controller's every sample (in_step) they run at up to RTF
-    dds = run_dds(controller, "step10", rate, 3.0, realtime_factor=RTF, domain_id=mwcv_domain,
+    # lockstep with the controller's every sample (in_step) mpc runs at up to RTF (the 500 Hz
+    # graphs: RTF_500HZ)
+    dds = run_dds(controller, "step10", rate, 3.0, realtime_factor=RTF_500HZ if rate > 100 else RTF, domain_id=mwcv_domain,
                   run_dir=tmp_path, timeout_s=150.0, plant_params=in_step(rate))
     assert_run_exit_codes(dds.info["exit_codes"], tmp_path / "run")
     # the processes over DDS behave like the cores with one sample of transport delay, the twin
