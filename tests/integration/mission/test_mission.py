@@ -144,9 +144,15 @@ def test_default_mission_reaches_the_goal_on_the_fused_pose(mwcv_graph):
     assert refs and all(_finite(r.heading_rad) for r in refs)
     assert all(_finite(v.twist.linear.x) and v.twist.linear.x >= 0.0 for v in g.messages("/cmd_vel"))
 
-    # the vehicle stood still until there was a plan, then drove to the goal and stopped there
-    t_ref0 = _t(refs[0])
-    assert np.all(np.abs(truth[truth[:, 0] < t_ref0 - 0.5, 4]) < 1e-9)
+    # the vehicle stood still until there was a plan, then drove to the goal and stopped there.
+    # When there was a plan: the stamp of the first /plan the probe holds (latched, stamped when
+    # the planner published it; the follower's first heading_ref comes after it). Not the first
+    # heading_ref the probe holds: the probe's latched reader gets only the newest ref at its
+    # match, which on a loaded machine came seconds after the drive began (suite11 run C: the
+    # truth at 1.5 m/s before it). The mission plans once (no obstacle changes on a topic), so
+    # the /plan the probe holds is the first one.
+    t_plan0 = min(_t(g.messages("/plan")[0]), _t(refs[0]))
+    assert np.all(np.abs(truth[truth[:, 0] < t_plan0 - 0.5, 4]) < 1e-9)
     dist_goal = math.hypot(truth[-1, 1] - GOAL[0], truth[-1, 2] - GOAL[1])
     assert dist_goal <= GOAL_TOLERANCE_M + ESTIMATION_MAX_M, (dist_goal, truth[-1])
     assert abs(truth[-1, 4]) < 0.05, f"still moving at {truth[-1, 4]:.2f} m/s after the goal"
