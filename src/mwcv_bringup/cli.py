@@ -210,7 +210,8 @@ def _run_ctrl_dds(*args, **kwargs):
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] in (["node"], ["record"]):  # a node process: SIGINT/SIGTERM stop it from here on, even mid-import
-        from mwcv_msgs_py.signals import stop_flag
+        # and it ends without the interpreter's finalisation (end_process: a segfault there)
+        from mwcv_msgs_py.signals import end_process, stop_flag
         stop_flag()
         from mwcv_msgs_py.signals import install_stack_dump
         install_stack_dump()  # SIGUSR1: its threads' stacks into its log (a readiness timeout asks)
@@ -220,10 +221,13 @@ def main(argv: list[str] | None = None) -> int:
         # modules, 0.11-0.12 CPU s measured at load 7-10) that `node` never uses, and every node
         # start of the suite (~157 a run) paid it. What argparse would give: NAME, then the
         # rest verbatim (REMAINDER); `mwcv node`, `mwcv node --help` still go through the parser.
-        return run_node(argv[1], argv[2:])
+        end_process(run_node(argv[1], argv[2:]))
     ap = build_parser(argv)
     ns = ap.parse_args(argv)
-    return int(ns.func(ns) or 0)
+    code = int(ns.func(ns) or 0)
+    if argv[:1] == ["record"]:
+        end_process(code)  # a node process too (the recorder): mwcv_msgs_py.signals.end_process
+    return code
 
 
 if __name__ == "__main__":

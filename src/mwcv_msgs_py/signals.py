@@ -90,3 +90,39 @@ def install_stack_dump() -> None:
     ``faulthandler``: it works while the main thread is blocked in C, e.g. inside the DDS
     participant's creation); idempotent."""
     faulthandler.register(STACKS_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
+
+
+def end_process(code: int) -> None:
+    """End a node process now, with ``code``, without the interpreter's finalisation.
+
+    Decision (a plant segfaulted in a loaded fresh-clone run, 2026-12-18, load 15-18:
+    ``test_killing_a_required_node_ends_mwcv_up_cleanly_with_a_finalised_bag``, exit -11,
+    faulthandler: "Current thread ... Garbage-collecting, <no Python frame>", the main thread
+    alone): by the time a node's ``main`` returns, :func:`mwcv_msgs_py.node_util.run` has closed
+    the node (bags finalised, files flushed), shut its executor down, destroyed the node and the
+    rcl context; every thread a node starts is a daemon. What is left for ``sys.exit`` is the
+    interpreter's finalisation: the last garbage collection and module teardown, which free the
+    Python wrappers of already destroyed rclpy/rmw objects. No Python frame on the crashing
+    thread means the crash was there, after ``main`` had returned (a crash inside ``run``'s
+    teardown shows its frames, as the two earlier ones did: rclpy 7.1's EventsExecutor, the
+    ros2/rclpy#1644 family; about once in 700 node runs on loaded machines). Nothing in that
+    finalisation is ours, and it only can lose the exit code; so a node process skips it
+    (``os._exit``) after flushing what finalisation would have flushed: Python's streams and
+    ``logging`` (the only ``atexit`` callback a node process registers, checked for the plant,
+    fusion, heading_ctrl, planner and recorder modules), then C stdio (rcutils and Fast DDS
+    write there).
+    """
+    import ctypes
+    import logging
+    import os
+    logging.shutdown()
+    for s in (sys.stdout, sys.stderr):
+        try:
+            s.flush()
+        except (OSError, ValueError):  # a closed or broken pipe: nothing more to say there
+            pass
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+    os._exit(int(code) & 0xFF)
