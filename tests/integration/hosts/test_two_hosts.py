@@ -31,7 +31,10 @@ pytestmark = [pytest.mark.integration, pytest.mark.usefixtures("netns_capable")]
 
 RATE = 1.0  # sim speed: this graph's processes pay for UDP on a shared 2-core machine
 STEP_S, STEP_DEG = 2.0, 10.0
-OUTAGE_S = 1.5  # link down this long (wall s)
+OUTAGE_S = 2.0  # link down this long (wall s)
+#: the plant's lockstep (``lockstep_max_wait_s``, plant.yaml): with the link down no wheel command
+#: arrives, so the plant waits this long (wall) before it runs free: sim time the hole lacks
+LOCKSTEP_MAX_WAIT_S = 0.5
 
 
 def split_graph() -> dict:
@@ -133,7 +136,12 @@ def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
     # but nothing it sends arrives; link up: its messages arrive again. Asserted on the plant's
     # own stamps, in arrival order, not on how long the probe took to drain what was in flight:
     # the messages from the link going down up to the first one after it came back show exactly
-    # one hole, right before that first one, of at least the outage less one second of slack
+    # one hole, right before that first one, of at least the outage less the lockstep's one wait
+    # and half a second of slack (the hole's sim time is the plant's free run while the link is
+    # down). The first message "after it came back" is the first one stamped past where the hole
+    # must end: on a loaded machine (load 15-18, a fresh clone beside four suites) the probe was
+    # still draining messages sent before the link went down when the wait began, took one of
+    # those as the first one back, and found no hole before it
     truth = g.topic(C.GROUND_TRUTH.name)
     n0, before = truth.count, truth.latest()
     net.set_link(False)
@@ -142,7 +150,9 @@ def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
         assert g.alive("plant")
     finally:
         net.set_link(True)
-    back = g.wait_for(C.GROUND_TRUTH.name, timeout=15.0, description="plant messages again after the link is back")
+    min_hole = (OUTAGE_S - LOCKSTEP_MAX_WAIT_S - 0.5) * RATE
+    back = g.wait_for(C.GROUND_TRUTH.name, lambda m: _t(m) > _t(before) + min_hole, timeout=15.0,
+                      description="plant messages again after the link is back")
     with truth.cond:
         since = [m for _t_recv, m in list(truth.items)[-(truth.count - n0):]] if truth.count > n0 else []
     stamps = [_t(before)] + [_t(m) for m in since]
@@ -152,7 +162,7 @@ def test_loop_closes_across_the_veth_over_udp(mwcv_graph):
     # exactly one hole (``back`` may be a few messages after the first one past the outage:
     # those arrived between the link coming back and the wait), as long as the outage less slack
     holes = int(np.sum(d > 0.5 * RATE))
-    assert holes == 1 and d.max() >= (OUTAGE_S - 0.5) * RATE, \
+    assert holes == 1 and d.max() >= min_hole, \
         f"{holes} holes, the largest {d.max():.2f} s sim: messages arrived during the outage"
 
     g.assert_exit_codes()
