@@ -259,7 +259,10 @@ def test_estimation_error_bounded_through_a_gnss_outage_and_recovering(mwcv_grap
     truth = [_t(m) for m in g.messages(C.GROUND_TRUTH.name) if t0 <= _t(m) <= t1]
     assert len(inside) > 20 and inside[0, 0] < t0 + 1.0 and inside[-1, 0] > t1 - 1.0, \
         (inside[[0, -1], 0], len(seen), seen[:1] + seen[-1:], len(truth), truth[:1] + truth[-1:])
-    assert np.diff(inside[:, 0]).max() < 2.0
+    # (on the fused stamps themselves, caught by a reliable subscription: the errors are only
+    # where the best-effort truth probe has a sample within 20 ms, and a loaded fresh clone, load
+    # 15-18, had it miss 5 s of the truth while the outputs were there)
+    assert np.diff(np.sort(seen)).max() < 2.0, np.sort(seen)
     worst = np.argmax(inside[:, 1] - growth)
     assert np.all(inside[:, 1] <= e_start + growth + 0.1), \
         f"error {inside[worst, 1]:.2f} m at {inside[worst, 0]:.2f} s > bound {e_start + growth[worst] + 0.1:.2f} m"
