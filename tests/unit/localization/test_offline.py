@@ -128,14 +128,28 @@ def test_fuse_compiles_the_kernels_only_for_long_inputs(tmp_path, monkeypatch):
     """`mwcv fuse` asks for the numba kernels only from JIT_MIN_IMU_SAMPLES IMU samples on (below,
     numba's load costs more than it saves): the 60 s comma segment runs the Python kernels, and
     the same bag with the threshold at 1 sample asks for the compiled ones (MWCV_FUSION_JIT's
-    override of that default: test_fusion_jit.py)."""
+    override of that default: test_fusion_jit.py).
+
+    What is asserted is the question fuse_bag asks make_fusion, which it asks once, from the
+    bag's counts, before it reads a message to fuse: the stand-in records it and stops the run
+    there (_Asked), instead of fusing the 60 s segment twice with the Python kernels for
+    nothing this test looks at (issue 18). A threshold compared the wrong way, or a fixed
+    answer (jit always on, always off), still gives another list (planted and seen)."""
     from mwcv_localization import offline
     asked = []
-    real = offline.make_fusion
+
+    class _Asked(Exception):
+        pass
+
+    def make_fusion(params, jit=None):
+        asked.append(jit)
+        raise _Asked
+
     monkeypatch.setattr(offline, "jit_wanted", lambda default: default)  # no environment override
-    monkeypatch.setattr(offline, "make_fusion",
-                        lambda params, jit=None: asked.append(jit) or real(params, jit=False))
-    offline.fuse_bag(COMMA, tmp_path / "short", progress=False)
+    monkeypatch.setattr(offline, "make_fusion", make_fusion)
+    with pytest.raises(_Asked):
+        offline.fuse_bag(COMMA, tmp_path / "short", progress=False)
     monkeypatch.setattr(offline, "JIT_MIN_IMU_SAMPLES", 1)
-    offline.fuse_bag(COMMA, tmp_path / "long", progress=False)
+    with pytest.raises(_Asked):
+        offline.fuse_bag(COMMA, tmp_path / "long", progress=False)
     assert asked == [False, True]
