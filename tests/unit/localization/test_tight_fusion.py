@@ -5,6 +5,7 @@ per-satellite outlier rejection, and the mode in the status."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from pathlib import Path
 
@@ -189,9 +190,28 @@ def test_outlier_on_one_satellite_is_rejected_alone(counts_scenario, tight_prefi
     win = (dirty.t_s > 80.0) & (dirty.t_s < 102.0)
     # losing one of three satellites for 20 s costs some accuracy, a used outlier far more
     dev = np.max(np.abs(dirty.err_h_m[win] - clean.err_h_m[win]))
-    ungated = SR.run_fusion(_patched_ungated(), sc, corrupt)
-    dev_ungated = np.max(np.abs(ungated.err_h_m[win] - clean.err_h_m[win]))
+    # the filter without the gate: the same prefix with the gate switched off at the fork (the
+    # outlier starts there), fed only until 3 s past the window it is judged on (a run in time
+    # order: its outputs up to 102 s depend on no later input). Issue 18: instead of an ungated
+    # run over the whole 200 s from the start (3.2 against 0.4 CPU s); both give the same
+    # deviation in the window, 15.19 m (no clean pseudorange reaches the gate before epoch 80)
+    ungated_from = copy.deepcopy(tight_prefix)
+    _ungate(ungated_from.fusion)
+    ungated = SR.run_fusion(None, _until(sc, 105.0), corrupt, resume=ungated_from)
+    wu = (ungated.t_s > 80.0) & (ungated.t_s < 102.0)
+    assert np.array_equal(ungated.t_s[wu], clean.t_s[win])
+    dev_ungated = np.max(np.abs(ungated.err_h_m[wu] - clean.err_h_m[win]))
     assert dev < 1.0 and dev_ungated > 2.0 and dev_ungated > 4.0 * dev, (dev, dev_ungated)
+
+
+def _until(sc, t_end_s: float):
+    """The scenario's inputs up to ``t_end_s``: its events are the first ones of ``sc``'s, so a
+    :class:`SR.RunPrefix` of ``sc`` before that time resumes on it."""
+    n = int(np.searchsorted(sc.imu_t_s, t_end_s, side="right"))
+    m = int(np.searchsorted(sc.gnss_t_s, t_end_s, side="right"))
+    return dataclasses.replace(sc, imu_t_s=sc.imu_t_s[:n], omega_radps=sc.omega_radps[:n],
+                               accel_mps2=sc.accel_mps2[:n], gnss_t_s=sc.gnss_t_s[:m],
+                               epochs=sc.epochs[:m])
 
 
 C_MPS = 299_792_458.0
@@ -226,10 +246,8 @@ def test_receiver_clock_jump_is_reanchored_once_and_the_pseudoranges_stay_in_use
     assert c1.clock_reanchor - c0.clock_reanchor == 1, (c0.clock_reanchor, c1.clock_reanchor)
 
 
-def _patched_ungated():
-    f = TightFusion(FusionParams(mode="tight"))
+def _ungate(f):
     f.gnss.sat_gate = math.inf  # no per-satellite outlier rejection
-    return f
 
 
 def test_exclusion_parameter_and_raw_input_checks():
