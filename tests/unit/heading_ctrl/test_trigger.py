@@ -198,7 +198,12 @@ def test_a_blended_jump_never_moves_the_reference_faster_than_the_rate_limit(jum
     starts continuous and still decays to zero."""
     b = ReferenceBlend(tau, math.radians(10.0), math.radians(rate))
     b.on_new(math.radians(jump), 0.0, 0)
-    ts = np.arange(0, int(10 * 1e9 * max(tau, abs(jump) / rate)), 1_000_000)
+    # the horizon: a decay to 1e-3 of the jump takes ln(1000) = 6.9 tau on the exponential and
+    # |jump| / rate at the rate limit (no faster: the slope is bounded by it), so 1.1 x the larger
+    # of the two, on the same 1 ms grid. Was 10 x max(tau, |jump| / rate): up to 200 s (200 000
+    # offsets) where 22 s shows it all, and an offset decaying at a fifth of the rate passed
+    # (issue 18: 7x fewer points where the rate limit sets the time)
+    ts = np.arange(0, int(1.1 * 1e9 * max(math.log(1e3) * tau, abs(jump) / rate)), 1_000_000)
     o = np.array([b.offset(int(t)) for t in ts])
     assert o[0] == pytest.approx(math.radians(jump))
     assert np.all(np.abs(np.diff(o)) <= math.radians(rate) * 1e-3 * (1 + 1e-9))
