@@ -37,22 +37,29 @@ def test_plan_direct_writes_json_and_plot(tmp_path, capsys):
 def test_plan_direct_command_imports_no_ros_no_plotting_no_dp(tmp_path):
     """`mwcv plan SCEN --method direct` (the whole `mwcv` entry point, a fresh process) plans
     without importing rclpy, matplotlib or the DP's scipy.sparse/spatial (issue 18: their
-    imports were a third of the command's time); with --plot it does import matplotlib."""
+    imports were a third of the command's time); with --plot it does import matplotlib.
+
+    One fresh process runs both commands, the plain one first: what it imported is read before
+    the --plot run, and after that run the set is what the plain run left plus what --plot
+    added (only matplotlib), the two facts two processes showed (issue 18: one interpreter, numpy
+    and casadi start instead of two, about a third of the test's CPU)."""
     import os
     import subprocess
     import sys
 
-    code = ("import sys; from mwcv_bringup.cli import main; rc = main(sys.argv[1:]); "
-            "heavy = sorted({m.split('.')[0] if not m.startswith('scipy') else '.'.join(m.split('.')[:2]) "
-            "for m in sys.modules} & {'rclpy', 'matplotlib', 'scipy.sparse', 'scipy.spatial'"
-            "}); print('HEAVY', rc, heavy)")
     out = json_out = tmp_path / "r.json"
-    for extra, want in (([], []), (["--plot", str(tmp_path / "r.png")], ["matplotlib"])):
-        r = subprocess.run([sys.executable, "-c", code, "plan", "two_points_28kmh", "--method",
-                            "direct", "--path-rows", "0", "--json", str(out)] + extra,
-                           capture_output=True, text=True, env=dict(os.environ), timeout=300)
-        line = [ln for ln in r.stdout.splitlines() if ln.startswith("HEAVY")]
-        assert line == [f"HEAVY 0 {want}"], (r.stdout[-2000:], r.stderr[-2000:])
+    args = ["plan", "two_points_28kmh", "--method", "direct", "--path-rows", "0", "--json", str(out)]
+    runs = [(args, []), (args + ["--plot", str(tmp_path / "r.png")], ["matplotlib"])]
+    code = ("import sys; from mwcv_bringup.cli import main\n"
+            f"for argv in {[a for a, _ in runs]!r}:\n"
+            "    rc = main(argv)\n"
+            "    heavy = sorted({m.split('.')[0] if not m.startswith('scipy') else '.'.join(m.split('.')[:2]) "
+            "for m in sys.modules} & {'rclpy', 'matplotlib', 'scipy.sparse', 'scipy.spatial'})\n"
+            "    print('HEAVY', rc, heavy, flush=True)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=dict(os.environ),
+                       timeout=300)
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("HEAVY")]
+    assert lines == [f"HEAVY 0 {want}" for _, want in runs], (r.stdout[-2000:], r.stderr[-2000:])
     assert json.loads(json_out.read_text())["J"] > 0
 
 
