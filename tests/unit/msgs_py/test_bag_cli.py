@@ -98,7 +98,26 @@ def _mwcv(*args):
                           timeout=120)
 
 
-def test_bag_verbs_info_filter_recover_through_the_cli(tmp_path):
+def _mwcv_here(capsys, *args):
+    """``mwcv ARGS`` through the entry point's ``main`` in this process, as ``_mwcv`` reports it
+    (exit code, stdout, stderr): what ``python -m mwcv_bringup.cli`` runs, less the interpreter
+    start (``sys.exit(main())``; an argparse error's SystemExit is its exit code)."""
+    from mwcv_bringup.cli import main
+
+    capsys.readouterr()
+    try:
+        rc = main(list(args))
+    except SystemExit as exc:
+        rc = exc.code if isinstance(exc.code, int) else 1
+    out = capsys.readouterr()
+    return subprocess.CompletedProcess(list(args), rc, out.out, out.err)
+
+
+def test_bag_verbs_info_filter_recover_through_the_cli(tmp_path, capsys):
+    """The first verb as a fresh ``python -m mwcv_bringup.cli`` process (the command a user
+    types: its exit code and output), the others through the same ``main`` in this process:
+    each fresh process cost ~0.7 CPU s of interpreter and imports (issue 18: seven of them were
+    4.5 of the test's CPU s), and the verbs' exit codes and messages are main's either way."""
     src = tmp_path / "src"
     _bag(src)
     r = _mwcv("bag", "info", str(src))
@@ -106,21 +125,23 @@ def test_bag_verbs_info_filter_recover_through_the_cli(tmp_path):
     for want in ("Storage id:        mcap", "Bag size:", "/imu/data", "BEST_EFFORT", "origin: test", "Messages:          55"):
         assert want in r.stdout, (want, r.stdout)
     out = tmp_path / "cut"
-    r = _mwcv("bag", "filter", str(src), str(out), "--topics", "/imu/data", "--start", "1.0", "--end", "2.0")
+    r = _mwcv_here(capsys, "bag", "filter", str(src), str(out), "--topics", "/imu/data", "--start", "1.0",
+                   "--end", "2.0")
     assert r.returncode == 0, r.stderr
     got = [t for _tp, _ty, t, _m in read_messages(out)]
     assert got == [5_000_000_000 + i * 100_000_000 for i in range(10, 20)]  # [1 s, 2 s) of the bag
     assert {tp for tp, *_ in read_messages(out)} == {"/imu/data"}
     cd = bag_info(out)["custom_data"]
     assert cd["origin"] == "test" and json.loads(cd["mwcv_filter"])["topics"] == ["/imu/data"]
-    assert _mwcv("bag", "filter", str(src), str(tmp_path / "x"), "--topics", "/nope").returncode == 1
+    assert _mwcv_here(capsys, "bag", "filter", str(src), str(tmp_path / "x"), "--topics",
+                      "/nope").returncode == 1
     # a killed writer's bag: info says to recover, recover says what it kept
     mcap = next(src.glob("*.mcap"))
     data = mcap.read_bytes()
     mcap.write_bytes(data[: len(data) - 200])
-    r = _mwcv("bag", "info", str(src))
+    r = _mwcv_here(capsys, "bag", "info", str(src))
     assert r.returncode == 1 and "mwcv bag recover" in r.stderr
-    r = _mwcv("bag", "recover", str(src))
+    r = _mwcv_here(capsys, "bag", "recover", str(src))
     assert r.returncode == 0 and "recovered 55 messages" in r.stdout, r.stdout + r.stderr
-    r = _mwcv("bag", "recover", str(src))
+    r = _mwcv_here(capsys, "bag", "recover", str(src))
     assert r.returncode == 0 and "nothing to recover" in r.stdout
