@@ -72,12 +72,14 @@ and that of the ``alloc`` fallback (both must be stable).
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 from mwcv_msgs.msg import HeadingReference, WheelCommands
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 
 from mwcv_heading_ctrl.core import designs
 from mwcv_heading_ctrl.core.allocation import ALLOCATIONS
@@ -90,6 +92,54 @@ from mwcv_msgs_py import health as H
 from mwcv_msgs_py.diagnostics import Updater
 from mwcv_msgs_py.node_util import Param, declare_all, run, subscribe_latched
 from mwcv_msgs_py.qos import profile
+
+_STAMP = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+_Q_XYZW = struct.Struct("<4d")
+_F64 = struct.Struct("<d")
+_WHEELS = struct.Struct("<4dB")
+
+
+def odom_heading_from_cdr(raw) -> tuple[int, str, tuple[float, float, float, float], float]:
+    """Little-endian CDR of nav_msgs/Odometry -> (stamp [ns], header frame_id, pose orientation
+    (x, y, z, w), twist angular z): the fields the controller reads, without building the message.
+
+    Decision (issue 18 aim 4): rclpy's Odometry (header, two 36-double covariances, nested
+    messages) cost 72 us of CPU to deserialize, per fused heading, against ~3 us for these reads
+    (``timeit`` at load 10; docs/orchestration.md, graph12). The layout: the 4-byte encapsulation,
+    the stamp, frame_id and child_frame_id (strings: 4-aligned length, bytes with their NUL),
+    then 8-aligned the pose (position 3, orientation 4), its covariance 36, the twist (linear 3,
+    angular 3) and its covariance 36 (tests/unit/heading_ctrl/test_node_cdr.py against rclpy)."""
+    sec, nsec = _STAMP.unpack_from(raw, 4)
+    n = _U32.unpack_from(raw, 12)[0]
+    frame = bytes(raw[16:15 + n]).decode()
+    pos = 12 + n  # payload offsets (after the encapsulation header)
+    pos += -pos % 4
+    pos += 4 + _U32.unpack_from(raw, 4 + pos)[0]  # child_frame_id
+    pos += -pos % 8
+    q = _Q_XYZW.unpack_from(raw, 4 + pos + 3 * 8)
+    wz = _F64.unpack_from(raw, 4 + pos + (7 + 36 + 5) * 8)[0]
+    return sec * 1_000_000_000 + nsec, frame, q, wz
+
+
+def yaw_of_xyzw(x: float, y: float, z: float, w: float) -> float:
+    """:func:`mwcv_msgs_py.units.quaternion_to_yaw` of the four components."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def wheel_cmd_cdr(stamp_ns: int, frame_id: str, u, status: int, controller: str) -> bytes:
+    """The little-endian CDR of mwcv_msgs/WheelCommands (header, r1 r2 l1 l2, status, controller),
+    byte for byte rclpy's serialisation (tests/unit/heading_ctrl/test_node_cdr.py): one command
+    per fused heading, published as bytes (an rclpy message built field by field cost 15-20 us)."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    f = frame_id.encode() + b"\x00"
+    head = _STAMP.pack(sec, nsec) + _U32.pack(len(f)) + f
+    head += bytes(-len(head) % 8)
+    c = controller.encode() + b"\x00"
+    body = head + _WHEELS.pack(float(u[0]), float(u[1]), float(u[2]), float(u[3]), int(status))
+    body += bytes(-len(body) % 4) + _U32.pack(len(c)) + c
+    return b"\x00\x01\x00\x00" + body
+
 
 PARAMS = [
     Param("controller", "pid", "", f"controller design: {' | '.join(CONTROLLERS)}", read_only=True),
@@ -264,7 +314,8 @@ class HeadingCtrlNode(Node):
         self.add_on_set_parameters_callback(self._on_set)
         self.pub = self.create_publisher(WheelCommands, C.WHEEL_CMD.rel, profile(C.WHEEL_CMD))
         # best effort matches reliable and best-effort publishers (fusion output or simulator truth)
-        self.create_subscription(Odometry, C.ODOM_LOCAL.rel, self._on_odom, qos_profile_sensor_data)
+        # taken as CDR bytes, only the stamp, frames, orientation and yaw rate read (odom_heading_from_cdr)
+        self.create_subscription(Odometry, C.ODOM_LOCAL.rel, self._on_odom_cdr, qos_profile_sensor_data, raw=True)
         subscribe_latched(self, HeadingReference, C.HEADING_REF, self._on_ref)
         self.create_timer(self.dt_s, self._tick)
         # /diagnostics: inputs, and the shares of the last second's control steps
@@ -301,19 +352,33 @@ class HeadingCtrlNode(Node):
                 self.meas_extrap_ns = int(prm.value * 1e9)
         return SetParametersResult(successful=True)
 
+    def _on_odom_cdr(self, raw: bytes) -> None:
+        """``odometry/local`` as CDR bytes (:func:`odom_heading_from_cdr`; a big-endian message by
+        rclpy's deserialiser): what :meth:`_on_odom` reads, without building the message."""
+        if raw[1] != 1:
+            self._on_odom(deserialize_message(raw, Odometry))
+            return
+        t_ns, frame, q, wz = odom_heading_from_cdr(raw)
+        self._on_heading(t_ns, frame, yaw_of_xyzw(*q), wz)
+
     def _on_odom(self, msg: Odometry) -> None:
+        q = msg.pose.pose.orientation
+        self._on_heading(stamp_to_ns(msg.header.stamp), msg.header.frame_id, quaternion_to_yaw(q),
+                         msg.twist.twist.angular.z)
+
+    def _on_heading(self, stamp_ns: int, frame_id: str, yaw: float, wz: float) -> None:
+        """A heading sample: ``yaw`` [rad] in ``frame_id`` stamped ``stamp_ns``, yaw rate ``wz``
+        (base_link z: the yaw rate of a vehicle on level ground)."""
         self.rate_odom.tick(self.diag.now_ns())
-        self._meas_frame = msg.header.frame_id
-        yaw = quaternion_to_yaw(msg.pose.pose.orientation)
+        self._meas_frame = frame_id
         if math.isfinite(yaw) and self._yaw is not None and math.isfinite(self._yaw):
             self._yaw_unwrapped += wrap_pi(yaw - self._yaw)  # continuous heading for the D term
         else:
             self._yaw_unwrapped = yaw
         self._yaw = yaw
         prev_ns = self._yaw_ns if self._yaw_seen else None
-        self._yaw_ns = stamp_to_ns(msg.header.stamp)
+        self._yaw_ns = stamp_ns
         self._yaw_seen = True
-        wz = msg.twist.twist.angular.z  # base_link z: the yaw rate of a vehicle on level ground
         self._yaw_rate = wz if math.isfinite(wz) else 0.0
         if math.isfinite(yaw):
             self.pred.add(self._yaw_ns, self._yaw_unwrapped, self._yaw_rate,
@@ -415,22 +480,19 @@ class HeadingCtrlNode(Node):
         (headings missed since the last step). ``predicted``: the watchdog's step through a gap."""
         now = self.get_clock().now().nanoseconds
         t_eval = now if t_ns is None else t_ns
-        out = WheelCommands()
-        out.header.stamp.sec, out.header.stamp.nanosec = divmod(now, 1_000_000_000)
-        out.header.frame_id = C.FRAME_BASE
-        out.controller = self.controller
+        controller = self.controller
         u = np.zeros(4)
         ref = self._ref_in_meas_frame(t_eval) if self._ref is not None else None
         no_tf = self._ref is not None and ref is None
         if self._yaw is not None and not (math.isfinite(self._yaw) and (self._ref is None or math.isfinite(self._ref))):
-            out.status = WheelCommands.STATUS_INVALID_INPUT
+            status = WheelCommands.STATUS_INVALID_INPUT
             self._active = False
             self.get_logger().warn("non-finite heading or reference: zero command", throttle_duration_sec=2.0)
         elif self._yaw is None or ref is None or now - self._yaw_ns > self.stale_ns:
             if no_tf:
                 self.get_logger().warn(f"reference in '{self._ref_frame}', measurement in '{self._meas_frame}': "
                                        "waiting for that transform on /tf", throttle_duration_sec=2.0)
-            out.status = WheelCommands.STATUS_HOLD_STALE
+            status = WheelCommands.STATUS_HOLD_STALE
             if self.hold_ns and self._yaw is not None and now - self._yaw_ns <= self.stale_ns + self.hold_ns:
                 u = self._u_last  # within the hold: the last command, controller frozen
             if self._active:
@@ -459,21 +521,21 @@ class HeadingCtrlNode(Node):
             u = self.bank.step(ref_deg, meas_deg)
             if self.q_cmd:  # rounding must not carry a command past the limit
                 u = np.clip(np.round(u / self.q_cmd) * self.q_cmd, -self.bank.limit, self.bank.limit)
-            out.status = WheelCommands.STATUS_SATURATED if self.bank.saturated else WheelCommands.STATUS_OK
+            status = WheelCommands.STATUS_SATURATED if self.bank.saturated else WheelCommands.STATUS_OK
             if getattr(self.bank, "used_fallback", False):
-                out.controller = f"{self.controller}:fallback"
+                controller = f"{self.controller}:fallback"
         self._u_last = u
-        out.r1, out.r2, out.l1, out.l2 = (float(v) for v in u)
         # published first, the bookkeeping after (issue 18 aim 3: the model's update and the
         # diagnostics' shares took 0.1-0.3 ms of the heading -> command path, measured in-process)
         t_pub = self.get_clock().now().nanoseconds
-        self.pub.publish(out)
+        # its CDR bytes (wheel_cmd_cdr: rclpy's serialisation byte for byte, without the message)
+        self.pub.publish(wheel_cmd_cdr(now, C.FRAME_BASE, u, status, controller))
         if self.cmd_model is not None:  # from its publish instant on the plant applies it
             self.cmd_model.command(t_pub, u)
-        self.share_sat.add(out.status == WheelCommands.STATUS_SATURATED)
-        self.share_stale.add(out.status == WheelCommands.STATUS_HOLD_STALE)
-        self.share_invalid.add(out.status == WheelCommands.STATUS_INVALID_INPUT)
-        self.share_pred.add(predicted and out.status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED))
+        self.share_sat.add(status == WheelCommands.STATUS_SATURATED)
+        self.share_stale.add(status == WheelCommands.STATUS_HOLD_STALE)
+        self.share_invalid.add(status == WheelCommands.STATUS_INVALID_INPUT)
+        self.share_pred.add(predicted and status in (WheelCommands.STATUS_OK, WheelCommands.STATUS_SATURATED))
 
     def _diag_control(self, st: H.Status, _now_ns: int) -> None:
         sat, stale, bad = self.share_sat.share, self.share_stale.share, self.share_invalid.share
