@@ -74,9 +74,10 @@ fusion: the sensor graphs, a plant-only clock) in bursts of ``pace_max_burst`` (
 ticks a call: alone asked 5x (one process, EventsExecutor, load 2-6) 4.63-4.97x with one tick
 per call, 4.99-5.000x on the schedule. In the mission (a controller and the fusion locked to)
 catching up ran the graph faster than asked whenever it was behind: under load it raised no
-rate and tracked worse, so there the timer's one tick per call stays (the former pacing)
-unless ``pace_catch_up_when_idle`` (a tick per fresh command while the graph waits for the
-plant), left for a quiet-machine A/B (docs/orchestration.md).
+rate and tracked worse, so there the timer's one tick per call stays (the former pacing). A
+catch-up of a tick per fresh command while the graph waited for the plant
+(``pace_catch_up_when_idle``, 2026-12-18) gained nothing in any A/B, the lead's quiet-machine
+one included (docs/orchestration.md), and was removed (graph12).
 """
 from __future__ import annotations
 
@@ -93,7 +94,6 @@ from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from mwcv_msgs_py import contract as C
-from mwcv_msgs_py import codec
 from mwcv_msgs_py.bag import typestore
 from mwcv_msgs_py.codec import bag_types, rclpy_types, stamp_from_cdr, stamp_ns as header_ns, wheel_array
 from mwcv_msgs_py import health as H
@@ -104,7 +104,7 @@ from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantMode
 from mwcv_sim.core.lockstep import Lockstep
 from mwcv_sim.core.pacing import Pacer, max_debt_ticks
 from mwcv_sim.core.sensors import SENSOR_PARAMS, SensorSuite, truth_from_plant
-from mwcv_sim.msgs import odom_msg, sensor_messages
+from mwcv_sim.msgs import clock_cdr, imu_cdr, odom_cdr, odom_msg, sensor_messages
 
 PARAMS = [
     *[Param(f"tf_{w}_num", list(THESIS_TFS[w][0]), "deg per command unit", f"G_{w.upper()} numerator, descending powers of s (thesis Sec. 7.5)", read_only=True) for w in WHEELS],
@@ -146,10 +146,6 @@ PARAMS = [
     Param("pace_max_burst", 2, "ticks", "publish_clock: most ticks one timer call takes when catching up (the "
           "plant holds one wheel command over them: a sample-and-hold of that many ticks for the loop)", 1, 1000,
           read_only=True),
-    Param("pace_catch_up_when_idle", False, "", "publish_clock, once a lockstep input has spoken: catch up a tick "
-          "per fresh wheel command while the graph is idle (the fusion answered the newest IMU sample, the "
-          "controller the newest /clock); off: one tick per timer call, the debt is not made up (measured: "
-          "docs/orchestration.md)", read_only=True),
     Param("lockstep_max_wait_s", 0.5, "s", "lockstep: largest WALL time one step waits for the controller; then "
           "the plant runs free (said in /diagnostics) until the input catches up", 0.0, 10.0, read_only=True),
     Param("command_timeout_s", 0.5, "s", "wheel commands older than this (sim time) are replaced by zero", 0.0, 60.0),
@@ -193,7 +189,6 @@ class PlantNode(Node):
         self._u = np.zeros(4)
         self._u_stamp_ns: int | None = None
         self.publish_clock = p["publish_clock"]
-        self.catch_up_idle = p["pace_catch_up_when_idle"]
         self.locks: dict[str, Lockstep] = {}  # the clock source's lockstep per input (publish_clock and lockstep)
         self._lock_sub = None
         self.sensors = SensorSuite({k: p[k] for k in _SENSOR_NAMES}, p["rate_hz"])
@@ -230,6 +225,7 @@ class PlantNode(Node):
             if on is not None:
                 self.sensor_pubs[topic.name] = self.create_publisher(rclpy_types(topic.type), topic.rel,
                                                                      profile(topic))
+        self._pub_imu = self.sensor_pubs.get(C.IMU.name)
         sp = self.sensors.params
         self.get_logger().info(
             f"sensors: imu {'%g Hz' % sp['imu_rate_hz'] if self.sensors.imu else 'off'}, compass "
@@ -238,7 +234,6 @@ class PlantNode(Node):
             f"{sp['datum_lat_deg']:.4f} {sp['datum_lon_deg']:.4f} {sp['datum_alt_m']:.1f} m)")
         if self.publish_clock:
             self.sim_ns = 0
-            self._clock_ns = 0  # the newest /clock published
             self.pub_clock = self.create_publisher(ClockMsg, C.CLOCK.name, profile(C.CLOCK))
             self.clock_every = clock_every(p["publish_rate_hz"], p["realtime_factor"], p["clock_max_rate_hz"])
             self._ticks = 0
@@ -306,8 +301,6 @@ class PlantNode(Node):
             lock.on_input(self._u_stamp_ns, self._next_step_ns(), msg.status in _FRESH)
             if any(lk.waiting for lk in self.locks.values()):  # the step waited for: now, not a period later
                 self._pace()
-            elif self.catch_up_idle and msg.status in _FRESH and self.pacer.due(time.monotonic()):  # behind:
-                self._pace(catch_up=True)  # a tick if the graph is idle (_lockstep_allows)
 
     def _on_cmd_vel(self, msg: TwistStamped) -> None:
         v = msg.twist.linear.x
@@ -320,35 +313,27 @@ class PlantNode(Node):
     def _next_step_ns(self) -> int:
         return self.sim_ns + self.substeps * int(round(self.dt_s * 1e9))
 
-    def _lockstep_allows(self, catch_up: bool = False, burst: bool = False) -> bool:
+    def _lockstep_allows(self, catch_up: bool = False) -> bool:
         """Whether every input locked to lets the next step go (mwcv_sim/core/lockstep.py).
 
         ``catch_up``: the step is one more than the timer's one per call (the pacing's
         catch-up, :mod:`mwcv_sim.core.pacing`). With no input spoken yet (a plant without a
-        controller or fusion) it goes, in bursts of up to ``pace_max_burst`` a call. Once one has
-        spoken, only with ``pace_catch_up_when_idle``, one tick per fresh command (``_on_cmd``) and
-        never a second in the same call (``burst``), when the graph is idle, waiting for the
-        plant: the fusion has answered the newest IMU sample (its output stamped the plant's
-        time) and the controller's newest fresh command is stamped at least the newest
-        ``/clock``. Decision (measured, docs/orchestration.md): in the mission on this loaded
-        machine no catch-up variant reached a higher rate than one tick per call, and those that
-        ran the graph as fast as the lockstep let it (bursts of 2 ticks a call; a tick per fresh
-        command) tracked worse (RMS +0.06 to +0.5 deg in seven A B pairs) and once left a
-        controller already behind (holding HOLD_STALE, whose commands do not lock) stale for
-        7.6 s of sim time; the idle rule cost the plant 15 % more CPU per sim s under load. So
-        the mission keeps one tick per call by default; the quiet-machine A/B is open."""
+        controller or fusion) it goes, in bursts of up to ``pace_max_burst`` a call; once one has
+        spoken, never (the tick stays due, no wait). Decision (measured, docs/orchestration.md):
+        in the mission no catch-up variant reached a higher rate than one tick per call, and
+        those that ran the graph as fast as the lockstep let it (bursts of 2 ticks a call; a tick
+        per fresh command) tracked worse (RMS +0.06 to +0.5 deg in seven A B pairs) and once left
+        a controller already behind (holding HOLD_STALE, whose commands do not lock) stale for
+        7.6 s of sim time; a tick per fresh command only while the graph waited for the plant
+        (``pace_catch_up_when_idle``, removed by graph12) gained nothing on a quiet machine
+        either (4.55, 4.62x against 4.73, 4.53x) and cost the fusion 5 % more CPU per sim s."""
         to_ns = self._next_step_ns()
         if self._lock_sub is not None:
             raw = take_all(self._lock_sub)
             if raw:
                 self.locks[self._lock_odom].on_input(stamp_from_cdr(raw[-1]), to_ns)
         if catch_up and (self._u_stamp_ns is not None or any(lk.newest_ns is not None for lk in self.locks.values())):
-            odom = self.locks.get(self._lock_odom) if self._lock_sub is not None else None
-            cmd = self.locks[C.WHEEL_CMD.name]
-            idle = (cmd.newest_ns is not None and cmd.newest_ns >= self._clock_ns
-                    and (odom is None or (odom.newest_ns is not None and odom.newest_ns >= self.sim_ns)))
-            if burst or not idle or not self.catch_up_idle:
-                return False  # a consumer is still busy: the tick stays due (no wait)
+            return False  # a controller or the fusion has spoken: one tick per timer call
         wall = time.monotonic()
         ok = True
         for name, lock in self.locks.items():
@@ -364,14 +349,14 @@ class PlantNode(Node):
     def _now_ns(self) -> int:
         return self.sim_ns if self.publish_clock else self.get_clock().now().nanoseconds
 
-    def _pace(self, catch_up: bool = False) -> None:
+    def _pace(self) -> None:
         """The clock source's timer (and a command the lockstep waited for): every tick due on the
         wall-clock schedule (:mod:`mwcv_sim.core.pacing`), each one the lockstep allows; the first
-        is the timer's, the others a catch-up (``catch_up``: all, a command's call)."""
+        is the timer's, the others a catch-up."""
         for i in range(self.pacer.due(time.monotonic())):
             if self.locks:
                 timeouts = sum(lk.timeouts for lk in self.locks.values())
-                if not self._lockstep_allows(catch_up=catch_up or i > 0, burst=i > 0):
+                if not self._lockstep_allows(catch_up=i > 0):
                     return  # waiting for the controller (lockstep): asked again at the next call or command
                 if sum(lk.timeouts for lk in self.locks.values()) != timeouts:  # a wait ran out: no burst
                     self._tick()
@@ -405,17 +390,19 @@ class PlantNode(Node):
             self.sim_ns += self.substeps * step_ns
             self._ticks += 1
             if self._ticks % self.clock_every == 0:  # bounded wall rate (clock_max_rate_hz, docstring)
-                self._clock_ns = self.sim_ns
-                self.pub_clock.publish(bytes(self._cdr(codec.clock_msg(bag_types, self.sim_ns), C.CLOCK.type)))
+                self.pub_clock.publish(clock_cdr(self.sim_ns))
         self._publish(self._now_ns())
         for stamp_ns, kind, data in outputs:
+            if kind == "imu":  # every tick: written as CDR directly (mwcv_sim/msgs.py)
+                self._pub_imu.publish(imu_cdr(stamp_ns, data))
+                continue
             for topic, msg in sensor_messages(bag_types, stamp_ns, kind, data):
                 self.sensor_pubs[topic].publish(bytes(self._cdr(msg, C.BY_NAME[topic].type)))
 
     def _publish(self, now_ns: int) -> None:
         args = (now_ns, self.plant.pos[0], self.plant.pos[1], self.plant.yaw_rad, self.plant.speed_mps,
                 self.plant.yaw_rate_radps, self.truth_frame)
-        self.pub_odom.publish(bytes(self._cdr(odom_msg(bag_types, *args), C.GROUND_TRUTH.type)))
+        self.pub_odom.publish(odom_cdr(*args))
         if self.pub_tf is not None:  # off by default: built the rclpy way
             from geometry_msgs.msg import TransformStamped
             m = odom_msg(rclpy_types, *args)

@@ -119,49 +119,10 @@ def _cmd(status, stamp_ns=0):
     return m
 
 
-def test_with_a_controller_the_debt_is_caught_up_a_tick_per_fresh_command(plant):
-    """Once the controller has spoken, a timer call takes one tick (no burst: the plant would hold
-    one command over several ticks) and a fresh command stamped at least the newest /clock (the
-    controller idle, waiting for the plant) takes one tick due on the schedule; one stamped
-    earlier (the controller still busy) none; never a tick ahead of the schedule. One that holds
-    (HOLD_STALE: its headings late, the lockstep does not lock to it) takes none: it is not
-    pushed, the plant goes at one tick a timer call."""
-    from mwcv_msgs.msg import WheelCommands
-
-    node, wall = plant(lockstep="true", pace_catch_up_when_idle="true")
-    t0 = wall[0]
-    wall[0] = t0 + 7 * PERIOD_S  # 7 due
-    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 0))
-    assert node.sim_ns == TICK_NS  # the first command: one tick
-    node._pace()
-    assert node.sim_ns == 2 * TICK_NS  # the timer call: one tick, no burst
-    for _ in range(8):
-        node._on_cmd(_cmd(WheelCommands.STATUS_OK, node.sim_ns))  # answers at once
-    assert node.sim_ns == 7 * TICK_NS  # caught up, and not one tick ahead of the schedule
-    assert node.locks["/wheel_cmd"].waits == 0
-    wall[0] += 5 * PERIOD_S  # 5 due again
-    node._pace()
-    node._pace()  # two timer calls, a tick each: /clock at 9 ticks (every 3rd at 5x)
-    assert node.sim_ns == 9 * TICK_NS
-    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 8 * TICK_NS))  # a controller behind the clock: busy
-    assert node.sim_ns == 9 * TICK_NS  # not pushed
-    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 9 * TICK_NS))  # answered with the newest clock: idle
-    assert node.sim_ns == 10 * TICK_NS
-
-    node, wall = plant(lockstep="true", pace_catch_up_when_idle="true")
-    t0 = wall[0]
-    wall[0] = t0 + 7 * PERIOD_S
-    for _ in range(3):
-        node._on_cmd(_cmd(WheelCommands.STATUS_HOLD_STALE, node.sim_ns))
-        node._pace()
-    assert node.sim_ns == 3 * TICK_NS  # a tick a timer call
-    assert node.locks["/wheel_cmd"].waits == 0
-
-
-def test_by_default_a_controller_that_spoke_gets_one_tick_per_timer_call(plant):
-    """pace_catch_up_when_idle false (the default): once the controller has spoken, neither its
-    fresh commands nor a late timer call take more than the timer's one tick (the mission's pacing
-    is the former one; the decision in plant_node._lockstep_allows)."""
+def test_a_controller_that_spoke_gets_one_tick_per_timer_call(plant):
+    """Once the controller has spoken, neither its fresh commands nor a late timer call take more
+    than the timer's one tick (the mission's pacing is the former one; the decision in
+    plant_node._lockstep_allows)."""
     from mwcv_msgs.msg import WheelCommands
 
     node, wall = plant(lockstep="true")
