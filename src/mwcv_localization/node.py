@@ -48,7 +48,7 @@ from mwcv_msgs_py.bag import typestore
 from mwcv_msgs_py import codec
 from mwcv_msgs_py.codec import rclpy_types, stamp_ns as header_ns
 from mwcv_msgs_py.diagnostics import Updater
-from mwcv_msgs_py.node_util import Param, declare_all, run
+from mwcv_msgs_py.node_util import Param, declare_all, never_called, run, take_all, take_node
 from mwcv_msgs_py.qos import profile
 
 from . import msgconv as M
@@ -161,24 +161,37 @@ class FusionNode(Node):
         self.create_subscription(NavSatFix, C.GPS_FIX.rel, self._on_fix_cdr, qos_in, raw=True)
         self.create_subscription(TwistWithCovarianceStamped, C.GPS_VEL.rel, lambda m: self._on(C.GPS_VEL.name, m),
                                  qos_in)
-        self.create_subscription(HeadingReference, C.COMPASS.rel, lambda m: self._on(C.COMPASS.name, m), qos_in)
         if p["mode"] != "loose":  # raw epochs -> TightFusion.push_raw_epoch (via M.feed)
             from mwcv_msgs.msg import GnssRawEpoch
 
             self.create_subscription(GnssRawEpoch, C.GNSS_RAW.rel, lambda m: self._on(C.GNSS_RAW.name, m), qos_in)
-        # wheel commands veto the standstill detector (non-zero steering = driven); optional input
-        self.create_subscription(WheelCommands, C.WHEEL_CMD.rel,
-                                 lambda m: self.fusion.push_wheel_cmd(header_ns(m.header), (m.r1, m.r2, m.l1, m.l2)),
-                                 profile(C.WHEEL_CMD))
+        self.create_subscription(HeadingReference, C.COMPASS.rel, lambda m: self._on(C.COMPASS.name, m), qos_in)
         # forward speed (wheel odometer), optional: used whenever a source publishes (odom_* params)
         self.create_subscription(TwistWithCovarianceStamped, C.VEHICLE_SPEED.rel,
                                  lambda m: self._on(C.VEHICLE_SPEED.name, m), qos_in)
+        # Wheel commands veto the standstill detector (non-zero steering = driven; optional input).
+        # Polled (issue 18 aim 4, graph12): taken from a helper node no executor spins
+        # (node_util.take_node) at the start of every IMU callback and drain timer call, not
+        # through an executor callback each: 100 callbacks per sim s less (500 per wall s at 5x),
+        # none of them queued ahead of an IMU sample (what the plant's lockstep waits for). The core
+        # gets the same: the commands are looked up by stamp, not queued, and set no horizon
+        # (push_wheel_cmd). Not the compass or the speed: they are measurements whose stamps move
+        # the horizon, and taking every one queued at once can run it ahead of a lagging IMU queue
+        # (tried: a start at load 15 with them polled never aligned, the IMU dropped as late for
+        # 238 s of sim time, the failure the module docstring's IMU horizon is there to avoid);
+        # measured in docs/orchestration.md (graph12).
+        self._inputs = take_node(self, "inputs")
+        wheel_qos = profile(C.WHEEL_CMD)
+        wheel_qos = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST, reliability=wheel_qos.reliability,
+                               durability=wheel_qos.durability)
+        self._wheel_sub = self._inputs.create_subscription(
+            WheelCommands, self.resolve_topic_name(C.WHEEL_CMD.rel), never_called, wheel_qos, raw=True)
         self.pub_odom = self.create_publisher(Odometry, C.ODOM_FILTERED.rel, profile(C.ODOM_FILTERED))
         self.pub_fix = self.create_publisher(NavSatFix, C.GPS_FILTERED.rel, profile(C.GPS_FILTERED))
         self.pub_status = self.create_publisher(LocalizationStatus, C.LOC_STATUS.rel, profile(C.LOC_STATUS))
         self.drain_on_imu = p["drain_on_imu"]
         self.create_timer(max(p["process_period_s"], 0.1) if self.drain_on_imu else p["process_period_s"],
-                          self._drain)
+                          self._on_timer)
         self.core_params = core
         # REP-105 frames: the odom track and map -> odom (pure core: core/frames.py)
         self.frames = {k: p[k] for k in ("map_frame", "odom_frame", "base_link_frame", "imu_frame", "gps_frame")}
@@ -218,9 +231,32 @@ class FusionNode(Node):
         self._status_period_s = 1.0 / core["status_rate_hz"]
         self.diag.add("filter", self._diag_filter)
 
+    def close(self) -> None:
+        """The polled inputs' helper node goes with this one (node_util.run calls this first)."""
+        if self._inputs is not None:
+            self._inputs.destroy_node()
+            self._inputs = None
+
+    def _take_inputs(self) -> None:
+        """The wheel commands queued since the last call, into the core (the subscription's
+        comment in ``__init__``)."""
+        for raw in take_all(self._wheel_sub):
+            if raw[1] == 1:
+                t, u = M.wheel_cmd_from_cdr(raw)
+            else:  # big-endian: rclpy's deserialiser
+                m = deserialize_message(raw, WheelCommands)
+                t, u = header_ns(m.header), (m.r1, m.r2, m.l1, m.l2)
+            self.fusion.push_wheel_cmd(t, u)
+
+    def _on_timer(self) -> None:
+        self._take_inputs()
+        self._drain()
+
     def _on_imu_cdr(self, raw: bytes) -> None:
         """imu/data as CDR bytes: read by :func:`~mwcv_msgs_py.codec.imu_from_cdr` (a big-endian
-        message, which no x86/ARM publisher sends, by rclpy's deserialiser)."""
+        message, which no x86/ARM publisher sends, by rclpy's deserialiser). The polled wheel
+        commands that came before it first (:meth:`_take_inputs`)."""
+        self._take_inputs()
         if raw[1] != 1:
             self._on_imu(deserialize_message(raw, Imu))
             return
