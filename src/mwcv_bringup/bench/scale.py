@@ -64,22 +64,27 @@ def _children_cpu(orch: Orchestrator) -> dict[str, float]:
     return out
 
 
-def _wait_sim(orch: Orchestrator, sim_s: float, wall_timeout_s: float) -> None:
+def _wait_sim(orch: Orchestrator, sim_s: float, wall_timeout_s: float, logs=()) -> None:
+    """Until ``sim_s`` of sim time passed; ``logs``: polled logs (``watch(polled=True)``) taken
+    every 50 ms of wall time meanwhile (their subscriptions hold at most 1000 messages)."""
     s0 = orch.monitor.now_s() or 0.0
     t_end = time.monotonic() + wall_timeout_s
     while time.monotonic() < t_end:
+        for log in logs:
+            log.refresh()
         s = orch.monitor.now_s()
         if s is not None and s - s0 >= sim_s:
             return
         time.sleep(0.05)
 
 
-def window(orch: Orchestrator, sim_s: float, wall_timeout_s: float) -> dict[str, Any]:
-    """CPU of every child and the orchestrator, sim and wall time over a window."""
+def window(orch: Orchestrator, sim_s: float, wall_timeout_s: float, logs=()) -> dict[str, Any]:
+    """CPU of every child and the orchestrator, sim and wall time over a window (``logs``: see
+    :func:`_wait_sim`)."""
     me = os.getpid()
     c0, m0 = _children_cpu(orch), proc_cpu_s(me)
     s0, w0 = orch.monitor.now_s() or 0.0, time.monotonic()
-    _wait_sim(orch, sim_s, wall_timeout_s)
+    _wait_sim(orch, sim_s, wall_timeout_s, logs)
     c1, m1 = _children_cpu(orch), proc_cpu_s(me)
     s1, w1 = orch.monitor.now_s() or 0.0, time.monotonic()
     dsim, dwall = s1 - s0, w1 - w0
@@ -149,7 +154,10 @@ def mission_cpu(work: Path, rate: float | None = None, sim_window_s: float = 20.
     load = os.getloadavg()[0]
     try:
         orch.start()
-        cmds = orch.monitor.watch("/wheel_cmd", WHEEL_CMD_TYPE, keep=100_000)
+        # polled (no callback per command in this process, which shares the two cores with the
+        # graph: 500 commands per wall s at 5x; graph12): taken every 50 ms, the window selected
+        # by the commands' stamps (the controller's sim time when it computed them)
+        cmds = orch.monitor.watch("/wheel_cmd", WHEEL_CMD_TYPE, keep=100_000, polled=True)
         diag = orch.monitor.watch("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", keep=20_000)
         from mwcv_msgs.msg import WheelCommands
         if tracking_start:  # the window starts once the controllers close the loop (the fusion aligned)
@@ -157,10 +165,11 @@ def mission_cpu(work: Path, rate: float | None = None, sim_window_s: float = 20.
             t_end = time.monotonic() + 120.0
             while time.monotonic() < t_end and not any(m.status in active for m in cmds.messages()[-5:]):
                 time.sleep(0.05)
-        _wait_sim(orch, warmup_sim_s, 30.0)
-        w = window(orch, sim_window_s, sim_window_s / max(asked, 0.1) * 4 + 10.0)
+        _wait_sim(orch, warmup_sim_s, 30.0, (cmds,))
+        w = window(orch, sim_window_s, sim_window_s / max(asked, 0.1) * 4 + 10.0, (cmds,))
         exits = {n: p.exit_codes for n, p in orch.procs.items() if p.exit_codes}
-        in_window = [m for t, m in cmds.stamped() if w["sim0"] <= t <= w["sim1"]]
+        in_window = [m for m in cmds.messages()
+                     if w["sim0"] <= m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 <= w["sim1"]]
         stale = sum(1 for m in in_window if m.status == WheelCommands.STATUS_HOLD_STALE)
         time.sleep(1.2)  # the plant's next report (every wall second) closes the window's lockstep figures
         lockstep = _sim_values(diag.stamped(), w["sim0"], w["sim1"] + 1.2 * asked)

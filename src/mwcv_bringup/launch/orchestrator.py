@@ -121,6 +121,7 @@ class Proc:
     recorded: bool = True  # the exit code of the current popen is in exit_codes
     shm: set = field(default_factory=set)  # Fast DDS segments its processes mapped (launch.shm)
     shm_seen_at: float = -math.inf  # monotonic time of the last look at its maps
+    shm_pid: int | None = None  # the process whose segment was seen (then its maps are read less often)
 
     def record_exit(self) -> int | None:
         rc = self.popen.poll() if self.popen is not None else None
@@ -208,7 +209,8 @@ class Orchestrator:
             self.monitor = Probe(self.domain_id, self.graph.use_sim_time, name="mwcv_orchestrator")
         for key in PROGRESS_KEYS:
             if key in self.graph.progress:
-                self.monitor.watch(self.graph.progress[key], keep=1, lazy=True)
+                # polled: read by the 1 Hz progress line only, no callback per message (probe.watch)
+                self.monitor.watch(self.graph.progress[key], keep=1, lazy=True, polled=True)
         # /diagnostics of every node (1 Hz each): the health part of the progress line
         self.monitor.watch("/diagnostics", keep=64)
         self.say(f"graph '{self.graph.name}': {len(self.procs)} nodes, ROS_DOMAIN_ID={self.domain_id}, "
@@ -229,7 +231,9 @@ class Orchestrator:
             if self._stop_flag.is_set():
                 raise RuntimeError(f"graph stopped while starting: {self.stop_reason}")
             for p in list(pending):
-                if self.monitor.logs[p.spec.ready_topic].count > 0:
+                log = self.monitor.logs[p.spec.ready_topic]
+                log.refresh()  # a ready topic that is also a (polled) progress topic
+                if log.count > 0:
                     p.ready = True
                     pending.remove(p)
                     self.say(f"{p.spec.name} up ({p.spec.ready_topic} flowing, "
@@ -404,9 +408,16 @@ class Orchestrator:
         self._run_kill_schedule()
         now = time.monotonic()
         for p in self.procs.values():
-            if p.alive and now - p.shm_seen_at > 0.5:  # its segments, for a cleanup after a SIGKILL
-                p.shm |= segments_of(p.popen.pid)
+            # its segments, for a cleanup after a SIGKILL or a crash: every 0.5 s until its participant's
+            # segment is seen, then every 5 s (a node maps its segment once, at its start; the kernel's
+            # /proc/<pid>/maps of a node costs ~2 ms of CPU: 5 nodes every 0.5 s were 2 % of a core,
+            # graph12). kill_node reads them again just before a kill.
+            if p.alive and now - p.shm_seen_at > (5.0 if p.shm_pid == p.popen.pid else 0.5):
+                seen = segments_of(p.popen.pid)
+                p.shm |= seen
                 p.shm_seen_at = now
+                if seen:
+                    p.shm_pid = p.popen.pid
             if p.popen is not None and not p.stopping and p.next_start_at is None:
                 rc = p.record_exit()
                 if rc is None:

@@ -37,6 +37,14 @@ class TopicLog:
     count: int = 0
     items: collections.deque = field(default_factory=collections.deque)
     cond: threading.Condition = field(default_factory=threading.Condition)
+    # polled log (watch(polled=True)): what its subscription holds is taken by the reader when
+    # it reads (refresh), not by an executor callback per message
+    poll: Callable[[], None] | None = None
+
+    def refresh(self) -> None:
+        """A polled log: take what its subscription holds now (a no-op for the others)."""
+        if self.poll is not None:
+            self.poll()
 
     def add(self, t_s: float, msg: Any) -> None:
         with self.cond:
@@ -47,14 +55,17 @@ class TopicLog:
             self.cond.notify_all()
 
     def messages(self) -> list[Any]:
+        self.refresh()
         with self.cond:
             return [m for _, m in self.items]
 
     def stamped(self) -> list[tuple[float, Any]]:
+        self.refresh()
         with self.cond:
             return list(self.items)
 
     def latest(self) -> Any | None:
+        self.refresh()
         with self.cond:
             m = self.items[-1][1] if self.items else None
         if m is not None and self.lazy_type is not None:
@@ -88,6 +99,7 @@ class Probe:
         self.use_sim_time = use_sim_time
         self.logs: dict[str, TopicLog] = {}
         self._subs: dict[str, Any] = {}
+        self._take_node = None  # the polled logs' subscriptions' node (no executor spins it)
         self._pubs: dict[str, Any] = {}
         self._lock = threading.RLock()
         self._stop = False
@@ -130,6 +142,10 @@ class Probe:
         self._thread.join(timeout=2.0)
         try:
             self.exec.shutdown(timeout_sec=1.0)
+            if self._take_node is not None:
+                for log in self.logs.values():
+                    log.poll = None
+                self._take_node.destroy_node()
             self.node.destroy_node()
         finally:
             self.ctx.try_shutdown()
@@ -153,13 +169,21 @@ class Probe:
                           durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
     def watch(self, topic: str, type_name: str | None = None, decode: bool = True, keep: int = 100_000,
-              lazy: bool = False, qos=None) -> TopicLog:
+              lazy: bool = False, qos=None, polled: bool = False) -> TopicLog:
         """Start collecting ``topic`` (idempotent). ``decode=False`` counts raw messages only;
         ``lazy=True`` keeps the raw CDR of the last ``keep`` and decodes only what ``latest()``
         returns (a 100 Hz topic watched for a 1 Hz progress line costs no deserialisation).
         ``qos``: the subscription's QoSProfile instead of :meth:`_sub_qos` (the test plugin's
         deep and RELIABLE watches); a watched topic asked for with another ``qos`` is
-        subscribed again, its log (count, messages) kept."""
+        subscribed again, its log (count, messages) kept.
+
+        ``polled=True``: no executor callback per message; the subscription (on a helper node no
+        executor spins, :func:`mwcv_msgs_py.node_util.take_node`) keeps the last ``keep`` (at most
+        1000: its QoS depth) and the log takes them when it is read (``latest``, ``messages``,
+        ``stamped``, ``refresh``), stamped with the time of that read; ``count`` counts what was
+        taken. Decision (issue 18 aim 4, graph12): the orchestrator's progress topics (the truth
+        and the fused odometry at 100 Hz of sim time: 1000 callbacks per wall s at 5x) are read
+        once a second; measured in docs/orchestration.md."""
         with self._lock:
             old = self.logs.get(topic)
             if old is not None:
@@ -167,7 +191,7 @@ class Probe:
                                                  != (qos.reliability, qos.depth))
                 if requalify or ((decode and not lazy) and (not old.decoded or old.lazy_type is not None)):
                     # upgrade a counting or lazy subscription to a decoding one (or to the asked QoS)
-                    self.node.destroy_subscription(self._subs.pop(topic))
+                    self._unsubscribe(topic)
                 else:
                     old.keep = max(old.keep, keep if decode else 1)
                     return old
@@ -185,6 +209,29 @@ class Probe:
                     log.items.extend((t, deserialize_message(m, old.lazy_type)) for t, m in old.stamped())
             self.logs[topic] = log
 
+            if polled:
+                from rclpy.qos import HistoryPolicy, QoSProfile
+
+                from mwcv_msgs_py.node_util import never_called, take_all, take_node
+                if self._take_node is None:
+                    self._take_node = take_node(self.node)
+                base = qos or self._sub_qos(topic)
+                deep = QoSProfile(depth=max(1, min(log.keep, 1000)), history=HistoryPolicy.KEEP_LAST,
+                                  reliability=base.reliability, durability=base.durability)
+                sub = self._take_node.create_subscription(msg_class(tname), topic, never_called, deep,
+                                                          raw=lazy or not decode)
+
+                def poll(_log=log, _sub=sub) -> None:
+                    got = take_all(_sub)
+                    if got:
+                        t = self._recv_time()
+                        for m in got:
+                            _log.add(t, m if decode else None)
+
+                log.poll = poll
+                self._subs[topic] = sub
+                return log
+
             def cb(msg, _log=log) -> None:
                 _log.add(self._recv_time(), msg if decode else None)
 
@@ -192,12 +239,21 @@ class Probe:
                                                               raw=lazy or not decode)
             return log
 
+    def _unsubscribe(self, topic: str) -> None:
+        """Destroy ``topic``'s subscription (a polled log takes what it still holds first)."""
+        sub = self._subs.pop(topic, None)
+        log = self.logs.get(topic)
+        if log is not None and log.poll is not None:
+            log.refresh()
+            log.poll = None
+            self._take_node.destroy_subscription(sub)
+        elif sub is not None:
+            self.node.destroy_subscription(sub)
+
     def unwatch(self, topic: str) -> None:
         """Stop collecting ``topic`` (its log is dropped)."""
         with self._lock:
-            sub = self._subs.pop(topic, None)
-            if sub is not None:
-                self.node.destroy_subscription(sub)
+            self._unsubscribe(topic)
             self.logs.pop(topic, None)
 
     def _recv_time(self) -> float:
