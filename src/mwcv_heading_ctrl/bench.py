@@ -67,6 +67,7 @@ def node_path_main(n: int, controller: str = "pid") -> None:
     import rclpy
     from mwcv_msgs.msg import HeadingReference
     from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
 
     from mwcv_msgs_py.conv import yaw_to_quaternion
 
@@ -88,9 +89,10 @@ def node_path_main(n: int, controller: str = "pid") -> None:
         m = Odometry()
         m.header.stamp = node.get_clock().now().to_msg()
         m.pose.pose.orientation = yaw_to_quaternion(0.001 * (k % 50))
+        raw = serialize_message(m)  # the node's subscription takes the CDR bytes (node._on_odom_cdr)
         before = len(t_pub)
         t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
-        node._on_odom(m)
+        node._on_odom_cdr(raw)
         c1 = time.thread_time_ns()
         if k >= 50 and len(t_pub) > before:  # the first 50: warm-up (caches, the model's history)
             wall.append((t_pub[before] - t0) * 1e-6)
