@@ -298,7 +298,7 @@ class PlantNode(Node):
         self.rate_cmd.tick(self.diag.now_ns())
         lock = self.locks.get(C.WHEEL_CMD.name)
         if lock is not None:
-            lock.on_input(self._u_stamp_ns, self._next_step_ns(), msg.status in _FRESH)
+            lock.on_input(self._u_stamp_ns, self._next_step_ns(), msg.status in _FRESH, time.monotonic())
             if any(lk.waiting for lk in self.locks.values()):  # the step waited for: now, not a period later
                 self._pace()
 
@@ -331,7 +331,7 @@ class PlantNode(Node):
         if self._lock_sub is not None:
             raw = take_all(self._lock_sub)
             if raw:
-                self.locks[self._lock_odom].on_input(stamp_from_cdr(raw[-1]), to_ns)
+                self.locks[self._lock_odom].on_input(stamp_from_cdr(raw[-1]), to_ns, wall_s=time.monotonic())
         if catch_up and (self._u_stamp_ns is not None or any(lk.newest_ns is not None for lk in self.locks.values())):
             return False  # a controller or the fusion has spoken: one tick per timer call
         wall = time.monotonic()

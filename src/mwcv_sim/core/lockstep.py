@@ -28,13 +28,35 @@ The rule (:class:`Lockstep`, one per input the plant locks to; it steps when all
   (an odometry not predicted to the newest IMU sample, a test's fixed stamp) costs one wait and
   never re-locks.
 
-No deadlock: every wait ends within ``max_wait_s`` of wall time. Bounding the lag bounds the
-controller's heading age: its clock is at most the plant's, which is at most ``bound_ns`` ahead
-of the newest heading the plant has seen (odometry input) and of the newest fresh command.
+With the wall time of each message (``on_input(..., wall_s=...)``, what the plant node gives;
+2026-12-18, graph12) two more rules, for an input that is behind but working through a backlog
+(the fusion at the start, or after a stall, at 5x: its output stamps are the IMU samples it has
+consumed, and they advance while the plant waits):
+
+* a wait runs out after ``max_wait_s`` of wall time *without progress* (no newer stamp), not
+  after ``max_wait_s`` in all; a wait never lasts more than ``MAX_WAIT_FACTOR`` x ``max_wait_s``;
+* ``FREE``, a message newer than the one before (the input is alive and progressing) locks again
+  even when it has not caught up, unless the input stalled since it last caught up (a wait of
+  it ran out): then, as before, only one that has caught up does. Without this a fusion that
+  started, or fell, more than the bound behind never re-locked while the plant ran free at a
+  rate it could not follow: its IMU queue overflowed (gaps of 1-238 s in the bench at loads
+  8-24) and in 2 of 9 starts it never aligned, the controllers HOLD_STALE for the whole run.
+
+A publisher whose stamps lag by design (a ``delay`` fault: its stamps follow the plant's, so
+they do not advance while the plant waits) still costs one wait (it locks at its second message,
+makes no progress, runs out) and never re-locks until it catches up; a dead input one wait.
+
+No deadlock: every wait ends within ``max_wait_s`` of wall time after the input's last progress
+and within ``MAX_WAIT_FACTOR`` x ``max_wait_s`` in all. Bounding the lag bounds the controller's
+heading age: its clock is at most the plant's, which is at most ``bound_ns`` ahead of the
+newest heading the plant has seen (odometry input) and of the newest fresh command.
 """
 from __future__ import annotations
 
 LOCKED, FREE = "locked", "free"
+#: a wait with progress lasts at most this many ``max_wait_s`` (an input creeping forward forever
+#: behind the bound, e.g. stamps from another time base, does not hold the plant for good)
+MAX_WAIT_FACTOR = 10.0
 
 
 class Lockstep:
@@ -55,17 +77,27 @@ class Lockstep:
         self.waited_s = 0.0     # wall time spent waiting (finished waits)
         self.timeouts = 0       # waits that ran out: the plant went free
         self.locks = 0          # times it (re)locked
+        self.stalled = False    # a wait ran out since the input last caught up: re-lock only caught up
+        self._progress_s: float | None = None  # wall s of the newest stamp's arrival (wall_s given)
 
-    def on_input(self, stamp_ns: int, next_step_ns: int, counted: bool = True) -> None:
+    def on_input(self, stamp_ns: int, next_step_ns: int, counted: bool = True, wall_s: float | None = None) -> None:
         """A message of the input (``counted``: it counts, e.g. a fresh command); ``next_step_ns``:
-        the sim time the plant's next step goes to."""
+        the sim time the plant's next step goes to; ``wall_s``: its arrival on the monotonic wall
+        clock of :meth:`may_step` (then the progress rules of the module docstring apply)."""
         if not counted:
             return
+        progressed = self.newest_ns is not None and stamp_ns > self.newest_ns
         if self.newest_ns is None or stamp_ns > self.newest_ns:
             self.newest_ns = stamp_ns
-        if self.state == FREE and next_step_ns - self.newest_ns <= self.bound_ns:  # caught up
-            self.state = LOCKED
-            self.locks += 1
+            if wall_s is not None:
+                self._progress_s = wall_s
+        if self.state == FREE:
+            caught_up = next_step_ns - self.newest_ns <= self.bound_ns
+            if caught_up or (progressed and wall_s is not None and not self.stalled):
+                self.state = LOCKED
+                self.locks += 1
+                if caught_up:
+                    self.stalled = False
 
     def may_step(self, to_ns: int, wall_s: float) -> bool:
         """Whether the step to sim time ``to_ns`` is taken now (``wall_s``: a monotonic wall clock).
@@ -77,11 +109,15 @@ class Lockstep:
             self._wait_since = wall_s
             self.waits += 1
             return False
-        if wall_s - self._wait_since < self.max_wait_s:
+        since = self._wait_since  # the wait's start, or the input's last progress during it
+        if self._progress_s is not None and self._progress_s > since:
+            since = self._progress_s
+        if wall_s - since < self.max_wait_s and wall_s - self._wait_since < MAX_WAIT_FACTOR * self.max_wait_s:
             return False
         self._end_wait(wall_s)  # the input did not follow: run free (said in /diagnostics)
         self.timeouts += 1
         self.state = FREE
+        self.stalled = True
         return True
 
     @property

@@ -93,3 +93,92 @@ def test_while_locked_the_plant_never_leads_by_more_than_the_bound(lat, arrive, 
             sim += TICK
         else:
             assert lk.waiting and wall - lk._wait_since <= lk.max_wait_s  # waits end within the bound
+
+
+# ------------------------------------------------ with the wall time of each message (the plant node)
+def test_a_progressing_input_behind_locks_and_holds_the_plant_while_it_progresses():
+    """The fusion started 1 s behind (its first outputs at the plant's 100 ticks): it locks at its
+    second message, and the plant waits for it as long as its stamps advance, longer than
+    max_wait_s in all, until it is within the bound; no timeout."""
+    lk = Lockstep(BOUND, 0.5)
+    lk.on_input(0, 101 * TICK, wall_s=0.0)
+    assert lk.state == FREE  # a first message behind: nothing to say it is alive
+    lk.on_input(TICK, 101 * TICK, wall_s=0.01)
+    assert lk.state == LOCKED and lk.locks == 1  # newer: alive and progressing
+    wall = 0.02
+    assert not lk.may_step(101 * TICK, wall)
+    for k in range(2, 101 - BOUND // TICK):  # 0.04 s of wall time per consumed sample: 3.6 s in all
+        wall += 0.04
+        lk.on_input(k * TICK, 101 * TICK, wall_s=wall)
+        assert not lk.may_step(101 * TICK, wall + 0.03)
+    assert wall > 3 * lk.max_wait_s
+    lk.on_input((101 - BOUND // TICK) * TICK, 101 * TICK, wall_s=wall + 0.04)
+    assert lk.may_step(101 * TICK, wall + 0.04)
+    assert (lk.timeouts, lk.waits, lk.state) == (0, 1, LOCKED)
+
+
+def test_an_input_behind_that_stops_progressing_runs_out_and_relocks_only_caught_up():
+    lk = Lockstep(BOUND, 0.5)
+    lk.on_input(0, 101 * TICK, wall_s=0.0)
+    lk.on_input(TICK, 101 * TICK, wall_s=0.0)
+    assert not lk.may_step(101 * TICK, 0.0)
+    lk.on_input(2 * TICK, 101 * TICK, wall_s=0.3)  # progress: the wait goes on past 0.5 s
+    assert not lk.may_step(101 * TICK, 0.79)
+    assert lk.may_step(101 * TICK, 0.8)  # 0.5 s without progress: runs out
+    assert (lk.timeouts, lk.state, lk.stalled) == (1, FREE, True)
+    for k in range(3, 50):  # progressing, still behind: stalled since, so no re-lock
+        lk.on_input(k * TICK, (100 + k) * TICK, wall_s=1.0 + k)
+        assert lk.state == FREE and lk.may_step((100 + k) * TICK, 1.0 + k)
+    lk.on_input(150 * TICK, 151 * TICK, wall_s=60.0)  # caught up
+    assert lk.state == LOCKED and not lk.stalled and lk.locks == 2
+
+
+def test_a_wait_with_progress_still_ends():
+    """An input that creeps forward forever, never within the bound: the wait ends after
+    MAX_WAIT_FACTOR x max_wait_s."""
+    from mwcv_sim.core.lockstep import MAX_WAIT_FACTOR
+    lk = Lockstep(BOUND, 0.5)
+    lk.on_input(0, 1000 * TICK, wall_s=0.0)
+    lk.on_input(1, 1000 * TICK, wall_s=0.0)
+    wall, k = 0.0, 1
+    assert not lk.may_step(1000 * TICK, wall)
+    while not lk.may_step(1000 * TICK, wall):
+        wall += 0.1
+        k += 1
+        lk.on_input(k, 1000 * TICK, wall_s=wall)  # 1 ns of progress per 0.1 s
+        assert wall < MAX_WAIT_FACTOR * 0.5 + 0.2
+    assert wall >= MAX_WAIT_FACTOR * 0.5 - 1e-9 and lk.timeouts == 1
+
+
+@settings(max_examples=100, deadline=None)
+@given(lat=st.lists(st.integers(0, 60), min_size=1, max_size=300),
+       arrive=st.lists(st.booleans(), min_size=1, max_size=300),
+       bound_ticks=st.integers(2, 12), wait_ms=st.integers(1, 600))
+def test_with_wall_times_locked_steps_stay_within_the_bound_and_waits_end(lat, arrive, bound_ticks, wait_ms):
+    """The simulated graph of the test above, the messages with their wall times: while locked the
+    plant never leads by more than the bound, and a wait ends within max_wait_s of the input's
+    last progress (and within MAX_WAIT_FACTOR x max_wait_s in all)."""
+    from mwcv_sim.core.lockstep import MAX_WAIT_FACTOR
+    lk = Lockstep(bound_ticks * TICK, wait_ms / 1e3)
+    sim, processed, last_progress = 0, 0, None
+    for i in range(900):
+        wall = i * 1e-3
+        if arrive[i % len(arrive)]:
+            new = max(processed, sim - lat[i % len(lat)] * TICK, 0)
+            if lk.newest_ns is None or new > lk.newest_ns:
+                last_progress = wall
+            processed = new
+            lk.on_input(processed, sim + TICK, wall_s=wall)
+        was_locked, timeouts, since = lk.state == LOCKED, lk.timeouts, lk._wait_since
+        if lk.may_step(sim + TICK, wall):
+            if was_locked and lk.timeouts == timeouts:
+                assert sim + TICK - lk.newest_ns <= lk.bound_ns
+            elif was_locked:  # ran out: no progress for max_wait_s, or the cap
+                assert since is not None
+                assert (wall - max(since, last_progress or since) >= lk.max_wait_s - 1e-12
+                        or wall - since >= MAX_WAIT_FACTOR * lk.max_wait_s - 1e-12)
+            sim += TICK
+        else:
+            assert lk.waiting
+            assert wall - max(lk._wait_since, last_progress or lk._wait_since) < lk.max_wait_s
+            assert wall - lk._wait_since < MAX_WAIT_FACTOR * lk.max_wait_s
