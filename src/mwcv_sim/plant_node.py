@@ -57,8 +57,9 @@ Decision (issue 18 aim 4, ``lockstep``, on by default): as the clock source the 
 lockstep with the controller's fresh wheel commands and, with ``lockstep_odometry_topic``, with
 the fusion's output the controller closes on (the rule and its bounds:
 :mod:`mwcv_sim.core.lockstep`): no step more than ``lockstep_max_lag_s`` (+ the ``/clock``
-granularity) ahead of them, each waiting at most ``lockstep_max_wait_s`` of wall time, then free
-until the input catches up. An overloaded machine then slows the simulation instead of making
+granularity) ahead of them, each waiting at most ``lockstep_max_wait_s`` of wall time without
+progress of the input (each message's arrival time is given to the rule), then free until the
+input catches up or, if it did not stall, progresses. An overloaded machine then slows the simulation instead of making
 the controller stale. Measured (``mwcv up mission --rate 5 --duration 60``, docs/orchestration.md):
 stale share while tracking 34 % without (load 1), 0 % with (load 15, 0.9x reached); with a 50 ms
 wall bound the stalls at load 6 ran the wait out 15 times a run (17 % stale), with 0.5 s 6
@@ -146,8 +147,9 @@ PARAMS = [
     Param("pace_max_burst", 2, "ticks", "publish_clock: most ticks one timer call takes when catching up (the "
           "plant holds one wheel command over them: a sample-and-hold of that many ticks for the loop)", 1, 1000,
           read_only=True),
-    Param("lockstep_max_wait_s", 0.5, "s", "lockstep: largest WALL time one step waits for the controller; then "
-          "the plant runs free (said in /diagnostics) until the input catches up", 0.0, 10.0, read_only=True),
+    Param("lockstep_max_wait_s", 0.5, "s", "lockstep: largest WALL time one step waits without progress of the "
+          "input (a newer stamp; at most 10 x this in all); then the plant runs free (said in /diagnostics) until "
+          "the input catches up", 0.0, 10.0, read_only=True),
     Param("command_timeout_s", 0.5, "s", "wheel commands older than this (sim time) are replaced by zero", 0.0, 60.0),
     # off by default: the clock source's 100 Hz is the graph's pace, and every /tf subscriber would
     # deserialize the truth too; turn it on to see the truth next to the estimate in RViz/Foxglove
@@ -326,7 +328,7 @@ class PlantNode(Node):
         a controller already behind (holding HOLD_STALE, whose commands do not lock) stale for
         7.6 s of sim time; a tick per fresh command only while the graph waited for the plant
         (``pace_catch_up_when_idle``, removed by graph12) gained nothing on a quiet machine
-        either (4.55, 4.62x against 4.73, 4.53x) and cost the fusion 5 % more CPU per sim s."""
+        either (4.55, 4.62x against 4.73, 4.53x) and cost the fusion ~6 % more CPU per sim s."""
         to_ns = self._next_step_ns()
         if self._lock_sub is not None:
             raw = take_all(self._lock_sub)

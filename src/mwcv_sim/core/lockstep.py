@@ -40,7 +40,7 @@ consumed, and they advance while the plant waits):
   it ran out): then, as before, only one that has caught up does. Without this a fusion that
   started, or fell, more than the bound behind never re-locked while the plant ran free at a
   rate it could not follow: its IMU queue overflowed (gaps of 1-5.6 s at the start in the
-  bench at loads 8-24, main's tree as this one's) and 2 of 9 starts of this branch's tree never
+  bench at loads 8-24, main's tree as this one's) and 2 of 11 starts of this branch's tree never
   aligned (one IMU gap of 238 s), the controllers HOLD_STALE for the whole run
   (docs/orchestration.md, graph12).
 

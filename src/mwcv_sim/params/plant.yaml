@@ -30,7 +30,7 @@
     lockstep: true            # publish_clock: never more than lockstep_max_lag_s (sim) ahead of the newest fresh wheel command (mwcv_sim/core/lockstep.py)
     lockstep_max_lag_s: 0.05  # lockstep: sim-time lead allowed beyond the /clock granularity (k - 1 ticks) [s]
     lockstep_odometry_topic: ""   # lockstep: also lock to this Odometry's stamps (the mission: odometry/local); empty = off
-    lockstep_max_wait_s: 0.5  # lockstep: wall time one step waits at most, then the plant runs free until the input catches up [s]
+    lockstep_max_wait_s: 0.5  # lockstep: wall time one step waits at most without progress of the input, then the plant runs free until the input catches up [s]
     command_timeout_s: 0.5    # wheel commands older than this are replaced by zero [s]
     publish_tf: false                               # map -> truth/base_link on /tf with the ground truth (off: 100 Hz of TF from the clock source)
     truth_frame_prefix: truth/                      # the truth's body frame is <prefix>base_link (no collision with the estimate)
