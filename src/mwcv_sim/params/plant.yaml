@@ -27,11 +27,10 @@
     clock_max_rate_hz: 200.0  # publish_clock: at most this many /clock messages per wall second (5x: every 3rd tick) [Hz]
     pace_max_debt_s: 0.1      # publish_clock: sim time caught up after falling behind the wall-clock schedule (late timer calls, lockstep waits); beyond: the sim slows (mwcv_sim/core/pacing.py) [s]
     pace_max_burst: 2         # publish_clock: most ticks one timer call takes when catching up (one wheel command held over them) [ticks]
-    pace_catch_up_when_idle: false  # publish_clock, once a controller or fusion has spoken: make up the debt a tick per fresh command while the graph is idle (mwcv_sim/plant_node.py)
     lockstep: true            # publish_clock: never more than lockstep_max_lag_s (sim) ahead of the newest fresh wheel command (mwcv_sim/core/lockstep.py)
     lockstep_max_lag_s: 0.05  # lockstep: sim-time lead allowed beyond the /clock granularity (k - 1 ticks) [s]
     lockstep_odometry_topic: ""   # lockstep: also lock to this Odometry's stamps (the mission: odometry/local); empty = off
-    lockstep_max_wait_s: 0.5  # lockstep: wall time one step waits at most, then the plant runs free until the input catches up [s]
+    lockstep_max_wait_s: 0.5  # lockstep: wall time one step waits at most without progress of the input, then the plant runs free until the input catches up [s]
     command_timeout_s: 0.5    # wheel commands older than this are replaced by zero [s]
     publish_tf: false                               # map -> truth/base_link on /tf with the ground truth (off: 100 Hz of TF from the clock source)
     truth_frame_prefix: truth/                      # the truth's body frame is <prefix>base_link (no collision with the estimate)
