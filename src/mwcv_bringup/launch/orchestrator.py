@@ -121,6 +121,7 @@ class Proc:
     recorded: bool = True  # the exit code of the current popen is in exit_codes
     shm: set = field(default_factory=set)  # Fast DDS segments its processes mapped (launch.shm)
     shm_seen_at: float = -math.inf  # monotonic time of the last look at its maps
+    shm_period_s: float = 0.5  # until the next look: doubled (to 8 s) while a look finds nothing new
 
     def record_exit(self) -> int | None:
         rc = self.popen.poll() if self.popen is not None else None
@@ -374,6 +375,7 @@ class Orchestrator:
         p.starts += 1
         p.recorded = False
         p.next_start_at = None
+        p.shm_seen_at, p.shm_period_s = -math.inf, 0.5  # a new process: its own new segment
         p.reader = threading.Thread(target=self._pump, args=(p, p.popen, log), daemon=True)
         p.reader.start()
         self.say(f"started {p.spec.name} (pid {p.popen.pid}{', respawn ' + str(p.starts - 1) if p.starts > 1 else ''})")
@@ -404,8 +406,16 @@ class Orchestrator:
         self._run_kill_schedule()
         now = time.monotonic()
         for p in self.procs.values():
-            if p.alive and now - p.shm_seen_at > 0.5:  # its segments, for a cleanup after a SIGKILL
-                p.shm |= segments_of(p.popen.pid)
+            if p.alive and now - p.shm_seen_at > p.shm_period_s:  # its segments, for a cleanup after a SIGKILL
+                # Decision (issue 18, suite12): one look costs the orchestrator 2-3 ms of CPU (the
+                # kernel writes out 1000-1400 lines of maps of a node); every 0.5 s per node for a
+                # graph's whole life was ~1 % of a core per 3-node graph while a test polls. A
+                # node's own segment exists from its participant's creation on and the set only
+                # grows as peers are matched (a reader maps its writers' segments), so looks back
+                # off while they find nothing new; a respawn starts over, a kill looks first
+                seen = segments_of(p.popen.pid)
+                p.shm_period_s = min(8.0, 2.0 * p.shm_period_s) if seen and seen <= p.shm else 0.5
+                p.shm |= seen
                 p.shm_seen_at = now
             if p.popen is not None and not p.stopping and p.next_start_at is None:
                 rc = p.record_exit()
@@ -458,6 +468,8 @@ class Orchestrator:
                 self.say(f"{', '.join(p.spec.name for p in live)} still running: sending {signal.Signals(sig).name}")
             if sig == signal.SIGKILL:
                 self._dump_stacks(live)
+                for p in live:  # what it maps now (the looks back off: launch.shm above)
+                    p.shm |= segments_of(p.popen.pid)
             for p in live:
                 try:
                     os.killpg(p.popen.pid, sig)
