@@ -200,13 +200,16 @@ class GraphHandle:
         start_count = checked
         t0_wall, t0_sim = time.monotonic(), self.now()
         while True:
+            # Decision (issue 18, suite12): only what arrived since the last look is copied (the
+            # log is notified per message, and a copy of the whole history, up to WATCH_DEPTH or
+            # RELIABLE_DEPTH items, per wake-up held the log's lock and the GIL against the probe
+            # thread that appends: O(history) per message)
             with log.cond:
-                total, items = log.count, list(log.items)
-            first_seq = total - len(items) + 1  # sequence number of items[0]
-            for seq in range(max(checked + 1, first_seq), total + 1):
-                m = items[seq - first_seq][1]
-                if pred(m):
-                    return m
+                total = log.count
+                new = list(itertools.islice(reversed(log.items), min(total - checked, len(log.items))))
+            for m in reversed(new):  # oldest first
+                if pred(m[1]):
+                    return m[1]
             checked = total
             self.check_required()
             elapsed_wall = time.monotonic() - t0_wall
