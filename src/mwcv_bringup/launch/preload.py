@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import selectors
 import signal
 import socket
@@ -296,6 +297,8 @@ class Zygote:
         self.is_shared = False
         self._lock = threading.RLock()
         self.dead = False
+        self._readable = select.poll()  # drain(0)'s cheap look first (below)
+        self._readable.register(sock, select.POLLIN)
 
     @classmethod
     def start(cls, modules: list[str], env: dict[str, str], log_path: Path,
@@ -370,6 +373,12 @@ class Zygote:
         """Take the zygote's messages (exit codes) waiting on the socket, for up to ``timeout`` s."""
         with self._lock:
             if self.dead:
+                return
+            # Decision (issue 18, suite12): the orchestrator polls each forked node hundreds of
+            # times a second while a test waits (Forked.poll); a poll(2) that finds nothing is
+            # 1.7-1.9 us CPU where the settimeout + recv + BlockingIOError it spares are 5-6 us
+            # (Popen's waitpid: 2-3 us). POLLHUP/POLLERR also wake it: recv then sees the end
+            if timeout <= 0 and not self._readable.poll(0):
                 return
             self.sock.settimeout(timeout if timeout > 0 else 0.0)
             try:
