@@ -342,7 +342,7 @@ class Zygote:
                 z = _SHARED = cls.start(modules, env, log_path, preexec_fn)
                 z.is_shared = True
                 if not _SHARED_EXIT:
-                    atexit.register(_close_shared)
+                    atexit.register(close_shared)
                     _SHARED_EXIT.append(True)
             return z
 
@@ -469,7 +469,9 @@ _SHARED_EXIT: list[bool] = []
 _forked_cpu_s = 0.0
 
 
-def _close_shared() -> None:
+def close_shared() -> None:
+    """End this process's shared zygote, if any, and wait for it (its children's CPU is then in
+    ``RUSAGE_CHILDREN``); the next graph that needs one starts another. Also run at exit."""
     global _SHARED
     with _SHARED_LOCK:
         if _SHARED is not None:

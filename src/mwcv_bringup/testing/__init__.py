@@ -587,3 +587,28 @@ def pytest_runtest_makereport(item, call):
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "mwcv_graph: the test starts a node graph (mwcv_graph fixture)")
+
+
+_sessions = [0]  # pytest sessions open in this process (pytester's in-process runs nest one)
+
+
+def pytest_sessionstart(session):
+    _sessions[0] += 1
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionfinish(session):
+    """End this process's preload zygote (:mod:`mwcv_bringup.launch.preload`) and wait for it
+    when the process's outermost session ends, not at the interpreter's exit.
+
+    Decision (issue 18, suite12): its close is where its forked nodes' CPU reaches this
+    process's ``RUSAGE_CHILDREN`` (the zygote reaped them), and so ``/usr/bin/time`` of a suite.
+    At exit (atexit) an xdist worker is not sure to get there: the controller SIGKILLs a worker
+    that has not exited 10 s after it was told to (execnet ``Group.terminate(EXIT_TIMEOUT)``),
+    and the zygote then dies of its PDEATHSIG, unwaited, with the CPU of every node it forked.
+    Here, first among the session-finish hooks, it is before the worker reports that it has
+    finished. A nested session (pytester in-process) leaves it to the outer one."""
+    _sessions[0] -= 1
+    if _sessions[0] <= 0:
+        from mwcv_bringup.launch import preload
+        preload.close_shared()

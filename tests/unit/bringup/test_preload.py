@@ -246,3 +246,30 @@ def test_only_plain_interpreter_commands_are_forked():
     assert not forkable(["ip", "netns", "exec", "h1", sys.executable, "-m", "mwcv_bringup.cli"])
     assert not forkable([sys.executable, "-X", "importtime", "-m", "x"])
     assert not forkable(["/usr/bin/other-python", "-m", "x"])
+
+
+def test_the_zygote_is_waited_for_when_the_session_ends_so_its_childrens_cpu_is_counted(pytester):
+    """The plugin ends the process's zygote at the end of the session (before an xdist worker
+    reports that it has finished, which the controller may follow with a SIGKILL): by
+    ``pytest_unconfigure`` the forked child's CPU is in RUSAGE_CHILDREN. Left to atexit (after
+    unconfigure), it would not be there yet."""
+    pytester.makepyfile(test_burn=textwrap.dedent(f"""
+        import os, sys
+        from mwcv_bringup.launch.preload import Zygote
+
+        def test_burn(tmp_path):
+            z = Zygote.shared(["json"], dict(os.environ), tmp_path / "zygote.log")
+            child = z.spawn([sys.executable, "-c", {STAND_IN!r}, "burn", "1.5"], dict(os.environ))
+            assert child.wait(60) == 0 and child.cpu_s >= 1.5
+    """))
+    pytester.makeconftest(textwrap.dedent("""
+        import resource
+
+        def pytest_unconfigure(config):
+            c = resource.getrusage(resource.RUSAGE_CHILDREN)
+            print("CHILDREN_CPU %.3f" % (c.ru_utime + c.ru_stime))
+    """))
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "-p", "no:xdist", "-s", timeout=120)
+    result.assert_outcomes(passed=1)
+    cpu = [float(line.split()[1]) for line in result.outlines if line.startswith("CHILDREN_CPU")]
+    assert cpu and cpu[0] >= 1.5, result.outlines[-20:]
