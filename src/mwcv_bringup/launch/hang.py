@@ -108,3 +108,40 @@ def report(procs, probe, ask_stack: bool = True, settle_s: float = 1.0) -> str:
 
 
 __all__ = ["catches", "report"]
+
+
+_EXIT_DUMP: list = []  # the open file of arm_exit_dump (kept until the process ends)
+
+
+def arm_exit_dump(path: Path, after_s: float = 20.0) -> None:
+    """If this process is still alive ``after_s`` wall seconds from now, write the Python stacks
+    of all its threads into ``path`` (and again every ``after_s`` s); ``path`` is removed at a
+    normal exit.
+
+    Decision (issue 18, suite12): once, at load 16-18 with the preload zygote, ``mwcv up`` (the
+    kill test of ``test_faults.py``) did not exit within the test's 150 s after it had written
+    its report, and the test's timeout SIGKILL left nothing that said where it hung (the exit:
+    non-daemon threads, atexit handlers such as the zygote's close, module teardown). ``mwcv up``
+    arms this when its run is done (``<run>/logs/exit_stacks.txt``). The cleanup is registered
+    at import, before any atexit handler of a graph, so it runs after them (atexit is last in,
+    first out): a hang in one of them is dumped before it could be removed."""
+    import faulthandler
+    f = open(path, "w")
+    _EXIT_DUMP.append((f, Path(path)))
+    faulthandler.dump_traceback_later(after_s, repeat=True, file=f)
+
+
+def _remove_exit_dump() -> None:
+    import faulthandler
+    for f, path in _EXIT_DUMP:
+        faulthandler.cancel_dump_traceback_later()
+        f.close()
+        try:
+            if path.stat().st_size == 0:
+                path.unlink()
+        except OSError:
+            pass
+
+
+import atexit  # noqa: E402  (registered at import: see arm_exit_dump)
+atexit.register(_remove_exit_dump)

@@ -26,6 +26,7 @@ from pathlib import Path
 from mwcv_msgs_py.cli_util import fail
 
 from mwcv_bringup.graph import GraphError, NodeSpec, load_graph
+from mwcv_bringup.launch.hang import arm_exit_dump  # at import: its atexit cleanup runs last
 from mwcv_bringup.launch.orchestrator import Orchestrator, pick_domain_id
 
 
@@ -165,4 +166,5 @@ def up(ns: argparse.Namespace) -> int:
             print(f"error: could not write the report: {exc}", file=sys.stderr)
             code = code or 1
     orch.say(f"run folder: {run_dir}")
+    arm_exit_dump(run_dir / "logs" / "exit_stacks.txt")  # a hang at exit leaves its stacks here
     return code
