@@ -33,9 +33,11 @@ What a forked node gets, the same as a Popen'd one (tests/unit/bringup/test_prel
   node module reads the environment at import, checked), working directory, ``sys.argv`` and a
   fresh ``__main__`` (``runpy``) from the command line :meth:`Orchestrator.command` builds;
   numpy's legacy global RNG reseeded (the standard ``random`` reseeds itself at fork);
-* a normal interpreter exit (the child returns from the server loop and leaves through
-  ``sys.exit`` of this module's ``__main__``: atexit, thread joins, C++ destructors run), its
-  exit status as ``Popen.returncode`` gives it (negative signal number when killed).
+* the same exit as a Popen'd node: ``mwcv_bringup.cli`` ends a node process with
+  :func:`mwcv_msgs_py.signals.end_process` once its node is closed (streams flushed, no
+  interpreter finalisation); a command that returns instead leaves through ``sys.exit`` of this
+  module's ``__main__`` (atexit, thread joins, C++ destructors run); its exit status as
+  ``Popen.returncode`` gives it (negative signal number when killed).
 
 Not the same: ``/proc/<pid>/cmdline`` is the zygote's (nothing here reads it: the hang report
 reads status, stat, wchan and maps); the string hash seed is the zygote's; a node's exit is
