@@ -24,15 +24,10 @@ from mwcv_localization.core import ins, jit
 from mwcv_localization.core.eskf import ErrorStateKF, scalar_update
 from mwcv_localization.core.navfilter import reset_attitude
 from mwcv_localization.core.rotation import exp_so3
+from mwcv_localization.testing.spd import spd
 
 unit = st.floats(-1.0, 1.0)
 vec3 = st.tuples(unit, unit, unit)
-
-
-def _spd(seed: int, n: int = 15) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(n, n)) * np.exp(rng.uniform(-6.0, 1.0, n))  # columns of unlike scales
-    return A @ A.T + 1e-9 * np.eye(n)
 
 
 def _nav(lat, h, v, rot, bias):
@@ -83,7 +78,7 @@ def test_covariance_kernel_compiled_gives_phi_p_phit_plus_qd(lat, h, v, rot, f, 
     nav = _nav(lat, h, tuple(30.0 * x for x in v), tuple(3.0 * x for x in rot), (0.0,) * 3)
     fn = np.array((3.0 * f[0], 3.0 * f[1], 9.8 + 3.0 * f[2]))
     C = nav.C_bn @ exp_so3(np.array((0.01, -0.02, 0.03)))  # a mean attitude of the period
-    P = _spd(seed)
+    P = spd(seed)
     rng = np.random.default_rng(seed + 1)
     Qc = np.diag(np.exp(rng.uniform(-20.0, -4.0, 15)))
     args = (P, nav.lat_rad, nav.h_m, *nav.v_enu_mps.tolist(), *fn.tolist(), C, Qc, T, *taus)
@@ -104,7 +99,7 @@ def test_covariance_kernel_compiled_gives_phi_p_phit_plus_qd(lat, h, v, rot, f, 
 @given(seed=st.integers(0, 2**31), y=st.floats(-3.0, 3.0), r=st.floats(1e-6, 10.0),
        gate=st.sampled_from([math.inf, 6.63, 0.01]))
 def test_scalar_update_kernel_compiled_gives_the_joseph_update(seed, y, r, gate):
-    P = _spd(seed)
+    P = spd(seed)
     h = np.random.default_rng(seed + 2).normal(size=15)
     py = scalar_update(P, h, y, r, gate)
     nb = jit.compiled(scalar_update)(P, h, y, r, gate)
@@ -124,7 +119,7 @@ def test_scalar_update_kernel_compiled_gives_the_joseph_update(seed, y, r, gate)
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**31), d=vec3)
 def test_attitude_reset_kernel_compiled_gives_the_full_jacobian(seed, d):
-    P = _spd(seed)
+    P = spd(seed)
     d = tuple(0.05 * x for x in d)
     G = np.eye(15)
     G[6:9, 6:9] += np.array(((0.0, -d[2], d[1]), (d[2], 0.0, -d[0]), (-d[1], d[0], 0.0)))

@@ -36,17 +36,12 @@ from mwcv_localization.core import constraints, earth, ins, jit, outputs, stands
 from mwcv_localization.core.eskf import ErrorStateKF, spd_ok
 from mwcv_localization.core.rotation import exp_so3, quat_to_dcm, skew
 from mwcv_localization.core.types import Mode
+from mwcv_localization.testing.spd import spd
 
 pytest.importorskip("numba")
 
 unit = st.floats(-1.0, 1.0)
 vec3 = st.tuples(unit, unit, unit)
-
-
-def _spd(seed: int, n: int = 15) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(n, n)) * np.exp(rng.uniform(-6.0, 1.0, n))  # columns of unlike scales
-    return A @ A.T + 1e-9 * np.eye(n)
 
 
 def _rel(a, b) -> float:
@@ -65,7 +60,7 @@ def _nav(lat, h, v, rot, bias):
 def test_output_kernel_gives_the_numpy_output(lat, h, v, rot, w, bias, off, seed, dt):
     nav = _nav(lat, h, tuple(30.0 * x for x in v), tuple(3.0 * x for x in rot), bias)
     datum = outputs.Datum(lat + 1e-4 * off[0], 0.3 + 1e-4 * off[1], h + 10.0 * off[2])
-    P = _spd(seed)
+    P = spd(seed)
     w_raw = np.array(w) * 2.0
     args = (nav.lat_rad, nav.lon_rad, nav.h_m, *nav.v_enu_mps.tolist(), nav.C_bn,
             *nav.b_g_radps.tolist(), *w_raw.tolist(), P, datum.C_e_map, datum.r0_e,
@@ -102,7 +97,7 @@ def test_imu_step_kernel_gives_the_mechanisation_and_the_covariance_step(lat, h,
     rng = np.random.default_rng(seed + 3)
     fa = tuple(rng.normal(size=3).tolist())
     Ca = tuple((nav.C_bn.ravel() * T0).tolist())
-    P = _spd(seed)
+    P = spd(seed)
     Qc = np.diag(np.exp(rng.uniform(-20.0, -4.0, 15)))
     bg, ba = tuple(nav.b_g_radps.tolist()), tuple(nav.b_a_mps2.tolist())
     args = (nav.lat_rad, nav.lon_rad, nav.h_m, *nav.v_enu_mps.tolist(),
@@ -170,7 +165,7 @@ def test_nhc_update_kernel_gives_the_row_the_joseph_update_and_the_full_reset(la
                                                                              bias, pt, seed,
                                                                              row, r):
     nav = _nav(lat, 200.0, tuple(15.0 * x for x in v), tuple(3.0 * x for x in rot), bias)
-    P = _spd(seed) * 1e-2
+    P = spd(seed) * 1e-2
     w_raw = np.array(w) * 0.5
     point = np.array(pt) * 2.0
     args = (nav.lat_rad, nav.lon_rad, nav.h_m, nav.v_enu_mps, nav.C_bn, nav.b_a_mps2,
@@ -244,7 +239,7 @@ def test_standstill_kernel_gives_the_textbook_tests(lat, rot, bias, seed, noise,
     w_ie = np.array((0.0, we * math.cos(lat), we * math.sin(lat)))
     F = (nav.C_bn.T @ np.array((0.0, 0.0, gam)) + nav.b_a_mps2 + noise * rng.normal(size=(n, 3)))
     W = (nav.C_bn.T @ w_ie + nav.b_g_radps + 0.1 * noise * rng.normal(size=(n, 3)))
-    P = _spd(seed) * 1e-4
+    P = spd(seed) * 1e-4
     va, vg, g_var = 1e-4, 1e-6, 180.0
     Pb = P[6:15, 6:15]
     py = standstill.standstill_tests(W, F, va, vg, g_var, full, nav.C_bn.tolist(), gam,
