@@ -123,6 +123,43 @@ def run_fusion_cdr(messages, fusion: LooseFusion, thinning: GnssThinning | None 
     yield from fusion.flush()
 
 
+def run_fusion_runs(messages, fusion: LooseFusion, thinning: GnssThinning | None = None):
+    """:func:`run_fusion_cdr` with the IMU samples fed in runs (``mwcv fuse`` with the compiled
+    kernels, issue 18 sixth pass): ``process_until`` after an IMU message is left to the next
+    message's call while :meth:`~.core.fusion.FusionCore.can_defer` says the skipped call could
+    change nothing the next push sees, so the queue hands the core up to a second of IMU at once
+    and :attr:`~.core.fusion.FusionCore.batch` takes its plain samples in one kernel call per
+    run. The same pushes in the same order against the same queue state, the same popped
+    sequence: the same outputs (tests/unit/localization/test_fusion_batch.py)."""
+    gnss = (C.GPS_FIX.name, C.GPS_VEL.name)
+    imu, imu_type = C.IMU.name, C.IMU.type
+    pending = None  # the t_rx of a process_until left to a later call
+    for topic, msgtype, t_rx, raw in messages:
+        if topic == imu and msgtype == imu_type and raw[1] == 1:
+            t, w, f, gyro_cov, accel_cov = codec.imu_from_cdr(raw)
+            if pending is not None and not (t_rx >= pending and fusion.can_defer(pending, t)):
+                yield from fusion.process_until(pending)
+                pending = None
+            fusion.push_imu(t, w, f, gyro_cov, accel_cov)
+            if fusion.can_defer(t_rx):
+                pending = t_rx
+            else:
+                pending = None
+                yield from fusion.process_until(t_rx)
+            continue
+        if pending is not None:
+            yield from fusion.process_until(pending)
+            pending = None
+        if thinning is not None and topic in gnss and \
+                not thinning.keep_stamp(topic, codec.stamp_from_cdr(raw)):
+            continue
+        M.feed_cdr(fusion, topic, msgtype, raw)
+        yield from fusion.process_until(t_rx)
+    if pending is not None:
+        yield from fusion.process_until(pending)
+    yield from fusion.flush()
+
+
 def load_inputs(in_bag: str | Path) -> tuple[int, list]:
     """Bag start [ns] and its fusion inputs ``(topic, t_rx_ns, msg)`` decoded once (for
     repeated in-memory runs, :func:`run_fusion`)."""
@@ -219,7 +256,8 @@ def fuse_bag(in_bag: str | Path, out_bag: str | Path, params: FusionParams | Non
                     bar.update(n - bar.n)
                 yield topic, msgtype, t_rx, raw
 
-        write(run_fusion_cdr(inputs(), fusion, thin))
+        run = run_fusion_runs if fusion.batch else run_fusion_cdr
+        write(run(inputs(), fusion, thin))
         wall = time.perf_counter() - wall0
         cpu = time.process_time() - cpu0
         span = (t_last - t_first) / 1e9 if t_first is not None else 0.0

@@ -100,6 +100,7 @@ import numpy as np
 from . import inputs
 from . import measurements as meas
 from .alignment import FixTrack
+from .batch import imu_run
 from .divergence import VELOCITY_RUN, DivergenceMonitor
 from .eskf import NonFiniteError
 from .gnss_loose import GnssCoupling, LooseGnss
@@ -151,7 +152,7 @@ class FusionCore:
     """
 
     def __init__(self, params: FusionParams | None = None, gnss: GnssCoupling | None = None,
-                 reference: bool = False, jit: bool = False) -> None:
+                 reference: bool = False, jit: bool = False, batch: bool | None = None) -> None:
         self.p = params if params is not None else FusionParams()
         p = self.p
         self.R_mount = rpy_to_dcm(*(math.radians(a) for a in p.imu_mounting_rpy_deg))
@@ -200,6 +201,10 @@ class FusionCore:
         self.sats_used = 0
         self._schedule = Schedule(p.output_rate_hz, p.status_rate_hz)
         self._output_kernel = _jit.pick(output_arrays, self.filter.jit)
+        # the plain IMU samples in runs (core/batch.py): with the compiled kernels unless asked
+        self.batch = self.filter.jit if batch is None else bool(batch) and not reference
+        self._run_kernel = _jit.pick(imu_run, self.filter.jit)
+        self.imu_batched = 0  # IMU samples taken by imu_run (not a counter: no output carries it)
         self._repairs_reported = 0
         self._warned: dict[str, int] = {}
         self.last_warning = ""
@@ -369,20 +374,171 @@ class FusionCore:
         """
         out: list = []
         self._adapt_window(int(t_ns))
-        for stamp, kind, payload in self.queue.pop_until(int(t_ns) - self.latency_ns):
-            try:
-                if kind == KIND_IMU:
-                    self._on_imu(stamp, payload[0], payload[1], out)
-                elif kind == KIND_HEADING:
-                    if self.nav is None:
-                        self._align(self.init.on_heading(stamp, *payload))
-                elif kind == KIND_ODOM:
-                    self._on_speed(payload)
-                else:  # fixes, velocities, raw epochs: the GNSS coupling
-                    self.gnss.on_measurement(kind, stamp, payload)
-            except (NonFiniteError, np.linalg.LinAlgError) as e:
-                self._filter_failed(stamp, str(e))
+        items = self.queue.pop_until(int(t_ns) - self.latency_ns)
+        if self.batch:  # runs of plain IMU samples in one kernel call (core/batch.py)
+            items = list(items)  # (nothing reads the queue's horizon while they are processed)
+            i, n = 0, len(items)
+            while i < n:
+                j = i
+                while j < n and items[j][1] == KIND_IMU:
+                    j += 1
+                if j - i >= 2:  # a run of IMU samples: the plain ones batched, the others one by one
+                    self._imu_stretch(items[i:j], out)
+                    i = j
+                else:
+                    self._process(*items[i], out)
+                    i += 1
+            return out
+        for stamp, kind, payload in items:
+            self._process(stamp, kind, payload, out)
         return out
+
+    def can_defer(self, t_ns: int, stamp_ns: int | None = None) -> bool:
+        """Whether ``process_until(t_ns)``, due after the last push, may be left to a later
+        ``process_until`` with the same outputs (a caller feeding IMU samples in runs, so that
+        :attr:`batch` sees them together: ``mwcv fuse``, offline.run_fusion_cdr). ``stamp_ns``:
+        the IMU sample about to be pushed (None: the question is about the call just due).
+
+        True when the skipped call could change nothing the next pushes see: the latency
+        window is settled (``_adapt_window`` only moves it toward a different target), and the
+        next sample is newer than both the horizon and the skipped call's limit (so the queue
+        accepts it and the popped order is the same), and the IMU noise does not read the next
+        message's covariances with the running IMU interval (one in 100:
+        :meth:`~.imu_noise.ImuNoise.observe_message`). Non-IMU pushes are never deferred."""
+        if self.latency_ns != self._latency_target_ns:
+            return False
+        if stamp_ns is None:
+            return True
+        h = self.queue.horizon_ns
+        nz = self.noise
+        return stamp_ns > t_ns - self.latency_ns and (h is None or stamp_ns > h) and \
+            (not nz.use_message or nz._n_msg % 100 != 0)
+
+    def _process(self, stamp: int, kind: int, payload, out: list) -> None:
+        """One queued measurement (:meth:`process_until`)."""
+        try:
+            if kind == KIND_IMU:
+                self._on_imu(stamp, payload[0], payload[1], out)
+            elif kind == KIND_HEADING:
+                if self.nav is None:
+                    self._align(self.init.on_heading(stamp, *payload))
+            elif kind == KIND_ODOM:
+                self._on_speed(payload)
+            else:  # fixes, velocities, raw epochs: the GNSS coupling
+                self.gnss.on_measurement(kind, stamp, payload)
+        except (NonFiniteError, np.linalg.LinAlgError) as e:
+            self._filter_failed(stamp, str(e))
+
+    def _imu_stretch(self, items: list, out: list) -> None:
+        """Consecutive queued IMU samples ``items``: runs of plain ones through the kernel
+        :func:`~.batch.imu_run` (:meth:`_imu_run`), each other one through :meth:`_on_imu`."""
+        ts = np.array([it[0] for it in items], dtype=np.int64)
+        W = np.array([it[2][0] for it in items])
+        F = np.array([it[2][1] for it in items])
+        m, n = 0, len(items)
+        while m < n:
+            m = self._imu_run(items, ts, W, F, m)
+            if m < n:
+                self._process(*items[m], out)
+                m += 1
+
+    def _imu_run(self, items: list, ts, W, F, m0: int) -> int:
+        """The plain samples from ``items[m0]`` on in one call of :func:`~.batch.imu_run`, and
+        their bookkeeping; returns the index of the first sample not taken (``m0``: none, the
+        preconditions of a plain sample do not hold; e.g. before the start or with appended
+        states, whose covariance step is Python's)."""
+        nf, p, sc = self.filter, self.p, self.screen
+        nav = nf.nav
+        sch, ss, nhc = self._schedule, self.standstill, self.nhc
+        if nav is None or nf.blocks or nf.reference or sch._next_out_ns is None or \
+                sc._w is not self.w_last or sc._run >= sc.max_run or self._last_imu_ns is None:
+            return m0
+        t_stop = min(sch._next_out_ns, sch._next_status_ns)
+        if p.zupt_enabled:
+            if ss._next_ns is None:
+                return m0
+            t_stop = min(t_stop, ss._next_ns)
+        if p.nhc_enabled and not ss.active:
+            if nhc._next_ns is None:
+                return m0
+            t_stop = min(t_stop, nhc._next_ns)
+        if int(ts[m0]) >= t_stop:
+            return m0
+        if nf._qc_version != self.noise.version:
+            nf.refresh_qc()
+        # the state as floats (the float caches of NavFilter._propagate_floats)
+        cache = nf._floats
+        C0 = cache[1] if cache[0] is nav.C_bn else tuple(nav.C_bn.ravel().tolist())
+        if cache[2] is nav.b_g_radps and cache[4] is nav.b_a_mps2:
+            bg, ba = cache[3], cache[5]
+        else:
+            bg, ba = tuple(nav.b_g_radps.tolist()), tuple(nav.b_a_mps2.tolist())
+        va, vf = nf._v_floats
+        ve, vn, vu = vf if va is nav.v_enu_mps else nav.v_enu_mps.tolist()
+        fa, Ca = nf._fn_acc, nf._C_acc
+        if isinstance(fa, np.ndarray):  # after a propagate_cov or a reset
+            fa, Ca = tuple(fa.tolist()), tuple(Ca.ravel().tolist())
+        lw, lf, lwl, lfl = self._last_floats
+        wl, fl = (lwl, lfl) if lw is self.w_last and lf is self._f_last else \
+            (tuple(self.w_last.tolist()), tuple(self._f_last.tolist()))
+        use = (bool(p.zupt_enabled), bool(p.nhc_enabled), True)
+        sums = np.array((ss._w_sum, nhc._w_sum, self.odometer._w_sum))
+        m, t, dt_imu, steps, lat, lon, h, ve, vn, vu, C1, bg1, ba1, fa, Ca, T_acc, P, wl, fl, k = \
+            self._run_kernel(ts, W, F, m0, t_stop, self._t_ns, self._last_imu_ns, tuple(wl),
+                             tuple(fl), sc.gyro_jump, sc.accel_jump, float(p.imu_max_gap_s),
+                             self.dt_imu_s, nf._steps, float(nav.lat_rad), float(nav.lon_rad),
+                             float(nav.h_m), ve, vn, vu, C0, bg, ba, fa, Ca, nf._T_acc,
+                             float(p.cov_period_s), nf.kf.P, nf.Qc, float(p.accel_bias_tau_s),
+                             float(p.gyro_bias_tau_s), sums, use, ss._buf_w, ss._buf_f, ss._k)
+        if m == m0:
+            return m0
+        self._commit_run(items, m0, m, t, dt_imu, wl, fl, sums, k)
+        # the filter's state after the run (what _propagate_floats leaves after its last sample)
+        nav.lat_rad, nav.lon_rad, nav.h_m = lat, lon, h
+        v = (ve, vn, vu)
+        nav.v_enu_mps = np.array(v)
+        nf._v_floats = (nav.v_enu_mps, v)
+        nav.C_bn = np.array(C1).reshape(3, 3)
+        if bg1 is not bg or ba1 is not ba:  # a covariance step decayed the biases
+            nav.b_a_mps2, nav.b_g_radps = np.array(ba1), np.array(bg1)
+        nf._floats = (nav.C_bn, C1, nav.b_g_radps, bg1, nav.b_a_mps2, ba1)
+        nf._fn_acc, nf._C_acc, nf._T_acc, nf._steps = fa, Ca, T_acc, steps
+        nf.kf._P = P
+        return m
+
+    def _commit_run(self, items: list, m0: int, m: int, t: int, dt_imu: float, wl: tuple,
+                    fl: tuple, sums, k: int) -> None:
+        """The loop's per-sample state after the run ``items[m0:m]`` (:meth:`_imu_run`): what
+        :meth:`_on_imu` and the constraints' bookkeeping leave after its last sample."""
+        p, ss, nhc, odo = self.p, self.standstill, self.nhc, self.odometer
+        n = m - m0
+        self.counters.imu += n
+        self.imu_batched += n
+        w_b, f_b = items[m - 1][2]
+        self.screen._run = 0
+        self.screen._w, self.screen._f, self.screen._wl, self.screen._fl = w_b, f_b, list(wl), \
+            list(fl)
+        self.w_last, self._f_last = w_b, f_b
+        self._last_floats = (w_b, f_b, self.screen._wl, self.screen._fl)
+        self._last_imu_ns = self._t_ns = t
+        self.dt_imu_s = dt_imu
+        s0, s1, s2 = sums.tolist()
+        odo._w_sum, odo._n = s2, odo._n + n
+        if p.nhc_enabled:
+            nhc._w_sum, nhc._n = s1, nhc._n + n
+        if not p.nhc_enabled or ss.active:  # (NonHolonomic.step at every sample)
+            nhc.active = False
+        if p.zupt_enabled:  # StandstillDetector.step's window and sums
+            ss.dt_imu_s = dt_imu
+            ss._w_sum, ss._n, ss._k = s0, ss._n + n, k
+            win = ss.window
+            for stamp, _, (w, f) in items[m0:m]:
+                win.append((stamp, w, f))
+            span_ns = int(p.zupt_window_s * _NS)
+            while t - win[0][0] > span_ns:
+                win.popleft()
+        else:
+            ss.active = False
 
     def _on_speed(self, m: OdometerSpeed) -> None:
         """A forward speed (:meth:`~.constraints.Odometer.on_speed`); its gate outcome goes to
@@ -747,8 +903,8 @@ class LooseFusion(FusionCore):
     """
 
     def __init__(self, params: FusionParams | None = None, reference: bool = False,
-                 jit: bool = False) -> None:
-        super().__init__(params, LooseGnss(), reference=reference, jit=jit)
+                 jit: bool = False, batch: bool | None = None) -> None:
+        super().__init__(params, LooseGnss(), reference=reference, jit=jit, batch=batch)
 
 
 __all__ = ["FusionCore", "LooseFusion", "Mode", "GnssFix", "GnssVelocity", "OdometerSpeed",
