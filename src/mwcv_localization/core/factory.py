@@ -66,4 +66,8 @@ def warm_kernels() -> float:
     buf[:, 2] = 9.81
     fu.standstill.test(np.zeros((60, 3))[5:], buf[5:], full=False)
     fu.output()  # the output kernel
+    t = fu.time_ns  # a queue of IMU samples: the plain ones through the run kernel (core/batch.py)
+    for k in range(1, 31):
+        fu.push_imu(t + k * 10**7, (0.0, 0.0, 0.01), (0.1, 0.0, 9.81))
+    fu.process_until(t + 31 * 10**7 + fu.latency_ns)
     return time.process_time() - t0
