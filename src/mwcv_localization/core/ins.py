@@ -491,6 +491,29 @@ def propagate_cov15(P: np.ndarray, lat: float, h: float, ve: float, vn: float, v
     return 0.5 * (P1 + P1.T)
 
 
+@kernel(calls=(error_dynamics_floats, discretize))
+def propagate_cov_blocks(P: np.ndarray, lat: float, h: float, ve: float, vn: float, vu: float,
+                         fe: float, fn: float, fu: float, C: np.ndarray, Qc: np.ndarray,
+                         T_s: float, tau_a_s: float, tau_g_s: float, Phi_x: np.ndarray,
+                         Qd_x: np.ndarray) -> np.ndarray:
+    """:func:`propagate_cov15` for a filter with appended states (issue 18, sixth pass: the tight
+    coupling's receiver clock, the odometer's scale; :class:`~.navfilter.StateBlock`): ``Phi_x``,
+    ``Qd_x`` the appended states' transition and process noise over ``T_s`` (their blocks on
+    the diagonal, uncorrelated with the INS errors), placed after the 15 INS states as
+    :meth:`~.navfilter.NavFilter.propagate_cov` placed them, then ``P <- Phi P Phi^T + Qd``
+    symmetrised (:meth:`~.eskf.ErrorStateKF.predict`'s numpy calls in their order)."""
+    F = error_dynamics_floats(lat, h, ve, vn, vu, fe, fn, fu, C, tau_a_s, tau_g_s)
+    Phi, Qd = discretize(F, Qc, T_s)
+    n, m = P.shape[0], Phi.shape[0]
+    Phi_n, Qd_n = np.eye(n), np.zeros((n, n))
+    Phi_n[:m, :m] = Phi
+    Qd_n[:m, :m] = Qd
+    Phi_n[m:, m:] = Phi_x
+    Qd_n[m:, m:] = Qd_x
+    P1 = np.dot(np.dot(Phi_n, P), Phi_n.T) + Qd_n
+    return 0.5 * (P1 + P1.T)
+
+
 @kernel(calls=(propagate_step, propagate_cov15))
 def imu_step(lat: float, lon: float, h: float, ve: float, vn: float, vu: float, C0: tuple,
              w: tuple, f: tuple, b_g: tuple, b_a: tuple, dt_s: float, fa: tuple, Ca: tuple,

@@ -29,7 +29,8 @@ from .imu_noise import ImuNoise
 from . import jit as _jit
 from .jit import kernel
 from .ins import ATT, BA, BG, POS, VEL, NavState, discretize, error_dynamics, imu_step, \
-    mechanize, process_noise, propagate_cov15, propagate_step, reorthonormalize
+    mechanize, process_noise, propagate_cov15, propagate_cov_blocks, propagate_step, \
+    reorthonormalize
 from .params import FusionParams
 from .rotation import skew
 from .types import Counters
@@ -84,6 +85,7 @@ class NavFilter:
         self.jit = bool(jit) and not reference
         self._step = _jit.pick(propagate_step, self.jit)
         self._cov15 = _jit.pick(propagate_cov15, self.jit)
+        self._covn = _jit.pick(propagate_cov_blocks, self.jit)
         self._imu_step = _jit.pick(imu_step, self.jit)
         self._reset = _jit.pick(reset_attitude, self.jit)
         self._scalar = _jit.pick(scalar_update, self.jit)
@@ -256,6 +258,16 @@ class NavFilter:
                                      float(p.gyro_bias_tau_s))
             self._after_cov(T)
             return
+        if not self.reference:  # appended states (the clock, the odometer scale): one kernel
+            fe, fn, fu = (fn_acc / T).tolist()
+            ve, vn, vu = nav.v_enu_mps.tolist()
+            Phi_x, Qd_x = self._block_transition(T)
+            self.kf._P = self._covn(self.kf.P, float(nav.lat_rad), float(nav.h_m), ve, vn, vu,
+                                    fe, fn, fu, np.ascontiguousarray(C_acc / T), self.Qc, T,
+                                    float(p.accel_bias_tau_s), float(p.gyro_bias_tau_s), Phi_x,
+                                    Qd_x)
+            self._after_cov(T)
+            return
         F = error_dynamics(nav, fn_acc / T, C_acc / T, p.accel_bias_tau_s, p.gyro_bias_tau_s)
         Phi, Qd = discretize(F, self.Qc, T)
         if self.blocks:
@@ -270,6 +282,19 @@ class NavFilter:
             Phi, Qd = Phi_n, Qd_n
         self.kf.predict(Phi, Qd)
         self._after_cov(T)
+
+    def _block_transition(self, T: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Phi_x, Qd_x)``: the appended states' transition and process noise over ``T``, each
+        block's on its diagonal block (offset by the 15 INS states)."""
+        k = self.kf.n - 15
+        Phi_x, Qd_x = np.eye(k), np.zeros((k, k))
+        for b in self.blocks:
+            s = slice(b.index - 15, b.index - 15 + b.size)
+            Pb, Qb = b.transition(T)
+            if Pb is not None:
+                Phi_x[s, s] = Pb
+            Qd_x[s, s] = Qb
+        return Phi_x, Qd_x
 
     def _after_cov(self, T: float) -> None:
         """The end of :meth:`propagate_cov`: the finiteness check, the bias decay, the reset."""
