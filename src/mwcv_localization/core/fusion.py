@@ -396,7 +396,7 @@ class FusionCore:
     def can_defer(self, t_ns: int, stamp_ns: int | None = None) -> bool:
         """Whether ``process_until(t_ns)``, due after the last push, may be left to a later
         ``process_until`` with the same outputs (a caller feeding IMU samples in runs, so that
-        :attr:`batch` sees them together: ``mwcv fuse``, offline.run_fusion_cdr). ``stamp_ns``:
+        :attr:`batch` sees them together: ``mwcv fuse``, offline.run_fusion_runs). ``stamp_ns``:
         the IMU sample about to be pushed (None: the question is about the call just due).
 
         True when the skipped call could change nothing the next pushes see: the latency
@@ -499,7 +499,7 @@ class FusionCore:
         nav.v_enu_mps = np.array(v)
         nf._v_floats = (nav.v_enu_mps, v)
         nav.C_bn = np.array(C1).reshape(3, 3)
-        if bg1 is not bg or ba1 is not ba:  # a covariance step decayed the biases
+        if bg1 != bg or ba1 != ba:  # a covariance step decayed the biases
             nav.b_a_mps2, nav.b_g_radps = np.array(ba1), np.array(bg1)
         nf._floats = (nav.C_bn, C1, nav.b_g_radps, bg1, nav.b_a_mps2, ba1)
         nf._fn_acc, nf._C_acc, nf._T_acc, nf._steps = fa, Ca, T_acc, steps
