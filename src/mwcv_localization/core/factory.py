@@ -70,4 +70,7 @@ def warm_kernels() -> float:
     for k in range(1, 31):
         fu.push_imu(t + k * 10**7, (0.0, 0.0, 0.01), (0.1, 0.0, 9.81))
     fu.process_until(t + 31 * 10**7 + fu.latency_ns)
+    from .constraints import ScaleState  # an appended state: the block covariance kernel
+    nf.add_block(ScaleState(fu.odometer, 1e-4), np.array([[1e-4]]))
+    nf.propagate(0.06, np.array([0.0, 0.0, 0.01]), np.array([0.1, 0.0, 9.81]))
     return time.process_time() - t0
