@@ -147,6 +147,10 @@ PARAMS = [
     Param("pace_max_burst", 2, "ticks", "publish_clock: most ticks one timer call takes when catching up (the "
           "plant holds one wheel command over them: a sample-and-hold of that many ticks for the loop)", 1, 1000,
           read_only=True),
+    Param("pace_timer_calls_per_tick", 1, "", "publish_clock: timer calls per tick period; a call with no tick due "
+          "returns at once, so a call that came late leaves its tick to the next one a fraction of a period later "
+          "(in lockstep graphs, where a call takes at most one tick, the tick is no longer lost)", 1, 10,
+          read_only=True),
     Param("lockstep_max_wait_s", 0.5, "s", "lockstep: largest WALL time one step waits without progress of the "
           "input (a newer stamp; at most 10 x this in all); then the plant runs free (said in /diagnostics) until "
           "the input catches up", 0.0, 10.0, read_only=True),
@@ -269,7 +273,23 @@ class PlantNode(Node):
             # on the schedule's deadlines (rcl's next call time is creation + k periods)
             self.pacer = Pacer(tick_s / p["realtime_factor"], max_debt_ticks(p["pace_max_debt_s"], tick_s),
                                time.monotonic(), p["pace_max_burst"])
-            self.create_timer(tick_s / p["realtime_factor"], self._pace, clock=wall)
+            # pace_timer_calls_per_tick (issue 18 aim 4, the lead, 2026-12-18): in a lockstep graph a
+            # call takes at most one tick (bursts made the commands rougher: docs/orchestration.md),
+            # so with one call a period every call the executor serves later than a period loses
+            # its tick: the mission asked 5x reached 4.66-4.89x on a quiet machine with the lockstep
+            # waiting only 0.02-0.06 s of wall time in a 40 sim s window. With 2, a second call half
+            # a period later takes the tick still due (one with nothing due returns after
+            # Pacer.due; the ticks stay due at anchor + k P). Measured A B A B A B on the quiet
+            # machine (bench.scale rtf --rate 5 --window 40): 5.000, 4.998, 4.953x against 4.919,
+            # 4.730, 4.509x, 0 % stale in all, the plant's CPU the same. But the made-up tick comes
+            # half a period after the late one, less time for the fusion and the controller to
+            # answer it: in two `mwcv up mission --rate 5 --duration 60` pairs the commands were
+            # rougher in one (p99.9 of the on-time steps 0.62 against 0.18, 2 on-time jumps against
+            # 0) and the rate median of the plant's reports was not higher (4.09, 4.22 against
+            # 4.29, 4.77x). The default stays 1 (the loop's smoothness before the rate) until
+            # that is measured under load; 2 is the setting for a faster-than-real-time run.
+            n = int(p["pace_timer_calls_per_tick"])
+            self.create_timer(tick_s / p["realtime_factor"] / n, self._pace, clock=wall)
         else:
             self.create_timer(self.substeps * self.dt_s, self._tick)
 

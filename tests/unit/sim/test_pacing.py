@@ -140,3 +140,29 @@ def test_a_restart_drops_the_debt_and_keeps_the_phase():
     assert pacer.due(9.0 * P) == 1  # the next deadline on the timer's phase
     pacer.restart(9.0 * P)  # (a restart with nothing taken drops that one too)
     assert pacer.due(9.5 * P) == 0
+
+
+def run_one_per_call(calls_per_tick: int, seconds: float = 10.0, seed: int = 1) -> Pacer:
+    """A lockstep graph's plant (plant_node._lockstep_allows: at most one tick a timer call once
+    an input has spoken), its timer called ``calls_per_tick`` times a tick period
+    (``pace_timer_calls_per_tick``), late as :func:`scheduler_late`."""
+    pacer = Pacer(P, max_debt_ticks(0.1, 0.01), anchor_s=0.0, max_burst=2)
+    for call in rcl_timer_calls(P / calls_per_tick, seconds, scheduler_late(random.Random(seed))):
+        if pacer.due(call):
+            pacer.took()  # the first tick only: the second of a burst is refused, it stays due
+    return pacer
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_two_calls_a_period_keep_the_rate_with_one_tick_per_call(seed):
+    asked = round(10.0 / P)
+    once = run_one_per_call(1, seed=seed)
+    twice = run_one_per_call(2, seed=seed)
+    assert once.taken < 0.97 * asked  # a late call's tick lost (the mission's 4.66-4.89x at 5x)
+    # made up by the next call: every tick taken but those a stall beyond the debt bound dropped
+    # (3-7 of 5000 on these seeds, against 356-452 lost with one call a period)
+    assert twice.taken + twice.dropped >= asked - 2, (twice.taken, twice.dropped, asked)
+    assert twice.taken >= 0.99 * asked, (twice.taken, asked)
+    # never more than one tick a call and none early: at most one due tick per half period, and
+    # never ahead of the schedule
+    assert twice.taken <= asked

@@ -133,3 +133,15 @@ def test_a_controller_that_spoke_gets_one_tick_per_timer_call(plant):
         node._pace()
         node._on_cmd(_cmd(WheelCommands.STATUS_OK, node.sim_ns))
     assert node.sim_ns == 3 * TICK_NS
+
+
+@pytest.mark.parametrize("calls", [1, 2, 3])
+def test_the_clock_timer_is_called_pace_timer_calls_per_tick_times_a_period(plant, calls):
+    node, _wall = plant(pace_timer_calls_per_tick=calls)
+    periods = sorted(t.timer_period_ns for t in node.timers)
+    assert any(abs(p - PERIOD_S * 1e9 / calls) <= 1 for p in periods), periods  # (ns, truncated)
+
+
+def test_the_default_calls_the_clock_timer_once_a_period(plant):
+    node, _wall = plant()
+    assert any(abs(t.timer_period_ns - PERIOD_S * 1e9) <= 1 for t in node.timers)
