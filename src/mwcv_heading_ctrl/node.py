@@ -72,7 +72,6 @@ and that of the ``alloc`` fallback (both must be stable).
 from __future__ import annotations
 
 import math
-import struct
 
 import numpy as np
 from mwcv_msgs.msg import HeadingReference, WheelCommands
@@ -87,59 +86,13 @@ from mwcv_heading_ctrl.core.designs import CONTROLLERS, DEFAULTS, check_stabilit
 from mwcv_heading_ctrl.core.predict import CommandModel, HeadingPredictor
 from mwcv_heading_ctrl.core.trigger import ReferenceBlend, periods_elapsed, stale_gap, steps_due
 from mwcv_msgs_py import contract as C
+from mwcv_msgs_py.codec import odometry_heading_from_cdr, wheel_cmd_cdr
 from mwcv_msgs_py.conv import quaternion_to_yaw, stamp_to_ns, wrap_pi
+from mwcv_msgs_py.units import xyzw_to_yaw
 from mwcv_msgs_py import health as H
 from mwcv_msgs_py.diagnostics import Updater
 from mwcv_msgs_py.node_util import Param, declare_all, run, subscribe_latched
 from mwcv_msgs_py.qos import profile
-
-_STAMP = struct.Struct("<iI")
-_U32 = struct.Struct("<I")
-_Q_XYZW = struct.Struct("<4d")
-_F64 = struct.Struct("<d")
-_WHEELS = struct.Struct("<4dB")
-
-
-def odom_heading_from_cdr(raw) -> tuple[int, str, tuple[float, float, float, float], float]:
-    """Little-endian CDR of nav_msgs/Odometry -> (stamp [ns], header frame_id, pose orientation
-    (x, y, z, w), twist angular z): the fields the controller reads, without building the message.
-
-    Decision (issue 18 aim 4): rclpy's Odometry (header, two 36-double covariances, nested
-    messages) cost 72 us of CPU to deserialize, per fused heading, against ~3 us for these reads
-    (``timeit`` at load 10; docs/orchestration.md, graph12). The layout: the 4-byte encapsulation,
-    the stamp, frame_id and child_frame_id (strings: 4-aligned length, bytes with their NUL),
-    then 8-aligned the pose (position 3, orientation 4), its covariance 36, the twist (linear 3,
-    angular 3) and its covariance 36 (tests/unit/heading_ctrl/test_node_cdr.py against rclpy)."""
-    sec, nsec = _STAMP.unpack_from(raw, 4)
-    n = _U32.unpack_from(raw, 12)[0]
-    frame = bytes(raw[16:15 + n]).decode()
-    pos = 12 + n  # payload offsets (after the encapsulation header)
-    pos += -pos % 4
-    pos += 4 + _U32.unpack_from(raw, 4 + pos)[0]  # child_frame_id
-    pos += -pos % 8
-    q = _Q_XYZW.unpack_from(raw, 4 + pos + 3 * 8)
-    wz = _F64.unpack_from(raw, 4 + pos + (7 + 36 + 5) * 8)[0]
-    return sec * 1_000_000_000 + nsec, frame, q, wz
-
-
-def yaw_of_xyzw(x: float, y: float, z: float, w: float) -> float:
-    """:func:`mwcv_msgs_py.units.quaternion_to_yaw` of the four components."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def wheel_cmd_cdr(stamp_ns: int, frame_id: str, u, status: int, controller: str) -> bytes:
-    """The little-endian CDR of mwcv_msgs/WheelCommands (header, r1 r2 l1 l2, status, controller),
-    byte for byte rclpy's serialisation (tests/unit/heading_ctrl/test_node_cdr.py): one command
-    per fused heading, published as bytes (an rclpy message built field by field cost 15-20 us)."""
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    f = frame_id.encode() + b"\x00"
-    head = _STAMP.pack(sec, nsec) + _U32.pack(len(f)) + f
-    head += bytes(-len(head) % 8)
-    c = controller.encode() + b"\x00"
-    body = head + _WHEELS.pack(float(u[0]), float(u[1]), float(u[2]), float(u[3]), int(status))
-    body += bytes(-len(body) % 4) + _U32.pack(len(c)) + c
-    return b"\x00\x01\x00\x00" + body
-
 
 PARAMS = [
     Param("controller", "pid", "", f"controller design: {' | '.join(CONTROLLERS)}", read_only=True),
@@ -314,7 +267,7 @@ class HeadingCtrlNode(Node):
         self.add_on_set_parameters_callback(self._on_set)
         self.pub = self.create_publisher(WheelCommands, C.WHEEL_CMD.rel, profile(C.WHEEL_CMD))
         # best effort matches reliable and best-effort publishers (fusion output or simulator truth)
-        # taken as CDR bytes, only the stamp, frames, orientation and yaw rate read (odom_heading_from_cdr)
+        # taken as CDR bytes, only the stamp, frames, orientation and yaw rate read (codec.odometry_heading_from_cdr)
         self.create_subscription(Odometry, C.ODOM_LOCAL.rel, self._on_odom_cdr, qos_profile_sensor_data, raw=True)
         subscribe_latched(self, HeadingReference, C.HEADING_REF, self._on_ref)
         self.create_timer(self.dt_s, self._tick)
@@ -353,13 +306,13 @@ class HeadingCtrlNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_odom_cdr(self, raw: bytes) -> None:
-        """``odometry/local`` as CDR bytes (:func:`odom_heading_from_cdr`; a big-endian message by
+        """``odometry/local`` as CDR bytes (:func:`mwcv_msgs_py.codec.odometry_heading_from_cdr`; a big-endian message by
         rclpy's deserialiser): what :meth:`_on_odom` reads, without building the message."""
         if raw[1] != 1:
             self._on_odom(deserialize_message(raw, Odometry))
             return
-        t_ns, frame, q, wz = odom_heading_from_cdr(raw)
-        self._on_heading(t_ns, frame, yaw_of_xyzw(*q), wz)
+        t_ns, frame, q, wz = odometry_heading_from_cdr(raw)
+        self._on_heading(t_ns, frame, xyzw_to_yaw(*q), wz)
 
     def _on_odom(self, msg: Odometry) -> None:
         q = msg.pose.pose.orientation
@@ -528,7 +481,7 @@ class HeadingCtrlNode(Node):
         # published first, the bookkeeping after (issue 18 aim 3: the model's update and the
         # diagnostics' shares took 0.1-0.3 ms of the heading -> command path, measured in-process)
         t_pub = self.get_clock().now().nanoseconds
-        # its CDR bytes (wheel_cmd_cdr: rclpy's serialisation byte for byte, without the message)
+        # its CDR bytes (codec.wheel_cmd_cdr: rclpy's serialisation byte for byte, without the message)
         self.pub.publish(wheel_cmd_cdr(now, C.FRAME_BASE, u, status, controller))
         if self.cmd_model is not None:  # from its publish instant on the plant applies it
             self.cmd_model.command(t_pub, u)

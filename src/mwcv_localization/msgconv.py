@@ -11,7 +11,6 @@ CDR bytes and ``mwcv fuse`` writes into its bag.
 from __future__ import annotations
 
 import math
-import struct
 from functools import partial
 
 from mwcv_msgs_py import codec
@@ -60,20 +59,6 @@ def feed_cdr(fusion: LooseFusion, topic: str, msgtype: str, raw) -> bool:
             fusion.push_fix(**codec.fix_from_cdr(raw))
             return True
     return feed(fusion, topic, _typestore().deserialize_cdr(raw, msgtype))
-
-
-_STAMP_U32 = struct.Struct("<iII")  # header stamp (sec, nanosec) and frame_id's length
-_WHEELS = struct.Struct("<4d")
-
-
-def wheel_cmd_from_cdr(raw) -> tuple[int, tuple[float, float, float, float]]:
-    """Little-endian CDR of mwcv_msgs/WheelCommands -> (stamp [ns], (r1, r2, l1, l2)): what the
-    fusion reads of a wheel command (``push_wheel_cmd``), without building the message (the
-    header, then 8-aligned the four doubles; tests/unit/localization/test_node_inputs.py checks
-    it against rclpy's deserialisation)."""
-    sec, nsec, n = _STAMP_U32.unpack_from(raw, 4)
-    pos = 12 + n  # payload offset after frame_id
-    return sec * 1_000_000_000 + nsec, _WHEELS.unpack_from(raw, 4 + pos + (-pos % 8))
 
 
 def _typestore():

@@ -242,7 +242,7 @@ class FusionNode(Node):
         comment in ``__init__``)."""
         for raw in take_all(self._wheel_sub):
             if raw[1] == 1:
-                t, u = M.wheel_cmd_from_cdr(raw)
+                t, u = codec.wheel_cmd_from_cdr(raw)
             else:  # big-endian: rclpy's deserialiser
                 m = deserialize_message(raw, WheelCommands)
                 t, u = header_ns(m.header), (m.r1, m.r2, m.l1, m.l2)

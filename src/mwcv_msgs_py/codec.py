@@ -370,6 +370,62 @@ def fix_from_cdr(raw) -> dict:
                 cov_enu_m2=np.array(d[3:12]).reshape(3, 3), cov_type=d[12], status=status)
 
 
+_QUAT_AT = 3 * 8  # pose.orientation after pose.position (3 doubles) in _ODOM_TAIL
+_WZ_AT = (7 + 36 + 5) * 8  # twist.angular.z after pose 7, its covariance 36, linear 3, angular x y
+_Q_XYZW = _struct.Struct("<4d")
+_F64 = _struct.Struct("<d")
+_WHEELS = _struct.Struct("<4dB")  # r1 r2 l1 l2, status
+_CLOCK = _struct.Struct("<4siI")
+
+
+def clock_cdr(t_ns: int) -> bytes:
+    """The CDR bytes of :func:`clock_msg` (rosgraph_msgs/Clock)."""
+    t = int(t_ns)
+    return _CLOCK.pack(_CDR_LE, t // NS_PER_S, t % NS_PER_S)
+
+
+def imu_cdr(t_ns: int, frame_id: str, omega_radps, accel_mps2, gyro_var: float, accel_var: float) -> bytes:
+    """The CDR bytes of :func:`imu_msg` with scalar per-axis variances (the plant's IMU at every
+    tick: rosbags' serialisation of the message, byte for byte, tests/unit/sim/test_msgs_cdr.py)."""
+    head = _cdr_header(t_ns, frame_id)
+    gv, av = float(gyro_var), float(accel_var)
+    return _CDR_LE + head + bytes(_pad8(len(head))) + _IMU_TAIL.pack(
+        0.0, 0.0, 0.0, 1.0, COV_NOT_PROVIDED, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        float(omega_radps[0]), float(omega_radps[1]), float(omega_radps[2]), gv, 0.0, 0.0, 0.0, gv, 0.0, 0.0, 0.0, gv,
+        float(accel_mps2[0]), float(accel_mps2[1]), float(accel_mps2[2]), av, 0.0, 0.0, 0.0, av, 0.0, 0.0, 0.0, av)
+
+
+def odometry_heading_from_cdr(raw) -> tuple[int, str, tuple[float, float, float, float], float]:
+    """CDR bytes of nav_msgs/Odometry -> (stamp_ns, header frame_id, pose orientation (x, y, z,
+    w), twist angular z): what the heading controller reads, without building the message (rclpy's
+    Odometry cost 72 us to deserialize per fused heading against ~3 us for these reads, issue 18,
+    docs/orchestration.md graph12; tests/unit/heading_ctrl/test_node_cdr.py against rclpy)."""
+    t, frame, pos = _header_from_cdr(raw)
+    pos += -pos % 4
+    pos += 4 + _U32.unpack_from(raw, 4 + pos)[0]  # child_frame_id
+    pos += _pad8(pos)
+    q = _Q_XYZW.unpack_from(raw, 4 + pos + _QUAT_AT)
+    return t, frame, q, _F64.unpack_from(raw, 4 + pos + _WZ_AT)[0]
+
+
+def wheel_cmd_cdr(t_ns: int, frame_id: str, u, status: int, controller: str) -> bytes:
+    """The CDR bytes of :func:`wheel_cmd_msg` (rclpy's serialisation byte for byte,
+    tests/unit/heading_ctrl/test_node_cdr.py): the controller's command per fused heading, published
+    as bytes (an rclpy message built field by field cost 15-20 us)."""
+    head = _cdr_header(t_ns, frame_id)
+    body = head + bytes(_pad8(len(head))) + _WHEELS.pack(float(u[0]), float(u[1]), float(u[2]), float(u[3]),
+                                                          int(status))
+    return _CDR_LE + body + bytes(-len(body) % 4) + _cdr_string(controller)
+
+
+def wheel_cmd_from_cdr(raw) -> tuple[int, tuple[float, float, float, float]]:
+    """CDR bytes of mwcv_msgs/WheelCommands -> (stamp_ns, (r1, r2, l1, l2)): what the fusion
+    reads of a wheel command, without building the message (tests/unit/localization/
+    test_node_inputs.py against rclpy's deserialisation)."""
+    t, _, pos = _header_from_cdr(raw)
+    return t, _WHEELS.unpack_from(raw, 4 + pos + _pad8(pos))[:4]
+
+
 def odometry_cdr(t_ns: int, frame_id: str, child_frame_id: str, position_m, q_xyzw, velocity_mps,
                  angular_velocity_radps, pose_cov, twist_cov) -> bytes:
     """The CDR bytes of :func:`odometry_msg` (the same fields, covariances 6x6 given)."""

@@ -24,7 +24,12 @@ def stamp_to_ns(stamp) -> int:
 
 def quaternion_to_yaw(q) -> float:
     """Yaw (rotation about +z, ZYX convention) of a quaternion with fields x, y, z, w."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return xyzw_to_yaw(q.x, q.y, q.z, q.w)
+
+
+def xyzw_to_yaw(x: float, y: float, z: float, w: float) -> float:
+    """:func:`quaternion_to_yaw` of the four components (a quaternion read from CDR bytes)."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def wrap_pi(a: float) -> float:

@@ -26,7 +26,6 @@ Conventions (contract / REP-145 / NavSatFix):
 """
 from __future__ import annotations
 
-import struct
 from typing import Any
 
 from mwcv_msgs_py import codec
@@ -86,36 +85,18 @@ def odom_msg(T: Types, stamp_ns: int, x_m: float, y_m: float, yaw_rad: float, sp
 
 # ---------------------------------------------------------- the plant's per-tick messages as CDR
 # Decision (issue 18 aim 4, graph12): the clock source's every-tick messages (the IMU, the truth,
-# /clock) written straight as their little-endian CDR bytes, not built as rosbags objects and
-# serialised by rosbags' Python CDR: byte for byte the same (tests/unit/sim/test_msgs_cdr.py
+# /clock: codec.clock_cdr) written straight as their little-endian CDR bytes (the layouts are the
+# codec's, mwcv_msgs_py.codec), not built as rosbags objects and serialised by rosbags' Python
+# CDR: byte for byte the same (tests/unit/sim/test_msgs_cdr.py
 # against rosbags' serialisation of imu_msg, odom_msg and codec.clock_msg), measured in
 # docs/orchestration.md (graph12). The other sensors (20 Hz and slower) keep the builders.
-_CDR_LE = b"\x00\x01\x00\x00"  # encapsulation: CDR little-endian, no options
-_STAMP_LEN = struct.Struct("<iII")  # stamp (sec, nanosec), the frame id's length
-_IMU_TAIL = struct.Struct("<37d")  # orientation 4, its covariance 9, omega 3, cov 9, accel 3, cov 9
-_CLOCK = struct.Struct("<4siI")
-_NS = 1_000_000_000
-
-
-def _head(t_ns: int, frame_id: str) -> bytes:
-    """A std_msgs/Header's CDR (after the encapsulation), padded to the next 8-byte boundary."""
-    sec, nsec = divmod(int(t_ns), _NS)
-    f = frame_id.encode() + b"\x00"
-    h = _STAMP_LEN.pack(sec, nsec, len(f)) + f
-    return h + bytes(-len(h) % 8)
-
-
 _IMU_HEAD_FRAME = C.IMU.frame_id
 
 
 def imu_cdr(stamp_ns: int, s: ImuSample) -> bytes:
-    """The CDR bytes of :func:`imu_msg` (rosbags' serialisation of it, byte for byte)."""
-    w, f = s.angular_velocity_radps, s.specific_force_mps2
-    gv, av = float(s.gyro_noise_sigma_radps) ** 2, float(s.accel_noise_sigma_mps2) ** 2
-    return _CDR_LE + _head(stamp_ns, _IMU_HEAD_FRAME) + _IMU_TAIL.pack(
-        0.0, 0.0, 0.0, 1.0, codec.COV_NOT_PROVIDED, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-        float(w[0]), float(w[1]), float(w[2]), gv, 0.0, 0.0, 0.0, gv, 0.0, 0.0, 0.0, gv,
-        float(f[0]), float(f[1]), float(f[2]), av, 0.0, 0.0, 0.0, av, 0.0, 0.0, 0.0, av)
+    """The CDR bytes of :func:`imu_msg` (:func:`mwcv_msgs_py.codec.imu_cdr`)."""
+    return codec.imu_cdr(stamp_ns, _IMU_HEAD_FRAME, s.angular_velocity_radps, s.specific_force_mps2,
+                         float(s.gyro_noise_sigma_radps) ** 2, float(s.accel_noise_sigma_mps2) ** 2)
 
 
 _ZEROS36 = (0.0,) * 36
@@ -127,11 +108,6 @@ def odom_cdr(stamp_ns: int, x_m: float, y_m: float, yaw_rad: float, speed_mps: f
     return codec.odometry_cdr(stamp_ns, C.GROUND_TRUTH.frame_id, child_frame_id, (x_m, y_m, 0.0),
                               codec.yaw_to_quaternion_xyzw(yaw_rad), (speed_mps, 0.0, 0.0),
                               (0.0, 0.0, yaw_rate_radps), _ZEROS36, _ZEROS36)
-
-
-def clock_cdr(t_ns: int) -> bytes:
-    """The CDR bytes of :func:`mwcv_msgs_py.codec.clock_msg` (rosgraph_msgs/Clock)."""
-    return _CLOCK.pack(_CDR_LE, *divmod(int(t_ns), _NS))
 
 
 def wheel_cmd_msg(T: Types, stamp_ns: int, u, status: int = 0, controller: str = "excitation"):

@@ -96,7 +96,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import typestore
-from mwcv_msgs_py.codec import bag_types, rclpy_types, stamp_from_cdr, stamp_ns as header_ns, wheel_array
+from mwcv_msgs_py.codec import bag_types, clock_cdr, rclpy_types, stamp_from_cdr, stamp_ns as header_ns, wheel_array
 from mwcv_msgs_py import health as H
 from mwcv_msgs_py.diagnostics import Updater
 from mwcv_msgs_py.node_util import Param, declare_all, never_called, run, take_all, take_node
@@ -105,7 +105,7 @@ from mwcv_msgs_py.plant_model import THESIS_TFS, WHEELS, HeadingPlant, PlantMode
 from mwcv_sim.core.lockstep import Lockstep
 from mwcv_sim.core.pacing import Pacer, max_debt_ticks
 from mwcv_sim.core.sensors import SENSOR_PARAMS, SensorSuite, truth_from_plant
-from mwcv_sim.msgs import clock_cdr, imu_cdr, odom_cdr, odom_msg, sensor_messages
+from mwcv_sim.msgs import imu_cdr, odom_cdr, odom_msg, sensor_messages
 
 PARAMS = [
     *[Param(f"tf_{w}_num", list(THESIS_TFS[w][0]), "deg per command unit", f"G_{w.upper()} numerator, descending powers of s (thesis Sec. 7.5)", read_only=True) for w in WHEELS],

@@ -11,7 +11,8 @@ from mwcv_msgs.msg import WheelCommands  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
-from mwcv_heading_ctrl.node import odom_heading_from_cdr, wheel_cmd_cdr, yaw_of_xyzw  # noqa: E402
+from mwcv_msgs_py.codec import odometry_heading_from_cdr, wheel_cmd_cdr  # noqa: E402
+from mwcv_msgs_py.units import xyzw_to_yaw  # noqa: E402
 from mwcv_msgs_py.units import quaternion_to_yaw  # noqa: E402
 
 # frame names of every length mod 8: each puts the pose at another alignment
@@ -33,13 +34,13 @@ def test_odom_heading_from_cdr_reads_what_rclpy_reads(frame, child):
     m.twist.twist.angular.z = -0.375
     m.twist.covariance = [-float(i) for i in range(36)]
     raw = serialize_message(m)
-    t, f, q, wz = odom_heading_from_cdr(raw)
+    t, f, q, wz = odometry_heading_from_cdr(raw)
     back = deserialize_message(raw, Odometry)
     assert t == 1234 * 1_000_000_000 + 567_890_123
     assert f == frame
     assert q == (o.x, o.y, o.z, o.w)
     assert wz == -0.375
-    assert yaw_of_xyzw(*q) == quaternion_to_yaw(back.pose.pose.orientation)
+    assert xyzw_to_yaw(*q) == quaternion_to_yaw(back.pose.pose.orientation)
 
 
 @pytest.mark.parametrize("frame", ["", "base_link", "v2/base_link", "b" * 13])

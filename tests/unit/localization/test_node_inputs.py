@@ -8,7 +8,7 @@ pytest.importorskip("rclpy")
 from mwcv_msgs.msg import WheelCommands  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 
-from mwcv_localization.msgconv import wheel_cmd_from_cdr  # noqa: E402
+from mwcv_msgs_py.codec import wheel_cmd_from_cdr  # noqa: E402
 
 
 @pytest.mark.parametrize("frame", ["", "b", "base_link", "v1/base_link", "x" * 8, "y" * 13])

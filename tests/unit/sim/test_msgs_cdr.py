@@ -1,5 +1,5 @@
 """The plant's per-tick messages written as CDR (mwcv_sim/msgs.py ``imu_cdr``, ``odom_cdr``,
-``clock_cdr``, issue 18 aim 4): byte for byte rosbags' serialisation of the builders' messages."""
+``codec.clock_cdr``, issue 18 aim 4): byte for byte rosbags' serialisation of the builders' messages."""
 from __future__ import annotations
 
 import math
@@ -11,7 +11,7 @@ from mwcv_msgs_py import codec
 from mwcv_msgs_py import contract as C
 from mwcv_msgs_py.bag import typestore
 from mwcv_sim.core.imu import ImuSample
-from mwcv_sim.msgs import clock_cdr, imu_cdr, imu_msg, odom_cdr, odom_msg
+from mwcv_sim.msgs import imu_cdr, imu_msg, odom_cdr, odom_msg
 
 STAMPS = [0, 10_000_000, 1_999_999_999, 123 * 1_000_000_000 + 456_789_012]
 
@@ -37,4 +37,4 @@ def test_odom_cdr_is_rosbags_serialisation(t_ns, child):
 
 @pytest.mark.parametrize("t_ns", STAMPS)
 def test_clock_cdr_is_rosbags_serialisation(t_ns):
-    assert clock_cdr(t_ns) == _ser(codec.clock_msg(codec.bag_types, t_ns), C.CLOCK.type)
+    assert codec.clock_cdr(t_ns) == _ser(codec.clock_msg(codec.bag_types, t_ns), C.CLOCK.type)
