@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 from scipy.linalg import expm
 
 from mwcv_localization.core import constraints, earth, ins, jit, outputs, standstill
@@ -161,6 +161,8 @@ def test_injection_kernel_gives_the_exponential_and_inverts_the_position_error(l
 @settings(max_examples=40, deadline=None)
 @given(lat=st.floats(-1.3, 1.3), v=vec3, rot=vec3, w=vec3, bias=vec3, pt=vec3,
        seed=st.integers(0, 2**31), row=st.sampled_from([1, 2]), r=st.floats(1e-4, 1.0))
+@example(lat=0.0, v=(0.0, 5e-324, 0.0), rot=(0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0), bias=(0.0, 0.0, 0.0),
+         pt=(0.0, 0.0, 0.0), seed=0, row=1, r=1.0)  # a subnormal residual: NIS 0.0 by underflow
 def test_nhc_update_kernel_gives_the_row_the_joseph_update_and_the_full_reset(lat, v, rot, w,
                                                                              bias, pt, seed,
                                                                              row, r):
@@ -197,9 +199,13 @@ def test_nhc_update_kernel_gives_the_row_the_joseph_update_and_the_full_reset(la
     assert _rel(v1, ref.v_enu_mps) <= 1e-9 and _rel(C1, ref.C_bn) <= 1e-12
     assert _rel(bg1, ref.b_g_radps) <= 1e-9 and _rel(ba1, ref.b_a_mps2) <= 1e-9
     assert _rel(P1, P_ref) <= 1e-8 and np.array_equal(P1, P1.T) and spd_ok(P1)
-    # the gate: refused, the state as given
+    # the gate: refused, the state as given. A gate of 0 accepts only a NIS of exactly 0.0
+    # (``nis <= gate``), which a tiny residual gives by underflow, not only y == 0: hypothesis
+    # found y = -7.4e-323 (a subnormal v), whose square is 0.0 (fresh clone, 2026-12-18)
     gated = jit.compiled(constraints.nhc_update)(*args[:-1], 0.0)
-    assert gated[0] == 0 or float(y[row - 1]) == 0.0
+    h_row = H[row - 1]
+    nis = float(y[row - 1]) ** 2 / (float(h_row @ P @ h_row) + r)
+    assert gated[0] == 0 or nis == 0.0
     if gated[0] == 0:
         assert gated[10] is P and gated[6] is nav.v_enu_mps
     # a covariance the Cholesky test refuses after the update: -1 (the caller's NavFilter.update)
