@@ -61,7 +61,15 @@ def _stamp_ns(stamp) -> int:
 
 
 def test_bridge_live_view_of_the_heading_loop(mwcv_graph, tmp_path):
-    g = mwcv_graph(_graph(tmp_path), rate=2.0)
+    # Real time, not 2x (issue 18, itest13; docs/testing.md "(issue 18, itest13)"): this test
+    # waits on wall-bound work, the planner's NLP build (5-29 s of wall time under load) and
+    # solves and the client's pumps, never on an amount of sim time (its 50 odometry frames are
+    # half a second of it), so the sim only has to run meanwhile, and at 2x the plant, the
+    # controller, the bridge and the probe paid twice the messages per wall second of that wait
+    # (and the vehicle had driven twice as far when the goals came). A B A B at load 9-21, CPU
+    # s of the test and its nodes (pytest -n 0 under /usr/bin/time): 2x 26.0, 18.9, 19.1, 26.9;
+    # 1x 14.3, 17.5, 13.0, 20.8 (lower in each of the four pairs)
+    g = mwcv_graph(_graph(tmp_path), rate=1.0)
     port = wait_port_file(tmp_path / "port", 30.0)
     assert port, "the bridge did not write its port"
     truth = g.topic("/ground_truth/odom")
