@@ -285,7 +285,12 @@ def test_replay_loop_through_the_fusion_gives_three_equal_passes(mwcv_graph, tmp
     offline = tmp_path / "offline"
     fuse_bag(bag, offline, load_params(COMMA_PARAMS), progress=False)
     ref = _passes(offline)[0]
-    g_spec = build_replay_graph(bag, rate=1.0, loop=True, fusion_params=[COMMA_PARAMS])
+    # played at 2x (issue 18, itest13; was 1x): its length is bag time (three passes of 6 s), and
+    # build_replay_graph scales the fusion's latency window with the rate (the same 0.1 s of wall
+    # time as at 1x; fusion_replay plays at 2x too). A B A B B at load 8-11: 1x
+    # 10.9, 9.5 CPU s, 48.7, 40.6 s; 2x 9.7, 8.9, 8.3 CPU s, 38.7, 35.8, 32.8 s (docs/testing.md
+    # "(issue 18, itest13)")
+    g_spec = build_replay_graph(bag, rate=2.0, loop=True, fusion_params=[COMMA_PARAMS])
     nodes = [{"name": n.name, "node": n.node, "parameters": n.parameters,
               "params_files": [str(f) for f in n.params_files], "required": n.required} for n in g_spec.nodes]
     g = mwcv_graph({"name": "loop", "nodes": nodes}, record=["/odometry/filtered", "/localization/status"])
