@@ -79,6 +79,19 @@ rate and tracked worse, so there the timer's one tick per call stays (the former
 catch-up of a tick per fresh command while the graph waited for the plant
 (``pace_catch_up_when_idle``, 2026-12-18) gained nothing in any A/B, the lead's quiet-machine
 one included (docs/orchestration.md), and was removed (graph12).
+
+Decision (issue 18 aim 4, ``pace_timer_calls_per_tick`` and ``pace_catch_up_max_lead_s``,
+graph13): above 2x real time the clock's timer is called twice a period, so a late call's tick
+is taken by the next call half a period later instead of being lost (one tick per call still);
+a tick that makes up time lost against the schedule (a late call's, or one a lockstep wait held
+back) is taken only while every input locked to is within ``pace_catch_up_max_lead_s`` (0.02 s;
++ the ``/clock`` granularity for the wheel commands) of it, not the lockstep's 0.05 s + the
+granularity. The plant's lead over the fusion's output is the loop's delay in sim time; making
+up every held-back tick at twice the rate ran the plant to the lockstep's bound ahead of the
+fusion, and the controller closing over up to 70 ms (its margin: 50 ms) rang: 0-8 command jumps
+in the lead's four 5x missions against 0-1 with one call a period (measurements:
+docs/orchestration.md). ``/diagnostics`` has the lead's distribution per input (``lead_ticks``;
+the run summary its p50, p99 and the share of steps >= 50 ms ahead).
 """
 from __future__ import annotations
 
@@ -147,9 +160,13 @@ PARAMS = [
     Param("pace_max_burst", 2, "ticks", "publish_clock: most ticks one timer call takes when catching up (the "
           "plant holds one wheel command over them: a sample-and-hold of that many ticks for the loop)", 1, 1000,
           read_only=True),
-    Param("pace_timer_calls_per_tick", 1, "", "publish_clock: timer calls per tick period; a call with no tick due "
-          "returns at once, so a call that came late leaves its tick to the next one a fraction of a period later "
-          "(in lockstep graphs, where a call takes at most one tick, the tick is no longer lost)", 1, 10,
+    Param("pace_timer_calls_per_tick", 0, "", "publish_clock: timer calls per tick period (0: 2 above 2x real "
+          "time, else 1); a call with no tick due returns at once, so a call that came late leaves its tick to the "
+          "next one a fraction of a period later (in lockstep graphs, where a call takes at most one tick, the tick "
+          "is no longer lost)", 0, 10, read_only=True),
+    Param("pace_catch_up_max_lead_s", 0.02, "s", "lockstep, pace_timer_calls_per_tick >= 2: a tick that makes up "
+          "time lost against the schedule is taken only while every input is within this sim time of it (+ the "
+          "/clock granularity for the wheel commands); on schedule the bound is lockstep_max_lag_s", 0.0, 10.0,
           read_only=True),
     Param("lockstep_max_wait_s", 0.5, "s", "lockstep: largest WALL time one step waits without progress of the "
           "input (a newer stamp; at most 10 x this in all); then the plant runs free (said in /diagnostics) until "
@@ -254,15 +271,21 @@ class PlantNode(Node):
                     raise ValueError(f"lockstep_max_lag_s ({p['lockstep_max_lag_s']:g}) must exceed one tick "
                                      f"({period_ns * 1e-9:g} s)")
                 # the controllers' clocks advance in /clock messages: k - 1 ticks more than the lag
-                bound = int(p["lockstep_max_lag_s"] * 1e9) + (self.clock_every - 1) * period_ns
-                self.locks[C.WHEEL_CMD.name] = Lockstep(bound, p["lockstep_max_wait_s"])
+                granularity = (self.clock_every - 1) * period_ns
+                bound = int(p["lockstep_max_lag_s"] * 1e9) + granularity
+                # the catch-up bound (pace_catch_up_max_lead_s, graph13): the wheel commands are
+                # stamped with the controller's /clock time (k - 1 ticks of granularity too), the
+                # fusion's output with the IMU sample's (the plant's own tick: none)
+                catch_up = int(p["pace_catch_up_max_lead_s"] * 1e9)
+                self.locks[C.WHEEL_CMD.name] = Lockstep(bound, p["lockstep_max_wait_s"], catch_up + granularity,
+                                                        period_ns)
                 if p["lockstep_odometry_topic"]:  # taken raw on the tick, only its stamp read
                     self._lock_take = take_node(self, "lockstep")
                     topic = self.resolve_topic_name(p["lockstep_odometry_topic"])
                     self._lock_sub = self._lock_take.create_subscription(Odometry, topic, never_called,
                                                                          qos_profile_sensor_data, raw=True)
                     self._lock_odom = topic
-                    self.locks[topic] = Lockstep(bound, p["lockstep_max_wait_s"])
+                    self.locks[topic] = Lockstep(bound, p["lockstep_max_wait_s"], catch_up, period_ns)
                 self._lock_marks = {n: (0, 0.0) for n in self.locks}  # (timeouts, waited s) at the last diagnostics
                 self.get_logger().info(
                     f"lockstep on {', '.join(self.locks)}: at most {bound * 1e-9:.3f} s of sim time ahead of the newest "
@@ -276,19 +299,20 @@ class PlantNode(Node):
             # pace_timer_calls_per_tick (issue 18 aim 4, the lead, 2026-12-18): in a lockstep graph a
             # call takes at most one tick (bursts made the commands rougher: docs/orchestration.md),
             # so with one call a period every call the executor serves later than a period loses
-            # its tick: the mission asked 5x reached 4.66-4.89x on a quiet machine with the lockstep
-            # waiting only 0.02-0.06 s of wall time in a 40 sim s window. With 2, a second call half
-            # a period later takes the tick still due (one with nothing due returns after
-            # Pacer.due; the ticks stay due at anchor + k P). Measured A B A B A B on the quiet
-            # machine (bench.scale rtf --rate 5 --window 40): 5.000, 4.998, 4.953x against 4.919,
-            # 4.730, 4.509x, 0 % stale in all, the plant's CPU the same. But the made-up tick comes
-            # half a period after the late one, less time for the fusion and the controller to
-            # answer it: in two `mwcv up mission --rate 5 --duration 60` pairs the commands were
-            # rougher in one (p99.9 of the on-time steps 0.62 against 0.18, 2 on-time jumps against
-            # 0) and the rate median of the plant's reports was not higher (4.09, 4.22 against
-            # 4.29, 4.77x). The default stays 1 (the loop's smoothness before the rate) until
-            # that is measured under load; 2 is the setting for a faster-than-real-time run.
-            n = int(p["pace_timer_calls_per_tick"])
+            # its tick: the mission asked 5x reached 4.66-4.89x on a quiet machine. With 2 a second
+            # call half a period later takes the tick still due (one with nothing due returns after
+            # Pacer.due). The lead's quiet-machine A/B (14:12-14:16, 4 mission pairs at 5x): 4.57-5.00x
+            # against 4.65-4.89x, but 0-8 command jumps against 0-1: two calls a period made up
+            # every tick the lockstep had held back at twice the rate asked, the plant ran to the
+            # lockstep's bound ahead of the fusion (recorder takes with the fusion >= 50 ms behind
+            # the plant: 2-32 % against 0.6-9 %) and the loop, closing over that delay, rang. Now
+            # a tick that makes up lost time waits for every input to be within its catch-up bound
+            # (pace_catch_up_max_lead_s; _lockstep_allows), so 2 is the default above 2x real time
+            # (0: automatic). At 2x and below the period (5-10 ms) is rarely missed (2x 0.999x,
+            # 1x 1.000x, graph11), so one call: the 1x and 2x graphs are unchanged, without the
+            # 100 empty calls per sim s a second call costs (docs/orchestration.md, graph13).
+            n = int(p["pace_timer_calls_per_tick"]) or (2 if p["realtime_factor"] > 2.0 else 1)
+            self.pace_calls = n
             self.create_timer(tick_s / p["realtime_factor"] / n, self._pace, clock=wall)
         else:
             self.create_timer(self.substeps * self.dt_s, self._tick)
@@ -335,32 +359,38 @@ class PlantNode(Node):
     def _next_step_ns(self) -> int:
         return self.sim_ns + self.substeps * int(round(self.dt_s * 1e9))
 
-    def _lockstep_allows(self, catch_up: bool = False) -> bool:
+    def _lockstep_allows(self, burst: bool = False, behind: bool = False) -> bool:
         """Whether every input locked to lets the next step go (mwcv_sim/core/lockstep.py).
 
-        ``catch_up``: the step is one more than the timer's one per call (the pacing's
-        catch-up, :mod:`mwcv_sim.core.pacing`). With no input spoken yet (a plant without a
+        ``burst``: the step is one more than one in this timer call (the pacing's catch-up in
+        bursts, :mod:`mwcv_sim.core.pacing`). With no input spoken yet (a plant without a
         controller or fusion) it goes, in bursts of up to ``pace_max_burst`` a call; once one has
         spoken, never (the tick stays due, no wait). Decision (measured, docs/orchestration.md):
-        in the mission no catch-up variant reached a higher rate than one tick per call, and
+        in the mission no burst variant reached a higher rate than one tick per call, and
         those that ran the graph as fast as the lockstep let it (bursts of 2 ticks a call; a tick
         per fresh command) tracked worse (RMS +0.06 to +0.5 deg in seven A B pairs) and once left
         a controller already behind (holding HOLD_STALE, whose commands do not lock) stale for
         7.6 s of sim time; a tick per fresh command only while the graph waited for the plant
         (``pace_catch_up_when_idle``, removed by graph12) gained nothing on a quiet machine
-        either (4.55, 4.62x against 4.73, 4.53x) and cost the fusion ~6 % more CPU per sim s."""
+        either (4.55, 4.62x against 4.73, 4.53x) and cost the fusion ~6 % more CPU per sim s.
+
+        ``behind``: the step makes up time lost against the schedule (more than the tick of the
+        current period due, with ``pace_timer_calls_per_tick`` >= 2: a tick half a period after
+        the last one); every input locked to is asked with its catch-up bound
+        (``pace_catch_up_max_lead_s``): the plant runs faster than asked only while the graph
+        keeps up (decision: the module docstring, graph13)."""
         to_ns = self._next_step_ns()
         if self._lock_sub is not None:
             raw = take_all(self._lock_sub)
             if raw:
                 self.locks[self._lock_odom].on_input(stamp_from_cdr(raw[-1]), to_ns, wall_s=time.monotonic())
-        if catch_up and (self._u_stamp_ns is not None or any(lk.newest_ns is not None for lk in self.locks.values())):
+        if burst and (self._u_stamp_ns is not None or any(lk.newest_ns is not None for lk in self.locks.values())):
             return False  # a controller or the fusion has spoken: one tick per timer call
         wall = time.monotonic()
         ok = True
         for name, lock in self.locks.items():
             timeouts = lock.timeouts
-            ok = lock.may_step(to_ns, wall) and ok  # every input asked: each keeps its own wait
+            ok = lock.may_step(to_ns, wall, behind) and ok  # every input asked: each keeps its own wait
             if lock.timeouts != timeouts:
                 self.get_logger().warn(
                     f"lockstep: nothing new on {name} within {lock.max_wait_s * 1e3:.0f} ms of wall time at sim "
@@ -374,11 +404,14 @@ class PlantNode(Node):
     def _pace(self) -> None:
         """The clock source's timer (and a command the lockstep waited for): every tick due on the
         wall-clock schedule (:mod:`mwcv_sim.core.pacing`), each one the lockstep allows; the first
-        is the timer's, the others a catch-up."""
-        for i in range(self.pacer.due(time.monotonic())):
+        is the timer's, the others a catch-up in a burst. With ``pace_timer_calls_per_tick`` >= 2
+        a tick taken while more than one is due makes up lost time: within the catch-up bound."""
+        n = self.pacer.due(time.monotonic())
+        for i in range(n):
             if self.locks:
                 timeouts = sum(lk.timeouts for lk in self.locks.values())
-                if not self._lockstep_allows(catch_up=i > 0):
+                behind = self.pace_calls > 1 and self.pacer.debt - i >= 2
+                if not self._lockstep_allows(burst=i > 0, behind=behind):
                     return  # waiting for the controller (lockstep): asked again at the next call or command
                 if sum(lk.timeouts for lk in self.locks.values()) != timeouts:  # a wait ran out: no burst
                     self._tick()
@@ -387,6 +420,8 @@ class PlantNode(Node):
                     return
             self._tick()
             self.pacer.took()
+            for lk in self.locks.values():
+                lk.took(self.sim_ns)  # the loop delay's distribution (/diagnostics)
 
     def _tick(self) -> None:
         """One publish period: ``substeps`` exact plant steps with the latest command held."""
@@ -456,11 +491,16 @@ class PlantNode(Node):
             else:
                 st.message = f"{rtf:.2f}x real time"
         self._rtf_mark = (wall, sim)
+        if self.locks:
+            st.add("lockstep_tick_s", self.substeps * self.dt_s)
         for name, lock in self.locks.items():
             st.add(f"lockstep {name} state", lock.state)
             st.add(f"lockstep {name} waits", lock.waits)
             st.add(f"lockstep {name} waited_s", lock.waited_s)
             st.add(f"lockstep {name} timeouts", lock.timeouts)
+            # steps taken by their lead over the input's newest stamp, in ticks (0, 1, ... and the
+            # last bin more): the loop delay's distribution (core/lockstep.py; report.clock_metrics)
+            st.add(f"lockstep {name} lead_ticks", " ".join(map(str, lock.lead_counts)))
             if lock.timeouts > self._lock_marks[name][0]:
                 st.merge(H.WARN, f"lockstep: nothing new on {name} within {lock.max_wait_s * 1e3:.0f} ms of wall time, "
                                  f"the simulation ran free ({lock.timeouts} times)")

@@ -120,6 +120,14 @@ def _sim_values(diag_msgs: list[tuple[float, Any]], t0: float, t1: float) -> dic
                 out[key] = float(vb) - float(a.get(key, "0"))
             except ValueError:
                 pass
+        elif key.startswith("lockstep ") and key.endswith(" lead_ticks") and "lockstep_tick_s" in b:
+            # the plant's lead over the input at each step in the window (the loop delay, graph13)
+            from mwcv_bringup.launch.report import lead_figures
+            cb = [int(c) for c in vb.split()]
+            ca = [int(c) for c in a.get(key, "").split()] or [0] * len(cb)
+            name = key[:-len(" lead_ticks")]
+            out.update({f"{name} {k}": v for k, v in
+                        lead_figures([y - x for x, y in zip(ca, cb)], float(b["lockstep_tick_s"])).items()})
     return out
 
 
@@ -216,7 +224,8 @@ def mission_rtf(work: Path, rates=(5.0, 10.0, 20.0), sim_window_s: float = 40.0,
         out[f"ratio_rtf_at_{r:g}x"] = res["ratio_realtime_factor"]
         out[f"cores_used_at_{r:g}x"] = res["cores_used"]
         out[f"stale_fraction_at_{r:g}x"] = res["stale_fraction"]
-        for key in [k for k in res if k.startswith("lockstep ") and k.endswith(("waits", "waited_s"))]:
+        for key in [k for k in res if k.startswith("lockstep ") and k.endswith(("waits", "waited_s", "lead_p99_s",
+                                                                                  "lead_share_ge_50ms"))]:
             out[f"{key}_at_{r:g}x"] = res[key]
         out.setdefault("per_rate", {})[f"{r:g}"] = res
     return out

@@ -193,10 +193,32 @@ def clock_metrics(rows: list[dict[str, str]]) -> dict[str, Any]:
     if rtf:
         res["realtime_factor_median"] = float(np.median(rtf))
         res["realtime_factor_target"] = float(rows[-1].get("realtime_factor_target", "nan"))
-    for key, val in (rows[-1].items() if rows else ()):
+    last = rows[-1] if rows else {}
+    for key, val in last.items():
         if key.startswith("lockstep ") and key.rsplit(" ", 1)[-1] in ("waits", "waited_s", "timeouts"):
             res[key.replace(" ", "_").replace("/", "")] = float(val)
+        elif key.startswith("lockstep ") and key.endswith(" lead_ticks") and "lockstep_tick_s" in last:
+            name = key[len("lockstep "):-len(" lead_ticks")].replace("/", "")
+            res.update({f"lockstep_{name}_{k}": v for k, v in
+                        lead_figures([int(c) for c in val.split()], float(last["lockstep_tick_s"])).items()})
     return res
+
+
+def lead_figures(counts: list[int], tick_s: float) -> dict[str, float]:
+    """The clock source's lead over a lockstep input at each step it took (the loop delay in sim
+    time; issue 18 aim 4, graph13), from its histogram ``counts[k]`` = steps ``k`` ticks ahead of
+    the input's newest stamp (the last bin: that many and more): the median and the 99th
+    percentile [s] (a bin's lead, the last bin's as its lower edge) and the share of steps
+    at least 0.05 s ahead (the mission controller's delay margin, docs/controllers.md)."""
+    c = np.asarray(counts, dtype=float)
+    n = c.sum()
+    if not n:
+        return {}
+    cum = np.cumsum(c) / n
+    k50, k99 = int(np.searchsorted(cum, 0.5)), int(np.searchsorted(cum, 0.99))
+    over = int(math.ceil(0.05 / tick_s - 1e-9))
+    return {"lead_p50_s": k50 * tick_s, "lead_p99_s": k99 * tick_s,
+            "lead_share_ge_50ms": float(c[over:].sum() / n) if over < len(c) else 0.0, "lead_steps": float(n)}
 
 
 def load_mission_series(bag: Path) -> dict[str, Any]:

@@ -48,6 +48,22 @@ A publisher whose stamps lag by design (a ``delay`` fault: its stamps follow the
 they do not advance while the plant waits) still costs one wait (it locks at its second message,
 makes no progress, runs out) and never re-locks until it catches up; a dead input one wait.
 
+The catch-up bound (``catch_up_ns``, 2026-12-18, graph13): a step the plant takes to make up
+time it lost against its wall-clock schedule (:mod:`.pacing`: ``may_step(..., catch_up=True)``)
+is allowed only within this tighter lead of the input, so the plant runs faster than the rate
+asked only while the input keeps up with it; on schedule the bound is ``bound_ns`` as before.
+Measured cause: the lead is the loop's delay in sim time (the controller closes on the fusion's
+output of a sample the plant published ``lead`` ago), and a plant that made up its ticks
+whatever the fusion's lag ran to the 70 ms bound and stayed there, beyond the 50 ms of delay
+the mission's controller tolerates: its commands rang (docs/orchestration.md, graph13). A
+catch-up refused is a wait like any other (the same timeout without progress), so a dead input
+still costs one wait.
+
+The lead of every step taken over the input's newest stamp is counted per tick of lead
+(``lead_counts``, with ``tick_ns``: bin ``k`` holds the steps ``k`` ticks ahead, the last one
+``LEAD_BINS - 1`` and more): the loop delay's distribution, on ``/diagnostics`` and in the run
+summary.
+
 No deadlock: every wait ends within ``max_wait_s`` of wall time after the input's last progress
 and within ``MAX_WAIT_FACTOR`` x ``max_wait_s`` in all. Bounding the lag bounds the controller's
 heading age: its clock is at most the plant's, which is at most ``bound_ns`` ahead of the
@@ -59,18 +75,27 @@ LOCKED, FREE = "locked", "free"
 #: a wait with progress lasts at most this many ``max_wait_s`` (an input creeping forward forever
 #: behind the bound, e.g. stamps from another time base, does not hold the plant for good)
 MAX_WAIT_FACTOR = 10.0
+#: bins of the lead histogram (``Lockstep.lead_counts``): 0 .. LEAD_BINS - 2 ticks, then "more"
+LEAD_BINS = 12
 
 
 class Lockstep:
     """The clock source's lockstep with one input (module docstring).
 
     ``bound_ns``: largest sim-time lead of a step over the input's newest stamp;
-    ``max_wait_s``: largest wall time one step waits before the plant runs free."""
+    ``max_wait_s``: largest wall time one step waits before the plant runs free;
+    ``catch_up_ns``: the largest lead of a catch-up step (default ``bound_ns``);
+    ``tick_ns``: the plant's tick, the bin width of :attr:`lead_counts` (None: not counted)."""
 
-    def __init__(self, bound_ns: int, max_wait_s: float) -> None:
-        if bound_ns <= 0 or max_wait_s < 0:
-            raise ValueError(f"lockstep bound {bound_ns} ns and max wait {max_wait_s} s must be positive")
+    def __init__(self, bound_ns: int, max_wait_s: float, catch_up_ns: int | None = None,
+                 tick_ns: int | None = None) -> None:
+        if bound_ns <= 0 or max_wait_s < 0 or (catch_up_ns is not None and catch_up_ns < 0):
+            raise ValueError(f"lockstep bound {bound_ns} ns, catch-up bound {catch_up_ns} ns and max wait "
+                             f"{max_wait_s} s must be positive")
         self.bound_ns = int(bound_ns)
+        self.catch_up_ns = self.bound_ns if catch_up_ns is None else min(int(catch_up_ns), self.bound_ns)
+        self.tick_ns = tick_ns
+        self.lead_counts = [0] * LEAD_BINS  # steps taken by lead over the newest stamp, in ticks
         self.max_wait_s = float(max_wait_s)
         self.state = FREE
         self.newest_ns: int | None = None  # newest counted stamp
@@ -101,10 +126,11 @@ class Lockstep:
                 if caught_up:
                     self.stalled = False
 
-    def may_step(self, to_ns: int, wall_s: float) -> bool:
-        """Whether the step to sim time ``to_ns`` is taken now (``wall_s``: a monotonic wall clock).
-        A refused step must be asked again (it is the same step until it is taken)."""
-        if self.state == FREE or to_ns - self.newest_ns <= self.bound_ns:
+    def may_step(self, to_ns: int, wall_s: float, catch_up: bool = False) -> bool:
+        """Whether the step to sim time ``to_ns`` is taken now (``wall_s``: a monotonic wall clock;
+        ``catch_up``: a step that makes up lost time, within ``catch_up_ns``). A refused step must
+        be asked again (it is the same step until it is taken)."""
+        if self.state == FREE or to_ns - self.newest_ns <= (self.catch_up_ns if catch_up else self.bound_ns):
             self._end_wait(wall_s)
             return True
         if self._wait_since is None:
@@ -121,6 +147,12 @@ class Lockstep:
         self.state = FREE
         self.stalled = True
         return True
+
+    def took(self, to_ns: int) -> None:
+        """The step to ``to_ns`` was taken: its lead over the newest stamp counted (``tick_ns``)."""
+        if self.tick_ns and self.newest_ns is not None:
+            k = max(0, (to_ns - self.newest_ns) // self.tick_ns)
+            self.lead_counts[min(int(k), LEAD_BINS - 1)] += 1
 
     @property
     def waiting(self) -> bool:

@@ -33,6 +33,17 @@ A lockstep wait that runs out (:meth:`Pacer.restart`: the input stalled for ``ma
 the plant goes free) drops the debt: what follows is a free-running plant whose input is
 late, and a burst would only make it later.
 ``max_debt = 1`` is the former behaviour (one tick per call, the missed ones dropped).
+
+With the timer called twice a period (``pace_timer_calls_per_tick``, 2 above 2x real time since
+2026-12-18, graph13) a lockstep graph's plant, still one tick per call, makes up the ticks a
+late call or a wait left due at up to twice the asked rate. :attr:`Pacer.debt` says when a tick
+is such a catch-up (2 or more due: more than the current period's), and the node then asks the
+lockstep with its tighter catch-up bound (:class:`~mwcv_sim.core.lockstep.Lockstep`
+``catch_up_ns``): the plant runs faster than asked only while its inputs keep up with it.
+Without that bound the lead's 5x missions reached 4.97-5.00x but the plant ran to the
+lockstep's bound ahead of the fusion and the loop, closing over that delay, rang
+(``tests/unit/sim/test_pacing.py`` has the rule on a fake consumer: the rate near the asked one,
+the lead beyond 50 ms rarer than with one call a period; docs/orchestration.md, graph13).
 """
 from __future__ import annotations
 
@@ -58,6 +69,7 @@ class Pacer:
         self.taken = 0     # ticks taken since the anchor
         self.dropped = 0   # ticks dropped by restarts of the schedule (the simulation slowed)
         self.restarts = 0  # times the debt exceeded max_debt
+        self.debt = 0      # ticks due and not taken at the last due() (before max_burst): >= 2 is behind
 
     def due(self, wall_s: float) -> int:
         """Ticks to take now: those due at ``wall_s`` and not taken yet, at most ``max_burst``
@@ -72,6 +84,7 @@ class Pacer:
             self.dropped += excess
             self.restarts += 1
             debt = self.max_debt
+        self.debt = max(0, debt)
         return max(0, min(debt, self.max_burst))
 
     def restart(self, wall_s: float) -> None:

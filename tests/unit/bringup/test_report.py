@@ -113,3 +113,29 @@ def test_clock_metrics_median_rate_and_the_lockstep_counters_at_the_end():
     assert m["lockstep_wheel_cmd_waits"] == 40.0 and m["lockstep_wheel_cmd_waited_s"] == pytest.approx(0.4)
     assert not any("state" in k for k in m)  # the state is not a number
     assert clock_metrics([]) == {}  # no clock source in the graph
+
+
+@settings(max_examples=100, deadline=None)
+@given(counts=st.lists(st.integers(0, 500), min_size=12, max_size=12).filter(lambda c: sum(c) > 0))
+def test_the_lead_figures_are_the_histograms_percentiles_and_share(counts):
+    """lockstep lead_ticks (the plant's lead over an input at each step, per tick of 10 ms) as the
+    percentiles and the >= 50 ms share of the expanded sample of leads."""
+    from mwcv_bringup.launch.report import lead_figures
+
+    tick = 0.01
+    leads = np.repeat(np.arange(len(counts)) * tick, counts)
+    f = lead_figures(counts, tick)
+    assert f["lead_steps"] == len(leads)
+    assert f["lead_p50_s"] == pytest.approx(np.quantile(leads, 0.5, method="inverted_cdf"))
+    assert f["lead_p99_s"] == pytest.approx(np.quantile(leads, 0.99, method="inverted_cdf"))
+    assert f["lead_share_ge_50ms"] == pytest.approx(np.mean(leads >= 0.05 - 1e-9))
+
+
+def test_clock_metrics_carry_the_lead_figures_of_each_input():
+    from mwcv_bringup.launch.report import clock_metrics
+
+    rows = [{"realtime_factor": "4.9", "lockstep_tick_s": "0.01",
+             "lockstep /odometry/local lead_ticks": "0 90 5 3 1 1 0 0 0 0 0 0"}]
+    m = clock_metrics(rows)
+    assert (m["lockstep_odometrylocal_lead_p50_s"], m["lockstep_odometrylocal_lead_p99_s"]) == (0.01, 0.04)
+    assert m["lockstep_odometrylocal_lead_share_ge_50ms"] == pytest.approx(0.01)

@@ -166,3 +166,53 @@ def test_two_calls_a_period_keep_the_rate_with_one_tick_per_call(seed):
     # never more than one tick a call and none early: at most one due tick per half period, and
     # never ahead of the schedule
     assert twice.taken <= asked
+
+
+def run_with_consumer(calls_per_tick: int, catch_up_ns: int | None, seed: int, seconds: float = 10.0):
+    """The mission's loop in miniature: the plant (one tick a call once its input has spoken, as
+    plant_node._pace; with 2+ calls a period a tick taken while more than one is due asks the
+    lockstep with its catch-up bound) and a consumer, the fusion, that answers every tick's
+    sample in order after a service of 0.96-1.56 ms (0.6 of a core at 5x) plus a 5-30 ms stall
+    in 1 % of the samples. Returns (rate reached / asked, the plant's lead over the newest answer
+    at each tick taken, ms): the lead is the loop's delay in sim time."""
+    from mwcv_sim.core.lockstep import Lockstep
+
+    rng = random.Random(seed)
+    tick = 10_000_000
+    pacer = Pacer(P, max_debt_ticks(0.1, 0.01), anchor_s=0.0, max_burst=2)
+    lock = Lockstep(70_000_000, 0.5, catch_up_ns)
+    sim, free_at, answers, k, leads = 0, 0.0, [], 0, []
+    for call in rcl_timer_calls(P / calls_per_tick, seconds, scheduler_late(rng)):
+        while k < len(answers) and answers[k][0] <= call:  # the consumer's answers by now
+            lock.on_input(answers[k][1], sim + tick, wall_s=answers[k][0])
+            k += 1
+        if pacer.due(call):
+            behind = calls_per_tick > 1 and pacer.debt >= 2
+            if lock.may_step(sim + tick, call, behind):
+                sim += tick
+                pacer.took()
+                start = max(call, free_at) + (rng.uniform(0.005, 0.03) if rng.random() < 0.01 else 0.0)
+                free_at = start + rng.uniform(0.8, 1.3) * 0.0012
+                answers.append((free_at, sim))
+                leads.append((sim - (lock.newest_ns if lock.newest_ns is not None else sim)) / 1e6)
+    return sim / 1e9 / seconds / (0.01 / P), leads
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_two_calls_a_period_catch_up_only_while_the_consumer_keeps_up(seed):
+    """The rule of pace_catch_up_max_lead_s (graph13): two calls a period make up the ticks a late
+    call or a lockstep wait left due, but at twice the asked rate a consumer at 0.6 of a core
+    falls behind, and without a catch-up bound the plant ran to the lockstep's 70 ms bound ahead
+    of it and stayed there (the loop's delay beyond the mission controller's 50 ms: the lead's
+    5x missions rang, 0-8 command jumps against 0-1). With the bound the rate stays near the
+    asked one and the lead beyond 50 ms is rarer than with one call a period, which makes up
+    nothing."""
+    once_rate, once = run_with_consumer(1, None, seed)
+    free_rate, free = run_with_consumer(2, None, seed)
+    rate, bounded = run_with_consumer(2, 20_000_000, seed)
+    share = lambda leads: sum(lead >= 50 for lead in leads) / len(leads)
+    assert once_rate < 0.93 and free_rate > 0.98  # the ticks lost with one call, made up with two
+    assert rate > 0.96 and rate > once_rate + 0.05  # the catch-up bound keeps most of that
+    assert share(free) > 0.08  # without it: the plant at the lockstep's bound ahead of the consumer
+    assert share(bounded) < 0.5 * share(once) and share(bounded) < 0.2 * share(free), (
+        share(bounded), share(once), share(free))
