@@ -93,6 +93,9 @@ READY_PERIOD_S = 0.2
 READY_CHECK_S = 0.05
 
 _DEPTH = 100  # subscription queue: 1 s of a 100 Hz topic while the executor is busy
+#: every this many looks at the graph the publishers' QoS of every topic is asked again, not only
+#: of those whose publisher count changed (_discover: 5 s at the default 0.5 s period)
+FULL_DISCOVERY_EVERY = 10
 
 
 def hidden(name: str) -> bool:
@@ -216,6 +219,8 @@ class RecorderNode(Node):
 
     def _start(self, p: dict, out: str) -> None:
         self._subs: dict[str, tuple] = {}  # name -> (subscription, qos, type)
+        self._pub_counts: dict[str, int] = {}  # publishers per topic at the last look (_discover)
+        self._looks = 0
         self._registered: set[str] = set()
         self._warned: set[str] = set()
         if p["take_period_s"] > 0:  # polled subscriptions (decision in the module docstring), before any
@@ -341,9 +346,23 @@ class RecorderNode(Node):
         return True
 
     def _discover(self) -> None:
+        """New topics and publishers (every ``discovery_period_s``). Decision (issue 18 aim 4,
+        graph13): the publishers' QoS (``get_publishers_info_by_topic``: a Python object per
+        endpoint with its profile) is asked only for a topic whose publisher count changed since
+        the last look, and for all of them every ``FULL_DISCOVERY_EVERY`` looks (a publisher
+        replaced by one with another profile between two looks); asked for all ~27 topics of the
+        mission every 0.5 s it was 32 % of the recorder's main thread at 5x (graph12's profile),
+        a count is one rcl call (the measurement: docs/orchestration.md, graph13)."""
+        self._looks += 1
+        full = self._looks % FULL_DISCOVERY_EVERY == 0
         for name, types in self.get_topic_names_and_types():
             if not types or not self._wanted(name):
                 continue
+            count = self.count_publishers(name)
+            if not full and self._pub_counts.get(name) == count and (
+                    name in self._warned or (name in self._subs and name in self._registered)):
+                continue  # nothing new since the last look (a topic seen without publishers: looked at again)
+            self._pub_counts[name] = count
             offered = self._offered(name)
             if not offered:
                 continue
