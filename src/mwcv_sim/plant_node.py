@@ -84,7 +84,7 @@ Decision (issue 18 aim 4, ``pace_timer_calls_per_tick`` and ``pace_catch_up_max_
 graph13): above 2x real time the clock's timer is called twice a period, so a late call's tick
 is taken by the next call half a period later instead of being lost (one tick per call still);
 a tick that makes up time lost against the schedule (a late call's, or one a lockstep wait held
-back) is taken only while every input locked to is within ``pace_catch_up_max_lead_s`` (0.02 s;
+back) is taken only while every input locked to is within ``pace_catch_up_max_lead_s`` (0.03 s;
 + the ``/clock`` granularity for the wheel commands) of it, not the lockstep's 0.05 s + the
 granularity. The plant's lead over the fusion's output is the loop's delay in sim time; making
 up every held-back tick at twice the rate ran the plant to the lockstep's bound ahead of the
@@ -164,7 +164,7 @@ PARAMS = [
           "time, else 1); a call with no tick due returns at once, so a call that came late leaves its tick to the "
           "next one a fraction of a period later (in lockstep graphs, where a call takes at most one tick, the tick "
           "is no longer lost)", 0, 10, read_only=True),
-    Param("pace_catch_up_max_lead_s", 0.02, "s", "lockstep, pace_timer_calls_per_tick >= 2: a tick that makes up "
+    Param("pace_catch_up_max_lead_s", 0.03, "s", "lockstep, pace_timer_calls_per_tick >= 2: a tick that makes up "
           "time lost against the schedule is taken only while every input is within this sim time of it (+ the "
           "/clock granularity for the wheel commands); on schedule the bound is lockstep_max_lag_s", 0.0, 10.0,
           read_only=True),

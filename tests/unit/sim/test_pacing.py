@@ -209,7 +209,7 @@ def test_two_calls_a_period_catch_up_only_while_the_consumer_keeps_up(seed):
     nothing."""
     once_rate, once = run_with_consumer(1, None, seed)
     free_rate, free = run_with_consumer(2, None, seed)
-    rate, bounded = run_with_consumer(2, 20_000_000, seed)
+    rate, bounded = run_with_consumer(2, 30_000_000, seed)
     share = lambda leads: sum(lead >= 50 for lead in leads) / len(leads)
     assert once_rate < 0.93 and free_rate > 0.98  # the ticks lost with one call, made up with two
     assert rate > 0.96 and rate > once_rate + 0.05  # the catch-up bound keeps most of that

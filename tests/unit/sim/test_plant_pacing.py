@@ -157,15 +157,15 @@ def test_the_default_calls_the_clock_timer_twice_a_period_above_2x(plant, rate, 
 def test_behind_schedule_a_tick_waits_for_the_inputs_to_keep_up(plant):
     """Two calls a period (the default at 5x), the controller spoken: a tick that makes up time lost
     against the schedule (more than the current period's tick due) is taken only while the
-    newest fresh command is within the catch-up bound (pace_catch_up_max_lead_s 0.02 s + the
-    /clock granularity, 2 ticks at 5x: 40 ms), not the lockstep's 70 ms; on schedule the
+    newest fresh command is within the catch-up bound (pace_catch_up_max_lead_s 0.03 s + the
+    /clock granularity, 2 ticks at 5x: 50 ms), not the lockstep's 70 ms; on schedule the
     lockstep's bound holds as before. One tick per call throughout."""
     from mwcv_msgs.msg import WheelCommands
 
     node, wall = plant(lockstep="true")
     assert node.pace_calls == 2
     lock = node.locks["/wheel_cmd"]
-    assert (lock.bound_ns, lock.catch_up_ns) == (70_000_000, 40_000_000)
+    assert (lock.bound_ns, lock.catch_up_ns) == (70_000_000, 50_000_000)
     t0 = wall[0]
     node._on_cmd(_cmd(WheelCommands.STATUS_OK, 0))  # the controller at sim 0
     wall[0] = t0 + 9 * PERIOD_S  # 9 ticks due: behind the schedule
@@ -173,20 +173,20 @@ def test_behind_schedule_a_tick_waits_for_the_inputs_to_keep_up(plant):
     for _ in range(8):
         node._pace()
         sims.append(node.sim_ns // TICK_NS)
-    assert sims == [1, 2, 3, 4, 4, 4, 4, 4]  # one a call, up to 40 ms ahead of the command; then it waits
+    assert sims == [1, 2, 3, 4, 5, 5, 5, 5]  # one a call, up to 50 ms ahead of the command; then it waits
     assert lock.waiting
-    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 40_000_000))  # the controller keeps up: the plant goes on
-    assert node.sim_ns == 5 * TICK_NS  # (the command ends the wait: a tick at once)
+    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 30_000_000))  # the controller keeps up: the plant goes on
+    assert node.sim_ns == 6 * TICK_NS  # (the command ends the wait: a tick at once)
     for _ in range(6):
         node._pace()
         sims.append(node.sim_ns // TICK_NS)
-    # 40 ms ahead of the newest command again (8), then the 9th and last tick due is the current
-    # period's (on schedule): the lockstep's bound, 50 ms ahead of it, allowed; then nothing due
-    assert sims[-6:] == [6, 7, 8, 9, 9, 9] and node.pacer.debt == 0
+    # 50 ms ahead of the newest command again (8), then the 9th and last tick due is the current
+    # period's (on schedule): the lockstep's bound, 60 ms ahead of it, allowed; then nothing due
+    assert sims[-6:] == [7, 8, 9, 9, 9, 9] and node.pacer.debt == 0
     steps = []
     for k in range(10, 14):
-        wall[0] = t0 + k * PERIOD_S  # on schedule, one tick due a period, the controller silent at 40 ms
+        wall[0] = t0 + k * PERIOD_S  # on schedule, one tick due a period, the controller silent at 30 ms
         node._pace()
         steps.append(node.sim_ns // TICK_NS)
-    assert steps == [10, 11, 11, 11]  # up to 70 ms ahead of it, then the wait
-    assert sum(lock.lead_counts) == 11  # every step taken counted by its lead (the loop delay)
+    assert steps == [10, 10, 10, 10]  # up to 70 ms ahead of it, then the wait
+    assert sum(lock.lead_counts) == 10  # every step taken counted by its lead (the loop delay)
