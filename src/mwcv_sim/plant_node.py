@@ -84,9 +84,10 @@ Decision (issue 18 aim 4, ``pace_timer_calls_per_tick`` and ``pace_catch_up_max_
 graph13): above 2x real time the clock's timer is called twice a period, so a late call's tick
 is taken by the next call half a period later instead of being lost (one tick per call still);
 a tick that makes up time lost against the schedule (a late call's, or one a lockstep wait held
-back) is taken only while every input locked to is within ``pace_catch_up_max_lead_s`` (0.03 s;
-+ the ``/clock`` granularity for the wheel commands) of it, not the lockstep's 0.05 s + the
-granularity. The plant's lead over the fusion's output is the loop's delay in sim time; making
+back) faster than asked (less than a period after the last tick) is taken only while every
+input locked to is within ``pace_catch_up_max_lead_s`` (0.03 s; + the ``/clock`` granularity
+for the wheel commands) of it, not the lockstep's 0.05 s + the granularity; a tick a period or
+more after the last one has the lockstep's bound, as with one call a period. The plant's lead over the fusion's output is the loop's delay in sim time; making
 up every held-back tick at twice the rate ran the plant to the lockstep's bound ahead of the
 fusion, and the controller closing over up to 70 ms (its margin: 50 ms) rang: 0-8 command jumps
 in the lead's four 5x missions against 0-1 with one call a period (measurements:
@@ -165,9 +166,9 @@ PARAMS = [
           "next one a fraction of a period later (in lockstep graphs, where a call takes at most one tick, the tick "
           "is no longer lost)", 0, 10, read_only=True),
     Param("pace_catch_up_max_lead_s", 0.03, "s", "lockstep, pace_timer_calls_per_tick >= 2: a tick that makes up "
-          "time lost against the schedule is taken only while every input is within this sim time of it (+ the "
-          "/clock granularity for the wheel commands); on schedule the bound is lockstep_max_lag_s", 0.0, 10.0,
-          read_only=True),
+          "time lost against the schedule faster than asked (less than a period after the last) is taken only while "
+          "every input is within this sim time of it (+ the /clock granularity for the wheel commands); any other "
+          "tick has lockstep_max_lag_s", 0.0, 10.0, read_only=True),
     Param("lockstep_max_wait_s", 0.5, "s", "lockstep: largest WALL time one step waits without progress of the "
           "input (a newer stamp; at most 10 x this in all); then the plant runs free (said in /diagnostics) until "
           "the input catches up", 0.0, 10.0, read_only=True),
@@ -313,6 +314,7 @@ class PlantNode(Node):
             # 100 empty calls per sim s a second call costs (docs/orchestration.md, graph13).
             n = int(p["pace_timer_calls_per_tick"]) or (2 if p["realtime_factor"] > 2.0 else 1)
             self.pace_calls = n
+            self._last_tick_wall: float | None = None  # wall time of the last tick (a catch-up runs faster)
             self.create_timer(tick_s / p["realtime_factor"] / n, self._pace, clock=wall)
         else:
             self.create_timer(self.substeps * self.dt_s, self._tick)
@@ -374,9 +376,9 @@ class PlantNode(Node):
         (``pace_catch_up_when_idle``, removed by graph12) gained nothing on a quiet machine
         either (4.55, 4.62x against 4.73, 4.53x) and cost the fusion ~6 % more CPU per sim s.
 
-        ``behind``: the step makes up time lost against the schedule (more than the tick of the
-        current period due, with ``pace_timer_calls_per_tick`` >= 2: a tick half a period after
-        the last one); every input locked to is asked with its catch-up bound
+        ``behind``: the step makes up time lost against the schedule faster than asked (more
+        than the tick of the current period due, with ``pace_timer_calls_per_tick`` >= 2, less
+        than a period after the last tick); every input locked to is asked with its catch-up bound
         (``pace_catch_up_max_lead_s``): the plant runs faster than asked only while the graph
         keeps up (decision: the module docstring, graph13)."""
         to_ns = self._next_step_ns()
@@ -410,16 +412,23 @@ class PlantNode(Node):
         for i in range(n):
             if self.locks:
                 timeouts = sum(lk.timeouts for lk in self.locks.values())
-                behind = self.pace_calls > 1 and self.pacer.debt - i >= 2
+                # a catch-up: more than this period's tick due, and less than a period since the
+                # last tick (faster than asked); a tick a period or more after the last one is no
+                # faster than one call a period would go: the lockstep's bound (decision: docstring)
+                wall = time.monotonic()
+                behind = (self.pace_calls > 1 and self.pacer.debt - i >= 2 and self._last_tick_wall is not None
+                          and wall - self._last_tick_wall < 0.9 * self.pacer.period_s)
                 if not self._lockstep_allows(burst=i > 0, behind=behind):
                     return  # waiting for the controller (lockstep): asked again at the next call or command
                 if sum(lk.timeouts for lk in self.locks.values()) != timeouts:  # a wait ran out: no burst
                     self._tick()
                     self.pacer.took()
+                    self._last_tick_wall = time.monotonic()
                     self.pacer.restart(time.monotonic())
                     return
             self._tick()
             self.pacer.took()
+            self._last_tick_wall = time.monotonic()
             for lk in self.locks.values():
                 lk.took(self.sim_ns)  # the loop delay's distribution (/diagnostics)
 

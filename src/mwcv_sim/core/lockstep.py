@@ -49,9 +49,10 @@ they do not advance while the plant waits) still costs one wait (it locks at its
 makes no progress, runs out) and never re-locks until it catches up; a dead input one wait.
 
 The catch-up bound (``catch_up_ns``, 2026-12-18, graph13): a step the plant takes to make up
-time it lost against its wall-clock schedule (:mod:`.pacing`: ``may_step(..., catch_up=True)``)
-is allowed only within this tighter lead of the input, so the plant runs faster than the rate
-asked only while the input keeps up with it; on schedule the bound is ``bound_ns`` as before.
+time it lost against its wall-clock schedule faster than the rate asked (:mod:`.pacing`; the node
+decides which: ``may_step(..., catch_up=True)``) is allowed only within this tighter lead of the
+input, so the plant runs faster than asked only while the input keeps up with it; any other step
+has ``bound_ns`` as before.
 Measured cause: the lead is the loop's delay in sim time (the controller closes on the fusion's
 output of a sample the plant published ``lead`` ago), and a plant that made up its ticks
 whatever the fusion's lag ran to the 70 ms bound and stayed there, beyond the 50 ms of delay

@@ -36,14 +36,15 @@ late, and a burst would only make it later.
 
 With the timer called twice a period (``pace_timer_calls_per_tick``, 2 above 2x real time since
 2026-12-18, graph13) a lockstep graph's plant, still one tick per call, makes up the ticks a
-late call or a wait left due at up to twice the asked rate. :attr:`Pacer.debt` says when a tick
-is such a catch-up (2 or more due: more than the current period's), and the node then asks the
-lockstep with its tighter catch-up bound (:class:`~mwcv_sim.core.lockstep.Lockstep`
-``catch_up_ns``): the plant runs faster than asked only while its inputs keep up with it.
+late call or a wait left due at up to twice the asked rate. A tick is such a catch-up when
+:attr:`Pacer.debt` is 2 or more (more than the current period's tick due) and it would come less
+than a period after the last one; the node then asks the lockstep with its tighter catch-up
+bound (:class:`~mwcv_sim.core.lockstep.Lockstep` ``catch_up_ns``): the plant runs faster than
+asked only while its inputs keep up with it, and never slower than one call a period would.
 Without that bound the lead's 5x missions reached 4.97-5.00x but the plant ran to the
 lockstep's bound ahead of the fusion and the loop, closing over that delay, rang
-(``tests/unit/sim/test_pacing.py`` has the rule on a fake consumer: the rate near the asked one,
-the lead beyond 50 ms rarer than with one call a period; docs/orchestration.md, graph13).
+(``tests/unit/sim/test_pacing.py`` has the rule on a fake consumer: the rate of two calls a
+period, the lead of one; docs/orchestration.md, graph13).
 """
 from __future__ import annotations
 

@@ -181,16 +181,18 @@ def run_with_consumer(calls_per_tick: int, catch_up_ns: int | None, seed: int, s
     tick = 10_000_000
     pacer = Pacer(P, max_debt_ticks(0.1, 0.01), anchor_s=0.0, max_burst=2)
     lock = Lockstep(70_000_000, 0.5, catch_up_ns)
-    sim, free_at, answers, k, leads = 0, 0.0, [], 0, []
+    sim, free_at, answers, k, leads, last = 0, 0.0, [], 0, [], None
     for call in rcl_timer_calls(P / calls_per_tick, seconds, scheduler_late(rng)):
         while k < len(answers) and answers[k][0] <= call:  # the consumer's answers by now
             lock.on_input(answers[k][1], sim + tick, wall_s=answers[k][0])
             k += 1
         if pacer.due(call):
-            behind = calls_per_tick > 1 and pacer.debt >= 2
+            # a catch-up: behind the schedule and less than a period after the last tick
+            behind = calls_per_tick > 1 and pacer.debt >= 2 and last is not None and call - last < 0.9 * P
             if lock.may_step(sim + tick, call, behind):
                 sim += tick
                 pacer.took()
+                last = call
                 start = max(call, free_at) + (rng.uniform(0.005, 0.03) if rng.random() < 0.01 else 0.0)
                 free_at = start + rng.uniform(0.8, 1.3) * 0.0012
                 answers.append((free_at, sim))
@@ -203,16 +205,16 @@ def test_two_calls_a_period_catch_up_only_while_the_consumer_keeps_up(seed):
     """The rule of pace_catch_up_max_lead_s (graph13): two calls a period make up the ticks a late
     call or a lockstep wait left due, but at twice the asked rate a consumer at 0.6 of a core
     falls behind, and without a catch-up bound the plant ran to the lockstep's 70 ms bound ahead
-    of it and stayed there (the loop's delay beyond the mission controller's 50 ms: the lead's
-    5x missions rang, 0-8 command jumps against 0-1). With the bound the rate stays near the
-    asked one and the lead beyond 50 ms is rarer than with one call a period, which makes up
-    nothing."""
+    of it (the loop's delay beyond the mission controller's 50 ms: the lead's 5x missions rang,
+    0-8 command jumps against 0-1). With the bound a tick faster than asked waits for the
+    consumer to be within it (a tick a period after the last goes under the lockstep's bound,
+    as with one call): the rate of two calls, the lead of one."""
     once_rate, once = run_with_consumer(1, None, seed)
     free_rate, free = run_with_consumer(2, None, seed)
     rate, bounded = run_with_consumer(2, 30_000_000, seed)
     share = lambda leads: sum(lead >= 50 for lead in leads) / len(leads)
     assert once_rate < 0.93 and free_rate > 0.98  # the ticks lost with one call, made up with two
-    assert rate > 0.96 and rate > once_rate + 0.05  # the catch-up bound keeps most of that
-    assert share(free) > 0.08  # without it: the plant at the lockstep's bound ahead of the consumer
-    assert share(bounded) < 0.5 * share(once) and share(bounded) < 0.2 * share(free), (
+    assert rate > 0.98 and rate > once_rate + 0.08  # the catch-up bound keeps that
+    assert share(free) > 0.1  # without it: the plant at the lockstep's bound ahead of the consumer
+    assert share(bounded) <= share(once) + 0.01 and share(bounded) < 0.5 * share(free), (
         share(bounded), share(once), share(free))

@@ -158,8 +158,9 @@ def test_behind_schedule_a_tick_waits_for_the_inputs_to_keep_up(plant):
     """Two calls a period (the default at 5x), the controller spoken: a tick that makes up time lost
     against the schedule (more than the current period's tick due) is taken only while the
     newest fresh command is within the catch-up bound (pace_catch_up_max_lead_s 0.03 s + the
-    /clock granularity, 2 ticks at 5x: 50 ms), not the lockstep's 70 ms; on schedule the
-    lockstep's bound holds as before. One tick per call throughout."""
+    /clock granularity, 2 ticks at 5x: 50 ms), not the lockstep's 70 ms, when it comes less than
+    a period after the last tick (faster than asked); on schedule, or a period after the last
+    tick, the lockstep's bound holds as before. One tick per call throughout."""
     from mwcv_msgs.msg import WheelCommands
 
     node, wall = plant(lockstep="true")
@@ -189,4 +190,17 @@ def test_behind_schedule_a_tick_waits_for_the_inputs_to_keep_up(plant):
         node._pace()
         steps.append(node.sim_ns // TICK_NS)
     assert steps == [10, 10, 10, 10]  # up to 70 ms ahead of it, then the wait
-    assert sum(lock.lead_counts) == 10  # every step taken counted by its lead (the loop delay)
+    # behind the schedule again, the controller 50 ms behind: a tick less than a period after the
+    # last one (faster than asked) waits for it; one a period after the last goes under the
+    # lockstep's bound (never slower than one call a period)
+    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 60_000_000))
+    assert node.sim_ns == 11 * TICK_NS  # (the wait ended: 50 ms ahead of the command)
+    wall[0] = t0 + 16 * PERIOD_S  # 5 more due
+    node._pace()
+    assert node.sim_ns == 12 * TICK_NS  # 3 periods after the last tick: the lockstep's bound (60 ms)
+    node._pace()
+    assert node.sim_ns == 12 * TICK_NS  # at once after it (faster than asked), 70 ms ahead: refused
+    wall[0] += PERIOD_S
+    node._pace()
+    assert node.sim_ns == 13 * TICK_NS  # a period after the last tick: within the lockstep's 70 ms
+    assert sum(lock.lead_counts) == 13  # every step taken counted by its lead (the loop delay)
