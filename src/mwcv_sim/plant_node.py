@@ -169,6 +169,9 @@ PARAMS = [
           "time lost against the schedule faster than asked (less than a period after the last) is taken only while "
           "every input is within this sim time of it (+ the /clock granularity for the wheel commands); any other "
           "tick has lockstep_max_lag_s", 0.0, 10.0, read_only=True),
+    # graph13: the held variant, smoother under load but slower there (docs/orchestration.md)
+    Param("pace_catch_up_hold", False, "", "pace_catch_up_max_lead_s for every tick taken behind the schedule, also "
+          "one a period after the last (the plant then never leads a lagging graph by more than it)", read_only=True),
     Param("lockstep_max_wait_s", 0.5, "s", "lockstep: largest WALL time one step waits without progress of the "
           "input (a newer stamp; at most 10 x this in all); then the plant runs free (said in /diagnostics) until "
           "the input catches up", 0.0, 10.0, read_only=True),
@@ -315,6 +318,7 @@ class PlantNode(Node):
             n = int(p["pace_timer_calls_per_tick"]) or (2 if p["realtime_factor"] > 2.0 else 1)
             self.pace_calls = n
             self._last_tick_wall: float | None = None  # wall time of the last tick (a catch-up runs faster)
+            self.pace_hold = bool(p["pace_catch_up_hold"])
             self.create_timer(tick_s / p["realtime_factor"] / n, self._pace, clock=wall)
         else:
             self.create_timer(self.substeps * self.dt_s, self._tick)
@@ -416,8 +420,8 @@ class PlantNode(Node):
                 # last tick (faster than asked); a tick a period or more after the last one is no
                 # faster than one call a period would go: the lockstep's bound (decision: docstring)
                 wall = time.monotonic()
-                behind = (self.pace_calls > 1 and self.pacer.debt - i >= 2 and self._last_tick_wall is not None
-                          and wall - self._last_tick_wall < 0.9 * self.pacer.period_s)
+                behind = (self.pace_calls > 1 and self.pacer.debt - i >= 2 and (self.pace_hold or (
+                    self._last_tick_wall is not None and wall - self._last_tick_wall < 0.9 * self.pacer.period_s)))
                 if not self._lockstep_allows(burst=i > 0, behind=behind):
                     return  # waiting for the controller (lockstep): asked again at the next call or command
                 if sum(lk.timeouts for lk in self.locks.values()) != timeouts:  # a wait ran out: no burst

@@ -28,7 +28,8 @@
     pace_max_debt_s: 0.1      # publish_clock: sim time caught up after falling behind the wall-clock schedule (late timer calls, lockstep waits); beyond: the sim slows (mwcv_sim/core/pacing.py) [s]
     pace_max_burst: 2         # publish_clock: most ticks one timer call takes when catching up (one wheel command held over them) [ticks]
     pace_timer_calls_per_tick: 0  # publish_clock: timer calls per tick period; 2: a late call's tick taken by the next, half a period later; 0: 2 above 2x real time, else 1 (mwcv_sim/plant_node.py)
-    pace_catch_up_max_lead_s: 0.03  # lockstep, 2+ calls a tick: a tick making up lost time only while every input is within this (+ the /clock granularity for the wheel commands) [s]
+    pace_catch_up_max_lead_s: 0.03  # lockstep, 2+ calls a tick: a tick making up lost time faster than asked only while every input is within this (+ the /clock granularity for the wheel commands) [s]
+    pace_catch_up_hold: false  # true: that bound for every tick behind the schedule (smoother under load, slower there)
     lockstep: true            # publish_clock: never more than lockstep_max_lag_s (sim) ahead of the newest fresh wheel command (mwcv_sim/core/lockstep.py)
     lockstep_max_lag_s: 0.05  # lockstep: sim-time lead allowed beyond the /clock granularity (k - 1 ticks) [s]
     lockstep_odometry_topic: ""   # lockstep: also lock to this Odometry's stamps (the mission: odometry/local); empty = off

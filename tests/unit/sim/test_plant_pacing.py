@@ -204,3 +204,22 @@ def test_behind_schedule_a_tick_waits_for_the_inputs_to_keep_up(plant):
     node._pace()
     assert node.sim_ns == 13 * TICK_NS  # a period after the last tick: within the lockstep's 70 ms
     assert sum(lock.lead_counts) == 13  # every step taken counted by its lead (the loop delay)
+
+
+@pytest.mark.parametrize("hold, after", [(False, 6), (True, 5)])
+def test_pace_catch_up_hold_bounds_every_tick_behind_the_schedule(plant, hold, after):
+    """pace_catch_up_hold: the catch-up bound also for a tick a period after the last one while
+    behind the schedule (the plant never leads a lagging graph by more than it); off (the
+    default), that tick has the lockstep's bound."""
+    from mwcv_msgs.msg import WheelCommands
+
+    node, wall = plant(lockstep="true", pace_catch_up_hold=str(hold).lower())
+    t0 = wall[0]
+    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 0))
+    wall[0] = t0 + 20 * PERIOD_S  # far behind the schedule
+    for _ in range(8):
+        node._pace()
+    assert node.sim_ns == 5 * TICK_NS  # the catch-up bound, 50 ms ahead of the command
+    wall[0] += PERIOD_S  # a period after the last tick, still behind
+    node._pace()
+    assert node.sim_ns == after * TICK_NS
