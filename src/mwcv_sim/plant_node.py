@@ -319,7 +319,8 @@ class PlantNode(Node):
             self.pace_calls = n
             self._last_tick_wall: float | None = None  # wall time of the last tick (a catch-up runs faster)
             self.pace_hold = bool(p["pace_catch_up_hold"])
-            self.create_timer(tick_s / p["realtime_factor"] / n, self._pace, clock=wall)
+            self._timer_calls = 0
+            self.create_timer(tick_s / p["realtime_factor"] / n, self._pace_timer, clock=wall)
         else:
             self.create_timer(self.substeps * self.dt_s, self._tick)
 
@@ -406,6 +407,18 @@ class PlantNode(Node):
 
     def _now_ns(self) -> int:
         return self.sim_ns if self.publish_clock else self.get_clock().now().nanoseconds
+
+    def _pace_timer(self) -> None:
+        """The clock timer's call: :meth:`_pace`, except that with several calls a period a step
+        waiting for a lockstep input is asked again once a period (as with one call), not at
+        every call: a refused step costs a take of the odometry and the checks, and under load the
+        waits are most of the calls (this machine, load 11-13, bench.scale rtf at 5x: the plant
+        0.192 CPU s per sim s at 0.75x with the waits asked every half period, main's 0.103 at
+        1.87x; one pair, the rates differ, graph13)."""
+        self._timer_calls += 1
+        if self.pace_calls > 1 and self._timer_calls % self.pace_calls and any(lk.waiting for lk in self.locks.values()):
+            return
+        self._pace()
 
     def _pace(self) -> None:
         """The clock source's timer (and a command the lockstep waited for): every tick due on the

@@ -223,3 +223,21 @@ def test_pace_catch_up_hold_bounds_every_tick_behind_the_schedule(plant, hold, a
     wall[0] += PERIOD_S  # a period after the last tick, still behind
     node._pace()
     assert node.sim_ns == after * TICK_NS
+
+
+def test_a_waiting_step_is_asked_once_a_period_with_two_calls(plant):
+    """With two timer calls a period, a step waiting for a lockstep input is asked again at every
+    second call (once a period, as with one call), a step not waiting at every call."""
+    from mwcv_msgs.msg import WheelCommands
+
+    node, wall = plant(lockstep="true")
+    asked = []
+    node._pace = lambda: asked.append(node._timer_calls)
+    node._pace_timer(), node._pace_timer()
+    assert asked == [1, 2]  # nothing waiting: every call
+    node._on_cmd(_cmd(WheelCommands.STATUS_OK, 0))
+    node.locks["/wheel_cmd"]._wait_since = wall[0]  # a step waiting for the controller
+    asked.clear()
+    for _ in range(4):
+        node._pace_timer()
+    assert asked == [4, 6]
