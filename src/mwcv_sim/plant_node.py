@@ -279,10 +279,18 @@ class PlantNode(Node):
                 bound = int(p["lockstep_max_lag_s"] * 1e9) + granularity
                 # the catch-up bound (pace_catch_up_max_lead_s, graph13): the wheel commands are
                 # stamped with the controller's /clock time (k - 1 ticks of granularity too), the
-                # fusion's output with the IMU sample's (the plant's own tick: none)
+                # fusion's output with the IMU sample's (the plant's own tick: none). With the
+                # odometry lock (the mission) that one bounds the loop's delay and the wheel
+                # commands keep the lockstep's bound: the controller stamps a command with its
+                # clock, which lags the plant by the /clock granularity and its delivery, and when
+                # it has answered the newest heading it publishes nothing until the plant ticks
+                # again; a tighter bound on those stamps held the plant for a command that could
+                # not come until the 0.5 s wait ran out (bench.scale rtf at 5x, load 11-13: 5-11
+                # timeouts on /wheel_cmd against main's 0-2; the lead's bags: the controller's
+                # last commands stamped 7.59 s, its headings up to 7.66 s, the plant at 7.66 s)
                 catch_up = int(p["pace_catch_up_max_lead_s"] * 1e9)
-                self.locks[C.WHEEL_CMD.name] = Lockstep(bound, p["lockstep_max_wait_s"], catch_up + granularity,
-                                                        period_ns)
+                wheel_catch_up = bound if p["lockstep_odometry_topic"] else catch_up + granularity
+                self.locks[C.WHEEL_CMD.name] = Lockstep(bound, p["lockstep_max_wait_s"], wheel_catch_up, period_ns)
                 if p["lockstep_odometry_topic"]:  # taken raw on the tick, only its stamp read
                     self._lock_take = take_node(self, "lockstep")
                     topic = self.resolve_topic_name(p["lockstep_odometry_topic"])

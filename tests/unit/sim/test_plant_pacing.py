@@ -241,3 +241,13 @@ def test_a_waiting_step_is_asked_once_a_period_with_two_calls(plant):
     for _ in range(4):
         node._pace_timer()
     assert asked == [4, 6]
+
+
+def test_with_the_odometry_lock_the_wheel_commands_keep_the_lockstep_bound(plant):
+    """The mission (lockstep_odometry_topic): the fusion's output gets the catch-up bound (0.03 s,
+    its stamps are the plant's ticks), the wheel commands the lockstep's (their stamps are the
+    controller's lagging clock: a tighter bound waited for a command that could not come)."""
+    node, _wall = plant(lockstep="true", lockstep_odometry_topic="/test/odometry")
+    odom, wheel = node.locks["/test/odometry"], node.locks["/wheel_cmd"]
+    assert (odom.bound_ns, odom.catch_up_ns) == (70_000_000, 30_000_000)
+    assert wheel.catch_up_ns == wheel.bound_ns == 70_000_000
