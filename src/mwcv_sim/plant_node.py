@@ -167,7 +167,8 @@ PARAMS = [
           "is no longer lost)", 0, 10, read_only=True),
     Param("pace_catch_up_max_lead_s", 0.03, "s", "lockstep, pace_timer_calls_per_tick >= 2: a tick that makes up "
           "time lost against the schedule faster than asked (less than a period after the last) is taken only while "
-          "every input is within this sim time of it (+ the /clock granularity for the wheel commands); any other "
+          "every input is within this sim time of it (the wheel commands: + the /clock granularity, or with the "
+          "odometry lock lockstep_max_lag_s); any other "
           "tick has lockstep_max_lag_s", 0.0, 10.0, read_only=True),
     # graph13: the held variant, smoother under load but slower there (docs/orchestration.md)
     Param("pace_catch_up_hold", False, "", "pace_catch_up_max_lead_s for every tick taken behind the schedule, also "
