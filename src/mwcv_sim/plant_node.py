@@ -402,6 +402,11 @@ class PlantNode(Node):
                 self.locks[self._lock_odom].on_input(stamp_from_cdr(raw[-1]), to_ns, wall_s=time.monotonic())
         if burst and (self._u_stamp_ns is not None or any(lk.newest_ns is not None for lk in self.locks.values())):
             return False  # a controller or the fusion has spoken: one tick per timer call
+        if behind and not self.pace_hold and not all(lk.within_catch_up(to_ns) for lk in self.locks.values()):
+            # not now, and no wait: asked again at the next call, under the lockstep's bound once a
+            # period has passed since the last tick (the waits and timeouts count the lockstep's)
+            return False
+        behind = behind and self.pace_hold
         wall = time.monotonic()
         ok = True
         for name, lock in self.locks.items():

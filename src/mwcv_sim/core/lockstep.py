@@ -57,8 +57,10 @@ Measured cause: the lead is the loop's delay in sim time (the controller closes 
 output of a sample the plant published ``lead`` ago), and a plant that made up its ticks
 whatever the fusion's lag ran to the 70 ms bound and stayed there, beyond the 50 ms of delay
 the mission's controller tolerates: its commands rang (docs/orchestration.md, graph13). A
-catch-up refused is a wait like any other (the same timeout without progress), so a dead input
-still costs one wait.
+catch-up refused is no wait (:meth:`within_catch_up`: the node asks the step again, under the
+lockstep's bound a period after the last tick) unless every tick behind the schedule is a
+catch-up (the node's ``pace_catch_up_hold``): then it is a wait like any other (``may_step(...,
+catch_up=True)``, the same timeout without progress), so a dead input still costs one wait.
 
 The lead of every step taken over the input's newest stamp is counted per tick of lead
 (``lead_counts``, with ``tick_ns``: bin ``k`` holds the steps ``k`` ticks ahead, the last one
@@ -148,6 +150,12 @@ class Lockstep:
         self.state = FREE
         self.stalled = True
         return True
+
+    def within_catch_up(self, to_ns: int) -> bool:
+        """Whether a step to ``to_ns`` is within the catch-up bound (FREE: always), without the
+        wait bookkeeping of :meth:`may_step`: for a catch-up the plant may simply not take now
+        (it is asked again under the lockstep's bound a period after the last tick)."""
+        return self.state == FREE or self.newest_ns is None or to_ns - self.newest_ns <= self.catch_up_ns
 
     def took(self, to_ns: int) -> None:
         """The step to ``to_ns`` was taken: its lead over the newest stamp counted (``tick_ns``)."""

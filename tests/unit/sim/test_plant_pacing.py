@@ -174,10 +174,11 @@ def test_behind_schedule_a_tick_waits_for_the_inputs_to_keep_up(plant):
     for _ in range(8):
         node._pace()
         sims.append(node.sim_ns // TICK_NS)
-    assert sims == [1, 2, 3, 4, 5, 5, 5, 5]  # one a call, up to 50 ms ahead of the command; then it waits
-    assert lock.waiting
+    assert sims == [1, 2, 3, 4, 5, 5, 5, 5]  # one a call, up to 50 ms ahead of the command; then not
+    assert not lock.waiting and lock.waits == 0  # (a catch-up not taken is no lockstep wait)
     node._on_cmd(_cmd(WheelCommands.STATUS_OK, 30_000_000))  # the controller keeps up: the plant goes on
-    assert node.sim_ns == 6 * TICK_NS  # (the command ends the wait: a tick at once)
+    node._pace()
+    assert node.sim_ns == 6 * TICK_NS
     for _ in range(6):
         node._pace()
         sims.append(node.sim_ns // TICK_NS)
@@ -195,6 +196,7 @@ def test_behind_schedule_a_tick_waits_for_the_inputs_to_keep_up(plant):
     # lockstep's bound (never slower than one call a period)
     node._on_cmd(_cmd(WheelCommands.STATUS_OK, 60_000_000))
     assert node.sim_ns == 11 * TICK_NS  # (the wait ended: 50 ms ahead of the command)
+    assert lock.waits == 1  # the lockstep's wait at 70 ms, not the catch-ups
     wall[0] = t0 + 16 * PERIOD_S  # 5 more due
     node._pace()
     assert node.sim_ns == 12 * TICK_NS  # 3 periods after the last tick: the lockstep's bound (60 ms)
