@@ -125,3 +125,188 @@ def test_walk_three_satellites_switching_bounded_loose_only_drifts(walk_raw_bag,
             assert s["raw"]["tight_epochs"] > 400
     assert rms["switching"] < 10.0
     assert rms["loose_raw"] > 3.0 * rms["switching"], rms
+
+
+# --- the RINEX 3 observation reader (issue 18: read_rinex3_obs in place of georinex's) -------
+
+def _georinex_obs(path):
+    """georinex's reading of ``path`` (the reader the importer used before), as the fields
+    read_rinex3_obs gives: times, satellites, each code's (epoch, satellite) array."""
+    import warnings
+
+    import georinex as gr
+
+    from mwcv_localization.importers_rinex import OBS_CODES
+
+    with warnings.catch_warnings():  # georinex 1.16 vs xarray 2026: FutureWarnings only
+        warnings.simplefilter("ignore", FutureWarning)
+        ds = gr.load(path, use="G", meas=list(OBS_CODES))
+    return (ds.time.values, tuple(str(s) for s in ds.sv.values),
+            {c: ds[c].values for c in OBS_CODES if c in ds}, ds.attrs.get("position"))
+
+
+def _assert_same_as_georinex(ours, theirs):
+    """Same satellites in the same order, the same values bit for bit (NaN where blank), the
+    same header position; the time tags within georinex's truncation of the seconds (through
+    a float to whole microseconds: up to 1 us early), never after the exact tag."""
+    t, sv, vals, pos = theirs
+    assert ours.sv == sv
+    assert sorted(ours.values) == sorted(vals)
+    for c, v in vals.items():
+        np.testing.assert_array_equal(ours.values[c], v, err_msg=c)
+    dt = (ours.time - t.astype("datetime64[ns]")).astype(np.int64)
+    assert len(dt) == len(t) and np.all((dt >= 0) & (dt <= 1000)), dt
+    np.testing.assert_array_equal(ours.position, pos)
+
+
+@needs_walk
+def test_rinex_reader_gives_georinex_values_on_the_walk(tmp_path):
+    """The shipped walk.obs read by read_rinex3_obs and by georinex. georinex's reader costs
+    ~8 ms an epoch (one xarray concat each), so it reads a valid RINEX file made of the walk's
+    header and a subset of its epoch records, which read_rinex3_obs reads too: every epoch
+    whose GPS satellites differ from the epoch before (a satellite lost or back: the columns
+    and NaNs that change) and every 25th (the rest is records of the same shape: each record
+    is parsed on its own, so more of them compares nothing new). The full file's rows of those
+    epochs must then equal the subset's: the whole walk as georinex would give it."""
+    from mwcv_localization.importers_rinex import read_rinex3_obs
+
+    path = WALK / "rinex_from_ubx" / "walk.obs"
+    lines = path.read_text().splitlines(keepends=True)
+    end = next(i for i, ln in enumerate(lines) if ln[60:].strip() == "END OF HEADER") + 1
+    records, i = [], end
+    while i < len(lines):
+        n = int(lines[i][32:35])
+        records.append(lines[i:i + 1 + n])
+        i += 1 + n
+    gps = [frozenset(ln[:3] for ln in r[1:] if ln.startswith("G")) for r in records]
+    keep = [k for k in range(len(records)) if k % 25 == 0 or gps[k] != gps[k - 1]]
+    assert len(records) == 536 and 30 < len(keep) < 80, len(keep)  # a few changes, not all
+    sub = tmp_path / "walk_subset.obs"
+    sub.write_text("".join(lines[:end] + [ln for k in keep for ln in records[k]]))
+    part = read_rinex3_obs(sub)
+    _assert_same_as_georinex(part, _georinex_obs(sub))
+    full = read_rinex3_obs(path)
+    assert len(full.time) == 536 and full.sv == part.sv
+    np.testing.assert_array_equal(full.time[keep], part.time)
+    for c in part.values:
+        np.testing.assert_array_equal(full.values[c][keep], part.values[c])
+
+
+def _rinex_line(sv, fields):
+    """A RINEX 3 observation line: A3, then per observable F14.3 + the two indicator digits
+    (blank for None); trailing blanks cut as receivers write them."""
+    return (sv + "".join("".ljust(16) if v is None else f"{v:14.3f} 7" for v in fields)).rstrip()
+
+
+def _generated_rinex(path, with_event: bool):
+    """A generated RINEX 3.04 file and the values a reader must give for it (code -> {(epoch
+    index, sv): value}); three systems interleaved, 14 GPS types (a continuation line),
+    satellites appearing and leaving, blank fields inside and at the end of a line, a PRN
+    written with a blank (``G 5``), a line cut after its first field, an epoch with no GPS satellite (no row), and, if
+    ``with_event``, an event record (flag 4, two comment lines) that is not an epoch."""
+    g = "C1C L1C D1C S1C C2L L2L D2L S2L C5Q L5Q D5Q S5Q C1W L1W".split()
+    hdr = [f"{'3.04':>9}{'':11}{'OBSERVATION DATA':20}{'M: Mixed':20}RINEX VERSION / TYPE",
+           f"{'generated':60}COMMENT",
+           f"{1111.5:14.4f}{-2222.25:14.4f}{3333.125:14.4f}{'':18}APPROX POSITION XYZ",
+           f"G{len(g):5d} " + " ".join(g[:13]) + "  SYS / # / OBS TYPES",
+           f"{'':7}{' '.join(g[13:]):53}SYS / # / OBS TYPES",
+           f"E{4:5d} {'C1C L1C D1C S1C':53}SYS / # / OBS TYPES",
+           f"S{2:5d} {'C1C S1C':53}SYS / # / OBS TYPES",
+           f"{'  2026    12    18    10    20   39.9980000     GPS':60}TIME OF FIRST OBS",
+           f"{'':60}END OF HEADER"]
+    rng = np.random.default_rng(3)
+    epochs = [  # (time tag seconds, [(sv, {code: value or None})])
+        ("39.9980000", [("G10", dict(C1C=2.1e7, D1C=-1234.5, S1C=45.0, C2L=2.1e7 + 3.2)),
+                        ("E07", {}), ("G 5", dict(C1C=2.2e7, D1C=800.25, S1C=40.0)),
+                        ("S33", {})]),
+        ("40.2480000", [("G10", dict(C1C=None, D1C=-1233.0, S1C=44.0, C2L=2.0e7)),
+                        ("G 5", dict(C1C=2.2e7 + 1.5, D1C=None, S1C=41.0, C2L=None)),
+                        ("G12", dict(C1C=2.3e7, D1C=12.0, S1C=30.0, C2L=2.3e7 + 2.0))]),
+        ("40.4980000", [("E07", {}), ("S33", {})]),
+        ("41.0000001", [("G12", dict(C1C=2.3e7 - 0.125, _cut=1)), ("E07", {})]),
+    ]
+    body, truth, row = [], {c: {} for c in ("C1C", "D1C", "S1C", "C2L")}, 0
+    for k, (sec, sats) in enumerate(epochs):
+        if with_event and k == 1:
+            body += [f"> 2026 12 18 10 20 40.0000000  4  2",
+                     f"{'a comment, not a satellite':60}COMMENT",
+                     f"{'G10  20000000.000':60}COMMENT"]
+        body.append(f"> 2026 12 18 10 20 {sec:>10}  0{len(sats):3d}")
+        for sv, vals in sats:
+            if sv[0] == "G":
+                full = [vals.get(c) if c in truth else rng.uniform(1e3, 1e8) for c in g]
+                body.append(_rinex_line(sv, full[:vals.get("_cut", len(g))]))  # a short line
+                for c in truth:
+                    truth[c][(row, sv.replace(" ", "0"))] = vals.get(c)
+            else:
+                body.append(_rinex_line(sv, list(rng.uniform(1e3, 1e8, 4 if sv[0] == "E"
+                                                             else 2))))
+        row += any(sv[0] == "G" for sv, _ in sats)
+    path.write_text("\n".join(hdr + body) + "\n")
+    return truth
+
+
+def test_rinex_reader_on_a_generated_file(tmp_path):
+    """read_rinex3_obs gives the values written, NaN for blanks and absent satellites, the
+    exact time tags, and skips the event record; georinex gives the same for the file without
+    the event (georinex reads an event's lines as satellites)."""
+    from mwcv_localization.importers_rinex import read_rinex3_obs
+
+    for with_event in (True, False):
+        path = tmp_path / f"gen{int(with_event)}.obs"
+        truth = _generated_rinex(path, with_event)
+        obs = read_rinex3_obs(path, "G", ("C1C", "D1C", "S1C", "C2L", "C7Q"))
+        assert obs.sv == ("G05", "G10", "G12") and sorted(obs.values) == ["C1C", "C2L",
+                                                                           "D1C", "S1C"]
+        ns = np.array(["2026-12-18T10:20:39.998", "2026-12-18T10:20:40.248",
+                       "2026-12-18T10:20:41.0000001"], dtype="datetime64[ns]")
+        np.testing.assert_array_equal(obs.time, ns)  # epoch 3 (no GPS) is no row
+        np.testing.assert_array_equal(obs.position, [1111.5, -2222.25, 3333.125])
+        for c, cells in truth.items():
+            want = np.full((3, 3), np.nan)
+            for (r, sv), v in cells.items():
+                want[r, obs.sv.index(sv)] = np.nan if v is None else v
+            np.testing.assert_array_equal(obs.values[c], want, err_msg=c)
+        if not with_event:
+            _assert_same_as_georinex(obs, _georinex_obs(path))
+
+
+def _georinex_ephemerides(path):
+    """georinex's reading of a navigation file, made into Ephemeris records as the importer
+    did before read_rinex3_nav_gps (the reference)."""
+    import warnings
+
+    import georinex as gr
+
+    with warnings.catch_warnings():  # georinex 1.16 vs xarray 2026: FutureWarnings only
+        warnings.simplefilter("ignore", FutureWarning)
+        nav = gr.load(path, use="G")
+    gps0 = np.datetime64("1980-01-06T00:00:00", "us")
+    out = {}
+    for sv in nav.sv.values:
+        prn = int(str(sv)[1:])
+        for ti, t in enumerate(nav.time.values):
+            r = nav.sel(sv=sv).isel(time=ti)
+            if not np.isfinite(float(r.sqrtA)):
+                continue
+            toc = float((np.datetime64(t, "us") - gps0) / np.timedelta64(1, "s"))
+            out.setdefault(prn, []).append(SAT.Ephemeris(
+                prn, int(r.GPSWeek), float(r.Toe), toc, float(r.SVclockBias),
+                float(r.SVclockDrift), float(r.SVclockDriftRate), float(r.Crs),
+                float(r.DeltaN), float(r.M0), float(r.Cuc), float(r.Eccentricity),
+                float(r.Cus), float(r.sqrtA), float(r.Cic), float(r.Omega0), float(r.Cis),
+                float(r.Io), float(r.Crc), float(r.omega), float(r.OmegaDot), float(r.IDOT),
+                float(r.TGD), int(r.health), int(r.IODE), float(r.FitIntvl)))
+    return out
+
+
+@needs_walk
+def test_rinex_nav_reader_gives_georinex_ephemerides_on_the_walk():
+    """The walk's four GPS ephemerides (G10, G23, G27, G32; its BeiDou and other records
+    skipped by their length) equal georinex's, field for field."""
+    from mwcv_localization.importers_rinex import read_rinex3_nav_gps
+
+    path = WALK / "rinex_from_ubx" / "walk.nav"
+    ours = read_rinex3_nav_gps(path)
+    assert sorted(ours) == [10, 23, 27, 32]
+    assert ours == _georinex_ephemerides(path)
