@@ -193,9 +193,12 @@ def test_rinex_reader_gives_georinex_values_on_the_walk(tmp_path):
 
 
 def _rinex_line(sv, fields):
-    """A RINEX 3 observation line: A3, then per observable F14.3 + the two indicator digits
-    (blank for None); trailing blanks cut as receivers write them."""
-    return (sv + "".join("".ljust(16) if v is None else f"{v:14.3f} 7" for v in fields)).rstrip()
+    """A RINEX 3 observation line: A3, then per observable F14.3 + the loss-of-lock and
+    strength digits (blank for None; the loss-of-lock digit set on every other field, so a
+    field sliced a column off reads another number); trailing blanks cut as receivers write
+    them."""
+    return (sv + "".join("".ljust(16) if v is None else f"{v:14.3f}{' 1'[k % 2]}7"
+                         for k, v in enumerate(fields))).rstrip()
 
 
 def _generated_rinex(path, with_event: bool):
@@ -310,3 +313,20 @@ def test_rinex_nav_reader_gives_georinex_ephemerides_on_the_walk():
     ours = read_rinex3_nav_gps(path)
     assert sorted(ours) == [10, 23, 27, 32]
     assert ours == _georinex_ephemerides(path)
+
+
+@needs_walk
+def test_rinex_nav_reader_skips_other_systems_records_by_their_length(tmp_path):
+    """walk.nav with its records in reverse order (its 3-line SBAS and 7-line BeiDou records
+    now ahead of the GPS ones): the same four ephemerides."""
+    from mwcv_localization.importers_rinex import read_rinex3_nav_gps
+
+    path = WALK / "rinex_from_ubx" / "walk.nav"
+    lines = path.read_text().splitlines(keepends=True)
+    end = next(i for i, ln in enumerate(lines) if ln[60:].strip() == "END OF HEADER") + 1
+    starts = [i for i in range(end, len(lines)) if lines[i][:1] != " "]
+    records = [lines[a:b] for a, b in zip(starts, starts[1:] + [len(lines)])]
+    assert {r[0][0] for r in records} >= {"G", "C", "S"} and records[-1][0][0] != "G"
+    flipped = tmp_path / "flipped.nav"
+    flipped.write_text("".join(lines[:end] + [ln for r in reversed(records) for ln in r]))
+    assert read_rinex3_nav_gps(flipped) == read_rinex3_nav_gps(path)
