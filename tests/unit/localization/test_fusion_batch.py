@@ -111,10 +111,9 @@ def reference(drives):
 @pytest.mark.parametrize("case", ["in order", "disorderly"])
 @pytest.mark.parametrize("jit,batch", [(False, True), (True, True), (True, False)],
                          ids=["python-batched", "compiled-batched", "compiled-unbatched"])
-def test_batched_runs_give_the_unbatched_outputs(drives, reference, case, jit, batch, request):
+def test_batched_runs_give_the_unbatched_outputs(drives, reference, case, jit, batch):
     if jit:
         pytest.importorskip("numba")
-        request.getfixturevalue("compiled_kernels")  # compiled once for all workers (conftest)
     ref, c_ref, _ = reference[case]
     outs, c, n_batched = _run(drives[case], jit=jit, batch=batch)
     n_out = sum(isinstance(o, tuple) and len(o) == 2 for o in ref)

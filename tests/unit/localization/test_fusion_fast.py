@@ -71,12 +71,9 @@ def reference_run(drive_messages):
 
 
 @pytest.mark.parametrize("jit", [False, True], ids=["python", "compiled"])
-def test_float_mechanisation_gives_the_reference_outputs(drive_messages, reference_run, jit,
-                                                        request):
+def test_float_mechanisation_gives_the_reference_outputs(drive_messages, reference_run, jit):
     """The fast path, its kernels as Python and compiled by numba (core/jit.py, fourth pass),
     against the reference path."""
-    if jit:
-        request.getfixturevalue("compiled_kernels")  # compiled once for all workers (conftest)
     ref, c_ref = reference_run
     fast, c_fast = _run(drive_messages, reference=False, jit=jit)
     assert len(ref) == len(fast) > 800

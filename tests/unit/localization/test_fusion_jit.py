@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 from hypothesis import given, settings, strategies as st
 
 from mwcv_localization.core import ins, jit
@@ -26,8 +25,6 @@ from mwcv_localization.core.eskf import ErrorStateKF, scalar_update
 from mwcv_localization.core.navfilter import reset_attitude
 from mwcv_localization.core.rotation import exp_so3
 from mwcv_localization.testing.spd import spd
-
-pytestmark = pytest.mark.usefixtures("compiled_kernels")  # compiled once for all workers (conftest)
 
 unit = st.floats(-1.0, 1.0)
 vec3 = st.tuples(unit, unit, unit)

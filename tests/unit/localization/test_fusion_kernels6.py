@@ -29,7 +29,6 @@ from mwcv_localization.core.types import Counters
 from mwcv_localization.testing.spd import spd
 
 pytest.importorskip("numba")
-pytestmark = pytest.mark.usefixtures("compiled_kernels")  # compiled once for all workers (conftest)
 
 unit = st.floats(-1.0, 1.0)
 vec3 = st.tuples(unit, unit, unit)
