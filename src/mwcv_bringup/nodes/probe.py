@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections
 import importlib
+import itertools
 import threading
 import time
 from dataclasses import dataclass, field
@@ -24,54 +25,148 @@ def msg_class(type_name: str):
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
-@dataclass
+class _Msg:
+    """One message of a :class:`TopicLog`: decoded (``msg``), or its CDR (``raw``) until it is
+    first read, then decoded once (the same values a decoding subscription gives: both are
+    rclpy's deserialisation of the same bytes)."""
+
+    __slots__ = ("raw", "msg")
+
+    def __init__(self, raw: bytes | None, msg: Any) -> None:
+        self.raw = raw
+        self.msg = msg
+
+    def value(self, cls) -> Any:
+        m = self.msg
+        if m is None:
+            raw = self.raw
+            if raw is None:  # a counting log's None, or decoded meanwhile by another thread (msg set first)
+                return self.msg
+            from rclpy.serialization import deserialize_message
+            m = self.msg = deserialize_message(raw, cls)
+            self.raw = None
+        return m
+
+
+class _Items:
+    """``TopicLog.items`` as it was, a sequence of (receive time, message), the lazy ones decoded
+    as they are read (len, index, slice, iteration: what the tests use)."""
+
+    def __init__(self, log: "TopicLog") -> None:
+        self._log = log
+
+    def _snapshot(self) -> list:
+        with self._log.cond:
+            return list(self._log._items)
+
+    def __len__(self) -> int:
+        return len(self._log._items)
+
+    def __bool__(self) -> bool:
+        return bool(self._log._items)
+
+    def __getitem__(self, k):
+        cls = self._log.lazy_type
+        if isinstance(k, slice):
+            return [(t, c.value(cls)) for t, c in self._snapshot()[k]]
+        with self._log.cond:
+            t, c = self._log._items[k]
+        return t, c.value(cls)
+
+    def __iter__(self):
+        cls = self._log.lazy_type
+        return iter([(t, c.value(cls)) for t, c in self._snapshot()])
+
+
+@dataclass(eq=False)
 class TopicLog:
-    """Messages seen on one topic: (receive time on the probe's clock [s], message)."""
+    """Messages seen on one topic: (receive time on the probe's clock [s], message).
+
+    A lazy log (``lazy_type`` set: ``Probe.watch(lazy=True)``) keeps each message's raw CDR and
+    decodes it when it is first read (``messages``, ``stamped``, ``latest``, ``items``,
+    :meth:`since`), once. Decision (issue 18, suite13): the probe is a thread of the test
+    process, and decoding every message in its callback (an Odometry: ~100 us of the ~230 us a
+    message cost; docs/testing.md) paid for messages nobody reads: those a deep best-effort log
+    drops off its end (a 100 Hz stream keeps its last 2000), those of a test that reads stamps
+    (:meth:`times`) or one message. Who reads gets the same objects (one decode per message,
+    kept)."""
 
     name: str
     type: str
     keep: int
     decoded: bool = True
-    lazy_type: Any = None  # lazy log: items hold raw CDR, latest() deserializes into this class
+    lazy_type: Any = None  # lazy log: items hold raw CDR until read, decoded into this class
     qos: Any = None  # the subscription's QoSProfile when the caller chose it (watch(qos=...))
     count: int = 0
-    items: collections.deque = field(default_factory=collections.deque)
-    cond: threading.Condition = field(default_factory=threading.Condition)
+    _items: collections.deque = field(default_factory=collections.deque, repr=False)
+    cond: threading.Condition = field(default_factory=threading.Condition, repr=False)
     # polled log (watch(polled=True)): what its subscription holds is taken by the reader when
     # it reads (refresh), not by an executor callback per message
     poll: Callable[[], None] | None = None
+
+    @property
+    def items(self) -> _Items:
+        """(receive time, message) of what the log holds, oldest first (a view: slice or list it)."""
+        return _Items(self)
 
     def refresh(self) -> None:
         """A polled log: take what its subscription holds now (a no-op for the others)."""
         if self.poll is not None:
             self.poll()
 
-    def add(self, t_s: float, msg: Any) -> None:
+    def _append(self, t_s: float, m: _Msg) -> None:
         with self.cond:
             self.count += 1
-            self.items.append((t_s, msg))
-            while len(self.items) > self.keep:
-                self.items.popleft()
+            self._items.append((t_s, m))
+            while len(self._items) > self.keep:
+                self._items.popleft()
             self.cond.notify_all()
 
-    def messages(self) -> list[Any]:
+    def add(self, t_s: float, msg: Any) -> None:
+        """A decoded message (or None: a counting log)."""
+        self._append(t_s, _Msg(None, msg))
+
+    def add_raw(self, t_s: float, raw: bytes) -> None:
+        """A message as CDR (a lazy log): decoded when first read."""
+        self._append(t_s, _Msg(raw, None))
+
+    def _held(self) -> list:
         self.refresh()
         with self.cond:
-            return [m for _, m in self.items]
+            return list(self._items)
+
+    def messages(self) -> list[Any]:
+        cls = self.lazy_type
+        return [c.value(cls) for _, c in self._held()]
 
     def stamped(self) -> list[tuple[float, Any]]:
+        cls = self.lazy_type
+        return [(t, c.value(cls)) for t, c in self._held()]
+
+    def times(self) -> list[float]:
+        """The receive times alone (nothing decoded)."""
+        return [t for t, _ in self._held()]
+
+    def since(self, seen: int) -> tuple[int, list]:
+        """(count now, the messages that arrived after the ``seen``-th, oldest first, as far as
+        the log still holds them), undecoded: :meth:`value` decodes one (a wait that stops at
+        its first match decodes no further)."""
         self.refresh()
         with self.cond:
-            return list(self.items)
+            total = self.count
+            new = list(itertools.islice(reversed(self._items), max(0, min(total - seen, len(self._items)))))
+        new.reverse()
+        return total, [c for _, c in new]
+
+    def value(self, m: _Msg) -> Any:
+        """The message of one of :meth:`since`'s items."""
+        return m.value(self.lazy_type)
 
     def latest(self) -> Any | None:
         self.refresh()
         with self.cond:
-            m = self.items[-1][1] if self.items else None
-        if m is not None and self.lazy_type is not None:
-            from rclpy.serialization import deserialize_message
-            return deserialize_message(m, self.lazy_type)
-        return m
+            c = self._items[-1][1] if self._items else None
+        return None if c is None else c.value(self.lazy_type)
 
 
 class Probe:
@@ -171,11 +266,13 @@ class Probe:
     def watch(self, topic: str, type_name: str | None = None, decode: bool = True, keep: int = 100_000,
               lazy: bool = False, qos=None, polled: bool = False) -> TopicLog:
         """Start collecting ``topic`` (idempotent). ``decode=False`` counts raw messages only;
-        ``lazy=True`` keeps the raw CDR of the last ``keep`` and decodes only what ``latest()``
-        returns (a 100 Hz topic watched for a 1 Hz progress line costs no deserialisation).
-        ``qos``: the subscription's QoSProfile instead of :meth:`_sub_qos` (the test plugin's
-        deep and RELIABLE watches); a watched topic asked for with another ``qos`` is
-        subscribed again, its log (count, messages) kept.
+        ``lazy=True`` keeps each message's raw CDR and decodes it when it is first read
+        (:class:`TopicLog`: a 100 Hz topic watched for a 1 Hz progress line costs no
+        deserialisation, a test's history costs only what it reads). ``qos``: the subscription's
+        QoSProfile instead of :meth:`_sub_qos` (the test plugin's deep and RELIABLE watches); a
+        watched topic asked for with another ``qos`` is subscribed again, its log (count,
+        messages) kept, as is a counting or polled log asked for decoded messages by a caller
+        that does not poll.
 
         ``polled=True``: no executor callback per message; the subscription (on a helper node no
         executor spins, :func:`mwcv_msgs_py.node_util.take_node`) keeps the last ``keep`` (at most
@@ -189,8 +286,8 @@ class Probe:
             if old is not None:
                 requalify = qos is not None and (old.qos is None or (old.qos.reliability, old.qos.depth)
                                                  != (qos.reliability, qos.depth))
-                if requalify or ((decode and not lazy) and (not old.decoded or old.lazy_type is not None)):
-                    # upgrade a counting or lazy subscription to a decoding one (or to the asked QoS)
+                if requalify or (decode and (not old.decoded or (old.poll is not None and not polled))):
+                    # upgrade a counting or polled subscription to a decoding one (or to the asked QoS)
                     self._unsubscribe(topic)
                 else:
                     old.keep = max(old.keep, keep if decode else 1)
@@ -201,12 +298,8 @@ class Probe:
                            lazy_type=msg_class(tname) if lazy else None, qos=qos)
             if old is not None:
                 log.count = old.count
-                if old.decoded and old.lazy_type is None and log.decoded and log.lazy_type is None:
-                    log.items.extend(old.stamped())  # same kind of log, another QoS: history kept
-                if old.lazy_type is not None and log.decoded and log.lazy_type is None:
-                    # a lazy log upgraded: what it kept (raw) is decoded, so latest() stays valid
-                    from rclpy.serialization import deserialize_message
-                    log.items.extend((t, deserialize_message(m, old.lazy_type)) for t, m in old.stamped())
+                if old.decoded and log.decoded:  # history kept (what the old log holds is read now)
+                    log._items.extend((t, c if lazy else _Msg(None, c.value(old.lazy_type))) for t, c in old._held())
             self.logs[topic] = log
 
             if polled:
@@ -221,19 +314,23 @@ class Probe:
                 sub = self._take_node.create_subscription(msg_class(tname), topic, never_called, deep,
                                                           raw=lazy or not decode)
 
-                def poll(_log=log, _sub=sub) -> None:
+                add = log.add_raw if lazy else log.add if decode else (lambda t, _m: log.add(t, None))
+
+                def poll(_sub=sub) -> None:
                     got = take_all(_sub)
                     if got:
                         t = self._recv_time()
                         for m in got:
-                            _log.add(t, m if decode else None)
+                            add(t, m)
 
                 log.poll = poll
                 self._subs[topic] = sub
                 return log
 
-            def cb(msg, _log=log) -> None:
-                _log.add(self._recv_time(), msg if decode else None)
+            add = log.add_raw if lazy else log.add
+
+            def cb(msg) -> None:
+                add(self._recv_time(), msg if decode else None)
 
             self._subs[topic] = self.node.create_subscription(msg_class(tname), topic, cb, qos or self._sub_qos(topic),
                                                               raw=lazy or not decode)

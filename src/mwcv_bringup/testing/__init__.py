@@ -141,7 +141,9 @@ class GraphHandle:
                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
         if reliable:
             self._reliable.add(name)
-        log = self.probe.watch(name, type, qos=qos)
+        # lazy: each message kept as it came (CDR) and decoded when the test first reads it
+        # (probe.TopicLog; issue 18, suite13: what a test never reads costs no decode)
+        log = self.probe.watch(name, type, qos=qos, lazy=True)
         self._watched.add(name)
         return log
 
@@ -204,12 +206,12 @@ class GraphHandle:
             # log is notified per message, and a copy of the whole history, up to WATCH_DEPTH or
             # RELIABLE_DEPTH items, per wake-up held the log's lock and the GIL against the probe
             # thread that appends: O(history) per message)
-            with log.cond:
-                total = log.count
-                new = list(itertools.islice(reversed(log.items), min(total - checked, len(log.items))))
-            for m in reversed(new):  # oldest first
-                if pred(m[1]):
-                    return m[1]
+            # (suite13: decoded one at a time, a wait that matches decodes no further)
+            total, new = log.since(checked)
+            for item in new:  # oldest first
+                m = log.value(item)
+                if pred(m):
+                    return m
             checked = total
             self.check_required()
             elapsed_wall = time.monotonic() - t0_wall
@@ -229,11 +231,11 @@ class GraphHandle:
     def rate(self, name: str, window: float = 2.0, type: str | None = None) -> float:
         """Measured rate [Hz] over the last ``window`` seconds (probe clock: sim or wall) of a
         topic the test watches (raises otherwise, like :meth:`messages`)."""
-        items = self._history(name, "rate", type).stamped()
-        if len(items) < 2:
+        times = self._history(name, "rate", type).times()  # (nothing decoded)
+        if len(times) < 2:
             return 0.0
-        t_end = items[-1][0]
-        ts = [t for t, _ in items if t >= t_end - window]
+        t_end = times[-1]
+        ts = [t for t in times if t >= t_end - window]
         return (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 and ts[-1] > ts[0] else 0.0
 
     def publish(self, name: str, msg: Any, wait_subscribers: int = 1, timeout: float = 10.0) -> None:

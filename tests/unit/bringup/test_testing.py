@@ -46,7 +46,7 @@ class _Probe:
     def __init__(self):
         self.logs, self.t = {}, 100.0
 
-    def watch(self, name, type_name=None, qos=None):
+    def watch(self, name, type_name=None, qos=None, lazy=False):
         return self.logs.setdefault(name, TopicLog(name, type_name or "std_msgs/msg/String", 100_000))
 
     def now_s(self):
