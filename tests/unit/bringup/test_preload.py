@@ -31,6 +31,13 @@ STAND_IN = textwrap.dedent("""
         from rclpy.impl.implementation_singleton import rclpy_implementation  # loads LTTng-UST
         print("TASKS %d" % len(os.listdir("/proc/self/task")), flush=True)
         sys.exit(0)
+    if mode == "participant":  # a DDS participant (rclpy's default context), then wait
+        import rclpy
+        rclpy.init()
+        node = rclpy.create_node("stand_in")
+        print("PARTICIPANT", flush=True)
+        while True:
+            time.sleep(0.05)
     if mode == "burn":
         t0 = time.process_time()
         while time.process_time() - t0 < float(sys.argv[2]):
@@ -221,6 +228,32 @@ def test_a_node_has_the_threads_a_fresh_process_has(tmp_path, preload):
     orch.shutdown()
     assert p.exit_codes == [0] and f"TASKS {fresh}" in _out(orch, p).splitlines(), (fresh, _out(orch, p))
     assert (re.match(_start_re(orch, p), p.log_path.read_text()).group(1) is not None) == preload
+
+
+def _dds_state(pid: int) -> dict:
+    """What a DDS participant leaves in a process: sockets (Fast DDS's UDP ones besides anything
+    else), Fast DDS shared-memory segments mapped, threads."""
+    fds = [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
+    maps = open(f"/proc/{pid}/maps").read()
+    return {"sockets": sum(f.startswith("socket:") for f in fds), "shm": "/dev/shm/fastrtps" in maps,
+            "threads": len(os.listdir(f"/proc/{pid}/task")), "lttng": "liblttng-ust" in maps}
+
+
+def test_the_zygote_holds_no_dds_participant_while_its_children_do(tmp_path):
+    """Issue 18 (suite13): a node forked from a process that already had a participant (its
+    threads, sockets and shared-memory ports copied half-alive) would be a fork effect on DDS
+    readers. The zygote has rclpy and Fast DDS loaded but never initialises them: with a forked
+    child's participant up, the zygote holds its control socket alone, maps no Fast DDS segment
+    and runs no thread but LTTng-UST's two listeners; the child has the participant's sockets
+    and segments (so the check sees a participant where there is one)."""
+    orch = _orch(tmp_path, True, NodeSpec(name="a", node="stand_in", args=["participant"]))
+    p = orch.procs["a"]
+    orch._spawn(p)
+    _wait(lambda: "PARTICIPANT" in _out(orch, p))
+    child, zygote = _dds_state(p.popen.pid), _dds_state(orch.zygote.proc.pid)
+    assert child["sockets"] >= 2 and child["shm"], child
+    assert zygote == {"sockets": 1, "shm": False, "threads": 3 if zygote["lttng"] else 1, "lttng": zygote["lttng"]}
+    assert len(orch.shutdown()["a"]) == 1
 
 
 def test_a_fork_gets_the_environment_it_is_given_not_the_zygotes(tmp_path):
