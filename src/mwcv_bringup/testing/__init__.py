@@ -589,6 +589,34 @@ def pytest_runtest_makereport(item, call):
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "mwcv_graph: the test starts a node graph (mwcv_graph fixture)")
+    if hasattr(config, "workerinput"):
+        own_session()
+
+
+def own_session(env: dict | None = None) -> bool:
+    """Make this process (an xdist worker) the leader of a session of its own, unless
+    ``MWCV_TEST_SESSION=0``; returns whether it now leads one.
+
+    Decision (issue 18, suite13): with the kernel's autogroup scheduling on (Linux's default on
+    desktops and this machine: ``/proc/sys/kernel/sched_autogroup_enabled`` 1, ``/proc/<pid>/autogroup``)
+    CPU is shared fairly between *sessions* first, and nice counts only inside one. Every node a
+    test starts is a session of its own (``start_new_session``, ``os.setsid`` in a forked one:
+    the orchestrator signals its process group), while pytest's controller and all its workers
+    were one session: a worker's probe thread (what the test takes in), its orchestrator (kill
+    schedules, respawns) and the unit tests of the other workers shared one session's share
+    against one share per node, so a loaded machine starved the test processes first (the probe
+    of the NaN test took 0 of 401 relayed IMU samples while the fusion took them, docs/testing.md).
+    Each worker its own session: one share per worker, as a node has. Ctrl-C at a terminal now
+    reaches the controller alone, which ends its workers (xdist's teardown, a SIGKILL after 10 s);
+    their nodes end with them (PR_SET_PDEATHSIG)."""
+    env = os.environ if env is None else env
+    if env.get("MWCV_TEST_SESSION", "1").strip() == "0":
+        return False
+    try:
+        os.setsid()
+    except OSError:  # already a process group leader (its own session, or a group of its own)
+        return os.getsid(0) == os.getpid()
+    return True
 
 
 _sessions = [0]  # pytest sessions open in this process (pytester's in-process runs nest one)

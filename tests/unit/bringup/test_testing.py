@@ -97,3 +97,23 @@ def test_latest_on_an_unwatched_topic_waits_for_a_message_and_raises_on_silence(
     g2, probe2 = _handle()
     probe2.watch("/z").add(1.0, "old")  # already there: latest() does not wait for a newer one
     assert g2.latest("/z") == "old"
+
+
+def test_an_xdist_worker_leads_a_session_of_its_own_and_the_switch_keeps_it_in_pytests(pytester, tmp_path):
+    """Under autogroup scheduling a session is the unit the kernel shares CPU by (the plugin's
+    ``own_session``): a worker that stayed in pytest's session would share one session's CPU with
+    every other worker while each node it starts has a session's share of its own."""
+    import json
+    out = tmp_path / "sid.json"
+    pytester.makepyfile(test_sid=(
+        "import json, os\n"
+        "def test_sid():\n"
+        f"    open({str(out)!r}, 'w').write(json.dumps([os.getsid(0) == os.getpid(), "
+        "os.getsid(0) == os.getsid(os.getppid())]))\n"))
+    for switch, own in ((None, True), ("0", False)):
+        if switch is not None:
+            pytester._monkeypatch.setenv("MWCV_TEST_SESSION", switch)
+        result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "-n", "1", timeout=120)
+        result.assert_outcomes(passed=1)
+        # a session leader of its own, or still in its controller's session
+        assert json.loads(out.read_text()) == [own, not own], switch
