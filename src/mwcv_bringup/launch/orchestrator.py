@@ -141,8 +141,17 @@ PROGRESS_KEYS = ("reference", "heading", "estimate", "status", "planner")
 
 
 #: whether nodes are forked by a preloading zygote (:mod:`mwcv_bringup.launch.preload`) unless
-#: the orchestrator's ``preload`` argument or ``MWCV_PRELOAD`` (1/0) says otherwise
-PRELOAD_DEFAULT = False
+#: the orchestrator's ``preload`` argument or ``MWCV_PRELOAD`` (1/0) says otherwise.
+#: Decision (issue 18, suite13): on. A forked node's start costs half the CPU of a fresh one and
+#: its whole life less (the integration tests' CPU a third less in the same-run A/B of suite12,
+#: 462 against 567-664 CPU s inside the tests of a fresh clone); what kept it off, the three
+#: fault-relay tests failing together twice with it at load 16-25, is the load's: test processes
+#: starved under autogroup scheduling (one session for pytest and all its workers against one per
+#: node, now one per worker: mwcv_bringup.testing.own_session) and subscribers that lost what was
+#: published while they were not scheduled, as often with Popen; the zygote holds no DDS state to
+#: pass on (tests/unit/bringup/test_preload.py). Evidence in docs/testing.md, "(issue 18, suite13)".
+#: ``MWCV_PRELOAD=0`` (or ``Orchestrator(preload=False)``) starts every node as a fresh process.
+PRELOAD_DEFAULT = True
 
 
 class Orchestrator:
