@@ -141,7 +141,9 @@ class GraphHandle:
                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
         if reliable:
             self._reliable.add(name)
-        log = self.probe.watch(name, type, qos=qos)
+        # lazy: each message kept as it came (CDR) and decoded when the test first reads it
+        # (probe.TopicLog; issue 18, suite13: what a test never reads costs no decode)
+        log = self.probe.watch(name, type, qos=qos, lazy=True)
         self._watched.add(name)
         return log
 
@@ -204,12 +206,12 @@ class GraphHandle:
             # log is notified per message, and a copy of the whole history, up to WATCH_DEPTH or
             # RELIABLE_DEPTH items, per wake-up held the log's lock and the GIL against the probe
             # thread that appends: O(history) per message)
-            with log.cond:
-                total = log.count
-                new = list(itertools.islice(reversed(log.items), min(total - checked, len(log.items))))
-            for m in reversed(new):  # oldest first
-                if pred(m[1]):
-                    return m[1]
+            # (suite13: decoded one at a time, a wait that matches decodes no further)
+            total, new = log.since(checked)
+            for item in new:  # oldest first
+                m = log.value(item)
+                if pred(m):
+                    return m
             checked = total
             self.check_required()
             elapsed_wall = time.monotonic() - t0_wall
@@ -229,11 +231,11 @@ class GraphHandle:
     def rate(self, name: str, window: float = 2.0, type: str | None = None) -> float:
         """Measured rate [Hz] over the last ``window`` seconds (probe clock: sim or wall) of a
         topic the test watches (raises otherwise, like :meth:`messages`)."""
-        items = self._history(name, "rate", type).stamped()
-        if len(items) < 2:
+        times = self._history(name, "rate", type).times()  # (nothing decoded)
+        if len(times) < 2:
             return 0.0
-        t_end = items[-1][0]
-        ts = [t for t, _ in items if t >= t_end - window]
+        t_end = times[-1]
+        ts = [t for t in times if t >= t_end - window]
         return (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 and ts[-1] > ts[0] else 0.0
 
     def publish(self, name: str, msg: Any, wait_subscribers: int = 1, timeout: float = 10.0) -> None:
@@ -587,6 +589,34 @@ def pytest_runtest_makereport(item, call):
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "mwcv_graph: the test starts a node graph (mwcv_graph fixture)")
+    if hasattr(config, "workerinput"):
+        own_session()
+
+
+def own_session(env: dict | None = None) -> bool:
+    """Make this process (an xdist worker) the leader of a session of its own, unless
+    ``MWCV_TEST_SESSION=0``; returns whether it now leads one.
+
+    Decision (issue 18, suite13): with the kernel's autogroup scheduling on (Linux's default on
+    desktops and this machine: ``/proc/sys/kernel/sched_autogroup_enabled`` 1, ``/proc/<pid>/autogroup``)
+    CPU is shared fairly between *sessions* first, and nice counts only inside one. Every node a
+    test starts is a session of its own (``start_new_session``, ``os.setsid`` in a forked one:
+    the orchestrator signals its process group), while pytest's controller and all its workers
+    were one session: a worker's probe thread (what the test takes in), its orchestrator (kill
+    schedules, respawns) and the unit tests of the other workers shared one session's share
+    against one share per node, so a loaded machine starved the test processes first (the probe
+    of the NaN test took 0 of 401 relayed IMU samples while the fusion took them, docs/testing.md).
+    Each worker its own session: one share per worker, as a node has. Ctrl-C at a terminal now
+    reaches the controller alone, which ends its workers (xdist's teardown, a SIGKILL after 10 s);
+    their nodes end with them (PR_SET_PDEATHSIG)."""
+    env = os.environ if env is None else env
+    if env.get("MWCV_TEST_SESSION", "1").strip() == "0":
+        return False
+    try:
+        os.setsid()
+    except OSError:  # already a process group leader (its own session, or a group of its own)
+        return os.getsid(0) == os.getpid()
+    return True
 
 
 _sessions = [0]  # pytest sessions open in this process (pytester's in-process runs nest one)
