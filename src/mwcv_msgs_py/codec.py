@@ -399,7 +399,7 @@ def odometry_heading_from_cdr(raw) -> tuple[int, str, tuple[float, float, float,
     """CDR bytes of nav_msgs/Odometry -> (stamp_ns, header frame_id, pose orientation (x, y, z,
     w), twist angular z): what the heading controller reads, without building the message (rclpy's
     Odometry cost 72 us to deserialize per fused heading against ~3 us for these reads, issue 18,
-    docs/orchestration.md graph12; tests/unit/heading_ctrl/test_node_cdr.py against rclpy)."""
+    docs/orchestration.md graph12; tests/unit/msgs_py/test_codec_ros.py against rclpy)."""
     t, frame, pos = _header_from_cdr(raw)
     pos += -pos % 4
     pos += 4 + _U32.unpack_from(raw, 4 + pos)[0]  # child_frame_id
@@ -410,7 +410,7 @@ def odometry_heading_from_cdr(raw) -> tuple[int, str, tuple[float, float, float,
 
 def wheel_cmd_cdr(t_ns: int, frame_id: str, u, status: int, controller: str) -> bytes:
     """The CDR bytes of :func:`wheel_cmd_msg` (rclpy's serialisation byte for byte,
-    tests/unit/heading_ctrl/test_node_cdr.py): the controller's command per fused heading, published
+    tests/unit/msgs_py/test_codec_ros.py): the controller's command per fused heading, published
     as bytes (an rclpy message built field by field cost 15-20 us)."""
     head = _cdr_header(t_ns, frame_id)
     body = head + bytes(_pad8(len(head))) + _WHEELS.pack(float(u[0]), float(u[1]), float(u[2]), float(u[3]),

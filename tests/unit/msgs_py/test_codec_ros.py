@@ -1,5 +1,5 @@
-"""The heading controller node's CDR reader of odometry/local and writer of wheel_cmd
-(mwcv_heading_ctrl/node.py, issue 18 aim 4) against rclpy's own (de)serialisation."""
+"""The codec's CDR reader of odometry/local and writer of wheel_cmd (mwcv_msgs_py/codec.py, which the
+heading controller node uses: issue 18 aim 4) against rclpy's own (de)serialisation."""
 from __future__ import annotations
 
 import math
