@@ -2,6 +2,7 @@
 entry point) for graphs and domains, and pytester for the plugin's own tests."""
 import json
 import os
+import threading
 from pathlib import Path
 
 import pytest
@@ -59,6 +60,34 @@ def pytest_configure(config):
         config.option.loadscopereorder = False
     if getattr(config, "workerinput", {}).get("mwcv_loadgroup"):
         config.option.loadgroup = True  # a worker reports its tests' groups (xdist sets it from argv)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionstart(session):
+    """(controller of an ``-n 2``-or-more run, before the workers start) The fusion's numba kernels
+    loaded from their cache, or compiled into it once. ``make test``'s bootstrap warms them after
+    an install, but an edit of a kernel's module (or a checkout tested without the bootstrap)
+    left every worker to compile the same kernels at once: the five compiled test files at
+    ``-n 3`` on a cold cache spent 32.9 + 41.6 + 39.1 CPU s compiling and two of their tests ran
+    past the 300 s timeout at load 17 (utest13, docs/testing.md). Here: one compile, in a thread of
+    the controller (which only hands out tests), so the workers start at once and the warm cache
+    costs no wall time (~0.5-1.1 CPU s to load); a worker that reaches a compiled test before the
+    compile ends compiles too, as before. A failure only costs the compile later (the tests
+    compile on demand)."""
+    config = session.config
+    n = getattr(config.option, "numprocesses", None)
+    if hasattr(config, "workerinput") or n in (None, 0, 1):
+        return
+
+    def warm() -> None:
+        try:
+            from mwcv_localization.core.factory import warm_kernels
+
+            warm_kernels()
+        except Exception as exc:  # noqa: BLE001 - a warm-up, never a reason not to run the tests
+            print(f"conftest: the fusion kernels were not warmed ({exc!r}); the compiled tests compile them")
+
+    threading.Thread(target=warm, name="mwcv-warm-kernels", daemon=True).start()
 
 
 @pytest.hookimpl(optionalhook=True)
